@@ -1,0 +1,24 @@
+"""meshmimic-envs: terrain-aware humanoid imitation tasks from human motion captured with its scene.
+
+``import meshmimic_envs`` registers the ``MeshMimic-<Scene>-v0`` Gymnasium environments.
+"""
+
+from meshmimic_envs.errors import (  # noqa: F401
+    AssetUnavailable,
+    InvalidClip,
+    InvalidMotion,
+    InvalidTerrain,
+    MeshMimicError,
+    NameNotFound,
+    RetargetFailed,
+)
+
+__version__ = "0.1.0"
+
+try:  # registration needs the env package; keep the base importable while it is built
+    from meshmimic_envs.envs.registration import register_envs as _register_envs
+except ModuleNotFoundError as _exc:  # pragma: no cover
+    if not (_exc.name or "").startswith("meshmimic_envs"):
+        raise
+else:
+    _register_envs()
