@@ -3,6 +3,11 @@
 ``import meshmimic_envs`` registers the ``MeshMimic-<Scene>-v0`` Gymnasium environments.
 """
 
+import os as _os
+
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"  # headless machines: offscreen rendering through EGL (before mujoco loads)
+
 from meshmimic_envs.errors import (  # noqa: F401
     AssetUnavailable,
     InvalidClip,
