@@ -1,0 +1,118 @@
+"""``RetargetCfg``: every setting of the interaction-mesh retargeter, with its unit."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+from meshmimic_envs.errors import InvalidConfig
+
+
+@dataclass(kw_only=True)
+class RetargetCfg:
+    """Settings of :func:`meshmimic_envs.retarget.retarget` (all lengths in m, times in s, angles in rad)."""
+
+    solve_fps: float = 30.0
+    """Frame rate the per-frame SQP runs at (the human motion is resampled to it), Hz."""
+    clip_fps: float = 50.0
+    """Frame rate of the output clip (resampled from the solve), Hz."""
+    robot_height: float = 1.32
+    """Standing height of the G1 used for the height ratio, m."""
+    human_scale: float | None = None
+    """Scale applied to the human; None: ``robot_height / motion.height()`` (the height ratio)."""
+    scale_about: Literal["feet", "origin"] = "feet"
+    """Scaling centre: "feet" keeps the (soft-)lowest foot in place each frame, so contacts stay on the
+    real terrain; "origin" scales the whole scene about the world origin (holosoma's convention, where the
+    terrain must be scaled too)."""
+
+    terrain_pool_points: int = 4000
+    """Terrain surface samples the interaction mesh draws its terrain vertices from."""
+    near_points_per_keypoint: int = 3
+    """Nearest terrain samples added per human keypoint (dense near the body)."""
+    near_radius: float = 0.6
+    """Only terrain samples within this distance of a keypoint count as near, m."""
+    far_points: int = 24
+    """Terrain samples spread over the whole scene (the same each frame)."""
+
+    first_frame_iters: int = 40
+    """SQP iterations on the first frame (from the default pose)."""
+    iters_per_frame: int = 3
+    """SQP iterations on later frames (warm-started from the previous frame)."""
+    step_tol: float = 1e-4
+    """Stop iterating once ``max |dq|`` falls below this, rad or m."""
+    trust_region: float = 0.12
+    """Box trust region on each step, ``|dq_i| <= trust_region``, rad or m (per coordinate)."""
+    first_trust_region: float = 0.3
+    """Trust region on the first frame, rad or m."""
+
+    w_laplacian: float = 1.0
+    """Weight of the Laplacian-coordinate energy, 1/m^2."""
+    w_smooth: float = 0.02
+    """Weight of ``||q - q_prev||^2`` (temporal smoothness) per generalised coordinate."""
+    w_posture: float = 2e-3
+    """Weight pulling joints to the default stance (resolves joints the keypoints do not fix, e.g. wrists)."""
+    w_damping: float = 1e-4
+    """Levenberg damping ``||dq||^2``."""
+    w_landing: float = 20.0
+    """Weight pulling an end effector the human has in contact onto the surface (sdf -> 0), 1/m^2."""
+    w_flat_foot: float = 1.0
+    """Weight aligning a landing foot's sole normal with the surface normal."""
+
+    collision_margin: float = 0.0
+    """Hard constraint ``sdf(p) - r >= margin`` for every robot collision point, m."""
+    activation_distance: float = 0.08
+    """Collision points farther than this from the terrain get no constraint row (they cannot reach it), m."""
+    velocity_limit_scale: float = 1.0
+    """Fraction of the G1 joint velocity limits enforced between consecutive frames."""
+    anchor_stance: bool = True
+    """Hard-fix the pose of a foot the human keeps in contact (once the robot foot is on the surface)."""
+    anchor_touch_distance: float = 0.02
+    """A robot foot is on the surface when its lowest collision point is this close, m."""
+    soften_on_infeasible: bool = True
+    """If a QP is infeasible, retry it once with stance anchoring as a penalty before raising."""
+    solver: str = "clarabel"
+    """QP solver name for ``qpsolvers.solve_qp`` (clarabel, osqp, proxsuite, daqp, quadprog...)."""
+
+    foot_contact_height: float = 0.05
+    """Human foot contact: toe height above the terrain below this (after scaling), m."""
+    ankle_contact_height: float = 0.10
+    """Human foot contact: or ankle height above the terrain below this (after scaling), m."""
+    hand_contact_height: float = 0.07
+    """Human hand contact: wrist height above the terrain below this (after scaling), m."""
+    contact_speed: float = 0.3
+    """Contacts need the point's horizontal speed below this, m/s."""
+    robot_foot_contact_height: float = 0.02
+    """Robot foot contact label: lowest foot collision point this close to the terrain, m."""
+    robot_hand_contact_height: float = 0.03
+    """Robot hand contact label: hand collision surface this close to the terrain, m."""
+
+    penetration_correction: bool = True
+    """Run the TSDF-gradient penetration correction after the solve."""
+    penetration_tolerance: float = 0.005
+    """Correction target: minimum sdf over collision points >= -tolerance, m."""
+    penetration_near: float = 0.01
+    """Collision points with sdf below this join the mean-gradient direction, m."""
+    penetration_smoothing: float = 2.0
+    """Gaussian sigma of the temporal smoothing of correction offsets, frames (0: none)."""
+
+    seed: int = 0
+    """Seed of the terrain surface sampling."""
+    progress: bool = False
+    """Show a tqdm bar over frames."""
+
+    def __post_init__(self) -> None:
+        positive = ("solve_fps", "clip_fps", "robot_height", "trust_region", "first_trust_region",
+                    "velocity_limit_scale", "contact_speed", "near_radius")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise InvalidConfig(f"RetargetCfg.{name} must be > 0, got {getattr(self, name)}")
+        if self.human_scale is not None and not self.human_scale > 0:
+            raise InvalidConfig(f"RetargetCfg.human_scale must be > 0 or None, got {self.human_scale}")
+        if self.scale_about not in ("feet", "origin"):
+            raise InvalidConfig(f"RetargetCfg.scale_about must be 'feet' or 'origin', got {self.scale_about!r}")
+        for name in ("first_frame_iters", "iters_per_frame", "terrain_pool_points"):
+            if getattr(self, name) < 1:
+                raise InvalidConfig(f"RetargetCfg.{name} must be >= 1, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)

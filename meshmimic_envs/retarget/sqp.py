@@ -1,0 +1,239 @@
+"""Per-frame sequential quadratic programming over ``q = (root pose, 29 joints)`` with hard constraints.
+
+Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves, for the step ``dq`` (nv = 35,
+MuJoCo's velocity coordinates, applied with ``mj_integratePos``)::
+
+    min   w_lap ||R + J_R dq||^2                         interaction-mesh Laplacian energy (Gauss-Newton)
+        + w_smooth ||(q - q_prev) + dq||^2                temporal smoothness
+        + w_posture ||q_j + dq_j - q_default||^2          joints the keypoints leave free (wrists)
+        + w_land (c_e + n_e^T J_e dq)^2 + w_flat ...      a landing end effector onto the surface
+        + w_damp ||dq||^2
+    s.t.  q_lo <= q_j + dq_j <= q_hi                      joint position limits
+          |q_j + dq_j - q_prev_j| <= s v_max dt           joint velocity limits w.r.t. the previous frame
+          sdf(p) - r + grad^T J_p dq >= margin            non-penetration of every collision sphere near the terrain
+          J_foot dq = (p*, log(R* R^T)) - (p, 0)          stance-foot anchoring (position and orientation)
+          |dq_i| <= trust_region                          trust region
+
+``J_R = kron(L_K, I_3) J_X``. The QP goes to a maintained solver through ``qpsolvers`` (Clarabel by default).
+A penetrating sphere is asked to recover at most 5 cm per iteration so that the step stays feasible within
+the trust region. :func:`build_frame_qp` returns the problem, :func:`solve_frame_qp` solves it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import qpsolvers
+from scipy.spatial.transform import Rotation
+
+from meshmimic_envs.errors import RetargetFailed
+from meshmimic_envs.retarget.config import RetargetCfg
+from meshmimic_envs.retarget.interaction_mesh import InteractionMesh
+from meshmimic_envs.retarget.kinematics import G1Kinematics
+from meshmimic_envs.robots import g1
+
+_MAX_RECOVERY = 0.05  # m per iteration asked of a penetrating sphere
+
+
+@dataclass
+class FrameGoals:
+    """What one frame asks of the robot besides the mesh energy."""
+
+    anchors: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """Foot body id -> (world position (3,), rotation (3, 3)) held fixed (hard equality)."""
+    landing: list[int] = field(default_factory=list)
+    """End-effector indices (0, 1 feet; 2, 3 hands) to pull onto the surface (soft)."""
+
+
+@dataclass
+class FrameQP:
+    """``min 1/2 x^T P x + c^T x  s.t.  G x <= h,  A x = b,  lb <= x <= ub`` with a name per row."""
+
+    P: np.ndarray
+    c: np.ndarray
+    G: np.ndarray
+    h: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    g_names: list[str]
+    a_names: list[str]
+    bound_names: list[list[str]]
+    """Per variable, what set its bounds (trust region, joint limit, velocity limit)."""
+
+    def active_constraints(self, tol: float = 1e-6) -> list[str]:
+        """Rows tight or violated at ``dq = 0`` (and every equality): those that can make the QP infeasible."""
+        out = list(self.a_names)
+        out += [n for n, hi in zip(self.g_names, self.h, strict=True) if hi <= tol]
+        for i, names in enumerate(self.bound_names):
+            if self.lb[i] > self.ub[i] - tol or self.lb[i] >= -tol or self.ub[i] <= tol:
+                out += [f"{n} (dof {i})" for n in names if "trust" not in n]
+        return out
+
+
+_DOF_NAMES = ("root_x", "root_y", "root_z", "root_rx", "root_ry", "root_rz") + g1.JOINT_NAMES
+
+
+def _end_effector_points(kin: G1Kinematics, e: int) -> np.ndarray:
+    return (list(kin.foot_points) + list(kin.hand_points))[e]
+
+
+def build_frame_qp(kin: G1Kinematics, qpos: np.ndarray, qpos_prev: np.ndarray | None, mesh: InteractionMesh,
+                   terrain, cfg: RetargetCfg, *, goals: FrameGoals, trust_region: float, dt: float,
+                   soft_anchors: bool = False) -> FrameQP:
+    """The QP of one SQP iteration at ``qpos`` (see the module docstring). Calls ``kin.set(qpos)``."""
+    nv = kin.nv
+    kin.set(qpos)
+    P = np.zeros((nv, nv))
+    c = np.zeros(nv)
+
+    def add_ls(jac: np.ndarray, res: np.ndarray, w: float) -> None:  # w ||res + jac dq||^2
+        nonlocal c
+        P[:] += 2.0 * w * jac.T @ jac
+        c = c + 2.0 * w * jac.T @ res
+
+    # interaction-mesh energy
+    x = kin.keypoints()
+    jx = kin.keypoint_jacobian(x).reshape(len(x), 3, nv)
+    lk = mesh.laplacian[:, : mesh.num_keypoints]
+    jr = np.einsum("nk,kav->nav", lk, jx).reshape(-1, nv)
+    add_ls(jr, mesh.residual(x).ravel(), cfg.w_laplacian)
+    # regularisers
+    if qpos_prev is not None and cfg.w_smooth > 0:
+        add_ls(np.eye(nv), kin.difference(qpos, qpos_prev), cfg.w_smooth)
+    if cfg.w_posture > 0:
+        sel = np.zeros((nv - 6, nv))
+        sel[:, 6:] = np.eye(nv - 6)
+        add_ls(sel, qpos[7:] - g1.DEFAULT_JOINT_POS, cfg.w_posture)
+    P[:] += 2.0 * cfg.w_damping * np.eye(nv)
+
+    # collision spheres
+    pts = kin.collision_points()
+    dist, grad = terrain.sdf(pts)
+    clearance = np.asarray(dist) - kin.point_radius
+    grad = np.asarray(grad)
+    g_rows, h_rows, g_names = [], [], []
+    for i in np.flatnonzero(clearance < cfg.activation_distance):
+        jp = kin.point_jacobian(pts[i], kin.point_body[i])
+        need = min(cfg.collision_margin - clearance[i], _MAX_RECOVERY)
+        g_rows.append(-(grad[i] @ jp))
+        h_rows.append(-need)
+        g_names.append(f"non-penetration {kin.point_names[i]} (clearance {clearance[i] * 100:.1f} cm)")
+
+    # landing end effectors
+    for e in goals.landing:
+        idx = _end_effector_points(kin, e)
+        i = idx[np.argmin(clearance[idx])]
+        jp = kin.point_jacobian(pts[i], kin.point_body[i])
+        add_ls((grad[i] @ jp)[None], np.array([clearance[i] - cfg.collision_margin]), cfg.w_landing)
+        if e < 2 and cfg.w_flat_foot > 0:
+            body = kin.foot_bodies[e]
+            _, rot = kin.body_pose(body)
+            z = rot[:, 2]
+            err = np.cross(z, grad[i])  # rotation taking the sole normal onto the surface normal
+            proj = np.eye(3) - np.outer(z, z)
+            _, jrot = kin.body_pose_jacobian(body)
+            add_ls(proj @ jrot, -proj @ err, cfg.w_flat_foot)
+
+    # stance anchors
+    a_rows, b_rows, a_names = [], [], []
+    for body, (pos_star, rot_star) in goals.anchors.items():
+        pos, rot = kin.body_pose(body)
+        jpos, jrot = kin.body_pose_jacobian(body)
+        rot_err = Rotation.from_matrix(rot_star @ rot.T).as_rotvec()
+        name = kin.model.body(body).name
+        if soft_anchors:
+            add_ls(np.concatenate([jpos, jrot]), -np.concatenate([pos_star - pos, rot_err]), 1e3)
+        else:
+            a_rows += [jpos, jrot]
+            b_rows += [pos_star - pos, rot_err]
+            a_names += [f"stance anchor {name} {k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
+
+    # bounds: trust region, joint limits, velocity limits
+    lb = np.full(nv, -trust_region)
+    ub = np.full(nv, trust_region)
+    bound_names = [["trust region"] for _ in range(nv)]
+    qj = qpos[7:]
+    lo, hi = kin.joint_limits[:, 0] - qj, kin.joint_limits[:, 1] - qj
+    for k in range(nv - 6):
+        if lo[k] > lb[6 + k]:
+            lb[6 + k] = lo[k]
+            bound_names[6 + k].append(f"joint limit {_DOF_NAMES[6 + k]}")
+        if hi[k] < ub[6 + k]:
+            ub[6 + k] = hi[k]
+            bound_names[6 + k].append(f"joint limit {_DOF_NAMES[6 + k]}")
+    if qpos_prev is not None:
+        vmax = cfg.velocity_limit_scale * kin.velocity_limits * dt
+        d = qpos_prev[7:] - qj
+        for k in range(nv - 6):
+            if d[k] - vmax[k] > lb[6 + k]:
+                lb[6 + k] = d[k] - vmax[k]
+                bound_names[6 + k].append(f"velocity limit {_DOF_NAMES[6 + k]}")
+            if d[k] + vmax[k] < ub[6 + k]:
+                ub[6 + k] = d[k] + vmax[k]
+                bound_names[6 + k].append(f"velocity limit {_DOF_NAMES[6 + k]}")
+
+    G = np.array(g_rows).reshape(-1, nv)
+    A = np.concatenate(a_rows).reshape(-1, nv) if a_rows else np.zeros((0, nv))
+    return FrameQP(P=0.5 * (P + P.T), c=c, G=G, h=np.array(h_rows), A=A,
+                   b=np.concatenate(b_rows) if b_rows else np.zeros(0), lb=lb, ub=ub,
+                   g_names=g_names, a_names=a_names, bound_names=bound_names)
+
+
+def solve_frame_qp(qp: FrameQP, solver: str = "clarabel") -> np.ndarray | None:
+    """The QP's minimiser, or None when the solver finds it infeasible (or bounds cross)."""
+    if np.any(qp.lb > qp.ub):
+        return None
+    kw = {}
+    if len(qp.h):
+        kw.update(G=qp.G, h=qp.h)
+    if len(qp.b):
+        kw.update(A=qp.A, b=qp.b)
+    try:
+        x = qpsolvers.solve_qp(qp.P, qp.c, lb=qp.lb, ub=qp.ub, solver=solver, **kw)
+    except qpsolvers.SolverNotFound:
+        raise
+    except Exception:  # a solver that raises on infeasibility
+        return None
+    if x is None or not np.all(np.isfinite(x)):
+        return None
+    return x
+
+
+def solve_frame(kin: G1Kinematics, qpos_init: np.ndarray, qpos_prev: np.ndarray | None, mesh: InteractionMesh,
+                terrain, cfg: RetargetCfg, *, goals: FrameGoals, iters: int, trust_region: float, dt: float,
+                frame: int) -> np.ndarray:
+    """Run up to ``iters`` SQP iterations from ``qpos_init``; returns the new ``qpos`` (36,).
+
+    Joint angles are clipped into their position and velocity limits after each step (removing the QP
+    solver's tolerance-level overshoot).
+
+    Raises:
+        RetargetFailed: a QP is infeasible (after one retry with soft anchors if ``cfg.soften_on_infeasible``);
+            the message names the frame and the active constraints.
+    """
+    q = np.array(qpos_init, dtype=float, copy=True)
+    lim = kin.joint_limits
+    for _ in range(iters):
+        qp = build_frame_qp(kin, q, qpos_prev, mesh, terrain, cfg, goals=goals, trust_region=trust_region, dt=dt)
+        dq = solve_frame_qp(qp, cfg.solver)
+        if dq is None and cfg.soften_on_infeasible and goals.anchors:
+            qp_soft = build_frame_qp(kin, q, qpos_prev, mesh, terrain, cfg, goals=goals,
+                                     trust_region=trust_region, dt=dt, soft_anchors=True)
+            dq = solve_frame_qp(qp_soft, cfg.solver)
+        if dq is None:
+            active = qp.active_constraints()
+            shown = "; ".join(active[:20]) + (f"; ... ({len(active)} in all)" if len(active) > 20 else "")
+            raise RetargetFailed(f"frame {frame}: the QP is infeasible ({cfg.solver}); active constraints: "
+                                 f"{shown or 'none'}")
+        q = kin.integrate(q, dq)
+        qj = np.clip(q[7:], lim[:, 0], lim[:, 1])
+        if qpos_prev is not None:
+            vmax = cfg.velocity_limit_scale * kin.velocity_limits * dt
+            qj = np.clip(qj, qpos_prev[7:] - vmax, qpos_prev[7:] + vmax)
+        q[7:] = qj
+        if np.max(np.abs(dq)) < cfg.step_tol:
+            break
+    return q
