@@ -1,0 +1,175 @@
+"""``meshmimic export rollouts|clip|info``: LeRobot v3.0 datasets of rollouts and reference clips (no hub).
+
+meshmimic export rollouts --scene CB2 --episodes 10 [--policy FILE] --out DIR [--overwrite | --append]
+meshmimic export clip (CLIP.npz | --scene CB2) --out DIR [--overwrite | --append]
+meshmimic export info DIR
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from meshmimic_envs.errors import NameNotFound
+
+
+def _mode(args) -> str:
+    return "append" if args.append else "overwrite" if args.overwrite else "create"
+
+
+def _command_line() -> str:
+    return "meshmimic " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def scene_dir(name: str) -> Path:
+    """``datasets/<name>/`` of the built scenes (through ``meshmimic_envs.scenes`` when it is installed)."""
+    try:
+        from meshmimic_envs import scenes
+    except ModuleNotFoundError:
+        scenes = None
+    finder = getattr(scenes, "scene_dir", None)
+    if finder is not None:
+        return Path(finder(name))
+    base = Path(__file__).resolve().parents[2] / "datasets"
+    if not (base / name).is_dir():
+        choices = sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
+        raise NameNotFound("scene", name, choices, str(base))
+    return base / name
+
+
+def _rollouts(args) -> int:
+    from meshmimic_envs.export.clip_dataset import scene_card
+    from meshmimic_envs.export.rollouts import export_rollouts
+
+    env_id = args.env or f"MeshMimic-{args.scene}-v0"
+    card, terrain = None, None
+    if args.scene:
+        try:
+            folder = scene_dir(args.scene)
+        except NameNotFound:
+            folder = None
+        if folder is not None:
+            policy = f"policy {args.policy}" if args.policy else "zero action (default pose)"
+            card = scene_card(
+                folder,
+                title=f"MeshMimic {args.scene}: policy rollouts",
+                description=f"{args.episodes} rollouts of {env_id}, {policy}.",
+                command=_command_line(),
+            )
+            terrain = folder / "terrain.obj" if (folder / "terrain.obj").is_file() else None
+    root = export_rollouts(
+        env_id,
+        args.episodes,
+        args.out,
+        policy=args.policy,
+        seed=args.seed,
+        max_steps=args.max_steps,
+        card=card,
+        terrain_mesh=terrain,
+        mode=_mode(args),
+        render=args.video,
+        progress=True,
+    )
+    return _info_of(root)
+
+
+def _clip(args) -> int:
+    from meshmimic_envs.clips.clip import Clip
+    from meshmimic_envs.export.clip_dataset import export_clip, export_scene_clip
+
+    if (args.clip is None) == (args.scene is None):
+        print("meshmimic export clip: give either CLIP.npz or --scene NAME", file=sys.stderr)
+        return 2
+    if args.scene:
+        root = export_scene_clip(
+            scene_dir(args.scene), args.out, mode=_mode(args), command=_command_line()
+        )
+    else:
+        root = export_clip(
+            Clip.load(args.clip),
+            args.out,
+            mode=_mode(args),
+            terrain_mesh=args.terrain,
+            scene=args.scene_name or "",
+        )
+    return _info_of(root)
+
+
+def _info_of(root) -> int:
+    from meshmimic_envs.export.lerobot_reader import load_lerobot
+
+    data = load_lerobot(root)
+    print(
+        json.dumps(
+            {
+                "root": str(root),
+                "episodes": data.num_episodes,
+                "frames": data.num_frames,
+                "fps": data.fps,
+                "tasks": list(data.tasks),
+                "features": list(data.features),
+            },
+            indent=2,
+        )
+    )
+    return 0
+
+
+def _info(args) -> int:
+    return _info_of(args.root)
+
+
+def _out_options(p) -> None:
+    p.add_argument("--out", required=True, type=Path, help="dataset folder to write")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    g.add_argument("--append", action="store_true", help="add the episodes to the dataset at --out")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "export", help="write LeRobot v3.0 datasets (rollouts, reference clips) without the hub"
+    )
+    s = p.add_subparsers(dest="export_command", metavar="ACTION", required=True)
+
+    r = s.add_parser(
+        "rollouts", help="policy rollouts of MeshMimic-<SCENE>-v0 as a LeRobot dataset"
+    )
+    which = r.add_mutually_exclusive_group(required=True)
+    which.add_argument(
+        "--scene", help="scene name, e.g. CB2 (env MeshMimic-<SCENE>-v0, card from its scene.json)"
+    )
+    which.add_argument("--env", help="any registered Gymnasium env id instead of a scene")
+    r.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    r.add_argument(
+        "--policy", help="policy file: .onnx or a stable-baselines3 .zip (default: zero action)"
+    )
+    r.add_argument(
+        "--seed", type=int, default=0, help="seed of the first episode's reset (then +1 each)"
+    )
+    r.add_argument(
+        "--max-steps", type=int, default=None, help="cut episodes after this many control steps"
+    )
+    r.add_argument(
+        "--video", action="store_true", help="also record env.render() frames as an mp4 video"
+    )
+    _out_options(r)
+    r.set_defaults(func=_rollouts)
+
+    c = s.add_parser(
+        "clip", help="a reference clip (clip.npz or a built scene's) as a LeRobot episode"
+    )
+    c.add_argument("clip", nargs="?", type=Path, help="a clip .npz")
+    c.add_argument(
+        "--scene", help="export datasets/<SCENE>/clip.npz with its terrain mesh and card"
+    )
+    c.add_argument("--terrain", type=Path, help="terrain .obj to ship with a CLIP.npz")
+    c.add_argument("--scene-name", help="scene name written into the task and card of a CLIP.npz")
+    _out_options(c)
+    c.set_defaults(func=_clip)
+
+    i = s.add_parser("info", help="check a LeRobot dataset and print its summary")
+    i.add_argument("root", type=Path, help="dataset folder")
+    i.set_defaults(func=_info)

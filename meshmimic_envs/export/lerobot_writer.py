@@ -1,0 +1,571 @@
+"""Write LeRobot v3.0 datasets with pyarrow alone: no Hugging Face hub client, nothing leaves the machine.
+
+Layout (the one the official ``LeRobotDataset(repo_id, root=path)`` of lerobot 0.4 reads)::
+
+    meta/info.json                              codebase_version "v3.0", fps, features, totals, path templates
+    meta/tasks.parquet                          task strings as the pandas index, column task_index
+    meta/episodes/chunk-000/file-000.parquet    one row per episode: tasks, length, file indices, stats/<f>/<s>
+    meta/stats.json                             dataset stats per feature
+    meta/terrain/terrain.obj                    the scene's terrain mesh (when given)
+    data/chunk-CCC/file-FFF.parquet             frames: timestamp, frame_index, episode_index, index, task_index, ...
+    videos/<key>/chunk-CCC/file-FFF.mp4         optional, observation.images.* (h264, yuv420p)
+    README.md                                   dataset card
+
+Safety: everything is written into a temporary sibling folder which then replaces ``root`` by rename, so an
+export that fails half-way (bad shape, non-finite value, full disk, Ctrl-C) leaves an existing dataset as it was.
+Appending hard-links the existing data and video files (they are never modified in place), writes the new
+episodes into new data files and rewrites the small ``meta/`` files. The official loader silently falls back to
+the hub when ``meta/tasks.parquet`` or the episodes file is missing, so the writer always writes both.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from meshmimic_envs.errors import InvalidDataset
+from meshmimic_envs.export.features import (
+    DEFAULT_FEATURE_KEYS,
+    Feature,
+    aggregate_stats,
+    default_features,
+    feature_stats,
+)
+
+CODEBASE_VERSION = "v3.0"
+ROBOT_TYPE = "unitree_g1_29dof"
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+TASKS_PATH = "meta/tasks.parquet"
+TERRAIN_PATH = "meta/terrain/terrain.obj"
+VIDEO_CODEC = "h264"
+
+Mode = Literal["create", "overwrite", "append"]
+
+
+class DatasetExists(InvalidDataset):
+    """The output folder already holds something and neither overwrite nor append was asked for."""
+
+
+@dataclass(kw_only=True)
+class EpisodeData:
+    """One episode to write: per-frame arrays by feature key, the task it shows and per-episode metadata."""
+
+    task: str
+    """Natural-language task; episodes with the same string share a ``task_index``."""
+    frames: dict[str, np.ndarray]
+    """Feature key -> ``(T, *shape)`` array (``(T,)`` accepted for scalar features; videos ``(T, H, W, 3)`` uint8)."""
+    metadata: dict[str, str | int | float | bool] = field(default_factory=dict)
+    """Extra per-episode values, stored in the episodes file as columns ``meshmimic/<name>``."""
+
+    @property
+    def num_frames(self) -> int:
+        return len(next(iter(self.frames.values()))) if self.frames else 0
+
+
+@dataclass(kw_only=True)
+class DatasetCard:
+    """What the dataset card (README.md) says: what it shows, where its data came from, its licence."""
+
+    title: str
+    """Heading of the card."""
+    scene: str = ""
+    """Scene name (``datasets/<Scene>/``)."""
+    description: str = ""
+    """A paragraph on what the episodes show."""
+    source: str = ""
+    """Source data and method (mocap sequence, retargeting, policy file)."""
+    licence: str = "other"
+    """Licence of the data, an SPDX id where there is one (``cc-by-4.0``, ``apache-2.0``) or ``other``."""
+    licence_note: str = ""
+    """Free text on the licence (attribution requirements, upstream terms)."""
+    terrain_id: str = ""
+    """The terrain the episodes were recorded on."""
+    command: str = ""
+    """The command line that wrote the dataset."""
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def _column(feature: Feature, arr: np.ndarray) -> pa.Array:
+    if feature.is_scalar:
+        return pa.array(arr[:, 0])
+    return pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), feature.shape[0])
+
+
+def _arrow_type(feature: Feature) -> pa.DataType:
+    value = pa.from_numpy_dtype(np.dtype(feature.dtype))
+    return value if feature.is_scalar else pa.list_(value, feature.shape[0])
+
+
+def data_schema(features: dict[str, Feature]) -> pa.Schema:
+    """Arrow schema of the data files: the five index columns, then every non-video feature."""
+    return pa.schema([(k, _arrow_type(f)) for k, f in features.items() if not f.is_video])
+
+
+def pandas_tasks_metadata(index_name: str = "task") -> bytes:
+    """The ``pandas`` schema metadata of a frame with a string index ``index_name`` and an int64 column
+    ``task_index``, so that ``pandas.read_parquet`` restores the task strings as the index (the official
+    loader reads a task as ``tasks.iloc[task_index].name``)."""
+    meta = {
+        "index_columns": [index_name],
+        "column_indexes": [
+            {
+                "name": None,
+                "field_name": None,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": {"encoding": "UTF-8"},
+            }
+        ],
+        "columns": [
+            {
+                "name": "task_index",
+                "field_name": "task_index",
+                "pandas_type": "int64",
+                "numpy_type": "int64",
+                "metadata": None,
+            },
+            {
+                "name": index_name,
+                "field_name": index_name,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
+        ],
+        "creator": {"library": "pyarrow", "version": pa.__version__},
+        "pandas_version": "2.2.0",
+    }
+    return json.dumps(meta).encode()
+
+
+def write_tasks(tasks: list[str], path: Path) -> None:
+    """``meta/tasks.parquet``: the task strings as a pandas index named ``task``, column ``task_index``.
+
+    Written through pandas where it is installed, else with hand-made pandas metadata (same file).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import pandas as pd
+    except ModuleNotFoundError:
+        table = pa.table(
+            {
+                "task_index": pa.array(np.arange(len(tasks), dtype=np.int64)),
+                "task": pa.array(tasks, type=pa.string()),
+            }
+        )
+        table = table.replace_schema_metadata({b"pandas": pandas_tasks_metadata("task")})
+        pq.write_table(table, path)
+        return
+    frame = pd.DataFrame(
+        {"task_index": np.arange(len(tasks), dtype=np.int64)},
+        index=pd.Index(tasks, name="task", dtype=object),
+    )
+    frame.to_parquet(path)
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def _write_json(data: dict, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=4, ensure_ascii=False, default=_json_default) + "\n")
+
+
+def _file_slot(number: int, chunks_size: int) -> tuple[int, int]:
+    """Chunk and file index of the ``number``-th file (``chunks_size`` files per chunk)."""
+    return number // chunks_size, number % chunks_size
+
+
+class _VideoStream:
+    """Append RGB frames of consecutive episodes to one mp4 (h264, yuv420p) through imageio-ffmpeg."""
+
+    def __init__(self, path: Path, fps: int, slot: tuple[int, int]):
+        import imageio.v2 as iio
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path, self.slot, self.frames_written = path, slot, 0
+        # keyframe every 2 frames, as LeRobot encodes, so that decoders can seek to any timestamp
+        self._writer = iio.get_writer(
+            path,
+            fps=fps,
+            codec="libx264",
+            pixelformat="yuv420p",
+            macro_block_size=1,
+            ffmpeg_log_level="error",
+            ffmpeg_params=["-g", "2", "-crf", "23"],
+        )
+
+    def append(self, frames: np.ndarray) -> None:
+        for frame in frames:
+            self._writer.append_data(frame)
+        self.frames_written += len(frames)
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+def _check_compatible(
+    info: dict, features: dict[str, Feature], fps: int, robot_type: str, root: Path
+) -> None:
+    if info.get("fps") != fps:
+        raise InvalidDataset(
+            f"{root}: cannot append {fps} fps episodes to a {info.get('fps')} fps dataset"
+        )
+    if info.get("robot_type") != robot_type:
+        raise InvalidDataset(
+            f"{root}: cannot append {robot_type!r} episodes to a {info.get('robot_type')!r} dataset"
+        )
+    old = {k: Feature.from_info(k, v) for k, v in info["features"].items()}
+    for key in sorted(set(old) | set(features)):
+        a, b = old.get(key), features.get(key)
+        if a is None or b is None or (a.dtype, a.shape, a.names) != (b.dtype, b.shape, b.names):
+            raise InvalidDataset(
+                f"{root}: cannot append: feature {key!r} differs (dataset has "
+                f"{a.to_info() if a else None}, new episodes have {b.to_info() if b else None})"
+            )
+
+
+def export_lerobot(
+    root: str | os.PathLike,
+    episodes: Iterable[EpisodeData],
+    *,
+    features: dict[str, Feature],
+    fps: int,
+    card: DatasetCard | None = None,
+    terrain_mesh: str | os.PathLike | None = None,
+    robot_type: str = ROBOT_TYPE,
+    mode: Mode = "create",
+    data_files_size_in_mb: int = 100,
+    video_files_size_in_mb: int = 200,
+    chunks_size: int = 1000,
+    progress: bool = False,
+) -> Path:
+    """Write (or extend) a LeRobot v3.0 dataset at ``root``, atomically.
+
+    Args:
+        root: dataset folder.
+        episodes: the episodes, consumed one at a time (a generator of rollouts is fine).
+        features: feature key -> :class:`Feature`, without the five index columns (the writer adds them).
+        fps: frames per second, an integer (LeRobot checks ``timestamp = frame_index / fps``).
+        card: the dataset card; on append, None keeps the existing README.md.
+        terrain_mesh: an ``.obj`` copied to ``meta/terrain/terrain.obj``.
+        mode: ``create`` refuses an existing ``root``; ``overwrite`` replaces it; ``append`` adds episodes to it
+            (same fps, robot type and features).
+        data_files_size_in_mb: a data file is closed once it holds about this much; the next one starts.
+        video_files_size_in_mb: the same for mp4 files (recorded in info.json; one mp4 per call here).
+        chunks_size: files per ``chunk-CCC`` folder.
+        progress: show a tqdm bar over episodes.
+
+    Returns:
+        ``root``.
+
+    Raises:
+        DatasetExists: ``root`` exists and ``mode`` is ``create``.
+        InvalidDataset: no episodes; an episode lacks a feature, has one that is not declared, a wrong shape or
+            non-finite values; ``append`` onto an incompatible or broken dataset. The existing dataset is left
+            untouched in every case.
+    """
+    from meshmimic_envs.export.lerobot_reader import load_lerobot
+
+    root = Path(root)
+    if mode not in ("create", "overwrite", "append"):
+        raise InvalidDataset(f"unknown mode {mode!r}; valid choices: create, overwrite, append")
+    if int(fps) != fps or fps <= 0:
+        raise InvalidDataset(f"fps must be a positive integer for LeRobot, got {fps}")
+    fps = int(fps)
+    clash = [k for k in features if k in DEFAULT_FEATURE_KEYS or "/" in k]
+    if clash:
+        raise InvalidDataset(f"feature names {clash} are reserved index columns or contain '/'")
+    exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
+    if exists and mode == "create":
+        raise DatasetExists(
+            f"{root} already exists; pass overwrite (--overwrite) to replace it or append "
+            "(--append) to add episodes"
+        )
+    existing = load_lerobot(root) if exists and mode == "append" else None
+    if existing is not None:
+        _check_compatible(existing.info, {**default_features(), **features}, fps, robot_type, root)
+
+    all_features = {**default_features(), **features}
+    video_keys = [k for k, f in features.items() if f.is_video]
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = root.parent / f".{root.name}.tmp-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        _write_all(
+            tmp,
+            root,
+            existing,
+            episodes,
+            all_features,
+            video_keys,
+            fps,
+            card,
+            terrain_mesh,
+            robot_type,
+            data_files_size_in_mb,
+            video_files_size_in_mb,
+            chunks_size,
+            progress,
+        )
+        if root.exists():
+            old = root.parent / f".{root.name}.old-{uuid.uuid4().hex[:8]}"
+            os.replace(root, old)
+            os.replace(tmp, root)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, root)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return root
+
+
+def _write_all(
+    tmp,
+    root,
+    existing,
+    episodes,
+    features,
+    video_keys,
+    fps,
+    card,
+    terrain_mesh,
+    robot_type,
+    data_mb,
+    video_mb,
+    chunks_size,
+    progress,
+) -> None:
+    if existing is not None:
+        for sub in ("data", "videos"):
+            if (root / sub).is_dir():
+                shutil.copytree(root / sub, tmp / sub, copy_function=_link_or_copy)
+        if terrain_mesh is None and (root / TERRAIN_PATH).is_file():
+            (tmp / TERRAIN_PATH).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(root / TERRAIN_PATH, tmp / TERRAIN_PATH)
+        if card is None and (root / "README.md").is_file():
+            shutil.copy2(root / "README.md", tmp / "README.md")
+        tasks = list(existing.tasks)
+        episode_rows = existing.episodes.to_pylist()
+        next_episode, next_index = len(episode_rows), existing.num_frames
+        data_number = (
+            max(
+                (
+                    _file_number(r["data/chunk_index"], r["data/file_index"], chunks_size)
+                    for r in episode_rows
+                ),
+                default=-1,
+            )
+            + 1
+        )
+        video_number = {
+            k: max(
+                (
+                    _file_number(
+                        r[f"videos/{k}/chunk_index"], r[f"videos/{k}/file_index"], chunks_size
+                    )
+                    for r in episode_rows
+                ),
+                default=-1,
+            )
+            + 1
+            for k in video_keys
+        }
+    else:
+        tasks, episode_rows, next_episode, next_index, data_number = [], [], 0, 0, 0
+        video_number = dict.fromkeys(video_keys, 0)
+
+    schema = data_schema(features)
+    writer: pq.ParquetWriter | None = None
+    written_bytes = 0
+    videos: dict[str, _VideoStream] = {}
+    new_episodes = 0
+    try:
+        for ep in tqdm(episodes, desc="episodes", unit="ep", disable=not progress):
+            where = f"episode {next_episode}"
+            missing = [k for k in features if k not in DEFAULT_FEATURE_KEYS and k not in ep.frames]
+            extra = [k for k in ep.frames if k not in features]
+            if missing or extra:
+                raise InvalidDataset(
+                    f"{where}: features missing {missing}, undeclared {extra}; declared: "
+                    f"{[k for k in features if k not in DEFAULT_FEATURE_KEYS]}"
+                )
+            t_len = ep.num_frames
+            if t_len < 1:
+                raise InvalidDataset(f"{where}: has no frames")
+            arrays = {k: features[k].check_array(k, v, t_len, where) for k, v in ep.frames.items()}
+            if ep.task not in tasks:
+                tasks.append(ep.task)
+            task_index = tasks.index(ep.task)
+            frame_index = np.arange(t_len, dtype=np.int64)
+            arrays.update(
+                timestamp=(frame_index / fps).astype(np.float32)[:, None],
+                frame_index=frame_index[:, None],
+                episode_index=np.full((t_len, 1), next_episode, dtype=np.int64),
+                index=(next_index + frame_index)[:, None],
+                task_index=np.full((t_len, 1), task_index, dtype=np.int64),
+            )
+            table = pa.table(
+                {k: _column(f, arrays[k]) for k, f in features.items() if not f.is_video},
+                schema=schema,
+            )
+            if writer is not None and written_bytes >= data_mb * 1024**2:
+                writer.close()
+                writer, written_bytes = None, 0
+                data_number += 1
+            chunk, file = _file_slot(data_number, chunks_size)
+            if writer is None:
+                path = tmp / DATA_PATH.format(chunk_index=chunk, file_index=file)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                writer = pq.ParquetWriter(path, schema, compression="snappy")
+            writer.write_table(table)
+            written_bytes += table.nbytes
+
+            row = {
+                "episode_index": next_episode,
+                "tasks": [ep.task],
+                "length": t_len,
+                "data/chunk_index": chunk,
+                "data/file_index": file,
+                "dataset_from_index": next_index,
+                "dataset_to_index": next_index + t_len,
+            }
+            for key in video_keys:
+                if key not in videos:
+                    vchunk, vfile = _file_slot(video_number[key], chunks_size)
+                    videos[key] = _VideoStream(
+                        tmp
+                        / VIDEO_PATH.format(video_key=key, chunk_index=vchunk, file_index=vfile),
+                        fps,
+                        (vchunk, vfile),
+                    )
+                stream = videos[key]
+                row[f"videos/{key}/chunk_index"], row[f"videos/{key}/file_index"] = stream.slot
+                row[f"videos/{key}/from_timestamp"] = stream.frames_written / fps
+                row[f"videos/{key}/to_timestamp"] = (stream.frames_written + t_len) / fps
+                stream.append(arrays[key])
+            row["meta/episodes/chunk_index"], row["meta/episodes/file_index"] = 0, 0
+            for key, feat in features.items():
+                for stat, value in feature_stats(arrays[key], video=feat.is_video).items():
+                    row[f"stats/{key}/{stat}"] = (
+                        value.tolist()
+                        if stat == "count"
+                        else np.asarray(value, dtype=np.float64).tolist()
+                    )
+            for name, value in ep.metadata.items():
+                row[f"meshmimic/{name}"] = value
+            episode_rows.append(row)
+            next_episode, next_index, new_episodes = (
+                next_episode + 1,
+                next_index + t_len,
+                new_episodes + 1,
+            )
+    finally:
+        if writer is not None:
+            writer.close()
+        for stream in videos.values():
+            stream.close()
+    if new_episodes == 0:
+        raise InvalidDataset("no episodes to write")
+
+    for key, stream in videos.items():
+        features[key] = Feature(
+            dtype="video",
+            shape=features[key].shape,
+            names=("height", "width", "channels"),
+            info=_video_info(features[key], fps),
+        )
+    pq.write_table(_episodes_table(episode_rows), _mk(tmp / EPISODES_PATH), compression="snappy")
+    write_tasks(tasks, tmp / TASKS_PATH)
+    stats = {}
+    for key, feat in features.items():
+        per_episode = [
+            {
+                s: np.asarray(r[f"stats/{key}/{s}"])
+                for s in ("min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99")
+            }
+            for r in episode_rows
+        ]
+        stats[key] = aggregate_stats(per_episode)
+    _write_json(stats, tmp / "meta" / "stats.json")
+    info = {
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": robot_type,
+        "total_episodes": len(episode_rows),
+        "total_frames": next_index,
+        "total_tasks": len(tasks),
+        "chunks_size": chunks_size,
+        "data_files_size_in_mb": data_mb,
+        "video_files_size_in_mb": video_mb,
+        "fps": fps,
+        "splits": {"train": f"0:{len(episode_rows)}"},
+        "data_path": DATA_PATH,
+        "video_path": VIDEO_PATH if video_keys else None,
+        "features": {k: f.to_info() for k, f in features.items()},
+    }
+    _write_json(info, tmp / "meta" / "info.json")
+    if terrain_mesh is not None:
+        terrain_mesh = Path(terrain_mesh)
+        if not terrain_mesh.is_file():
+            raise InvalidDataset(f"terrain mesh {terrain_mesh} does not exist")
+        shutil.copy2(terrain_mesh, _mk(tmp / TERRAIN_PATH))
+    if card is not None:
+        from meshmimic_envs.export.card import dataset_card_markdown
+
+        (tmp / "README.md").write_text(dataset_card_markdown(card, info, tmp))
+
+
+def _mk(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _file_number(chunk: int, file: int, chunks_size: int) -> int:
+    return int(chunk) * chunks_size + int(file)
+
+
+def _video_info(feature: Feature, fps: int) -> dict:
+    height, width, channels = feature.shape
+    return {
+        "video.height": height,
+        "video.width": width,
+        "video.codec": VIDEO_CODEC,
+        "video.pix_fmt": "yuv420p",
+        "video.is_depth_map": False,
+        "video.fps": fps,
+        "video.channels": channels,
+        "has_audio": False,
+    }
+
+
+def _episodes_table(rows: list[dict]) -> pa.Table:
+    """The episodes file; columns in first-seen order, float stats as list<double>, counts as list<int64>."""
+    keys: list[str] = []
+    for row in rows:
+        keys.extend(k for k in row if k not in keys)
+    return pa.Table.from_pylist([{k: row.get(k) for k in keys} for row in rows])
