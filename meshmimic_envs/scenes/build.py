@@ -1,0 +1,216 @@
+"""``build_scene``: run the pipeline (human motion -> terrain -> MeshRetarget -> clip) into ``datasets/<Scene>/``.
+
+Deterministic: every random choice is seeded by the recipe, so ``meshmimic build-scene <Scene>`` rebuilds the
+committed scene exactly (same clip arrays, same terrain).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from meshmimic_envs.errors import InvalidConfig, InvalidMotion
+from meshmimic_envs.scenes.recipes import MotionSource, SceneRecipe, TerrainSource, scene_recipe
+
+
+def _window(motion, seconds):
+    if seconds is None:
+        return motion
+    start, stop = (int(round(s * motion.fps)) for s in seconds)
+    return motion.slice(start, min(stop + 1, motion.num_frames))
+
+
+def _load_file_motion(path: str):
+    from meshmimic_envs.human import HumanMotion, load_mocap_npy
+    from meshmimic_envs.human.bvh import load_bvh
+
+    suffix = Path(path).suffix.lower()
+    if suffix == ".bvh":
+        return load_bvh(path)
+    if suffix == ".npy":
+        return load_mocap_npy(path)
+    if suffix == ".npz":
+        return HumanMotion.load(path)
+    raise InvalidMotion(f"{path}: unknown motion format {suffix!r}; valid: .bvh, .npy (53-joint mocap), "
+                        ".npz (HumanMotion.save)")
+
+
+def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None):
+    """The human motion and the (un-augmented) terrain of a recipe, plus a report dict."""
+    from meshmimic_envs.terrain import Box, Terrain
+
+    m, t = recipe.motion, recipe.terrain
+    report: dict = {}
+    terrain = None
+    if m.kind == "climb":
+        from meshmimic_envs.human import load_climb
+
+        motion = _window(load_climb(m.sequence), m.seconds)
+    elif m.kind == "bvh":
+        from meshmimic_envs.assets import cmu_dir
+        from meshmimic_envs.human.bvh import load_bvh
+
+        motion = _window(load_bvh(cmu_dir() / m.file), m.seconds)
+    elif m.kind == "file":
+        motion = _window(_load_file_motion(m.file), m.seconds)
+    elif m.kind == "authored":
+        from meshmimic_envs.human import authored
+
+        result = getattr(authored, m.authored)(**m.params)
+        motion, plan = (result if isinstance(result, tuple) else (result, None))
+        if plan is not None:
+            terrain = Terrain.from_boxes(plan_boxes(plan), name=recipe.name)
+            report["contact_plan"] = plan_summary(plan)
+    elif m.kind == "capture":
+        motion, terrain, report = _reconstructed(recipe, work_dir)
+    else:
+        raise InvalidConfig(f"recipe {recipe.name}: unknown motion kind {m.kind!r}")
+
+    if t.kind == "climb":
+        from meshmimic_envs.assets import climb_box_files
+
+        terrain = Terrain.from_mesh_files(climb_box_files(t.sequence), name=recipe.name)
+    elif t.kind == "flat":
+        terrain = Terrain.flat(name=recipe.name)
+    elif t.kind == "boxes":
+        terrain = Terrain.from_boxes([Box(center=(b.center_xy[0], b.center_xy[1], b.height / 2),
+                                          half_extents=(b.size_xy[0] / 2, b.size_xy[1] / 2, b.height / 2),
+                                          yaw=b.yaw) for b in t.boxes], name=recipe.name)
+    elif t.kind == "file":
+        terrain = Terrain.from_mesh_files([t.file], name=recipe.name)
+    elif t.kind in ("authored", "reconstructed"):
+        if terrain is None:
+            raise InvalidConfig(f"recipe {recipe.name}: terrain kind {t.kind!r} needs a motion that brings one")
+    else:
+        raise InvalidConfig(f"recipe {recipe.name}: unknown terrain kind {t.kind!r}")
+    return motion, terrain, report
+
+
+def plan_boxes(plan):
+    """The terrain boxes of an authored contact plan."""
+    from meshmimic_envs.terrain import Box
+
+    boxes = getattr(plan, "boxes", None)
+    if boxes is None:
+        boxes = [plan.box]
+    out = []
+    for b in boxes:
+        if isinstance(b, Box):
+            out.append(b)
+        else:  # (center, half_extents[, yaw]) or a dict
+            d = b if isinstance(b, dict) else asdict(b)
+            out.append(Box(center=tuple(d["center"]), half_extents=tuple(d["half_extents"]),
+                           yaw=float(d.get("yaw", 0.0))))
+    return out
+
+
+def plan_summary(plan) -> dict:
+    try:
+        return json.loads(json.dumps(asdict(plan), default=lambda o: np.asarray(o).tolist()))
+    except TypeError:
+        return {"plan": str(plan)}
+
+
+def _reconstructed(recipe: SceneRecipe, work_dir: Path | None):
+    """Synthesise a monocular capture of a climbing sequence, then reconstruct motion and terrain from it."""
+    import tempfile
+
+    from meshmimic_envs.capture.synthetic import climb_capture
+    from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
+
+    m = recipe.motion
+    fps = float(m.params.get("fps", 30.0))
+    frames = None
+    if m.seconds is not None:
+        frames = (int(round(m.seconds[0] * 120)), int(round(m.seconds[1] * 120)))
+    with tempfile.TemporaryDirectory(dir=work_dir) as tmp:
+        bundle = climb_capture(m.sequence, frames=frames, fps=fps, noise=m.params.get("noise", "medium"),
+                               seed=int(m.params.get("seed", 0)), out=Path(tmp) / "capture")
+        motion, terrain, report = reconstruct(bundle, ReconstructCfg())
+    terrain = replace(terrain, name=recipe.name) if hasattr(terrain, "name") else terrain
+    return motion, terrain, {"reconstruction": report}
+
+
+def _augmented_terrain(terrain, resize):
+    for index, height in resize:
+        terrain = terrain.resized(index, height=height)
+    return terrain
+
+
+def retarget_recipe(recipe: SceneRecipe, motion, terrain):
+    """Retarget ``motion`` onto the recipe's terrain (augmented when the recipe resizes boxes)."""
+    from meshmimic_envs.retarget import RetargetCfg, retarget
+
+    cfg = RetargetCfg(**{"progress": True, **recipe.retarget})
+    if recipe.terrain.resize:
+        from meshmimic_envs.retarget.augment import retarget_augmented
+
+        target = _augmented_terrain(terrain, recipe.terrain.resize)
+        return retarget_augmented(motion, terrain, target, cfg), target, cfg
+    return retarget(motion, terrain, cfg), terrain, cfg
+
+
+def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | None = None) -> Path:
+    """Build a scene into ``out_root/<name>`` (default :func:`datasets_root`) and return the folder.
+
+    The folder gets ``terrain.obj`` + ``primitives.json``, ``collision/``, ``clip.npz`` (50 Hz) and
+    ``scene.json`` (description, source data and licence, build command and parameters, build metrics).
+    """
+    from meshmimic_envs.retarget.metrics import evaluate_clip
+    from meshmimic_envs.scenes.scene import Scene, datasets_root, save_scene
+
+    recipe = scene_recipe(name_or_recipe) if isinstance(name_or_recipe, str) else name_or_recipe
+    root = Path(out_root) if out_root is not None else datasets_root()
+    t0 = time.perf_counter()
+    motion, terrain, report = source_motion_and_terrain(recipe, work_dir=None)
+    clip, terrain, cfg = retarget_recipe(recipe, motion, terrain)
+    clip = replace(clip, terrain_id=recipe.name, source=recipe.source)
+    metrics = evaluate_clip(clip, terrain)
+    build_s = time.perf_counter() - t0
+    command = (f"meshmimic build-scene {recipe.name}" if recipe.motion.kind != "file" else
+               f"meshmimic build-scene --motion {recipe.motion.file} --terrain {recipe.terrain.file} "
+               f"--name {recipe.name}")
+    import meshmimic_envs
+
+    card = {
+        "name": recipe.name,
+        "description": recipe.description,
+        "captured": recipe.captured,
+        "motion_origin": "captured" if recipe.captured else "authored, not captured",
+        "source": recipe.source,
+        "licence": recipe.licence,
+        "notes": recipe.notes,
+        "build": {
+            "command": command,
+            "package_version": meshmimic_envs.__version__,
+            "recipe": json.loads(json.dumps(asdict(recipe))),
+            "retarget_cfg": cfg.to_dict(),
+            "seconds": round(build_s, 2),
+        },
+        "clip": {"frames": clip.num_frames, "fps": clip.fps, "duration_s": round(clip.duration, 3),
+                 "contact_names": list(clip.contact_names),
+                 "contact_fraction": np.round(clip.contacts.mean(axis=0), 3).tolist()},
+        "terrain": {"boxes": len(terrain.boxes), "bounds_m": np.round(terrain.bounds(), 3).tolist()},
+        "metrics": _jsonable(metrics),
+        "build_report": _jsonable(report),
+    }
+    folder = save_scene(Scene(name=recipe.name, terrain=terrain, clip=clip, card=card), root / recipe.name)
+    return folder
+
+
+def _jsonable(obj):
+    return json.loads(json.dumps(obj, default=lambda o: np.asarray(o).tolist()))
+
+
+def recipe_from_files(*, motion: str, terrain: str | None, name: str, seconds=None) -> SceneRecipe:
+    """A recipe for a user's own data: a motion file (.bvh, 53-joint .npy or HumanMotion .npz) and a mesh."""
+    return SceneRecipe(
+        name=name, description=f"user scene from {Path(motion).name}",
+        motion=MotionSource(kind="file", file=str(motion), seconds=seconds),
+        terrain=TerrainSource(kind="file", file=str(terrain)) if terrain else TerrainSource(kind="flat"),
+        captured=True, licence="as the user's source data", source=f"user data: {motion}, {terrain}",
+    )

@@ -1,0 +1,11 @@
+"""Packaging detail pyproject.toml cannot express: the built scenes under the top-level ``datasets/`` folder
+ship inside the wheel as ``meshmimic_envs/_datasets`` (so ``gymnasium.make("MeshMimic-CB2-v0")`` works after a
+plain ``pip install``); an editable install reads ``datasets/`` in place."""
+
+from setuptools import find_packages, setup
+
+setup(
+    packages=find_packages(include=["meshmimic_envs*"]) + ["meshmimic_envs._datasets"],
+    package_dir={"meshmimic_envs._datasets": "datasets"},
+    package_data={"meshmimic_envs": ["py.typed"], "meshmimic_envs._datasets": ["**/*"]},
+)
