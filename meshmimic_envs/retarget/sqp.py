@@ -182,21 +182,49 @@ def build_frame_qp(kin: G1Kinematics, qpos: np.ndarray, qpos_prev: np.ndarray | 
                    g_names=g_names, a_names=a_names, bound_names=bound_names)
 
 
+def _solve_clarabel(qp: FrameQP) -> np.ndarray | None:
+    """Clarabel called directly: ``[A; G; I; -I] x + s = [b; h; ub; -lb]``, ``s`` in zero x nonnegative cones.
+
+    Calling it directly skips qpsolvers' dense-to-sparse conversions, which cost ~5x the solve itself here.
+    """
+    import clarabel
+    from scipy import sparse
+
+    n = len(qp.c)
+    eye = np.eye(n)
+    con = sparse.csc_matrix(np.vstack([qp.A, qp.G, eye, -eye]))
+    rhs = np.concatenate([qp.b, qp.h, qp.ub, -qp.lb])
+    cones = ([clarabel.ZeroConeT(len(qp.b))] if len(qp.b) else []) + [
+        clarabel.NonnegativeConeT(len(qp.h) + 2 * n)]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    sol = clarabel.DefaultSolver(sparse.csc_matrix(np.triu(qp.P)), qp.c, con, rhs, cones, settings).solve()
+    if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+        return None
+    return np.asarray(sol.x)
+
+
 def solve_frame_qp(qp: FrameQP, solver: str = "clarabel") -> np.ndarray | None:
-    """The QP's minimiser, or None when the solver finds it infeasible (or bounds cross)."""
+    """The QP's minimiser, or None when the solver finds it infeasible (or bounds cross).
+
+    ``solver="clarabel"`` calls Clarabel directly; any other name goes through ``qpsolvers.solve_qp``.
+    """
     if np.any(qp.lb > qp.ub):
         return None
-    kw = {}
-    if len(qp.h):
-        kw.update(G=qp.G, h=qp.h)
-    if len(qp.b):
-        kw.update(A=qp.A, b=qp.b)
-    try:
-        x = qpsolvers.solve_qp(qp.P, qp.c, lb=qp.lb, ub=qp.ub, solver=solver, **kw)
-    except qpsolvers.SolverNotFound:
-        raise
-    except Exception:  # a solver that raises on infeasibility
-        return None
+    if solver == "clarabel":
+        x = _solve_clarabel(qp)
+    else:
+        kw = {}
+        if len(qp.h):
+            kw.update(G=qp.G, h=qp.h)
+        if len(qp.b):
+            kw.update(A=qp.A, b=qp.b)
+        try:
+            x = qpsolvers.solve_qp(qp.P, qp.c, lb=qp.lb, ub=qp.ub, solver=solver, **kw)
+        except qpsolvers.SolverNotFound:
+            raise
+        except Exception:  # a solver that raises on infeasibility
+            return None
     if x is None or not np.all(np.isfinite(x)):
         return None
     return x
