@@ -1,0 +1,73 @@
+"""Reference-state initialisation: where in the clip an episode starts, and the start-state noise.
+
+Adaptive sampling (BeyondMimic, Liao et al. 2025, Sec. IV-C): the clip is cut into bins of ``bin_duration_s``;
+each bin keeps an exponential moving average ``f_i`` of how often episodes failed in it. Start bins are drawn
+with ``p_i ∝ sum_{k<K} lambda^k (f_{i+k} + u / N)``, so the bins just before a hard part are drawn more often;
+``u`` keeps a uniform floor. The start frame is uniform inside the drawn bin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from meshmimic_envs.envs.config import SamplingCfg
+from meshmimic_envs.envs.frames import quat_from_euler_xyz, quat_mul
+
+
+class StartFrameSampler:
+    """Failure-weighted start-frame sampling over ``num_frames`` frames at ``fps``."""
+
+    def __init__(self, num_frames: int, fps: float, cfg: SamplingCfg):
+        self.cfg = cfg
+        self.num_frames = num_frames
+        last = max(num_frames - 1, 1)  # an episode must have at least one step left
+        self.frames_per_bin = max(1, int(round(cfg.bin_duration_s * fps)))
+        self.num_bins = max(1, int(np.ceil(last / self.frames_per_bin)))
+        self._last = last
+        self.failure_rate = np.zeros(self.num_bins)  # (N,) EMA of failures per bin
+
+    def bin_of(self, frame: int) -> int:
+        return min(int(frame) // self.frames_per_bin, self.num_bins - 1)
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        """``p_i`` (N,), summing to 1."""
+        cfg, n = self.cfg, self.num_bins
+        if not cfg.adaptive:
+            return np.full(n, 1.0 / n)
+        w = self.failure_rate + cfg.uniform_ratio / n
+        kernel = cfg.kernel_decay ** np.arange(max(cfg.kernel_size, 1))
+        padded = np.concatenate([w, np.zeros(len(kernel) - 1)])
+        p = np.array([padded[i:i + len(kernel)] @ kernel for i in range(n)])
+        return p / p.sum()
+
+    def sample(self, rng: np.random.Generator) -> int:
+        """A start frame in ``[0, T-2]`` (a frame with a step after it)."""
+        b = int(rng.choice(self.num_bins, p=self.probabilities))
+        lo = b * self.frames_per_bin
+        hi = min(lo + self.frames_per_bin, self._last)
+        return int(rng.integers(lo, max(hi, lo + 1)))
+
+    def record(self, frame: int, failed: bool) -> None:
+        """Update the failure EMA of ``frame``'s bin with one episode's outcome (``failed`` at ``frame``)."""
+        b, a = self.bin_of(frame), self.cfg.failure_ema
+        self.failure_rate[b] = (1 - a) * self.failure_rate[b] + a * float(failed)
+
+
+def perturb_start_state(qpos: np.ndarray, qvel: np.ndarray, cfg: SamplingCfg, rng: np.random.Generator,
+                        joint_limits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Add the start noise to a reference state ``qpos (36,)``, ``qvel (35,)`` (root quat wxyz).
+
+    Pelvis position += U(+-root_pos_noise); orientation = q(roll, pitch, yaw noise) * q (world frame);
+    velocities += U(+-...); joints += U(+-joint_pos_noise), clipped to ``joint_limits (29, 2)``.
+    """
+    qpos, qvel = qpos.copy(), qvel.copy()
+    qpos[:3] += rng.uniform(-1, 1, 3) * cfg.root_pos_noise
+    rpy = rng.uniform(-1, 1, 3) * cfg.root_rot_noise
+    qpos[3:7] = quat_mul(quat_from_euler_xyz(*rpy), qpos[3:7])
+    qpos[3:7] /= np.linalg.norm(qpos[3:7])
+    qvel[:3] += rng.uniform(-1, 1, 3) * cfg.root_lin_vel_noise
+    qvel[3:6] += rng.uniform(-1, 1, 3) * cfg.root_ang_vel_noise
+    qpos[7:] = np.clip(qpos[7:] + rng.uniform(-1, 1, len(qpos) - 7) * cfg.joint_pos_noise,
+                       joint_limits[:, 0], joint_limits[:, 1])
+    return qpos, qvel

@@ -1,0 +1,93 @@
+"""Reward terms (BeyondMimic's tracking reward). The env sums ``weight * term`` and reports each weighted
+term as ``info["reward_<name>"]``.
+
+Tracking terms compare the robot with the reference *re-anchored* to the robot (BeyondMimic): the reference
+bodies are moved so that the reference torso sits at the robot torso's xy and yaw, keeping the reference
+heights, ``p^rel_b = (x_a, y_a, z^ref_a) + Rz(dyaw) (p^ref_b - p^ref_a)``, ``q^rel_b = qz(dyaw) q^ref_b``.
+The torso terms use the global reference pose. ``angle(q1, q2) = 2 acos |<q1, q2>|``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from meshmimic_envs.envs.frames import quat_angle
+
+
+def tracking_errors(env) -> dict[str, float]:
+    """The tracking errors of the current step (squared norms, means over the tracked bodies).
+
+    ``anchor_pos``: ``||p^ref_a - p_a||^2`` (m^2); ``anchor_ori``: ``angle(q^ref_a, q_a)^2`` (rad^2);
+    ``body_pos``: ``mean_b ||p^rel_b - p_b||^2``; ``body_ori``: ``mean_b angle(q^rel_b, q_b)^2``;
+    ``body_lin_vel``: ``mean_b ||v^ref_b - v_b||^2`` ((m/s)^2); ``body_ang_vel``: ``mean_b ||w^ref_b - w_b||^2``;
+    ``joint_pos``: ``mean_j (q^ref_j - q_j)^2``; ``joint_vel``: ``mean_j (dq^ref_j - dq_j)^2``.
+    """
+    a, f, ref = env.anchor, env.frame, env.ref
+    nb, nj = len(env.body_pos_w), len(env.joint_pos)
+    d_anchor = env.ref_body_pos_w[a] - env.body_pos_w[a]
+    d_pos = env.ref_rel_body_pos_w - env.body_pos_w
+    d_lin = env.ref_body_lin_vel_w - env.body_lin_vel_w
+    d_ang = env.ref_body_ang_vel_w - env.body_ang_vel_w
+    ori = quat_angle(env.ref_rel_body_quat_w, env.body_quat_w)
+    anchor_dot = min(abs(float(env.ref_body_quat_w[a] @ env.body_quat_w[a])), 1.0)
+    d_q, d_dq = ref.joint_pos[f] - env.joint_pos, ref.joint_vel[f] - env.joint_vel
+    return {
+        "anchor_pos": float(d_anchor @ d_anchor),
+        "anchor_ori": (2.0 * math.acos(anchor_dot)) ** 2,
+        "body_pos": float(np.vdot(d_pos, d_pos)) / nb,
+        "body_ori": float(ori @ ori) / nb,
+        "body_lin_vel": float(np.vdot(d_lin, d_lin)) / nb,
+        "body_ang_vel": float(np.vdot(d_ang, d_ang)) / nb,
+        "joint_pos": float(d_q @ d_q) / nj,
+        "joint_vel": float(d_dq @ d_dq) / nj,
+    }
+
+
+def anchor_pos_error_exp(env, std: float) -> float:
+    """``exp(-||p^ref_a - p_a||^2 / std^2)``, torso position, std in m."""
+    return math.exp(-env.errors["anchor_pos"] / std**2)
+
+
+def anchor_ori_error_exp(env, std: float) -> float:
+    """``exp(-angle(q^ref_a, q_a)^2 / std^2)``, torso orientation, std in rad."""
+    return math.exp(-env.errors["anchor_ori"] / std**2)
+
+
+def body_pos_error_exp(env, std: float) -> float:
+    """``exp(-mean_b ||p^rel_b - p_b||^2 / std^2)`` over the tracked bodies, std in m."""
+    return math.exp(-env.errors["body_pos"] / std**2)
+
+
+def body_ori_error_exp(env, std: float) -> float:
+    """``exp(-mean_b angle(q^rel_b, q_b)^2 / std^2)`` over the tracked bodies, std in rad."""
+    return math.exp(-env.errors["body_ori"] / std**2)
+
+
+def body_lin_vel_error_exp(env, std: float) -> float:
+    """``exp(-mean_b ||v^ref_b - v_b||^2 / std^2)`` (world frame), std in m/s."""
+    return math.exp(-env.errors["body_lin_vel"] / std**2)
+
+
+def body_ang_vel_error_exp(env, std: float) -> float:
+    """``exp(-mean_b ||w^ref_b - w_b||^2 / std^2)`` (world frame), std in rad/s."""
+    return math.exp(-env.errors["body_ang_vel"] / std**2)
+
+
+def action_rate_l2(env) -> float:
+    """``||a_t - a_{t-1}||^2``."""
+    d = env.action - env.prev_action
+    return float(d @ d)
+
+
+def joint_pos_limits(env) -> float:
+    """``sum_j max(q_j - u_j, 0) + max(l_j - q_j, 0)`` (rad) against the soft limits ``[l, u]``."""
+    q = env.joint_pos
+    return float(np.sum(np.maximum(q - env.soft_joint_limits[:, 1], 0.0)
+                        + np.maximum(env.soft_joint_limits[:, 0] - q, 0.0)))
+
+
+def undesired_contacts(env) -> float:
+    """Number of robot bodies other than the feet and hands that touch anything (count)."""
+    return float(env.count_undesired_contacts())

@@ -1,0 +1,31 @@
+"""Termination terms (BeyondMimic): failures end an episode (``terminated``); the clip's end truncates it.
+
+Heights are compared with the global reference (the re-anchoring of :mod:`.rewards` keeps reference heights).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def bad_anchor_pos_z(env, threshold: float) -> bool:
+    """``|z^ref_a - z_a| > threshold``: torso height error, m."""
+    a = env.anchor
+    return bool(abs(env.ref_body_pos_w[a, 2] - env.body_pos_w[a, 2]) > threshold)
+
+
+def bad_anchor_ori(env, threshold: float) -> bool:
+    """``|g^ref_z - g_z| > threshold`` with ``g = R_a^T (0, 0, -1)`` the gravity direction in the torso frame."""
+    a = env.anchor
+    return bool(abs(env.ref.anchor_mat[env.frame][2, 2] - env.body_mat_w[a][2, 2]) > threshold)
+
+
+def bad_ee_pos_z(env, threshold: float) -> bool:
+    """``max_e |z^ref_e - z_e| > threshold`` over the end effectors (feet, hands), m."""
+    e = env.ee_index
+    return bool(np.max(np.abs(env.ref_body_pos_w[e, 2] - env.body_pos_w[e, 2])) > threshold)
+
+
+def time_out(env) -> bool:
+    """``t >= T - 1``: the reference clip has ended (truncation, not failure)."""
+    return env.frame >= env.ref.num_frames - 1

@@ -1,0 +1,439 @@
+"""``MeshMimicEnv``: a Unitree G1 on a scene's terrain tracking the scene's reference clip."""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from meshmimic_envs.envs.config import TrackingCfg, tracking_cfg
+from meshmimic_envs.envs.randomization import Randomizer
+from meshmimic_envs.envs.reference import build_reference
+from meshmimic_envs.envs.sampling import StartFrameSampler, perturb_start_state
+from meshmimic_envs.envs.terms.rewards import tracking_errors
+from meshmimic_envs.errors import InvalidClip, InvalidConfig
+from meshmimic_envs.robots import g1
+
+ROBOT_PREFIX = "robot/"
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])  # cyclic index shifts of a cross product
+
+
+class MeshMimicEnv(gym.Env):
+    """Motion tracking on terrain: the G1 follows a scene's reference clip (BeyondMimic's tracking MDP).
+
+    ## Description
+    A Unitree G1 (29 DoF, mjlab model, BeyondMimic gains) stands on the terrain of a MeshMimic scene
+    (``datasets/<Scene>/``: boxes and meshes built from a human capture) and must reproduce the scene's
+    reference clip, a retargeted human motion that climbs, jumps or vaults on that terrain. Physics runs at
+    200 Hz (5 ms, implicitfast, Newton), control at 50 Hz (4 substeps); the clip is played at 50 Hz.
+
+    ## Action Space
+    ``Box(-action_limit, action_limit, (29,), float32)`` in :data:`~meshmimic_envs.robots.g1.JOINT_NAMES`
+    order. Each joint's position servo gets the target ``q0 + ACTION_SCALE * a`` (rad), where ``q0`` is the
+    default stance (plus the episode's joint offsets when randomising); the servos apply
+    ``kp (target - q) - kd dq`` clamped to the motor's effort limit.
+
+    ## Observation Space
+    ``Dict(policy=Box, critic=Box)`` (float32). ``observation_structure`` gives each term's slice:
+
+    - ``policy``: ``ref_joint_pos``, ``ref_joint_vel`` (reference joints at frames ``t-5..t+5``, 11 x 29
+      each), ``ref_anchor_pos_b`` (3, reference torso position in the robot torso frame), ``ref_anchor_ori_b``
+      (6, its orientation as the 6D representation), ``base_lin_vel_b`` (3), ``base_ang_vel_b`` (3),
+      ``joint_pos_rel`` (29), ``joint_vel`` (29), ``last_action`` (29). In training, BeyondMimic's uniform
+      noise is added (0.25 m, 0.05, 0.5 m/s, 0.2 rad/s, 0.01 rad, 0.5 rad/s). The ``-NoStateEst`` variant
+      (``state_estimation=False``) has no ``ref_anchor_pos_b`` and no ``base_lin_vel_b``.
+    - ``critic``: the same terms without noise (always with the two state-estimation terms), plus
+      ``body_pos_b`` (14 x 3) and ``body_ori_b`` (14 x 6) of the tracked bodies in the torso frame,
+      ``height_scan`` (11 x 11 torso heights above the terrain on a 0.1 m yaw-aligned grid) and
+      ``anchor_pos_w`` (3, the global torso position).
+
+    ## Rewards
+    ``reward = sum_k weight_k * term_k`` (not multiplied by dt); ``info["reward_<k>"]`` holds each weighted
+    term. Tracking terms are ``exp(-err / std^2)`` (see :mod:`meshmimic_envs.envs.terms.rewards`):
+    ``anchor_pos_error_exp`` 0.5 / 0.3 m, ``anchor_ori_error_exp`` 0.5 / 0.4 rad, ``body_pos_error_exp``
+    1.0 / 0.3 m, ``body_ori_error_exp`` 1.0 / 0.4 rad, ``body_lin_vel_error_exp`` 1.0 / 1.0 m/s,
+    ``body_ang_vel_error_exp`` 1.0 / 3.14 rad/s; penalties ``action_rate_l2`` -0.1, ``joint_pos_limits``
+    -10 (beyond 90 % of each range), ``undesired_contacts`` -0.1 per body other than feet and hands in
+    contact. ``info["error_<k>"]`` holds the raw tracking errors (squared, m^2, rad^2, ...).
+
+    ## Starting State
+    Reference-state initialisation: a start frame drawn by adaptive, failure-weighted bins of 1 s; the G1 is
+    put in the reference pose and velocity of that frame plus uniform noise (pelvis +-5 cm xy, +-1 cm z,
+    +-0.1 rad roll/pitch, +-0.2 rad yaw, velocities, joints +-0.1 rad). With ``play=True``: frame 0, no noise.
+    ``reset(options={"frame": k})`` starts at frame ``k``.
+
+    ## Episode End
+    ``terminated`` when the torso height error exceeds 0.25 m (``bad_anchor_pos_z``), the gravity direction
+    in the torso frame differs from the reference's by more than 0.8 in z (``bad_anchor_ori``), or a foot or
+    hand height error exceeds 0.25 m (``bad_ee_pos_z``). ``truncated`` when the clip ends (``time_out``).
+
+    ## Arguments
+    ``MeshMimicEnv(*, scene=None, scene_dir=None, state_estimation=True, play=False, cfg=None,
+    render_mode=None, width=640, height=480)``: ``scene`` a name under ``datasets_root()`` or ``scene_dir``
+    a scene folder; ``cfg`` a full :class:`~meshmimic_envs.envs.config.TrackingCfg` (from
+    :func:`~meshmimic_envs.envs.config.tracking_cfg`) wins over the other task arguments; ``play`` turns
+    noise and randomisation (friction, torso CoM, joint offsets, pushes) off; ``render_mode="rgb_array"``
+    renders the robot, the terrain and a translucent reference ghost (``MUJOCO_GL=egl`` headless).
+
+    ## Version History
+    - v0: initial release (BeyondMimic tracking MDP, asymmetric observations, terrain height scan).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, *, scene: str | None = None, scene_dir: str | os.PathLike | None = None,
+                 state_estimation: bool = True, play: bool = False, cfg: TrackingCfg | None = None,
+                 render_mode: str | None = None, width: int = 640, height: int = 480):
+        from meshmimic_envs.scenes import load_scene
+        from meshmimic_envs.terrain import compose_scene, sample_heights
+
+        if cfg is None:
+            cfg = tracking_cfg(scene=scene, scene_dir=scene_dir, state_estimation=state_estimation, play=play)
+        if cfg.scene is None and cfg.scene_dir is None:
+            raise InvalidConfig("MeshMimicEnv needs scene=<name> (under datasets_root()) or scene_dir=<folder>")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise InvalidConfig(f"render_mode {render_mode!r} is not supported; valid choices: None, "
+                                f"{', '.join(self.metadata['render_modes'])}")
+        self.cfg, self.render_mode, self.width, self.height = cfg, render_mode, width, height
+        self.scene = load_scene(cfg.scene_dir if cfg.scene_dir is not None else cfg.scene)
+
+        spec = compose_scene(self.scene.terrain, collision_dir=self.scene.collision_dir)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.dt = m.opt.timestep * cfg.decimation
+        where = str(self.scene.folder or self.scene.name)
+        clip = self._clip_at_control_rate(self.scene.clip, where)
+        self.ref = build_reference(clip, tracked_bodies=cfg.tracked_bodies, anchor_body=cfg.anchor_body,
+                                   history_steps=cfg.history_steps, future_steps=cfg.future_steps, where=where)
+        if self.ref.num_frames < 2:
+            raise InvalidClip(f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}")
+        self._index_model()
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+
+        tracked = list(cfg.tracked_bodies)
+        self.anchor = tracked.index(cfg.anchor_body)
+        self.ee_index = np.array([tracked.index(b) for b in cfg.end_effectors])
+        self.nominal_joint_pos = g1.DEFAULT_JOINT_POS.copy()
+        self.default_joint_pos = self.nominal_joint_pos.copy()
+        self.action_scale = g1.ACTION_SCALE.copy()
+        limits = g1.joint_limits()
+        mid, half = limits.mean(axis=1), 0.5 * (limits[:, 1] - limits[:, 0])
+        self.joint_limits = limits
+        self.soft_joint_limits = np.stack([mid - cfg.soft_joint_limit_factor * half,
+                                           mid + cfg.soft_joint_limit_factor * half], axis=1)
+
+        self._build_height_raster(sample_heights)
+        n = cfg.height_scan_size
+        g = (np.arange(n) - (n - 1) / 2) * cfg.height_scan_spacing
+        gx, gy = np.meshgrid(g, g, indexing="xy")
+        self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) torso-yaw frame
+        self._scan_rot = np.eye(2)
+        self._yaw_mat, self._yaw_quat_mat, self._anchor_offset = np.eye(3), np.eye(4), np.zeros(3)
+
+        self.sampler = StartFrameSampler(self.ref.num_frames, self.ref.fps, cfg.sampling)
+        self.randomizer = Randomizer(m, cfg.randomization, robot_geoms=self._robot_collision_geoms,
+                                     torso_body=self.body_ids[self.anchor], num_joints=len(g1.JOINT_NAMES))
+
+        self.action = np.zeros(len(g1.JOINT_NAMES))
+        self.prev_action = np.zeros(len(g1.JOINT_NAMES))
+        self.frame = 0
+        self._reset_physics(0, noise=False)
+        self._build_observation_layout()
+        lim = np.float32(cfg.action_limit)
+        self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
+        self._renderer = None
+
+    # ---------------------------------------------------------------- model
+    def _clip_at_control_rate(self, clip, where):
+        fps = 1.0 / self.dt
+        if abs(clip.fps - fps) < 1e-6:
+            return clip
+        try:
+            from meshmimic_envs.clips.resample import resample_clip
+        except ModuleNotFoundError:
+            raise InvalidClip(f"{where}: clip fps is {clip.fps}, the env runs at {fps:g} Hz") from None
+        return resample_clip(clip, fps)
+
+    def _index_model(self) -> None:
+        m = self.model
+        names = [m.body(i).name for i in range(m.nbody)]
+        self.prefix = ROBOT_PREFIX if ROBOT_PREFIX + g1.ROOT_BODY in names else ""
+        p = self.prefix
+        g1.check_model_joint_order(m, p)
+        self.root_body = m.body(p + g1.ROOT_BODY).id
+        self.body_ids = np.array([m.body(p + b).id for b in self.cfg.tracked_bodies])
+        root_jnt = m.body_jntadr[self.root_body]
+        if m.jnt_type[root_jnt] != mujoco.mjtJoint.mjJNT_FREE:
+            raise InvalidConfig(f"{p}{g1.ROOT_BODY} has no free joint")
+        q0, v0 = m.jnt_qposadr[root_jnt], m.jnt_dofadr[root_jnt]
+        qadr = np.array([m.jnt_qposadr[m.joint(p + j).id] for j in g1.JOINT_NAMES])
+        vadr = np.array([m.jnt_dofadr[m.joint(p + j).id] for j in g1.JOINT_NAMES])
+        if not (np.all(np.diff(qadr) == 1) and np.all(np.diff(vadr) == 1) and qadr[0] == q0 + 7
+                and vadr[0] == v0 + 6):
+            raise InvalidConfig("the robot's joints are not contiguous after its free joint in the model")
+        self.qpos_slice = slice(q0, q0 + 7 + len(qadr))  # root xyz, quat wxyz, joints
+        self.qvel_slice = slice(v0, v0 + 6 + len(vadr))
+        self.joint_qpos = slice(q0 + 7, q0 + 7 + len(qadr))
+        self.joint_qvel = slice(v0 + 6, v0 + 6 + len(vadr))
+        self.root_qvel = slice(v0, v0 + 6)
+        act_joint = {m.joint(m.actuator_trnid[i, 0]).name.removeprefix(p): i for i in range(m.nu)}
+        missing = [j for j in g1.JOINT_NAMES if j not in act_joint]
+        if missing:
+            raise InvalidConfig(f"the model has no actuators for {missing}")
+        self.ctrl_index = np.array([act_joint[j] for j in g1.JOINT_NAMES])
+        if np.array_equal(self.ctrl_index, np.arange(m.nu)):
+            self.ctrl_index = slice(0, m.nu)
+        robot = m.body_rootid == self.root_body  # (nbody,) bodies of the robot's tree
+        self._geom_is_robot = robot[m.geom_bodyid]
+        collides = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        self._robot_collision_geoms = np.flatnonzero(self._geom_is_robot & collides)
+        allowed = {m.body(p + b).id for b in self.cfg.allowed_contact_bodies}
+        self._undesired_body = robot.copy()
+        self._undesired_body[list(allowed)] = False
+
+    def _build_height_raster(self, sample_heights) -> None:
+        """Sample the terrain height once on a grid covering the terrain and the clip (plus a margin)."""
+        cfg = self.cfg
+        xy = self.ref.body_pos_w[:, self.anchor, :2]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        try:
+            bounds = np.asarray(self.scene.terrain.bounds(), dtype=float)
+            if bounds.shape == (2, 3) and np.all(np.isfinite(bounds)):
+                lo, hi = np.minimum(lo, bounds[0, :2]), np.maximum(hi, bounds[1, :2])
+        except Exception:  # a terrain without solids may have no bounds
+            pass
+        lo, hi = lo - cfg.height_raster_margin, hi + cfg.height_raster_margin
+        res = cfg.height_raster_resolution
+        xs, ys = np.arange(lo[0], hi[0] + res, res), np.arange(lo[1], hi[1] + res, res)
+        gx, gy = np.meshgrid(xs, ys, indexing="xy")
+        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        self._raster = np.asarray(sample_heights(self.scene.terrain, pts), dtype=np.float64).reshape(gx.shape)
+        self._raster = raster = np.ascontiguousarray(self._raster)
+        self._raster_flat, self._raster_stride, self._raster_res = raster.ravel(), raster.shape[1], res
+        self._raster_corner = np.array([xs[0], ys[0]]) - 0.5 * res  # cell (i, j) covers corner + [i, i+1) res
+        self._raster_max = np.array([len(xs) - 1, len(ys) - 1], dtype=np.float64)
+
+    def _build_observation_layout(self) -> None:
+        """Slices of every term, and one evaluation per distinct term shared by the groups."""
+        self.observation_structure: dict[str, dict[str, slice]] = {}
+        self._obs_buffers, self._obs_noise, self._obs_plan = {}, {}, {}
+        self._obs_terms: list[tuple] = []  # distinct (func, params)
+        keys: dict[tuple, int] = {}
+        spaces_ = {}
+        for group, terms in self.cfg.observations.items():
+            layout, plan, start, noise = {}, [], 0, []
+            for name, term in terms.items():
+                key = (name, term.func, repr(sorted(term.params.items())))
+                if key not in keys:
+                    keys[key] = len(self._obs_terms)
+                    self._obs_terms.append((term.func, term.params))
+                n = np.asarray(term.func(self, **term.params)).size
+                layout[name] = slice(start, start + n)
+                plan.append((layout[name], keys[key]))
+                noise.append(np.full(n, term.noise if group == "policy" else 0.0))
+                start += n
+            self.observation_structure[group] = layout
+            self._obs_plan[group] = plan
+            self._obs_buffers[group] = np.zeros(start, dtype=np.float32)
+            scale = np.concatenate(noise).astype(np.float32) if noise else np.zeros(0, np.float32)
+            self._obs_noise[group] = (2.0 * scale, scale) if (self.cfg.policy_noise and np.any(scale)) else None
+            spaces_[group] = spaces.Box(-np.inf, np.inf, (start,), np.float32)
+        self.observation_space = spaces.Dict(spaces_)
+
+    # ---------------------------------------------------------------- physics accessors
+    def _update_state(self) -> None:
+        """Read the robot quantities the terms use (tracked bodies, joints, root velocities)."""
+        d, ids = self.data, self.body_ids
+        self.body_pos_w = pos = d.xpos[ids]  # (B, 3)
+        self.body_quat_w = d.xquat[ids]  # (B, 4)
+        self.body_mat_w = d.xmat[ids].reshape(-1, 3, 3)  # (B, 3, 3)
+        cvel = d.cvel[ids]  # (B, 6) [angular, linear at the tree's centre of mass c], world axes
+        w, r = cvel[:, :3], pos - d.subtree_com[self.root_body]
+        self.body_ang_vel_w = w
+        self.body_lin_vel_w = cvel[:, 3:] + w[:, _I1] * r[:, _I2] - w[:, _I2] * r[:, _I1]  # v + w x (p - c)
+        self.joint_pos = d.qpos[self.joint_qpos]
+        self.joint_vel = d.qvel[self.joint_qvel]
+        root_v = d.qvel[self.root_qvel]
+        self.root_lin_vel_b = root_v[:3] @ d.xmat[self.root_body].reshape(3, 3)
+        self.root_ang_vel_b = root_v[3:]
+
+    def _update_reference(self) -> None:
+        """The reference at ``frame``, and its re-anchoring to the robot torso's xy and yaw.
+
+        ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b - p^ref_a) + (x_a, y_a,
+        z^ref_a)`` and ``q^rel_b = qz(dyaw) q^ref_b`` (as the 4x4 matrix of left multiplication).
+        """
+        f, a, ref = self.frame, self.anchor, self.ref
+        self.ref_body_pos_w = ref.body_pos_w[f]
+        self.ref_body_quat_w = ref.body_quat_w[f]
+        self.ref_body_lin_vel_w = ref.body_lin_vel_w[f]
+        self.ref_body_ang_vel_w = ref.body_ang_vel_w[f]
+        c, s = (self.body_mat_w[a, :2] @ ref.anchor_mat[f, 0]).tolist()  # cos, sin of dyaw (unnormalised)
+        norm = math.hypot(c, s)
+        c, s = (c / norm, s / norm) if norm > 1e-9 else (1.0, 0.0)
+        rz = self._yaw_mat
+        rz[0, 0] = rz[1, 1] = c
+        rz[1, 0], rz[0, 1] = s, -s
+        offset = self._anchor_offset
+        offset[:2] = self.body_pos_w[a, :2]
+        offset[2] = self.ref_body_pos_w[a, 2]
+        self.ref_rel_body_pos_w = ref.body_offset_w[f] @ rz.T + offset
+        ch, sh = math.sqrt(max(0.0, 0.5 * (1.0 + c))), math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s)
+        qm = self._yaw_quat_mat
+        qm[0, 0] = qm[1, 1] = qm[2, 2] = qm[3, 3] = ch
+        qm[0, 3] = qm[1, 2] = -sh
+        qm[2, 1] = qm[3, 0] = sh
+        self.ref_rel_body_quat_w = self.ref_body_quat_w @ qm.T
+
+    def terrain_heights(self, points_xy: np.ndarray) -> np.ndarray:
+        """Terrain surface height (m) at ``points_xy (N, 2)``: nearest cell of the height raster."""
+        idx = (points_xy - self._raster_corner) * (1.0 / self._raster_res)
+        np.clip(idx, 0.0, self._raster_max, out=idx)
+        idx = idx.astype(np.intp)
+        return self._raster_flat[idx[:, 1] * self._raster_stride + idx[:, 0]]
+
+    def scan_points_xy(self) -> np.ndarray:
+        """The critic's height-scan points (N, 2), world xy: the grid turned by the torso's yaw."""
+        c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
+        norm = math.hypot(c, s) or 1.0
+        rot = self._scan_rot
+        rot[0, 0] = rot[1, 1] = c / norm
+        rot[0, 1], rot[1, 0] = s / norm, -s / norm  # row-vector form: p @ rot = Rz p
+        return self._scan_offsets @ rot + self.body_pos_w[self.anchor, :2]
+
+    def count_undesired_contacts(self) -> int:
+        """Robot bodies other than the allowed ones (feet, hands) in at least one active contact."""
+        n = self.data.ncon
+        if n == 0:
+            return 0
+        bodies = self.model.geom_bodyid[self.data.contact.geom[:n]]  # (n, 2)
+        return len(np.unique(bodies[self._undesired_body[bodies]]))
+
+    def terrain_penetration(self) -> float:
+        """Deepest penetration (m, >= 0) of a robot geom into a non-robot geom (terrain, floor)."""
+        n = self.data.ncon
+        if n == 0:
+            return 0.0
+        con = self.data.contact
+        g = con.geom[:n]
+        robot = self._geom_is_robot[g]
+        mixed = robot[:, 0] != robot[:, 1]
+        if not np.any(mixed):
+            return 0.0
+        return float(max(0.0, -np.min(con.dist[:n][mixed])))
+
+    # ---------------------------------------------------------------- gym API
+    def _reset_physics(self, frame: int, *, noise: bool) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        qpos, qvel = self.ref.qpos[frame], self.ref.qvel[frame]
+        if noise:
+            qpos, qvel = perturb_start_state(qpos, qvel, self.cfg.sampling, self.np_random, self.joint_limits)
+        d.qpos[self.qpos_slice] = qpos
+        d.qvel[self.qvel_slice] = qvel
+        d.ctrl[self.ctrl_index] = self.default_joint_pos
+        mujoco.mj_forward(m, d)
+        self.frame = int(frame)
+        self._update_state()
+        self._update_reference()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        offsets = self.randomizer.reset(self.np_random, 0.0)
+        self.default_joint_pos = self.nominal_joint_pos + offsets
+        if "frame" in options:
+            frame = int(options["frame"])
+            if not 0 <= frame < self.ref.num_frames - 1:
+                raise InvalidConfig(f"reset frame {frame} is outside [0, {self.ref.num_frames - 2}]")
+        elif self.cfg.play:
+            frame = 0
+        else:
+            frame = self.sampler.sample(self.np_random)
+        self.start_frame = frame
+        self.action[:] = 0.0
+        self.prev_action[:] = 0.0
+        self._reset_physics(frame, noise=not self.cfg.play and options.get("noise", True))
+        self.errors = tracking_errors(self)
+        return self._observe(), {"frame": self.frame, "start_frame": frame}
+
+    def step(self, action):
+        m, d, cfg = self.model, self.data, self.cfg
+        self.prev_action, self.action = self.action, np.array(action, dtype=np.float64)
+        d.ctrl[self.ctrl_index] = self.default_joint_pos + self.action_scale * self.action
+        if self.randomizer.cfg.enabled:
+            self.randomizer.maybe_push(d, self.np_random, self.root_qvel)
+        mujoco.mj_step(m, d, cfg.decimation)
+        # mj_step leaves positions one substep behind qpos: refresh kinematics and velocities only
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        self.frame = min(self.frame + 1, self.ref.num_frames - 1)
+        self._update_state()
+        self._update_reference()
+        return self._evaluate()
+
+    def _evaluate(self):
+        self.errors = tracking_errors(self)
+        info: dict[str, Any] = {"frame": self.frame}
+        reward = 0.0
+        for name, term in self.cfg.rewards.items():
+            value = term.weight * term.func(self, **term.params)
+            info["reward_" + name] = value
+            reward += value
+        for name, err in self.errors.items():
+            info["error_" + name] = err
+        terminated = truncated = False
+        for name, term in self.cfg.terminations.items():
+            hit = bool(term.func(self, **term.params))
+            info["termination_" + name] = hit
+            if term.time_out:
+                truncated |= hit
+            else:
+                terminated |= hit
+        truncated = truncated and not terminated
+        if terminated or truncated:
+            self.sampler.record(self.frame, failed=terminated)
+        return self._observe(), reward, terminated, truncated, info
+
+    def reward_terms(self) -> dict[str, float]:
+        """The unweighted reward terms at the current state (for analysis and tests)."""
+        self.errors = tracking_errors(self)
+        return {name: float(t.func(self, **t.params)) for name, t in self.cfg.rewards.items()}
+
+    def set_reference_state(self, frame: int) -> None:
+        """Put the robot exactly in the reference state of ``frame`` (kinematic replay; no physics step)."""
+        self._reset_physics(frame, noise=False)
+        self.errors = tracking_errors(self)
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        values = [func(self, **params) for func, params in self._obs_terms]
+        out = {}
+        for group, plan in self._obs_plan.items():
+            buf = self._obs_buffers[group]
+            for sl, i in plan:
+                buf[sl] = values[i]
+            noise = self._obs_noise[group]
+            if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n
+                buf += noise[0] * self.np_random.random(buf.shape, dtype=np.float32) - noise[1]
+            out[group] = buf.copy()
+        return out
+
+    # ---------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from meshmimic_envs.envs.render import render_rgb
+
+        return render_rgb(self)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
