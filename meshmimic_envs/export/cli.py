@@ -12,7 +12,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from meshmimic_envs.errors import NameNotFound
+from meshmimic_envs.errors import InvalidDataset, NameNotFound
 
 
 def _mode(args) -> str:
@@ -24,19 +24,10 @@ def _command_line() -> str:
 
 
 def scene_dir(name: str) -> Path:
-    """``datasets/<name>/`` of the built scenes (through ``meshmimic_envs.scenes`` when it is installed)."""
-    try:
-        from meshmimic_envs import scenes
-    except ModuleNotFoundError:
-        scenes = None
-    finder = getattr(scenes, "scene_dir", None)
-    if finder is not None:
-        return Path(finder(name))
-    base = Path(__file__).resolve().parents[2] / "datasets"
-    if not (base / name).is_dir():
-        choices = sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
-        raise NameNotFound("scene", name, choices, str(base))
-    return base / name
+    """The folder of a built scene, by name (``datasets/<name>/``) or path (``meshmimic_envs.scenes``)."""
+    from meshmimic_envs.scenes.scene import scene_folder
+
+    return scene_folder(name)
 
 
 def _rollouts(args) -> int:
@@ -48,8 +39,8 @@ def _rollouts(args) -> int:
     if args.scene:
         try:
             folder = scene_dir(args.scene)
-        except NameNotFound:
-            folder = None
+        except (NameNotFound, InvalidDataset):
+            folder = None  # making the env raises the clear error (unknown scene, or how to build it)
         if folder is not None:
             policy = f"policy {args.policy}" if args.policy else "zero action (default pose)"
             card = scene_card(

@@ -1,0 +1,116 @@
+"""The official LeRobot loader opens our datasets offline: ``LeRobotDataset(repo_id, root=path)``.
+
+Runs where ``lerobot`` (0.4.x, ``lerobot.datasets``) or ``lerobot-dataset`` (import ``ledataset``) is installed;
+``bash scripts/check_lerobot_official.sh`` makes such a venv and runs this file in it. ``HF_HUB_OFFLINE=1`` is
+set before the loader is imported, so any attempt to reach the hub (which the loader makes silently when a
+tasks or episodes file is missing) fails instead of downloading.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+
+os.environ["HF_HUB_OFFLINE"] = "1"
+os.environ["HF_DATASETS_OFFLINE"] = "1"
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from meshmimic_envs.clips.kinematics import clip_from_qpos  # noqa: E402
+from meshmimic_envs.export import export_clip, export_rollouts, load_lerobot  # noqa: E402
+from meshmimic_envs.robots import g1  # noqa: E402
+
+
+def _official_loader():
+    for name in ("lerobot.datasets.lerobot_dataset", "ledataset.datasets.lerobot_dataset"):
+        try:
+            return importlib.import_module(name).LeRobotDataset
+        except ImportError:
+            continue
+    return None
+
+
+LeRobotDataset = _official_loader()
+pytestmark = pytest.mark.skipif(
+    LeRobotDataset is None,
+    reason="the official LeRobot loader is not installed (neither lerobot 0.4 nor lerobot-dataset 0.4); "
+    "run `bash scripts/check_lerobot_official.sh` to install it in its own venv and run this test",
+)
+
+
+class TinyTrackEnv(gym.Env):
+    """x' = x + 0.1 a, reward -|x|^2, Dict(policy, critic) observations (see test_export_lerobot.py)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, horizon: int = 12):
+        self.horizon, self.dt = horizon, 0.02
+        self.observation_space = gym.spaces.Dict({
+            "policy": gym.spaces.Box(-np.inf, np.inf, (3,), np.float32),
+            "critic": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32),
+        })
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.default_joint_pos, self.action_scale = np.array([0.1, 0.2]), np.array([0.5, 0.5])
+
+    def _obs(self):
+        return {"policy": np.r_[self.x, self.t].astype(np.float32),
+                "critic": np.r_[self.x, self.t, np.sum(self.x**2)].astype(np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x, self.t = self.np_random.uniform(-0.5, 0.5, 2), 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.x, self.t = self.x + 0.1 * np.clip(action, -1, 1), self.t + 1
+        return self._obs(), -float(np.sum(self.x**2)), bool(np.any(np.abs(self.x) > 1)), self.t >= self.horizon, {}
+
+
+def _clip(t_len: int, terrain: str, phase: float):
+    qpos = np.tile(g1.default_qpos(), (t_len, 1))
+    qpos[:, 0] = np.arange(t_len) / 100.0
+    qpos[:, 7 + g1.joint_index("left_knee_joint")] += 0.3 * np.sin(np.arange(t_len) / 5 + phase)
+    contacts = np.zeros((t_len, len(g1.CONTACT_NAMES)), dtype=bool)
+    contacts[::2, 0] = True
+    return clip_from_qpos(qpos, 50, contacts=contacts, terrain_id=terrain, source="test")
+
+
+def test_official_loader_opens_clip_dataset_offline(tmp_path):
+    root = export_clip(_clip(25, "terrain-A", 0.0), tmp_path / "clips", scene="CB2")
+    export_clip(_clip(15, "terrain-B", 1.0), root, scene="JB1", mode="append")
+    ours = load_lerobot(root)
+    ds = LeRobotDataset("meshmimic/clips-test", root=root)
+    assert len(ds) == 40 and ds.num_episodes == 2 and ds.fps == 50
+    assert ds.meta.total_tasks == 2 and ds.meta.robot_type == "unitree_g1_29dof"
+    for i in (0, 24, 25, 39):
+        item = ds[i]
+        ep = 0 if i < 25 else 1
+        assert item["episode_index"].item() == ep and item["index"].item() == i
+        assert item["task"] == ours.task(ep), "task strings must survive loading (pandas index metadata)"
+        assert isinstance(item["task"], str) and "terrain-" in item["task"]
+        np.testing.assert_allclose(item["observation.state"].numpy(), ours.column("observation.state")[i])
+        np.testing.assert_array_equal(item["observation.contacts"].numpy(), ours.column("observation.contacts")[i])
+        np.testing.assert_allclose(item["action"].numpy(), ours.column("action")[i])
+    np.testing.assert_allclose(np.asarray(ds.meta.stats["action"]["mean"]), ours.stats["action"]["mean"])
+    assert ds.meta.episodes[1]["dataset_from_index"] == 25
+    # timestamps agree with fps to within the loader's tolerance: delta_timestamps queries work
+    ds = LeRobotDataset("meshmimic/clips-test", root=root, delta_timestamps={"action": [-0.02, 0.0, 0.02]})
+    window = ds[24]["action"].numpy()
+    np.testing.assert_allclose(window, ours.column("action")[[23, 24, 24]])  # padded at the episode's end
+    assert ds[24]["action_is_pad"].tolist() == [False, False, True]
+
+
+def test_official_loader_opens_rollout_dataset_offline(tmp_path):
+    policy = lambda obs: np.sign(obs["policy"][:2]) * (obs["policy"][0] > 0)  # noqa: E731
+    root = export_rollouts(TinyTrackEnv(), 3, tmp_path / "rollouts", policy=policy, seed=4)
+    ours = load_lerobot(root)
+    ds = LeRobotDataset("meshmimic/rollouts-test", root=root)
+    assert len(ds) == ours.num_frames and ds.num_episodes == 3
+    last = ours.episode_info(2)["dataset_to_index"] - 1
+    item = ds[last]
+    assert item["next.done"].item() is True
+    assert item["next.reward"].item() == pytest.approx(float(ours.column("next.reward")[last, 0]))
+    np.testing.assert_allclose(item["observation.critic"].numpy(), ours.column("observation.critic")[last])
+    np.testing.assert_allclose(item["action"].numpy(), ours.column("action")[last])
