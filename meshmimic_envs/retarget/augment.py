@@ -37,8 +37,7 @@ def _deform_box(points: np.ndarray, old, new, falloff: float) -> np.ndarray:
     zb = local[:, 2] + hz  # height above the old bottom
     zb_new = np.where(zb < 0, zb, np.where(zb <= 2 * hz, zb * nz / hz, zb + 2 * (nz - hz)))
     moved[:, 2] = zb_new - hz
-    shift = np.asarray(new.center) - np.asarray(old.center)  # bottom fixed: centre moves in z only
-    world = moved @ rot.T + np.asarray(old.center) + shift
+    world = moved @ rot.T + np.asarray(old.center)  # the bottom stays put, so the old centre is the reference
     outside = np.maximum(np.abs(local[:, :2]) - np.array([hx, hy]), 0.0)
     w = np.clip(1.0 - np.linalg.norm(outside, axis=1) / falloff, 0.0, 1.0)
     return points + w[:, None] * (world - points)
