@@ -1,4 +1,5 @@
-"""LeRobot v3.0 export: layout, round trips, stats, rollouts, append/overwrite safety, videos, CLI."""
+"""LeRobot v3.0 export: layout, round trips, stats, rollouts, append/overwrite safety, videos,
+CLI."""
 
 from __future__ import annotations
 
@@ -19,7 +20,6 @@ from meshmimic_envs.export import (
     DatasetCard,
     DatasetExists,
     EpisodeData,
-    Feature,
     aggregate_stats,
     export_clip,
     export_lerobot,
@@ -34,7 +34,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def walking_qpos(t_len: int, phase: float = 0.0) -> np.ndarray:
-    """A G1 ``qpos`` (T, 36): the default stance moving forward at 0.5 m/s with swinging knees and hips."""
+    """A G1 ``qpos`` (T, 36): the default stance moving forward at 0.5 m/s with swinging knees and
+    hips."""
     qpos = np.tile(g1.default_qpos(), (t_len, 1))
     s = np.sin(np.linspace(0, 2 * np.pi, t_len) + phase)
     qpos[:, 0] = 0.5 * np.arange(t_len) / 50.0
@@ -50,42 +51,61 @@ def clip() -> Clip:
     contacts = np.zeros((t_len, len(g1.CONTACT_NAMES)), dtype=bool)
     contacts[: t_len // 2, 0] = True
     contacts[t_len // 2 :, 1] = True
-    return clip_from_qpos(walking_qpos(t_len), 50, contacts=contacts, terrain_id="CB2-terrain",
-                          source="synthetic test motion")
+    return clip_from_qpos(
+        walking_qpos(t_len),
+        50,
+        contacts=contacts,
+        terrain_id="CB2-terrain",
+        source="synthetic test motion",
+    )
 
 
 @pytest.fixture(scope="module")
 def clip2(clip) -> Clip:
-    return clip_from_qpos(walking_qpos(20, phase=1.0), 50, terrain_id="other-terrain", source="synthetic 2")
+    return clip_from_qpos(
+        walking_qpos(20, phase=1.0), 50, terrain_id="other-terrain", source="synthetic 2"
+    )
 
 
 def tree_digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 class TinyTrackEnv(gym.Env):
-    """A real (tiny) Gymnasium env with the MeshMimic API: x' = x + 0.1 a; reward -|x|^2; fails at |x| > 1."""
+    """A real (tiny) Gymnasium env with the MeshMimic API: x' = x + 0.1 a; reward -|x|^2; fails at
+    |x| > 1."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, *, dim: int = 2, with_attrs: bool = True, render_mode: str | None = None, horizon=15):
+    def __init__(
+        self, *, dim: int = 2, with_attrs: bool = True, render_mode: str | None = None, horizon=15
+    ):
         self.dim, self.horizon, self.render_mode = dim, horizon, render_mode
-        self.observation_space = gym.spaces.Dict({
-            "policy": gym.spaces.Box(-np.inf, np.inf, (dim + 1,), np.float32),
-            "critic": gym.spaces.Box(-np.inf, np.inf, (dim + 2,), np.float32),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "policy": gym.spaces.Box(-np.inf, np.inf, (dim + 1,), np.float32),
+                "critic": gym.spaces.Box(-np.inf, np.inf, (dim + 2,), np.float32),
+            }
+        )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (dim,), np.float32)
         if with_attrs:
             self.default_joint_pos = np.linspace(0.1, 0.2, dim)
             self.action_scale = np.full(dim, 0.5)
-            self.observation_structure = {"policy": {"x": slice(0, dim), "phase": slice(dim, dim + 1)}}
+            self.observation_structure = {
+                "policy": {"x": slice(0, dim), "phase": slice(dim, dim + 1)}
+            }
         self.dt = 0.02
 
     def _obs(self):
         phase = np.array([self.t / self.horizon])
-        return {"policy": np.concatenate([self.x, phase]).astype(np.float32),
-                "critic": np.concatenate([self.x, phase, [np.sum(self.x**2)]]).astype(np.float32)}
+        return {
+            "policy": np.concatenate([self.x, phase]).astype(np.float32),
+            "critic": np.concatenate([self.x, phase, [np.sum(self.x**2)]]).astype(np.float32),
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -111,22 +131,38 @@ def push_policy(obs):
     return np.sign(x) * 1.5 * (x[0] > 0)  # beyond the action bounds on purpose: the env clips
 
 
-# --- layout and round trips -------------------------------------------------------------------------------
+# --- layout and round trips ----------------------------------------------------------------------
 
 
 def test_clip_dataset_layout_and_round_trip(clip, tmp_path):
     obj = tmp_path / "terrain.obj"
     obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
-    card = DatasetCard(title="CB2 test", scene="CB2", source="CMU mocap", licence="cc-by-4.0",
-                       terrain_id=clip.terrain_id)
+    card = DatasetCard(
+        title="CB2 test",
+        scene="CB2",
+        source="CMU mocap",
+        licence="cc-by-4.0",
+        terrain_id=clip.terrain_id,
+    )
     root = export_clip(clip, tmp_path / "ds", scene="CB2", card=card, terrain_mesh=obj)
-    for rel in ("meta/info.json", "meta/tasks.parquet", "meta/episodes/chunk-000/file-000.parquet",
-                "data/chunk-000/file-000.parquet", "meta/stats.json", "README.md", "meta/terrain/terrain.obj"):
+    for rel in (
+        "meta/info.json",
+        "meta/tasks.parquet",
+        "meta/episodes/chunk-000/file-000.parquet",
+        "data/chunk-000/file-000.parquet",
+        "meta/stats.json",
+        "README.md",
+        "meta/terrain/terrain.obj",
+    ):
         assert (root / rel).is_file(), rel
     info = json.loads((root / "meta/info.json").read_text())
     assert info["codebase_version"] == "v3.0" and info["robot_type"] == "unitree_g1_29dof"
     assert info["fps"] == 50 and info["total_episodes"] == 1 and info["total_frames"] == 30
-    assert info["total_tasks"] == 1 and info["splits"] == {"train": "0:1"} and info["chunks_size"] == 1000
+    assert (
+        info["total_tasks"] == 1
+        and info["splits"] == {"train": "0:1"}
+        and info["chunks_size"] == 1000
+    )
     assert info["data_path"] == "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
     assert info["features"]["observation.state"]["shape"] == [65]
     assert info["features"]["observation.state"]["names"] == list(clip_state_names(clip))
@@ -135,19 +171,27 @@ def test_clip_dataset_layout_and_round_trip(clip, tmp_path):
     data = load_lerobot(root)
     ep = data.episode(0)
     pelvis = clip.body_index("pelvis")
-    state = np.concatenate([clip.joint_pos, clip.joint_vel, clip.body_pos_w[:, pelvis],
-                            clip.body_quat_w[:, pelvis]], axis=1)
+    state = np.concatenate(
+        [clip.joint_pos, clip.joint_vel, clip.body_pos_w[:, pelvis], clip.body_quat_w[:, pelvis]],
+        axis=1,
+    )
     np.testing.assert_allclose(ep["observation.state"], state.astype(np.float32))
     np.testing.assert_array_equal(ep["observation.contacts"], clip.contacts)
     np.testing.assert_allclose(ep["action"], clip.joint_pos.astype(np.float32))
-    np.testing.assert_allclose(ep["observation.body_pos_w"].reshape(30, -1, 3), clip.body_pos_w, atol=1e-6)
+    np.testing.assert_allclose(
+        ep["observation.body_pos_w"].reshape(30, -1, 3), clip.body_pos_w, atol=1e-6
+    )
     np.testing.assert_allclose(ep["timestamp"][:, 0], np.arange(30) / 50, atol=1e-6)
     np.testing.assert_array_equal(ep["index"][:, 0], np.arange(30))
     assert "CB2-terrain" in data.task(0) and data.tasks == (data.task(0),)
     assert data.episode_info(0)["meshmimic/terrain_id"] == "CB2-terrain"
     readme = (root / "README.md").read_text()
-    assert "license: cc-by-4.0" in readme and "meta/terrain/terrain.obj" in readme and "CMU mocap" in readme
-    # data columns: scalar index columns, fixed-size list vectors (what the official loader's features expect)
+    assert (
+        "license: cc-by-4.0" in readme
+        and "meta/terrain/terrain.obj" in readme
+        and "CMU mocap" in readme
+    )
+    # scalar index columns and fixed-size list vectors, as the official loader's features expect
     schema = pq.read_schema(root / "data/chunk-000/file-000.parquet")
     state_type = schema.field("observation.state").type
     assert state_type.list_size == 65 and str(state_type.value_type) == "float"
@@ -172,17 +216,22 @@ def test_stats_match_numpy_and_aggregate_exactly(clip, clip2, tmp_path):
     np.testing.assert_allclose(stats["min"], state.min(0), atol=1e-6)
     np.testing.assert_allclose(stats["max"], state.max(0), atol=1e-6)
     np.testing.assert_allclose(stats["mean"], state.mean(0), atol=1e-6)
-    np.testing.assert_allclose(stats["std"], state.std(0), atol=1e-6)  # pooled std of 2 episodes is exact
+    np.testing.assert_allclose(
+        stats["std"], state.std(0), atol=1e-6
+    )  # pooled std of 2 episodes is exact
     assert stats["count"].tolist() == [50]
     per_ep = data.episodes.column("stats/observation.state/q50").to_pylist()
-    np.testing.assert_allclose(per_ep[1], np.median(data.episode(1)["observation.state"], axis=0), atol=1e-6)
+    np.testing.assert_allclose(
+        per_ep[1], np.median(data.episode(1)["observation.state"], axis=0), atol=1e-6
+    )
     # known answer: [0, 2] and [4] -> mean 2, population std sqrt(8/3)
     s = aggregate_stats([feature_stats(np.array([[0.0], [2.0]])), feature_stats(np.array([[4.0]]))])
-    np.testing.assert_allclose([s["mean"][0], s["std"][0], s["min"][0], s["max"][0]],
-                               [2.0, np.sqrt(8 / 3), 0.0, 4.0])
+    np.testing.assert_allclose(
+        [s["mean"][0], s["std"][0], s["min"][0], s["max"][0]], [2.0, np.sqrt(8 / 3), 0.0, 4.0]
+    )
 
 
-# --- rollouts ----------------------------------------------------------------------------------------------
+# --- rollouts ------------------------------------------------------------------------------------
 
 
 def test_rollouts_record_obs_pd_targets_rewards_and_done(tmp_path):
@@ -202,8 +251,9 @@ def test_rollouts_record_obs_pd_targets_rewards_and_done(tmp_path):
             raw = push_policy(obs)
             np.testing.assert_allclose(ep["action.raw"][t], raw)
             # PD target = default + scale * (the action the env acts on, clipped to its bounds)
-            np.testing.assert_allclose(ep["action"][t], np.linspace(0.1, 0.2, 2) + 0.5 * np.clip(raw, -1, 1),
-                                       rtol=1e-6)
+            np.testing.assert_allclose(
+                ep["action"][t], np.linspace(0.1, 0.2, 2) + 0.5 * np.clip(raw, -1, 1), rtol=1e-6
+            )
             obs, reward, term, trunc, _ = replay.step(raw)
             assert ep["next.reward"][t, 0] == pytest.approx(reward, rel=1e-6)
             assert ep["next.terminated"][t, 0] == term and ep["next.truncated"][t, 0] == trunc
@@ -216,9 +266,12 @@ def test_rollouts_record_obs_pd_targets_rewards_and_done(tmp_path):
 
 def test_rollouts_fall_back_to_g1_pd_constants(tmp_path):
     env = TinyTrackEnv(dim=29, with_attrs=False, horizon=5)
-    data = load_lerobot(export_rollouts(env, 1, tmp_path / "ds", policy=lambda obs: np.full(29, 0.5)))
-    np.testing.assert_allclose(data.episode(0)["action"][0], g1.DEFAULT_JOINT_POS + 0.5 * g1.ACTION_SCALE,
-                               rtol=1e-6)
+    data = load_lerobot(
+        export_rollouts(env, 1, tmp_path / "ds", policy=lambda obs: np.full(29, 0.5))
+    )
+    np.testing.assert_allclose(
+        data.episode(0)["action"][0], g1.DEFAULT_JOINT_POS + 0.5 * g1.ACTION_SCALE, rtol=1e-6
+    )
     assert data.features["action"].names == g1.JOINT_NAMES
     with pytest.raises(InvalidConfig, match="PD targets cannot be formed"):
         export_rollouts(TinyTrackEnv(dim=3, with_attrs=False), 1, tmp_path / "bad")
@@ -232,8 +285,14 @@ def test_rollouts_with_policy_file(tmp_path):
         net.weight.copy_(torch.tensor([[1.0, 0, 0], [0, -1.0, 0]]))
         net.bias.zero_()
     path = tmp_path / "policy.onnx"
-    torch.onnx.export(net, torch.zeros(1, 3), str(path), input_names=["obs"], output_names=["action"],
-                      dynamo=False)
+    torch.onnx.export(
+        net,
+        torch.zeros(1, 3),
+        str(path),
+        input_names=["obs"],
+        output_names=["action"],
+        dynamo=False,
+    )
     data = load_lerobot(export_rollouts(TinyTrackEnv(horizon=4), 1, tmp_path / "ds", policy=path))
     ep = data.episode(0)
     x = ep["observation.state"][:, :2]
@@ -254,9 +313,16 @@ def flat_scene(clip, tmp_path_factory) -> Path:
     from meshmimic_envs.scenes.scene import Scene, save_scene
     from meshmimic_envs.terrain import Terrain
 
-    scene = Scene(name="ExportFlat", terrain=Terrain(name="flat"), clip=clip,
-                  card={"description": "flat ground", "source": "synthetic walking clip",
-                        "licence": "CC0 test data"})
+    scene = Scene(
+        name="ExportFlat",
+        terrain=Terrain(name="flat"),
+        clip=clip,
+        card={
+            "description": "flat ground",
+            "source": "synthetic walking clip",
+            "licence": "CC0 test data",
+        },
+    )
     return save_scene(scene, tmp_path_factory.mktemp("scenes") / "ExportFlat")
 
 
@@ -276,7 +342,9 @@ def test_rollouts_on_a_meshmimic_env(flat_scene, tmp_path):
     assert data.num_episodes == 2 and data.fps == 50 and 2 <= data.num_frames <= 16
     assert data.features["action"].names == g1.JOINT_NAMES
     # zero action: PD targets at the env's default pose (its nominal stance)
-    np.testing.assert_allclose(data.episode(0)["action"][0], data.episode(0)["action"][1], atol=1e-6)
+    np.testing.assert_allclose(
+        data.episode(0)["action"][0], data.episode(0)["action"][1], atol=1e-6
+    )
 
 
 def test_scene_clip_export_ships_terrain_and_card(flat_scene, tmp_path):
@@ -284,12 +352,16 @@ def test_scene_clip_export_ships_terrain_and_card(flat_scene, tmp_path):
 
     root = export_scene_clip(flat_scene, tmp_path / "ds")
     readme = (root / "README.md").read_text()
-    assert "ExportFlat" in readme and "synthetic walking clip" in readme and "CC0 test data" in readme
-    assert (root / "meta/terrain/terrain.obj").read_bytes() == (flat_scene / "terrain.obj").read_bytes()
+    assert (
+        "ExportFlat" in readme and "synthetic walking clip" in readme and "CC0 test data" in readme
+    )
+    assert (root / "meta/terrain/terrain.obj").read_bytes() == (
+        flat_scene / "terrain.obj"
+    ).read_bytes()
     assert "meta/terrain/terrain.obj" in readme
 
 
-# --- safety: no overwrite, append, interrupted exports -----------------------------------------------------
+# --- safety: no overwrite, append, interrupted exports -------------------------------------------
 
 
 def test_no_overwrite_without_flag_and_overwrite_replaces(clip, clip2, tmp_path):
@@ -310,7 +382,10 @@ def test_append_adds_episodes_and_keeps_existing_files(clip, clip2, tmp_path):
     assert data.num_episodes == 2 and data.num_frames == 50 and len(data.tasks) == 2
     assert (root / "data/chunk-000/file-000.parquet").read_bytes() == first
     assert (root / "data/chunk-000/file-001.parquet").is_file()
-    assert data.episode_info(1)["data/file_index"] == 1 and data.episode_info(1)["dataset_from_index"] == 30
+    assert (
+        data.episode_info(1)["data/file_index"] == 1
+        and data.episode_info(1)["dataset_from_index"] == 30
+    )
     np.testing.assert_allclose(data.episode(1)["action"], clip2.joint_pos.astype(np.float32))
     assert data.episode(1)["task_index"][0, 0] == 1
     with pytest.raises(InvalidDataset, match="feature 'action.raw' differs"):
@@ -319,7 +394,8 @@ def test_append_adds_episodes_and_keeps_existing_files(clip, clip2, tmp_path):
 
 
 def bad_midway(clip: Clip, clip2: Clip):
-    """Two good episodes, then one whose state has a wrong shape (a real validation failure in the writer)."""
+    """Two good episodes, then one whose state has a wrong shape (a real validation failure in the
+    writer)."""
     from meshmimic_envs.export.clip_dataset import clip_episode
 
     yield clip_episode(clip)
@@ -336,7 +412,9 @@ def test_interrupted_export_leaves_existing_dataset_intact(clip, clip2, tmp_path
     root = export_clip(clip, tmp_path / "ds")
     before = tree_digest(root)
     with pytest.raises(InvalidDataset, match=r"episode \d: observation.state has shape \(30, 60\)"):
-        export_lerobot(root, bad_midway(clip, clip2), features=clip_features(clip), fps=50, mode=mode)
+        export_lerobot(
+            root, bad_midway(clip, clip2), features=clip_features(clip), fps=50, mode=mode
+        )
     assert tree_digest(root) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"], "temp folder left behind"
     assert load_lerobot(root).num_episodes == 1
@@ -369,7 +447,9 @@ def test_fractional_fps_clip_is_refused(clip, tmp_path):
 def test_reader_refuses_missing_tasks_or_episodes(clip, tmp_path):
     root = export_clip(clip, tmp_path / "ds")
     (root / "meta/tasks.parquet").unlink()
-    with pytest.raises(InvalidDataset, match="tasks.parquet: missing; the official loader would fall back"):
+    with pytest.raises(
+        InvalidDataset, match="tasks.parquet: missing; the official loader would fall back"
+    ):
         load_lerobot(root)
     root = export_clip(clip, tmp_path / "ds2")
     (root / "meta/episodes/chunk-000/file-000.parquet").unlink()
@@ -387,18 +467,29 @@ def test_small_data_files_split_into_several(tmp_path):
     root = export_rollouts(TinyTrackEnv(), 3, tmp_path / "ds", policy=push_policy)
     split = tmp_path / "split"
     data = load_lerobot(root)
-    eps = [EpisodeData(task=data.task(i), frames={k: v for k, v in data.episode(i).items()
-                                                  if k in data.features and k not in
-                                                  ("timestamp", "frame_index", "episode_index", "index",
-                                                   "task_index")}) for i in range(3)]
-    feats = {k: f for k, f in data.features.items()
-             if k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")}
+    eps = [
+        EpisodeData(
+            task=data.task(i),
+            frames={
+                k: v
+                for k, v in data.episode(i).items()
+                if k in data.features
+                and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")
+            },
+        )
+        for i in range(3)
+    ]
+    feats = {
+        k: f
+        for k, f in data.features.items()
+        if k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")
+    }
     export_lerobot(split, eps, features=feats, fps=50, data_files_size_in_mb=0)
     assert len(list((split / "data/chunk-000").glob("*.parquet"))) == 3
     np.testing.assert_array_equal(load_lerobot(split).column("action"), data.column("action"))
 
 
-# --- videos -------------------------------------------------------------------------------------------------
+# --- videos --------------------------------------------------------------------------------------
 
 
 def test_video_feature_round_trip(tmp_path):
@@ -407,9 +498,14 @@ def test_video_feature_round_trip(tmp_path):
     data = load_lerobot(root)
     key = "observation.images.render"
     assert data.video_keys == (key,)
-    assert data.info["video_path"] == "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+    assert (
+        data.info["video_path"]
+        == "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+    )
     vinfo = data.info["features"][key]["info"]
-    assert vinfo["video.codec"] == "h264" and vinfo["video.height"] == 16 and vinfo["video.fps"] == 50
+    assert (
+        vinfo["video.codec"] == "h264" and vinfo["video.height"] == 16 and vinfo["video.fps"] == 50
+    )
     assert (root / "videos" / key / "chunk-000/file-000.mp4").is_file()
     assert data.episode_info(1)[f"videos/{key}/from_timestamp"] == pytest.approx(6 / 50)
     frames = data.video_frames(1, key)
@@ -419,7 +515,7 @@ def test_video_feature_round_trip(tmp_path):
     assert data.stats[key]["mean"].shape == (3, 1, 1)
 
 
-# --- CLI ----------------------------------------------------------------------------------------------------
+# --- CLI -----------------------------------------------------------------------------------------
 
 
 def test_cli_clip_export_refuses_overwrite_and_appends(clip, tmp_path, capsys):
@@ -433,5 +529,18 @@ def test_cli_clip_export_refuses_overwrite_and_appends(clip, tmp_path, capsys):
     assert main(["export", "clip", str(path), "--out", str(out), "--append"]) == 0
     assert main(["export", "info", str(out)]) == 0
     assert json.loads(capsys.readouterr().out.split("\n}\n")[-2] + "\n}")["episodes"] == 2
-    assert main(["export", "rollouts", "--scene", "NoSuchScene", "--episodes", "1", "--out",
-                 str(tmp_path / "r")]) == 2
+    assert (
+        main(
+            [
+                "export",
+                "rollouts",
+                "--scene",
+                "NoSuchScene",
+                "--episodes",
+                "1",
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 2
+    )

@@ -1,9 +1,9 @@
 """The official LeRobot loader opens our datasets offline: ``LeRobotDataset(repo_id, root=path)``.
 
-Runs where ``lerobot`` (0.4.x, ``lerobot.datasets``) or ``lerobot-dataset`` (import ``ledataset``) is installed;
-``bash scripts/check_lerobot_official.sh`` makes such a venv and runs this file in it. ``HF_HUB_OFFLINE=1`` is
-set before the loader is imported, so any attempt to reach the hub (which the loader makes silently when a
-tasks or episodes file is missing) fails instead of downloading.
+Runs where ``lerobot`` (0.4.x, ``lerobot.datasets``) or ``lerobot-dataset`` (import ``ledataset``)
+is installed; ``bash scripts/check_lerobot_official.sh`` makes such a venv and runs this file in it.
+``HF_HUB_OFFLINE=1`` is set before the loader is imported, so any attempt to reach the hub (which
+the loader makes silently when a tasks or episodes file is missing) fails instead of downloading.
 """
 
 from __future__ import annotations
@@ -35,28 +35,34 @@ def _official_loader():
 LeRobotDataset = _official_loader()
 pytestmark = pytest.mark.skipif(
     LeRobotDataset is None,
-    reason="the official LeRobot loader is not installed (neither lerobot 0.4 nor lerobot-dataset 0.4); "
+    reason="the official LeRobot loader is not installed (neither lerobot 0.4 nor "
+    "lerobot-dataset 0.4); "
     "run `bash scripts/check_lerobot_official.sh` to install it in its own venv and run this test",
 )
 
 
 class TinyTrackEnv(gym.Env):
-    """x' = x + 0.1 a, reward -|x|^2, Dict(policy, critic) observations (see test_export_lerobot.py)."""
+    """x' = x + 0.1 a, reward -|x|^2, Dict(policy, critic) observations (see
+    test_export_lerobot.py)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, horizon: int = 12):
         self.horizon, self.dt = horizon, 0.02
-        self.observation_space = gym.spaces.Dict({
-            "policy": gym.spaces.Box(-np.inf, np.inf, (3,), np.float32),
-            "critic": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "policy": gym.spaces.Box(-np.inf, np.inf, (3,), np.float32),
+                "critic": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32),
+            }
+        )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.default_joint_pos, self.action_scale = np.array([0.1, 0.2]), np.array([0.5, 0.5])
 
     def _obs(self):
-        return {"policy": np.r_[self.x, self.t].astype(np.float32),
-                "critic": np.r_[self.x, self.t, np.sum(self.x**2)].astype(np.float32)}
+        return {
+            "policy": np.r_[self.x, self.t].astype(np.float32),
+            "critic": np.r_[self.x, self.t, np.sum(self.x**2)].astype(np.float32),
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -65,7 +71,13 @@ class TinyTrackEnv(gym.Env):
 
     def step(self, action):
         self.x, self.t = self.x + 0.1 * np.clip(action, -1, 1), self.t + 1
-        return self._obs(), -float(np.sum(self.x**2)), bool(np.any(np.abs(self.x) > 1)), self.t >= self.horizon, {}
+        return (
+            self._obs(),
+            -float(np.sum(self.x**2)),
+            bool(np.any(np.abs(self.x) > 1)),
+            self.t >= self.horizon,
+            {},
+        )
 
 
 def _clip(t_len: int, terrain: str, phase: float):
@@ -88,17 +100,29 @@ def test_official_loader_opens_clip_dataset_offline(tmp_path):
         item = ds[i]
         ep = 0 if i < 25 else 1
         assert item["episode_index"].item() == ep and item["index"].item() == i
-        assert item["task"] == ours.task(ep), "task strings must survive loading (pandas index metadata)"
+        assert item["task"] == ours.task(ep), (
+            "task strings must survive loading (pandas index metadata)"
+        )
         assert isinstance(item["task"], str) and "terrain-" in item["task"]
-        np.testing.assert_allclose(item["observation.state"].numpy(), ours.column("observation.state")[i])
-        np.testing.assert_array_equal(item["observation.contacts"].numpy(), ours.column("observation.contacts")[i])
+        np.testing.assert_allclose(
+            item["observation.state"].numpy(), ours.column("observation.state")[i]
+        )
+        np.testing.assert_array_equal(
+            item["observation.contacts"].numpy(), ours.column("observation.contacts")[i]
+        )
         np.testing.assert_allclose(item["action"].numpy(), ours.column("action")[i])
-    np.testing.assert_allclose(np.asarray(ds.meta.stats["action"]["mean"]), ours.stats["action"]["mean"])
+    np.testing.assert_allclose(
+        np.asarray(ds.meta.stats["action"]["mean"]), ours.stats["action"]["mean"]
+    )
     assert ds.meta.episodes[1]["dataset_from_index"] == 25
     # timestamps agree with fps to within the loader's tolerance: delta_timestamps queries work
-    ds = LeRobotDataset("meshmimic/clips-test", root=root, delta_timestamps={"action": [-0.02, 0.0, 0.02]})
+    ds = LeRobotDataset(
+        "meshmimic/clips-test", root=root, delta_timestamps={"action": [-0.02, 0.0, 0.02]}
+    )
     window = ds[24]["action"].numpy()
-    np.testing.assert_allclose(window, ours.column("action")[[23, 24, 24]])  # padded at the episode's end
+    np.testing.assert_allclose(
+        window, ours.column("action")[[23, 24, 24]]
+    )  # padded at the episode's end
     assert ds[24]["action_is_pad"].tolist() == [False, False, True]
 
 
@@ -112,5 +136,7 @@ def test_official_loader_opens_rollout_dataset_offline(tmp_path):
     item = ds[last]
     assert item["next.done"].item() is True
     assert item["next.reward"].item() == pytest.approx(float(ours.column("next.reward")[last, 0]))
-    np.testing.assert_allclose(item["observation.critic"].numpy(), ours.column("observation.critic")[last])
+    np.testing.assert_allclose(
+        item["observation.critic"].numpy(), ours.column("observation.critic")[last]
+    )
     np.testing.assert_allclose(item["action"].numpy(), ours.column("action")[last])

@@ -1,9 +1,11 @@
 """Export to LeRobot v3.0 datasets, written and read with pyarrow alone (no Hugging Face hub).
 
-- :func:`export_lerobot` writes episodes (atomically; create, overwrite or append) and :func:`load_lerobot`
-  reads a dataset back.
-- :func:`export_clip` / :func:`export_scene_clip`: a reference :class:`~meshmimic_envs.clips.Clip` as an episode.
-- :func:`export_rollouts`: policy rollouts of a Gymnasium env (``MeshMimic-<Scene>-v0``) as episodes.
+- :func:`export_lerobot` writes episodes (atomically; create, overwrite or append) and
+  :func:`load_lerobot` reads a dataset back.
+- :func:`export_clip` / :func:`export_scene_clip`: a reference :class:`~meshmimic_envs.clips.Clip`
+as an episode.
+- :func:`export_rollouts`: policy rollouts of a Gymnasium env (``MeshMimic-<Scene>-v0``) as
+episodes.
 """
 
 from meshmimic_envs.export.clip_dataset import (  # noqa: F401

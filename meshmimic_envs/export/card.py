@@ -1,4 +1,5 @@
-"""The dataset card (``README.md``) of an exported LeRobot dataset: scene, terrain mesh, source data, licence."""
+"""The dataset card (``README.md``) of an exported LeRobot dataset: scene, terrain mesh, source
+data, licence."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ def _sha256(path: Path) -> str:
 
 
 def dataset_card_markdown(card: DatasetCard, info: dict, root: Path) -> str:
-    """Markdown with a YAML header (licence, tags, data files) in the form the hub's dataset cards use."""
+    """Markdown with a YAML header (licence, tags, data files) in the form the hub's dataset cards
+    use."""
     terrain = root / TERRAIN_PATH
     lines = [
         "---",

@@ -1,6 +1,7 @@
-"""``meshmimic export rollouts|clip|info``: LeRobot v3.0 datasets of rollouts and reference clips (no hub).
+"""``meshmimic export rollouts|clip|info``: LeRobot v3.0 datasets of rollouts and clips (no hub).
 
-meshmimic export rollouts --scene CB2 --episodes 10 [--policy FILE] --out DIR [--overwrite | --append]
+meshmimic export rollouts --scene CB2 --episodes 10 [--policy FILE] --out DIR
+                          [--overwrite | --append] [--video] [--seed S] [--max-steps N]
 meshmimic export clip (CLIP.npz | --scene CB2) --out DIR [--overwrite | --append]
 meshmimic export info DIR
 """
@@ -24,7 +25,8 @@ def _command_line() -> str:
 
 
 def scene_dir(name: str) -> Path:
-    """The folder of a built scene, by name (``datasets/<name>/``) or path (``meshmimic_envs.scenes``)."""
+    """The folder of a built scene, by name (``datasets/<name>/``) or path
+    (``meshmimic_envs.scenes``)."""
     from meshmimic_envs.scenes.scene import scene_folder
 
     return scene_folder(name)
@@ -40,7 +42,9 @@ def _rollouts(args) -> int:
         try:
             folder = scene_dir(args.scene)
         except (NameNotFound, InvalidDataset):
-            folder = None  # making the env raises the clear error (unknown scene, or how to build it)
+            folder = (
+                None  # making the env raises the clear error (unknown scene, or how to build it)
+            )
         if folder is not None:
             policy = f"policy {args.policy}" if args.policy else "zero action (default pose)"
             card = scene_card(

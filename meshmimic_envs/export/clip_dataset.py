@@ -1,12 +1,16 @@
-"""A reference :class:`Clip` as a LeRobot episode: joint state, root pose, contacts and the terrain it belongs to.
+"""A reference :class:`Clip` as a LeRobot episode: joint state, root pose, contacts and the terrain
+it belongs to.
 
 Features (float32 unless said)::
 
-    observation.state       (29 + 29 + 7,)  joint_pos (rad), joint_vel (rad/s), root (pelvis) position (m, world)
-                                            and orientation (wxyz, world)
-    observation.contacts    (C,) bool       end-effector contact with the terrain (``clip.contact_names``)
-    observation.body_pos_w  (3 B,)          every body's world position (m), ``clip.body_names`` order
-    action                  (29,)           the reference joint positions: the PD targets a perfect tracker holds
+    observation.state       (29 + 29 + 7,)  joint_pos (rad), joint_vel (rad/s), root (pelvis)
+                                            position (m, world) and orientation (wxyz, world)
+    observation.contacts    (C,) bool       end-effector contact with the terrain
+                                            (``clip.contact_names``)
+    observation.body_pos_w  (3 B,)          every body's world position (m), ``clip.body_names``
+                                            order
+    action                  (29,)           the reference joint positions: the PD targets a
+                                            perfect tracker holds
 
 The terrain id goes into the task string and into the episodes file (``meshmimic/terrain_id``).
 """
@@ -100,7 +104,8 @@ def clip_episode(clip: Clip, *, scene: str = "", task: str | None = None) -> Epi
 
 
 def integer_fps(fps: float, what: str) -> int:
-    """``fps`` as an int, or :class:`InvalidClip` pointing at resampling (LeRobot needs whole frame rates)."""
+    """``fps`` as an int, or :class:`InvalidClip` pointing at resampling (LeRobot needs whole frame
+    rates)."""
     if abs(fps - round(fps)) > 1e-6 or round(fps) <= 0:
         raise InvalidClip(
             f"{what}: fps {fps} is not a whole number; LeRobot stores integer fps: resample it "
@@ -147,7 +152,8 @@ def export_clip(
 def scene_card(
     scene_dir: Path, *, title: str, description: str, command: str = "", terrain_id: str = ""
 ) -> DatasetCard:
-    """A card from ``scene_dir/scene.json`` (name, description, source data, licence), where it exists."""
+    """A card from ``scene_dir/scene.json`` (name, description, source data, licence), where it
+    exists."""
     meta = {}
     if (scene_dir / "scene.json").is_file():
         meta = json.loads((scene_dir / "scene.json").read_text())
@@ -180,14 +186,15 @@ def export_scene_clip(
     mode: Mode = "create",
     command: str = "",
 ) -> Path:
-    """The reference clip of a built scene (``datasets/<Scene>/clip.npz``) with its terrain mesh and card."""
+    """The reference clip of a built scene (``datasets/<Scene>/clip.npz``) with its terrain mesh and
+    card."""
     scene_dir = Path(scene_dir)
     clip = Clip.load(scene_dir / "clip.npz")
     terrain = scene_dir / "terrain.obj"
     card = scene_card(
         scene_dir,
         title=f"MeshMimic {scene_dir.name}: reference clip",
-        description="The scene's reference G1 motion (retargeted from human motion on its terrain).",
+        description="The scene's reference G1 motion (retargeted human motion).",
         command=command,
         terrain_id=clip.terrain_id,
     )

@@ -1,13 +1,14 @@
-"""LeRobot v3.0 features: what one column of a dataset holds (dtype, per-frame shape, element names), and its stats.
+"""LeRobot v3.0 features: what one column of a dataset holds (dtype, per-frame shape, element
+names), and its stats.
 
-A feature is the ``info.json`` entry ``{"dtype": ..., "shape": [...], "names": ...}``. Shape ``(1,)`` features are
-stored as scalar parquet columns, 1-D features as fixed-size lists, as the official loader's
-``get_hf_features_from_features`` expects. Video features (``dtype == "video"``, shape ``(H, W, 3)``) live in mp4
-files, not in the parquet data.
+A feature is the ``info.json`` entry ``{"dtype": ..., "shape": [...], "names": ...}``. Shape
+``(1,)`` features are stored as scalar parquet columns, 1-D features as fixed-size lists, as the
+official loader's ``get_hf_features_from_features`` expects. Video features (``dtype == "video"``,
+shape ``(H, W, 3)``) live in mp4 files, not in the parquet data.
 
-Stats follow LeRobot's ``compute_episode_stats``: per element ``min``, ``max``, ``mean``, ``std`` (population), ``count``
-(frames) and the quantiles ``q01, q10, q50, q90, q99``; video stats are per channel, shape ``(3, 1, 1)``, of pixels
-scaled to [0, 1].
+Stats follow LeRobot's ``compute_episode_stats``: per element ``min``, ``max``, ``mean``, ``std``
+(population), ``count`` (frames) and the quantiles ``q01, q10, q50, q90, q99``; video stats are per
+channel, shape ``(3, 1, 1)``, of pixels scaled to [0, 1].
 """
 
 from __future__ import annotations
@@ -35,9 +36,11 @@ class Feature:
     shape: tuple[int, ...]
     """Per-frame shape: ``(1,)`` for a scalar, ``(N,)`` for a vector, ``(H, W, 3)`` for a video."""
     names: tuple[str, ...] | None = None
-    """One name per element of a vector (for example ``left_knee_joint.pos``), or the axis names of a video."""
+    """One name per element of a vector (for example ``left_knee_joint.pos``), or the axis names of
+    a video."""
     info: dict | None = None
-    """Video info (``video.fps``, ``video.codec``, ...), filled by the writer; None for other features."""
+    """Video info (``video.fps``, ``video.codec``, ...), filled by the writer; None for other
+    features."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "shape", tuple(int(s) for s in self.shape))
@@ -74,7 +77,8 @@ class Feature:
 
     @staticmethod
     def from_info(key: str, entry: dict) -> Feature:
-        """Parse an ``info.json`` entry. Raises :class:`InvalidDataset` naming ``key`` if it is malformed."""
+        """Parse an ``info.json`` entry. Raises :class:`InvalidDataset` naming ``key`` if it is
+        malformed."""
         try:
             names = entry.get("names")
             if isinstance(names, dict):  # LeRobot also allows {"axes": [...]} / {"motors": [...]}
@@ -91,8 +95,8 @@ class Feature:
             ) from exc
 
     def check_array(self, key: str, values: np.ndarray, num_frames: int, where: str) -> np.ndarray:
-        """``values`` as the stored numpy dtype, shaped ``(T, *shape)``; a ``(T,)`` array is accepted for
-        a scalar feature.
+        """``values`` as the stored numpy dtype, shaped ``(T, *shape)``; a ``(T,)`` array is
+        accepted for a scalar feature.
 
         Raises:
             InvalidDataset: wrong shape, or non-finite floats, naming ``where`` and ``key``.
@@ -140,8 +144,8 @@ def feature_stats(values: np.ndarray, *, video: bool = False) -> dict[str, np.nd
         video: per-channel stats of pixels / 255, each of shape ``(3, 1, 1)``.
 
     Returns:
-        ``{"min", "max", "mean", "std", "count", "q01", ..., "q99"}``, float64 arrays of shape ``(N,)``
-        (``count`` has shape ``(1,)``, the number of frames).
+        ``{"min", "max", "mean", "std", "count", "q01", ..., "q99"}``, float64 arrays of shape
+        ``(N,)`` (``count`` has shape ``(1,)``, the number of frames).
     """
     if video:
         flat = np.asarray(values, dtype=np.float64).reshape(-1, 3) / 255.0

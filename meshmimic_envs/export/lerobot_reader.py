@@ -1,7 +1,7 @@
 """Read a LeRobot v3.0 dataset from disk with pyarrow alone (never the hub): :func:`load_lerobot`.
 
-Unlike the official loader, a missing ``meta/tasks.parquet`` or episodes file is an error here, not a silent
-download: :class:`InvalidDataset` names the file.
+Unlike the official loader, a missing ``meta/tasks.parquet`` or episodes file is an error here, not
+a silent download: :class:`InvalidDataset` names the file.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ class LeRobotData:
     tasks: tuple[str, ...]
     """Task strings in ``task_index`` order."""
     episodes: pa.Table
-    """``meta/episodes``, one row per episode in ``episode_index`` order, with the ``stats/...`` columns."""
+    """``meta/episodes``, one row per episode in ``episode_index`` order, with the ``stats/...``
+    columns."""
     frames: pa.Table
     """All data files concatenated in ``index`` order."""
     stats: dict[str, dict[str, np.ndarray]]
@@ -93,7 +94,8 @@ class LeRobotData:
         return self.episode_info(episode_index)["tasks"][0]
 
     def video_frames(self, episode_index: int, key: str) -> np.ndarray:
-        """The ``(T, H, W, 3)`` uint8 frames of one episode's video ``key``, decoded with imageio-ffmpeg."""
+        """The ``(T, H, W, 3)`` uint8 frames of one episode's video ``key``, decoded with
+        imageio-ffmpeg."""
         import imageio.v2 as iio
 
         if key not in self.video_keys:
@@ -132,7 +134,8 @@ def _read_parquets(folder: Path, what: str) -> pa.Table:
 
 
 def read_tasks(path: Path) -> tuple[str, ...]:
-    """Task strings from ``meta/tasks.parquet``, through its pandas index metadata, in ``task_index`` order."""
+    """Task strings from ``meta/tasks.parquet``, through its pandas index metadata, in
+    ``task_index`` order."""
     if not path.is_file():
         raise InvalidDataset(f"{path}: missing; the official loader would fall back to the hub")
     table = pq.read_table(path)
@@ -156,9 +159,10 @@ def read_tasks(path: Path) -> tuple[str, ...]:
 def load_lerobot(root: str | os.PathLike) -> LeRobotData:
     """Open a LeRobot v3.0 dataset folder and check that it is consistent.
 
-    Checks: ``codebase_version`` is v3.0; the tasks and episodes files exist; episode indices are 0..N-1 with
-    contiguous ``[dataset_from_index, dataset_to_index)`` ranges whose lengths match ``length``; the frames'
-    ``index`` is 0..total_frames-1 and their ``episode_index`` matches those ranges; the totals in info.json.
+    Checks: ``codebase_version`` is v3.0; the tasks and episodes files exist; episode indices are
+        0..N-1 with contiguous ``[dataset_from_index, dataset_to_index)`` ranges whose lengths match
+        ``length``; the frames' ``index`` is 0..total_frames-1 and their ``episode_index`` matches
+        those ranges; the totals in info.json.
 
     Raises:
         InvalidDataset: naming the file and what is wrong.

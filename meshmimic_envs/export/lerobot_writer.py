@@ -1,21 +1,26 @@
-"""Write LeRobot v3.0 datasets with pyarrow alone: no Hugging Face hub client, nothing leaves the machine.
+"""Write LeRobot v3.0 datasets with pyarrow alone: no Hugging Face hub client, nothing leaves the
+machine.
 
 Layout (the one the official ``LeRobotDataset(repo_id, root=path)`` of lerobot 0.4 reads)::
 
-    meta/info.json                              codebase_version "v3.0", fps, features, totals, path templates
+    meta/info.json                              codebase_version "v3.0", fps, features, totals,
+                                                path templates
     meta/tasks.parquet                          task strings as the pandas index, column task_index
-    meta/episodes/chunk-000/file-000.parquet    one row per episode: tasks, length, file indices, stats/<f>/<s>
+    meta/episodes/chunk-000/file-000.parquet    one row per episode: tasks, length, file indices,
+                                                stats/<feature>/<stat>
     meta/stats.json                             dataset stats per feature
     meta/terrain/terrain.obj                    the scene's terrain mesh (when given)
-    data/chunk-CCC/file-FFF.parquet             frames: timestamp, frame_index, episode_index, index, task_index, ...
+    data/chunk-CCC/file-FFF.parquet             frames: timestamp, frame_index, episode_index,
+                                                index, task_index, then the features
     videos/<key>/chunk-CCC/file-FFF.mp4         optional, observation.images.* (h264, yuv420p)
     README.md                                   dataset card
 
-Safety: everything is written into a temporary sibling folder which then replaces ``root`` by rename, so an
-export that fails half-way (bad shape, non-finite value, full disk, Ctrl-C) leaves an existing dataset as it was.
-Appending hard-links the existing data and video files (they are never modified in place), writes the new
-episodes into new data files and rewrites the small ``meta/`` files. The official loader silently falls back to
-the hub when ``meta/tasks.parquet`` or the episodes file is missing, so the writer always writes both.
+Safety: everything is written into a temporary sibling folder which then replaces ``root`` by
+rename, so an export that fails half-way (bad shape, non-finite value, full disk, Ctrl-C) leaves an
+existing dataset as it was. Appending hard-links the existing data and video files (they are never
+modified in place), writes the new episodes into new data files and rewrites the small ``meta/``
+files. The official loader silently falls back to the hub when ``meta/tasks.parquet`` or the
+episodes file is missing, so the writer always writes both.
 """
 
 from __future__ import annotations
@@ -61,12 +66,14 @@ class DatasetExists(InvalidDataset):
 
 @dataclass(kw_only=True)
 class EpisodeData:
-    """One episode to write: per-frame arrays by feature key, the task it shows and per-episode metadata."""
+    """One episode to write: per-frame arrays by feature key, the task it shows and per-episode
+    metadata."""
 
     task: str
     """Natural-language task; episodes with the same string share a ``task_index``."""
     frames: dict[str, np.ndarray]
-    """Feature key -> ``(T, *shape)`` array (``(T,)`` accepted for scalar features; videos ``(T, H, W, 3)`` uint8)."""
+    """Feature key -> ``(T, *shape)`` array (``(T,)`` accepted for scalar features; videos ``(T, H,
+    W, 3)`` uint8)."""
     metadata: dict[str, str | int | float | bool] = field(default_factory=dict)
     """Extra per-episode values, stored in the episodes file as columns ``meshmimic/<name>``."""
 
@@ -77,7 +84,8 @@ class EpisodeData:
 
 @dataclass(kw_only=True)
 class DatasetCard:
-    """What the dataset card (README.md) says: what it shows, where its data came from, its licence."""
+    """What the dataset card (README.md) says: what it shows, where its data came from, its
+    licence."""
 
     title: str
     """Heading of the card."""
@@ -88,7 +96,8 @@ class DatasetCard:
     source: str = ""
     """Source data and method (mocap sequence, retargeting, policy file)."""
     licence: str = "other"
-    """Licence of the data, an SPDX id where there is one (``cc-by-4.0``, ``apache-2.0``) or ``other``."""
+    """Licence of the data, an SPDX id where there is one (``cc-by-4.0``, ``apache-2.0``) or
+    ``other``."""
     licence_note: str = ""
     """Free text on the licence (attribution requirements, upstream terms)."""
     terrain_id: str = ""
@@ -121,9 +130,9 @@ def data_schema(features: dict[str, Feature]) -> pa.Schema:
 
 
 def pandas_tasks_metadata(index_name: str = "task") -> bytes:
-    """The ``pandas`` schema metadata of a frame with a string index ``index_name`` and an int64 column
-    ``task_index``, so that ``pandas.read_parquet`` restores the task strings as the index (the official
-    loader reads a task as ``tasks.iloc[task_index].name``)."""
+    """The ``pandas`` schema metadata of a frame with a string index ``index_name`` and an int64
+    column ``task_index``, so that ``pandas.read_parquet`` restores the task strings as the index
+    (the official loader reads a task as ``tasks.iloc[task_index].name``)."""
     meta = {
         "index_columns": [index_name],
         "column_indexes": [
@@ -158,7 +167,8 @@ def pandas_tasks_metadata(index_name: str = "task") -> bytes:
 
 
 def write_tasks(tasks: list[str], path: Path) -> None:
-    """``meta/tasks.parquet``: the task strings as a pandas index named ``task``, column ``task_index``.
+    """``meta/tasks.parquet``: the task strings as a pandas index named ``task``, column
+    ``task_index``.
 
     Written through pandas where it is installed, else with hand-made pandas metadata (same file).
     """
@@ -201,7 +211,8 @@ def _file_slot(number: int, chunks_size: int) -> tuple[int, int]:
 
 
 class _VideoStream:
-    """Append RGB frames of consecutive episodes to one mp4 (h264, yuv420p) through imageio-ffmpeg."""
+    """Append RGB frames of consecutive episodes to one mp4 (h264, yuv420p) through
+    imageio-ffmpeg."""
 
     def __init__(self, path: Path, fps: int, slot: tuple[int, int]):
         import imageio.v2 as iio
@@ -269,14 +280,17 @@ def export_lerobot(
     Args:
         root: dataset folder.
         episodes: the episodes, consumed one at a time (a generator of rollouts is fine).
-        features: feature key -> :class:`Feature`, without the five index columns (the writer adds them).
+        features: feature key -> :class:`Feature`, without the five index columns (the writer adds
+            them).
         fps: frames per second, an integer (LeRobot checks ``timestamp = frame_index / fps``).
         card: the dataset card; on append, None keeps the existing README.md.
         terrain_mesh: an ``.obj`` copied to ``meta/terrain/terrain.obj``.
-        mode: ``create`` refuses an existing ``root``; ``overwrite`` replaces it; ``append`` adds episodes to it
-            (same fps, robot type and features).
-        data_files_size_in_mb: a data file is closed once it holds about this much; the next one starts.
-        video_files_size_in_mb: the same for mp4 files (recorded in info.json; one mp4 per call here).
+        mode: ``create`` refuses an existing ``root``; ``overwrite`` replaces it; ``append`` adds
+            episodes to it (same fps, robot type and features).
+        data_files_size_in_mb: a data file is closed once it holds about this much; the next one
+            starts.
+        video_files_size_in_mb: the same for mp4 files (recorded in info.json; one mp4 per call
+            here).
         chunks_size: files per ``chunk-CCC`` folder.
         progress: show a tqdm bar over episodes.
 
@@ -285,9 +299,9 @@ def export_lerobot(
 
     Raises:
         DatasetExists: ``root`` exists and ``mode`` is ``create``.
-        InvalidDataset: no episodes; an episode lacks a feature, has one that is not declared, a wrong shape or
-            non-finite values; ``append`` onto an incompatible or broken dataset. The existing dataset is left
-            untouched in every case.
+        InvalidDataset: no episodes; an episode lacks a feature, has one that is not declared, a
+            wrong shape or non-finite values; ``append`` onto an incompatible or broken dataset. The
+            existing dataset is left untouched in every case.
     """
     from meshmimic_envs.export.lerobot_reader import load_lerobot
 
@@ -493,7 +507,7 @@ def _write_all(
     if new_episodes == 0:
         raise InvalidDataset("no episodes to write")
 
-    for key, stream in videos.items():
+    for key in videos:
         features[key] = Feature(
             dtype="video",
             shape=features[key].shape,
@@ -503,7 +517,7 @@ def _write_all(
     pq.write_table(_episodes_table(episode_rows), _mk(tmp / EPISODES_PATH), compression="snappy")
     write_tasks(tasks, tmp / TASKS_PATH)
     stats = {}
-    for key, feat in features.items():
+    for key in features:
         per_episode = [
             {
                 s: np.asarray(r[f"stats/{key}/{s}"])
@@ -564,7 +578,8 @@ def _video_info(feature: Feature, fps: int) -> dict:
 
 
 def _episodes_table(rows: list[dict]) -> pa.Table:
-    """The episodes file; columns in first-seen order, float stats as list<double>, counts as list<int64>."""
+    """The episodes file; columns in first-seen order, float stats as list<double>, counts as
+    list<int64>."""
     keys: list[str] = []
     for row in rows:
         keys.extend(k for k in row if k not in keys)

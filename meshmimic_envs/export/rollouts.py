@@ -1,14 +1,16 @@
-"""Policy rollouts of a Gymnasium env as LeRobot episodes: observations, PD-target actions, rewards, done flags.
+"""Policy rollouts of a Gymnasium env as LeRobot episodes: observations, PD-target actions, rewards,
+done flags.
 
-Works against the plain Gymnasium API of the MeshMimic envs: a Dict observation with ``policy`` and ``critic``
-entries, a Box action, and ``env.unwrapped.default_joint_pos`` / ``env.unwrapped.action_scale`` (falling back to
-the G1 constants for a 29-dimensional action). Frame ``t`` holds the observation before step ``t``, the action
-taken, and what that step returned::
+Works against the plain Gymnasium API of the MeshMimic envs: a Dict observation with ``policy`` and
+``critic`` entries, a Box action, and ``env.unwrapped.default_joint_pos`` /
+``env.unwrapped.action_scale`` (falling back to the G1 constants for a 29-dimensional action). Frame
+``t`` holds the observation before step ``t``, the action taken, and what that step returned::
 
     observation.state       (P,)   the flattened ``policy`` observation
     observation.critic      (Q,)   the ``critic`` (privileged) observation, when the env has one
-    observation.images.<c>  (H, W, 3) uint8 video, with ``render=True`` and ``render_mode="rgb_array"``
-    action                  (A,)   PD targets, rad: ``default_joint_pos + action_scale * raw``
+    observation.images.<c>  (H, W, 3) uint8 video (``render=True``, ``render_mode="rgb_array"``)
+    action                  (A,)   PD targets, rad: ``default_joint_pos + action_scale * a``, with
+                                   ``a`` the raw action clipped to the action space
     action.raw              (A,)   the policy output as given to ``env.step``
     next.reward             (1,)   reward of the step
     next.done               (1,)   bool, ``terminated or truncated``
@@ -34,7 +36,8 @@ Policy = Callable[[dict | np.ndarray], np.ndarray]
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:
-    """``gymnasium.make(env_id)`` after ``import meshmimic_envs``; :class:`NameNotFound` lists the MeshMimic ids."""
+    """``gymnasium.make(env_id)`` after ``import meshmimic_envs``; :class:`NameNotFound` lists the
+    MeshMimic ids."""
     import meshmimic_envs  # noqa: F401  (registers the MeshMimic envs)
 
     if env_id not in gym.registry:
@@ -51,9 +54,10 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
 def load_policy(path: str | os.PathLike) -> Policy:
     """A policy ``obs -> action`` from a file.
 
-    ``.onnx``: an onnxruntime session fed the ``policy`` observation as float32 ``(1, P)`` (first input, first
-    output). ``.zip``: a stable-baselines3 PPO model, ``predict(obs, deterministic=True)`` on the whole Dict
-    observation if its space is a Dict, else on the ``policy`` entry.
+    ``.onnx``: an onnxruntime session fed the ``policy`` observation as float32 ``(1, P)`` (first
+    input, first output). ``.zip``: a stable-baselines3 PPO model, ``predict(obs,
+    deterministic=True)`` on the whole Dict observation if its space is a Dict, else on the
+    ``policy`` entry.
 
     Raises:
         InvalidConfig: the file is missing or of another kind.
@@ -91,7 +95,8 @@ def load_policy(path: str | os.PathLike) -> Policy:
 
 
 def pd_target_map(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
-    """``(default_joint_pos, action_scale)`` of ``env`` (its unwrapped attributes, else the G1 constants).
+    """``(default_joint_pos, action_scale)`` of ``env`` (its unwrapped attributes, else the G1
+    constants).
 
     Raises:
         InvalidConfig: the env has neither and its action is not 29-dimensional.
@@ -114,7 +119,8 @@ def pd_target_map(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
 
 
 def control_fps(env: gym.Env) -> int:
-    """Control frequency: ``1 / env.unwrapped.dt``, else ``metadata["render_fps"]``; a whole number of Hz."""
+    """Control frequency: ``1 / env.unwrapped.dt``, else ``metadata["render_fps"]``; a whole number
+    of Hz."""
     dt = getattr(env.unwrapped, "dt", None)
     fps = 1.0 / float(dt) if dt else env.metadata.get("render_fps")
     if not fps or abs(fps - round(fps)) > 1e-6:
@@ -219,7 +225,8 @@ def record_rollouts(
     render: bool = False,
     camera: str = "render",
 ) -> Iterator[EpisodeData]:
-    """Run ``episodes`` episodes (reset with seeds ``seed, seed + 1, ...``) and yield each as it ends.
+    """Run ``episodes`` episodes (reset with seeds ``seed, seed + 1, ...``) and yield each as it
+    ends.
 
     An episode ends at ``terminated or truncated`` or after ``max_steps`` steps (default: the env's
     ``max_episode_steps``, else 10,000); the last frame of a cut episode has ``next.done`` False.
@@ -229,10 +236,8 @@ def record_rollouts(
     limit = max_steps or (
         env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 10_000
     )
-    task = (
-        task
-        or f"Track the reference motion of {env.spec.id if env.spec else type(env.unwrapped).__name__}"
-    )
+    env_name = env.spec.id if env.spec else type(env.unwrapped).__name__
+    task = task or f"Track the reference motion of {env_name}"
     low, high = env.action_space.low, env.action_space.high
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
@@ -300,16 +305,19 @@ def export_rollouts(
     render: bool = False,
     progress: bool = False,
 ) -> Path:
-    """Roll ``policy`` out in the env for ``episodes`` episodes and write them as a LeRobot dataset at ``root``.
+    """Roll ``policy`` out in the env for ``episodes`` episodes and write them as a LeRobot dataset
+    at ``root``.
 
     Args:
         env_or_id: a Gymnasium env, or an id for :func:`make_env` (closed afterwards).
-        policy: None (zero action: hold the default pose), a callable ``obs -> action``, or a ``.onnx``/``.zip``
-            file (:func:`load_policy`).
-        render: also record ``env.render()`` frames (the env needs ``render_mode="rgb_array"``) as a video.
+        policy: None (zero action: hold the default pose), a callable ``obs -> action``, or a
+            ``.onnx``/``.zip`` file (:func:`load_policy`).
+        render: also record ``env.render()`` frames (the env needs ``render_mode="rgb_array"``) as a
+            video.
 
     Raises:
-        InvalidConfig: unusable env or policy file. DatasetExists, InvalidDataset: see :func:`export_lerobot`.
+        InvalidConfig: unusable env or policy file. DatasetExists, InvalidDataset: see
+            :func:`export_lerobot`.
     """
     if episodes < 1:
         raise InvalidConfig(f"episodes must be >= 1, got {episodes}")
