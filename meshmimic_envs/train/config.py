@@ -1,0 +1,284 @@
+"""Configurations of training, pre-training and benchmarking (``@dataclass(kw_only=True)``, units in
+place).
+
+The PPO defaults follow BeyondMimic (Liao et al. 2025; rsl_rl's PPO): gamma 0.99, GAE lambda 0.95,
+clip 0.2, entropy 0.005, 5 epochs, value-loss weight 1, gradient-norm clip 1, ELU MLPs of
+512-256-128 for the actor and the critic, initial action std 1. rsl_rl collects 24 steps x 4096 envs
+per update; with the few envs of one CPU machine a rollout of ``n_steps`` per env is longer instead,
+and the learning rate is SB3's fixed one (rsl_rl's KL-adaptive schedule is replaced by ``target_kl``
+early stopping).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from meshmimic_envs.errors import InvalidConfig
+
+Algo = Literal["ppo", "sac", "td3", "tqc", "recurrentppo"]
+ALGOS: tuple[str, ...] = ("ppo", "sac", "td3", "tqc", "recurrentppo")
+ON_POLICY: tuple[str, ...] = ("ppo", "recurrentppo")
+
+
+def env_id_for(scene: str, *, state_estimation: bool = True) -> str:
+    """The registered Gymnasium id of a scene: ``MeshMimic-<Scene>-v0`` or
+    ``MeshMimic-<Scene>-NoStateEst-v0``."""
+    return f"MeshMimic-{scene}-v0" if state_estimation else f"MeshMimic-{scene}-NoStateEst-v0"
+
+
+@dataclass(kw_only=True)
+class PPOCfg:
+    """PPO (and RecurrentPPO) hyper-parameters."""
+
+    learning_rate: float = 3e-4
+    """Adam step size (unitless)."""
+    n_steps: int = 1024
+    """Control steps collected per env before each update (steps)."""
+    batch_size: int = 512
+    """Minibatch size (transitions)."""
+    n_epochs: int = 5
+    """Passes over each rollout (count)."""
+    gamma: float = 0.99
+    """Discount per control step (unitless; horizon about 100 steps = 2 s at 50 Hz)."""
+    gae_lambda: float = 0.95
+    """GAE lambda (unitless)."""
+    clip_range: float = 0.2
+    """PPO ratio clip (unitless)."""
+    ent_coef: float = 0.005
+    """Entropy bonus weight (unitless)."""
+    vf_coef: float = 1.0
+    """Value-loss weight (unitless)."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip (unitless)."""
+    target_kl: float | None = 0.02
+    """Stop an update's epochs when the approximate KL exceeds this (nats; None: never)."""
+    log_std_init: float = 0.0
+    """Initial log standard deviation of the Gaussian actions (in action units; 0: std 1 as
+    BeyondMimic)."""
+
+
+@dataclass(kw_only=True)
+class OffPolicyCfg:
+    """SAC, TD3 and TQC hyper-parameters (SB3 defaults unless stated)."""
+
+    learning_rate: float = 3e-4
+    """Adam step size (unitless)."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (transitions)."""
+    learning_starts: int = 5_000
+    """Random-action steps before the first update (steps, all envs together)."""
+    batch_size: int = 256
+    """Minibatch size (transitions)."""
+    gamma: float = 0.99
+    """Discount per control step (unitless)."""
+    tau: float = 0.005
+    """Polyak averaging factor of the target networks (unitless)."""
+    train_freq: int = 1
+    """Env steps (per env) between gradient phases (steps)."""
+    gradient_steps: int = 1
+    """Gradient steps per phase (count)."""
+    action_noise_std: float = 0.1
+    """TD3's Gaussian exploration noise, in action units."""
+
+
+@dataclass(kw_only=True)
+class TrainCfg:
+    """One training run on one scene (or several, for a generic tracker)."""
+
+    scenes: tuple[str, ...] = ("Walk1",)
+    """Scene names (``datasets/<Scene>/``); several: one env samples a scene per episode
+    (multi-clip)."""
+    env_id: str | None = None
+    """A Gymnasium id to train on instead of the scenes' ``MeshMimic-*`` ids (tests, custom envs).
+    """
+    state_estimation: bool = True
+    """False: the ``-NoStateEst`` variant (no torso position or base linear velocity in ``policy``).
+    """
+    imports: tuple[str, ...] = ()
+    """Modules every env process imports first (they register custom env ids or scenes)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra keyword arguments of ``gymnasium.make`` (the env's own options)."""
+    algo: Algo = "ppo"
+    """The SB3 algorithm: ppo, sac, td3; with sb3-contrib also tqc and recurrentppo."""
+    timesteps: int = 1_000_000
+    """Training budget, control steps over all envs (steps; 50 per simulated second)."""
+    num_envs: int = 2
+    """Parallel envs (one process each when ``vec_env == "subproc"``)."""
+    vec_env: Literal["dummy", "subproc"] = "subproc"
+    """SB3 VecEnv kind: in-process (``dummy``) or one worker process per env (``subproc``)."""
+    seed: int = 0
+    """Seed of the envs, the networks and the action sampling."""
+    net_arch: tuple[int, ...] = (512, 256, 128)
+    """Hidden layer widths of the actor and of the critic (units)."""
+    activation: Literal["elu", "relu", "tanh"] = "elu"
+    """Hidden activation."""
+    asymmetric: bool = True
+    """True: the critic also reads the privileged ``critic`` observations; False: both read
+    ``policy``."""
+    norm_obs: bool = True
+    """Running mean/std normalisation of each observation key (``VecNormalize``)."""
+    norm_reward: bool = False
+    """Scale rewards by a running return std (``VecNormalize``); BeyondMimic does not."""
+    clip_obs: float = 10.0
+    """Bound of the normalised observations (standard deviations)."""
+    ppo: PPOCfg = field(default_factory=PPOCfg)
+    """PPO hyper-parameters (``algo`` ppo or recurrentppo)."""
+    off_policy: OffPolicyCfg = field(default_factory=OffPolicyCfg)
+    """SAC/TD3/TQC hyper-parameters."""
+    init: str | None = None
+    """A run dir (or its ``model.zip``) whose weights and normalisation statistics start this run
+    (fine-tune)."""
+    checkpoint_every: int = 100_000
+    """Checkpoint period, control steps over all envs (steps; 0: only the final model)."""
+    eval_episodes: int = 2
+    """Evaluation episodes at the end of training (count; 0: no evaluation)."""
+    video: bool = True
+    """Record the first evaluation episode to ``eval.mp4``."""
+    torch_threads: int = 1
+    """Torch intra-op threads of the learner (count)."""
+    device: str = "cpu"
+    """Torch device of the learner."""
+    tensorboard: bool = True
+    """Write TensorBoard event files under ``tb/`` (needs the ``tensorboard`` package)."""
+    progress_bar: bool = False
+    """Show SB3's progress bar (needs ``rich``)."""
+    out: str = "runs/train"
+    """Run directory (created; an existing ``model.zip`` there is overwritten)."""
+
+    def __post_init__(self) -> None:
+        validate_train_cfg(self)
+
+
+@dataclass(kw_only=True)
+class PretrainCfg:
+    """The paper's recipe: a generic tracker on all clips, then one fine-tune per scene from its
+    weights."""
+
+    scenes: tuple[str, ...]
+    """Scenes of the generic tracker (multi-clip) and of the fine-tunes."""
+    generic_timesteps: int
+    """Budget of the generic tracker (control steps)."""
+    finetune_timesteps: int
+    """Budget of each per-scene fine-tune (control steps)."""
+    base: TrainCfg = field(default_factory=TrainCfg)
+    """Everything else of each run (algo, envs, networks, seeds); its ``scenes``, ``timesteps``,
+    ``init`` and ``out`` are overridden."""
+    out: str = "runs/pretrain"
+    """Output folder: ``generic/``, ``finetune/<Scene>/``, ``summary.json``."""
+
+
+@dataclass(kw_only=True)
+class BenchCfg:
+    """An RL benchmark: every (scene, algorithm, seed) is one independent training run."""
+
+    scenes: tuple[str, ...]
+    """Scene names."""
+    algos: tuple[str, ...] = ("ppo", "sac", "td3")
+    """Algorithms (see ``TrainCfg.algo``)."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Seeds; one trial per seed."""
+    timesteps: int = 200_000
+    """Budget of each trial (control steps, all envs of the trial)."""
+    base: TrainCfg = field(
+        default_factory=lambda: TrainCfg(num_envs=1, vec_env="dummy", video=False)
+    )
+    """Everything else of each trial; its ``scenes``, ``algo``, ``seed``, ``timesteps`` and ``out``
+    are set per trial."""
+    backend: Literal["local", "ray"] = "local"
+    """Where trials run: a local process pool, or an existing Ray cluster
+    (``ray.init(address=...)``)."""
+    workers: int = 2
+    """Concurrent trials of the local pool (processes)."""
+    ray_address: str | None = None
+    """Ray cluster address (None: ``RAY_ADDRESS`` or a local Ray instance)."""
+    cpus_per_trial: float = 1.0
+    """CPUs Ray reserves for each trial."""
+    out: str = "runs/bench"
+    """Output folder: ``<scene>/<algo>/seed<k>/`` runs, ``results.json``, ``results.md``,
+    ``curves_*.png``."""
+
+    def __post_init__(self) -> None:
+        for a in self.algos:
+            if a not in ALGOS:
+                raise InvalidConfig(
+                    f"BenchCfg.algos: unknown algorithm {a!r}; valid choices: {', '.join(ALGOS)}"
+                )
+        if not self.scenes:
+            raise InvalidConfig("BenchCfg.scenes is empty")
+        if self.backend not in ("local", "ray"):
+            raise InvalidConfig(f"BenchCfg.backend: {self.backend!r}; valid choices: local, ray")
+        if self.workers < 1:
+            raise InvalidConfig(f"BenchCfg.workers must be >= 1, got {self.workers}")
+
+
+def validate_train_cfg(cfg: TrainCfg) -> None:
+    """Raise :class:`InvalidConfig` naming the field when a value is out of range."""
+    if cfg.algo not in ALGOS:
+        raise InvalidConfig(
+            f"TrainCfg.algo: unknown algorithm {cfg.algo!r}; valid choices: {', '.join(ALGOS)}"
+        )
+    if not cfg.scenes and cfg.env_id is None:
+        raise InvalidConfig("TrainCfg.scenes is empty and no env_id is given")
+    if cfg.env_id is not None and len(cfg.scenes) > 1:
+        raise InvalidConfig("TrainCfg: give either env_id or several scenes, not both")
+    for name in ("timesteps", "num_envs"):
+        if getattr(cfg, name) < 1:
+            raise InvalidConfig(f"TrainCfg.{name} must be >= 1, got {getattr(cfg, name)}")
+    if cfg.vec_env not in ("dummy", "subproc"):
+        raise InvalidConfig(f"TrainCfg.vec_env: {cfg.vec_env!r}; valid choices: dummy, subproc")
+    if cfg.activation not in ("elu", "relu", "tanh"):
+        raise InvalidConfig(
+            f"TrainCfg.activation: {cfg.activation!r}; valid choices: elu, relu, tanh"
+        )
+    if not cfg.net_arch or min(cfg.net_arch) < 1:
+        raise InvalidConfig(f"TrainCfg.net_arch must be positive widths, got {cfg.net_arch}")
+    if cfg.algo in ON_POLICY and (cfg.ppo.n_steps * cfg.num_envs) % cfg.ppo.batch_size:
+        # SB3 accepts it but truncates the last minibatch; a silent waste, so refuse it
+        raise InvalidConfig(
+            f"TrainCfg.ppo.batch_size ({cfg.ppo.batch_size}) must divide n_steps * num_envs "
+            f"({cfg.ppo.n_steps} * {cfg.num_envs})"
+        )
+    if cfg.checkpoint_every < 0 or cfg.eval_episodes < 0:
+        raise InvalidConfig("TrainCfg.checkpoint_every and eval_episodes must be >= 0")
+
+
+def cfg_to_dict(cfg: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a (nested) config dataclass (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(fields)
+    if unknown:
+        from meshmimic_envs.errors import NameNotFound
+
+        raise NameNotFound(f"{cls.__name__} field", sorted(unknown)[0], fields, where)
+    kwargs = {}
+    for name, value in data.items():
+        sub = {"ppo": PPOCfg, "off_policy": OffPolicyCfg, "base": TrainCfg}.get(name)
+        if sub is not None and isinstance(value, dict):
+            value = _from_dict(sub, value, where)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def train_cfg_from_dict(data: dict[str, Any], *, where: str = "config") -> TrainCfg:
+    """The inverse of :func:`cfg_to_dict` for a :class:`TrainCfg` (``where`` names the source in
+    errors)."""
+    return _from_dict(TrainCfg, data, where)
+
+
+def load_train_cfg(run_dir: str | os.PathLike) -> TrainCfg:
+    """The resolved :class:`TrainCfg` a run wrote to ``<run_dir>/config.json``."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise InvalidConfig(f"{path}: no config.json (is {run_dir} a `meshmimic train` run dir?)")
+    return train_cfg_from_dict(json.loads(path.read_text())["train"], where=str(path))

@@ -1,0 +1,230 @@
+"""``evaluate(run_dir, episodes=K)``: tracking quality of a trained policy with randomisation off.
+
+Each episode starts the env with ``play=True`` (no observation noise, no domain randomisation, start
+at the clip's first frame) and runs the deterministic policy until a failure term fires or the clip
+ends. Per control step ``t``, with ``p_b`` the robot's and ``p^ref_b`` the reference's world
+positions of the tracked bodies (``env.body_pos_w``, ``env.ref_body_pos_w``, (B, 3) m):
+
+- ``mpkpe_mm``: mean per-keypoint position error ``mean_t mean_b ||p^ref_b - p_b||`` (world frame,
+  mm);
+- ``torso_pos_error_mm``: the same for the anchor body (``env.anchor``) alone;
+- ``ee_pos_error_mm``: the mean over the end effectors (``env.ee_index``: feet and hands);
+- ``success_rate``: fraction of episodes that reach the clip's end (truncated, never terminated);
+- ``episode_length`` (control steps) and ``return`` (undiscounted, unnormalised reward).
+
+Writes ``eval.json`` (summary + per-episode rows) and ``eval.md`` (a markdown table), and with
+``video`` the first episode as ``eval.mp4`` (``render_mode="rgb_array"``).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from meshmimic_envs.errors import InvalidConfig, MeshMimicError
+
+METRICS = (
+    "success_rate",
+    "mpkpe_mm",
+    "torso_pos_error_mm",
+    "ee_pos_error_mm",
+    "episode_length",
+    "return",
+)
+
+
+def tracking_errors_m(env: gym.Env) -> dict[str, float]:
+    """World-frame position errors of the step (m): mean over bodies, anchor, end effectors."""
+    u = env.unwrapped
+    try:
+        body, ref = np.asarray(u.body_pos_w), np.asarray(u.ref_body_pos_w)  # (B, 3) m
+        anchor, ee = u.anchor, np.asarray(u.ee_index)
+    except AttributeError as exc:
+        raise MeshMimicError(
+            f"{type(u).__name__} lacks the tracked-body arrays the evaluation reads "
+            f"(body_pos_w, ref_body_pos_w, anchor, ee_index): {exc}"
+        ) from exc
+    d = np.linalg.norm(ref - body, axis=-1)  # (B,)
+    return {"mpkpe": float(d.mean()), "torso_pos": float(d[anchor]), "ee_pos": float(d[ee].mean())}
+
+
+class TrackingErrorsWrapper(gym.Wrapper):
+    """Adds ``info["eval_<error>_m"]`` after each step, before a VecEnv resets the env."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info.update({f"eval_{k}_m": v for k, v in tracking_errors_m(self.env).items()})
+        return obs, reward, terminated, truncated, info
+
+
+class _PlayEnvFactory:
+    def __init__(self, cfg, render: bool):
+        self.cfg, self.render = cfg, render
+
+    def __call__(self) -> gym.Env:
+        from meshmimic_envs.train.train import make_single_env
+
+        extra: dict[str, Any] = {"play": True}
+        if self.render:
+            extra["render_mode"] = "rgb_array"
+        return TrackingErrorsWrapper(make_single_env(self.cfg, extra_kwargs=extra))
+
+
+def load_policy(run_dir: str | os.PathLike, *, video: bool = False, scene: str | None = None):
+    """``(model, venv, cfg)``: a run's model and a one-env play VecEnv with its frozen obs
+    statistics.
+
+    ``scene`` evaluates on that scene instead of the run's own (a generic tracker on one of its
+    clips).
+    """
+    import dataclasses
+
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from meshmimic_envs.train.config import load_train_cfg
+    from meshmimic_envs.train.train import algo_class
+
+    run = Path(run_dir)
+    cfg = load_train_cfg(run)
+    if scene is not None:
+        cfg = dataclasses.replace(cfg, scenes=(scene,), env_id=None)
+    if not (run / "model.zip").is_file():
+        raise InvalidConfig(f"{run}: no model.zip (has the training finished?)")
+    venv = DummyVecEnv([_PlayEnvFactory(cfg, video)])
+    if (run / "vecnormalize.pkl").is_file():
+        venv = VecNormalize.load(str(run / "vecnormalize.pkl"), venv)
+        venv.training, venv.norm_reward = False, False
+    model = algo_class(cfg.algo).load(str(run / "model.zip"), device="cpu")
+    return model, venv, cfg
+
+
+def run_episodes(
+    model,
+    venv,
+    episodes: int,
+    *,
+    deterministic: bool = True,
+    video_path: Path | None = None,
+    seed: int = 0,
+) -> list[dict[str, float]]:
+    """Per-episode metrics of ``episodes`` episodes of ``model`` on a one-env ``venv``."""
+    venv.seed(seed)
+    obs = venv.reset()
+    frames: list[np.ndarray] = []
+    rows: list[dict[str, float]] = []
+    state, start = None, np.ones(1, dtype=bool)
+    acc = {"mpkpe": [], "torso_pos": [], "ee_pos": []}
+    ret, length = 0.0, 0
+    while len(rows) < episodes:
+        if video_path is not None and not rows:
+            frames.append(venv.env_method("render")[0])
+        action, state = model.predict(
+            obs, state=state, episode_start=start, deterministic=deterministic
+        )
+        obs, reward, done, infos = venv.step(action)
+        info = infos[0]
+        ret += float(reward[0])
+        length += 1
+        for k in acc:
+            acc[k].append(info[f"eval_{k}_m"])
+        start = done
+        if done[0]:
+            rows.append(
+                {
+                    "success": float(bool(info.get("TimeLimit.truncated", False))),
+                    "mpkpe_mm": 1e3 * float(np.mean(acc["mpkpe"])),
+                    "torso_pos_error_mm": 1e3 * float(np.mean(acc["torso_pos"])),
+                    "ee_pos_error_mm": 1e3 * float(np.mean(acc["ee_pos"])),
+                    "episode_length": length,
+                    "return": ret,
+                }
+            )
+            acc = {k: [] for k in acc}
+            ret, length = 0.0, 0
+    if video_path is not None and frames:
+        write_video(video_path, frames, fps=int(venv.get_attr("metadata")[0].get("render_fps", 50)))
+    return rows
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    """An H.264 MP4 of RGB ``frames`` (written to a temp path first)."""
+    import imageio.v2 as imageio
+
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    imageio.mimsave(
+        tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps, macro_block_size=1
+    )
+    os.replace(tmp, path)
+
+
+def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
+    """Means over episodes (``success_rate`` from the per-episode ``success``)."""
+    out = {"episodes": len(rows), "success_rate": float(np.mean([r["success"] for r in rows]))}
+    for k in METRICS[1:]:
+        out[k] = float(np.mean([r[k] for r in rows]))
+    return out
+
+
+def markdown_table(summary: dict[str, float], title: str = "") -> str:
+    """A one-row markdown table of the summary metrics."""
+    head = "| " + " | ".join(("run",) + METRICS) + " |"
+    sep = "|" + "---|" * (len(METRICS) + 1)
+    row = "| " + " | ".join([title] + [f"{summary[k]:.3g}" for k in METRICS]) + " |"
+    return "\n".join([head, sep, row]) + "\n"
+
+
+def evaluate(
+    run_dir: str | os.PathLike,
+    *,
+    episodes: int = 5,
+    video: bool = False,
+    deterministic: bool = True,
+    seed: int = 0,
+    out: str | os.PathLike | None = None,
+    scene: str | None = None,
+) -> dict[str, Any]:
+    """Evaluate a ``meshmimic train`` run; writes ``eval.json`` and ``eval.md`` to ``out`` (default
+    the run).
+
+    ``scene``: evaluate on that scene instead of the run's own. Raises :class:`InvalidConfig` for a
+    folder that is not a finished run.
+    """
+    from meshmimic_envs.train.train import write_json
+
+    if episodes < 1:
+        raise InvalidConfig(f"episodes must be >= 1, got {episodes}")
+    run = Path(run_dir)
+    out_dir = Path(out) if out is not None else run
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model, venv, cfg = load_policy(run, video=video, scene=scene)
+    try:
+        rows = run_episodes(
+            model,
+            venv,
+            episodes,
+            deterministic=deterministic,
+            seed=seed,
+            video_path=out_dir / "eval.mp4" if video else None,
+        )
+    finally:
+        venv.close()
+    summary = summarize(rows)
+    result = {
+        "run": str(run),
+        "scenes": list(cfg.scenes),
+        "env_id": cfg.env_id,
+        "algo": cfg.algo,
+        "deterministic": deterministic,
+        **summary,
+        "per_episode": rows,
+    }
+    write_json(out_dir / "eval.json", result)
+    md = out_dir / "eval.md"
+    tmp = md.with_name("eval.md.tmp")
+    tmp.write_text(markdown_table(summary, title=run.name))
+    os.replace(tmp, md)
+    return result

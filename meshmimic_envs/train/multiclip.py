@@ -1,0 +1,91 @@
+"""Multi-clip sampling for a generic tracker: one env that draws a scene (clip) at every reset.
+
+The env ids are single-scene (``MeshMimic-<Scene>-v0``); :class:`MultiClipEnv` holds one env per
+scene and delegates each episode to one of them, drawn with probability ``p_i ∝ w_i`` (uniform by
+default). All the scenes' envs must have the same observation and action spaces (same observation
+terms and horizons), since one policy reads them all. ``info["clip_index"]`` names the scene of the
+step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from meshmimic_envs.errors import InvalidConfig
+
+
+def _same_space(a: gym.Space, b: gym.Space) -> bool:
+    if isinstance(a, gym.spaces.Dict) and isinstance(b, gym.spaces.Dict):
+        return a.spaces.keys() == b.spaces.keys() and all(_same_space(a[k], b[k]) for k in a.spaces)
+    return type(a) is type(b) and a.shape == b.shape
+
+
+class MultiClipEnv(gym.Env):
+    """Episodes drawn over ``envs`` (one per clip/scene) with ``weights`` (default uniform)."""
+
+    def __init__(
+        self,
+        envs: Sequence[gym.Env],
+        *,
+        names: Sequence[str] | None = None,
+        weights: Sequence[float] | None = None,
+    ):
+        if not envs:
+            raise InvalidConfig("MultiClipEnv needs at least one env")
+        self.envs = list(envs)
+        self.names = list(names) if names is not None else [str(i) for i in range(len(envs))]
+        first = self.envs[0]
+        for name, env in zip(self.names, self.envs, strict=True):
+            if not (
+                _same_space(env.observation_space, first.observation_space)
+                and _same_space(env.action_space, first.action_space)
+            ):
+                raise InvalidConfig(
+                    f"MultiClipEnv: the spaces of {name!r} ({env.observation_space}, "
+                    f"{env.action_space}) differ from those of {self.names[0]!r} "
+                    f"({first.observation_space}, {first.action_space})"
+                )
+        w = np.ones(len(envs)) if weights is None else np.asarray(weights, dtype=float)
+        if w.shape != (len(envs),) or np.any(w < 0) or w.sum() <= 0:
+            raise InvalidConfig(
+                f"MultiClipEnv.weights must be {len(envs)} non-negative numbers, got {weights}"
+            )
+        self.weights = w / w.sum()
+        self.observation_space, self.action_space = first.observation_space, first.action_space
+        self.metadata = first.metadata
+        self.render_mode = first.render_mode
+        self.current = 0
+
+    @property
+    def active(self) -> gym.Env:
+        """The env of the current episode."""
+        return self.envs[self.current]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.current = int(self.np_random.choice(len(self.envs), p=self.weights))
+        sub_seed = int(self.np_random.integers(2**31))
+        obs, info = self.active.reset(seed=sub_seed, options=options)
+        info["clip_index"] = self.current
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.active.step(action)
+        info["clip_index"] = self.current
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        return self.active.render()
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+    def __getattr__(self, name: str):
+        # evaluation reads the tracked-body arrays of the active scene's env
+        if name.startswith("_") or name in ("envs", "current"):
+            raise AttributeError(name)
+        return getattr(self.envs[self.current].unwrapped, name)

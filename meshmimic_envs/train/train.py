@@ -1,0 +1,342 @@
+"""``train(cfg) -> run dir``: one SB3 training run on a MeshMimic env (or any Dict-observation env).
+
+The run dir gets ``config.json`` (the resolved :class:`~meshmimic_envs.train.config.TrainCfg`,
+written first), ``model.zip`` and ``vecnormalize.pkl`` (the final policy and its per-key observation
+statistics), ``checkpoints/``, ``monitor.csv`` (every episode's return and length), ``progress.csv``
+and ``tb/`` (TensorBoard: SB3's losses plus the mean of every ``info["reward_<term>"]`` and tracking
+error), and at the end ``eval.json``/``eval.md`` (and ``eval.mp4``) from
+:func:`~meshmimic_envs.train.evaluate.evaluate`.
+
+Training stays thin: SB3's VecEnv, VecMonitor, VecNormalize (one running mean/std per observation
+key), CheckpointCallback and logger; the only additions are the asymmetric policies and multi-clip
+sampling.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from meshmimic_envs.errors import InvalidConfig, MeshMimicError
+from meshmimic_envs.train.config import ON_POLICY, TrainCfg, cfg_to_dict, env_id_for, load_train_cfg
+
+LOGGED_INFO_PREFIXES = ("reward_", "error_")
+
+
+def algo_class(algo: str):
+    """The SB3 / sb3-contrib class of ``algo`` (raises with the install command when sb3-contrib is
+    missing)."""
+    import stable_baselines3 as sb3
+
+    if algo in ("ppo", "sac", "td3"):
+        return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+    try:
+        import sb3_contrib
+    except ImportError as exc:
+        raise MeshMimicError(
+            f"algorithm {algo!r} needs sb3-contrib: pip install sb3-contrib"
+        ) from exc
+    if algo == "tqc":
+        return sb3_contrib.TQC
+    if algo == "recurrentppo":
+        return sb3_contrib.RecurrentPPO
+    raise InvalidConfig(f"unknown algorithm {algo!r}")
+
+
+def _ensure_registered(env_id: str) -> None:
+    if env_id.startswith("MeshMimic-") and env_id not in gym.registry:
+        import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
+
+
+def make_single_env(cfg: TrainCfg, *, extra_kwargs: dict[str, Any] | None = None) -> gym.Env:
+    """One env of ``cfg``: ``gymnasium.make`` of its id, or a ``MultiClipEnv`` over its scenes."""
+    import importlib
+
+    for module in cfg.imports:
+        importlib.import_module(module)
+    kwargs = {**cfg.env_kwargs, **(extra_kwargs or {})}
+    ids = (
+        [cfg.env_id]
+        if cfg.env_id
+        else [env_id_for(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
+    )
+    envs = []
+    for env_id in ids:
+        _ensure_registered(env_id)
+        if env_id.split(":")[-1] not in gym.registry and ":" not in env_id:
+            from meshmimic_envs.errors import NameNotFound
+
+            choices = [k for k in gym.registry if k.startswith("MeshMimic")]
+            raise NameNotFound(
+                "env id", env_id, choices, "gymnasium.registry (is the scene built?)"
+            )
+        envs.append(gym.make(env_id, **kwargs))
+    if len(envs) == 1:
+        return envs[0]
+    from meshmimic_envs.train.multiclip import MultiClipEnv
+
+    return MultiClipEnv(envs, names=list(cfg.scenes))
+
+
+class _EnvFactory:
+    """A picklable env constructor for SubprocVecEnv workers."""
+
+    def __init__(self, cfg: TrainCfg, extra_kwargs: dict[str, Any] | None = None):
+        self.cfg, self.extra_kwargs = cfg, extra_kwargs
+
+    def __call__(self) -> gym.Env:
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        return make_single_env(self.cfg, extra_kwargs=self.extra_kwargs)
+
+
+def make_vec_env(
+    cfg: TrainCfg, run_dir: Path | None = None, *, extra_kwargs: dict[str, Any] | None = None
+):
+    """``cfg.num_envs`` envs in SB3's VecEnv, monitored (``monitor.csv``) and normalised per
+    observation key."""
+    from stable_baselines3.common.vec_env import (
+        DummyVecEnv,
+        SubprocVecEnv,
+        VecMonitor,
+        VecNormalize,
+    )
+
+    fns: list[Callable[[], gym.Env]] = [_EnvFactory(cfg, extra_kwargs) for _ in range(cfg.num_envs)]
+    venv = SubprocVecEnv(fns) if cfg.vec_env == "subproc" and cfg.num_envs > 1 else DummyVecEnv(fns)
+    if not isinstance(venv.observation_space, gym.spaces.Dict):
+        raise InvalidConfig(
+            f"the env's observation space is {venv.observation_space}, not a Dict with "
+            "'policy' and 'critic'"
+        )
+    venv = VecMonitor(venv, filename=str(run_dir / "monitor.csv") if run_dir else None)
+    keys = list(venv.observation_space.spaces)
+    return VecNormalize(
+        venv,
+        norm_obs=cfg.norm_obs,
+        norm_reward=cfg.norm_reward,
+        clip_obs=cfg.clip_obs,
+        gamma=cfg.ppo.gamma if cfg.algo in ON_POLICY else cfg.off_policy.gamma,
+        norm_obs_keys=keys,
+    )
+
+
+def build_model(cfg: TrainCfg, venv):
+    """The SB3 model of ``cfg`` on ``venv`` (asymmetric unless ``cfg.asymmetric`` is False)."""
+    from meshmimic_envs.train import policy as pol
+
+    cls = algo_class(cfg.algo)
+    arch = list(cfg.net_arch)
+    keys = {
+        "actor_keys": pol.ACTOR_KEYS,
+        "critic_keys": pol.CRITIC_KEYS if cfg.asymmetric else pol.ACTOR_KEYS,
+    }
+    act = pol.ACTIVATIONS[cfg.activation]
+    common = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=None)
+    if cfg.algo in ON_POLICY:
+        p = cfg.ppo
+        hp = dict(
+            learning_rate=p.learning_rate,
+            n_steps=p.n_steps,
+            batch_size=p.batch_size,
+            n_epochs=p.n_epochs,
+            gamma=p.gamma,
+            gae_lambda=p.gae_lambda,
+            clip_range=p.clip_range,
+            ent_coef=p.ent_coef,
+            vf_coef=p.vf_coef,
+            max_grad_norm=p.max_grad_norm,
+            target_kl=p.target_kl,
+        )
+        if cfg.algo == "ppo":
+            kw = dict(
+                net_arch=dict(pi=arch, vf=arch),
+                activation_fn=act,
+                log_std_init=p.log_std_init,
+                **keys,
+            )
+            return cls(pol.AsymmetricActorCriticPolicy, venv, policy_kwargs=kw, **hp, **common)
+        # RecurrentPPO: sb3-contrib's LSTM policy, both networks on the actor's keys (its critic
+        # LSTM
+        # takes the actor's features width, so it cannot read the privileged terms)
+        kw = dict(
+            net_arch=dict(pi=arch, vf=arch),
+            activation_fn=act,
+            log_std_init=p.log_std_init,
+            features_extractor_class=pol.KeySelectExtractor,
+            features_extractor_kwargs={"keys": pol.ACTOR_KEYS},
+        )
+        return cls("MultiInputLstmPolicy", venv, policy_kwargs=kw, **hp, **common)
+    o = cfg.off_policy
+    hp = dict(
+        learning_rate=o.learning_rate,
+        buffer_size=o.buffer_size,
+        learning_starts=o.learning_starts,
+        batch_size=o.batch_size,
+        gamma=o.gamma,
+        tau=o.tau,
+        train_freq=o.train_freq,
+        gradient_steps=o.gradient_steps,
+    )
+    kw = dict(net_arch=dict(pi=arch, qf=arch), activation_fn=act, **keys)
+    if cfg.algo == "sac":
+        return cls(pol.AsymmetricSACPolicy, venv, policy_kwargs=kw, **hp, **common)
+    if cfg.algo == "td3":
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n = venv.action_space.shape[0]
+        scale = o.action_noise_std * (venv.action_space.high - venv.action_space.low) / 2
+        noise = NormalActionNoise(np.zeros(n), scale)
+        return cls(
+            pol.AsymmetricTD3Policy, venv, policy_kwargs=kw, action_noise=noise, **hp, **common
+        )
+    if pol.AsymmetricTQCPolicy is None:
+        raise MeshMimicError("algorithm 'tqc' needs sb3-contrib: pip install sb3-contrib")
+    return cls(pol.AsymmetricTQCPolicy, venv, policy_kwargs=kw, **hp, **common)
+
+
+def resolve_init(init: str | os.PathLike) -> Path:
+    """The run dir of ``--init`` (a run dir or its ``model.zip``); it must hold ``model.zip``."""
+    path = Path(init)
+    run = path.parent if path.suffix == ".zip" else path
+    if not (run / "model.zip").is_file():
+        raise InvalidConfig(f"--init {init}: no model.zip in {run}")
+    return run
+
+
+def load_init(model, venv, cfg: TrainCfg) -> None:
+    """Start ``model`` from the weights of ``cfg.init`` and ``venv`` from its observation
+    statistics."""
+    run = resolve_init(cfg.init)
+    src_cfg = load_train_cfg(run) if (run / "config.json").is_file() else None
+    if src_cfg is not None and src_cfg.algo != cfg.algo:
+        raise InvalidConfig(
+            f"--init {run}: trained with {src_cfg.algo!r}, cannot fine-tune with {cfg.algo!r}"
+        )
+    try:
+        model.set_parameters(str(run / "model.zip"), exact_match=True, device=cfg.device)
+    except (RuntimeError, ValueError) as exc:
+        raise InvalidConfig(
+            f"--init {run}: its networks do not fit this env's spaces ({exc})"
+        ) from exc
+    stats = run / "vecnormalize.pkl"
+    if stats.is_file():
+        with open(stats, "rb") as f:
+            src = pickle.load(f)
+        if set(src.obs_rms) != set(venv.obs_rms):
+            raise InvalidConfig(
+                f"{stats}: observation keys {sorted(src.obs_rms)} != {sorted(venv.obs_rms)}"
+            )
+        venv.obs_rms, venv.ret_rms = src.obs_rms, src.ret_rms
+
+
+def _logger(run_dir: Path, tensorboard: bool):
+    from stable_baselines3.common.logger import Logger, make_output_format
+
+    formats = [make_output_format("csv", str(run_dir))]
+    if tensorboard:
+        try:
+            formats.append(make_output_format("tensorboard", str(run_dir / "tb")))
+        except (ImportError, AssertionError) as exc:  # SB3 asserts when tensorboard is missing
+            raise MeshMimicError(
+                "TensorBoard logs need tensorboard: pip install tensorboard "
+                "(or set tensorboard=False / --no-tensorboard)"
+            ) from exc
+    return Logger(str(run_dir), formats)
+
+
+def _callbacks(cfg: TrainCfg, run_dir: Path):
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    class InfoTermsCallback(BaseCallback):
+        """Logs the mean of every ``info["reward_*"]`` and ``info["error_*"]`` between two log
+        dumps."""
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                for k, v in info.items():
+                    if k.startswith(LOGGED_INFO_PREFIXES) and np.isscalar(v):
+                        self.logger.record_mean(f"tracking/{k}", float(v))
+            return True
+
+    cbs = [InfoTermsCallback()]
+    if cfg.checkpoint_every:
+        cbs.append(
+            CheckpointCallback(
+                save_freq=max(cfg.checkpoint_every // cfg.num_envs, 1),
+                save_path=str(run_dir / "checkpoints"),
+                name_prefix="model",
+                save_vecnormalize=True,
+            )
+        )
+    return CallbackList(cbs)
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON atomically (temp file, then ``os.replace``)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def save_run(model, venv, run_dir: Path) -> None:
+    """``model.zip`` and ``vecnormalize.pkl``, each written to a temp path first."""
+    tmp = run_dir / "model.tmp.zip"
+    model.save(str(tmp))
+    os.replace(tmp, run_dir / "model.zip")
+    tmp = run_dir / "vecnormalize.tmp.pkl"
+    venv.save(str(tmp))
+    os.replace(tmp, run_dir / "vecnormalize.pkl")
+
+
+def train(cfg: TrainCfg) -> Path:
+    """Train ``cfg.algo`` on ``cfg``'s env(s) for ``cfg.timesteps`` control steps; returns the run
+    dir.
+
+    Raises :class:`InvalidConfig` on bad settings or a non-matching ``--init`` and
+    :class:`~meshmimic_envs.errors.NameNotFound` for a scene that is not registered.
+    """
+    import torch
+
+    torch.set_num_threads(cfg.torch_threads)
+    run_dir = Path(cfg.out)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    record = {"train": cfg_to_dict(cfg), "status": "running", "started_unix": time.time()}
+    write_json(run_dir / "config.json", record)
+    venv = make_vec_env(cfg, run_dir)
+    try:
+        model = build_model(cfg, venv)
+        if cfg.init is not None:
+            load_init(model, venv, cfg)
+        model.set_logger(_logger(run_dir, cfg.tensorboard))
+        t0 = time.perf_counter()
+        model.learn(
+            total_timesteps=cfg.timesteps,
+            callback=_callbacks(cfg, run_dir),
+            progress_bar=cfg.progress_bar,
+            log_interval=1,
+        )
+        wall = time.perf_counter() - t0
+        save_run(model, venv, run_dir)
+    finally:
+        venv.close()
+    record.update(
+        status="trained",
+        wall_s=wall,
+        steps_per_s=model.num_timesteps / wall,
+        num_timesteps=int(model.num_timesteps),
+        policy=f"{type(model.policy).__module__}.{type(model.policy).__name__}",
+    )
+    write_json(run_dir / "config.json", record)
+    if cfg.eval_episodes:
+        from meshmimic_envs.train.evaluate import evaluate
+
+        evaluate(run_dir, episodes=cfg.eval_episodes, video=cfg.video)
+    return run_dir
