@@ -3,7 +3,7 @@
 Adaptive sampling (BeyondMimic, Liao et al. 2025, Sec. IV-C): the clip is cut into bins of ``bin_duration_s``;
 each bin keeps an exponential moving average ``f_i`` of how often episodes failed in it. Start bins are drawn
 with ``p_i ∝ sum_{k<K} lambda^k (f_{i+k} + u / N)``, so the bins just before a hard part are drawn more often;
-``u`` keeps a uniform floor. The start frame is uniform inside the drawn bin.
+``u`` keeps a uniform floor; the last bin's weight is replicated past the clip's end. The start frame is uniform inside the drawn bin.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class StartFrameSampler:
             return np.full(n, 1.0 / n)
         w = self.failure_rate + cfg.uniform_ratio / n
         kernel = cfg.kernel_decay ** np.arange(max(cfg.kernel_size, 1))
-        padded = np.concatenate([w, np.zeros(len(kernel) - 1)])
+        padded = np.concatenate([w, np.full(len(kernel) - 1, w[-1])])  # replicate the last bin
         p = np.array([padded[i:i + len(kernel)] @ kernel for i in range(n)])
         return p / p.sum()
 

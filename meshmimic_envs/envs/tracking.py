@@ -20,6 +20,8 @@ from meshmimic_envs.errors import InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
 
 ROBOT_PREFIX = "robot/"
+SCAN_YAW_BINS = 256
+"""Torso yaw bins of the precomputed height-scan cells."""
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])  # cyclic index shifts of a cross product
 
 
@@ -125,6 +127,7 @@ class MeshMimicEnv(gym.Env):
         limits = g1.joint_limits()
         mid, half = limits.mean(axis=1), 0.5 * (limits[:, 1] - limits[:, 0])
         self.joint_limits = limits
+        self.soft_joint_mid, self.soft_joint_half = mid, cfg.soft_joint_limit_factor * half
         self.soft_joint_limits = np.stack([mid - cfg.soft_joint_limit_factor * half,
                                            mid + cfg.soft_joint_limit_factor * half], axis=1)
 
@@ -133,7 +136,7 @@ class MeshMimicEnv(gym.Env):
         g = (np.arange(n) - (n - 1) / 2) * cfg.height_scan_spacing
         gx, gy = np.meshgrid(g, g, indexing="xy")
         self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) torso-yaw frame
-        self._scan_rot = np.eye(2)
+        self._precompute_scan_cells()
         self._yaw_mat, self._yaw_quat_mat, self._anchor_offset = np.eye(3), np.eye(4), np.zeros(3)
 
         self.sampler = StartFrameSampler(self.ref.num_frames, self.ref.fps, cfg.sampling)
@@ -196,6 +199,7 @@ class MeshMimicEnv(gym.Env):
         allowed = {m.body(p + b).id for b in self.cfg.allowed_contact_bodies}
         self._undesired_body = robot.copy()
         self._undesired_body[list(allowed)] = False
+        self._undesired_geom = self._undesired_body[m.geom_bodyid]  # (ngeom,) bool
 
     def _build_height_raster(self, sample_heights) -> None:
         """Sample the terrain height once on a grid covering the terrain and the clip (plus a margin)."""
@@ -218,6 +222,20 @@ class MeshMimicEnv(gym.Env):
         self._raster_flat, self._raster_stride, self._raster_res = raster.ravel(), raster.shape[1], res
         self._raster_corner = np.array([xs[0], ys[0]]) - 0.5 * res  # cell (i, j) covers corner + [i, i+1) res
         self._raster_max = np.array([len(xs) - 1, len(ys) - 1], dtype=np.float64)
+
+    def _precompute_scan_cells(self) -> None:
+        """Flat raster offsets (yaw bin, point) of the scan grid relative to the torso's cell."""
+        res = self._raster_res
+        self._raster_shape = (self._raster.shape[1], self._raster.shape[0])  # (nx, ny)
+        yaws = np.arange(SCAN_YAW_BINS) * (2 * np.pi / SCAN_YAW_BINS)
+        c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+        ox, oy = self._scan_offsets[:, 0], self._scan_offsets[:, 1]
+        di = np.rint((c * ox - s * oy) / res).astype(np.intp)  # (bins, N)
+        dj = np.rint((s * ox + c * oy) / res).astype(np.intp)
+        self._scan_cells = dj * self._raster_shape[0] + di
+        self._scan_margin = int(max(np.abs(di).max(), np.abs(dj).max())) + 1
+        if 2 * self._scan_margin + 1 > min(self._raster_shape):
+            raise InvalidConfig("height_raster_margin is too small for the height scan grid")
 
     def _build_observation_layout(self) -> None:
         """Slices of every term, and one evaluation per distinct term shared by the groups."""
@@ -242,7 +260,11 @@ class MeshMimicEnv(gym.Env):
             self._obs_plan[group] = plan
             self._obs_buffers[group] = np.zeros(start, dtype=np.float32)
             scale = np.concatenate(noise).astype(np.float32) if noise else np.zeros(0, np.float32)
-            self._obs_noise[group] = (2.0 * scale, scale) if (self.cfg.policy_noise and np.any(scale)) else None
+            if self.cfg.policy_noise and np.any(scale):
+                lo, hi = np.flatnonzero(scale)[[0, -1]]
+                self._obs_noise[group] = (slice(lo, hi + 1), 2.0 * scale[lo:hi + 1], scale[lo:hi + 1])
+            else:
+                self._obs_noise[group] = None
             spaces_[group] = spaces.Box(-np.inf, np.inf, (start,), np.float32)
         self.observation_space = spaces.Dict(spaces_)
 
@@ -302,18 +324,28 @@ class MeshMimicEnv(gym.Env):
         """The critic's height-scan points (N, 2), world xy: the grid turned by the torso's yaw."""
         c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
         norm = math.hypot(c, s) or 1.0
-        rot = self._scan_rot
-        rot[0, 0] = rot[1, 1] = c / norm
-        rot[0, 1], rot[1, 0] = s / norm, -s / norm  # row-vector form: p @ rot = Rz p
+        rot = np.array([[c / norm, s / norm], [-s / norm, c / norm]])  # row vectors: p @ rot = Rz p
         return self._scan_offsets @ rot + self.body_pos_w[self.anchor, :2]
+
+    def scan_heights(self) -> np.ndarray:
+        """Terrain heights (m) at :meth:`scan_points_xy`, fast: raster cells of the grid precomputed for
+        :data:`SCAN_YAW_BINS` torso yaws (placement error <= half a cell + 0.7 m * pi / bins, ~1.9 cm)."""
+        x, y = self.body_pos_w[self.anchor, :2].tolist()
+        c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
+        k = int(round(math.atan2(s, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
+        res, (x0, y0), (nx, ny), m = (self._raster_res, self._raster_corner, self._raster_shape,
+                                      self._scan_margin)
+        i = min(max(int((x - x0) / res), m), nx - 1 - m)
+        j = min(max(int((y - y0) / res), m), ny - 1 - m)
+        return self._raster_flat[self._scan_cells[k] + (j * nx + i)]
 
     def count_undesired_contacts(self) -> int:
         """Robot bodies other than the allowed ones (feet, hands) in at least one active contact."""
         n = self.data.ncon
         if n == 0:
             return 0
-        bodies = self.model.geom_bodyid[self.data.contact.geom[:n]]  # (n, 2)
-        return len(np.unique(bodies[self._undesired_body[bodies]]))
+        g = self.data.contact.geom[:n].ravel()
+        return len(set(self.model.geom_bodyid[g[self._undesired_geom[g]]].tolist()))
 
     def terrain_penetration(self) -> float:
         """Deepest penetration (m, >= 0) of a robot geom into a non-robot geom (terrain, floor)."""
@@ -407,10 +439,32 @@ class MeshMimicEnv(gym.Env):
         self.errors = tracking_errors(self)
         return {name: float(t.func(self, **t.params)) for name, t in self.cfg.rewards.items()}
 
+    def termination_terms(self) -> dict[str, bool]:
+        """Each termination term at the current state."""
+        return {name: bool(t.func(self, **t.params)) for name, t in self.cfg.terminations.items()}
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state (with noise when training)."""
+        return self._observe()
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray | None = None, *, frame: int | None = None) -> None:
+        """Put the robot in ``qpos (36,)`` (root xyz, quat wxyz, joints) and ``qvel (35,)`` (zero if None)
+        against reference ``frame`` (default: the current one); no physics step (``mj_forward`` only)."""
+        m, d = self.model, self.data
+        d.qpos[self.qpos_slice] = qpos
+        d.qvel[self.qvel_slice] = 0.0 if qvel is None else qvel
+        if frame is not None:
+            if not 0 <= int(frame) < self.ref.num_frames:
+                raise InvalidConfig(f"frame {frame} is outside [0, {self.ref.num_frames - 1}]")
+            self.frame = int(frame)
+        mujoco.mj_forward(m, d)
+        self._update_state()
+        self._update_reference()
+        self.errors = tracking_errors(self)
+
     def set_reference_state(self, frame: int) -> None:
         """Put the robot exactly in the reference state of ``frame`` (kinematic replay; no physics step)."""
-        self._reset_physics(frame, noise=False)
-        self.errors = tracking_errors(self)
+        self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
         values = [func(self, **params) for func, params in self._obs_terms]
@@ -420,8 +474,9 @@ class MeshMimicEnv(gym.Env):
             for sl, i in plan:
                 buf[sl] = values[i]
             noise = self._obs_noise[group]
-            if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n
-                buf += noise[0] * self.np_random.random(buf.shape, dtype=np.float32) - noise[1]
+            if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
+                span, twice, half = noise
+                buf[span] += twice * self.np_random.random(len(twice), dtype=np.float32) - half
             out[group] = buf.copy()
         return out
 

@@ -69,7 +69,7 @@ def body_ori_b(env) -> np.ndarray:
 def height_scan(env) -> np.ndarray:
     """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid ``g_i`` around
     the torso (m), row-major over the grid; ``(n*n,)``."""
-    return env.body_pos_w[env.anchor, 2] - env.terrain_heights(env.scan_points_xy())
+    return env.body_pos_w[env.anchor, 2] - env.scan_heights()
 
 
 def anchor_pos_w(env) -> np.ndarray:

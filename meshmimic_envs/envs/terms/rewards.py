@@ -83,9 +83,8 @@ def action_rate_l2(env) -> float:
 
 def joint_pos_limits(env) -> float:
     """``sum_j max(q_j - u_j, 0) + max(l_j - q_j, 0)`` (rad) against the soft limits ``[l, u]``."""
-    q = env.joint_pos
-    return float(np.sum(np.maximum(q - env.soft_joint_limits[:, 1], 0.0)
-                        + np.maximum(env.soft_joint_limits[:, 0] - q, 0.0)))
+    excess = np.abs(env.joint_pos - env.soft_joint_mid) - env.soft_joint_half  # (29,) rad, > 0 outside
+    return float(excess[excess > 0.0].sum()) if excess.max() > 0.0 else 0.0
 
 
 def undesired_contacts(env) -> float:

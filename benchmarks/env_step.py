@@ -1,0 +1,142 @@
+"""MeshMimicEnv step throughput against raw ``mj_step`` on the same compiled model and the same states.
+
+    OMP_NUM_THREADS=1 python benchmarks/env_step.py [--scene NAME | --scene-dir DIR] [--steps 1500]
+
+1. One env (training settings: noise and randomisation on) runs ``--steps`` control steps with small random
+   actions, resetting when an episode ends; every pre-step state (qpos, qvel, ctrl, time) is recorded.
+2. The same seeded run is timed (``env.step`` calls only; resets are timed apart), and, in alternating
+   blocks of 25 steps, raw MuJoCo: each recorded state is written into a second ``MjData`` of the same
+   compiled model and only ``mj_step(model, data, 4)`` is timed (4 substeps = one control step).
+This runs ``--rounds`` times; medians are printed with the ratio raw_time / env_time (1.0 means
+the env adds nothing; the goal is >= 0.8). Then vectorised throughput: gymnasium ``AsyncVectorEnv`` with 1
+and 2 worker processes against the single in-process env.
+Without ``--scene``/``--scene-dir`` a test scene is built in a temp folder (the G1 squatting beside a box).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import statistics
+import sys
+import tempfile
+import time
+
+import mujoco
+import numpy as np
+
+
+def make_env(scene, scene_dir, **kw):
+    from meshmimic_envs.envs.tracking import MeshMimicEnv
+
+    return MeshMimicEnv(scene=scene, scene_dir=scene_dir, **kw)
+
+
+def actions(n: int, seed: int = 0) -> np.ndarray:
+    return (0.3 * np.random.default_rng(seed).standard_normal((n, 29))).astype(np.float32)
+
+
+def record(env, acts):
+    states = []
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    for a in acts:
+        qpos, qvel, t = d.qpos.copy(), d.qvel.copy(), d.time
+        _, _, term, trunc, _ = env.step(a)
+        states.append((qpos, qvel, d.ctrl.copy(), t))
+        if term or trunc:
+            env.reset()
+    return states
+
+
+def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, float, int]:
+    """Seconds in ``env.step``, in raw ``mj_step`` (same states, a second MjData of the same model) and in
+    resets, alternating blocks of ``block`` steps so that load changes on a shared machine hit both."""
+    m, n = env.model, env.cfg.decimation
+    raw = mujoco.MjData(m)
+    env.reset(seed=0)
+    step_s = raw_s = reset_s = 0.0
+    resets = 0
+    pc = time.perf_counter
+    for lo in range(0, len(acts), block):
+        for a in acts[lo:lo + block]:
+            t0 = pc()
+            _, _, term, trunc, _ = env.step(a)
+            step_s += pc() - t0
+            if term or trunc:
+                t0 = pc()
+                env.reset()
+                reset_s += pc() - t0
+                resets += 1
+        for qpos, qvel, ctrl, t in states[lo:lo + block]:
+            raw.qpos[:], raw.qvel[:], raw.ctrl[:], raw.time = qpos, qvel, ctrl, t
+            t0 = pc()
+            mujoco.mj_step(m, raw, n)
+            raw_s += pc() - t0
+    return step_s, raw_s, reset_s, resets
+
+
+def vector_throughput(fn, workers: int, steps: int) -> float:
+    import gymnasium as gym
+
+    vec = gym.vector.AsyncVectorEnv([fn] * workers)
+    try:
+        vec.reset(seed=0)
+        acts = actions(steps * workers).reshape(steps, workers, 29)
+        for a in acts[:20]:
+            vec.step(a)
+        t0 = time.perf_counter()
+        for a in acts:
+            vec.step(a)
+        return steps * workers / (time.perf_counter() - t0)
+    finally:
+        vec.close()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scene", default=None)
+    p.add_argument("--scene-dir", default=None)
+    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--vec-steps", type=int, default=400)
+    p.add_argument("--no-vector", action="store_true")
+    args = p.parse_args(argv)
+    if args.scene is None and args.scene_dir is None:
+        from meshmimic_envs.envs.testing import make_test_scene
+
+        args.scene_dir = str(make_test_scene(os.path.join(tempfile.mkdtemp(), "BenchSquat"), motion="squat",
+                                             seconds=4.0))
+    print(f"mujoco {mujoco.__version__}, python {sys.version.split()[0]}, "
+          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, scene {args.scene or args.scene_dir}")
+    env = make_env(args.scene, args.scene_dir)
+    acts = actions(args.steps)
+    states = record(env, acts)
+    env_s, raw_s, reset_s, resets = [], [], [], 0
+    for _ in range(args.rounds):
+        s, r, rs, resets = time_interleaved(env, acts, states)
+        env_s.append(s)
+        raw_s.append(r)
+        reset_s.append(rs)
+    env_t, raw_t = statistics.median(env_s), statistics.median(raw_s)
+    n = args.steps
+    print(f"{'':34s}{'steps/s':>10s}{'us/step':>10s}")
+    print(f"{'raw mj_step x4 (same states)':34s}{n / raw_t:10.0f}{raw_t / n * 1e6:10.1f}")
+    print(f"{'MeshMimicEnv.step':34s}{n / env_t:10.0f}{env_t / n * 1e6:10.1f}")
+    print(f"ratio raw/env time: {raw_t / env_t:.3f}  (goal >= 0.8); env overhead "
+          f"{(env_t - raw_t) / n * 1e6:.1f} us/step; {resets} resets per run, "
+          f"{statistics.median(reset_s) / max(resets, 1) * 1e3:.2f} ms each")
+    if not args.no_vector:
+        fn = functools.partial(make_env, args.scene, args.scene_dir)
+        single = n / env_t
+        one = vector_throughput(fn, 1, args.vec_steps)
+        two = vector_throughput(fn, 2, args.vec_steps)
+        print(f"{'single env in-process':34s}{single:10.0f}")
+        print(f"{'AsyncVectorEnv, 1 worker':34s}{one:10.0f}")
+        print(f"{'AsyncVectorEnv, 2 workers':34s}{two:10.0f}   (2 workers / 1 worker: {two / one:.2f}x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
