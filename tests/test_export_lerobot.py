@@ -420,6 +420,49 @@ def test_interrupted_export_leaves_existing_dataset_intact(clip, clip2, tmp_path
     assert load_lerobot(root).num_episodes == 1
 
 
+class DivergingEnv(TinyTrackEnv):
+    """Fails inside ``step`` in its third episode, as a diverging simulation does."""
+
+    resets = 0
+
+    def reset(self, *, seed=None, options=None):
+        self.resets += 1
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):
+        if self.resets == 3 and self.t == 4:
+            raise FloatingPointError("simulation diverged")
+        return super().step(action)
+
+
+def test_env_failure_midway_leaves_existing_rollouts_intact(tmp_path):
+    root = export_rollouts(TinyTrackEnv(), 2, tmp_path / "ds", policy=push_policy)
+    before = tree_digest(root)
+    for mode in ("append", "overwrite"):
+        with pytest.raises(FloatingPointError, match="diverged"):
+            export_rollouts(DivergingEnv(), 5, root, policy=push_policy, mode=mode)
+        assert tree_digest(root) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+    export_rollouts(TinyTrackEnv(), 1, root, policy=push_policy, mode="append")
+    assert load_lerobot(root).num_episodes == 3
+
+
+@pytest.mark.parametrize("atomic", [True, False])
+def test_replace_dir_swaps_folders(tmp_path, monkeypatch, atomic):
+    from meshmimic_envs.export import lerobot_writer
+
+    if not atomic:
+        monkeypatch.setattr(lerobot_writer, "_exchange", lambda a, b: False)
+    new, target = tmp_path / "new", tmp_path / "target"
+    new.mkdir()
+    target.mkdir()
+    (new / "f").write_text("new")
+    (target / "f").write_text("old")
+    lerobot_writer.replace_dir(new, target)
+    assert (target / "f").read_text() == "new" and (new / "f").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "target"]
+
+
 def test_non_finite_and_undeclared_features_are_refused(clip, tmp_path):
     from meshmimic_envs.export.clip_dataset import clip_episode, clip_features
 

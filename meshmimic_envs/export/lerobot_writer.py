@@ -25,9 +25,11 @@ episodes file is missing, so the writer always writes both.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import shutil
+import sys
 import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -104,6 +106,41 @@ class DatasetCard:
     """The terrain the episodes were recorded on."""
     command: str = ""
     """The command line that wrote the dataset."""
+
+
+_RENAME_EXCHANGE = 2  # linux/fs.h
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
+    if sys.platform != "linux":
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd = -100
+    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
+    return rc == 0
+
+
+def replace_dir(new: Path, target: Path) -> None:
+    """Put folder ``new`` in place of folder ``target``; afterwards ``new`` holds the old contents.
+
+    An atomic exchange where the OS has one (readers see the old or the new dataset, never
+    neither); elsewhere two renames, the old folder kept aside until the second one has succeeded.
+    """
+    if _exchange(new, target):
+        return
+    old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
+    os.replace(target, old)
+    try:
+        os.replace(new, target)
+    except OSError:
+        os.replace(old, target)
+        raise
+    os.replace(old, new)
 
 
 def _link_or_copy(src: str, dst: str) -> None:
@@ -314,6 +351,8 @@ def export_lerobot(
     clash = [k for k in features if k in DEFAULT_FEATURE_KEYS or "/" in k]
     if clash:
         raise InvalidDataset(f"feature names {clash} are reserved index columns or contain '/'")
+    if terrain_mesh is not None and not Path(terrain_mesh).is_file():
+        raise InvalidDataset(f"terrain mesh {terrain_mesh} does not exist")
     exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
     if exists and mode == "create":
         raise DatasetExists(
@@ -347,10 +386,7 @@ def export_lerobot(
             progress,
         )
         if root.exists():
-            old = root.parent / f".{root.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(root, old)
-            os.replace(tmp, root)
-            shutil.rmtree(old, ignore_errors=True)
+            replace_dir(tmp, root)  # tmp now holds the old dataset and is removed below
         else:
             os.replace(tmp, root)
     finally:
