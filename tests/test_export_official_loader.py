@@ -140,3 +140,80 @@ def test_official_loader_opens_rollout_dataset_offline(tmp_path):
         item["observation.critic"].numpy(), ours.column("observation.critic")[last]
     )
     np.testing.assert_allclose(item["action"].numpy(), ours.column("action")[last])
+
+
+def test_hand_built_tasks_file_loads_like_the_pandas_one(tmp_path):
+    """The pyarrow-only tasks file (written where pandas is missing) reads as the pandas one."""
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    from meshmimic_envs.export.lerobot_writer import tasks_table, write_tasks
+
+    tasks = ["Track the CB2 reference motion", "Walk over the boxes", "ünïcode task"]
+    write_tasks(tasks, tmp_path / "pandas.parquet", use_pandas=True)
+    pq.write_table(tasks_table(tasks), tmp_path / "arrow.parquet")
+    a, b = pd.read_parquet(tmp_path / "pandas.parquet"), pd.read_parquet(tmp_path / "arrow.parquet")
+    assert list(b.index) == tasks and b.loc[tasks[1], "task_index"] == 1
+    pd.testing.assert_frame_equal(a, b, check_index_type=False)
+    # and the official loader reads task strings from it
+    root = export_clip(_clip(10, "terrain-A", 0.0), tmp_path / "ds")
+    export_clip(_clip(10, "terrain-B", 0.5), root, mode="append")
+    ours = load_lerobot(root)
+    pq.write_table(tasks_table(list(ours.tasks)), root / "meta/tasks.parquet")
+    ds = LeRobotDataset("meshmimic/arrow-tasks", root=root)
+    assert ds[0]["task"] == ours.tasks[0] and ds[15]["task"] == ours.tasks[1]
+
+
+def test_datasets_written_by_the_official_writer_read_and_append(tmp_path):
+    """Interop the other way: our reader opens an official dataset and our writer appends to it."""
+    from meshmimic_envs.export import EpisodeData, Feature, export_lerobot
+
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (3,), "names": ["a", "b", "c"]},
+        "action": {"dtype": "float32", "shape": (2,), "names": ["u", "v"]},
+        "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+    }
+    root = tmp_path / "official"
+    ds = LeRobotDataset.create(
+        "meshmimic/official",
+        fps=50,
+        features=features,
+        root=root,
+        robot_type="unitree_g1_29dof",
+        use_videos=False,
+    )
+    rng = np.random.default_rng(0)
+    for ep, length in enumerate((7, 5)):
+        for _ in range(length):
+            ds.add_frame(
+                {
+                    "observation.state": rng.normal(size=3).astype(np.float32),
+                    "action": rng.normal(size=2).astype(np.float32),
+                    "next.reward": np.array([ep], dtype=np.float32),
+                    "task": f"task {ep}",
+                }
+            )
+        ds.save_episode()
+    ds.finalize()
+
+    ours = load_lerobot(root)
+    assert ours.num_episodes == 2 and ours.num_frames == 12 and ours.tasks == ("task 0", "task 1")
+    np.testing.assert_array_equal(ours.episode(1)["next.reward"][:, 0], np.ones(5))
+
+    ours_features = {
+        k: Feature(dtype=v["dtype"], shape=v["shape"], names=v["names"])
+        for k, v in features.items()
+    }
+    new = EpisodeData(
+        task="task 1",
+        frames={
+            "observation.state": np.zeros((4, 3)),
+            "action": np.ones((4, 2)),
+            "next.reward": np.full(4, 2.0),
+        },
+    )
+    export_lerobot(root, [new], features=ours_features, fps=50, mode="append")
+    ds = LeRobotDataset("meshmimic/official", root=root)
+    assert len(ds) == 16 and ds.num_episodes == 3 and ds.meta.total_tasks == 2
+    assert ds[12]["task"] == "task 1" and ds[15]["action"].tolist() == [1.0, 1.0]
+    assert ds[12]["episode_index"].item() == 2 and ds[12]["task_index"].item() == 1

@@ -26,6 +26,7 @@ episodes file is missing, so the writer always writes both.
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import json
 import os
 import shutil
@@ -203,25 +204,32 @@ def pandas_tasks_metadata(index_name: str = "task") -> bytes:
     return json.dumps(meta).encode()
 
 
-def write_tasks(tasks: list[str], path: Path) -> None:
+def tasks_table(tasks: list[str]) -> pa.Table:
+    """The tasks table built with pyarrow alone, carrying the pandas metadata pandas would write."""
+    table = pa.table(
+        {
+            "task_index": pa.array(np.arange(len(tasks), dtype=np.int64)),
+            "task": pa.array(tasks, type=pa.string()),
+        }
+    )
+    return table.replace_schema_metadata({b"pandas": pandas_tasks_metadata("task")})
+
+
+def write_tasks(tasks: list[str], path: Path, *, use_pandas: bool | None = None) -> None:
     """``meta/tasks.parquet``: the task strings as a pandas index named ``task``, column
     ``task_index``.
 
-    Written through pandas where it is installed, else with hand-made pandas metadata (same file).
+    Written through pandas where it is installed (``use_pandas=None``), else with
+    :func:`tasks_table`; both load as the same DataFrame.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        import pandas as pd
-    except ModuleNotFoundError:
-        table = pa.table(
-            {
-                "task_index": pa.array(np.arange(len(tasks), dtype=np.int64)),
-                "task": pa.array(tasks, type=pa.string()),
-            }
-        )
-        table = table.replace_schema_metadata({b"pandas": pandas_tasks_metadata("task")})
-        pq.write_table(table, path)
+    if use_pandas is None:
+        use_pandas = importlib.util.find_spec("pandas") is not None
+    if not use_pandas:
+        pq.write_table(tasks_table(tasks), path)
         return
+    import pandas as pd
+
     frame = pd.DataFrame(
         {"task_index": np.arange(len(tasks), dtype=np.int64)},
         index=pd.Index(tasks, name="task", dtype=object),
