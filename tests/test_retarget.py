@@ -1,4 +1,5 @@
-"""MeshRetarget: known cases (standing on a box), constraints after every solve, errors, CLI, augmentation."""
+"""MeshRetarget: known cases (standing on a box), constraints after every solve, errors, CLI,
+augmentation."""
 
 from __future__ import annotations
 
@@ -29,12 +30,18 @@ def climb0() -> HumanMotion:
 
 @pytest.fixture(scope="module")
 def standing_on_box(climb0) -> tuple[HumanMotion, Terrain]:
-    """Frame 0 of the real mocap (standing, arms out) held still for 8 frames at 30 Hz, on a 30 cm box."""
+    """Frame 0 of the real mocap (standing, arms out) held still for 8 frames at 30 Hz, on a 30 cm
+    box."""
     pose = climb0.positions[0]
     pelvis = pose[climb0.joint_names.index("Hips")]
     pose = pose - np.array([pelvis[0], pelvis[1], 0.0]) + np.array([0.0, 0.0, BOX_TOP])
-    motion = HumanMotion(climb0.joint_names, np.repeat(pose[None], 8, axis=0), 30.0, dict(climb0.parts),
-                         source="climb0 frame 0 on a box")
+    motion = HumanMotion(
+        climb0.joint_names,
+        np.repeat(pose[None], 8, axis=0),
+        30.0,
+        dict(climb0.parts),
+        source="climb0 frame 0 on a box",
+    )
     box = Box(center=(0.0, 0.0, BOX_TOP / 2), half_extents=(0.4, 0.4, BOX_TOP / 2))
     return motion, Terrain.from_boxes([box], name="one_box")
 
@@ -76,8 +83,8 @@ def test_clip_is_resampled_to_50hz(standing_on_box):
 
 
 def test_constraints_hold_after_every_solve(climb0):
-    """Real climbing frames: every frame's solve keeps joint and velocity limits exactly, non-penetration up to
-    the linearisation error, and an anchored stance foot in place."""
+    """Real climbing frames: every frame's solve keeps joint and velocity limits exactly,
+    non-penetration up to the linearisation error, and an anchored stance foot in place."""
     terrain = Terrain.from_mesh_files(_box_files(0), name="climb0")
     cfg = RetargetCfg(penetration_correction=False)
     res = retarget_detailed(climb0, terrain, cfg, frames=(300, 340))
@@ -110,13 +117,25 @@ def test_one_qp_satisfies_its_constraints(standing_on_box):
     kp = scale_keypoints(human_keypoints(motion), 0.83)[0]
     mesh = build_interaction_mesh(kp, terrain.surface_points(60, np.random.default_rng(0)))
     cfg = RetargetCfg()
-    for sink, anchored in ((0.0, True), (0.01, False)):  # clear by 4 mm and anchored; 6 mm inside, free
+    for sink, anchored in (
+        (0.0, True),
+        (0.01, False),
+    ):  # clear by 4 mm and anchored; 6 mm inside, free
         q = g1.default_qpos()
         q[2] += BOX_TOP - sink
         kin.set(q)
         anchor = {kin.foot_bodies[0]: kin.body_pose(kin.foot_bodies[0])} if anchored else {}
-        qp = build_frame_qp(kin, q, q, mesh, terrain, cfg, goals=FrameGoals(anchors=anchor), trust_region=0.1,
-                            dt=1 / 30)
+        qp = build_frame_qp(
+            kin,
+            q,
+            q,
+            mesh,
+            terrain,
+            cfg,
+            goals=FrameGoals(anchors=anchor),
+            trust_region=0.1,
+            dt=1 / 30,
+        )
         dq = solve_frame_qp(qp)
         assert dq is not None and len(qp.h) > 0 and len(qp.b) == (6 if anchored else 0)
         assert np.all(qp.G @ dq <= qp.h + 1e-6)
@@ -136,11 +155,27 @@ def test_infeasible_qp_raises_with_frame_and_constraints(standing_on_box):
     q[2] += BOX_TOP
     kin.set(q)
     pos, rot = kin.body_pose(kin.foot_bodies[0])
-    far = {kin.foot_bodies[0]: (pos + np.array([0.5, 0.0, 0.0]), rot)}  # 50 cm away, 1 cm trust region
+    far = {
+        kin.foot_bodies[0]: (pos + np.array([0.5, 0.0, 0.0]), rot)
+    }  # 50 cm away, 1 cm trust region
     cfg = RetargetCfg(soften_on_infeasible=False)
-    with pytest.raises(RetargetFailed, match=r"frame 7: the QP is infeasible .*stance anchor left_ankle_roll_link x"):
-        solve_frame(kin, q, q, mesh, terrain, cfg, goals=FrameGoals(anchors=far), iters=2, trust_region=0.01,
-                    dt=1 / 30, frame=7)
+    with pytest.raises(
+        RetargetFailed,
+        match=r"frame 7: the QP is infeasible .*stance anchor left_ankle_roll_link x",
+    ):
+        solve_frame(
+            kin,
+            q,
+            q,
+            mesh,
+            terrain,
+            cfg,
+            goals=FrameGoals(anchors=far),
+            iters=2,
+            trust_region=0.01,
+            dt=1 / 30,
+            frame=7,
+        )
 
 
 def test_nan_motion_raises(climb0):
@@ -174,11 +209,15 @@ def test_no_terrain_raises(climb0):
 def test_deform_points_known_answers():
     old = Terrain.from_boxes([Box(center=(0.0, 0.0, 0.235), half_extents=(0.5, 0.5, 0.235))])
     new = old.resized(0, height=0.60)
-    pts = np.array([[0.1, 0.2, 0.47],   # on the top: rises with it
-                    [0.1, 0.2, 0.80],   # above the top: shifted by the height change
-                    [0.5, 0.0, 0.235],  # on a side at half height: stays at half height
-                    [3.0, 3.0, 0.0],    # far away: unchanged
-                    [0.65, 0.0, 0.47]])  # 15 cm beside the box (falloff 30 cm): half the displacement
+    pts = np.array(
+        [
+            [0.1, 0.2, 0.47],  # on the top: rises with it
+            [0.1, 0.2, 0.80],  # above the top: shifted by the height change
+            [0.5, 0.0, 0.235],  # on a side at half height: stays at half height
+            [3.0, 3.0, 0.0],  # far away: unchanged
+            [0.65, 0.0, 0.47],
+        ]
+    )  # 15 cm beside the box (falloff 30 cm): half the displacement
     out = deform_points(pts, old, new, falloff=0.3)
     np.testing.assert_allclose(out[:, 2], [0.60, 0.93, 0.30, 0.0, 0.47 + 0.5 * 0.13], atol=1e-9)
     np.testing.assert_allclose(out[:, :2], pts[:, :2], atol=1e-9)
@@ -186,7 +225,9 @@ def test_deform_points_known_answers():
 
 def test_augmented_box_moves_the_stance_to_the_new_top(standing_on_box):
     motion, terrain = standing_on_box
-    res, new = retarget_augmented(motion, terrain, RetargetCfg(clip_fps=30.0), box_index=0, height=0.4)
+    res, new = retarget_augmented(
+        motion, terrain, RetargetCfg(clip_fps=30.0), box_index=0, height=0.4
+    )
     assert new.boxes[0].top_height == pytest.approx(0.4)
     clear = end_effector_clearance(res.qpos, new)
     assert np.all(clear[:, :2] > -0.003) and np.all(clear[:, :2] < 0.02)
@@ -201,16 +242,45 @@ def test_cli_writes_clip_and_metrics(tmp_path, standing_on_box, capsys):
     motion.save(tmp_path / "motion.npz")
     terrain.save(tmp_path / "terrain")
     out = tmp_path / "out" / "clip.npz"
-    rc = main(["retarget", "--motion", str(tmp_path / "motion.npz"), "--terrain", str(tmp_path / "terrain"),
-               "--out", str(out), "--frames", "0:5", "--fps", "30"])
+    rc = main(
+        [
+            "retarget",
+            "--motion",
+            str(tmp_path / "motion.npz"),
+            "--terrain",
+            str(tmp_path / "terrain"),
+            "--out",
+            str(out),
+            "--frames",
+            "0:5",
+            "--fps",
+            "30",
+        ]
+    )
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     saved = json.loads((tmp_path / "out" / "clip.metrics.json").read_text())
     assert printed == saved and saved["frames"] == 5 and saved["penetration_max_m"] < 0.003
-    assert json.loads((tmp_path / "out" / "clip.config.json").read_text())["cfg"]["solve_fps"] == 30.0
+    assert (
+        json.loads((tmp_path / "out" / "clip.config.json").read_text())["cfg"]["solve_fps"] == 30.0
+    )
     assert Clip.load(out).fps == 50.0
-    assert main(["retarget", "--motion", str(tmp_path / "motion.npz"), "--terrain", str(tmp_path / "terrain"),
-                 "--out", str(out), "--frames", "x"]) == 2
+    assert (
+        main(
+            [
+                "retarget",
+                "--motion",
+                str(tmp_path / "motion.npz"),
+                "--terrain",
+                str(tmp_path / "terrain"),
+                "--out",
+                str(out),
+                "--frames",
+                "x",
+            ]
+        )
+        == 2
+    )
 
 
 def _box_files(i: int):

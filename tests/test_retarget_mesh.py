@@ -1,5 +1,5 @@
-"""MeshRetarget numerics: Laplacian energy and gradients (finite differences), metrics and penetration
-correction on analytic cases, contact labels."""
+"""MeshRetarget numerics: Laplacian energy and gradients (finite differences), metrics and
+penetration correction on analytic cases, contact labels."""
 
 from __future__ import annotations
 
@@ -20,10 +20,9 @@ from meshmimic_envs.robots import g1
 from meshmimic_envs.terrain import Box, Terrain
 
 
-
 def _default_clearance() -> float:
-    """Lowest collision surface of the default stance above the floor: the foot capsules' end spheres
-    (radius 1 cm) sit 1.3-1.4 cm up, so about 3 mm clear."""
+    """Lowest collision surface of the default stance above the floor: the foot capsules' end
+    spheres (radius 1 cm) sit 1.3-1.4 cm up, so about 3 mm clear."""
     from meshmimic_envs.retarget.contacts import end_effector_clearance
 
     c = float(end_effector_clearance(g1.default_qpos()[None], Terrain.flat()).min())
@@ -45,10 +44,14 @@ def mesh_case():
 
 def test_laplacian_rows_sum_to_zero_and_energy_vanishes_on_the_human(mesh_case):
     mesh, keypoints = mesh_case
-    np.testing.assert_allclose(mesh.laplacian.sum(axis=1), 0.0, atol=1e-12)  # L 1 = 0: translation-free
+    np.testing.assert_allclose(
+        mesh.laplacian.sum(axis=1), 0.0, atol=1e-12
+    )  # L 1 = 0: translation-free
     assert laplacian_energy(mesh, keypoints) == pytest.approx(0.0, abs=1e-20)
     assert mesh.simplices.shape[1] == 4
-    assert set(np.unique(mesh.simplices)) == set(range(len(mesh.vertices_human)))  # QJ keeps every vertex
+    assert set(np.unique(mesh.simplices)) == set(
+        range(len(mesh.vertices_human))
+    )  # QJ keeps every vertex
 
 
 def test_laplacian_energy_gradient_matches_finite_differences(mesh_case):
@@ -66,8 +69,9 @@ def test_laplacian_energy_gradient_matches_finite_differences(mesh_case):
     # the residual Jacobian kron(L_K, I3) is the exact derivative of the (linear) residual
     jac = mesh.residual_jacobian()
     d = np.random.default_rng(1).normal(size=x.shape)
-    np.testing.assert_allclose(mesh.residual(x + d).ravel() - mesh.residual(x).ravel(), jac @ d.ravel(),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        mesh.residual(x + d).ravel() - mesh.residual(x).ravel(), jac @ d.ravel(), atol=1e-12
+    )
 
 
 def test_energy_gradient_in_joint_space_matches_finite_differences(mesh_case):
@@ -106,7 +110,9 @@ def test_metrics_known_answers():
     contacts[:, :2] = True
     m = retarget_metrics(_still(10), 30.0, flat, contacts, seconds_per_frame=0.01)
     assert m["penetration_max_m"] == 0.0 and m["penetration_frames_over_1cm"] == 0.0
-    assert m["foot_sliding_fraction"] == 0.0 and m["foot_sliding_mean_speed_mps"] == pytest.approx(0, abs=1e-12)
+    assert m["foot_sliding_fraction"] == 0.0 and m["foot_sliding_mean_speed_mps"] == pytest.approx(
+        0, abs=1e-12
+    )
     assert m["contact_preservation"] == 1.0 and m["seconds_per_frame"] == 0.01
     # sunk 3 cm: the foot spheres go 3 cm - clearance deep
     m = retarget_metrics(_still(10, dz=-0.03), 30.0, flat, contacts)
@@ -114,7 +120,9 @@ def test_metrics_known_answers():
     assert m["penetration_frames_over_1cm"] == 1.0
     # gliding at 10 cm/s: every contact frame slides at 0.1 m/s
     m = retarget_metrics(_still(10, vx=0.1), 30.0, flat, contacts)
-    assert m["foot_sliding_fraction"] == 1.0 and m["foot_sliding_mean_speed_mps"] == pytest.approx(0.1)
+    assert m["foot_sliding_fraction"] == 1.0 and m["foot_sliding_mean_speed_mps"] == pytest.approx(
+        0.1
+    )
     # lifted 5 cm: the human's foot contacts are lost
     m = retarget_metrics(_still(10, dz=0.05), 30.0, flat, contacts)
     assert m["contact_preservation"] == 0.0
@@ -134,7 +142,9 @@ def test_penetration_correction_lifts_by_the_smallest_offset():
     tol = 0.005
     out, offsets = correct_penetration(q, flat.sdf, tolerance=tol, sigma=0.0)
     # lowest sphere 5 cm - clearance deep; it must come up to -tol
-    np.testing.assert_allclose(offsets, np.tile([0.0, 0.0, 0.05 - DEFAULT_CLEARANCE - tol], (5, 1)), atol=1e-4)
+    np.testing.assert_allclose(
+        offsets, np.tile([0.0, 0.0, 0.05 - DEFAULT_CLEARANCE - tol], (5, 1)), atol=1e-4
+    )
     m = retarget_metrics(out, 30.0, flat, np.zeros((5, 4), dtype=bool))
     assert m["penetration_max_m"] <= tol + 1e-4
     # smoothing never leaves a frame short of its own offset
@@ -144,18 +154,27 @@ def test_penetration_correction_lifts_by_the_smallest_offset():
     assert offsets2[4, 2] >= 0.05 - DEFAULT_CLEARANCE - tol - 1e-4
     assert offsets2[3, 2] > 0  # spread to neighbours
     clear = out2.copy()
-    assert retarget_metrics(clear, 30.0, flat, np.zeros((9, 4), dtype=bool))["penetration_max_m"] <= tol + 1e-4
+    assert (
+        retarget_metrics(clear, 30.0, flat, np.zeros((9, 4), dtype=bool))["penetration_max_m"]
+        <= tol + 1e-4
+    )
 
 
 def test_penetration_correction_pushes_sideways_out_of_a_wall():
-    """A wall face at x = 0.2 m (from 0.3 m up): the forward hands poke into it; the fix moves the root back."""
-    wall = Terrain.from_boxes([Box(center=(0.7, 0.0, 0.9), half_extents=(0.5, 1.0, 0.6))], ground=False)
+    """A wall face at x = 0.2 m (from 0.3 m up): the forward hands poke into it; the fix moves the
+    root back."""
+    wall = Terrain.from_boxes(
+        [Box(center=(0.7, 0.0, 0.9), half_extents=(0.5, 1.0, 0.6))], ground=False
+    )
     q = _still(1)
     depth = retarget_metrics(q, 30.0, wall, np.zeros((1, 4), dtype=bool))["penetration_max_m"]
     assert depth > 0.01
     out, offsets = correct_penetration(q, wall.sdf, tolerance=0.005, sigma=0.0)
     np.testing.assert_allclose(offsets[0], [-(depth - 0.005), 0.0, 0.0], atol=2e-3)
-    assert retarget_metrics(out, 30.0, wall, np.zeros((1, 4), dtype=bool))["penetration_max_m"] <= 0.0051
+    assert (
+        retarget_metrics(out, 30.0, wall, np.zeros((1, 4), dtype=bool))["penetration_max_m"]
+        <= 0.0051
+    )
 
 
 def test_contact_labels_near_and_slow():

@@ -1,4 +1,5 @@
-"""Retargeting of human motion to the G1 on terrain: interaction mesh, SQP with hard constraints, metrics.
+"""Retargeting of human motion to the G1 on terrain: interaction mesh, SQP with hard constraints,
+metrics.
 
 Public API::
 

@@ -1,10 +1,13 @@
-"""``meshmimic retarget``: retarget a human motion onto the G1 on a terrain; prints the metrics as JSON.
+"""``meshmimic retarget``: retarget a human motion onto the G1 on a terrain; prints the metrics as
+JSON.
 
-    meshmimic retarget --motion FILE --terrain FILE [FILE ...] --out clip.npz [--frames A:B] [--fps 30]
+    meshmimic retarget --motion FILE --terrain FILE [FILE ...] --out clip.npz [--frames A:B] [--fps
+    30]
 
-``--motion``: a HumanMotion ``.npz`` or a 53-joint mocap ``.npy`` (120 Hz); ``--terrain``: a terrain folder /
-``primitives.json`` (``Terrain.save``) or one or more mesh files (the climbing sequences' box OBJs).
-Writes the clip, ``<name>.metrics.json`` and the resolved configuration ``<name>.config.json`` beside it.
+``--motion``: a HumanMotion ``.npz`` or a 53-joint mocap ``.npy`` (120 Hz); ``--terrain``: a terrain
+folder / ``primitives.json`` (``Terrain.save``) or one or more mesh files (the climbing sequences'
+box OBJs). Writes the clip, ``<name>.metrics.json`` and the resolved configuration
+``<name>.config.json`` beside it.
 """
 
 from __future__ import annotations
@@ -32,7 +35,9 @@ def parse_frames(text: str | None) -> tuple[int, int | None] | None:
         a, b = text.split(":")
         return int(a or 0), (int(b) if b else None)
     except ValueError:
-        raise InvalidConfig(f"--frames must look like A:B (frames at the solve rate), got {text!r}") from None
+        raise InvalidConfig(
+            f"--frames must look like A:B (frames at the solve rate), got {text!r}"
+        ) from None
 
 
 def load_motion(path: str):
@@ -54,38 +59,75 @@ def _run(args) -> int:
     from meshmimic_envs.retarget.augment import retarget_augmented
     from meshmimic_envs.retarget.retarget import retarget_detailed
 
-    cfg = RetargetCfg(solve_fps=args.fps, clip_fps=args.clip_fps, solver=args.solver, progress=args.progress)
+    cfg = RetargetCfg(
+        solve_fps=args.fps, clip_fps=args.clip_fps, solver=args.solver, progress=args.progress
+    )
     motion = load_motion(args.motion)
     terrain = load_terrain(args.terrain)
     frames = parse_frames(args.frames)
     if args.augment_box is not None:
-        result, terrain = retarget_augmented(motion, terrain, cfg, box_index=args.augment_box,
-                                             height=args.augment_height, frames=frames)
+        result, terrain = retarget_augmented(
+            motion,
+            terrain,
+            cfg,
+            box_index=args.augment_box,
+            height=args.augment_height,
+            frames=frames,
+        )
     else:
         result = retarget_detailed(motion, terrain, cfg, frames=frames)
     out = Path(args.out)
     result.clip.save(out)
     metrics = result.metrics(terrain)
-    metrics.update(scale=result.scale, clip_frames=result.clip.num_frames, clip_fps=result.clip.fps,
-                   motion=str(args.motion), terrain=[str(p) for p in args.terrain])
+    metrics.update(
+        scale=result.scale,
+        clip_frames=result.clip.num_frames,
+        clip_fps=result.clip.fps,
+        motion=str(args.motion),
+        terrain=[str(p) for p in args.terrain],
+    )
     stem = out.with_suffix("")
     _write_json(Path(f"{stem}.metrics.json"), metrics)
-    _write_json(Path(f"{stem}.config.json"), {"command": "retarget", "args": vars(args) | {"func": None},
-                                              "cfg": cfg.to_dict()})
+    _write_json(
+        Path(f"{stem}.config.json"),
+        {"command": "retarget", "args": vars(args) | {"func": None}, "cfg": cfg.to_dict()},
+    )
     print(json.dumps(metrics, indent=2))
     return 0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("retarget", help="retarget a human motion onto the G1 on a terrain (interaction mesh + SQP)")
-    p.add_argument("--motion", required=True, help="HumanMotion .npz or 53-joint mocap .npy (120 Hz)")
-    p.add_argument("--terrain", required=True, nargs="+", help="terrain folder / primitives.json, or mesh files")
+    p = sub.add_parser(
+        "retarget", help="retarget a human motion onto the G1 on a terrain (interaction mesh + SQP)"
+    )
+    p.add_argument(
+        "--motion", required=True, help="HumanMotion .npz or 53-joint mocap .npy (120 Hz)"
+    )
+    p.add_argument(
+        "--terrain",
+        required=True,
+        nargs="+",
+        help="terrain folder / primitives.json, or mesh files",
+    )
     p.add_argument("--out", required=True, help="output clip .npz")
-    p.add_argument("--frames", default=None, help="frame range A:B at the solve rate (default: all)")
+    p.add_argument(
+        "--frames", default=None, help="frame range A:B at the solve rate (default: all)"
+    )
     p.add_argument("--fps", type=float, default=30.0, help="solve rate, Hz (default 30)")
     p.add_argument("--clip-fps", type=float, default=50.0, help="output clip rate, Hz (default 50)")
-    p.add_argument("--solver", default="clarabel", help="QP solver (clarabel, or any qpsolvers name, e.g. daqp)")
-    p.add_argument("--augment-box", type=int, default=None, help="terrain augmentation: index of the box to resize")
-    p.add_argument("--augment-height", type=float, default=None, help="new top height of that box, m")
+    p.add_argument(
+        "--solver",
+        default="clarabel",
+        help="QP solver (clarabel, or any qpsolvers name, e.g. daqp)",
+    )
+    p.add_argument(
+        "--augment-box",
+        type=int,
+        default=None,
+        help="terrain augmentation: index of the box to resize",
+    )
+    p.add_argument(
+        "--augment-height", type=float, default=None, help="new top height of that box, m"
+    )
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=_run)

@@ -10,7 +10,8 @@ from meshmimic_envs.errors import InvalidConfig
 
 @dataclass(kw_only=True)
 class RetargetCfg:
-    """Settings of :func:`meshmimic_envs.retarget.retarget` (all lengths in m, times in s, angles in rad)."""
+    """Settings of :func:`meshmimic_envs.retarget.retarget` (all lengths in m, times in s, angles in
+    rad)."""
 
     solve_fps: float = 30.0
     """Frame rate the per-frame SQP runs at (the human motion is resampled to it), Hz."""
@@ -21,8 +22,10 @@ class RetargetCfg:
     human_scale: float | None = None
     """Scale applied to the human; None: ``robot_height / motion.height()`` (the height ratio)."""
     scale_about: Literal["feet", "origin"] = "feet"
-    """Scaling centre: "feet" keeps the (soft-)lowest foot in place each frame, so contacts stay on the
-    real terrain; "origin" scales the whole scene about the world origin (holosoma's convention, where the
+    """Scaling centre: "feet" keeps the (soft-)lowest foot in place each frame, so contacts stay on
+    the
+    real terrain; "origin" scales the whole scene about the world origin (holosoma's convention,
+    where the
     terrain must be scaled too)."""
 
     terrain_pool_points: int = 4000
@@ -50,22 +53,26 @@ class RetargetCfg:
     w_smooth: float = 0.02
     """Weight of ``||q - q_prev||^2`` (temporal smoothness) per generalised coordinate."""
     w_posture: float = 2e-3
-    """Weight pulling joints to the default stance (resolves joints the keypoints do not fix, e.g. wrists)."""
+    """Weight pulling joints to the default stance (resolves joints the keypoints do not fix, e.g.
+    wrists)."""
     w_damping: float = 1e-4
     """Levenberg damping ``||dq||^2``."""
     w_landing: float = 20.0
-    """Weight pulling an end effector the human has in contact onto the surface (sdf -> 0), 1/m^2."""
+    """Weight pulling an end effector the human has in contact onto the surface (sdf -> 0),
+    1/m^2."""
     w_flat_foot: float = 1.0
     """Weight aligning a landing foot's sole normal with the surface normal."""
 
     collision_margin: float = 0.0
     """Hard constraint ``sdf(p) - r >= margin`` for every robot collision point, m."""
     activation_distance: float = 0.08
-    """Collision points farther than this from the terrain get no constraint row (they cannot reach it), m."""
+    """Collision points farther than this from the terrain get no constraint row (they cannot reach
+    it), m."""
     velocity_limit_scale: float = 1.0
     """Fraction of the G1 joint velocity limits enforced between consecutive frames."""
     anchor_stance: bool = True
-    """Hard-fix the pose of a foot the human keeps in contact (once the robot foot is on the surface)."""
+    """Hard-fix the pose of a foot the human keeps in contact (once the robot foot is on the
+    surface)."""
     anchor_touch_distance: float = 0.02
     """A robot foot is on the surface when its lowest collision point is this close, m."""
     soften_on_infeasible: bool = True
@@ -101,15 +108,27 @@ class RetargetCfg:
     """Show a tqdm bar over frames."""
 
     def __post_init__(self) -> None:
-        positive = ("solve_fps", "clip_fps", "robot_height", "trust_region", "first_trust_region",
-                    "velocity_limit_scale", "contact_speed", "near_radius")
+        positive = (
+            "solve_fps",
+            "clip_fps",
+            "robot_height",
+            "trust_region",
+            "first_trust_region",
+            "velocity_limit_scale",
+            "contact_speed",
+            "near_radius",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InvalidConfig(f"RetargetCfg.{name} must be > 0, got {getattr(self, name)}")
         if self.human_scale is not None and not self.human_scale > 0:
-            raise InvalidConfig(f"RetargetCfg.human_scale must be > 0 or None, got {self.human_scale}")
+            raise InvalidConfig(
+                f"RetargetCfg.human_scale must be > 0 or None, got {self.human_scale}"
+            )
         if self.scale_about not in ("feet", "origin"):
-            raise InvalidConfig(f"RetargetCfg.scale_about must be 'feet' or 'origin', got {self.scale_about!r}")
+            raise InvalidConfig(
+                f"RetargetCfg.scale_about must be 'feet' or 'origin', got {self.scale_about!r}"
+            )
         for name in ("first_frame_iters", "iters_per_frame", "terrain_pool_points"):
             if getattr(self, name) < 1:
                 raise InvalidConfig(f"RetargetCfg.{name} must be >= 1, got {getattr(self, name)}")

@@ -1,9 +1,10 @@
 """Per-frame contact labels of the feet and hands: near the terrain surface and slow.
 
-A point is in contact at frame ``t`` when its height above the terrain, ``sdf(p_t)``, is below a threshold
-and its horizontal speed ``||(p_{t+1} - p_{t-1})_xy|| / (2 dt)`` is below ``contact_speed``. Runs of one
-frame are removed and one-frame gaps filled (binary opening, then closing, in time). Columns follow
-:data:`meshmimic_envs.robots.g1.CONTACT_NAMES` (left_foot, right_foot, left_hand, right_hand).
+A point is in contact at frame ``t`` when its height above the terrain, ``sdf(p_t)``, is below a
+threshold and its horizontal speed ``||(p_{t+1} - p_{t-1})_xy|| / (2 dt)`` is below
+``contact_speed``. Runs of one frame are removed and one-frame gaps filled (binary opening, then
+closing, in time). Columns follow :data:`meshmimic_envs.robots.g1.CONTACT_NAMES` (left_foot,
+right_foot, left_hand, right_hand).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from meshmimic_envs.retarget.mapping import FOOT_PARTS, HAND_PARTS, KEYPOINT_PAR
 
 
 def horizontal_speed(points: np.ndarray, fps: float) -> np.ndarray:
-    """``(T, ...)`` horizontal speed of points (T, ..., 3), m/s (central differences; 0 if T == 1)."""
+    """``(T, ...)`` horizontal speed of points (T, ..., 3), m/s (central differences; 0 if T ==
+    1)."""
     if len(points) < 2:
         return np.zeros(points.shape[:-1])
     vel = np.gradient(points[..., :2], 1.0 / fps, axis=0)
@@ -42,26 +44,38 @@ def _height(terrain, points: np.ndarray) -> np.ndarray:
     return np.asarray(dist).reshape(points.shape[:-1])
 
 
-def human_contact_labels(keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCfg) -> np.ndarray:
+def human_contact_labels(
+    keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCfg
+) -> np.ndarray:
     """``(T, 4)`` bool contacts of the (scaled) human keypoints (T, K, 3) on ``terrain``.
 
-    Foot: (toe height < ``foot_contact_height`` and toe slow) or (ankle height < ``ankle_contact_height``
-    and ankle slow). Hand: wrist height < ``hand_contact_height`` and slow.
+    Foot: (toe height < ``foot_contact_height`` and toe slow) or (ankle height <
+    ``ankle_contact_height`` and ankle slow). Hand: wrist height < ``hand_contact_height`` and slow.
     """
     cols = []
     for ankle, toe in FOOT_PARTS:
         pa, pt = keypoints[:, KEYPOINT_PARTS.index(ankle)], keypoints[:, KEYPOINT_PARTS.index(toe)]
-        toe_c = (_height(terrain, pt) < cfg.foot_contact_height) & (horizontal_speed(pt, fps) < cfg.contact_speed)
-        ank_c = (_height(terrain, pa) < cfg.ankle_contact_height) & (horizontal_speed(pa, fps) < cfg.contact_speed)
+        toe_c = (_height(terrain, pt) < cfg.foot_contact_height) & (
+            horizontal_speed(pt, fps) < cfg.contact_speed
+        )
+        ank_c = (_height(terrain, pa) < cfg.ankle_contact_height) & (
+            horizontal_speed(pa, fps) < cfg.contact_speed
+        )
         cols.append(toe_c | ank_c)
     for hand in HAND_PARTS:
         ph = keypoints[:, KEYPOINT_PARTS.index(hand)]
-        cols.append((_height(terrain, ph) < cfg.hand_contact_height) & (horizontal_speed(ph, fps) < cfg.contact_speed))
+        cols.append(
+            (_height(terrain, ph) < cfg.hand_contact_height)
+            & (horizontal_speed(ph, fps) < cfg.contact_speed)
+        )
     return clean_labels(np.stack(cols, axis=1))
 
 
-def end_effector_clearance(qpos: np.ndarray, terrain, kin: G1Kinematics | None = None) -> np.ndarray:
-    """``(T, 4)`` lowest ``sdf(p) - r`` over each end effector's collision spheres, m (feet, then hands)."""
+def end_effector_clearance(
+    qpos: np.ndarray, terrain, kin: G1Kinematics | None = None
+) -> np.ndarray:
+    """``(T, 4)`` lowest ``sdf(p) - r`` over each end effector's collision spheres, m (feet, then
+    hands)."""
     kin = kin or G1Kinematics()
     pts = kin.collision_points_trajectory(qpos)  # (T, N, 3)
     clear = _height(terrain, pts) - kin.point_radius[None]
@@ -70,7 +84,8 @@ def end_effector_clearance(qpos: np.ndarray, terrain, kin: G1Kinematics | None =
 
 
 def end_effector_positions(qpos: np.ndarray, kin: G1Kinematics | None = None) -> np.ndarray:
-    """``(T, 4, 3)`` world positions of the feet's and hands' body origins (ankle roll, wrist yaw), m."""
+    """``(T, 4, 3)`` world positions of the feet's and hands' body origins (ankle roll, wrist yaw),
+    m."""
     kin = kin or G1Kinematics()
     bodies = list(kin.foot_bodies) + list(kin.hand_bodies)
     out = np.empty((len(qpos), len(bodies), 3))
@@ -83,10 +98,12 @@ def end_effector_positions(qpos: np.ndarray, kin: G1Kinematics | None = None) ->
     return out
 
 
-def robot_contact_labels(qpos: np.ndarray, fps: float, terrain, cfg: RetargetCfg,
-                         kin: G1Kinematics | None = None) -> np.ndarray:
-    """``(T, 4)`` bool contacts of the G1 along ``qpos`` (T, 36): end-effector collision surface within
-    ``robot_foot_contact_height`` (feet) or ``robot_hand_contact_height`` (hands) of the terrain, and slow."""
+def robot_contact_labels(
+    qpos: np.ndarray, fps: float, terrain, cfg: RetargetCfg, kin: G1Kinematics | None = None
+) -> np.ndarray:
+    """``(T, 4)`` bool contacts of the G1 along ``qpos`` (T, 36): end-effector collision surface
+    within ``robot_foot_contact_height`` (feet) or ``robot_hand_contact_height`` (hands) of the
+    terrain, and slow."""
     kin = kin or G1Kinematics()
     clear = end_effector_clearance(qpos, terrain, kin)
     speed = horizontal_speed(end_effector_positions(qpos, kin), fps)

@@ -1,21 +1,23 @@
-"""The interaction mesh (Ho et al. 2010; OmniRetarget, Yang et al. 2025) and its Laplacian-coordinate energy.
+"""The interaction mesh (Ho et al. 2010; OmniRetarget) and its Laplacian-coordinate energy.
 
-Per frame, the vertices are the ``K`` scaled human keypoints followed by terrain surface samples: the nearest
-samples to each keypoint (dense near the body; far samples alone leave the energy blind to the local
-interaction, as MeshMimic notes) and a fixed spread over the whole scene. A Delaunay tetrahedralisation
-(``scipy.spatial.Delaunay``) of the human's vertices gives the topology; the Laplacian coordinate of vertex
-``i`` with neighbours ``N(i)`` (uniform weights) is::
+Per frame, the vertices are the ``K`` scaled human keypoints followed by terrain surface samples:
+the nearest samples to each keypoint (dense near the body; far samples alone leave the energy blind
+to the local interaction, as MeshMimic notes) and a fixed spread over the whole scene. A Delaunay
+tetrahedralisation (``scipy.spatial.Delaunay``) of the human's vertices gives the topology; the
+Laplacian coordinate of vertex ``i`` with neighbours ``N(i)`` (uniform weights) is::
 
     delta_i(V) = v_i - (1 / |N(i)|) sum_{j in N(i)} v_j,      i.e.  Delta = L V,  L = I - D^-1 A
 
-The robot's mesh has the same topology, the robot keypoints ``X`` (forward kinematics) in place of the
-human's and the terrain vertices fixed (or moved with a deformed terrain, see :mod:`augment`). Energy::
+The robot's mesh has the same topology, the robot keypoints ``X`` (forward kinematics) in place of
+the human's and the terrain vertices fixed (or moved with a deformed terrain, see :mod:`augment`).
+Energy::
 
-    E(X) = sum_i || delta_i(V_robot) - delta_i(V_human) ||^2 = || L_K (X - X_h) + L_T (T_r - T_h) ||_F^2
+    E(X) = sum_i || delta_i(V_robot) - delta_i(V_human) ||^2
+         = || L_K (X - X_h) + L_T (T_r - T_h) ||_F^2
 
-with ``L_K``, ``L_T`` the keypoint and terrain columns of ``L``. Its gradient is ``dE/dX = 2 L_K^T R`` with
-the residual ``R = L (V_robot - V_human)`` (n, 3); the residual's Jacobian (row-major flattening) is
-``kron(L_K, I_3)``.
+with ``L_K``, ``L_T`` the keypoint and terrain columns of ``L``. Its gradient is ``dE/dX = 2 L_K^T
+R`` with the residual ``R = L (V_robot - V_human)`` (n, 3); the residual's Jacobian (row-major
+flattening) is ``kron(L_K, I_3)``.
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ class InteractionMesh:
         return self.laplacian[:, :k] @ (keypoints_robot - self.keypoints_human) + self.offset
 
     def residual_jacobian(self) -> np.ndarray:
-        """``(3n, 3K)`` Jacobian of the row-major flattened residual w.r.t. the flattened keypoints."""
+        """``(3n, 3K)`` Jacobian of the row-major flattened residual w.r.t. the flattened
+        keypoints."""
         return np.kron(self.laplacian[:, : self.num_keypoints], np.eye(3))
 
 
@@ -68,26 +71,39 @@ def laplacian_matrix(num_vertices: int, simplices: np.ndarray) -> np.ndarray:
             adj[s[:, b], s[:, a]] = True
     deg = adj.sum(axis=1)
     if np.any(deg == 0):
-        raise RetargetFailed(f"interaction mesh: vertices {np.flatnonzero(deg == 0).tolist()} have no edge")
+        raise RetargetFailed(
+            f"interaction mesh: vertices {np.flatnonzero(deg == 0).tolist()} have no edge"
+        )
     return np.eye(num_vertices) - adj / deg[:, None]
 
 
-def select_terrain_vertices(keypoints: np.ndarray, pool_tree: cKDTree, far_index: np.ndarray, *,
-                            per_keypoint: int, radius: float) -> np.ndarray:
-    """Indices into the terrain pool: ``per_keypoint`` nearest within ``radius`` of each keypoint + far ones."""
+def select_terrain_vertices(
+    keypoints: np.ndarray,
+    pool_tree: cKDTree,
+    far_index: np.ndarray,
+    *,
+    per_keypoint: int,
+    radius: float,
+) -> np.ndarray:
+    """Indices into the terrain pool: ``per_keypoint`` nearest within ``radius`` of each keypoint +
+    far ones."""
     near = []
     if per_keypoint > 0:
         dist, idx = pool_tree.query(keypoints, k=per_keypoint, distance_upper_bound=radius)
         near = idx[np.isfinite(dist)].ravel()
-    return np.unique(np.concatenate([np.asarray(near, dtype=int), np.asarray(far_index, dtype=int)]))
+    return np.unique(
+        np.concatenate([np.asarray(near, dtype=int), np.asarray(far_index, dtype=int)])
+    )
 
 
-def build_interaction_mesh(keypoints_human: np.ndarray, terrain_human: np.ndarray,
-                           terrain_robot: np.ndarray | None = None) -> InteractionMesh:
-    """The interaction mesh of one frame: keypoints (K, 3) + terrain vertices (M, 3), Delaunay topology.
+def build_interaction_mesh(
+    keypoints_human: np.ndarray, terrain_human: np.ndarray, terrain_robot: np.ndarray | None = None
+) -> InteractionMesh:
+    """The interaction mesh of one frame: keypoints (K, 3) + terrain vertices (M, 3), Delaunay
+    topology.
 
-    ``terrain_robot`` (M, 3) are the same terrain vertices in the robot's scene (default: identical).
-    Qhull runs with ``QJ`` (joggle) so that coplanar ground samples all become vertices.
+    ``terrain_robot`` (M, 3) are the same terrain vertices in the robot's scene (default:
+    identical). Qhull runs with ``QJ`` (joggle) so that coplanar ground samples all become vertices.
     """
     keypoints_human = np.asarray(keypoints_human, dtype=float)
     terrain_human = np.asarray(terrain_human, dtype=float).reshape(-1, 3)
@@ -97,9 +113,15 @@ def build_interaction_mesh(keypoints_human: np.ndarray, terrain_human: np.ndarra
     try:
         tri = Delaunay(vertices, qhull_options="QJ")
     except Exception as exc:  # scipy.spatial.QhullError
-        raise RetargetFailed(f"interaction mesh: Delaunay tetrahedralisation failed: {exc}") from exc
+        raise RetargetFailed(
+            f"interaction mesh: Delaunay tetrahedralisation failed: {exc}"
+        ) from exc
     lap = laplacian_matrix(len(vertices), tri.simplices)
-    t_r = terrain_human.copy() if terrain_robot is None else np.asarray(terrain_robot, dtype=float).reshape(-1, 3)
+    t_r = (
+        terrain_human.copy()
+        if terrain_robot is None
+        else np.asarray(terrain_robot, dtype=float).reshape(-1, 3)
+    )
     return InteractionMesh(vertices, t_r, len(keypoints_human), lap, tri.simplices)
 
 

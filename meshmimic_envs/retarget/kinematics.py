@@ -1,11 +1,11 @@
 """G1 kinematics for the retargeter: keypoints, collision points and their MuJoCo Jacobians.
 
-Collision points: every ``*_collision`` geom of the G1 as spheres: a sphere geom is one sphere; a capsule of
-half-length ``h`` and radius ``r`` is spheres of radius ``r`` at ``-h, 0, +h`` along its axis (5 points when
-``h > 0.05`` m). A point ``p`` with radius ``r`` is clear of the terrain when ``sdf(p) - r >= 0``.
-Jacobians are ``(3, nv)`` with respect to MuJoCo's generalised velocity (root linear velocity in the world
-frame, root angular velocity in the body frame, then the 29 joints), so steps are applied with
-``mj_integratePos``.
+Collision points: every ``*_collision`` geom of the G1 as spheres: a sphere geom is one sphere; a
+capsule of half-length ``h`` and radius ``r`` is spheres of radius ``r`` at ``-h, 0, +h`` along its
+axis (5 points when ``h > 0.05`` m). A point ``p`` with radius ``r`` is clear of the terrain when
+``sdf(p) - r >= 0``. Jacobians are ``(3, nv)`` with respect to MuJoCo's generalised velocity (root
+linear velocity in the world frame, root angular velocity in the body frame, then the 29 joints), so
+steps are applied with ``mj_integratePos``.
 """
 
 from __future__ import annotations
@@ -52,9 +52,15 @@ class G1Kinematics:
         self.foot_bodies = tuple(m.body(b).id for b in g1.FEET)
         self.hand_bodies = tuple(m.body(b).id for b in g1.HANDS)
         self.foot_points = tuple(np.flatnonzero(self.point_body == b) for b in self.foot_bodies)
-        self.hand_points = tuple(np.flatnonzero([n.endswith("_hand_collision") and m.body(int(bb)).id == b
-                                                 for n, bb in zip(names, self.point_body, strict=True)])
-                                 for b in self.hand_bodies)
+        self.hand_points = tuple(
+            np.flatnonzero(
+                [
+                    n.endswith("_hand_collision") and m.body(int(bb)).id == b
+                    for n, bb in zip(names, self.point_body, strict=True)
+                ]
+            )
+            for b in self.hand_bodies
+        )
         self.joint_limits = g1.joint_limits(m)  # (29, 2) rad
         self.velocity_limits = g1.VELOCITY_LIMIT.copy()  # (29,) rad/s
         self._jacp = np.zeros((3, self.nv))
@@ -62,7 +68,8 @@ class G1Kinematics:
 
     # --- state ---------------------------------------------------------------------------------
     def set(self, qpos: np.ndarray) -> None:
-        """Set ``qpos`` (36,) and update positions, orientations and the quantities Jacobians need."""
+        """Set ``qpos`` (36,) and update positions, orientations and the quantities Jacobians
+        need."""
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
@@ -83,7 +90,9 @@ class G1Kinematics:
     def keypoints(self) -> np.ndarray:
         """``(K, 3)`` world positions of the keypoints (:data:`KEYPOINT_PARTS` order), m."""
         xmat = self.data.xmat[self.keypoint_body].reshape(-1, 3, 3)
-        return self.data.xpos[self.keypoint_body] + np.einsum("kij,kj->ki", xmat, self.keypoint_offset)
+        return self.data.xpos[self.keypoint_body] + np.einsum(
+            "kij,kj->ki", xmat, self.keypoint_offset
+        )
 
     def point_jacobian(self, point: np.ndarray, body: int) -> np.ndarray:
         """``(3, nv)`` Jacobian of world point ``point`` fixed on ``body``."""
@@ -91,9 +100,12 @@ class G1Kinematics:
         return self._jacp.copy()
 
     def keypoint_jacobian(self, keypoints: np.ndarray | None = None) -> np.ndarray:
-        """``(3K, nv)`` Jacobian of the stacked keypoints (row ``3k + a`` = coordinate ``a`` of keypoint ``k``)."""
+        """``(3K, nv)`` Jacobian of the stacked keypoints (row ``3k + a`` = coordinate ``a`` of
+        keypoint ``k``)."""
         kp = self.keypoints() if keypoints is None else keypoints
-        return np.concatenate([self.point_jacobian(p, b) for p, b in zip(kp, self.keypoint_body, strict=True)])
+        return np.concatenate(
+            [self.point_jacobian(p, b) for p, b in zip(kp, self.keypoint_body, strict=True)]
+        )
 
     def collision_points(self) -> np.ndarray:
         """``(N, 3)`` world centres of the collision spheres, m (radii in :attr:`point_radius`)."""

@@ -1,9 +1,9 @@
 """Human body parts -> G1 keypoints, and scaling of the human to the robot by the height ratio.
 
-Each common body part (:data:`meshmimic_envs.human.BODY_PARTS`) maps to a point fixed on a G1 body: the body
-origin plus an offset in the body frame (m). The G1's joint centres (hip pitch, knee, ankle roll, shoulder
-roll, elbow, wrist) sit where the human joints of the same name are; the head, chest and toe points are
-offsets measured on the mjlab G1 in its default stance.
+Each common body part (:data:`meshmimic_envs.human.BODY_PARTS`) maps to a point fixed on a G1 body:
+the body origin plus an offset in the body frame (m). The G1's joint centres (hip pitch, knee, ankle
+roll, shoulder roll, elbow, wrist) sit where the human joints of the same name are; the head, chest
+and toe points are offsets measured on the mjlab G1 in its default stance.
 """
 
 from __future__ import annotations
@@ -48,8 +48,12 @@ def check_parts(motion: HumanMotion) -> None:
     """Raise :class:`NameNotFound` if ``motion`` lacks a body part the retargeter needs."""
     for part in KEYPOINT_PARTS:
         if part not in motion.parts:
-            raise NameNotFound("body part", part, sorted(motion.parts),
-                               f"{motion.source or 'HumanMotion'} (the retargeter needs {list(KEYPOINT_PARTS)})")
+            raise NameNotFound(
+                "body part",
+                part,
+                sorted(motion.parts),
+                f"{motion.source or 'HumanMotion'} (the retargeter needs {list(KEYPOINT_PARTS)})",
+            )
 
 
 def human_keypoints(motion: HumanMotion) -> np.ndarray:
@@ -63,11 +67,15 @@ def height_ratio(motion: HumanMotion, robot_height: float) -> float:
     return float(robot_height / motion.height())
 
 
-def foot_anchor(keypoints: np.ndarray, *, softness: float = 0.03, sigma_frames: float = 3.0) -> np.ndarray:
-    """``(T, 3)`` scaling centre near the supporting foot: a soft-min over the foot keypoints' heights.
+def foot_anchor(
+    keypoints: np.ndarray, *, softness: float = 0.03, sigma_frames: float = 3.0
+) -> np.ndarray:
+    """``(T, 3)`` scaling centre near the supporting foot: a soft-min over the foot keypoints'
+    heights.
 
-    ``a_t = sum_i w_i p_i / sum_i w_i`` with ``w_i = exp(-(z_i - min_j z_j) / softness)`` over both ankles
-    and toes, smoothed over time (Gaussian, ``sigma_frames``). Continuous in time, unlike the lowest foot.
+    ``a_t = sum_i w_i p_i / sum_i w_i`` with ``w_i = exp(-(z_i - min_j z_j) / softness)`` over both
+    ankles and toes, smoothed over time (Gaussian, ``sigma_frames``). Continuous in time, unlike the
+    lowest foot.
     """
     idx = [KEYPOINT_PARTS.index(p) for pair in FOOT_PARTS for p in pair]
     feet = keypoints[:, idx]  # (T, 4, 3)
@@ -79,8 +87,11 @@ def foot_anchor(keypoints: np.ndarray, *, softness: float = 0.03, sigma_frames: 
     return anchor
 
 
-def scale_keypoints(keypoints: np.ndarray, scale: float, about: Literal["feet", "origin"] = "feet") -> np.ndarray:
-    """Scaled keypoints ``a_t + s (p - a_t)``: about the supporting foot (``"feet"``) or the origin."""
+def scale_keypoints(
+    keypoints: np.ndarray, scale: float, about: Literal["feet", "origin"] = "feet"
+) -> np.ndarray:
+    """Scaled keypoints ``a_t + s (p - a_t)``: about the supporting foot (``"feet"``) or the
+    origin."""
     if about == "origin":
         return keypoints * scale
     anchor = foot_anchor(keypoints)[:, None, :]

@@ -1,17 +1,20 @@
 """Retargeting quality metrics, with OmniRetarget's definitions so figures compare across methods.
 
-All take a G1 ``qpos`` trajectory (T, 36) at ``fps``, the terrain (``sdf(points) -> (dist, grad)``) and the
-human's contact labels (T, 4) (:func:`contacts.human_contact_labels`, columns left_foot, right_foot,
-left_hand, right_hand), so that any retargeter's output is judged against the same human contacts.
+All take a G1 ``qpos`` trajectory (T, 36) at ``fps``, the terrain (``sdf(points) -> (dist, grad)``)
+and the human's contact labels (T, 4) (:func:`contacts.human_contact_labels`, columns left_foot,
+right_foot, left_hand, right_hand), so that any retargeter's output is judged against the same human
+contacts.
 
-- penetration: per frame ``depth_t = max(0, -min_i (sdf(p_i) - r_i))`` over the G1 collision spheres;
-  reports the max and mean depth (m) and the fraction of frames deeper than 1 cm;
+- penetration: per frame ``depth_t = max(0, -min_i (sdf(p_i) - r_i))`` over the G1 collision
+  spheres; reports the max and mean depth (m) and the fraction of frames deeper than 1 cm;
 - foot sliding: over frames where the human foot is in contact, the robot toe's horizontal speed
   (central differences); the fraction of those frames faster than 1 cm/s and the mean speed (m/s);
-- contact preservation: fraction of the human's (frame, end effector) contacts where the robot's end effector
-  collision surface is within 2 cm of the terrain;
-- joint-limit violations: fraction of frames with a joint outside its range, and the largest excess (rad);
-- velocity-limit violations: fraction of frame transitions with ``|dq/dt| > v_max``, and the largest ratio;
+- contact preservation: fraction of the human's (frame, end effector) contacts where the robot's end
+  effector collision surface is within 2 cm of the terrain;
+- joint-limit violations: fraction of frames with a joint outside its range, and the largest excess
+  (rad);
+- velocity-limit violations: fraction of frame transitions with ``|dq/dt| > v_max``, and the largest
+  ratio;
 - seconds per frame of the solve (given by the caller).
 """
 
@@ -47,8 +50,15 @@ def toe_positions(qpos: np.ndarray, kin: G1Kinematics | None = None) -> np.ndarr
     return kp[:, [KEYPOINT_PARTS.index("left_toe"), KEYPOINT_PARTS.index("right_toe")]]
 
 
-def retarget_metrics(qpos: np.ndarray, fps: float, terrain, human_contacts: np.ndarray, *,
-                     seconds_per_frame: float | None = None, kin: G1Kinematics | None = None) -> dict:
+def retarget_metrics(
+    qpos: np.ndarray,
+    fps: float,
+    terrain,
+    human_contacts: np.ndarray,
+    *,
+    seconds_per_frame: float | None = None,
+    kin: G1Kinematics | None = None,
+) -> dict:
     """The metrics of the module docstring as a JSON-ready dict (lengths in m, speeds in m/s)."""
     kin = kin or G1Kinematics()
     qpos = np.asarray(qpos, dtype=float)
@@ -80,12 +90,16 @@ def retarget_metrics(qpos: np.ndarray, fps: float, terrain, human_contacts: np.n
         "human_contacts": int(hc.sum()),
         "contact_preservation": float(kept.mean()) if len(kept) else 1.0,
         "contact_preservation_feet": float(np.mean(clear[:, :2][hc[:, :2]] < CONTACT_DISTANCE))
-        if hc[:, :2].any() else 1.0,
+        if hc[:, :2].any()
+        else 1.0,
         "contact_preservation_hands": float(np.mean(clear[:, 2:][hc[:, 2:]] < CONTACT_DISTANCE))
-        if hc[:, 2:].any() else 1.0,
+        if hc[:, 2:].any()
+        else 1.0,
         "joint_limit_violation_frames": float(np.mean(excess > 1e-6)),
         "joint_limit_violation_max_rad": float(max(excess.max(), 0.0)),
-        "velocity_limit_violation_frames": float(np.mean(vel_ratio > 1.0)) if len(vel_ratio) else 0.0,
+        "velocity_limit_violation_frames": float(np.mean(vel_ratio > 1.0))
+        if len(vel_ratio)
+        else 0.0,
         "velocity_limit_max_ratio": float(vel_ratio.max()) if len(vel_ratio) else 0.0,
         "seconds_per_frame": None if seconds_per_frame is None else float(seconds_per_frame),
     }

@@ -1,14 +1,17 @@
-"""Terrain penetration correction (MeshMimic): shift each frame's root out of the terrain along the SDF gradient.
+"""Terrain penetration correction (MeshMimic): shift each frame's root out of the terrain along the
+SDF gradient.
 
-Per frame, evaluate the robot's collision spheres in the terrain's signed distance field (``terrain.sdf`` or a
-:class:`meshmimic_envs.terrain.TSDF`'s ``query``: any ``f(points) -> (dist, grad)``). The direction is the
-mean SDF gradient over the spheres that penetrate or lie within ``near`` of the surface, normalised; a line
-search (bracketing by doubling, then bisection) finds the smallest offset ``alpha`` along it with::
+Per frame, evaluate the robot's collision spheres in the terrain's signed distance field
+(``terrain.sdf`` or a :class:`meshmimic_envs.terrain.TSDF`'s ``query``: any ``f(points) -> (dist,
+grad)``). The direction is the mean SDF gradient over the spheres that penetrate or lie within
+``near`` of the surface, normalised; a line search (bracketing by doubling, then bisection) finds
+the smallest offset ``alpha`` along it with::
 
     min_i sdf(p_i + alpha d) - r_i >= -tolerance
 
-Offsets ``o_t = alpha_t d_t`` are smoothed over time (Gaussian, ``sigma`` frames) so the root does not jump;
-where smoothing shrank a frame's offset below what it needs, the shortfall along ``d_t`` is added back.
+Offsets ``o_t = alpha_t d_t`` are smoothed over time (Gaussian, ``sigma`` frames) so the root does
+not jump; where smoothing shrank a frame's offset below what it needs, the shortfall along ``d_t``
+is added back.
 """
 
 from __future__ import annotations
@@ -27,9 +30,18 @@ def _min_clearance(sdf: SdfFn, points: np.ndarray, radius: np.ndarray) -> float:
     return float(np.min(np.asarray(sdf(points)[0]) - radius))
 
 
-def frame_offset(sdf: SdfFn, points: np.ndarray, radius: np.ndarray, *, tolerance: float, near: float,
-                 max_offset: float = 0.5, iters: int = 30) -> tuple[float, np.ndarray]:
-    """Smallest ``alpha`` (m) and unit direction ``d`` (3,) clearing the points (N, 3) to ``-tolerance``."""
+def frame_offset(
+    sdf: SdfFn,
+    points: np.ndarray,
+    radius: np.ndarray,
+    *,
+    tolerance: float,
+    near: float,
+    max_offset: float = 0.5,
+    iters: int = 30,
+) -> tuple[float, np.ndarray]:
+    """Smallest ``alpha`` (m) and unit direction ``d`` (3,) clearing the points (N, 3) to
+    ``-tolerance``."""
     dist, grad = sdf(points)
     clear = np.asarray(dist) - radius
     if clear.min() >= -tolerance:
@@ -56,26 +68,46 @@ def frame_offset(sdf: SdfFn, points: np.ndarray, radius: np.ndarray, *, toleranc
     return hi, d
 
 
-def penetration_offsets(qpos: np.ndarray, sdf: SdfFn, *, tolerance: float = 0.005, near: float = 0.01,
-                        sigma: float = 2.0, kin: G1Kinematics | None = None) -> np.ndarray:
-    """``(T, 3)`` smoothed root offsets that bring every frame of ``qpos`` (T, 36) out of the terrain, m."""
+def penetration_offsets(
+    qpos: np.ndarray,
+    sdf: SdfFn,
+    *,
+    tolerance: float = 0.005,
+    near: float = 0.01,
+    sigma: float = 2.0,
+    kin: G1Kinematics | None = None,
+) -> np.ndarray:
+    """``(T, 3)`` smoothed root offsets that bring every frame of ``qpos`` (T, 36) out of the
+    terrain, m."""
     kin = kin or G1Kinematics()
     pts = kin.collision_points_trajectory(qpos)
     alphas = np.zeros(len(qpos))
     dirs = np.zeros((len(qpos), 3))
     for t in range(len(qpos)):
-        alphas[t], dirs[t] = frame_offset(sdf, pts[t], kin.point_radius, tolerance=tolerance, near=near)
+        alphas[t], dirs[t] = frame_offset(
+            sdf, pts[t], kin.point_radius, tolerance=tolerance, near=near
+        )
     raw = alphas[:, None] * dirs
     if not np.any(alphas > 0):
         return raw
-    smooth = gaussian_filter1d(raw, sigma, axis=0, mode="nearest") if sigma > 0 and len(raw) > 1 else raw
+    smooth = (
+        gaussian_filter1d(raw, sigma, axis=0, mode="nearest") if sigma > 0 and len(raw) > 1 else raw
+    )
     short = alphas - np.einsum("ti,ti->t", smooth, dirs)
     return smooth + np.maximum(short, 0.0)[:, None] * dirs
 
 
-def correct_penetration(qpos: np.ndarray, sdf: SdfFn, *, tolerance: float = 0.005, near: float = 0.01,
-                        sigma: float = 2.0, kin: G1Kinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``qpos`` with the root shifted by :func:`penetration_offsets`; returns (qpos (T, 36), offsets (T, 3))."""
+def correct_penetration(
+    qpos: np.ndarray,
+    sdf: SdfFn,
+    *,
+    tolerance: float = 0.005,
+    near: float = 0.01,
+    sigma: float = 2.0,
+    kin: G1Kinematics | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``qpos`` with the root shifted by :func:`penetration_offsets`; returns (qpos (T, 36), offsets
+    (T, 3))."""
     offsets = penetration_offsets(qpos, sdf, tolerance=tolerance, near=near, sigma=sigma, kin=kin)
     out = np.array(qpos, dtype=float, copy=True)
     out[:, :3] += offsets

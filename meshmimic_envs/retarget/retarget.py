@@ -1,4 +1,4 @@
-"""``retarget(motion, terrain, cfg) -> Clip``: contact-preserving interaction-mesh retargeting to the G1.
+"""``retarget(motion, terrain, cfg) -> Clip``: contact-preserving interaction-mesh retargeting.
 
 Method (MeshMimic, after OmniRetarget):
 
@@ -6,10 +6,12 @@ Method (MeshMimic, after OmniRetarget):
 2. label the human's foot and hand contacts with the terrain (:mod:`contacts`);
 3. per frame, build the interaction mesh of the scaled keypoints and nearby + far terrain samples
    (:mod:`interaction_mesh`) and run the SQP of :mod:`sqp` (Laplacian energy, hard joint-position,
-   joint-velocity, non-penetration and stance-anchoring constraints, trust region), warm-started from the
-   previous frame: ``cfg.first_frame_iters`` iterations on the first frame, ``cfg.iters_per_frame`` after;
+   joint-velocity, non-penetration and stance-anchoring constraints, trust region), warm-started
+   from the previous frame: ``cfg.first_frame_iters`` iterations on the first frame,
+   ``cfg.iters_per_frame`` after;
 4. correct residual terrain penetration along the SDF gradient (:mod:`penetration`);
-5. label the robot's contacts, build the clip by MuJoCo forward kinematics and resample it to ``cfg.clip_fps``.
+5. label the robot's contacts, build the clip by MuJoCo forward kinematics and resample it to
+   ``cfg.clip_fps``.
 """
 
 from __future__ import annotations
@@ -29,7 +31,12 @@ from meshmimic_envs.retarget.config import RetargetCfg
 from meshmimic_envs.retarget.contacts import human_contact_labels, robot_contact_labels
 from meshmimic_envs.retarget.interaction_mesh import build_interaction_mesh, select_terrain_vertices
 from meshmimic_envs.retarget.kinematics import G1Kinematics
-from meshmimic_envs.retarget.mapping import KEYPOINT_PARTS, height_ratio, human_keypoints, scale_keypoints
+from meshmimic_envs.retarget.mapping import (
+    KEYPOINT_PARTS,
+    height_ratio,
+    human_keypoints,
+    scale_keypoints,
+)
 from meshmimic_envs.retarget.metrics import retarget_metrics
 from meshmimic_envs.retarget.penetration import correct_penetration
 from meshmimic_envs.retarget.sqp import FrameGoals, solve_frame
@@ -55,17 +62,26 @@ class RetargetResult:
 
     def metrics(self, terrain) -> dict:
         """:func:`metrics.retarget_metrics` of this run on ``terrain``."""
-        return retarget_metrics(self.qpos, self.fps, terrain, self.human_contacts,
-                                seconds_per_frame=self.seconds_per_frame)
+        return retarget_metrics(
+            self.qpos,
+            self.fps,
+            terrain,
+            self.human_contacts,
+            seconds_per_frame=self.seconds_per_frame,
+        )
 
 
 def check_terrain(terrain) -> None:
     """Raise :class:`InvalidTerrain` unless ``terrain`` offers ``sdf`` and ``surface_points``."""
     if terrain is None:
-        raise InvalidTerrain("retarget needs a terrain, got None (use Terrain.flat() for flat ground)")
+        raise InvalidTerrain(
+            "retarget needs a terrain, got None (use Terrain.flat() for flat ground)"
+        )
     for attr in ("sdf", "surface_points"):
         if not callable(getattr(terrain, attr, None)):
-            raise InvalidTerrain(f"retarget needs a Terrain with .{attr}(), got {type(terrain).__name__}")
+            raise InvalidTerrain(
+                f"retarget needs a Terrain with .{attr}(), got {type(terrain).__name__}"
+            )
 
 
 def check_motion(motion) -> None:
@@ -74,12 +90,15 @@ def check_motion(motion) -> None:
         raise InvalidMotion(f"retarget needs a HumanMotion, got {type(motion).__name__}")
     bad = np.argwhere(~np.isfinite(motion.positions))
     if len(bad):
-        raise InvalidMotion(f"{motion.source or 'HumanMotion'}: positions has non-finite values (first at frame "
-                            f"{bad[0][0]}, joint {motion.joint_names[bad[0][1]]!r})")
+        raise InvalidMotion(
+            f"{motion.source or 'HumanMotion'}: positions has non-finite values (first at frame "
+            f"{bad[0][0]}, joint {motion.joint_names[bad[0][1]]!r})"
+        )
 
 
 def to_solve_rate(motion: HumanMotion, fps: float) -> HumanMotion:
-    """``motion`` at ``fps``: every k-th frame when ``motion.fps / fps`` is an integer k, else interpolated."""
+    """``motion`` at ``fps``: every k-th frame when ``motion.fps / fps`` is an integer k, else
+    interpolated."""
     ratio = motion.fps / fps
     if abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1:
         return motion.slice(0, None, int(round(ratio)))
@@ -90,7 +109,9 @@ def initial_qpos(keypoints: np.ndarray, kin: G1Kinematics, terrain) -> np.ndarra
     """Default stance at the human pelvis, heading from the hips, lifted clear of the terrain."""
     q = g1.default_qpos()
     pelvis = keypoints[KEYPOINT_PARTS.index("pelvis")]
-    hips = keypoints[KEYPOINT_PARTS.index("left_hip")] - keypoints[KEYPOINT_PARTS.index("right_hip")]
+    hips = (
+        keypoints[KEYPOINT_PARTS.index("left_hip")] - keypoints[KEYPOINT_PARTS.index("right_hip")]
+    )
     yaw = float(np.arctan2(-hips[0], hips[1]))
     q[:3] = pelvis
     q[3:7] = Rotation.from_euler("z", yaw).as_quat(scalar_first=True)
@@ -104,14 +125,23 @@ def initial_qpos(keypoints: np.ndarray, kin: G1Kinematics, terrain) -> np.ndarra
     return q
 
 
-def solve_trajectory(keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCfg, *,
-                     human_contacts: np.ndarray, human_terrain=None,
-                     deform_points: Callable[[np.ndarray], np.ndarray] | None = None,
-                     kin: G1Kinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Per-frame SQP over the scaled human keypoints (T, K, 3); returns (qpos (T, 36), root offsets (T, 3)).
+def solve_trajectory(
+    keypoints: np.ndarray,
+    fps: float,
+    terrain,
+    cfg: RetargetCfg,
+    *,
+    human_contacts: np.ndarray,
+    human_terrain=None,
+    deform_points: Callable[[np.ndarray], np.ndarray] | None = None,
+    kin: G1Kinematics | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame SQP over the scaled human keypoints (T, K, 3); returns (qpos (T, 36), root offsets
+    (T, 3)).
 
-    ``human_terrain`` is the terrain the human moved on (default ``terrain``); its surface samples are the
-    human mesh's terrain vertices, and ``deform_points`` maps them into ``terrain`` (terrain augmentation).
+    ``human_terrain`` is the terrain the human moved on (default ``terrain``); its surface samples
+    are the human mesh's terrain vertices, and ``deform_points`` maps them into ``terrain`` (terrain
+    augmentation).
     """
     kin = kin or G1Kinematics()
     human_terrain = human_terrain if human_terrain is not None else terrain
@@ -131,8 +161,13 @@ def solve_trajectory(keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCf
 
         frames = tqdm(frames, desc="retarget", unit="frame")
     for t in frames:
-        sel = select_terrain_vertices(keypoints[t], tree, far, per_keypoint=cfg.near_points_per_keypoint,
-                                      radius=cfg.near_radius)
+        sel = select_terrain_vertices(
+            keypoints[t],
+            tree,
+            far,
+            per_keypoint=cfg.near_points_per_keypoint,
+            radius=cfg.near_radius,
+        )
         mesh = build_interaction_mesh(keypoints[t], pool_h[sel], pool_r[sel])
         goals = FrameGoals()
         for e in range(2):
@@ -150,11 +185,33 @@ def solve_trajectory(keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCf
                     goals.landing.append(e)
         goals.landing += [2 + h for h in range(2) if human_contacts[t, 2 + h]]
         if t == 0:
-            q = solve_frame(kin, initial_qpos(keypoints[0], kin, terrain), None, mesh, terrain, cfg, goals=goals,
-                            iters=cfg.first_frame_iters, trust_region=cfg.first_trust_region, dt=dt, frame=0)
+            q = solve_frame(
+                kin,
+                initial_qpos(keypoints[0], kin, terrain),
+                None,
+                mesh,
+                terrain,
+                cfg,
+                goals=goals,
+                iters=cfg.first_frame_iters,
+                trust_region=cfg.first_trust_region,
+                dt=dt,
+                frame=0,
+            )
         else:
-            q = solve_frame(kin, qpos[t - 1], qpos[t - 1], mesh, terrain, cfg, goals=goals,
-                            iters=cfg.iters_per_frame, trust_region=cfg.trust_region, dt=dt, frame=t)
+            q = solve_frame(
+                kin,
+                qpos[t - 1],
+                qpos[t - 1],
+                mesh,
+                terrain,
+                cfg,
+                goals=goals,
+                iters=cfg.iters_per_frame,
+                trust_region=cfg.trust_region,
+                dt=dt,
+                frame=t,
+            )
         qpos[t] = q
         kin.set(q)
         dist, _ = terrain.sdf(kin.collision_points())
@@ -162,15 +219,28 @@ def solve_trajectory(keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCf
         foot_clear_prev = np.array([clear[idx].min() for idx in kin.foot_points])
     offsets = np.zeros((num, 3))
     if cfg.penetration_correction:
-        qpos, offsets = correct_penetration(qpos, terrain.sdf, tolerance=cfg.penetration_tolerance,
-                                            near=cfg.penetration_near, sigma=cfg.penetration_smoothing, kin=kin)
+        qpos, offsets = correct_penetration(
+            qpos,
+            terrain.sdf,
+            tolerance=cfg.penetration_tolerance,
+            near=cfg.penetration_near,
+            sigma=cfg.penetration_smoothing,
+            kin=kin,
+        )
     return qpos, offsets
 
 
-def retarget_detailed(motion: HumanMotion, terrain, cfg: RetargetCfg | None = None, *,
-                      frames: tuple[int, int | None] | None = None, human_terrain=None,
-                      deform_points: Callable[[np.ndarray], np.ndarray] | None = None) -> RetargetResult:
-    """:func:`retarget`, returning the :class:`RetargetResult` (qpos at the solve rate, contacts, timing).
+def retarget_detailed(
+    motion: HumanMotion,
+    terrain,
+    cfg: RetargetCfg | None = None,
+    *,
+    frames: tuple[int, int | None] | None = None,
+    human_terrain=None,
+    deform_points: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> RetargetResult:
+    """:func:`retarget`, returning the :class:`RetargetResult` (qpos at the solve rate, contacts,
+    timing).
 
     ``frames = (start, stop)`` selects frames of the motion *at the solve rate*.
     """
@@ -181,43 +251,68 @@ def retarget_detailed(motion: HumanMotion, terrain, cfg: RetargetCfg | None = No
     if frames is not None:
         motion = motion.slice(frames[0], frames[1])
     raw = human_keypoints(motion)
-    scale = cfg.human_scale if cfg.human_scale is not None else height_ratio(motion, cfg.robot_height)
+    scale = (
+        cfg.human_scale if cfg.human_scale is not None else height_ratio(motion, cfg.robot_height)
+    )
     keypoints = scale_keypoints(raw, scale, cfg.scale_about)
     fps = motion.fps
-    contacts_h = human_contact_labels(keypoints, fps, human_terrain if human_terrain is not None else terrain, cfg)
+    contacts_h = human_contact_labels(
+        keypoints, fps, human_terrain if human_terrain is not None else terrain, cfg
+    )
     kin = G1Kinematics()
     start = time.perf_counter()
-    qpos, offsets = solve_trajectory(keypoints, fps, terrain, cfg, human_contacts=contacts_h,
-                                     human_terrain=human_terrain, deform_points=deform_points, kin=kin)
+    qpos, offsets = solve_trajectory(
+        keypoints,
+        fps,
+        terrain,
+        cfg,
+        human_contacts=contacts_h,
+        human_terrain=human_terrain,
+        deform_points=deform_points,
+        kin=kin,
+    )
     spf = (time.perf_counter() - start) / len(qpos)
     contacts_r = robot_contact_labels(qpos, fps, terrain, cfg, kin)
     from meshmimic_envs.clips.kinematics import clip_from_qpos
     from meshmimic_envs.clips.resample import resample_clip
 
-    source = (f"meshmimic retarget (interaction mesh + SQP, scale {scale:.4f}) of "
-              f"{motion.source or 'a human motion'}")
-    clip = clip_from_qpos(qpos, fps, contacts=contacts_r, terrain_id=getattr(terrain, "name", ""), source=source)
+    source = (
+        f"meshmimic retarget (interaction mesh + SQP, scale {scale:.4f}) of "
+        f"{motion.source or 'a human motion'}"
+    )
+    clip = clip_from_qpos(
+        qpos, fps, contacts=contacts_r, terrain_id=getattr(terrain, "name", ""), source=source
+    )
     if abs(cfg.clip_fps - fps) > 1e-9:
         clip = resample_clip(clip, cfg.clip_fps)
-    return RetargetResult(clip=clip, qpos=qpos, fps=fps, human_keypoints=keypoints, human_contacts=contacts_h,
-                          robot_contacts=contacts_r, root_offsets=offsets, scale=scale, seconds_per_frame=spf)
+    return RetargetResult(
+        clip=clip,
+        qpos=qpos,
+        fps=fps,
+        human_keypoints=keypoints,
+        human_contacts=contacts_h,
+        robot_contacts=contacts_r,
+        root_offsets=offsets,
+        scale=scale,
+        seconds_per_frame=spf,
+    )
 
 
 def retarget(motion: HumanMotion, terrain, cfg: RetargetCfg | None = None) -> Clip:
     """Retarget a human motion onto the G1 on ``terrain`` (see the module docstring for the method).
 
     Args:
-        motion: joint positions (world, z up, m) with every body part of :data:`mapping.KEYPOINT_PARTS`.
-        terrain: a :class:`meshmimic_envs.terrain.Terrain` (``sdf``, ``surface_points``).
-        cfg: settings (default :class:`RetargetCfg`).
+        motion: joint positions (world, z up, m) with every body part of
+        :data:`mapping.KEYPOINT_PARTS`. terrain: a :class:`meshmimic_envs.terrain.Terrain` (``sdf``,
+        ``surface_points``). cfg: settings (default :class:`RetargetCfg`).
 
     Returns:
-        The G1 :class:`Clip` at ``cfg.clip_fps`` with contact labels (left/right foot, left/right hand).
+        The G1 :class:`Clip` at ``cfg.clip_fps`` with contact labels (left/right foot, left/right
+        hand).
 
     Raises:
-        InvalidMotion: not a HumanMotion or non-finite positions.
-        NameNotFound: a body part the retargeter needs is not mapped.
-        InvalidTerrain: no terrain.
-        RetargetFailed: a per-frame QP is infeasible (names the frame and active constraints).
+        InvalidMotion: not a HumanMotion or non-finite positions. NameNotFound: a body part the
+        retargeter needs is not mapped. InvalidTerrain: no terrain. RetargetFailed: a per-frame QP
+        is infeasible (names the frame and active constraints).
     """
     return retarget_detailed(motion, terrain, cfg).clip

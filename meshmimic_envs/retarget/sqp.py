@@ -1,22 +1,23 @@
-"""Per-frame sequential quadratic programming over ``q = (root pose, 29 joints)`` with hard constraints.
+"""Per-frame SQP over ``q = (root pose, 29 joints)`` with hard constraints.
 
-Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves, for the step ``dq`` (nv = 35,
-MuJoCo's velocity coordinates, applied with ``mj_integratePos``)::
+Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves, for the step ``dq``
+(nv = 35, MuJoCo's velocity coordinates, applied with ``mj_integratePos``)::
 
-    min   w_lap ||R + J_R dq||^2                         interaction-mesh Laplacian energy (Gauss-Newton)
-        + w_smooth ||(q - q_prev) + dq||^2                temporal smoothness
-        + w_posture ||q_j + dq_j - q_default||^2          joints the keypoints leave free (wrists)
-        + w_land (c_e + n_e^T J_e dq)^2 + w_flat ...      a landing end effector onto the surface
+    min   w_lap ||R + J_R dq||^2                   Laplacian energy (Gauss-Newton)
+        + w_smooth ||(q - q_prev) + dq||^2          temporal smoothness
+        + w_posture ||q_j + dq_j - q_default||^2    joints the keypoints leave free (wrists)
+        + w_land (c_e + n_e^T J_e dq)^2 + w_flat    a landing end effector onto the surface
         + w_damp ||dq||^2
-    s.t.  q_lo <= q_j + dq_j <= q_hi                      joint position limits
-          |q_j + dq_j - q_prev_j| <= s v_max dt           joint velocity limits w.r.t. the previous frame
-          sdf(p) - r + grad^T J_p dq >= margin            non-penetration of every collision sphere near the terrain
-          J_foot dq = (p*, log(R* R^T)) - (p, 0)          stance-foot anchoring (position and orientation)
-          |dq_i| <= trust_region                          trust region
+    s.t.  q_lo <= q_j + dq_j <= q_hi                joint position limits
+          |q_j + dq_j - q_prev_j| <= s v_max dt     joint velocity limits w.r.t. the previous frame
+          sdf(p) - r + grad^T J_p dq >= margin      non-penetration, collision spheres near terrain
+          J_foot dq = (p*, log(R* R^T)) - (p, 0)    stance-foot anchoring (position, orientation)
+          |dq_i| <= trust_region                    trust region
 
-``J_R = kron(L_K, I_3) J_X``. The QP goes to a maintained solver through ``qpsolvers`` (Clarabel by default).
-A penetrating sphere is asked to recover at most 5 cm per iteration so that the step stays feasible within
-the trust region. :func:`build_frame_qp` returns the problem, :func:`solve_frame_qp` solves it.
+``J_R = kron(L_K, I_3) J_X``. The QP goes to a maintained solver: Clarabel, called directly (default),
+or any ``qpsolvers`` backend by name (``daqp`` is ~2x faster on these dense 35-variable QPs). A penetrating sphere is asked to recover at most 5 cm per iteration so that the step stays
+feasible within the trust region. :func:`build_frame_qp` returns the problem, :func:`solve_frame_qp`
+solves it.
 """
 
 from __future__ import annotations
@@ -64,7 +65,8 @@ class FrameQP:
     """Per variable, what set its bounds (trust region, joint limit, velocity limit)."""
 
     def active_constraints(self, tol: float = 1e-6) -> list[str]:
-        """Rows tight or violated at ``dq = 0`` (and every equality): those that can make the QP infeasible."""
+        """Rows tight or violated at ``dq = 0`` (and every equality): those that can make the QP
+        infeasible."""
         out = list(self.a_names)
         out += [n for n, hi in zip(self.g_names, self.h, strict=True) if hi <= tol]
         for i, names in enumerate(self.bound_names):
@@ -80,10 +82,21 @@ def _end_effector_points(kin: G1Kinematics, e: int) -> np.ndarray:
     return (list(kin.foot_points) + list(kin.hand_points))[e]
 
 
-def build_frame_qp(kin: G1Kinematics, qpos: np.ndarray, qpos_prev: np.ndarray | None, mesh: InteractionMesh,
-                   terrain, cfg: RetargetCfg, *, goals: FrameGoals, trust_region: float, dt: float,
-                   soft_anchors: bool = False) -> FrameQP:
-    """The QP of one SQP iteration at ``qpos`` (see the module docstring). Calls ``kin.set(qpos)``."""
+def build_frame_qp(
+    kin: G1Kinematics,
+    qpos: np.ndarray,
+    qpos_prev: np.ndarray | None,
+    mesh: InteractionMesh,
+    terrain,
+    cfg: RetargetCfg,
+    *,
+    goals: FrameGoals,
+    trust_region: float,
+    dt: float,
+    soft_anchors: bool = False,
+) -> FrameQP:
+    """The QP of one SQP iteration at ``qpos`` (see the module docstring). Calls
+    ``kin.set(qpos)``."""
     nv = kin.nv
     kin.set(qpos)
     P = np.zeros((nv, nv))
@@ -120,7 +133,9 @@ def build_frame_qp(kin: G1Kinematics, qpos: np.ndarray, qpos_prev: np.ndarray | 
         need = min(cfg.collision_margin - clearance[i], _MAX_RECOVERY)
         g_rows.append(-(grad[i] @ jp))
         h_rows.append(-need)
-        g_names.append(f"non-penetration {kin.point_names[i]} (clearance {clearance[i] * 100:.1f} cm)")
+        g_names.append(
+            f"non-penetration {kin.point_names[i]} (clearance {clearance[i] * 100:.1f} cm)"
+        )
 
     # landing end effectors
     for e in goals.landing:
@@ -177,15 +192,27 @@ def build_frame_qp(kin: G1Kinematics, qpos: np.ndarray, qpos_prev: np.ndarray | 
 
     G = np.array(g_rows).reshape(-1, nv)
     A = np.concatenate(a_rows).reshape(-1, nv) if a_rows else np.zeros((0, nv))
-    return FrameQP(P=0.5 * (P + P.T), c=c, G=G, h=np.array(h_rows), A=A,
-                   b=np.concatenate(b_rows) if b_rows else np.zeros(0), lb=lb, ub=ub,
-                   g_names=g_names, a_names=a_names, bound_names=bound_names)
+    return FrameQP(
+        P=0.5 * (P + P.T),
+        c=c,
+        G=G,
+        h=np.array(h_rows),
+        A=A,
+        b=np.concatenate(b_rows) if b_rows else np.zeros(0),
+        lb=lb,
+        ub=ub,
+        g_names=g_names,
+        a_names=a_names,
+        bound_names=bound_names,
+    )
 
 
 def _solve_clarabel(qp: FrameQP) -> np.ndarray | None:
-    """Clarabel called directly: ``[A; G; I; -I] x + s = [b; h; ub; -lb]``, ``s`` in zero x nonnegative cones.
+    """Clarabel called directly: ``[A; G; I; -I] x + s = [b; h; ub; -lb]``, ``s`` in zero x
+    nonnegative cones.
 
-    Calling it directly skips qpsolvers' dense-to-sparse conversions, which cost ~5x the solve itself here.
+    Calling it directly skips qpsolvers' dense-to-sparse conversions, which cost ~5x the solve
+    itself here.
     """
     import clarabel
     from scipy import sparse
@@ -195,10 +222,13 @@ def _solve_clarabel(qp: FrameQP) -> np.ndarray | None:
     con = sparse.csc_matrix(np.vstack([qp.A, qp.G, eye, -eye]))
     rhs = np.concatenate([qp.b, qp.h, qp.ub, -qp.lb])
     cones = ([clarabel.ZeroConeT(len(qp.b))] if len(qp.b) else []) + [
-        clarabel.NonnegativeConeT(len(qp.h) + 2 * n)]
+        clarabel.NonnegativeConeT(len(qp.h) + 2 * n)
+    ]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    sol = clarabel.DefaultSolver(sparse.csc_matrix(np.triu(qp.P)), qp.c, con, rhs, cones, settings).solve()
+    sol = clarabel.DefaultSolver(
+        sparse.csc_matrix(np.triu(qp.P)), qp.c, con, rhs, cones, settings
+    ).solve()
     if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
         return None
     return np.asarray(sol.x)
@@ -207,7 +237,8 @@ def _solve_clarabel(qp: FrameQP) -> np.ndarray | None:
 def solve_frame_qp(qp: FrameQP, solver: str = "clarabel") -> np.ndarray | None:
     """The QP's minimiser, or None when the solver finds it infeasible (or bounds cross).
 
-    ``solver="clarabel"`` calls Clarabel directly; any other name goes through ``qpsolvers.solve_qp``.
+    ``solver="clarabel"`` calls Clarabel directly; any other name goes through
+    ``qpsolvers.solve_qp``.
     """
     if np.any(qp.lb > qp.ub):
         return None
@@ -230,32 +261,60 @@ def solve_frame_qp(qp: FrameQP, solver: str = "clarabel") -> np.ndarray | None:
     return x
 
 
-def solve_frame(kin: G1Kinematics, qpos_init: np.ndarray, qpos_prev: np.ndarray | None, mesh: InteractionMesh,
-                terrain, cfg: RetargetCfg, *, goals: FrameGoals, iters: int, trust_region: float, dt: float,
-                frame: int) -> np.ndarray:
+def solve_frame(
+    kin: G1Kinematics,
+    qpos_init: np.ndarray,
+    qpos_prev: np.ndarray | None,
+    mesh: InteractionMesh,
+    terrain,
+    cfg: RetargetCfg,
+    *,
+    goals: FrameGoals,
+    iters: int,
+    trust_region: float,
+    dt: float,
+    frame: int,
+) -> np.ndarray:
     """Run up to ``iters`` SQP iterations from ``qpos_init``; returns the new ``qpos`` (36,).
 
-    Joint angles are clipped into their position and velocity limits after each step (removing the QP
-    solver's tolerance-level overshoot).
+    Joint angles are clipped into their position and velocity limits after each step (removing the
+    QP solver's tolerance-level overshoot).
 
     Raises:
-        RetargetFailed: a QP is infeasible (after one retry with soft anchors if ``cfg.soften_on_infeasible``);
+        RetargetFailed: a QP is infeasible (after one retry with soft anchors if
+        ``cfg.soften_on_infeasible``);
             the message names the frame and the active constraints.
     """
     q = np.array(qpos_init, dtype=float, copy=True)
     lim = kin.joint_limits
     for _ in range(iters):
-        qp = build_frame_qp(kin, q, qpos_prev, mesh, terrain, cfg, goals=goals, trust_region=trust_region, dt=dt)
+        qp = build_frame_qp(
+            kin, q, qpos_prev, mesh, terrain, cfg, goals=goals, trust_region=trust_region, dt=dt
+        )
         dq = solve_frame_qp(qp, cfg.solver)
         if dq is None and cfg.soften_on_infeasible and goals.anchors:
-            qp_soft = build_frame_qp(kin, q, qpos_prev, mesh, terrain, cfg, goals=goals,
-                                     trust_region=trust_region, dt=dt, soft_anchors=True)
+            qp_soft = build_frame_qp(
+                kin,
+                q,
+                qpos_prev,
+                mesh,
+                terrain,
+                cfg,
+                goals=goals,
+                trust_region=trust_region,
+                dt=dt,
+                soft_anchors=True,
+            )
             dq = solve_frame_qp(qp_soft, cfg.solver)
         if dq is None:
             active = qp.active_constraints()
-            shown = "; ".join(active[:20]) + (f"; ... ({len(active)} in all)" if len(active) > 20 else "")
-            raise RetargetFailed(f"frame {frame}: the QP is infeasible ({cfg.solver}); active constraints: "
-                                 f"{shown or 'none'}")
+            shown = "; ".join(active[:20]) + (
+                f"; ... ({len(active)} in all)" if len(active) > 20 else ""
+            )
+            raise RetargetFailed(
+                f"frame {frame}: the QP is infeasible ({cfg.solver}); active constraints: "
+                f"{shown or 'none'}"
+            )
         q = kin.integrate(q, dq)
         qj = np.clip(q[7:], lim[:, 0], lim[:, 1])
         if qpos_prev is not None:

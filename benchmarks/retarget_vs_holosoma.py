@@ -1,0 +1,230 @@
+"""Our interaction-mesh retargeter vs holosoma-retargeting 0.1.0 (OmniRetarget's), side by side.
+
+    python benchmarks/retarget_vs_holosoma.py --seq 0 --frames 0:150 [--venv DIR] [--out
+    results.json]
+
+1. Installs ``holosoma-retargeting==0.1.0`` in its own venv (default
+  ``~/.cache/meshmimic/holosoma-venv``):
+   ``torch==2.13.0`` first (or reuse this interpreter's torch 2.13.0 through
+   ``--system-site-packages``), then the package (from PyPI, or the wheel under
+   ``~/.cache/meshmimic/wheels`` / ``/tmp/wh``) with ``mujoco==3.3.7`` pinned (under mujoco 4 it
+   silently outputs zero joint angles, see PEERS.md).
+2. Runs its climbing example on climbing sequence ``--seq`` restricted to output frames ``A:B`` (30
+  Hz, every
+   4th mocap frame; it has no frame-range option, so it gets a truncated copy of the ``.npy``),
+   single-threaded, and times the whole process.
+3. Runs ours on the same frames, twice: on holosoma's own problem (human and boxes scaled by
+  1.32/1.78 about
+   the origin, as holosoma does) and on the real, unscaled terrain (our default: height-ratio
+   scaling about the supporting foot).
+4. Evaluates every output with :func:`meshmimic_envs.retarget.retarget_metrics` on the terrain it
+  was solved
+   for, against the human contacts of the human scaled the same way, and prints metrics and ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HOLOSOMA = "holosoma-retargeting==0.1.0"
+HOLOSOMA_HUMAN_HEIGHT = 1.78  # its default_human_height for the mocap climbing data
+ROBOT_HEIGHT = 1.32  # its G1 robot_height
+
+
+def _run(cmd: list[str], **kw) -> None:
+    print("+", " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True, **kw)
+
+
+def ensure_venv(venv: Path) -> Path:
+    """The venv's python, installing holosoma there first if needed."""
+    py = venv / "bin" / "python"
+    probe = "import holosoma_retargeting, mujoco, torch; assert mujoco.__version__ == '3.3.7'"
+    if py.exists() and subprocess.run([str(py), "-c", probe], capture_output=True).returncode == 0:
+        return py
+    try:
+        import torch
+
+        reuse = torch.__version__.split("+")[0] == "2.13.0"
+    except ImportError:
+        reuse = False
+    _run([sys.executable, "-m", "venv", *(["--system-site-packages"] if reuse else []), str(venv)])
+    pip = [str(py), "-m", "pip", "install", "-q"]
+    if not reuse:
+        _run(pip + ["torch==2.13.0"])
+    links = [p for p in (Path.home() / ".cache/meshmimic/wheels", Path("/tmp/wh")) if p.is_dir()]
+    _run(pip + [f"--find-links={p}" for p in links] + [HOLOSOMA, "mujoco==3.3.7", "numpy==2.3.5"])
+    return py
+
+
+def run_holosoma(
+    py: Path, seq: int, frames: tuple[int, int], work: Path
+) -> tuple[np.ndarray, float]:
+    """Holosoma's climbing retargeter on output frames ``frames``; returns (qpos (T, 36), wall
+    seconds)."""
+    pkg = Path(
+        subprocess.run(
+            [
+                str(py),
+                "-c",
+                "import holosoma_retargeting, os; "
+                "print(os.path.dirname(holosoma_retargeting.__file__))",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
+    root = work / "holosoma_retargeting"
+    shutil.copytree(pkg, root, ignore=shutil.ignore_patterns("models", "__pycache__"))
+    (root / "models").symlink_to(pkg / "models")
+    task = f"mocap_climb_seq_{seq}"
+    (npy,) = sorted((root / "demo_data" / "climb" / task).glob("*.npy"))
+    full = np.load(npy)
+    a, b = frames
+    np.save(npy, full[4 * a : 4 * b])  # it keeps every 4th frame (120 -> 30 Hz)
+    out = work / "out"
+    cmd = [
+        str(py),
+        "examples/robot_retarget.py",
+        "--data_path",
+        "demo_data/climb",
+        "--task-type",
+        "climbing",
+        "--task-name",
+        task,
+        "--data_format",
+        "mocap",
+        "--robot-config.robot-urdf-file",
+        "models/g1/g1_29dof_spherehand.urdf",
+        "--save_dir",
+        str(out),
+    ]
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    start = time.perf_counter()
+    _run(cmd, cwd=root, env=env)
+    wall = time.perf_counter() - start
+    (res,) = sorted(out.rglob(f"{task}_original.npz"))
+    with np.load(res) as z:
+        return np.asarray(z["qpos"], dtype=float), wall
+
+
+def scaled_terrain(terrain, scale: float):
+    from meshmimic_envs.terrain import Box, Terrain
+
+    boxes = [
+        Box(
+            center=tuple(scale * np.asarray(bx.center)),
+            half_extents=tuple(scale * np.asarray(bx.half_extents)),
+            yaw=bx.yaw,
+        )
+        for bx in terrain.boxes
+    ]
+    return Terrain.from_boxes(boxes, name=f"{terrain.name}_x{scale:.4f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seq", type=int, default=0)
+    parser.add_argument("--frames", default="0:150", help="output frames A:B at 30 Hz")
+    parser.add_argument("--venv", default=str(Path.home() / ".cache/meshmimic/holosoma-venv"))
+    parser.add_argument("--out", default=None, help="write all figures as JSON here")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    a, b = (int(x) for x in args.frames.split(":"))
+
+    from meshmimic_envs import assets
+    from meshmimic_envs.human import load_climb
+    from meshmimic_envs.retarget import RetargetCfg, retarget_detailed, retarget_metrics
+    from meshmimic_envs.retarget.contacts import human_contact_labels
+    from meshmimic_envs.retarget.mapping import human_keypoints, scale_keypoints
+    from meshmimic_envs.retarget.retarget import to_solve_rate
+    from meshmimic_envs.terrain import Terrain
+
+    motion = load_climb(args.seq)
+    terrain = Terrain.from_mesh_files(assets.climb_box_files(args.seq), name=f"climb{args.seq}")
+    s = ROBOT_HEIGHT / HOLOSOMA_HUMAN_HEIGHT
+    terrain_h = scaled_terrain(terrain, s)
+
+    py = ensure_venv(Path(args.venv))
+    with tempfile.TemporaryDirectory(prefix="holosoma-bench-") as tmp:
+        q_holo, wall_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
+    n = min(len(q_holo), b - a)
+    q_holo = q_holo[:n]
+
+    cfg_same = RetargetCfg(human_scale=s, scale_about="origin")
+    start = time.perf_counter()
+    ours_same = retarget_detailed(motion, terrain_h, cfg_same, frames=(a, a + n))
+    wall_same = time.perf_counter() - start
+    start = time.perf_counter()
+    ours_real = retarget_detailed(motion, terrain, RetargetCfg(), frames=(a, a + n))
+    wall_real = time.perf_counter() - start
+
+    kp = scale_keypoints(human_keypoints(to_solve_rate(motion, 30.0).slice(a, a + n)), s, "origin")
+    contacts_h = human_contact_labels(kp, 30.0, terrain_h, cfg_same)
+    rows = {
+        "holosoma (its scaled boxes)": retarget_metrics(
+            q_holo, 30.0, terrain_h, contacts_h, seconds_per_frame=wall_holo / n
+        ),
+        "ours (same scaled boxes)": ours_same.metrics(terrain_h),
+        "ours (real terrain)": ours_real.metrics(terrain),
+    }
+    rows["ours (same scaled boxes)"]["wall_seconds_per_frame"] = wall_same / n
+    rows["ours (real terrain)"]["wall_seconds_per_frame"] = wall_real / n
+    rows["holosoma (its scaled boxes)"]["wall_seconds_per_frame"] = wall_holo / n
+
+    keys = [
+        "seconds_per_frame",
+        "wall_seconds_per_frame",
+        "penetration_max_m",
+        "penetration_mean_m",
+        "penetration_frames_over_1cm",
+        "foot_sliding_fraction",
+        "foot_sliding_mean_speed_mps",
+        "contact_preservation",
+        "contact_preservation_feet",
+        "contact_preservation_hands",
+        "joint_limit_violation_frames",
+        "velocity_limit_violation_frames",
+        "human_contacts",
+    ]
+    names = list(rows)
+    print(
+        f"\nclimbing sequence {args.seq}, output frames {a}:{a + n} at 30 Hz ({n} frames), one core"
+    )
+    print(
+        f"{'metric':34s}"
+        + "".join(f"{nm:>30s}" for nm in names)
+        + f"{'holosoma / ours(same)':>24s}"
+    )
+    for k in keys:
+        vals = [rows[nm][k] for nm in names]
+        ho, us = vals[0], vals[1]
+        ratio = f"{ho / us:.2f}" if isinstance(us, float) and us > 1e-12 else "-"
+        print(f"{k:34s}" + "".join(f"{v:>30.4g}" for v in vals) + f"{ratio:>24s}")
+    speedup = rows[names[0]]["seconds_per_frame"] / rows[names[1]]["seconds_per_frame"]
+    print(
+        f"\nspeed: ours is {speedup:.1f}x faster per frame than holosoma"
+        " (our solve time; holosoma's whole process)"
+    )
+    if args.out:
+        Path(args.out).write_text(
+            json.dumps(
+                {"seq": args.seq, "frames": [a, a + n], "rows": rows, "speedup": speedup}, indent=2
+            )
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
