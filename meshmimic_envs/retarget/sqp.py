@@ -14,8 +14,9 @@ Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves,
           J_foot dq = (p*, log(R* R^T)) - (p, 0)    stance-foot anchoring (position, orientation)
           |dq_i| <= trust_region                    trust region
 
-``J_R = kron(L_K, I_3) J_X``. The QP goes to a maintained solver: Clarabel, called directly (default),
-or any ``qpsolvers`` backend by name (``daqp`` is ~2x faster on these dense 35-variable QPs). A penetrating sphere is asked to recover at most 5 cm per iteration so that the step stays
+``J_R = kron(L_K, I_3) J_X``. The QP goes to a maintained solver: Clarabel, called directly
+(default), or any ``qpsolvers`` backend by name (``daqp`` is ~2x faster on these dense 35-variable
+QPs). A penetrating sphere is asked to recover at most 5 cm per iteration so that the step stays
 feasible within the trust region. :func:`build_frame_qp` returns the problem, :func:`solve_frame_qp`
 solves it.
 """
