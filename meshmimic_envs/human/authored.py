@@ -492,19 +492,21 @@ def _build(
 def _check_clearance(motion: HumanMotion, plan: ContactPlan, margin: float = 0.005) -> float:
     """Deepest penetration (m, >= 0) of body proxy points into the plan's boxes.
 
-    Points of bones other than the feet count from ``margin`` outside the box. Hands may touch, and so
+    Points count from ``margin`` outside the box (feet: from its faces, as they land on it). Hands may touch, and so
     may the feet and the supporting forearm while the plan has them in contact.
     """
     from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points
 
-    pts, _, ids = body_surface_points(motion, None, 16)
+    pts, _, ids = body_surface_points(motion, None, 24)
     times = np.arange(motion.num_frames) / motion.fps
     mask = plan.contact_mask(times)
     skip = np.zeros((len(times), len(ids)), dtype=bool)
     for k, eff in enumerate(EFFECTORS):
         bone = np.isin(ids, [SURFACE_BONES.index(eff)])
         skip |= (mask[:, k, None] | eff.endswith("hand")) & bone[None]
-        if eff.endswith("hand"):  # the forearm ends in the wrist resting on (or nearing) the surface
+        if eff.endswith(
+            "hand"
+        ):  # the forearm ends in the wrist resting on (or nearing) the surface
             near = mask[:, k] | plan.contact_mask(times + 0.15)[:, k]
             near |= plan.contact_mask(times - 0.15)[:, k]
             forearm = SURFACE_BONES.index(eff.replace("hand", "forearm"))
@@ -514,7 +516,7 @@ def _check_clearance(motion: HumanMotion, plan: ContactPlan, margin: float = 0.0
     for box in plan.boxes:
         lo, hi = np.asarray(box.min_corner), np.asarray(box.max_corner)
         inside = (
-            np.min(np.minimum(pts - lo, hi - pts), axis=-1) + margin * ~feet[None]
+            np.min(np.minimum(pts - lo, hi - pts), axis=-1) + np.where(feet, 0.0, margin)[None]
         )  # > 0 inside
         inside[skip] = -1.0
         depth = max(depth, float(inside.max(initial=-1.0)))
