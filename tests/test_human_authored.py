@@ -1,4 +1,4 @@
-"""Authored motions: contacts held, no box penetration, rigid bones, ballistic flight, apex clearance."""
+"""Authored motions: contacts held, no box penetration, rigid bones, ballistic flight, apex."""
 
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def test_bone_lengths_constant(authored):
 
 
 def test_contacts_held(authored):
-    """In each contact the lowest proxy point of the foot is on its surface within 1 cm, the foot does
+    """In each contact the foot's lowest proxy point is on its surface within 1 cm, the foot does
     not slide, and a hand's wrist rests HAND_RADIUS above its contact point."""
     _, (m, plan) = authored
     times = np.arange(m.num_frames) / m.fps
@@ -120,7 +120,7 @@ def test_no_box_penetration(authored):
 
 
 def test_ballistic_flight(authored):
-    """Pelvis z'' = -g (central differences) inside every flight; the horizontal speed is constant."""
+    """Pelvis z'' = -g (central differences) inside every flight; constant horizontal speed."""
     _, (m, plan) = authored
     dt = 1.0 / m.fps
     pelvis = m.part("pelvis")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from meshmimic_envs.errors import InvalidConfig
-from meshmimic_envs.human.motion import HumanMotion
+from meshmimic_envs.human.motion import BODY_PARTS, HumanMotion
 
 HEAD_CENTRE_OFFSET = 0.10
 """Head sphere centre beyond the head joint along neck -> head, m."""
@@ -81,7 +81,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _body_points(motion: HumanMotion) -> dict[str, np.ndarray]:
     """Body parts and derived points used by the capsules, each ``(T, 3)``."""
-    pts = {p: motion.part(p) for p in motion.parts}
+    pts = {p: motion.part(p) for p in BODY_PARTS}  # NameNotFound names a missing part
     pts["neck"] = 0.5 * (pts["left_shoulder"] + pts["right_shoulder"])
     pts["head_centre"] = pts["head"] + HEAD_CENTRE_OFFSET * _unit(pts["head"] - pts["neck"])
     for s in ("left", "right"):
