@@ -1,16 +1,23 @@
-"""MeshMimicEnv step throughput against raw ``mj_step`` on the same compiled model and the same states.
+"""MeshMimicEnv step throughput against raw ``mj_step`` on the same compiled model and the same
+states.
 
     OMP_NUM_THREADS=1 python benchmarks/env_step.py [--scene NAME | --scene-dir DIR] [--steps 1500]
 
-1. One env (training settings: noise and randomisation on) runs ``--steps`` control steps with small random
-   actions, resetting when an episode ends; every pre-step state (qpos, qvel, ctrl, time) is recorded.
-2. The same seeded run is timed (``env.step`` calls only; resets are timed apart), and, in alternating
-   blocks of 25 steps, raw MuJoCo: each recorded state is written into a second ``MjData`` of the same
+1. One env (training settings: noise and randomisation on) runs ``--steps`` control steps with
+small random
+   actions, resetting when an episode ends; every pre-step state (qpos, qvel, ctrl, time) is
+   recorded.
+2. The same seeded run is timed (``env.step`` calls only; resets are timed apart), and, in
+alternating
+   blocks of 25 steps, raw MuJoCo: each recorded state is written into a second ``MjData`` of the
+   same
    compiled model and only ``mj_step(model, data, 4)`` is timed (4 substeps = one control step).
 This runs ``--rounds`` times; medians are printed with the ratio raw_time / env_time (1.0 means
-the env adds nothing; the goal is >= 0.8). Then vectorised throughput: gymnasium ``AsyncVectorEnv`` with 1
+the env adds nothing; the goal is >= 0.8). Then vectorised throughput: gymnasium ``AsyncVectorEnv``
+with 1
 and 2 worker processes against the single in-process env.
-Without ``--scene``/``--scene-dir`` a test scene is built in a temp folder (the G1 squatting beside a box).
+Without ``--scene``/``--scene-dir`` a test scene is built in a temp folder (the G1 squatting beside
+a box).
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ def actions(n: int, seed: int = 0) -> np.ndarray:
 def record(env, acts):
     states = []
     env.reset(seed=0)
-    m, d = env.model, env.data
+    d = env.data
     for a in acts:
         qpos, qvel, t = d.qpos.copy(), d.qvel.copy(), d.time
         _, _, term, trunc, _ = env.step(a)
@@ -51,8 +58,10 @@ def record(env, acts):
 
 
 def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, float, int]:
-    """Seconds in ``env.step``, in raw ``mj_step`` (same states, a second MjData of the same model) and in
-    resets, alternating blocks of ``block`` steps so that load changes on a shared machine hit both."""
+    """Seconds in ``env.step``, in raw ``mj_step`` (same states, a second MjData of the same model)
+    and in
+    resets, alternating blocks of ``block`` steps so that load changes on a shared machine hit
+    both."""
     m, n = env.model, env.cfg.decimation
     raw = mujoco.MjData(m)
     env.reset(seed=0)
@@ -60,7 +69,7 @@ def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, 
     resets = 0
     pc = time.perf_counter
     for lo in range(0, len(acts), block):
-        for a in acts[lo:lo + block]:
+        for a in acts[lo : lo + block]:
             t0 = pc()
             _, _, term, trunc, _ = env.step(a)
             step_s += pc() - t0
@@ -69,7 +78,7 @@ def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, 
                 env.reset()
                 reset_s += pc() - t0
                 resets += 1
-        for qpos, qvel, ctrl, t in states[lo:lo + block]:
+        for qpos, qvel, ctrl, t in states[lo : lo + block]:
             raw.qpos[:], raw.qvel[:], raw.ctrl[:], raw.time = qpos, qvel, ctrl, t
             t0 = pc()
             mujoco.mj_step(m, raw, n)
@@ -106,10 +115,15 @@ def main(argv=None) -> int:
     if args.scene is None and args.scene_dir is None:
         from meshmimic_envs.envs.testing import make_test_scene
 
-        args.scene_dir = str(make_test_scene(os.path.join(tempfile.mkdtemp(), "BenchSquat"), motion="squat",
-                                             seconds=4.0))
-    print(f"mujoco {mujoco.__version__}, python {sys.version.split()[0]}, "
-          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, scene {args.scene or args.scene_dir}")
+        args.scene_dir = str(
+            make_test_scene(
+                os.path.join(tempfile.mkdtemp(), "BenchSquat"), motion="squat", seconds=4.0
+            )
+        )
+    print(
+        f"mujoco {mujoco.__version__}, python {sys.version.split()[0]}, "
+        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, scene {args.scene or args.scene_dir}"
+    )
     env = make_env(args.scene, args.scene_dir)
     acts = actions(args.steps)
     states = record(env, acts)
@@ -124,9 +138,11 @@ def main(argv=None) -> int:
     print(f"{'':34s}{'steps/s':>10s}{'us/step':>10s}")
     print(f"{'raw mj_step x4 (same states)':34s}{n / raw_t:10.0f}{raw_t / n * 1e6:10.1f}")
     print(f"{'MeshMimicEnv.step':34s}{n / env_t:10.0f}{env_t / n * 1e6:10.1f}")
-    print(f"ratio raw/env time: {raw_t / env_t:.3f}  (goal >= 0.8); env overhead "
-          f"{(env_t - raw_t) / n * 1e6:.1f} us/step; {resets} resets per run, "
-          f"{statistics.median(reset_s) / max(resets, 1) * 1e3:.2f} ms each")
+    print(
+        f"ratio raw/env time: {raw_t / env_t:.3f}  (goal >= 0.8); env overhead "
+        f"{(env_t - raw_t) / n * 1e6:.1f} us/step; {resets} resets per run, "
+        f"{statistics.median(reset_s) / max(resets, 1) * 1e3:.2f} ms each"
+    )
     if not args.no_vector:
         fn = functools.partial(make_env, args.scene, args.scene_dir)
         single = n / env_t
@@ -134,7 +150,8 @@ def main(argv=None) -> int:
         two = vector_throughput(fn, 2, args.vec_steps)
         print(f"{'single env in-process':34s}{single:10.0f}")
         print(f"{'AsyncVectorEnv, 1 worker':34s}{one:10.0f}")
-        print(f"{'AsyncVectorEnv, 2 workers':34s}{two:10.0f}   (2 workers / 1 worker: {two / one:.2f}x)")
+        label = "AsyncVectorEnv, 2 workers"
+        print(f"{label:34s}{two:10.0f}   (2 workers / 1 worker: {two / one:.2f}x)")
     return 0
 
 

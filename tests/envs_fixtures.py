@@ -1,4 +1,5 @@
-"""Fixtures of the env tests (tests/test_envs.py): small scene folders and their registered test ids.
+"""Fixtures of the env tests (tests/test_envs.py): small scene folders and their registered test
+ids.
 
 Imported by the test module (``from envs_fixtures import *``); every fixture is named ``env_*``.
 """
@@ -17,12 +18,15 @@ TEST_IDS = (f"MeshMimic-{TEST_SCENE}-v0", f"MeshMimic-{TEST_SCENE}-NoStateEst-v0
 @pytest.fixture(scope="session")
 def env_scene_dir(tmp_path_factory):
     """A scene folder: the G1 squatting (2 s at 50 Hz) beside a 0.3 m box on flat ground."""
-    return make_test_scene(tmp_path_factory.mktemp("env_scenes") / TEST_SCENE, motion="squat", seconds=2.0)
+    return make_test_scene(
+        tmp_path_factory.mktemp("env_scenes") / TEST_SCENE, motion="squat", seconds=2.0
+    )
 
 
 @pytest.fixture(scope="session")
 def env_test_ids(env_scene_dir):
-    """Registers the test scene as ``MeshMimic-EnvTestSquat-v0`` (+ ``-NoStateEst-v0``); returns the ids."""
+    """Registers the test scene as ``MeshMimic-EnvTestSquat-v0`` (+ ``-NoStateEst-v0``); returns
+    the ids."""
     return register_scene(scene_dir=env_scene_dir, name=TEST_SCENE)
 
 

@@ -1,6 +1,9 @@
 """MeshMimicEnv: the Gymnasium contract over every registered id, known answers of the tracking MDP,
 kinematic replay, sampling, randomisation, registration and the scene folder."""
 
+# ruff: noqa: F811
+# (the env_* fixtures imported from envs_fixtures are redefined as test arguments)
+
 from __future__ import annotations
 
 import json
@@ -23,19 +26,32 @@ from meshmimic_envs.envs.sampling import StartFrameSampler
 from meshmimic_envs.envs.tracking import MeshMimicEnv
 from meshmimic_envs.errors import InvalidClip, InvalidConfig, InvalidDataset, NameNotFound
 from meshmimic_envs.robots import g1
-from meshmimic_envs.scenes import CANONICAL_SCENES, SceneNotBuilt, list_scenes, load_scene, save_scene
+from meshmimic_envs.scenes import (
+    CANONICAL_SCENES,
+    SceneNotBuilt,
+    list_scenes,
+    load_scene,
+    save_scene,
+)
 from meshmimic_envs.scenes.scene import scene_folder
 
 
 def _built_ids() -> list[str]:
-    """Registered MeshMimic ids whose scene folder exists (the built datasets), at collection time."""
+    """Registered MeshMimic ids whose scene folder exists (the built datasets), at collection
+    time."""
     built = set(list_scenes())
     return [i for i in gym.registry if i.startswith("MeshMimic-") and i.split("-")[1] in built]
 
 
 ALL_IDS = _built_ids() + list(TEST_IDS)
-EXP_TERMS = ("anchor_pos_error_exp", "anchor_ori_error_exp", "body_pos_error_exp", "body_ori_error_exp",
-             "body_lin_vel_error_exp", "body_ang_vel_error_exp")
+EXP_TERMS = (
+    "anchor_pos_error_exp",
+    "anchor_ori_error_exp",
+    "body_pos_error_exp",
+    "body_ori_error_exp",
+    "body_lin_vel_error_exp",
+    "body_ang_vel_error_exp",
+)
 
 
 def _make(env_id):
@@ -73,7 +89,8 @@ def test_env_contract(env_id, env_test_ids):
             twin.reset()
     for group, layout in env.observation_structure.items():  # slices tile the group exactly
         spans = sorted((s.start, s.stop) for s in layout.values())
-        assert spans[0][0] == 0 and all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
+        assert spans[0][0] == 0
+        assert all(a[1] == b[0] for a, b in zip(spans, spans[1:], strict=False))
         assert spans[-1][1] == env.observation_space[group].shape[0]
     assert total == len(acts)
 
@@ -107,7 +124,8 @@ def test_translation_changes_only_the_global_torso_term(env_squat):
     env.set_state(qpos, qvel)
     terms = env.reward_terms()
     assert terms["anchor_pos_error_exp"] == pytest.approx(math.exp(-0.09 / 0.3**2))  # exp(-1)
-    # the body terms compare with the reference re-anchored to the torso: invariant to xy translation
+    # the body terms compare with the reference re-anchored to the torso: invariant to xy
+    # translation
     for k in ("body_pos_error_exp", "body_ori_error_exp", "anchor_ori_error_exp"):
         assert terms[k] == pytest.approx(1.0, abs=1e-9)
     obs = env.observe()
@@ -121,7 +139,12 @@ def test_yaw_rotation_changes_only_the_torso_orientation_term(env_squat):
     qpos, qvel = _reference_state(env, 0)
     qvel[:] = 0.0
     yaw = 0.5
-    qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]  # the clip's root is upright, yaw 0
+    qpos[3:7] = [
+        math.cos(yaw / 2),
+        0.0,
+        0.0,
+        math.sin(yaw / 2),
+    ]  # the clip's root is upright, yaw 0
     env.set_state(qpos, qvel)
     terms = env.reward_terms()
     # the pelvis turns by 0.5 rad about z, the torso with it: angle^2 = 0.25 rad^2, std 0.4
@@ -135,7 +158,9 @@ def test_height_scan_sees_the_box(env_squat):
     qpos, qvel = _reference_state(env, 0)
     qpos[:2] = (1.0, 0.0)  # over the box centre: box x 0.75..1.25, y -0.6..0.6, top 0.3 m
     env.set_state(qpos, qvel)
-    obs = env.observe()["critic"][env.observation_structure["critic"]["height_scan"]].reshape(11, 11)
+    obs = env.observe()["critic"][env.observation_structure["critic"]["height_scan"]].reshape(
+        11, 11
+    )
     torso_z = env.body_pos_w[env.anchor, 2]
     heights = torso_z - obs  # rows y, columns x; offsets -0.5..0.5 m by 0.1 m
     expected = np.zeros((11, 11))
@@ -154,10 +179,20 @@ def test_terminations_fire_at_their_thresholds(env_squat):
     t = env.termination_terms()
     assert t["bad_anchor_pos_z"] and t["bad_ee_pos_z"]
     qpos, qvel = _reference_state(env)
-    qpos[3:7] = [math.cos(0.6), math.sin(0.6), 0.0, 0.0]  # 1.2 rad roll: |cos(1.2) - 1| = 0.64 < 0.8
+    qpos[3:7] = [
+        math.cos(0.6),
+        math.sin(0.6),
+        0.0,
+        0.0,
+    ]  # 1.2 rad roll: |cos(1.2) - 1| = 0.64 < 0.8
     env.set_state(qpos, qvel)
     assert not env.termination_terms()["bad_anchor_ori"]
-    qpos[3:7] = [math.cos(0.8), math.sin(0.8), 0.0, 0.0]  # 1.6 rad roll: |cos(1.6) - 1| = 1.03 > 0.8
+    qpos[3:7] = [
+        math.cos(0.8),
+        math.sin(0.8),
+        0.0,
+        0.0,
+    ]  # 1.6 rad roll: |cos(1.6) - 1| = 1.03 > 0.8
     env.set_state(qpos, qvel)
     assert env.termination_terms()["bad_anchor_ori"]
 
@@ -183,7 +218,9 @@ def test_pd_targets_and_action_space(env_squat):
     assert env.action_space.shape == (29,) and env.model.opt.timestep == 0.005
     assert env.dt == pytest.approx(0.02)  # 4 substeps of 5 ms: 50 Hz control, 200 Hz physics
     obs = env.observe()
-    np.testing.assert_allclose(obs["critic"][env.observation_structure["critic"]["last_action"]], a, atol=1e-6)
+    np.testing.assert_allclose(
+        obs["critic"][env.observation_structure["critic"]["last_action"]], a, atol=1e-6
+    )
 
 
 def test_no_state_estimation_variant_drops_two_terms(env_scene_dir):
@@ -191,7 +228,9 @@ def test_no_state_estimation_variant_drops_two_terms(env_scene_dir):
     blind = MeshMimicEnv(scene_dir=env_scene_dir, state_estimation=False, play=True)
     dropped = set(full.observation_structure["policy"]) - set(blind.observation_structure["policy"])
     assert dropped == {"ref_anchor_pos_b", "base_lin_vel_b"}
-    assert blind.observation_space["policy"].shape[0] == full.observation_space["policy"].shape[0] - 6
+    assert (
+        blind.observation_space["policy"].shape[0] == full.observation_space["policy"].shape[0] - 6
+    )
     assert blind.observation_structure["critic"] == full.observation_structure["critic"]
     # 11 frames (5 past, now, 5 future) x 29 joints; 11 x 11 height samples
     assert full.observation_structure["policy"]["ref_joint_pos"] == slice(0, 319)
@@ -210,7 +249,9 @@ def test_play_mode_has_no_noise_or_randomisation(env_scene_dir):
     np.testing.assert_array_equal(env.default_joint_pos, g1.DEFAULT_JOINT_POS)
     # policy == critic on the shared terms without noise
     for name, sl in env.observation_structure["policy"].items():
-        np.testing.assert_array_equal(o1["policy"][sl], o1["critic"][env.observation_structure["critic"][name]])
+        np.testing.assert_array_equal(
+            o1["policy"][sl], o1["critic"][env.observation_structure["critic"][name]]
+        )
 
 
 def test_training_randomises_friction_com_offsets_and_pushes(env_squat):
@@ -229,7 +270,9 @@ def test_training_randomises_friction_com_offsets_and_pushes(env_squat):
     v = env.data.qvel[env.root_qvel].copy()
     assert env.randomizer.maybe_push(env.data, env.np_random, env.root_qvel)
     dv = env.data.qvel[env.root_qvel] - v
-    assert np.all(np.abs(dv) <= np.concatenate([cfg.push_lin_vel, cfg.push_ang_vel])) and np.any(dv != 0)
+    assert np.all(np.abs(dv) <= np.concatenate([cfg.push_lin_vel, cfg.push_ang_vel])) and np.any(
+        dv != 0
+    )
     assert env.randomizer.next_push_time >= env.data.time + cfg.push_interval_s[0]
 
 
@@ -240,8 +283,13 @@ def test_policy_noise_has_beyondmimic_levels(env_squat):
     clean = env.observe()["critic"]
     draws = np.stack([env.observe()["policy"] for _ in range(200)])
     cs = env.observation_structure["critic"]
-    for name, level in (("ref_anchor_pos_b", 0.25), ("base_ang_vel_b", 0.2), ("joint_pos_rel", 0.01),
-                        ("ref_joint_pos", 0.0), ("last_action", 0.0)):
+    for name, level in (
+        ("ref_anchor_pos_b", 0.25),
+        ("base_ang_vel_b", 0.2),
+        ("joint_pos_rel", 0.01),
+        ("ref_joint_pos", 0.0),
+        ("last_action", 0.0),
+    ):
         dev = np.abs(draws[:, layout[name]] - clean[cs[name]])
         assert dev.max() <= level + 1e-6
         if level:
@@ -257,7 +305,9 @@ def test_adaptive_sampling_weights_failing_bins():
     for _ in range(3):
         s.record(275, failed=True)  # bin 5
     p = s.probabilities
-    assert p.argmax() == 5 and p[4] > p[3] and p[6] == pytest.approx(p[3])  # the bin before shares weight
+    assert (
+        p.argmax() == 5 and p[4] > p[3] and p[6] == pytest.approx(p[3])
+    )  # the bin before shares weight
     assert p.min() > 0 and p.sum() == pytest.approx(1.0)
     rng = np.random.default_rng(0)
     frames = np.array([s.sample(rng) for _ in range(2000)])
@@ -315,8 +365,13 @@ def test_scene_round_trip_and_atomic_replace(env_scene_dir, tmp_path):
     again = load_scene(out)
     np.testing.assert_array_equal(again.clip.body_pos_w, scene.clip.body_pos_w)
     assert json.loads((out / "scene.json").read_text())["name"] == "EnvTestSquat"
-    assert sorted(p.name for p in out.iterdir()) == ["clip.npz", "collision", "primitives.json", "scene.json",
-                                                     "terrain.obj"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "clip.npz",
+        "collision",
+        "primitives.json",
+        "scene.json",
+        "terrain.obj",
+    ]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folders left
 
 
@@ -361,5 +416,7 @@ def test_rgb_array_render_headless(env_scene_dir):
         print("ok")
     """)
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
-    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
     assert run.returncode == 0 and "ok" in run.stdout, run.stderr[-2000:]

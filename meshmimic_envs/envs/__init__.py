@@ -1,11 +1,19 @@
 """The MeshMimic tracking environment: ``MeshMimicEnv``, its config and terms, and the registration.
 
-``MeshMimicEnv`` is imported lazily so that ``import meshmimic_envs`` (which registers the ids) stays cheap.
+``MeshMimicEnv`` is imported lazily so that ``import meshmimic_envs`` (which registers the ids)
+stays cheap.
 """
 
 from meshmimic_envs.envs.registration import env_ids, register_envs, register_scene
 
-__all__ = ["MeshMimicEnv", "TrackingCfg", "env_ids", "register_envs", "register_scene", "tracking_cfg"]
+__all__ = [
+    "MeshMimicEnv",
+    "TrackingCfg",
+    "env_ids",
+    "register_envs",
+    "register_scene",
+    "tracking_cfg",
+]
 
 
 def __getattr__(name: str):

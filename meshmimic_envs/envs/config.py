@@ -1,7 +1,9 @@
 """Configuration of the tracking env: term dicts (mjlab style) and dataclasses with units.
 
-``tracking_cfg(scene="CB2", state_estimation=False)`` returns a fresh config; a variant changes one entry
-by key (``cfg.rewards["action_rate_l2"].weight = -0.2``, ``del cfg.observations["policy"]["base_lin_vel_b"]``).
+``tracking_cfg(scene="CB2", state_estimation=False)`` returns a fresh config; a variant changes one
+entry
+by key (``cfg.rewards["action_rate_l2"].weight = -0.2``, ``del
+cfg.observations["policy"]["base_lin_vel_b"]``).
 """
 
 from __future__ import annotations
@@ -64,20 +66,24 @@ class RandomizationCfg:
     friction_range: tuple[float, float] = (0.3, 1.6)
     """Sliding friction coefficient of the robot's collision geoms, uniform (unitless)."""
     torso_com_offset: tuple[float, float, float] = (0.025, 0.05, 0.05)
-    """Half-widths of the uniform offset of the torso's centre of mass, x y z in the torso frame, m."""
+    """Half-widths of the uniform offset of the torso's centre of mass, x y z in the torso frame,
+    m."""
     joint_offset: float = 0.01
-    """Half-width of the uniform per-joint offset of the default pose (encoder calibration error), rad."""
+    """Half-width of the uniform per-joint offset of the default pose (encoder calibration error),
+    rad."""
     push_interval_s: tuple[float, float] = (1.0, 3.0)
     """Time between pushes, uniform, s."""
     push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)
     """Half-widths of the uniform pelvis velocity change of a push, x y z world, m/s."""
     push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)
-    """Half-widths of the uniform pelvis angular velocity change of a push, roll pitch yaw, rad/s."""
+    """Half-widths of the uniform pelvis angular velocity change of a push, roll pitch yaw,
+    rad/s."""
 
 
 @dataclass(kw_only=True)
 class SamplingCfg:
-    """Reference-state initialisation: adaptive start-frame sampling and start noise (BeyondMimic)."""
+    """Reference-state initialisation: adaptive start-frame sampling and start noise
+    (BeyondMimic)."""
 
     adaptive: bool = True
     """Sample start frames by failure-weighted bins (else uniformly)."""
@@ -188,14 +194,24 @@ def critic_terms() -> dict[str, ObsTermCfg]:
 def reward_terms() -> dict[str, RewardTermCfg]:
     """BeyondMimic's reward: weights and stds (m, rad, m/s, rad/s)."""
     return {
-        "anchor_pos_error_exp": RewardTermCfg(func=rew.anchor_pos_error_exp, weight=0.5, params={"std": 0.3}),
-        "anchor_ori_error_exp": RewardTermCfg(func=rew.anchor_ori_error_exp, weight=0.5, params={"std": 0.4}),
-        "body_pos_error_exp": RewardTermCfg(func=rew.body_pos_error_exp, weight=1.0, params={"std": 0.3}),
-        "body_ori_error_exp": RewardTermCfg(func=rew.body_ori_error_exp, weight=1.0, params={"std": 0.4}),
-        "body_lin_vel_error_exp": RewardTermCfg(func=rew.body_lin_vel_error_exp, weight=1.0,
-                                                params={"std": 1.0}),
-        "body_ang_vel_error_exp": RewardTermCfg(func=rew.body_ang_vel_error_exp, weight=1.0,
-                                                params={"std": 3.14}),
+        "anchor_pos_error_exp": RewardTermCfg(
+            func=rew.anchor_pos_error_exp, weight=0.5, params={"std": 0.3}
+        ),
+        "anchor_ori_error_exp": RewardTermCfg(
+            func=rew.anchor_ori_error_exp, weight=0.5, params={"std": 0.4}
+        ),
+        "body_pos_error_exp": RewardTermCfg(
+            func=rew.body_pos_error_exp, weight=1.0, params={"std": 0.3}
+        ),
+        "body_ori_error_exp": RewardTermCfg(
+            func=rew.body_ori_error_exp, weight=1.0, params={"std": 0.4}
+        ),
+        "body_lin_vel_error_exp": RewardTermCfg(
+            func=rew.body_lin_vel_error_exp, weight=1.0, params={"std": 1.0}
+        ),
+        "body_ang_vel_error_exp": RewardTermCfg(
+            func=rew.body_ang_vel_error_exp, weight=1.0, params={"std": 3.14}
+        ),
         "action_rate_l2": RewardTermCfg(func=rew.action_rate_l2, weight=-0.1),
         "joint_pos_limits": RewardTermCfg(func=rew.joint_pos_limits, weight=-10.0),
         "undesired_contacts": RewardTermCfg(func=rew.undesired_contacts, weight=-0.1),
@@ -203,23 +219,37 @@ def reward_terms() -> dict[str, RewardTermCfg]:
 
 
 def termination_terms() -> dict[str, TerminationTermCfg]:
-    """BeyondMimic's failure terms (thresholds in m; unitless for the gravity direction) and the time-out."""
+    """BeyondMimic's failure terms (thresholds in m; unitless for the gravity direction) and the
+    time-out."""
     return {
-        "bad_anchor_pos_z": TerminationTermCfg(func=term.bad_anchor_pos_z, params={"threshold": 0.25}),
+        "bad_anchor_pos_z": TerminationTermCfg(
+            func=term.bad_anchor_pos_z, params={"threshold": 0.25}
+        ),
         "bad_anchor_ori": TerminationTermCfg(func=term.bad_anchor_ori, params={"threshold": 0.8}),
         "bad_ee_pos_z": TerminationTermCfg(func=term.bad_ee_pos_z, params={"threshold": 0.25}),
         "time_out": TerminationTermCfg(func=term.time_out, time_out=True),
     }
 
 
-def tracking_cfg(*, scene: str | None = None, scene_dir: str | os.PathLike | None = None,
-                 state_estimation: bool = True, play: bool = False) -> TrackingCfg:
+def tracking_cfg(
+    *,
+    scene: str | None = None,
+    scene_dir: str | os.PathLike | None = None,
+    state_estimation: bool = True,
+    play: bool = False,
+) -> TrackingCfg:
     """A fresh tracking config (``play=True``: no noise, no randomisation, start at frame 0)."""
     cfg = TrackingCfg(
-        scene=scene, scene_dir=Path(scene_dir) if scene_dir is not None else None,
-        state_estimation=state_estimation, play=play,
-        observations={"policy": policy_terms(state_estimation=state_estimation), "critic": critic_terms()},
-        rewards=reward_terms(), terminations=termination_terms(),
+        scene=scene,
+        scene_dir=Path(scene_dir) if scene_dir is not None else None,
+        state_estimation=state_estimation,
+        play=play,
+        observations={
+            "policy": policy_terms(state_estimation=state_estimation),
+            "critic": critic_terms(),
+        },
+        rewards=reward_terms(),
+        terminations=termination_terms(),
     )
     if play:
         cfg.policy_noise = False

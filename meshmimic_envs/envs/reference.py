@@ -1,4 +1,5 @@
-"""The reference motion as the env reads it: per-frame tables cut from a :class:`~meshmimic_envs.clips.clip.Clip`
+"""The reference motion as the env reads it: per-frame tables cut from a
+:class:`~meshmimic_envs.clips.clip.Clip`
 once, so that a control step only indexes them."""
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from meshmimic_envs.robots import g1
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class ReferenceTables:
-    """Arrays over the clip's ``T`` frames for the ``B`` tracked bodies (world frame, quaternions wxyz)."""
+    """Arrays over the clip's ``T`` frames for the ``B`` tracked bodies (world frame, quaternions
+    wxyz)."""
 
     fps: float
     joint_pos: np.ndarray  # (T, 29) rad, JOINT_NAMES order
@@ -36,8 +38,15 @@ class ReferenceTables:
         return self.joint_pos.shape[0]
 
 
-def build_reference(clip: Clip, *, tracked_bodies: tuple[str, ...], anchor_body: str, history_steps: int,
-                    future_steps: int, where: str = "clip") -> ReferenceTables:
+def build_reference(
+    clip: Clip,
+    *,
+    tracked_bodies: tuple[str, ...],
+    anchor_body: str,
+    history_steps: int,
+    future_steps: int,
+    where: str = "clip",
+) -> ReferenceTables:
     """Cut the tables the env needs from ``clip`` (any joint order; bodies found by name).
 
     Raises:
@@ -61,7 +70,9 @@ def build_reference(clip: Clip, *, tracked_bodies: tuple[str, ...], anchor_body:
     root_mat = quat_to_mat(root_quat)  # (T, 3, 3)
     root_ang_vel_b = np.einsum("tji,tj->ti", root_mat, clip.body_ang_vel_w[:, root])
     return ReferenceTables(
-        fps=clip.fps, joint_pos=joint_pos, joint_vel=joint_vel,
+        fps=clip.fps,
+        joint_pos=joint_pos,
+        joint_vel=joint_vel,
         joint_pos_horizon=joint_pos[frames].reshape(t, -1).astype(np.float32),
         joint_vel_horizon=joint_vel[frames].reshape(t, -1).astype(np.float32),
         body_pos_w=np.ascontiguousarray(clip.body_pos_w[:, bidx]),

@@ -1,8 +1,11 @@
 """Gymnasium registration of ``MeshMimic-<Scene>-v0`` and ``MeshMimic-<Scene>-NoStateEst-v0``.
 
-Called on ``import meshmimic_envs``. Cheap by design: it lists the scene folders under ``datasets_root()``
-(a directory listing, no file reads) and registers the eight canonical scenes whether built or not; making
-an env of an unbuilt scene raises :class:`~meshmimic_envs.scenes.SceneNotBuilt` with the build command.
+Called on ``import meshmimic_envs``. Cheap by design: it lists the scene folders under
+``datasets_root()``
+(a directory listing, no file reads) and registers the eight canonical scenes whether built or not;
+making
+an env of an unbuilt scene raises :class:`~meshmimic_envs.scenes.SceneNotBuilt` with the build
+command.
 """
 
 from __future__ import annotations
@@ -19,8 +22,11 @@ def env_ids(scene: str) -> tuple[str, str]:
     return f"MeshMimic-{scene}-v0", f"MeshMimic-{scene}-NoStateEst-v0"
 
 
-def register_scene(scene: str | None = None, *, scene_dir=None, name: str | None = None) -> tuple[str, str]:
-    """Register both ids of one scene (by name under ``datasets_root()`` or by folder); returns the ids.
+def register_scene(
+    scene: str | None = None, *, scene_dir=None, name: str | None = None
+) -> tuple[str, str]:
+    """Register both ids of one scene (by name under ``datasets_root()`` or by folder); returns the
+    ids.
 
     Re-registering an id replaces it (so a test or a user can point a name at a new folder).
     """
@@ -31,8 +37,12 @@ def register_scene(scene: str | None = None, *, scene_dir=None, name: str | None
     ids = env_ids(name)
     for env_id, state_estimation in zip(ids, (True, False), strict=True):
         gym.registry.pop(env_id, None)
-        gym.register(id=env_id, entry_point=ENTRY_POINT,
-                     kwargs={**kwargs, "state_estimation": state_estimation}, disable_env_checker=False)
+        gym.register(
+            id=env_id,
+            entry_point=ENTRY_POINT,
+            kwargs={**kwargs, "state_estimation": state_estimation},
+            disable_env_checker=False,
+        )
     return ids
 
 

@@ -1,9 +1,13 @@
 """Reference-state initialisation: where in the clip an episode starts, and the start-state noise.
 
-Adaptive sampling (BeyondMimic, Liao et al. 2025, Sec. IV-C): the clip is cut into bins of ``bin_duration_s``;
-each bin keeps an exponential moving average ``f_i`` of how often episodes failed in it. Start bins are drawn
-with ``p_i ∝ sum_{k<K} lambda^k (f_{i+k} + u / N)``, so the bins just before a hard part are drawn more often;
-``u`` keeps a uniform floor; the last bin's weight is replicated past the clip's end. The start frame is uniform inside the drawn bin.
+Adaptive sampling (BeyondMimic, Liao et al. 2025, Sec. IV-C): the clip is cut into bins of
+``bin_duration_s``;
+each bin keeps an exponential moving average ``f_i`` of how often episodes failed in it. Start bins
+are drawn
+with ``p_i ∝ sum_{k<K} lambda^k (f_{i+k} + u / N)``, so the bins just before a hard part are drawn
+more often;
+``u`` keeps a uniform floor; the last bin's weight is replicated past the clip's end. The start
+frame is uniform inside the drawn bin.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ class StartFrameSampler:
         w = self.failure_rate + cfg.uniform_ratio / n
         kernel = cfg.kernel_decay ** np.arange(max(cfg.kernel_size, 1))
         padded = np.concatenate([w, np.full(len(kernel) - 1, w[-1])])  # replicate the last bin
-        p = np.array([padded[i:i + len(kernel)] @ kernel for i in range(n)])
+        p = np.array([padded[i : i + len(kernel)] @ kernel for i in range(n)])
         return p / p.sum()
 
     def sample(self, rng: np.random.Generator) -> int:
@@ -49,16 +53,23 @@ class StartFrameSampler:
         return int(rng.integers(lo, max(hi, lo + 1)))
 
     def record(self, frame: int, failed: bool) -> None:
-        """Update the failure EMA of ``frame``'s bin with one episode's outcome (``failed`` at ``frame``)."""
+        """Update the failure EMA of ``frame``'s bin with one episode's outcome (``failed`` at
+        ``frame``)."""
         b, a = self.bin_of(frame), self.cfg.failure_ema
         self.failure_rate[b] = (1 - a) * self.failure_rate[b] + a * float(failed)
 
 
-def perturb_start_state(qpos: np.ndarray, qvel: np.ndarray, cfg: SamplingCfg, rng: np.random.Generator,
-                        joint_limits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def perturb_start_state(
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    cfg: SamplingCfg,
+    rng: np.random.Generator,
+    joint_limits: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Add the start noise to a reference state ``qpos (36,)``, ``qvel (35,)`` (root quat wxyz).
 
-    Pelvis position += U(+-root_pos_noise); orientation = q(roll, pitch, yaw noise) * q (world frame);
+    Pelvis position += U(+-root_pos_noise); orientation = q(roll, pitch, yaw noise) * q (world
+    frame);
     velocities += U(+-...); joints += U(+-joint_pos_noise), clipped to ``joint_limits (29, 2)``.
     """
     qpos, qvel = qpos.copy(), qvel.copy()
@@ -68,6 +79,9 @@ def perturb_start_state(qpos: np.ndarray, qvel: np.ndarray, cfg: SamplingCfg, rn
     qpos[3:7] /= np.linalg.norm(qpos[3:7])
     qvel[:3] += rng.uniform(-1, 1, 3) * cfg.root_lin_vel_noise
     qvel[3:6] += rng.uniform(-1, 1, 3) * cfg.root_ang_vel_noise
-    qpos[7:] = np.clip(qpos[7:] + rng.uniform(-1, 1, len(qpos) - 7) * cfg.joint_pos_noise,
-                       joint_limits[:, 0], joint_limits[:, 1])
+    qpos[7:] = np.clip(
+        qpos[7:] + rng.uniform(-1, 1, len(qpos) - 7) * cfg.joint_pos_noise,
+        joint_limits[:, 0],
+        joint_limits[:, 1],
+    )
     return qpos, qvel

@@ -26,28 +26,37 @@ _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])  # cyclic index shifts of a 
 
 
 class MeshMimicEnv(gym.Env):
-    """Motion tracking on terrain: the G1 follows a scene's reference clip (BeyondMimic's tracking MDP).
+    """Motion tracking on terrain: the G1 follows a scene's reference clip (BeyondMimic's tracking
+    MDP).
 
     ## Description
     A Unitree G1 (29 DoF, mjlab model, BeyondMimic gains) stands on the terrain of a MeshMimic scene
-    (``datasets/<Scene>/``: boxes and meshes built from a human capture) and must reproduce the scene's
-    reference clip, a retargeted human motion that climbs, jumps or vaults on that terrain. Physics runs at
+    (``datasets/<Scene>/``: boxes and meshes built from a human capture) and must reproduce the
+    scene's
+    reference clip, a retargeted human motion that climbs, jumps or vaults on that terrain. Physics
+    runs at
     200 Hz (5 ms, implicitfast, Newton), control at 50 Hz (4 substeps); the clip is played at 50 Hz.
 
     ## Action Space
-    ``Box(-action_limit, action_limit, (29,), float32)`` in :data:`~meshmimic_envs.robots.g1.JOINT_NAMES`
-    order. Each joint's position servo gets the target ``q0 + ACTION_SCALE * a`` (rad), where ``q0`` is the
+    ``Box(-action_limit, action_limit, (29,), float32)`` in
+    :data:`~meshmimic_envs.robots.g1.JOINT_NAMES`
+    order. Each joint's position servo gets the target ``q0 + ACTION_SCALE * a`` (rad), where
+    ``q0`` is the
     default stance (plus the episode's joint offsets when randomising); the servos apply
     ``kp (target - q) - kd dq`` clamped to the motor's effort limit.
 
     ## Observation Space
     ``Dict(policy=Box, critic=Box)`` (float32). ``observation_structure`` gives each term's slice:
 
-    - ``policy``: ``ref_joint_pos``, ``ref_joint_vel`` (reference joints at frames ``t-5..t+5``, 11 x 29
-      each), ``ref_anchor_pos_b`` (3, reference torso position in the robot torso frame), ``ref_anchor_ori_b``
+    - ``policy``: ``ref_joint_pos``, ``ref_joint_vel`` (reference joints at frames ``t-5..t+5``, 11
+    x 29
+      each), ``ref_anchor_pos_b`` (3, reference torso position in the robot torso frame),
+      ``ref_anchor_ori_b``
       (6, its orientation as the 6D representation), ``base_lin_vel_b`` (3), ``base_ang_vel_b`` (3),
-      ``joint_pos_rel`` (29), ``joint_vel`` (29), ``last_action`` (29). In training, BeyondMimic's uniform
-      noise is added (0.25 m, 0.05, 0.5 m/s, 0.2 rad/s, 0.01 rad, 0.5 rad/s). The ``-NoStateEst`` variant
+      ``joint_pos_rel`` (29), ``joint_vel`` (29), ``last_action`` (29). In training, BeyondMimic's
+      uniform
+      noise is added (0.25 m, 0.05, 0.5 m/s, 0.2 rad/s, 0.01 rad, 0.5 rad/s). The ``-NoStateEst``
+      variant
       (``state_estimation=False``) has no ``ref_anchor_pos_b`` and no ``base_lin_vel_b``.
     - ``critic``: the same terms without noise (always with the two state-estimation terms), plus
       ``body_pos_b`` (14 x 3) and ``body_ori_b`` (14 x 6) of the tracked bodies in the torso frame,
@@ -55,31 +64,44 @@ class MeshMimicEnv(gym.Env):
       ``anchor_pos_w`` (3, the global torso position).
 
     ## Rewards
-    ``reward = sum_k weight_k * term_k`` (not multiplied by dt); ``info["reward_<k>"]`` holds each weighted
+    ``reward = sum_k weight_k * term_k`` (not multiplied by dt); ``info["reward_<k>"]`` holds each
+    weighted
     term. Tracking terms are ``exp(-err / std^2)`` (see :mod:`meshmimic_envs.envs.terms.rewards`):
-    ``anchor_pos_error_exp`` 0.5 / 0.3 m, ``anchor_ori_error_exp`` 0.5 / 0.4 rad, ``body_pos_error_exp``
+    ``anchor_pos_error_exp`` 0.5 / 0.3 m, ``anchor_ori_error_exp`` 0.5 / 0.4 rad,
+    ``body_pos_error_exp``
     1.0 / 0.3 m, ``body_ori_error_exp`` 1.0 / 0.4 rad, ``body_lin_vel_error_exp`` 1.0 / 1.0 m/s,
-    ``body_ang_vel_error_exp`` 1.0 / 3.14 rad/s; penalties ``action_rate_l2`` -0.1, ``joint_pos_limits``
-    -10 (beyond 90 % of each range), ``undesired_contacts`` -0.1 per body other than feet and hands in
+    ``body_ang_vel_error_exp`` 1.0 / 3.14 rad/s; penalties ``action_rate_l2`` -0.1,
+    ``joint_pos_limits``
+    -10 (beyond 90 % of each range), ``undesired_contacts`` -0.1 per body other than feet and hands
+    in
     contact. ``info["error_<k>"]`` holds the raw tracking errors (squared, m^2, rad^2, ...).
 
     ## Starting State
-    Reference-state initialisation: a start frame drawn by adaptive, failure-weighted bins of 1 s; the G1 is
-    put in the reference pose and velocity of that frame plus uniform noise (pelvis +-5 cm xy, +-1 cm z,
-    +-0.1 rad roll/pitch, +-0.2 rad yaw, velocities, joints +-0.1 rad). With ``play=True``: frame 0, no noise.
+    Reference-state initialisation: a start frame drawn by adaptive, failure-weighted bins of 1 s;
+    the G1 is
+    put in the reference pose and velocity of that frame plus uniform noise (pelvis +-5 cm xy, +-1
+    cm z,
+    +-0.1 rad roll/pitch, +-0.2 rad yaw, velocities, joints +-0.1 rad). With ``play=True``: frame
+    0, no noise.
     ``reset(options={"frame": k})`` starts at frame ``k``.
 
     ## Episode End
-    ``terminated`` when the torso height error exceeds 0.25 m (``bad_anchor_pos_z``), the gravity direction
-    in the torso frame differs from the reference's by more than 0.8 in z (``bad_anchor_ori``), or a foot or
-    hand height error exceeds 0.25 m (``bad_ee_pos_z``). ``truncated`` when the clip ends (``time_out``).
+    ``terminated`` when the torso height error exceeds 0.25 m (``bad_anchor_pos_z``), the gravity
+    direction
+    in the torso frame differs from the reference's by more than 0.8 in z (``bad_anchor_ori``), or
+    a foot or
+    hand height error exceeds 0.25 m (``bad_ee_pos_z``). ``truncated`` when the clip ends
+    (``time_out``).
 
     ## Arguments
     ``MeshMimicEnv(*, scene=None, scene_dir=None, state_estimation=True, play=False, cfg=None,
-    render_mode=None, width=640, height=480)``: ``scene`` a name under ``datasets_root()`` or ``scene_dir``
+    render_mode=None, width=640, height=480)``: ``scene`` a name under ``datasets_root()`` or
+    ``scene_dir``
     a scene folder; ``cfg`` a full :class:`~meshmimic_envs.envs.config.TrackingCfg` (from
-    :func:`~meshmimic_envs.envs.config.tracking_cfg`) wins over the other task arguments; ``play`` turns
-    noise and randomisation (friction, torso CoM, joint offsets, pushes) off; ``render_mode="rgb_array"``
+    :func:`~meshmimic_envs.envs.config.tracking_cfg`) wins over the other task arguments; ``play``
+    turns
+    noise and randomisation (friction, torso CoM, joint offsets, pushes) off;
+    ``render_mode="rgb_array"``
     renders the robot, the terrain and a translucent reference ghost (``MUJOCO_GL=egl`` headless).
 
     ## Version History
@@ -88,19 +110,34 @@ class MeshMimicEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, *, scene: str | None = None, scene_dir: str | os.PathLike | None = None,
-                 state_estimation: bool = True, play: bool = False, cfg: TrackingCfg | None = None,
-                 render_mode: str | None = None, width: int = 640, height: int = 480):
+    def __init__(
+        self,
+        *,
+        scene: str | None = None,
+        scene_dir: str | os.PathLike | None = None,
+        state_estimation: bool = True,
+        play: bool = False,
+        cfg: TrackingCfg | None = None,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+    ):
         from meshmimic_envs.scenes import load_scene
         from meshmimic_envs.terrain import compose_scene, sample_heights
 
         if cfg is None:
-            cfg = tracking_cfg(scene=scene, scene_dir=scene_dir, state_estimation=state_estimation, play=play)
+            cfg = tracking_cfg(
+                scene=scene, scene_dir=scene_dir, state_estimation=state_estimation, play=play
+            )
         if cfg.scene is None and cfg.scene_dir is None:
-            raise InvalidConfig("MeshMimicEnv needs scene=<name> (under datasets_root()) or scene_dir=<folder>")
+            raise InvalidConfig(
+                "MeshMimicEnv needs scene=<name> (under datasets_root()) or scene_dir=<folder>"
+            )
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise InvalidConfig(f"render_mode {render_mode!r} is not supported; valid choices: None, "
-                                f"{', '.join(self.metadata['render_modes'])}")
+            raise InvalidConfig(
+                f"render_mode {render_mode!r} is not supported; valid choices: None, "
+                f"{', '.join(self.metadata['render_modes'])}"
+            )
         self.cfg, self.render_mode, self.width, self.height = cfg, render_mode, width, height
         self.scene = load_scene(cfg.scene_dir if cfg.scene_dir is not None else cfg.scene)
 
@@ -111,10 +148,18 @@ class MeshMimicEnv(gym.Env):
         self.dt = m.opt.timestep * cfg.decimation
         where = str(self.scene.folder or self.scene.name)
         clip = self._clip_at_control_rate(self.scene.clip, where)
-        self.ref = build_reference(clip, tracked_bodies=cfg.tracked_bodies, anchor_body=cfg.anchor_body,
-                                   history_steps=cfg.history_steps, future_steps=cfg.future_steps, where=where)
+        self.ref = build_reference(
+            clip,
+            tracked_bodies=cfg.tracked_bodies,
+            anchor_body=cfg.anchor_body,
+            history_steps=cfg.history_steps,
+            future_steps=cfg.future_steps,
+            where=where,
+        )
         if self.ref.num_frames < 2:
-            raise InvalidClip(f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}")
+            raise InvalidClip(
+                f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}"
+            )
         self._index_model()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
 
@@ -128,8 +173,10 @@ class MeshMimicEnv(gym.Env):
         mid, half = limits.mean(axis=1), 0.5 * (limits[:, 1] - limits[:, 0])
         self.joint_limits = limits
         self.soft_joint_mid, self.soft_joint_half = mid, cfg.soft_joint_limit_factor * half
-        self.soft_joint_limits = np.stack([mid - cfg.soft_joint_limit_factor * half,
-                                           mid + cfg.soft_joint_limit_factor * half], axis=1)
+        self.soft_joint_limits = np.stack(
+            [mid - cfg.soft_joint_limit_factor * half, mid + cfg.soft_joint_limit_factor * half],
+            axis=1,
+        )
 
         self._build_height_raster(sample_heights)
         n = cfg.height_scan_size
@@ -140,8 +187,13 @@ class MeshMimicEnv(gym.Env):
         self._yaw_mat, self._yaw_quat_mat, self._anchor_offset = np.eye(3), np.eye(4), np.zeros(3)
 
         self.sampler = StartFrameSampler(self.ref.num_frames, self.ref.fps, cfg.sampling)
-        self.randomizer = Randomizer(m, cfg.randomization, robot_geoms=self._robot_collision_geoms,
-                                     torso_body=self.body_ids[self.anchor], num_joints=len(g1.JOINT_NAMES))
+        self.randomizer = Randomizer(
+            m,
+            cfg.randomization,
+            robot_geoms=self._robot_collision_geoms,
+            torso_body=self.body_ids[self.anchor],
+            num_joints=len(g1.JOINT_NAMES),
+        )
 
         self.action = np.zeros(len(g1.JOINT_NAMES))
         self.prev_action = np.zeros(len(g1.JOINT_NAMES))
@@ -160,7 +212,9 @@ class MeshMimicEnv(gym.Env):
         try:
             from meshmimic_envs.clips.resample import resample_clip
         except ModuleNotFoundError:
-            raise InvalidClip(f"{where}: clip fps is {clip.fps}, the env runs at {fps:g} Hz") from None
+            raise InvalidClip(
+                f"{where}: clip fps is {clip.fps}, the env runs at {fps:g} Hz"
+            ) from None
         return resample_clip(clip, fps)
 
     def _index_model(self) -> None:
@@ -177,9 +231,15 @@ class MeshMimicEnv(gym.Env):
         q0, v0 = m.jnt_qposadr[root_jnt], m.jnt_dofadr[root_jnt]
         qadr = np.array([m.jnt_qposadr[m.joint(p + j).id] for j in g1.JOINT_NAMES])
         vadr = np.array([m.jnt_dofadr[m.joint(p + j).id] for j in g1.JOINT_NAMES])
-        if not (np.all(np.diff(qadr) == 1) and np.all(np.diff(vadr) == 1) and qadr[0] == q0 + 7
-                and vadr[0] == v0 + 6):
-            raise InvalidConfig("the robot's joints are not contiguous after its free joint in the model")
+        if not (
+            np.all(np.diff(qadr) == 1)
+            and np.all(np.diff(vadr) == 1)
+            and qadr[0] == q0 + 7
+            and vadr[0] == v0 + 6
+        ):
+            raise InvalidConfig(
+                "the robot's joints are not contiguous after its free joint in the model"
+            )
         self.qpos_slice = slice(q0, q0 + 7 + len(qadr))  # root xyz, quat wxyz, joints
         self.qvel_slice = slice(v0, v0 + 6 + len(vadr))
         self.joint_qpos = slice(q0 + 7, q0 + 7 + len(qadr))
@@ -202,7 +262,8 @@ class MeshMimicEnv(gym.Env):
         self._undesired_geom = self._undesired_body[m.geom_bodyid]  # (ngeom,) bool
 
     def _build_height_raster(self, sample_heights) -> None:
-        """Sample the terrain height once on a grid covering the terrain and the clip (plus a margin)."""
+        """Sample the terrain height once on a grid covering the terrain and the clip (plus a
+        margin)."""
         cfg = self.cfg
         xy = self.ref.body_pos_w[:, self.anchor, :2]
         lo, hi = xy.min(axis=0), xy.max(axis=0)
@@ -217,10 +278,18 @@ class MeshMimicEnv(gym.Env):
         xs, ys = np.arange(lo[0], hi[0] + res, res), np.arange(lo[1], hi[1] + res, res)
         gx, gy = np.meshgrid(xs, ys, indexing="xy")
         pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        self._raster = np.asarray(sample_heights(self.scene.terrain, pts), dtype=np.float64).reshape(gx.shape)
+        self._raster = np.asarray(
+            sample_heights(self.scene.terrain, pts), dtype=np.float64
+        ).reshape(gx.shape)
         self._raster = raster = np.ascontiguousarray(self._raster)
-        self._raster_flat, self._raster_stride, self._raster_res = raster.ravel(), raster.shape[1], res
-        self._raster_corner = np.array([xs[0], ys[0]]) - 0.5 * res  # cell (i, j) covers corner + [i, i+1) res
+        self._raster_flat, self._raster_stride, self._raster_res = (
+            raster.ravel(),
+            raster.shape[1],
+            res,
+        )
+        self._raster_corner = (
+            np.array([xs[0], ys[0]]) - 0.5 * res
+        )  # cell (i, j) covers corner + [i, i+1) res
         self._raster_max = np.array([len(xs) - 1, len(ys) - 1], dtype=np.float64)
 
     def _precompute_scan_cells(self) -> None:
@@ -238,34 +307,44 @@ class MeshMimicEnv(gym.Env):
             raise InvalidConfig("height_raster_margin is too small for the height scan grid")
 
     def _build_observation_layout(self) -> None:
-        """Slices of every term, and one evaluation per distinct term shared by the groups."""
+        """Slices of every term. Each distinct term is evaluated once per step into one value
+        buffer; a
+        group is then a single gather from it (``values[index]``), so groups share their common
+        terms."""
         self.observation_structure: dict[str, dict[str, slice]] = {}
-        self._obs_buffers, self._obs_noise, self._obs_plan = {}, {}, {}
-        self._obs_terms: list[tuple] = []  # distinct (func, params)
-        keys: dict[tuple, int] = {}
-        spaces_ = {}
+        self._obs_noise, self._obs_index = {}, {}
+        self._obs_terms: list[tuple] = []  # distinct (func, params, slice in the value buffer)
+        keys: dict[tuple, slice] = {}
+        spaces_, size = {}, 0
         for group, terms in self.cfg.observations.items():
-            layout, plan, start, noise = {}, [], 0, []
+            layout, index, start, noise = {}, [], 0, []
             for name, term in terms.items():
                 key = (name, term.func, repr(sorted(term.params.items())))
                 if key not in keys:
-                    keys[key] = len(self._obs_terms)
-                    self._obs_terms.append((term.func, term.params))
-                n = np.asarray(term.func(self, **term.params)).size
+                    n = np.asarray(term.func(self, **term.params)).size
+                    keys[key] = slice(size, size + n)
+                    self._obs_terms.append((term.func, term.params, keys[key]))
+                    size += n
+                src = keys[key]
+                n = src.stop - src.start
                 layout[name] = slice(start, start + n)
-                plan.append((layout[name], keys[key]))
+                index.append(np.arange(src.start, src.stop))
                 noise.append(np.full(n, term.noise if group == "policy" else 0.0))
                 start += n
             self.observation_structure[group] = layout
-            self._obs_plan[group] = plan
-            self._obs_buffers[group] = np.zeros(start, dtype=np.float32)
+            self._obs_index[group] = np.concatenate(index) if index else np.zeros(0, np.intp)
             scale = np.concatenate(noise).astype(np.float32) if noise else np.zeros(0, np.float32)
             if self.cfg.policy_noise and np.any(scale):
                 lo, hi = np.flatnonzero(scale)[[0, -1]]
-                self._obs_noise[group] = (slice(lo, hi + 1), 2.0 * scale[lo:hi + 1], scale[lo:hi + 1])
+                self._obs_noise[group] = (
+                    slice(lo, hi + 1),
+                    2.0 * scale[lo : hi + 1],
+                    scale[lo : hi + 1],
+                )
             else:
                 self._obs_noise[group] = None
             spaces_[group] = spaces.Box(-np.inf, np.inf, (start,), np.float32)
+        self._obs_values = np.zeros(size, dtype=np.float32)
         self.observation_space = spaces.Dict(spaces_)
 
     # ---------------------------------------------------------------- physics accessors
@@ -274,11 +353,14 @@ class MeshMimicEnv(gym.Env):
         d, ids = self.data, self.body_ids
         self.body_pos_w = pos = d.xpos[ids]  # (B, 3)
         self.body_quat_w = d.xquat[ids]  # (B, 4)
-        self.body_mat_w = d.xmat[ids].reshape(-1, 3, 3)  # (B, 3, 3)
+        self.body_mat_w = mat = d.xmat[ids].reshape(-1, 3, 3)  # (B, 3, 3)
+        self.anchor_pos_w, self.anchor_mat_w = pos[self.anchor], mat[self.anchor]
         cvel = d.cvel[ids]  # (B, 6) [angular, linear at the tree's centre of mass c], world axes
         w, r = cvel[:, :3], pos - d.subtree_com[self.root_body]
         self.body_ang_vel_w = w
-        self.body_lin_vel_w = cvel[:, 3:] + w[:, _I1] * r[:, _I2] - w[:, _I2] * r[:, _I1]  # v + w x (p - c)
+        self.body_lin_vel_w = (
+            cvel[:, 3:] + w[:, _I1] * r[:, _I2] - w[:, _I2] * r[:, _I1]
+        )  # v + w x (p - c)
         self.joint_pos = d.qpos[self.joint_qpos]
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
@@ -288,7 +370,8 @@ class MeshMimicEnv(gym.Env):
     def _update_reference(self) -> None:
         """The reference at ``frame``, and its re-anchoring to the robot torso's xy and yaw.
 
-        ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b - p^ref_a) + (x_a, y_a,
+        ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b - p^ref_a) + (x_a,
+        y_a,
         z^ref_a)`` and ``q^rel_b = qz(dyaw) q^ref_b`` (as the 4x4 matrix of left multiplication).
         """
         f, a, ref = self.frame, self.anchor, self.ref
@@ -296,7 +379,9 @@ class MeshMimicEnv(gym.Env):
         self.ref_body_quat_w = ref.body_quat_w[f]
         self.ref_body_lin_vel_w = ref.body_lin_vel_w[f]
         self.ref_body_ang_vel_w = ref.body_ang_vel_w[f]
-        c, s = (self.body_mat_w[a, :2] @ ref.anchor_mat[f, 0]).tolist()  # cos, sin of dyaw (unnormalised)
+        c, s = (
+            self.body_mat_w[a, :2] @ ref.anchor_mat[f, 0]
+        ).tolist()  # cos, sin of dyaw (unnormalised)
         norm = math.hypot(c, s)
         c, s = (c / norm, s / norm) if norm > 1e-9 else (1.0, 0.0)
         rz = self._yaw_mat
@@ -306,7 +391,10 @@ class MeshMimicEnv(gym.Env):
         offset[:2] = self.body_pos_w[a, :2]
         offset[2] = self.ref_body_pos_w[a, 2]
         self.ref_rel_body_pos_w = ref.body_offset_w[f] @ rz.T + offset
-        ch, sh = math.sqrt(max(0.0, 0.5 * (1.0 + c))), math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s)
+        ch, sh = (
+            math.sqrt(max(0.0, 0.5 * (1.0 + c))),
+            math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s),
+        )
         qm = self._yaw_quat_mat
         qm[0, 0] = qm[1, 1] = qm[2, 2] = qm[3, 3] = ch
         qm[0, 3] = qm[1, 2] = -sh
@@ -328,13 +416,19 @@ class MeshMimicEnv(gym.Env):
         return self._scan_offsets @ rot + self.body_pos_w[self.anchor, :2]
 
     def scan_heights(self) -> np.ndarray:
-        """Terrain heights (m) at :meth:`scan_points_xy`, fast: raster cells of the grid precomputed for
-        :data:`SCAN_YAW_BINS` torso yaws (placement error <= half a cell + 0.7 m * pi / bins, ~1.9 cm)."""
+        """Terrain heights (m) at :meth:`scan_points_xy`, fast: raster cells of the grid
+        precomputed for
+        :data:`SCAN_YAW_BINS` torso yaws (placement error <= half a cell + 0.7 m * pi / bins, ~1.9
+        cm)."""
         x, y = self.body_pos_w[self.anchor, :2].tolist()
         c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
         k = int(round(math.atan2(s, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
-        res, (x0, y0), (nx, ny), m = (self._raster_res, self._raster_corner, self._raster_shape,
-                                      self._scan_margin)
+        res, (x0, y0), (nx, ny), m = (
+            self._raster_res,
+            self._raster_corner,
+            self._raster_shape,
+            self._scan_margin,
+        )
         i = min(max(int((x - x0) / res), m), nx - 1 - m)
         j = min(max(int((y - y0) / res), m), ny - 1 - m)
         return self._raster_flat[self._scan_cells[k] + (j * nx + i)]
@@ -366,7 +460,9 @@ class MeshMimicEnv(gym.Env):
         mujoco.mj_resetData(m, d)
         qpos, qvel = self.ref.qpos[frame], self.ref.qvel[frame]
         if noise:
-            qpos, qvel = perturb_start_state(qpos, qvel, self.cfg.sampling, self.np_random, self.joint_limits)
+            qpos, qvel = perturb_start_state(
+                qpos, qvel, self.cfg.sampling, self.np_random, self.joint_limits
+            )
         d.qpos[self.qpos_slice] = qpos
         d.qvel[self.qvel_slice] = qvel
         d.ctrl[self.ctrl_index] = self.default_joint_pos
@@ -383,7 +479,9 @@ class MeshMimicEnv(gym.Env):
         if "frame" in options:
             frame = int(options["frame"])
             if not 0 <= frame < self.ref.num_frames - 1:
-                raise InvalidConfig(f"reset frame {frame} is outside [0, {self.ref.num_frames - 2}]")
+                raise InvalidConfig(
+                    f"reset frame {frame} is outside [0, {self.ref.num_frames - 2}]"
+                )
         elif self.cfg.play:
             frame = 0
         else:
@@ -447,9 +545,13 @@ class MeshMimicEnv(gym.Env):
         """The observation of the current state (with noise when training)."""
         return self._observe()
 
-    def set_state(self, qpos: np.ndarray, qvel: np.ndarray | None = None, *, frame: int | None = None) -> None:
-        """Put the robot in ``qpos (36,)`` (root xyz, quat wxyz, joints) and ``qvel (35,)`` (zero if None)
-        against reference ``frame`` (default: the current one); no physics step (``mj_forward`` only)."""
+    def set_state(
+        self, qpos: np.ndarray, qvel: np.ndarray | None = None, *, frame: int | None = None
+    ) -> None:
+        """Put the robot in ``qpos (36,)`` (root xyz, quat wxyz, joints) and ``qvel (35,)`` (zero
+        if None)
+        against reference ``frame`` (default: the current one); no physics step (``mj_forward``
+        only)."""
         m, d = self.model, self.data
         d.qpos[self.qpos_slice] = qpos
         d.qvel[self.qvel_slice] = 0.0 if qvel is None else qvel
@@ -463,21 +565,21 @@ class MeshMimicEnv(gym.Env):
         self.errors = tracking_errors(self)
 
     def set_reference_state(self, frame: int) -> None:
-        """Put the robot exactly in the reference state of ``frame`` (kinematic replay; no physics step)."""
+        """Put the robot exactly in the reference state of ``frame`` (kinematic replay; no physics
+        step)."""
         self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
-        values = [func(self, **params) for func, params in self._obs_terms]
+        values = self._obs_values
+        for func, params, sl in self._obs_terms:
+            values[sl] = func(self, **params)
         out = {}
-        for group, plan in self._obs_plan.items():
-            buf = self._obs_buffers[group]
-            for sl, i in plan:
-                buf[sl] = values[i]
+        for group, index in self._obs_index.items():
+            obs = out[group] = values[index]  # a new array
             noise = self._obs_noise[group]
             if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
                 span, twice, half = noise
-                buf[span] += twice * self.np_random.random(len(twice), dtype=np.float32) - half
-            out[group] = buf.copy()
+                obs[span] += twice * self.np_random.random(len(twice), dtype=np.float32) - half
         return out
 
     # ---------------------------------------------------------------- rendering

@@ -12,6 +12,12 @@ from meshmimic_envs.scenes.scene import (
 )
 
 __all__ = [
-    "CANONICAL_SCENES", "Scene", "SceneNotBuilt", "datasets_root", "list_scenes", "load_scene", "save_scene",
+    "CANONICAL_SCENES",
+    "Scene",
+    "SceneNotBuilt",
+    "datasets_root",
+    "list_scenes",
+    "load_scene",
+    "save_scene",
     "scene_folder",
 ]

@@ -1,13 +1,16 @@
-"""A built scene: the terrain, the reference clip and the scene card, read from ``datasets/<Scene>/``.
+"""A built scene: the terrain, the reference clip and the scene card, read from
+``datasets/<Scene>/``.
 
 Folder layout (DESIGN.md)::
 
     <Scene>/
         terrain.obj         visual mesh of the terrain solids   (Terrain.save / Terrain.load)
         primitives.json     the terrain's primitives (boxes, planes)
-        collision/          convex pieces of non-box solids (filled by compose_scene's decomposition cache)
+        collision/          convex pieces of non-box solids (filled by compose_scene's
+        decomposition cache)
         clip.npz            the reference clip (Clip.save / Clip.load)
-        scene.json          the card: name, description, source and licence, build command, build metrics
+        scene.json          the card: name, description, source and licence, build command, build
+        metrics
 
 The environment reads only this folder; it never imports reconstruction or retargeting code.
 """
@@ -65,7 +68,8 @@ def datasets_root() -> Path:
     """Folder that holds the built scenes.
 
     Order: ``$MESHMIMIC_DATASETS``; the repository's top-level ``datasets/`` (an editable install);
-    an installed copy at ``meshmimic_envs/_datasets``. The first that is set (or exists) wins; without
+    an installed copy at ``meshmimic_envs/_datasets``. The first that is set (or exists) wins;
+    without
     any, the repository path is returned (it may not exist yet).
     """
     if os.environ.get(DATASETS_ENV):
@@ -80,7 +84,8 @@ def datasets_root() -> Path:
 
 
 def is_scene_folder(folder: str | os.PathLike) -> bool:
-    """True if ``folder`` holds a ``scene.json`` and a ``clip.npz`` (a directory listing, no parsing)."""
+    """True if ``folder`` holds a ``scene.json`` and a ``clip.npz`` (a directory listing, no
+    parsing)."""
     folder = Path(folder)
     return (folder / CARD_FILE).is_file() and (folder / CLIP_FILE).is_file()
 
@@ -97,7 +102,8 @@ def scene_folder(name_or_path: str | os.PathLike) -> Path:
     """The folder of a scene given by name (under :func:`datasets_root`) or by path.
 
     Raises:
-        SceneNotBuilt: a canonical scene (or a name) whose folder is missing, with the build command.
+        SceneNotBuilt: a canonical scene (or a name) whose folder is missing, with the build
+        command.
         NameNotFound: an unknown scene name, listing the built and canonical scenes.
     """
     text = str(name_or_path)
@@ -110,9 +116,11 @@ def scene_folder(name_or_path: str | os.PathLike) -> Path:
     if is_scene_folder(folder):
         return folder
     if text in CANONICAL_SCENES:
-        raise SceneNotBuilt(f"scene {text!r} is not built: no scene folder {folder} (with {CARD_FILE} and "
-                            f"{CLIP_FILE}); build it with `meshmimic build-scene {text}` or set "
-                            f"${DATASETS_ENV} to a folder that holds it")
+        raise SceneNotBuilt(
+            f"scene {text!r} is not built: no scene folder {folder} (with {CARD_FILE} and "
+            f"{CLIP_FILE}); build it with `meshmimic build-scene {text}` or set "
+            f"${DATASETS_ENV} to a folder that holds it"
+        )
     choices = sorted(set(CANONICAL_SCENES) | set(list_scenes()))
     raise NameNotFound("scene", text, choices, str(datasets_root()))
 
@@ -133,10 +141,18 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
     except (OSError, ValueError) as exc:
         raise InvalidDataset(f"{folder / CARD_FILE}: not readable JSON: {exc}") from exc
     if not isinstance(card, dict):
-        raise InvalidDataset(f"{folder / CARD_FILE}: expected a JSON object, got {type(card).__name__}")
+        raise InvalidDataset(
+            f"{folder / CARD_FILE}: expected a JSON object, got {type(card).__name__}"
+        )
     clip = Clip.load(folder / CLIP_FILE)
     terrain = Terrain.load(folder)
-    return Scene(name=str(card.get("name", folder.name)), terrain=terrain, clip=clip, card=card, folder=folder)
+    return Scene(
+        name=str(card.get("name", folder.name)),
+        terrain=terrain,
+        clip=clip,
+        card=card,
+        folder=folder,
+    )
 
 
 def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:

@@ -1,6 +1,8 @@
-"""Observation terms. Frames: ``_w`` world, ``_b`` the robot's torso (anchor) frame unless named otherwise.
+"""Observation terms. Frames: ``_w`` world, ``_b`` the robot's torso (anchor) frame unless named
+otherwise.
 
-Notation: ``p_a, R_a`` the robot torso position and rotation, ``p^ref_a, R^ref_a`` the reference torso at the
+Notation: ``p_a, R_a`` the robot torso position and rotation, ``p^ref_a, R^ref_a`` the reference
+torso at the
 current frame, ``q`` joint positions, ``q0`` the default pose (plus the episode's joint offsets).
 """
 
@@ -12,23 +14,26 @@ from meshmimic_envs.envs.frames import mat_to_6d
 
 
 def ref_joint_pos(env) -> np.ndarray:
-    """``q^ref[t+k]`` for ``k = -history..future`` (rad), frames clamped to the clip; ``(H*29,)``."""
+    """``q^ref[t+k]`` for ``k = -history..future`` (rad), frames clamped to the clip;
+    ``(H*29,)``."""
     return env.ref.joint_pos_horizon[env.frame]
 
 
 def ref_joint_vel(env) -> np.ndarray:
-    """``dq^ref[t+k]`` for ``k = -history..future`` (rad/s), frames clamped to the clip; ``(H*29,)``."""
+    """``dq^ref[t+k]`` for ``k = -history..future`` (rad/s), frames clamped to the clip;
+    ``(H*29,)``."""
     return env.ref.joint_vel_horizon[env.frame]
 
 
 def ref_anchor_pos_b(env) -> np.ndarray:
-    """``R_a^T (p^ref_a - p_a)``: the reference torso position in the robot torso frame (m); ``(3,)``."""
-    return (env.ref_body_pos_w[env.anchor] - env.body_pos_w[env.anchor]) @ env.body_mat_w[env.anchor]
+    """``R_a^T (p^ref_a - p_a)``: the reference torso position in the robot torso frame (m);
+    ``(3,)``."""
+    return (env.ref_body_pos_w[env.anchor] - env.anchor_pos_w) @ env.anchor_mat_w
 
 
 def ref_anchor_ori_b(env) -> np.ndarray:
     """``6d(R_a^T R^ref_a)``: the reference torso orientation in the robot torso frame; ``(6,)``."""
-    return mat_to_6d(env.body_mat_w[env.anchor].T @ env.ref.anchor_mat[env.frame])
+    return mat_to_6d(env.anchor_mat_w.T @ env.ref.anchor_mat[env.frame])
 
 
 def base_lin_vel_b(env) -> np.ndarray:
@@ -58,20 +63,21 @@ def last_action(env) -> np.ndarray:
 
 def body_pos_b(env) -> np.ndarray:
     """``R_a^T (p_b - p_a)`` for the tracked bodies (m), flattened; ``(B*3,)``."""
-    return ((env.body_pos_w - env.body_pos_w[env.anchor]) @ env.body_mat_w[env.anchor]).ravel()
+    return ((env.body_pos_w - env.anchor_pos_w) @ env.anchor_mat_w).ravel()
 
 
 def body_ori_b(env) -> np.ndarray:
     """``6d(R_a^T R_b)`` for the tracked bodies, flattened; ``(B*6,)``."""
-    return mat_to_6d(env.body_mat_w[env.anchor].T @ env.body_mat_w).ravel()
+    return mat_to_6d(env.anchor_mat_w.T @ env.body_mat_w).ravel()
 
 
 def height_scan(env) -> np.ndarray:
-    """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid ``g_i`` around
+    """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid
+    ``g_i`` around
     the torso (m), row-major over the grid; ``(n*n,)``."""
-    return env.body_pos_w[env.anchor, 2] - env.scan_heights()
+    return env.anchor_pos_w[2] - env.scan_heights()
 
 
 def anchor_pos_w(env) -> np.ndarray:
     """``p_a``: the global torso position (m); ``(3,)``."""
-    return env.body_pos_w[env.anchor]
+    return env.anchor_pos_w

@@ -1,6 +1,8 @@
-"""Termination terms (BeyondMimic): failures end an episode (``terminated``); the clip's end truncates it.
+"""Termination terms (BeyondMimic): failures end an episode (``terminated``); the clip's end
+truncates it.
 
-Heights are compared with the global reference (the re-anchoring of :mod:`.rewards` keeps reference heights).
+Heights are compared with the global reference (the re-anchoring of :mod:`.rewards` keeps reference
+heights).
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ def bad_anchor_pos_z(env, threshold: float) -> bool:
 
 
 def bad_anchor_ori(env, threshold: float) -> bool:
-    """``|g^ref_z - g_z| > threshold`` with ``g = R_a^T (0, 0, -1)`` the gravity direction in the torso frame."""
+    """``|g^ref_z - g_z| > threshold`` with ``g = R_a^T (0, 0, -1)`` the gravity direction in the
+    torso frame."""
     a = env.anchor
     return bool(abs(env.ref.anchor_mat[env.frame][2, 2] - env.body_mat_w[a][2, 2]) > threshold)
 
