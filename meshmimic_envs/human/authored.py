@@ -1,23 +1,32 @@
-"""Human motions authored from contact plans (authored, not captured) for scenes no real capture holds.
+"""Human motions authored from contact plans (authored, not captured) for scenes no real capture
+holds.
 
-No freely licensed capture here holds a two-footed jump onto a box or a vault with a hand on the obstacle
+No freely licensed capture here holds a two-footed jump onto a box or a vault with a hand on the
+obstacle
 (see ``shared/data/cmu/README.md``), so JB1, SV1, SV2 and the jump of JCD1 are authored:
 
 1. a :class:`ContactPlan`: when each foot and hand touches what, where, the box geometry, and which
    intervals are ballistic flight;
-2. a pelvis trajectory: cubic Hermite pieces (position and velocity at knots) on the ground and in hand
+2. a pelvis trajectory: cubic Hermite pieces (position and velocity at knots) on the ground and in
+hand
    support, and in flight the ballistic arc ``p(t) = p0 + v0 t + g t^2 / 2`` (``g = (0, 0, -9.81)``)
    whose apex the box needs: for an apex ``h`` above the takeoff height ``z0`` the takeoff speed is
    ``vz0 = sqrt(2 g (h - z0))`` and the flight time ``vz0 / g + sqrt(2 (h - z1) / g)`` for a landing
    height ``z1``; the pelvis stands in for the centre of mass;
-3. end-effector targets: a foot in contact stays put (flat, or rolling about the toe joint at push-off),
-   a swinging foot follows a minimum-jerk path between contacts with a vertical bump sized to clear the
-   box; a hand in contact stays on the surface, free hands follow keyframes relative to the shoulder;
-4. analytic two-bone inverse kinematics for legs and arms with pole vectors (knees forward, elbows back),
-   on a skeleton with the segment lengths of a 1.7 m person (thigh and shank 0.42 m, upper arm 0.30 m,
+3. end-effector targets: a foot in contact stays put (flat, or rolling about the toe joint at
+push-off),
+   a swinging foot follows a minimum-jerk path between contacts with a vertical bump sized to
+   clear the
+   box; a hand in contact stays on the surface, free hands follow keyframes relative to the
+   shoulder;
+4. analytic two-bone inverse kinematics for legs and arms with pole vectors (knees forward, elbows
+back),
+   on a skeleton with the segment lengths of a 1.7 m person (thigh and shank 0.42 m, upper arm
+   0.30 m,
    forearm 0.26 m, ankle height 0.066 m).
 
-The result is a :class:`HumanMotion` at 120 Hz whose joints are :data:`BODY_PARTS` themselves (``parts``
+The result is a :class:`HumanMotion` at 120 Hz whose joints are :data:`BODY_PARTS` themselves
+(``parts``
 is the identity), z up, metres, x forward, starting near the origin; bone lengths are constant by
 construction. Its ``source`` starts with "authored, not captured".
 """
@@ -39,7 +48,8 @@ GRAVITY = 9.81
 """m/s^2."""
 AUTHORED_FPS = 120.0
 
-# Segment lengths and offsets of a 1.7 m person, m (round figures after Winter's anthropometric tables).
+# Segment lengths and offsets of a 1.7 m person, m (round figures after Winter's anthropometric
+# tables).
 THIGH = 0.42
 SHANK = 0.42
 ANKLE_HEIGHT = 0.066
@@ -219,7 +229,8 @@ class AuthoredMotion(NamedTuple):
     plan: ContactPlan
 
 
-# ----------------------------------------------------------------------------------------- trajectories
+# -----------------------------------------------------------------------------------------
+# trajectories
 
 
 class _Piecewise:
@@ -295,17 +306,22 @@ def _keyframes(times: np.ndarray, keys: Sequence[tuple[float, object]]) -> np.nd
     return PchipInterpolator(kt, kv, axis=0, extrapolate=False)(np.clip(times, kt[0], kt[-1]))
 
 
-# ----------------------------------------------------------------------------------------- kinematics
+# -----------------------------------------------------------------------------------------
+# kinematics
 
 
 def two_bone_ik(
     root: np.ndarray, target: np.ndarray, l1: float, l2: float, pole: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Analytic two-bone IK: ``(mid, end)`` joints, each ``(T, 3)``, for a chain ``root -l1- mid -l2- end``.
+    """Analytic two-bone IK: ``(mid, end)`` joints, each ``(T, 3)``, for a chain ``root -l1- mid
+    -l2- end``.
 
-    With ``d = |target - root|`` clamped to ``[|l1 - l2|, l1 + l2]`` (times 1 -/+ 1e-6), ``u`` the unit
-    vector to the target and ``w`` the unit component of ``pole`` normal to ``u``, the law of cosines gives
-    ``mid = root + a u + b w`` with ``a = (l1^2 - l2^2 + d^2) / (2 d)``, ``b = sqrt(l1^2 - a^2)``, and
+    With ``d = |target - root|`` clamped to ``[|l1 - l2|, l1 + l2]`` (times 1 -/+ 1e-6), ``u`` the
+    unit
+    vector to the target and ``w`` the unit component of ``pole`` normal to ``u``, the law of
+    cosines gives
+    ``mid = root + a u + b w`` with ``a = (l1^2 - l2^2 + d^2) / (2 d)``, ``b = sqrt(l1^2 - a^2)``,
+    and
     ``end = root + d u``: bone lengths are exact, the end misses the target only when out of reach.
     """
     diff = target - root
@@ -366,10 +382,13 @@ def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 def _foot_targets(plan: ContactPlan, side: str, times: np.ndarray, pelvis: _Piecewise):
     """Ankle targets (T, 3), heel-up angles (T,) and yaws (T,) of one foot from the plan's contacts.
 
-    A swing between two contacts moves the ankle relative to the pelvis, from where it left the first
+    A swing between two contacts moves the ankle relative to the pelvis, from where it left the
+    first
     contact to where it meets the next, on a minimum-jerk profile ``s(tau)`` plus a vertical bump
-    ``swing_height * sin(pi tau^k)`` (``tau`` the swing's time fraction, ``k = log 0.5 / log swing_peak``
-    puts the peak at ``swing_peak``; ``swing_side`` adds the same bump sideways), so a long swing stays
+    ``swing_height * sin(pi tau^k)`` (``tau`` the swing's time fraction, ``k = log 0.5 / log
+    swing_peak``
+    puts the peak at ``swing_peak``; ``swing_side`` adds the same bump sideways), so a long swing
+    stays
     in reach.
     """
     contacts = plan.contacts_of(f"{side}_foot")
@@ -417,7 +436,8 @@ def _foot_targets(plan: ContactPlan, side: str, times: np.ndarray, pelvis: _Piec
 def _hand_targets(
     plan: ContactPlan, side: str, times: np.ndarray, free: np.ndarray, blend: float = 0.15
 ) -> np.ndarray:
-    """Wrist targets: ``free`` (T, 3) outside contacts, blended over ``blend`` s into each contact."""
+    """Wrist targets: ``free`` (T, 3) outside contacts, blended over ``blend`` s into each
+    contact."""
     out = free.copy()
     for c in plan.contacts_of(f"{side}_hand"):
         on = np.asarray(c.position) + [0.0, 0.0, HAND_RADIUS]
@@ -492,7 +512,8 @@ def _build(
 def _check_clearance(motion: HumanMotion, plan: ContactPlan, margin: float = 0.005) -> float:
     """Deepest penetration (m, >= 0) of body proxy points into the plan's boxes.
 
-    Points count from ``margin`` outside the box (feet: from its faces, as they land on it). Hands may touch, and so
+    Points count from ``margin`` outside the box (feet: from its faces, as they land on it). Hands
+    may touch, and so
     may the feet and the supporting forearm while the plan has them in contact.
     """
     from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points
@@ -525,10 +546,12 @@ def _check_clearance(motion: HumanMotion, plan: ContactPlan, margin: float = 0.0
 
 def _source(name: str, params: dict) -> str:
     args = ", ".join(f"{k}={v}" for k, v in params.items())
-    return f"authored, not captured: {name} from a contact plan (meshmimic_envs.human.authored; {args})"
+    module = "meshmimic_envs.human.authored"
+    return f"authored, not captured: {name} from a contact plan ({module}; {args})"
 
 
-# ----------------------------------------------------------------------------------------- jump onto a box
+# ----------------------------------------------------------------------------------------- jump
+# onto a box
 
 
 def author_jump_onto_box(
@@ -545,14 +568,16 @@ def author_jump_onto_box(
     Phases: stand 0.6 s, countermovement to a crouch (pelvis 0.62 m) 0.6 s, push-off 0.28 s with the
     heels rising, ballistic flight to an apex ``apex_above_landing`` above the landing pelvis height
     (``box_height + 0.90``), landing flat on the box top 0.28 m beyond its front face, absorption
-    (pelvis down 0.22 m) 0.3 s, standing up 0.6 s, stand 0.5 s. The feet start at x = 0, y = +/-0.11.
+    (pelvis down 0.22 m) 0.3 s, standing up 0.6 s, stand 0.5 s. The feet start at x = 0, y =
+    +/-0.11.
 
     Args:
         box_height: m. box_front_x: x of the box's front face, m. box_depth, box_width: m.
         apex_above_landing: pelvis apex above its landing height, m. fps: output frame rate, Hz.
 
     Raises:
-        InvalidConfig: bad dimensions, or a plan the body cannot follow (a contact out of reach, or the
+        InvalidConfig: bad dimensions, or a plan the body cannot follow (a contact out of reach,
+        or the
             feet unable to clear the box front edge).
     """
     params = dict(
@@ -681,7 +706,8 @@ def author_jump_onto_box(
     raise InvalidConfig(f"author_jump_onto_box: the feet cannot clear the box edge with {params}")
 
 
-# ----------------------------------------------------------------------------------------- safety vault
+# ----------------------------------------------------------------------------------------- safety
+# vault
 
 
 def author_safety_vault(
@@ -695,13 +721,19 @@ def author_safety_vault(
     pelvis_clearance: float = 0.38,
     fps: float = AUTHORED_FPS,
 ) -> AuthoredMotion:
-    """A one-handed vault over a box (SV1, SV2): run up, one hand on the top, legs swing over, land beyond.
+    """A one-handed vault over a box (SV1, SV2): run up, one hand on the top, legs swing over,
+    land beyond.
 
-    Phases: three running strides at ``approach_speed`` (stance 0.22 s, flight 0.14 s), a longer takeoff
-    stance on the foot opposite ``hand`` (heel rising), a short ballistic flight to the hand plant on the
-    box top 0.12 m behind its front face, a hand-support phase in which the torso rolls towards the hand and
-    the pelvis passes over the box ``pelvis_clearance`` above its top while the tucked legs swing over to the
-    far side of the hand, a ballistic flight from the hand release to a two-footed landing 0.55 m beyond
+    Phases: three running strides at ``approach_speed`` (stance 0.22 s, flight 0.14 s), a longer
+    takeoff
+    stance on the foot opposite ``hand`` (heel rising), a short ballistic flight to the hand plant
+    on the
+    box top 0.12 m behind its front face, a hand-support phase in which the torso rolls towards
+    the hand and
+    the pelvis passes over the box ``pelvis_clearance`` above its top while the tucked legs swing
+    over to the
+    far side of the hand, a ballistic flight from the hand release to a two-footed landing 0.55 m
+    beyond
     the box, absorption and standing up. The runner starts at the origin moving along +x.
 
     ``hand="right"`` is the mirror image (y -> -y) of the left-handed vault.
@@ -738,7 +770,8 @@ def author_safety_vault(
     stance, flight, feet_y = 0.20, 0.15, 0.08
     period = stance + flight
     run_z, run_amp = 0.87, 0.02
-    # Takeoff stance (right foot for a left-hand vault) starts so that the hand plant lands on the box.
+    # Takeoff stance (right foot for a left-hand vault) starts so that the hand plant lands on the
+    # box.
     x_hand = box_front_x + 0.12
     to_stance = 0.26
     x_to_ankle = x_hand - 0.95
@@ -762,7 +795,8 @@ def author_safety_vault(
 
     pelvis = _Piecewise(0.0, run_pelvis(0.0), run_vel(0.0), g)
     pelvis.custom(t_to_start, run_pelvis, run_pelvis(t_to_start), run_vel(t_to_start))
-    # Takeoff: the pelvis dips and is launched forward, a little up and to the side away from the hand;
+    # Takeoff: the pelvis dips and is launched forward, a little up and to the side away from the
+    # hand;
     # the hand is planted while the shoulder is behind it and released once it is past (arm reach).
     u = 0.9 * v  # pelvis forward speed over the box, m/s
     p_to = np.array([x_to_ankle + 0.22, -0.04, 0.95])
@@ -811,7 +845,7 @@ def author_safety_vault(
 
     def plan_with(swing: float) -> ContactPlan:
         contacts = []
-        for k, (mid, side) in enumerate(zip(mids, sides, strict=True)):
+        for mid, side in zip(mids, sides, strict=True):
             sgn = 1.0 if side == "left" else -1.0
             contacts.append(
                 Contact(
@@ -948,7 +982,8 @@ AUTHORED_SCENE_MOTIONS: dict[str, Callable[[], AuthoredMotion]] = {
         box_height=0.6, hand="right", approach_speed=2.8, box_depth=0.3
     ),
 }
-"""Scene -> the authored motion it uses (SV2: a higher, shallower box, a faster run-up, mirrored)."""
+"""Scene -> the authored motion it uses (SV2: a higher, shallower box, a faster run-up,
+mirrored)."""
 
 
 def authored_motion(scene: str) -> AuthoredMotion:
