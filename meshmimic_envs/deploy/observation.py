@@ -50,6 +50,8 @@ class RobotState:
     """Global torso (``torso_link``) position from motion capture, m (None without one)."""
     base_lin_vel_b: np.ndarray | None = None  # (3,) m/s
     """Pelvis linear velocity in the pelvis frame, m/s, when the source measures it (else differenced)."""
+    torso_stamp: float | None = None
+    """When the torso position arrived, s (None: with ``stamp``)."""
     tick: int = 0
     """The robot's message counter."""
 

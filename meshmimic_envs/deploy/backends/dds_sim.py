@@ -1,0 +1,229 @@
+"""The sim2sim simulator served over DDS: it speaks the G1's ``LowState_``/``LowCmd_`` so that the
+real-robot code path (:class:`~.unitree_sdk2.UnitreeSdk2Backend`) runs end to end on one machine.
+
+In real time it steps :class:`~.mujoco_sim.MujocoSim` (2 ms), applies the newest ``rt/lowcmd`` whose CRC is
+right and whose ``mode_machine`` matches (others are counted and dropped), and publishes ``rt/lowstate``
+(with CRC) after every step and the motion-capture torso odometry every ``mocap_every`` steps. It runs in
+its own process (:func:`start_simulator`), on DDS domain 1 and the loopback interface by default, apart
+from a real robot's domain 0. ``drop_state_after_s`` stops the LowState stream (lost DDS messages).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2
+from meshmimic_envs.deploy.backends.mujoco_sim import MujocoSim, SimCfg
+from meshmimic_envs.errors import MeshMimicError
+
+SIM_DOMAIN_ID = 1
+SIM_MODE_MACHINE = 5
+"""The ``mode_machine`` the simulated G1 reports (the controller must copy it back)."""
+
+
+@dataclass(kw_only=True)
+class DdsSimCfg:
+    """The DDS simulator (units per field)."""
+
+    sim: SimCfg = field(default_factory=SimCfg)
+    """Physics of the simulated robot."""
+    domain_id: int = SIM_DOMAIN_ID
+    """DDS domain."""
+    interface: str = "lo"
+    """Network interface."""
+    state_every: int = 1
+    """Physics steps between LowState messages (1: 500 Hz as on the G1; more where Python's DDS
+    serialisation, 0.25-1 ms a message, cannot keep up)."""
+    mocap_every: int = 2
+    """Physics steps between torso odometry messages (2: 250 Hz, a motion-capture rate)."""
+    sync: Literal["realtime", "lockstep"] = "realtime"
+    """``realtime``: physics follows the wall clock; ``lockstep``: every received command advances physics by
+    ``1 / lockstep_command_hz`` and then a state is published (so sim time counts commands, whatever the
+    machine's load)."""
+    lockstep_command_hz: float = 500.0
+    """The controller's command rate in ``lockstep`` mode, Hz."""
+    hold_until_first_command: bool = True
+    """Freeze the physics (the robot hangs in its start pose) until the first command arrives."""
+    drop_state_after_s: float | None = None
+    """Sim time after which no LowState is published (fault injection), s; None: never."""
+    drop_state_for_s: float = float("inf")
+    """How long the LowState stream stays off, s."""
+    max_duration_s: float = 600.0
+    """The simulator stops by itself after this much wall time, s."""
+
+
+class DdsSimulator:
+    """A :class:`MujocoSim` behind DDS (see the module docstring). Call :meth:`serve` in its own process."""
+
+    def __init__(self, cfg: DdsSimCfg, qpos0: np.ndarray, terrain=None):
+        self.cfg = cfg
+        self.s = sdk2.init_dds(cfg.domain_id, cfg.interface)
+        self.sim = MujocoSim(cfg.sim, terrain=terrain)
+        self.sim.reset(np.asarray(qpos0, dtype=np.float64))
+        self._inbox: list = []
+        self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
+        self.stats = {"commands": 0, "bad_crc": 0, "bad_mode_machine": 0, "states_published": 0,
+                      "states_dropped": 0}
+        s = self.s
+        self._state_msg, self._odom_msg = s.new_lowstate(), s.new_odometry()
+        self._state_pub = s.ChannelPublisher(sdk2.LOWSTATE_TOPIC, s.LowState_)
+        self._state_pub.Init()
+        self._odom_pub = s.ChannelPublisher(sdk2.MOCAP_TOPIC, s.Odometry_)
+        self._odom_pub.Init()
+        self._cmd_sub = s.ChannelSubscriber(sdk2.LOWCMD_TOPIC, s.LowCmd_)
+        self._cmd_sub.Init(self._on_lowcmd, 0)
+
+    def _on_lowcmd(self, msg) -> None:
+        if not sdk2.crc_ok(msg):
+            self.stats["bad_crc"] += 1
+            return
+        if int(msg.mode_machine) != SIM_MODE_MACHINE:
+            self.stats["bad_mode_machine"] += 1
+            return
+        cmd = sdk2.command_from_lowcmd(msg)
+        with self._lock:
+            self._inbox.append(cmd)
+            self._arrived.notify()
+        self.stats["commands"] += 1
+
+    def _publish(self, tick: int, *, both: bool | None = None) -> None:
+        cfg, sim = self.cfg, self.sim
+        t = sim.time
+        dropped = cfg.drop_state_after_s is not None and \
+            cfg.drop_state_after_s <= t < cfg.drop_state_after_s + cfg.drop_state_for_s
+        if both is None:
+            send_state, send_mocap = tick % cfg.state_every == 0, tick % cfg.mocap_every == 0
+        else:
+            send_state = send_mocap = both
+        if not (send_state or send_mocap):
+            return
+        tick = int(round(t / sim.cfg.timestep))  # physics steps so far: LowState.tick * dt is sim time
+        state = sim.state(tick=tick)
+        if dropped:
+            self.stats["states_dropped"] += int(send_state)
+        else:
+            if send_state:
+                self._state_pub.Write(sdk2.fill_lowstate(self._state_msg, state, SIM_MODE_MACHINE, tick))
+                self.stats["states_published"] += 1
+            if send_mocap:
+                self._odom_pub.Write(sdk2.fill_odometry(self._odom_msg, state.torso_pos_w, state.base_lin_vel_b,
+                                                        t))
+
+    def serve(self, stop: threading.Event | None = None, duration_s: float | None = None) -> dict:
+        """Run in real time until ``stop`` is set or ``duration_s`` (wall) has passed; return a record."""
+        sim, dt = self.sim, self.sim.cfg.timestep
+        t0 = time.monotonic()
+        limit = min(duration_s or self.cfg.max_duration_s, self.cfg.max_duration_s)
+        tick, late = 0, 0
+        self._publish(tick)
+        t_next = t0
+        if self.cfg.sync == "lockstep":
+            steps = max(1, int(round(1.0 / (self.cfg.lockstep_command_hz * dt))))
+            while not (stop is not None and stop.is_set()) and time.monotonic() - t0 < limit:
+                with self._lock:
+                    if not self._inbox:
+                        self._arrived.wait(timeout=0.05)
+                    inbox, self._inbox = self._inbox, []
+                if not inbox:  # no command for 50 ms: keep the (frozen) state flowing
+                    self._publish(tick, both=True)
+                    continue
+                for cmd in inbox:  # a backlog (a loaded machine) is stepped through, then published once
+                    sim.command(cmd)
+                    sim.step(steps)
+                    tick += steps
+                self._publish(tick, both=True)
+            wall = time.monotonic() - t0
+            self.close()
+            return self._record(wall, late)
+        while not (stop is not None and stop.is_set()) and time.monotonic() - t0 < limit:
+            with self._lock:
+                inbox, self._inbox = self._inbox, []
+            for cmd in inbox:
+                sim.command(cmd)
+            if self.stats["commands"] or not self.cfg.hold_until_first_command:
+                sim.step()
+            tick += 1
+            self._publish(tick)
+            t_next += dt
+            delay = t_next - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.05:  # too far behind (a loaded machine): slow the simulation down instead
+                late += 1
+                t_next = time.monotonic()
+        wall = time.monotonic() - t0
+        self.close()
+        return self._record(wall, late)
+
+    def _record(self, wall: float, late: int) -> dict:
+        sim = self.sim
+        return {**self.stats, "sync": self.cfg.sync, "sim_time_s": round(sim.time, 4), "wall_time_s": round(wall, 4),
+                "real_time_factor": round(sim.time / wall, 4) if wall > 0 else 0.0, "late_resyncs": late,
+                "fallen": bool(sim.fallen), "min_torso_height": round(sim.min_torso_height, 4),
+                "torso_height": round(sim.torso_height(), 4)}
+
+    def close(self) -> None:
+        self._cmd_sub.Close()
+        self._state_pub.Close()
+        self._odom_pub.Close()
+
+
+def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results) -> None:
+    try:
+        terrain = None
+        if scene:
+            from meshmimic_envs.scenes import load_scene
+
+            terrain = load_scene(scene).terrain
+        sim = DdsSimulator(cfg, qpos0, terrain=terrain)
+        ready.set()
+        results.put(sim.serve(stop))
+    except BaseException as exc:  # report, so the parent does not wait forever
+        results.put({"error": f"{type(exc).__name__}: {exc}"})
+        ready.set()
+
+
+class SimulatorProcess:
+    """A :class:`DdsSimulator` in a child process; :meth:`stop` ends it and returns its record."""
+
+    def __init__(self, cfg: DdsSimCfg, qpos0: np.ndarray, scene: str | None = None, *,
+                 ready_timeout_s: float = 60.0):
+        ctx = mp.get_context("spawn")
+        self._ready, self._stop, self._results = ctx.Event(), ctx.Event(), ctx.Queue()
+        self.process = ctx.Process(target=_serve_process, name="meshmimic-sim2sim", daemon=True,
+                                   args=(cfg, np.asarray(qpos0), scene, self._ready, self._stop, self._results))
+        self.process.start()
+        if not self._ready.wait(ready_timeout_s):
+            self.process.terminate()
+            raise MeshMimicError(f"the sim2sim simulator did not start within {ready_timeout_s} s")
+        if not self._results.empty():
+            record = self._results.get()
+            self.process.join(5)
+            raise MeshMimicError(f"the sim2sim simulator failed: {record.get('error')}")
+
+    def stop(self, timeout_s: float = 20.0) -> dict:
+        self._stop.set()
+        try:
+            record = self._results.get(timeout=timeout_s)
+        except Exception:
+            record = {"error": "no record from the simulator"}
+        self.process.join(timeout_s)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(5)
+        return record
+
+
+def start_simulator(cfg: DdsSimCfg | None = None, qpos0: np.ndarray | None = None,
+                    scene: str | None = None) -> SimulatorProcess:
+    """Start the DDS simulator in a child process (the robot at ``qpos0``, default the G1 stance)."""
+    from meshmimic_envs.robots import g1
+
+    return SimulatorProcess(cfg or DdsSimCfg(), g1.default_qpos() if qpos0 is None else qpos0, scene)

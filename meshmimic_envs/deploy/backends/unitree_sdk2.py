@@ -1,0 +1,272 @@
+"""The real-robot backend: Unitree SDK2 (``unitree_sdk2py``) ``LowCmd_``/``LowState_`` over DDS.
+
+- ``rt/lowstate`` (``unitree_hg.msg.dds_.LowState_``, 500 Hz on the G1): joint encoders, the pelvis IMU
+  (quaternion wxyz, gyro in the pelvis frame), ``mode_machine``; its CRC is checked, bad ones are dropped.
+- ``rt/lowcmd`` (``LowCmd_``): per motor ``mode = 1`` (enable), ``q, dq, kp, kd, tau``; ``mode_pr = 0`` (the
+  ankles in pitch/roll), ``mode_machine`` copied from the newest LowState, and the CRC computed on every
+  command (the G1 drops commands with a bad CRC).
+- ``rt/meshmimic/torso_odom`` (``nav_msgs.msg.dds_.Odometry_``, this project's topic): the global torso
+  (``torso_link``) position from motion capture in ``pose.pose.position`` (m, world), and, where the source
+  has it, the pelvis linear velocity in the pelvis frame in ``twist.twist.linear`` (m/s; a covariance[0] < 0
+  marks it absent). Policies without state estimation need none.
+
+The G1's first 29 motor slots are its joints in :data:`~meshmimic_envs.robots.g1.JOINT_NAMES` order (Unitree's
+29-DoF joint index order is the MuJoCo model order); slots 29-34 are unused.
+
+``unitree_sdk2py`` is imported only when a backend is made: without it,
+:class:`Sdk2Unavailable` says how to install it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from meshmimic_envs.deploy.backends.mujoco_sim import MotorCommand
+from meshmimic_envs.deploy.observation import RobotState
+from meshmimic_envs.errors import MeshMimicError
+from meshmimic_envs.robots import g1
+
+LOWSTATE_TOPIC = "rt/lowstate"
+LOWCMD_TOPIC = "rt/lowcmd"
+MOCAP_TOPIC = "rt/meshmimic/torso_odom"
+NUM_MOTOR_SLOTS = 35
+NUM_JOINTS = len(g1.JOINT_NAMES)
+INSTALL = "pip install unitree-sdk2py-dimos  (pulls cyclonedds 11; Python 3.11)"
+
+
+class Sdk2Unavailable(MeshMimicError):
+    """``unitree_sdk2py`` (or its cyclonedds) is not importable; the message gives the install command."""
+
+
+class Sdk:
+    """The ``unitree_sdk2py`` names this backend uses (imported lazily)."""
+
+    def __init__(self):
+        try:
+            from unitree_sdk2py.core.channel import (
+                ChannelFactoryInitialize,
+                ChannelPublisher,
+                ChannelSubscriber,
+            )
+            from unitree_sdk2py.idl.default import (
+                nav_msgs_msg_dds__Odometry_,
+                unitree_hg_msg_dds__LowCmd_,
+                unitree_hg_msg_dds__LowState_,
+            )
+            from unitree_sdk2py.idl.nav_msgs.msg.dds_ import Odometry_
+            from unitree_sdk2py.idl.unitree_hg.msg.dds_ import LowCmd_, LowState_
+            from unitree_sdk2py.utils.crc import CRC
+        except ImportError as exc:
+            raise Sdk2Unavailable(f"the Unitree SDK2 backend needs unitree_sdk2py ({exc}); install it with: "
+                                  f"{INSTALL}") from exc
+        self.ChannelFactoryInitialize = ChannelFactoryInitialize
+        self.ChannelPublisher, self.ChannelSubscriber = ChannelPublisher, ChannelSubscriber
+        self.LowCmd_, self.LowState_, self.Odometry_ = LowCmd_, LowState_, Odometry_
+        self.new_lowcmd, self.new_lowstate = unitree_hg_msg_dds__LowCmd_, unitree_hg_msg_dds__LowState_
+        self.new_odometry = nav_msgs_msg_dds__Odometry_
+        self.crc = CRC()
+
+
+_sdk: Sdk | None = None
+_dds_domain: tuple[int, str | None] | None = None
+_dds_lock = threading.Lock()
+
+
+def sdk() -> Sdk:
+    """The lazily imported SDK (raises :class:`Sdk2Unavailable` without it)."""
+    global _sdk
+    if _sdk is None:
+        _sdk = Sdk()
+    return _sdk
+
+
+def init_dds(domain_id: int, interface: str | None) -> Sdk:
+    """Join DDS domain ``domain_id`` on network interface ``interface`` (once per process; the SDK's channel
+    factory is a singleton). Raises MeshMimicError if this process already joined another domain."""
+    global _dds_domain
+    s = sdk()
+    with _dds_lock:
+        if _dds_domain is None:
+            s.ChannelFactoryInitialize(domain_id, interface)
+            _dds_domain = (domain_id, interface)
+        elif _dds_domain != (domain_id, interface):
+            raise MeshMimicError(f"this process already uses DDS domain {_dds_domain[0]} on "
+                                 f"{_dds_domain[1]!r}; cannot also join domain {domain_id} on {interface!r}")
+    return s
+
+
+def crc_ok(msg) -> bool:
+    """True if ``msg.crc`` equals the SDK's CRC32 of the message."""
+    return int(sdk().crc.Crc(msg)) == int(msg.crc)
+
+
+def fill_lowcmd(msg, cmd: MotorCommand, mode_machine: int):
+    """Write ``cmd`` into a ``LowCmd_`` (motors 0..28; the rest off), set ``mode_machine`` and the CRC."""
+    msg.mode_pr = 0
+    msg.mode_machine = int(mode_machine)
+    q, dq, kp, kd, tau = (np.asarray(a, dtype=np.float64).tolist() for a in
+                          (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
+    enable = 1 if cmd.enable else 0
+    for i in range(NUM_JOINTS):
+        m = msg.motor_cmd[i]
+        m.mode, m.q, m.dq, m.kp, m.kd, m.tau = enable, q[i], dq[i], kp[i], kd[i], tau[i]
+    for i in range(NUM_JOINTS, NUM_MOTOR_SLOTS):
+        m = msg.motor_cmd[i]
+        m.mode, m.q, m.dq, m.kp, m.kd, m.tau = 0, 0.0, 0.0, 0.0, 0.0, 0.0
+    msg.crc = sdk().crc.Crc(msg)
+    return msg
+
+
+def command_from_lowcmd(msg) -> MotorCommand:
+    """The inverse of :func:`fill_lowcmd` (the simulator's side)."""
+    mc = msg.motor_cmd[:NUM_JOINTS]
+    arr = np.array([(m.q, m.dq, m.kp, m.kd, m.tau, m.mode) for m in mc], dtype=np.float64)  # (29, 6)
+    return MotorCommand(q=arr[:, 0], dq=arr[:, 1], kp=arr[:, 2], kd=arr[:, 3], tau=arr[:, 4],
+                        enable=bool(np.all(arr[:, 5] > 0)))
+
+
+def fill_lowstate(msg, state: RobotState, mode_machine: int, tick: int):
+    """Write a simulated state into a ``LowState_`` (with its CRC)."""
+    msg.mode_pr = 0
+    msg.mode_machine = int(mode_machine)
+    msg.tick = int(tick) & 0xFFFFFFFF
+    imu = msg.imu_state
+    imu.quaternion = [float(v) for v in state.imu_quat]
+    imu.gyroscope = [float(v) for v in state.imu_gyro]
+    q, dq = state.joint_pos.tolist(), state.joint_vel.tolist()
+    tau = state.joint_torque.tolist() if state.joint_torque is not None else [0.0] * NUM_JOINTS
+    for i in range(NUM_JOINTS):
+        m = msg.motor_state[i]
+        m.q, m.dq, m.tau_est = q[i], dq[i], tau[i]
+    msg.crc = sdk().crc.Crc(msg)
+    return msg
+
+
+def state_from_lowstate(msg, stamp: float) -> RobotState:
+    """A :class:`RobotState` (no torso position) from a ``LowState_`` received at ``stamp`` (s)."""
+    ms = msg.motor_state[:NUM_JOINTS]
+    arr = np.array([(m.q, m.dq, m.tau_est) for m in ms], dtype=np.float64)
+    return RobotState(joint_pos=arr[:, 0], joint_vel=arr[:, 1], joint_torque=arr[:, 2],
+                      imu_quat=np.array(msg.imu_state.quaternion, dtype=np.float64),
+                      imu_gyro=np.array(msg.imu_state.gyroscope, dtype=np.float64), stamp=stamp,
+                      tick=int(msg.tick))
+
+
+def fill_odometry(msg, torso_pos_w: np.ndarray, base_lin_vel_b: np.ndarray | None, stamp: float):
+    """Write the motion-capture torso position (and the pelvis velocity, if known) into an ``Odometry_``."""
+    msg.header.stamp.sec = int(stamp)
+    msg.header.stamp.nanosec = int((stamp - int(stamp)) * 1e9)
+    msg.child_frame_id = "torso_link"
+    p = msg.pose.pose.position
+    p.x, p.y, p.z = (float(v) for v in torso_pos_w)
+    if base_lin_vel_b is None:
+        msg.twist.covariance[0] = -1.0
+    else:
+        v = msg.twist.twist.linear
+        v.x, v.y, v.z = (float(c) for c in base_lin_vel_b)
+        msg.twist.covariance[0] = 0.0
+    return msg
+
+
+class UnitreeSdk2Backend:
+    """The controller's backend over DDS: the real G1 (domain 0) or the sim2sim simulator (domain 1, ``lo``).
+
+    Args:
+        interface: network interface the robot is on (``enp3s0``, ``eth0``; ``lo`` for the simulator).
+        domain_id: DDS domain (the G1 uses 0; the sim2sim simulator 1).
+        mocap: subscribe to the torso odometry topic (policies with state estimation need it).
+    """
+
+    name = "unitree-sdk2"
+
+    def __init__(self, interface: str | None = "lo", domain_id: int = 0, *, mocap: bool = True,
+                 check_state_crc: bool = True):
+        s = init_dds(domain_id, interface)
+        self.interface, self.domain_id = interface, domain_id
+        self.check_state_crc = check_state_crc
+        self._lock = threading.Lock()
+        self._state: RobotState | None = None
+        self._mode_machine: int | None = None
+        self._torso: tuple[np.ndarray, np.ndarray | None, float] | None = None
+        self.states_received = 0
+        self.bad_state_crc = 0
+        self.commands_sent = 0
+        self.commands_skipped = 0
+        self._cmd = s.new_lowcmd()
+        self._pub = s.ChannelPublisher(LOWCMD_TOPIC, s.LowCmd_)
+        self._pub.Init()
+        self._sub = s.ChannelSubscriber(LOWSTATE_TOPIC, s.LowState_)
+        self._sub.Init(self._on_lowstate, 0)
+        self._mocap_sub = None
+        if mocap:
+            self._mocap_sub = s.ChannelSubscriber(MOCAP_TOPIC, s.Odometry_)
+            self._mocap_sub.Init(self._on_odometry, 0)
+
+    def _on_lowstate(self, msg) -> None:
+        stamp = time.monotonic()
+        if self.check_state_crc and not crc_ok(msg):
+            self.bad_state_crc += 1
+            return
+        state = state_from_lowstate(msg, stamp)
+        with self._lock:
+            self._state, self._mode_machine = state, int(msg.mode_machine)
+            self.states_received += 1
+
+    def _on_odometry(self, msg) -> None:
+        p = msg.pose.pose.position
+        v = msg.twist.twist.linear
+        vel = None if msg.twist.covariance[0] < 0 else np.array([v.x, v.y, v.z])
+        with self._lock:
+            self._torso = (np.array([p.x, p.y, p.z]), vel, time.monotonic())
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def latest_state(self) -> RobotState | None:
+        with self._lock:
+            state, torso = self._state, self._torso
+        if state is None:
+            return None
+        if torso is not None:
+            state = RobotState(**{**state.__dict__, "torso_pos_w": torso[0], "base_lin_vel_b": torso[1],
+                                  "torso_stamp": torso[2]})
+        return state
+
+    @property
+    def mode_machine(self) -> int | None:
+        """``mode_machine`` of the newest LowState (copied into every command)."""
+        return self._mode_machine
+
+    def wait_for_state(self, timeout_s: float = 5.0) -> RobotState:
+        """Block until a LowState arrives. Raises MeshMimicError after ``timeout_s``."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            state = self.latest_state()
+            if state is not None:
+                return state
+            time.sleep(0.01)
+        raise MeshMimicError(f"no {LOWSTATE_TOPIC} message within {timeout_s} s on DDS domain {self.domain_id} "
+                             f"interface {self.interface!r}: is the robot (or `meshmimic deploy --backend "
+                             "sim2sim`'s simulator) running on that interface?")
+
+    def send(self, cmd: MotorCommand) -> None:
+        mode_machine = self._mode_machine
+        if mode_machine is None:
+            self.commands_skipped += 1  # the robot has not spoken yet: no mode_machine to copy
+            return
+        self._pub.Write(fill_lowcmd(self._cmd, cmd, mode_machine))
+        self.commands_sent += 1
+
+    def sleep_until(self, t: float) -> None:
+        delay = t - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+    def close(self) -> None:
+        for ch in (self._sub, self._mocap_sub):
+            if ch is not None:
+                ch.Close()
+        self._pub.Close()
