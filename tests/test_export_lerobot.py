@@ -231,6 +231,21 @@ def test_stats_match_numpy_and_aggregate_exactly(clip, clip2, tmp_path):
     )
 
 
+def test_feature_stats_equal_numpy():
+    from meshmimic_envs.export.features import QUANTILE_KEYS, QUANTILES
+
+    x = np.random.default_rng(1).normal(size=(37, 5))
+    s = feature_stats(x)
+    np.testing.assert_allclose(
+        np.stack([s[k] for k in QUANTILE_KEYS]), np.quantile(x, QUANTILES, 0)
+    )
+    np.testing.assert_allclose(s["std"], x.std(0))
+    np.testing.assert_allclose([s["min"], s["max"], s["mean"]], [x.min(0), x.max(0), x.mean(0)])
+    assert s["count"].tolist() == [37]
+    video = feature_stats(np.full((2, 4, 4, 3), 51, dtype=np.uint8), video=True)
+    assert video["mean"].shape == (3, 1, 1) and np.allclose(video["mean"], 0.2)
+
+
 # --- rollouts ------------------------------------------------------------------------------------
 
 

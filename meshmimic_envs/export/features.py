@@ -151,15 +151,22 @@ def feature_stats(values: np.ndarray, *, video: bool = False) -> dict[str, np.nd
         flat = np.asarray(values, dtype=np.float64).reshape(-1, 3) / 255.0
     else:
         flat = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
+    # one sort gives min, max and every quantile (linear interpolation, numpy's default method)
+    ranked = np.sort(flat, axis=0)
+    n = len(ranked)
+    mean = flat.mean(axis=0)
     stats = {
-        "min": flat.min(axis=0),
-        "max": flat.max(axis=0),
-        "mean": flat.mean(axis=0),
-        "std": flat.std(axis=0),
+        "min": ranked[0],
+        "max": ranked[-1],
+        "mean": mean,
+        "std": np.sqrt(np.mean((flat - mean) ** 2, axis=0)),
         "count": np.array([len(values)], dtype=np.int64),
     }
-    qs = np.quantile(flat, QUANTILES, axis=0)
-    stats.update({k: qs[i] for i, k in enumerate(QUANTILE_KEYS)})
+    for key, q in zip(QUANTILE_KEYS, QUANTILES, strict=True):
+        pos = q * (n - 1)
+        lo = int(np.floor(pos))
+        hi = min(lo + 1, n - 1)
+        stats[key] = ranked[lo] + (pos - lo) * (ranked[hi] - ranked[lo])
     if video:
         stats = {k: (v if k == "count" else v.reshape(3, 1, 1)) for k, v in stats.items()}
     return stats

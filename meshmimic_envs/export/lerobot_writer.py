@@ -500,7 +500,13 @@ def _write_all(
             if writer is None:
                 path = tmp / DATA_PATH.format(chunk_index=chunk, file_index=file)
                 path.parent.mkdir(parents=True, exist_ok=True)
-                writer = pq.ParquetWriter(path, schema, compression="snappy")
+                # dictionary encoding of float columns costs 6x the write time and enlarges the file
+                writer = pq.ParquetWriter(
+                    path,
+                    schema,
+                    compression="snappy",
+                    use_dictionary=["episode_index", "task_index"],
+                )
             writer.write_table(table)
             written_bytes += table.nbytes
 

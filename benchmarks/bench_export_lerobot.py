@@ -1,0 +1,138 @@
+"""Write and open a rollout-sized LeRobot v3.0 dataset: our pyarrow code vs the official one.
+
+    python benchmarks/bench_export_lerobot.py [--episodes 10 --frames 500]
+    ~/.cache/meshmimic/lerobot-venv/bin/python benchmarks/bench_export_lerobot.py  # with the peer
+
+The peer (lerobot-dataset 0.4.4: ``LeRobotDataset.create``, ``add_frame``, ``save_episode``) runs
+where it is installed (``scripts/check_lerobot_official.sh`` makes that venv). Same data for both:
+per frame a 100-d policy observation, a 150-d critic observation, 29-d action and raw action, a
+reward and 3 flags, like the MeshMimic rollouts. Prints medians of ``--repeats`` runs and ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from meshmimic_envs.export import EpisodeData, Feature, export_lerobot, load_lerobot  # noqa: E402
+
+FEATURES = {
+    "observation.state": Feature(dtype="float32", shape=(100,)),
+    "observation.critic": Feature(dtype="float32", shape=(150,)),
+    "action": Feature(dtype="float32", shape=(29,)),
+    "action.raw": Feature(dtype="float32", shape=(29,)),
+    "next.reward": Feature(dtype="float32", shape=(1,)),
+    "next.done": Feature(dtype="bool", shape=(1,)),
+    "next.terminated": Feature(dtype="bool", shape=(1,)),
+    "next.truncated": Feature(dtype="bool", shape=(1,)),
+}
+
+
+def make_episodes(n: int, t_len: int) -> list[EpisodeData]:
+    rng = np.random.default_rng(0)
+    episodes = []
+    for i in range(n):
+        frames = {
+            k: (
+                rng.normal(size=(t_len, *f.shape)).astype(np.float32)
+                if f.dtype == "float32"
+                else np.zeros((t_len, 1), dtype=bool)
+            )
+            for k, f in FEATURES.items()
+        }
+        frames["next.done"][-1] = True
+        episodes.append(EpisodeData(task=f"task {i % 2}", frames=frames))
+    return episodes
+
+
+def ours_write(root: Path, episodes) -> None:
+    export_lerobot(root, episodes, features=FEATURES, fps=50)
+
+
+def peer_write(root: Path, episodes, lerobot_dataset) -> None:
+    features = {k: {"dtype": f.dtype, "shape": f.shape, "names": None} for k, f in FEATURES.items()}
+    ds = lerobot_dataset.create(
+        "bench/peer", fps=50, features=features, root=root, use_videos=False
+    )
+    for ep in episodes:
+        for t in range(ep.num_frames):
+            ds.add_frame({**{k: v[t] for k, v in ep.frames.items()}, "task": ep.task})
+        ds.save_episode()
+    ds.finalize()
+
+
+def timed(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--frames", type=int, default=500, help="frames per episode")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    try:
+        from ledataset.datasets.lerobot_dataset import LeRobotDataset
+    except ImportError:
+        try:
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        except ImportError:
+            LeRobotDataset = None
+    episodes = make_episodes(args.episodes, args.frames)
+    total = args.episodes * args.frames
+    work = Path(tempfile.mkdtemp(prefix="bench-lerobot-"))
+    os.environ.setdefault("HF_HOME", str(work / "hf"))
+    rows = []
+    try:
+        counter = iter(range(10**6))
+
+        def fresh(name):
+            return work / f"{name}-{next(counter)}"
+
+        w_ours = timed(lambda: ours_write(fresh("ours"), episodes), args.repeats)
+        ours_root = fresh("ours")
+        ours_write(ours_root, episodes)
+        r_ours = timed(lambda: load_lerobot(ours_root), args.repeats)
+        rows.append(("write, ours (pyarrow)", w_ours))
+        rows.append(("open, ours (load_lerobot)", r_ours))
+        if LeRobotDataset is not None:
+            w_peer = timed(
+                lambda: peer_write(fresh("peer"), episodes, LeRobotDataset), args.repeats
+            )
+            r_peer = timed(lambda: LeRobotDataset("bench/ours", root=ours_root), args.repeats)
+            rows.append(("write, official create/add_frame/save_episode", w_peer))
+            rows.append(("open our files, official LeRobotDataset", r_peer))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print(
+        f"{args.episodes} episodes x {args.frames} frames = {total} frames, "
+        f"median of {args.repeats}"
+    )
+    for name, sec in rows:
+        print(f"  {name:48s} {sec * 1e3:9.1f} ms  {total / sec:12.0f} frames/s")
+    if LeRobotDataset is not None:
+        print(
+            f"  write speed-up, ours vs official: {w_peer / w_ours:.1f}x; "
+            f"open: {r_peer / r_ours:.1f}x"
+        )
+    else:
+        print("  (official loader not installed: peer rows skipped)")
+
+
+if __name__ == "__main__":
+    main()
