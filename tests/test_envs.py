@@ -347,6 +347,14 @@ def test_registration_lists_folders_without_reading_clips(tmp_path, monkeypatch)
         gym.make("MeshMimic-MyScene-v0")
     gym.registry.pop("MeshMimic-MyScene-v0")
     gym.registry.pop("MeshMimic-MyScene-NoStateEst-v0")
+    odd = tmp_path / "My Scene"  # no valid id: skipped with a warning, never an import error
+    odd.mkdir()
+    (odd / "scene.json").write_text("{}")
+    (odd / "clip.npz").write_bytes(b"")
+    with pytest.warns(UserWarning, match="'My Scene' not registered"):
+        register_envs()
+    for env_id in ("MeshMimic-MyScene-v0", "MeshMimic-MyScene-NoStateEst-v0"):
+        gym.registry.pop(env_id, None)
 
 
 def test_make_by_module_prefix_and_kwargs(env_test_ids):

@@ -10,6 +10,8 @@ command.
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 
 from meshmimic_envs.scenes.scene import CANONICAL_SCENES, list_scenes
@@ -50,5 +52,9 @@ def register_envs() -> list[str]:
     """Register the canonical scenes and every built scene folder; returns the registered ids."""
     ids: list[str] = []
     for scene in dict.fromkeys((*CANONICAL_SCENES, *list_scenes())):
-        ids.extend(register_scene(scene))
+        try:
+            ids.extend(register_scene(scene))
+        except gym.error.Error as exc:  # a folder name that is no valid id must not break imports
+            msg = f"meshmimic_envs: scene folder {scene!r} not registered: {exc}"
+            warnings.warn(msg, stacklevel=2)
     return ids

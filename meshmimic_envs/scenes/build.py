@@ -60,11 +60,9 @@ def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None)
     elif m.kind == "authored":
         from meshmimic_envs.human import authored
 
-        result = getattr(authored, m.authored)(**m.params)
-        motion, plan = (result if isinstance(result, tuple) else (result, None))
-        if plan is not None:
-            terrain = Terrain.from_boxes(plan_boxes(plan), name=recipe.name)
-            report["contact_plan"] = plan_summary(plan)
+        motion, plan = getattr(authored, m.authored)(**m.params)
+        terrain = Terrain.from_boxes([_terrain_box(b) for b in plan.boxes], name=recipe.name)
+        report["contact_plan"] = plan_summary(plan)
     elif m.kind == "capture":
         motion, terrain, report = _reconstructed(recipe, work_dir)
     else:
@@ -90,22 +88,12 @@ def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None)
     return motion, terrain, report
 
 
-def plan_boxes(plan):
-    """The terrain boxes of an authored contact plan."""
+def _terrain_box(box):
+    """A terrain :class:`Box` from an authored plan's axis-aligned box (min and max corners)."""
     from meshmimic_envs.terrain import Box
 
-    boxes = getattr(plan, "boxes", None)
-    if boxes is None:
-        boxes = [plan.box]
-    out = []
-    for b in boxes:
-        if isinstance(b, Box):
-            out.append(b)
-        else:  # (center, half_extents[, yaw]) or a dict
-            d = b if isinstance(b, dict) else asdict(b)
-            out.append(Box(center=tuple(d["center"]), half_extents=tuple(d["half_extents"]),
-                           yaw=float(d.get("yaw", 0.0))))
-    return out
+    lo, hi = np.asarray(box.min_corner, float), np.asarray(box.max_corner, float)
+    return Box(center=tuple((lo + hi) / 2), half_extents=tuple((hi - lo) / 2))
 
 
 def plan_summary(plan) -> dict:
@@ -135,23 +123,23 @@ def _reconstructed(recipe: SceneRecipe, work_dir: Path | None):
     return motion, terrain, {"reconstruction": report}
 
 
-def _augmented_terrain(terrain, resize):
-    for index, height in resize:
-        terrain = terrain.resized(index, height=height)
-    return terrain
-
-
 def retarget_recipe(recipe: SceneRecipe, motion, terrain):
-    """Retarget ``motion`` onto the recipe's terrain (augmented when the recipe resizes boxes)."""
-    from meshmimic_envs.retarget import RetargetCfg, retarget
+    """Retarget ``motion`` onto the recipe's terrain (augmented when the recipe resizes a box).
+
+    Returns the :class:`RetargetResult`, the terrain the robot moves on, and the resolved config.
+    """
+    from meshmimic_envs.retarget import RetargetCfg, retarget_detailed
 
     cfg = RetargetCfg(**{"progress": True, **recipe.retarget})
     if recipe.terrain.resize:
         from meshmimic_envs.retarget.augment import retarget_augmented
 
-        target = _augmented_terrain(terrain, recipe.terrain.resize)
-        return retarget_augmented(motion, terrain, target, cfg), target, cfg
-    return retarget(motion, terrain, cfg), terrain, cfg
+        if len(recipe.terrain.resize) != 1:
+            raise InvalidConfig(f"recipe {recipe.name}: terrain augmentation resizes one box at a time")
+        (index, height), = recipe.terrain.resize
+        result, target = retarget_augmented(motion, terrain, cfg, box_index=index, height=height)
+        return result, target, cfg
+    return retarget_detailed(motion, terrain, cfg), terrain, cfg
 
 
 def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | None = None) -> Path:
@@ -160,16 +148,15 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     The folder gets ``terrain.obj`` + ``primitives.json``, ``collision/``, ``clip.npz`` (50 Hz) and
     ``scene.json`` (description, source data and licence, build command and parameters, build metrics).
     """
-    from meshmimic_envs.retarget.metrics import evaluate_clip
     from meshmimic_envs.scenes.scene import Scene, datasets_root, save_scene
 
     recipe = scene_recipe(name_or_recipe) if isinstance(name_or_recipe, str) else name_or_recipe
     root = Path(out_root) if out_root is not None else datasets_root()
     t0 = time.perf_counter()
     motion, terrain, report = source_motion_and_terrain(recipe, work_dir=None)
-    clip, terrain, cfg = retarget_recipe(recipe, motion, terrain)
-    clip = replace(clip, terrain_id=recipe.name, source=recipe.source)
-    metrics = evaluate_clip(clip, terrain)
+    result, terrain, cfg = retarget_recipe(recipe, motion, terrain)
+    clip = replace(result.clip, terrain_id=recipe.name, source=recipe.source)
+    metrics = result.metrics(terrain)
     build_s = time.perf_counter() - t0
     command = (f"meshmimic build-scene {recipe.name}" if recipe.motion.kind != "file" else
                f"meshmimic build-scene --motion {recipe.motion.file} --terrain {recipe.terrain.file} "

@@ -136,7 +136,7 @@ SCENES: dict[str, SceneRecipe] = {
         description="Safety vault over a box: run up, the left hand on the box top, the legs swing over the "
                     "side, land beyond and run on.",
         motion=MotionSource(kind="authored", authored="author_safety_vault",
-                            params={"box_height": 0.60, "hand": "left"}),
+                            params={"box_height": 0.55, "hand": "left", "approach_speed": 2.5}),
         terrain=TerrainSource(kind="authored"),
         captured=False, licence="CC0-1.0 (authored by this project)",
         source="authored, not captured: a contact plan (approach, hand support, flight over the box, landing) "
@@ -144,9 +144,11 @@ SCENES: dict[str, SceneRecipe] = {
     ),
     "SV2": SceneRecipe(
         name="SV2",
-        description="Safety vault over a lower box, mirrored: the right hand supports, faster approach.",
+        description="Safety vault over a higher, shallower box, mirrored: the right hand supports, faster "
+                    "approach.",
         motion=MotionSource(kind="authored", authored="author_safety_vault",
-                            params={"box_height": 0.50, "hand": "right"}),
+                            params={"box_height": 0.60, "hand": "right", "approach_speed": 2.8,
+                                    "box_depth": 0.3}),
         terrain=TerrainSource(kind="authored"),
         captured=False, licence="CC0-1.0 (authored by this project)",
         source="authored, not captured: a contact plan (approach, hand support, flight over the box, landing) "
@@ -154,13 +156,14 @@ SCENES: dict[str, SceneRecipe] = {
     ),
     "JCD1": SceneRecipe(
         name="JCD1",
-        description="From a 20 cm box, climb onto a 60 cm box and climb down again with hand support on its "
-                    "top (real capture: a 18 cm box and a 95 cm box, augmented to 20 cm and 60 cm).",
+        description="From a 18 cm box, climb onto a 60 cm box and climb down again with hand support on its "
+                    "top (real capture on a 95 cm box, augmented to 60 cm).",
         motion=MotionSource(kind="climb", sequence=1, seconds=(2.5, 16.5)),
-        terrain=TerrainSource(kind="climb", sequence=1, resize=((0, 0.60), (1, 0.20))),
+        terrain=TerrainSource(kind="climb", sequence=1, resize=((0, 0.60),)),
         captured=True, licence="Apache-2.0",
-        source=_CLIMB.format(i=1) + ", box 1 resized 0.95 -> 0.60 m, box 2 0.18 -> 0.20 m",
-        notes="The capture starts standing on the low box: the jump onto the 20 cm box is not in it.",
+        source=_CLIMB.format(i=1) + ", box 1 resized 0.95 -> 0.60 m",
+        notes="The capture starts standing on the low (18 cm) box: the paper's jump onto a 20 cm box is not "
+              "in it, and the descent uses both hands where the paper's uses one.",
     ),
 }
 """Scene name -> recipe."""

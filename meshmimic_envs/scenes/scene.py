@@ -107,14 +107,17 @@ def scene_folder(name_or_path: str | os.PathLike) -> Path:
         NameNotFound: an unknown scene name, listing the built and canonical scenes.
     """
     text = str(name_or_path)
+    bare = os.sep not in text and "/" not in text
+    if bare and is_scene_folder(datasets_root() / text):  # a bare name: datasets_root() first
+        return datasets_root() / text
     path = Path(text).expanduser()
-    if os.sep in text or path.is_dir():
+    if bare and is_scene_folder(path):  # a scene folder in the working directory
+        return path
+    if not bare:
         if not is_scene_folder(path):
             raise InvalidDataset(f"{path}: not a scene folder (needs {CARD_FILE} and {CLIP_FILE})")
         return path
     folder = datasets_root() / text
-    if is_scene_folder(folder):
-        return folder
     if text in CANONICAL_SCENES:
         raise SceneNotBuilt(
             f"scene {text!r} is not built: no scene folder {folder} (with {CARD_FILE} and "
