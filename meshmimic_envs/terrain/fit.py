@@ -1,0 +1,435 @@
+"""Fitting planar terrain primitives to a noisy point cloud: planes -> polygons -> closed solids.
+
+Method (``fit_terrain``):
+
+1. Validation, then outlier removal: a point is an outlier when its distance to its ``outlier_k``-th
+   neighbour exceeds ``outlier_ratio`` times the median of that distance (surface points are dense,
+   scattered outliers sparse).
+2. Normals by local PCA when not given (only their direction is used, not their sign).
+3. Sequential one-point RANSAC (each hypothesis is a point and its normal, scored on a random subset;
+   Schnabel et al., "Efficient RANSAC for point-cloud shape detection", 2007): inliers lie within
+   ``plane_tol`` of the plane with a normal within ``normal_tol_deg``; the best plane is refined by
+   least squares (PCA of its inliers) and split into connected regions on a raster of its plane
+   coordinates. Each region is a planar polygon (the convex hull of its inliers).
+4. Classification by the normal's tilt: horizontal regions are the ground (the lowest large one) or
+   box tops; sloped ones are ramp tops; vertical ones are walls.
+5. Closed solids: each top becomes a :class:`Box` from the ground up. Its yaw comes from the normals of
+   its own walls (the circular mean of ``4 * azimuth``) or else from the minimum-area rectangle of its
+   points; each of its four sides is the plane of a parallel wall next to the top's edge when there is
+   one (its own wall, or the wall of a taller box that hides part of the top), or else the top points'
+   half-density edge (the edge of a uniform distribution blurred by Gaussian noise lies where the
+   density falls to half its plateau). A ramp top becomes the convex solid between its rectangle (edges
+   as above, in the plane) and the ground.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+from scipy.spatial import ConvexHull, cKDTree
+
+from meshmimic_envs.errors import InvalidTerrain
+from meshmimic_envs.terrain.normals import estimate_normals
+from meshmimic_envs.terrain.primitives import Box, PlanarPolygon, _canonical
+from meshmimic_envs.terrain.terrain import Terrain
+
+
+@dataclass(kw_only=True)
+class FitCfg:
+    """Settings of :func:`fit_terrain`."""
+
+    name: str = "fitted"
+    """Name of the fitted terrain."""
+    noise: float = 0.02
+    """Expected standard deviation of the points' noise, m (sets the plane tolerance)."""
+    plane_tol: float | None = None
+    """Inlier distance to a plane, m (default 2.5 * noise)."""
+    normal_tol_deg: float = 25.0
+    """Largest angle between a point's normal and its plane's normal, deg."""
+    normal_k: int = 30
+    """Neighbours used for PCA normals."""
+    outlier_k: int = 12
+    """Neighbour rank whose distance flags outliers."""
+    outlier_ratio: float = 2.5
+    """A point is an outlier if its outlier_k-th neighbour is farther than this times the median."""
+    ransac_iterations: int = 300
+    """Hypotheses per extracted plane."""
+    aligned_preference: float = 0.7
+    """A horizontal/vertical hypothesis wins if it scores at least this fraction of the best free one
+    (a free plane through the edges of two tops at different heights can out-score each top)."""
+    ransac_subset: int = 8000
+    """Points scored per hypothesis (a random subset of the remaining ones)."""
+    min_plane_points: int = 120
+    """Smallest planar region kept, points."""
+    min_region_width: float = 0.12
+    """Narrowest planar region kept (its 5-95% width across), m; rejects slivers along edges."""
+    max_planes: int = 40
+    """Most planes extracted."""
+    cluster_cell: float = 0.04
+    """Raster cell for splitting a plane's inliers into connected regions, m."""
+    horizontal_deg: float = 4.0
+    """Regions tilted less than this are horizontal (ground or box tops), deg."""
+    vertical_deg: float = 12.0
+    """Regions within this of vertical are walls, deg."""
+    max_slope_deg: float = 45.0
+    """Steeper non-vertical regions are not used as ramps, deg."""
+    min_box_height: float = 0.04
+    """Tops lower than this above the ground are part of the ground, m."""
+    ground_tol: float = 0.05
+    """The fitted terrain has a ground plane z = 0 if the ground is found within this of z = 0, m."""
+    wall_search: float = 0.12
+    """How far (m) from a top's edge estimate a parallel wall may lie to define that side."""
+    edge_bin: float = 0.01
+    """Histogram bin of the half-density edge estimate, m."""
+    seed: int = 0
+    """Random seed of RANSAC."""
+
+
+@dataclass
+class _Region:
+    normal: np.ndarray  # (3,) unit
+    offset: float  # normal . x = offset
+    idx: np.ndarray  # indices into the cleaned points
+
+    def tilt_deg(self) -> float:
+        return math.degrees(math.acos(min(1.0, abs(float(self.normal[2])))))
+
+
+def _validated(points: np.ndarray, normals: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InvalidTerrain(f"fit_terrain: points must have shape (N, 3), got {p.shape}")
+    if len(p) == 0:
+        raise InvalidTerrain("fit_terrain: points is empty")
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        raise InvalidTerrain(f"fit_terrain: points hold NaN or inf in {len(rows)} rows (first: "
+                             f"{rows[:5].tolist()}); drop them before fitting")
+    extent = p.max(axis=0) - p.min(axis=0)
+    if np.sort(extent)[-2] < 1e-3 or np.linalg.matrix_rank(p - p.mean(axis=0), tol=1e-6) < 2:
+        raise InvalidTerrain(f"fit_terrain: the points are degenerate (coincident or collinear; extent "
+                             f"{extent.round(4).tolist()} m)")
+    n = None
+    if normals is not None:
+        n = np.asarray(normals, dtype=np.float64)
+        if n.shape != p.shape or not np.isfinite(n).all():
+            raise InvalidTerrain(f"fit_terrain: normals must be finite with shape {p.shape}, got {n.shape}")
+        n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return p, n
+
+
+def remove_outliers(points: np.ndarray, k: int = 12, ratio: float = 2.5) -> np.ndarray:
+    """Boolean mask (N,) of the points kept (see step 1 of the module docstring)."""
+    k = int(min(k, len(points) - 1))
+    if k < 1:
+        return np.ones(len(points), bool)
+    dk = cKDTree(points).query(points, k=k + 1)[0][:, -1]
+    return dk <= ratio * max(float(np.median(dk)), 1e-12)
+
+
+def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(normal, u)
+
+
+def _refine(points: np.ndarray) -> tuple[np.ndarray, float]:
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = vt[2]
+    if n[2] < 0 or (abs(n[2]) < 1e-9 and n[0] < 0):
+        n = -n
+    return n, float(n @ c)
+
+
+def _snapped(points: np.ndarray, cfg: FitCfg) -> tuple[np.ndarray, float]:
+    """Least-squares plane of ``points``, snapped to horizontal or vertical when it is within
+    ``horizontal_deg`` / ``vertical_deg`` of that: terrain tops and walls are gravity-aligned, and a
+    free fit is biased by the blurred points at their edges."""
+    n, d = _refine(points)
+    tilt = math.degrees(math.acos(min(1.0, abs(float(n[2])))))
+    if tilt <= cfg.horizontal_deg:
+        n = np.array([0.0, 0.0, 1.0])
+    elif tilt >= 90.0 - cfg.vertical_deg:
+        n = np.array([n[0], n[1], 0.0]) / math.hypot(n[0], n[1])
+    else:
+        return n, d
+    return n, float(np.median(points @ n))
+
+
+def _aligned(points: np.ndarray, normal: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    """The horizontal and the vertical plane closest to a fitted one (normal, offset = median)."""
+    out = []
+    if abs(normal[2]) > 0.5:
+        out.append((np.array([0.0, 0.0, 1.0]), float(np.median(points[:, 2]))))
+    elif math.hypot(normal[0], normal[1]) > 0.5:
+        v = np.array([normal[0], normal[1], 0.0]) / math.hypot(normal[0], normal[1])
+        out.append((v, float(np.median(points @ v))))
+    return [c for c in out if not np.allclose(c[0], normal)]
+
+
+def _split_regions(points: np.ndarray, normal: np.ndarray, cell: float) -> list[np.ndarray]:
+    """Connected regions (index arrays) of points lying on one plane, by 8-connected raster cells."""
+    u, v = _plane_axes(normal)
+    uv = np.c_[points @ u, points @ v]
+    ij = np.floor((uv - uv.min(axis=0)) / cell).astype(np.int64)
+    grid = np.zeros(ij.max(axis=0) + 1, dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    grid = ndimage.binary_closing(grid, structure=np.ones((3, 3)), iterations=1) | grid
+    labels, count = ndimage.label(grid, structure=np.ones((3, 3)))
+    lab = labels[ij[:, 0], ij[:, 1]]
+    return [np.flatnonzero(lab == k) for k in range(1, count + 1)]
+
+
+def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list[_Region]:
+    """Planar regions by sequential one-point RANSAC (step 3 of the module docstring)."""
+    rng = np.random.default_rng(cfg.seed)
+    tol = cfg.plane_tol if cfg.plane_tol is not None else 2.5 * cfg.noise
+    cos_tol = math.cos(math.radians(cfg.normal_tol_deg))
+    remaining = np.arange(len(points))
+    regions: list[_Region] = []
+    misses = 0
+    for _ in range(cfg.max_planes):
+        if len(remaining) < cfg.min_plane_points:
+            break
+        sub = remaining if len(remaining) <= cfg.ransac_subset else \
+            rng.choice(remaining, cfg.ransac_subset, replace=False)
+        seeds = rng.choice(sub, min(cfg.ransac_iterations, len(sub)), replace=False)
+        # hypotheses: each seed's own normal, and its gravity-aligned versions (horizontal plane through
+        # it; vertical plane with its normal's azimuth), which noisy PCA normals rarely hit by themselves
+        raw = normals[seeds]
+        flat = np.tile([0.0, 0.0, 1.0], (len(seeds), 1))
+        wall = np.c_[raw[:, :2], np.zeros(len(seeds))]
+        wall /= np.maximum(np.linalg.norm(wall, axis=1, keepdims=True), 1e-12)
+        n0 = np.concatenate([raw, flat, wall])  # (3H, 3)
+        d0 = (n0 * np.tile(points[seeds], (3, 1))).sum(axis=1)
+        dist = np.abs(points[sub] @ n0.T - d0)  # (S, H)
+        compat = np.abs(normals[sub] @ n0.T) >= cos_tol
+        score = ((dist < tol) & compat).sum(axis=0)
+        best = int(np.argmax(score))
+        h = len(seeds)
+        if score[h:].max() >= cfg.aligned_preference * score[:h].max():
+            best = h + int(np.argmax(score[h:]))  # see FitCfg.aligned_preference
+        n, d = n0[best], float(d0[best])
+        pts_r, nrm_r = points[remaining], normals[remaining]
+        def inliers(n, d):
+            return (np.abs(pts_r @ n - d) < tol) & (np.abs(nrm_r @ n) >= cos_tol)
+
+        inl = inliers(n, d)
+        for _ in range(5):
+            if inl.sum() < 3:
+                break
+            n, d = _snapped(pts_r[inl], cfg)
+            inl = inliers(n, d)
+            # a slightly tilted plane can out-score the true horizontal/vertical one by taking in the
+            # blurred points along an edge; prefer the gravity-aligned plane when it keeps most inliers
+            for cand in _aligned(pts_r[inl], n):
+                cand_inl = inliers(*cand)
+                if cand_inl.sum() >= 0.85 * inl.sum():
+                    n, d, inl = cand[0], cand[1], cand_inl
+                    break
+        if inl.sum() < cfg.min_plane_points:
+            break
+        members = remaining[inl]
+        before = len(regions)
+        for part in _split_regions(points[members], n, cfg.cluster_cell):
+            if len(part) < cfg.min_plane_points:
+                continue
+            idx = members[part]
+            pn, pd = _snapped(points[idx], cfg)
+            if min(_extent_in_plane(points[idx], pn)) < cfg.min_region_width:
+                continue  # a sliver along an edge (blurred points of two faces), not a face
+            regions.append(_Region(pn, pd, idx))
+        remaining = remaining[~inl]
+        misses = misses + 1 if len(regions) == before else 0
+        if misses >= 3:
+            break  # what is left is scattered points, not faces
+    return regions
+
+
+def _extent_in_plane(points: np.ndarray, normal: np.ndarray) -> tuple[float, float]:
+    """Robust widths (m) of planar points along the two principal in-plane directions (5-95%)."""
+    u, v = _plane_axes(normal)
+    uv = np.c_[points @ u, points @ v]
+    uv = uv - uv.mean(axis=0)
+    _, _, vt = np.linalg.svd(uv, full_matrices=False)
+    proj = uv @ vt.T
+    lo, hi = np.quantile(proj, [0.05, 0.95], axis=0)
+    return float((hi - lo)[0] / 0.9), float((hi - lo)[1] / 0.9)
+
+
+def _polygon(points: np.ndarray, normal: np.ndarray, offset: float) -> PlanarPolygon | None:
+    u, v = _plane_axes(normal)
+    uv = np.c_[points @ u, points @ v]
+    try:
+        hull = ConvexHull(uv)
+    except Exception:  # noqa: BLE001 - degenerate region
+        return None
+    ring = uv[hull.vertices]
+    verts = normal * offset + ring[:, :1] * u + ring[:, 1:] * v
+    return PlanarPolygon(normal=normal, offset=offset, vertices=verts)
+
+
+def half_density_edges(coords: np.ndarray, bin_size: float = 0.01) -> tuple[float, float]:
+    """Edges (lo, hi) of a blurred uniform 1-D distribution: where the density falls to half its plateau."""
+    c = np.asarray(coords, float)
+    if len(c) < 20:
+        return float(c.min()), float(c.max())
+    lo, hi = np.quantile(c, [0.001, 0.999])
+    lo, hi = lo - 3 * bin_size, hi + 3 * bin_size
+    edges = np.arange(lo, hi + bin_size, bin_size)
+    hist, edges = np.histogram(c, bins=edges)
+    hist = np.convolve(hist, np.ones(3) / 3, mode="same")
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    q1, q3 = np.quantile(c, [0.25, 0.75])
+    mid = (centres >= q1) & (centres <= q3)
+    half = 0.5 * (float(np.median(hist[mid])) if mid.any() else hist.max())
+    above = np.flatnonzero(hist >= half)
+    i, j = int(above[0]), int(above[-1])
+
+    def cross(a: int, b: int) -> float:  # linear interpolation of the half crossing between bins a, b
+        ha, hb = hist[a], hist[b]
+        t = 0.0 if hb == ha else (half - ha) / (hb - ha)
+        return float(centres[a] + t * (centres[b] - centres[a]))
+
+    left = cross(i - 1, i) if i > 0 else float(centres[0])
+    right = cross(j + 1, j) if j + 1 < len(hist) else float(centres[-1])
+    return left, right
+
+
+def _axis_yaw(normals_xy: np.ndarray, weights: np.ndarray) -> float:
+    ang = np.arctan2(normals_xy[:, 1], normals_xy[:, 0])
+    z = (weights * np.exp(4j * ang)).sum()
+    return float(np.angle(z) / 4.0)
+
+
+def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom: float,
+                  cfg: FitCfg) -> tuple[Box, list[int]]:
+    """A box from a horizontal top region and the walls around it (step 5). Returns the wall ids used."""
+    tp = points[top.idx]
+    height = float(np.median(tp[:, 2]))
+    xy = tp[:, :2]
+    tree = cKDTree(xy)
+    own, own_w = [], []
+    for k, w in enumerate(walls):
+        wp = points[w.idx]
+        below = wp[:, 2] <= height + cfg.noise * 2.5
+        near = tree.query(wp[:, :2], k=1, distance_upper_bound=cfg.wall_search)[0] < np.inf
+        if (below & near).sum() >= max(20, 0.3 * len(wp)):
+            own.append(k)
+            own_w.append(float((below & near).sum()))
+    if own:
+        yaw = _axis_yaw(np.array([walls[k].normal[:2] for k in own]), np.array(own_w))
+    else:
+        transform, _ = trimesh.bounds.oriented_bounds_2D(xy)
+        yaw = math.atan2(transform[0, 1], transform[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    axes = np.array([[c, s], [-s, c]])  # rows: box x and y axes in the world xy
+    centre = xy.mean(axis=0)
+    local = (xy - centre) @ axes.T
+    sides = []
+    used = []
+    for a in range(2):
+        lo, hi = half_density_edges(local[:, a], cfg.edge_bin)
+        t_lo, t_hi = np.quantile(local[:, 1 - a], [0.05, 0.95])
+        for sign, est in ((-1, lo), (1, hi)):
+            best, best_gap = est, cfg.wall_search
+            for k, w in enumerate(walls):
+                wn = w.normal[:2] / max(np.linalg.norm(w.normal[:2]), 1e-12)
+                if abs(wn @ axes[a]) < math.cos(math.radians(10.0)):
+                    continue
+                wp = points[w.idx]
+                wl = (wp[:, :2] - centre) @ axes.T
+                # where the wall's plane crosses the line through the centre along this axis
+                pos = float((w.offset - w.normal[:2] @ centre) / (w.normal[:2] @ axes[a]))
+                gap = abs(pos - est)
+                if gap >= best_gap:
+                    continue
+                span = np.quantile(wl[:, 1 - a], [0.05, 0.95])
+                overlap = min(span[1], t_hi) - max(span[0], t_lo)
+                reaches = wp[:, 2].max() >= height - 0.1 and wp[:, 2].min() <= height
+                if overlap >= 0.3 * (t_hi - t_lo) and reaches:
+                    best, best_gap = pos, gap
+                    used.append(k)
+            sides.append(best)
+    x_lo, x_hi, y_lo, y_hi = sides
+    mid = centre + np.array([(x_lo + x_hi) / 2, (y_lo + y_hi) / 2]) @ axes
+    half = ((x_hi - x_lo) / 2, (y_hi - y_lo) / 2, (height - bottom) / 2)
+    box = Box(center=(mid[0], mid[1], (height + bottom) / 2), half_extents=half, yaw=yaw)
+    return _canonical(box), used
+
+
+def _ramp_from_top(region: _Region, points: np.ndarray, bottom: float, cfg: FitCfg) -> trimesh.Trimesh:
+    flip = 1.0 if region.normal[2] > 0 else -1.0
+    n, offset = flip * region.normal, flip * region.offset
+    across = np.array([-n[1], n[0], 0.0])
+    across /= np.linalg.norm(across)
+    up = np.cross(n, across)
+    rp = points[region.idx]
+    centre = rp.mean(axis=0)
+    loc = np.c_[(rp - centre) @ across, (rp - centre) @ up]
+    a_lo, a_hi = half_density_edges(loc[:, 0], cfg.edge_bin)
+    u_lo, u_hi = half_density_edges(loc[:, 1], cfg.edge_bin)
+    plane_centre = centre - n * (n @ centre - offset)
+    corners = np.array([plane_centre + a * across + u * up for a in (a_lo, a_hi) for u in (u_lo, u_hi)])
+    base = corners.copy()
+    base[:, 2] = np.minimum(bottom, corners[:, 2])
+    return trimesh.convex.convex_hull(np.concatenate([corners, base]))
+
+
+def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitCfg | None = None) -> Terrain:
+    """Fit planar primitives and closed solids to a terrain point cloud (N, 3), m, z up.
+
+    See the module docstring for the method. The result's ``planes`` are the fitted planar polygons,
+    its ``boxes`` the box solids, its ``meshes`` the ramp solids; ``metadata["fit"]`` holds the
+    settings and counts.
+
+    Raises:
+        InvalidTerrain: an empty, non-finite or degenerate cloud, too few points left after outlier
+        removal, or no planar surface found.
+    """
+    cfg = cfg or FitCfg()
+    p, n = _validated(points, normals)
+    if len(p) < cfg.min_plane_points:
+        raise InvalidTerrain(f"fit_terrain: {len(p)} points are too few (need >= {cfg.min_plane_points})")
+    keep = remove_outliers(p, cfg.outlier_k, cfg.outlier_ratio)
+    p = p[keep]
+    if len(p) < cfg.min_plane_points:
+        raise InvalidTerrain(f"fit_terrain: only {len(p)} points left after outlier removal")
+    n = n[keep] if n is not None else estimate_normals(p, k=cfg.normal_k)
+    regions = extract_planes(p, n, cfg)
+    if not regions:
+        raise InvalidTerrain("fit_terrain: no planar surface found (is the cloud in metres? try a larger "
+                             "FitCfg.noise)")
+    horizontal = [r for r in regions if r.tilt_deg() <= cfg.horizontal_deg]
+    walls = [r for r in regions if r.tilt_deg() >= 90.0 - cfg.vertical_deg]
+    sloped = [r for r in regions if cfg.horizontal_deg < r.tilt_deg() <= cfg.max_slope_deg]
+    ground_z = None
+    if horizontal:
+        largest = max(len(r.idx) for r in horizontal)
+        big = [r for r in horizontal if len(r.idx) >= 0.2 * largest]
+        ground_z = float(min(np.median(p[r.idx, 2]) for r in big))
+    bottom = ground_z if ground_z is not None else float(p[:, 2].min())
+    tops = [r for r in horizontal if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height]
+    boxes = [_box_from_top(r, walls, p, bottom, cfg)[0] for r in tops]
+    ramps = [_ramp_from_top(r, p, bottom, cfg) for r in sloped
+             if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height / 2]
+    planes = [poly for r in regions if (poly := _polygon(p[r.idx], r.normal, r.offset)) is not None]
+    ground = ground_z is not None and abs(ground_z) <= cfg.ground_tol
+    meta = {
+        "source": "fit_terrain",
+        "fit": asdict(cfg),
+        "num_points": int(len(keep)),
+        "outliers_removed": int((~keep).sum()),
+        "ground_height": ground_z,
+        "regions": {"horizontal": len(horizontal), "walls": len(walls), "sloped": len(sloped),
+                    "other": len(regions) - len(horizontal) - len(walls) - len(sloped)},
+    }
+    return Terrain(name=cfg.name, boxes=tuple(boxes), planes=tuple(planes), ground=ground,
+                   meshes=tuple(ramps), metadata=meta)
