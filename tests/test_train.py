@@ -287,7 +287,7 @@ def test_bench_local_pool_and_ray_missing(tmp_path, monkeypatch):
         seeds=(0,),
         timesteps=192,
         base=base,
-        workers=2,
+        workers=1,  # one spawned worker runs both trials: one start-up cost
         out=str(tmp_path / "bench"),
     )
     result = bench(cfg)

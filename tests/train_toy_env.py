@@ -29,9 +29,11 @@ class ToyTrackEnv(gym.Env):
         play: bool = False,
         wind: float = 0.8,
         render_mode: str | None = None,
+        width: int = 48,
+        height: int = 48,
     ):
         self.dt, self.num_frames, self.play, self.wind_scale = 0.02, num_frames, play, wind
-        self.render_mode = render_mode
+        self.render_mode, self.width, self.height = render_mode, width, height
         self.action_space = gym.spaces.Box(-5.0, 5.0, (2,), np.float32)
         self.observation_space = gym.spaces.Dict(
             {
@@ -95,8 +97,8 @@ class ToyTrackEnv(gym.Env):
         return self._obs(), sum(terms.values()), terminated, truncated, info
 
     def render(self):
-        img = np.zeros((48, 48, 3), np.uint8)
-        i, j = (np.clip((self.pos + 1) * 24, 0, 47)).astype(int)
+        img = np.zeros((self.height, self.width, 3), np.uint8)
+        i, j = (np.clip((self.pos + 1) / 2 * [self.width, self.height], 0, 47)).astype(int)
         img[j, i] = 255
         return img
 

@@ -162,6 +162,7 @@ def _eval(args) -> int:
         video=args.video,
         scene=args.scene,
         deterministic=not args.stochastic,
+        video_stride=args.video_stride,
         out=args.out,
     )
     print(json.dumps({k: v for k, v in result.items() if k != "per_episode"}, indent=2))
@@ -232,6 +233,7 @@ def register(sub) -> None:
     p.add_argument("run", help="run directory of `meshmimic train`")
     p.add_argument("--episodes", type=int, default=5, help="episodes (default: 5)")
     p.add_argument("--video", action="store_true", help="record the first episode to eval.mp4")
+    p.add_argument("--video-stride", type=int, default=None, help="render every N steps")
     p.add_argument("--scene", default=None, help="evaluate on this scene instead of the run's")
     p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     p.add_argument("--out", default=None, help="output folder (default: the run directory)")

@@ -139,6 +139,10 @@ class TrainCfg:
     """Evaluation episodes at the end of training (count; 0: no evaluation)."""
     video: bool = True
     """Record the first evaluation episode to ``eval.mp4``."""
+    video_stride: int = 2
+    """Render every this many control steps (the video plays at 50 / stride frames/s)."""
+    video_size: tuple[int, int] = (320, 240)
+    """Video width and height, pixels."""
     torch_threads: int = 1
     """Torch intra-op threads of the learner (count)."""
     device: str = "cpu"

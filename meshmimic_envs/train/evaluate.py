@@ -62,8 +62,8 @@ class TrackingErrorsWrapper(gym.Wrapper):
 
 
 class _PlayEnvFactory:
-    def __init__(self, cfg, render: bool):
-        self.cfg, self.render = cfg, render
+    def __init__(self, cfg, render: bool, size: tuple[int, int] | None = None):
+        self.cfg, self.render, self.size = cfg, render, size
 
     def __call__(self) -> gym.Env:
         from meshmimic_envs.train.train import make_single_env
@@ -71,10 +71,18 @@ class _PlayEnvFactory:
         extra: dict[str, Any] = {"play": True}
         if self.render:
             extra["render_mode"] = "rgb_array"
+            if self.size is not None:
+                extra["width"], extra["height"] = self.size
         return TrackingErrorsWrapper(make_single_env(self.cfg, extra_kwargs=extra))
 
 
-def load_policy(run_dir: str | os.PathLike, *, video: bool = False, scene: str | None = None):
+def load_policy(
+    run_dir: str | os.PathLike,
+    *,
+    video: bool = False,
+    scene: str | None = None,
+    video_size: tuple[int, int] | None = None,
+):
     """``(model, venv, cfg)``: a run's model and a one-env play VecEnv with its frozen obs
     statistics.
 
@@ -94,7 +102,7 @@ def load_policy(run_dir: str | os.PathLike, *, video: bool = False, scene: str |
         cfg = dataclasses.replace(cfg, scenes=(scene,), env_id=None)
     if not (run / "model.zip").is_file():
         raise InvalidConfig(f"{run}: no model.zip (has the training finished?)")
-    venv = DummyVecEnv([_PlayEnvFactory(cfg, video)])
+    venv = DummyVecEnv([_PlayEnvFactory(cfg, video, video_size or cfg.video_size)])
     if (run / "vecnormalize.pkl").is_file():
         venv = VecNormalize.load(str(run / "vecnormalize.pkl"), venv)
         venv.training, venv.norm_reward = False, False
@@ -109,9 +117,11 @@ def run_episodes(
     *,
     deterministic: bool = True,
     video_path: Path | None = None,
+    video_stride: int = 1,
     seed: int = 0,
 ) -> list[dict[str, float]]:
-    """Per-episode metrics of ``episodes`` episodes of ``model`` on a one-env ``venv``."""
+    """Per-episode metrics of ``episodes`` episodes of ``model`` on a one-env ``venv``; with
+    ``video_path``, the first episode rendered every ``video_stride`` steps."""
     venv.seed(seed)
     obs = venv.reset()
     frames: list[np.ndarray] = []
@@ -120,7 +130,7 @@ def run_episodes(
     acc = {"mpkpe": [], "torso_pos": [], "ee_pos": []}
     ret, length = 0.0, 0
     while len(rows) < episodes:
-        if video_path is not None and not rows:
+        if video_path is not None and not rows and length % video_stride == 0:
             frames.append(venv.env_method("render")[0])
         action, state = model.predict(
             obs, state=state, episode_start=start, deterministic=deterministic
@@ -146,7 +156,8 @@ def run_episodes(
             acc = {k: [] for k in acc}
             ret, length = 0.0, 0
     if video_path is not None and frames:
-        write_video(video_path, frames, fps=int(venv.get_attr("metadata")[0].get("render_fps", 50)))
+        fps = venv.get_attr("metadata")[0].get("render_fps", 50) / video_stride
+        write_video(video_path, frames, fps=max(1, int(round(fps))))
     return rows
 
 
@@ -186,11 +197,13 @@ def evaluate(
     seed: int = 0,
     out: str | os.PathLike | None = None,
     scene: str | None = None,
+    video_stride: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate a ``meshmimic train`` run; writes ``eval.json`` and ``eval.md`` to ``out`` (default
     the run).
 
-    ``scene``: evaluate on that scene instead of the run's own. Raises :class:`InvalidConfig` for a
+    ``scene``: evaluate on that scene instead of the run's own; ``video_stride``: render every this
+    many steps (default the run's ``video_stride``). Raises :class:`InvalidConfig` for a
     folder that is not a finished run.
     """
     from meshmimic_envs.train.train import write_json
@@ -201,6 +214,7 @@ def evaluate(
     out_dir = Path(out) if out is not None else run
     out_dir.mkdir(parents=True, exist_ok=True)
     model, venv, cfg = load_policy(run, video=video, scene=scene)
+    stride = video_stride if video_stride is not None else cfg.video_stride
     try:
         rows = run_episodes(
             model,
@@ -209,6 +223,7 @@ def evaluate(
             deterministic=deterministic,
             seed=seed,
             video_path=out_dir / "eval.mp4" if video else None,
+            video_stride=max(1, stride),
         )
     finally:
         venv.close()
