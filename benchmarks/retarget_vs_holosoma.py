@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -112,11 +113,22 @@ def run_holosoma(
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     start = time.perf_counter()
-    _run(cmd, cwd=root, env=env)
+    print("+", " ".join(cmd), flush=True)
+    proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - start
+    log = proc.stdout + proc.stderr
+    if proc.returncode != 0:
+        print(log[-4000:])
+        raise RuntimeError(f"holosoma exited with {proc.returncode}")
+    # its tqdm bar over frames: the last "N/N [MM:SS" gives the loop time without start-up
+    done = re.findall(r"(\d+)/\1 \[(?:(\d+):)?(\d+):(\d+)", log)
+    loop = None
+    if done:
+        _, h, m, sec = done[-1]
+        loop = 3600 * int(h or 0) + 60 * int(m) + int(sec)
     (res,) = sorted(out.rglob(f"{task}_original.npz"))
     with np.load(res) as z:
-        return np.asarray(z["qpos"], dtype=float), wall
+        return np.asarray(z["qpos"], dtype=float), wall, loop
 
 
 def scaled_terrain(terrain, scale: float):
@@ -158,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
 
     py = ensure_venv(Path(args.venv))
     with tempfile.TemporaryDirectory(prefix="holosoma-bench-") as tmp:
-        q_holo, wall_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
+        q_holo, wall_holo, loop_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
     n = min(len(q_holo), b - a)
     q_holo = q_holo[:n]
 
@@ -182,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     rows["ours (same scaled boxes)"]["wall_seconds_per_frame"] = wall_same / n
     rows["ours (real terrain)"]["wall_seconds_per_frame"] = wall_real / n
     rows["holosoma (its scaled boxes)"]["wall_seconds_per_frame"] = wall_holo / n
+    if loop_holo is not None:  # its frame loop only, without start-up (model loading, first setup)
+        rows["holosoma (its scaled boxes)"]["seconds_per_frame"] = loop_holo / n
 
     keys = [
         "seconds_per_frame",
