@@ -376,6 +376,32 @@ def test_scene_clip_export_ships_terrain_and_card(flat_scene, tmp_path):
     assert "meta/terrain/terrain.obj" in readme
 
 
+def test_cli_rollouts_of_a_scene_by_name(flat_scene, tmp_path, monkeypatch, capsys):
+    from meshmimic_envs.cli import main
+
+    try:
+        from meshmimic_envs.envs.registration import register_scene
+    except ModuleNotFoundError:
+        pytest.skip("meshmimic_envs.envs (the MeshMimic-<Scene>-v0 envs) is not built yet")
+    monkeypatch.setenv("MESHMIMIC_DATASETS", str(flat_scene.parent))
+    ids = register_scene("ExportFlat")
+    out = tmp_path / "ds"
+    args = ["export", "rollouts", "--scene", "ExportFlat", "--episodes", "2", "--max-steps", "4"]
+    try:
+        assert main([*args, "--out", str(out)]) == 0
+        assert main([*args, "--out", str(out), "--append", "--seed", "7"]) == 0
+    finally:
+        for env_id in ids:
+            gym.registry.pop(env_id, None)
+    data = load_lerobot(out)
+    assert data.num_episodes == 4 and data.episode_info(2)["meshmimic/seed"] == 7
+    readme = (out / "README.md").read_text()
+    assert "MeshMimic ExportFlat: policy rollouts" in readme and "CC0 test data" in readme
+    terrain = (flat_scene / "terrain.obj").read_bytes()
+    assert (out / "meta/terrain/terrain.obj").read_bytes() == terrain
+    assert "`meshmimic export rollouts --scene ExportFlat --episodes 2 --seed 7" in readme
+
+
 # --- safety: no overwrite, append, interrupted exports -------------------------------------------
 
 

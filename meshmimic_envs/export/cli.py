@@ -20,8 +20,18 @@ def _mode(args) -> str:
     return "append" if args.append else "overwrite" if args.overwrite else "create"
 
 
-def _command_line() -> str:
-    return "meshmimic " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+def _command_line(args) -> str:
+    """The command that ran, rebuilt from the parsed options (also right under ``main(argv)``)."""
+    words = ["meshmimic", "export", args.export_command]
+    if getattr(args, "clip", None) is not None:
+        words.append(str(args.clip))
+    for name in ("scene", "env", "episodes", "policy", "seed", "max_steps", "terrain", "out"):
+        value = getattr(args, name, None)
+        if value is not None:
+            words += [f"--{name.replace('_', '-')}", str(value)]
+    flags = ("overwrite", "append", "video")
+    words += [f"--{flag}" for flag in flags if getattr(args, flag, False)]
+    return " ".join(shlex.quote(w) for w in words)
 
 
 def scene_dir(name: str) -> Path:
@@ -51,7 +61,7 @@ def _rollouts(args) -> int:
                 folder,
                 title=f"MeshMimic {args.scene}: policy rollouts",
                 description=f"{args.episodes} rollouts of {env_id}, {policy}.",
-                command=_command_line(),
+                command=_command_line(args),
             )
             terrain = folder / "terrain.obj" if (folder / "terrain.obj").is_file() else None
     root = export_rollouts(
@@ -79,7 +89,7 @@ def _clip(args) -> int:
         return 2
     if args.scene:
         root = export_scene_clip(
-            scene_dir(args.scene), args.out, mode=_mode(args), command=_command_line()
+            scene_dir(args.scene), args.out, mode=_mode(args), command=_command_line(args)
         )
     else:
         root = export_clip(
