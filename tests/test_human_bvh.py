@@ -413,3 +413,110 @@ def test_frame_count_and_syntax(tmp_path):
     )
     with pytest.raises(InvalidMotion, match=where + r": line 23: Frame Time must be > 0"):
         load_bvh(path)
+
+
+# A Mixamo-named T-pose skeleton in cm, Y up, facing +Z (x = the character's left).
+_RIG = [  # name, parent, offset (x, y, z) cm in the Y-up file
+    ("Hips", None, (0, 95, 0)),
+    ("Spine", "Hips", (0, 10, 0)),
+    ("Spine1", "Spine", (0, 15, 0)),
+    ("Spine2", "Spine1", (0, 15, 0)),
+    ("Neck", "Spine2", (0, 15, 0)),
+    ("Head", "Neck", (0, 10, 0)),
+    ("LeftArm", "Spine2", (18, 10, 0)),
+    ("LeftForeArm", "LeftArm", (30, 0, 0)),
+    ("LeftHand", "LeftForeArm", (26, 0, 0)),
+    ("RightArm", "Spine2", (-18, 10, 0)),
+    ("RightForeArm", "RightArm", (-30, 0, 0)),
+    ("RightHand", "RightForeArm", (-26, 0, 0)),
+    ("LeftUpLeg", "Hips", (9, -5, 0)),
+    ("LeftLeg", "LeftUpLeg", (0, -42, 0)),
+    ("LeftFoot", "LeftLeg", (0, -42, 0)),
+    ("LeftToeBase", "LeftFoot", (0, -4, 13)),
+    ("RightUpLeg", "Hips", (-9, -5, 0)),
+    ("RightLeg", "RightUpLeg", (0, -42, 0)),
+    ("RightFoot", "RightLeg", (0, -42, 0)),
+    ("RightToeBase", "RightFoot", (0, -4, 13)),
+]
+
+
+def _rig_bvh(to_file, rows, root_channels, joint_channels, prefix="mixamorig:"):
+    """BVH text of _RIG with offsets mapped by ``to_file`` (a proper rotation of the Y-up file)."""
+    lines = ["HIERARCHY"]
+
+    def emit(name, depth):
+        pad = "  " * depth
+        parent = next(p for n, p, _ in _RIG if n == name)
+        off = to_file(np.array(next(o for n, _, o in _RIG if n == name), float))
+        kind = "ROOT" if parent is None else "JOINT"
+        chans = root_channels if parent is None else joint_channels
+        lines.extend(
+            [
+                f"{pad}{kind} {prefix}{name}",
+                f"{pad}{{",
+                f"{pad}  OFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}",
+                f"{pad}  CHANNELS {len(chans)} {' '.join(chans)}",
+            ]
+        )
+        children = [n for n, p, _ in _RIG if p == name]
+        for child in children:
+            emit(child, depth + 1)
+        if not children:
+            end = to_file(np.array([0.0, 5.0, 0.0]))
+            lines.extend(
+                [
+                    f"{pad}  End Site",
+                    f"{pad}  {{",
+                    f"{pad}    OFFSET {end[0]:.6f} {end[1]:.6f} {end[2]:.6f}",
+                    f"{pad}  }}",
+                ]
+            )
+        lines.append(f"{pad}}}")
+
+    emit("Hips", 0)
+    lines += ["MOTION", f"Frames: {len(rows)}", "Frame Time: 0.008333"]
+    lines += [" ".join(f"{v:.6f}" for v in r) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def test_z_up_mixamo_cm_file_matches_y_up(tmp_path):
+    """The same rig and motion written Y up and Z up (Blender: facing -Y) load to the same world
+    positions with auto-detected up axis and unit (cm), facing +x with the left hip on +y."""
+    n_rot = len(_RIG)
+    rng = np.random.default_rng(3)
+    yaw = rng.uniform(-30, 30, size=4)  # root turn about the up axis, deg
+    knee = rng.uniform(0, 60, size=4)  # left knee about the file's x axis, deg
+    trans = np.stack(
+        [rng.uniform(-50, 50, 4), 95 + rng.uniform(-5, 5, 4), rng.uniform(0, 100, 4)], 1
+    )
+    y_rows, z_rows = [], []
+    knee_idx = [n for n, _, _ in _RIG].index("LeftLeg")
+    for k in range(4):
+        rot_y = np.zeros((n_rot, 3))  # Y-up file: channels Zrotation Xrotation Yrotation
+        rot_y[0, 2] = yaw[k]
+        rot_y[knee_idx, 1] = knee[k]
+        y_rows.append(np.concatenate([trans[k], rot_y.ravel()]))
+        # Z-up file = Rx(+90) of the Y-up one: (x, y, z) -> (x, -z, y); Ry(a) -> Rz(a), Rx stays.
+        rot_z = np.zeros((n_rot, 3))  # channels Zrotation Xrotation Yrotation
+        rot_z[0, 0] = yaw[k]
+        rot_z[knee_idx, 1] = knee[k]
+        t = trans[k]
+        z_rows.append(np.concatenate([[t[0], -t[2], t[1]], rot_z.ravel()]))
+    chans = ["Zrotation", "Xrotation", "Yrotation"]
+    pos = ["Xposition", "Yposition", "Zposition"]
+    y_file = _write(tmp_path, _rig_bvh(lambda o: o, y_rows, pos + chans, chans), "y_up.bvh")
+    z_file = _write(
+        tmp_path,
+        _rig_bvh(lambda o: np.array([o[0], -o[2], o[1]]), z_rows, pos + chans, chans),
+        "z_up.bvh",
+    )
+    my, mz = load_bvh(y_file), load_bvh(z_file)
+    assert "[cm]" in my.source and "up y" in my.source and "up z" in mz.source
+    assert my.fps == pytest.approx(120.0, abs=0.01)
+    np.testing.assert_allclose(mz.positions, my.positions, atol=1e-6)
+    rest = load_bvh(y_file, rest_pose=True)
+    r = {p: rest.part(p)[0] for p in BODY_PARTS}
+    assert r["left_hip"][1] > r["right_hip"][1] + 0.15  # left on +y
+    assert r["left_toe"][0] > r["left_ankle"][0] + 0.1  # facing +x
+    assert r["head"][2] == pytest.approx(0.95 + 0.65, abs=1e-9)  # 95 + 10 + 15 + 15 + 15 + 10 cm
+    assert rest.parts["left_ankle"] == "mixamorig:LeftFoot"

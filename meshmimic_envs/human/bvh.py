@@ -325,7 +325,7 @@ def bvh_forward_kinematics(data: BvhData, values: np.ndarray | None = None) -> n
     """``(T, J, 3)`` joint positions in file units and axes (see the module docstring for the
     formula).
 
-    ``values`` (T, C) replaces the file's channel values; zeros give the rest pose.
+    ``values`` (T, C) replaces the file's channel values; ``rest_values(data)`` gives the rest pose.
     """
     vals = data.values if values is None else np.asarray(values, dtype=float)
     t = vals.shape[0]
@@ -349,6 +349,16 @@ def bvh_forward_kinematics(data: BvhData, values: np.ndarray | None = None) -> n
             pos_w[:, j] = pos_w[:, joint.parent] + np.einsum("tab,tb->ta", parent_rot, trans)
             rot_w[j] = parent_rot @ rot
     return pos_w
+
+
+def rest_values(data: BvhData) -> np.ndarray:
+    """``(1, C)`` channel values of the rest pose: rotations 0, position channels at the OFFSET."""
+    vals = np.zeros((1, data.values.shape[1]))
+    for joint in data.joints:
+        for k, ch in enumerate(joint.channels):
+            if ch.endswith("position"):
+                vals[0, joint.first_channel + k] = joint.offset["XYZ".index(ch[0])]
+    return vals
 
 
 def _unit_axis(vec: np.ndarray) -> np.ndarray:
@@ -430,9 +440,8 @@ def load_bvh(
         parts: body part -> joint entries overriding the detected naming convention.
         convention: a convention of :mod:`~meshmimic_envs.human.skeletons` (``None``: detect).
         strict: require every body part to be mapped.
-        rest_pose: return the one-frame rest pose (all channels zero: the OFFSETs alone) instead
-        of the
-            motion, in the same world frame and units.
+        rest_pose: return the one-frame rest pose (rotations zero, translations the OFFSETs)
+            instead of the motion, in the same world frame and units.
 
     The world frame is the file frame rotated so that the rest pose stands along +z facing +x; no
     translation is applied. Joint names are the file's, end sites as ``<parent>_end``; ``source``
@@ -449,7 +458,7 @@ def load_bvh(
     body_parts = map_body_parts(
         names, convention=convention, overrides=parts, required=None, where=str(path)
     )
-    rest = bvh_forward_kinematics(data, np.zeros((1, data.values.shape[1])))[0]
+    rest = bvh_forward_kinematics(data, rest_values(data))[0]
     rot = bvh_to_world_rotation(rest, names, body_parts, up)
     rest_w = rest @ rot.T
     if scale is None:
