@@ -7,8 +7,9 @@ contacts.
 
 - penetration: per frame ``depth_t = max(0, -min_i (sdf(p_i) - r_i))`` over the G1 collision
   spheres; reports the max and mean depth (m) and the fraction of frames deeper than 1 cm;
-- foot sliding: over frames where the human foot is in contact, the robot toe's horizontal speed
-  (central differences); the fraction of those frames faster than 1 cm/s and the mean speed (m/s);
+- foot sliding: over steps ``t-1 -> t`` where the human foot is in contact at both frames, the
+  robot toe's horizontal speed ``||(p_t - p_{t-1})_xy|| fps``; the fraction of those steps faster
+  than 1 cm/s and the mean speed (m/s);
 - contact preservation: fraction of the human's (frame, end effector) contacts where the robot's end
   effector collision surface is within 2 cm of the terrain;
 - joint-limit violations: fraction of frames with a joint outside its range, and the largest excess
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmimic_envs.retarget.contacts import end_effector_clearance, horizontal_speed
+from meshmimic_envs.retarget.contacts import end_effector_clearance
 from meshmimic_envs.retarget.kinematics import G1Kinematics
 from meshmimic_envs.retarget.mapping import KEYPOINT_PARTS
 
@@ -68,8 +69,11 @@ def retarget_metrics(
 
         raise InvalidMotion(f"human_contacts has shape {hc.shape}, expected ({len(qpos)}, 4)")
     depth = penetration_depth(qpos, terrain, kin)
-    toe_speed = horizontal_speed(toe_positions(qpos, kin), fps)  # (T, 2)
-    foot_c = hc[:, :2]
+    toe = toe_positions(qpos, kin)  # (T, 2, 3)
+    # speed over each step t-1 -> t whose both frames the human foot is in contact: a touchdown or
+    # lift-off step is not sliding
+    toe_speed = np.linalg.norm(np.diff(toe[..., :2], axis=0), axis=-1) * fps  # (T-1, 2)
+    foot_c = hc[1:, :2] & hc[:-1, :2]
     speeds = toe_speed[foot_c]
     clear = end_effector_clearance(qpos, terrain, kin)  # (T, 4)
     kept = clear[hc] < CONTACT_DISTANCE
@@ -84,7 +88,7 @@ def retarget_metrics(
         "penetration_max_m": float(depth.max()),
         "penetration_mean_m": float(depth.mean()),
         "penetration_frames_over_1cm": float(np.mean(depth > PENETRATION_DEPTH)),
-        "foot_contact_frames": int(foot_c.sum()),
+        "foot_contact_steps": int(foot_c.sum()),
         "foot_sliding_fraction": float(np.mean(speeds > SLIDING_SPEED)) if len(speeds) else 0.0,
         "foot_sliding_mean_speed_mps": float(speeds.mean()) if len(speeds) else 0.0,
         "human_contacts": int(hc.sum()),
