@@ -428,3 +428,23 @@ def test_rgb_array_render_headless(env_scene_dir):
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
     )
     assert run.returncode == 0 and "ok" in run.stdout, run.stderr[-2000:]
+
+
+def test_body_velocities_match_finite_differences(env_squat):
+    import mujoco
+
+    env = env_squat
+    env.reset(seed=4)
+    for _ in range(3):
+        env.step(env.action_space.sample() * 0.2)
+    m, d = env.model, env.data
+    h = 1e-6
+    q = d.qpos.copy()
+    mujoco.mj_integratePos(m, q, d.qvel, h)  # q(t + h) along the current velocity
+    probe = mujoco.MjData(m)
+    probe.qpos[:] = q
+    mujoco.mj_kinematics(m, probe)
+    fd = (probe.xpos[env.body_ids] - d.xpos[env.body_ids]) / h  # velocity of the body origins
+    np.testing.assert_allclose(env.body_lin_vel_w, fd, atol=1e-4)
+    root_lin_vel_w = d.qvel[env.root_qvel][:3]  # the pelvis carries the free joint
+    np.testing.assert_allclose(env.body_lin_vel_w[0], root_lin_vel_w, atol=1e-12)

@@ -22,7 +22,11 @@ from meshmimic_envs.robots import g1
 ROBOT_PREFIX = "robot/"
 SCAN_YAW_BINS = 256
 """Torso yaw bins of the precomputed height-scan cells."""
-_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])  # cyclic index shifts of a cross product
+_EPS = np.zeros((3, 3, 3))
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
+_SKEW = np.ascontiguousarray(np.transpose(_EPS, (2, 0, 1)).reshape(3, 9))
+"""``(r @ _SKEW).reshape(3, 3) @ w == w x r`` (Levi-Civita): batched cross products as matmuls."""
 
 
 class MeshMimicEnv(gym.Env):
@@ -165,6 +169,7 @@ class MeshMimicEnv(gym.Env):
 
         tracked = list(cfg.tracked_bodies)
         self.anchor = tracked.index(cfg.anchor_body)
+        self._root_in_tracked = tracked.index(g1.ROOT_BODY) if g1.ROOT_BODY in tracked else None
         self.ee_index = np.array([tracked.index(b) for b in cfg.end_effectors])
         self.nominal_joint_pos = g1.DEFAULT_JOINT_POS.copy()
         self.default_joint_pos = self.nominal_joint_pos.copy()
@@ -200,6 +205,12 @@ class MeshMimicEnv(gym.Env):
         self.frame = 0
         self._reset_physics(0, noise=False)
         self._build_observation_layout()
+        self._reward_plan = [
+            ("reward_" + k, t.weight, t.func, t.params) for k, t in cfg.rewards.items()
+        ]
+        self._termination_plan = [
+            ("termination_" + k, t.time_out, t.func, t.params) for k, t in cfg.terminations.items()
+        ]
         lim = np.float32(cfg.action_limit)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
         self._renderer = None
@@ -358,14 +369,18 @@ class MeshMimicEnv(gym.Env):
         cvel = d.cvel[ids]  # (B, 6) [angular, linear at the tree's centre of mass c], world axes
         w, r = cvel[:, :3], pos - d.subtree_com[self.root_body]
         self.body_ang_vel_w = w
-        self.body_lin_vel_w = (
-            cvel[:, 3:] + w[:, _I1] * r[:, _I2] - w[:, _I2] * r[:, _I1]
-        )  # v + w x (p - c)
+        # v + w x (p - c): linear velocity at the body origin
+        self.body_lin_vel_w = cvel[:, 3:] + ((r @ _SKEW).reshape(-1, 3, 3) @ w[:, :, None])[..., 0]
         self.joint_pos = d.qpos[self.joint_qpos]
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
-        self.root_lin_vel_b = root_v[:3] @ d.xmat[self.root_body].reshape(3, 3)
+        self.root_lin_vel_b = root_v[:3] @ self._root_mat(d)
         self.root_ang_vel_b = root_v[3:]
+
+    def _root_mat(self, d) -> np.ndarray:
+        if self._root_in_tracked is not None:
+            return self.body_mat_w[self._root_in_tracked]
+        return d.xmat[self.root_body].reshape(3, 3)
 
     def _update_reference(self) -> None:
         """The reference at ``frame``, and its re-anchoring to the robot torso's xy and yaw.
@@ -438,8 +453,11 @@ class MeshMimicEnv(gym.Env):
         n = self.data.ncon
         if n == 0:
             return 0
-        g = self.data.contact.geom[:n].ravel()
-        return len(set(self.model.geom_bodyid[g[self._undesired_geom[g]]].tolist()))
+        g = self.data.contact.geom[:n]  # (n, 2) geom ids
+        hit = self._undesired_geom[g]
+        if not hit.any():  # the common case: only feet and hands touch
+            return 0
+        return len(set(self.model.geom_bodyid[g[hit]].tolist()))
 
     def terrain_penetration(self) -> float:
         """Deepest penetration (m, >= 0) of a robot geom into a non-robot geom (terrain, floor)."""
@@ -510,20 +528,20 @@ class MeshMimicEnv(gym.Env):
         return self._evaluate()
 
     def _evaluate(self):
-        self.errors = tracking_errors(self)
+        self.errors = errors = tracking_errors(self)
         info: dict[str, Any] = {"frame": self.frame}
         reward = 0.0
-        for name, term in self.cfg.rewards.items():
-            value = term.weight * term.func(self, **term.params)
-            info["reward_" + name] = value
+        for key, weight, func, params in self._reward_plan:
+            value = weight * func(self, **params)
+            info[key] = value
             reward += value
-        for name, err in self.errors.items():
+        for name, err in errors.items():
             info["error_" + name] = err
         terminated = truncated = False
-        for name, term in self.cfg.terminations.items():
-            hit = bool(term.func(self, **term.params))
-            info["termination_" + name] = hit
-            if term.time_out:
+        for key, time_out, func, params in self._termination_plan:
+            hit = bool(func(self, **params))
+            info[key] = hit
+            if time_out:
                 truncated |= hit
             else:
                 terminated |= hit
