@@ -127,6 +127,8 @@ class G1Controller:
         self.ticks = 0
         self.policy_steps = 0
         self.late_ticks = 0
+        self.max_lateness_s = 0.0
+        """Largest delay of a tick after its scheduled time, s."""
         self.falls = 0
         self._fallen = False
         self._run_start: float | None = None
@@ -270,6 +272,7 @@ class G1Controller:
             now = self.backend.now()
             if now - t_begin >= duration_s:
                 break
+            self.max_lateness_s = max(self.max_lateness_s, now - t_next)
             self.tick()
             t_next += self.command_dt
             now = self.backend.now()
@@ -297,6 +300,7 @@ class G1Controller:
             "reference_frame": self.frame,
             "reference_frames": self.builder.num_frames,
             "late_ticks": self.late_ticks,
+            "max_tick_lateness_ms": round(self.max_lateness_s * 1e3, 3),
             "clamps": dict(self.safety.clamp_counts),
             "policy_ms": {"median": round(float(np.median(pt)), 4), "p99": round(float(np.percentile(pt, 99)), 4)},
         }

@@ -126,20 +126,28 @@ def load_sb3_checkpoint(path: str | os.PathLike) -> tuple[nn.Module, tuple | Non
     except Exception as exc:  # SB3 raises assorted errors on a bad zip
         raise InvalidBundle(f"{model_zip}: not loadable as an SB3 PPO model: {exc}") from exc
     obs_space = model.policy.observation_space
-    key = "policy" if hasattr(obs_space, "spaces") else None
+    key = None
+    if hasattr(obs_space, "spaces"):  # Dict observation: the actor's group
+        actor_keys = tuple(getattr(model.policy, "actor_keys", ("policy",)))
+        if len(actor_keys) != 1:
+            raise InvalidBundle(f"{model_zip}: the actor reads {list(actor_keys)}; a bundle takes one "
+                                "observation vector (the env's 'policy' group)")
+        key = actor_keys[0]
     normalizer = None
     if norm_path is not None:
         with open(norm_path, "rb") as f:
             vecnorm = pickle.load(f)
-        if getattr(vecnorm, "norm_obs", True):
-            rms = vecnorm.obs_rms[key] if isinstance(vecnorm.obs_rms, dict) else vecnorm.obs_rms
+        rms = vecnorm.obs_rms if getattr(vecnorm, "norm_obs", True) else None
+        if isinstance(rms, dict):
+            keys = getattr(vecnorm, "norm_obs_keys", None) or list(rms)
+            rms = rms.get(key) if key in keys else None
+        if rms is not None:
             normalizer = (np.asarray(rms.mean), np.asarray(rms.var), float(vecnorm.clip_obs),
                           float(getattr(vecnorm, "epsilon", 1e-8)))
     config = {}
-    for cand in (model_zip.parent / "config.json", model_zip.parent / "train_config.json"):
-        if cand.is_file():
-            config = json.loads(cand.read_text())
-            break
+    if (model_zip.parent / "config.json").is_file():
+        config = json.loads((model_zip.parent / "config.json").read_text())
+        config = config.get("train", config) if isinstance(config, dict) else {}
     actor = Sb3Actor(model.policy, obs_key=key)
     actor.eval()
     return actor, normalizer, config
@@ -175,8 +183,8 @@ def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | 
             or the path of an SB3 PPO checkpoint (run folder or ``model.zip``; its ``vecnormalize.pkl`` is
             used when ``obs_normalizer`` is None).
         obs_normalizer: ``(mean, var, clip)`` or ``(mean, var, clip, epsilon)`` of the observation, or None.
-        metadata: the bundle metadata (None with a checkpoint: built from its ``config.json``'s ``scene`` and
-            ``state_estimation`` and the G1 defaults).
+        metadata: the bundle metadata (None with a checkpoint: built from its ``config.json``
+            (``train.scenes``, one scene, and ``train.state_estimation``) and the G1 defaults).
         clip: a :class:`~meshmimic_envs.clips.Clip` to bundle (the robot then needs no scene folder).
         check_samples: random observations for the onnxruntime-vs-torch check (normal, scale 1 around the
             normaliser's mean and std when there is one).
@@ -191,8 +199,9 @@ def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | 
         actor, ckpt_norm, config = load_sb3_checkpoint(actor)
         obs_normalizer = obs_normalizer if obs_normalizer is not None else ckpt_norm
         if metadata is None:
+            scenes = config.get("scenes") or ([config["scene"]] if config.get("scene") else [])
             metadata = g1_metadata(state_estimation=bool(config.get("state_estimation", True)),
-                                   clip_id=str(config.get("scene", "") or ""), source=source)
+                                   clip_id=str(scenes[0]) if len(scenes) == 1 else "", source=source)
     if metadata is None:
         raise InvalidBundle("export_policy: metadata is required for a torch actor")
     if isinstance(metadata, dict):

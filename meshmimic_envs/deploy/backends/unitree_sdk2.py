@@ -241,14 +241,19 @@ class UnitreeSdk2Backend:
         return self._mode_machine
 
     def wait_for_state(self, timeout_s: float = 5.0) -> RobotState:
-        """Block until a LowState arrives. Raises MeshMimicError after ``timeout_s``."""
+        """Block until a LowState (and, when subscribed, a torso odometry) arrives.
+
+        Raises:
+            MeshMimicError: nothing came within ``timeout_s``.
+        """
         t_end = time.monotonic() + timeout_s
         while time.monotonic() < t_end:
             state = self.latest_state()
-            if state is not None:
+            if state is not None and (self._mocap_sub is None or state.torso_pos_w is not None):
                 return state
             time.sleep(0.01)
-        raise MeshMimicError(f"no {LOWSTATE_TOPIC} message within {timeout_s} s on DDS domain {self.domain_id} "
+        what = LOWSTATE_TOPIC if self.latest_state() is None else MOCAP_TOPIC
+        raise MeshMimicError(f"no {what} message within {timeout_s} s on DDS domain {self.domain_id} "
                              f"interface {self.interface!r}: is the robot (or `meshmimic deploy --backend "
                              "sim2sim`'s simulator) running on that interface?")
 
