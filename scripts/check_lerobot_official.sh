@@ -6,6 +6,7 @@
 #
 #   bash scripts/check_lerobot_official.sh                 # lerobot-dataset 0.4.4 (import ledataset)
 #   LEROBOT_SPEC="lerobot==0.4.4" bash scripts/check_lerobot_official.sh
+#   LEROBOT_VIDEO=1 bash scripts/check_lerobot_official.sh   # also decode our mp4s (torchcodec)
 #
 # The venv sees the system site-packages (numpy, pyarrow, mujoco, gymnasium), so only LeRobot and its own
 # dependencies go into it. lerobot-dataset imports torchvision at module import, and PyPI's torchvision is
@@ -29,6 +30,15 @@ if [ ! -x "${VENV}/bin/python" ] || ! has_loader; then
   "${PY}" -m venv --system-site-packages "${VENV}"
   "${VENV}/bin/pip" install --quiet "torch==2.14.1" "torchvision==0.29.1"
   "${VENV}/bin/pip" install --quiet "${SPEC}"
+fi
+# Optional: video decoding in the official loader needs torchcodec and FFmpeg's shared libraries
+# (Debian 12: FFmpeg 5.1). Opt in, since it installs system packages.
+if [ "${LEROBOT_VIDEO:-0}" = "1" ] && ! "${VENV}/bin/python" -c "import torchcodec.decoders" 2>/dev/null; then
+  if command -v apt-get >/dev/null; then
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q libavcodec59 libavformat59 libavutil57 \
+      libswscale6 libswresample4 libavdevice59 libavfilter8 >/dev/null
+  fi
+  "${VENV}/bin/pip" install --quiet "torchcodec==1.0.0"
 fi
 "${VENV}/bin/pip" show lerobot-dataset lerobot 2>/dev/null | grep -E "^(Name|Version)" || true
 

@@ -217,3 +217,43 @@ def test_datasets_written_by_the_official_writer_read_and_append(tmp_path):
     assert len(ds) == 16 and ds.num_episodes == 3 and ds.meta.total_tasks == 2
     assert ds[12]["task"] == "task 1" and ds[15]["action"].tolist() == [1.0, 1.0]
     assert ds[12]["episode_index"].item() == 2 and ds[12]["task_index"].item() == 1
+
+
+def _has_torchcodec() -> bool:
+    try:
+        import torchcodec.decoders  # noqa: F401
+    except Exception:  # missing, or its FFmpeg libraries are missing (OSError/RuntimeError)
+        return False
+    return True
+
+
+@pytest.mark.skipif(
+    not _has_torchcodec(),
+    reason="video decoding in the official loader needs "
+    "torchcodec and FFmpeg's shared libraries (LEROBOT_VIDEO=1 bash "
+    "scripts/check_lerobot_official.sh installs them)",
+)
+def test_official_loader_decodes_our_videos(tmp_path):
+    class Rendering(TinyTrackEnv):
+        def render(self):
+            img = np.zeros((16, 24, 3), dtype=np.uint8)
+            img[..., 0], img[..., 1] = np.uint8(min(255, 40 * self.t)), 128
+            return img
+
+    root = export_rollouts(
+        Rendering(horizon=6), 2, tmp_path / "video", render=True, policy=lambda obs: np.zeros(2)
+    )
+    ours = load_lerobot(root)
+    ds = LeRobotDataset("meshmimic/video-test", root=root, video_backend="torchcodec")
+    key = "observation.images.render"
+    for i in (0, 5, 6, 8, 11):  # episode 1 starts at frame 6 of the same mp4
+        img = ds[i][key].numpy()  # (3, H, W) float in [0, 1]
+        t = i % 6
+        assert img.shape == (3, 16, 24)
+        assert (
+            abs(img[0].mean() - 40 * t / 255) < 6 / 255 and abs(img[1].mean() - 128 / 255) < 6 / 255
+        )
+        ep = 0 if i < 6 else 1
+        np.testing.assert_allclose(
+            img.transpose(1, 2, 0) * 255, ours.video_frames(ep, key)[t], atol=3
+        )
