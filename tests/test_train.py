@@ -350,3 +350,24 @@ def test_cli_train_and_eval(tmp_path, capsys):
     assert '"success_rate"' in printed and '"mpkpe_mm"' in printed
     assert main(["train", "--env-id", TOY, "--out", str(out), "--set", "nope=1"]) == 2
     assert "unknown config field 'nope'" in capsys.readouterr().err
+
+
+def test_time_limit_stops_and_still_saves(tmp_path):
+    run = train(tiny_cfg(tmp_path, timesteps=100_000, time_limit_min=0.0, eval_episodes=0))
+    record = json.loads((run / "config.json").read_text())
+    assert record["num_timesteps"] < 1000 and (run / "model.zip").is_file()
+
+
+def test_zero_action_baseline_and_run_plot(tmp_path):
+    """Zero action on the toy env drifts under its constant pull and fails before the clip ends."""
+    from meshmimic_envs.train.curves import plot_run, read_monitor, read_progress
+    from meshmimic_envs.train.evaluate import zero_action_baseline
+
+    cfg = tiny_cfg(tmp_path, eval_episodes=0)
+    base = zero_action_baseline(cfg, episodes=3, play=True)
+    assert base["success_rate"] == 0.0 and 1 <= base["episode_length"] < 99
+    run = train(cfg)
+    mon, prog = read_monitor(run / "monitor.csv"), read_progress(run / "progress.csv")
+    assert mon["timesteps"][-1] == mon["length"].sum() and "time/total_timesteps" in prog
+    png = plot_run(run, tmp_path / "learning.png", baseline=base)
+    assert png.stat().st_size > 5000

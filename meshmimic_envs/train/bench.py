@@ -30,6 +30,7 @@ import numpy as np
 
 from meshmimic_envs.errors import MeshMimicError
 from meshmimic_envs.train.config import BenchCfg, TrainCfg, cfg_to_dict, train_cfg_from_dict
+from meshmimic_envs.train.curves import read_monitor, smoothed_curve
 
 RAY_INSTALL = "pip install 'ray[default]'"
 
@@ -51,18 +52,6 @@ def trial_cfgs(cfg: BenchCfg) -> list[TrainCfg]:
         for algo in cfg.algos
         for seed in cfg.seeds
     ]
-
-
-def read_monitor(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """SB3 ``monitor.csv``: per episode ``return``, ``length`` and ``timesteps`` (cumulative steps
-    at its end)."""
-    path = Path(path)
-    if not path.is_file():
-        return {k: np.zeros(0) for k in ("return", "length", "timesteps")}
-    data = np.genfromtxt(path, delimiter=",", skip_header=2, usecols=(0, 1), ndmin=2)
-    if data.size == 0:
-        return {k: np.zeros(0) for k in ("return", "length", "timesteps")}
-    return {"return": data[:, 0], "length": data[:, 1], "timesteps": np.cumsum(data[:, 1])}
 
 
 def final_stats(monitor: dict[str, np.ndarray], fraction: float = 0.1) -> dict[str, float]:
@@ -233,22 +222,6 @@ def results_table(rows: list[dict[str, Any]]) -> str:
         seeds = f"{len(ok)}" + (f" ({failed} failed)" if failed else "")
         lines.append(f"| {scene} | {algo} | {seeds} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def smoothed_curve(
-    monitor: dict[str, np.ndarray], grid: np.ndarray, key: str, window: int = 20
-) -> np.ndarray:
-    """A trailing ``window``-episode mean of ``key`` interpolated onto ``grid`` (control steps)."""
-    y = monitor[key]
-    if len(y) == 0:
-        return np.full(len(grid), np.nan)
-    c = np.cumsum(np.insert(y, 0, 0.0))
-    idx = np.arange(1, len(y) + 1)
-    lo = np.maximum(idx - window, 0)
-    mean = (c[idx] - c[lo]) / (idx - lo)
-    curve = np.interp(grid, monitor["timesteps"], mean)
-    curve[grid < monitor["timesteps"][0]] = np.nan
-    return curve
 
 
 def plot_curves(rows: list[dict[str, Any]], out: Path, points: int = 200) -> list[Path]:

@@ -143,6 +143,8 @@ class TrainCfg:
     """Render every this many control steps (the video plays at 50 / stride frames/s)."""
     video_size: tuple[int, int] = (320, 240)
     """Video width and height, pixels."""
+    time_limit_min: float | None = None
+    """Stop training after this wall time, then save and evaluate as at the end (minutes; None)."""
     torch_threads: int = 1
     """Torch intra-op threads of the learner (count)."""
     device: str = "cpu"

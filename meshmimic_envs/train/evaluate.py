@@ -37,6 +37,13 @@ METRICS = (
 )
 
 
+def tracking_reward(info: dict) -> float:
+    """The sum of the weighted ``*_error_exp`` tracking terms of a step's ``info`` (0 if none)."""
+    return float(
+        sum(v for k, v in info.items() if k.startswith("reward_") and k.endswith("_error_exp"))
+    )
+
+
 def tracking_errors_m(env: gym.Env) -> dict[str, float]:
     """World-frame position errors of the step (m): mean over bodies, anchor, end effectors."""
     u = env.unwrapped
@@ -128,7 +135,7 @@ def run_episodes(
     rows: list[dict[str, float]] = []
     state, start = None, np.ones(1, dtype=bool)
     acc = {"mpkpe": [], "torso_pos": [], "ee_pos": []}
-    ret, length = 0.0, 0
+    ret, track, length = 0.0, 0.0, 0
     while len(rows) < episodes:
         if video_path is not None and not rows and length % video_stride == 0:
             frames.append(venv.env_method("render")[0])
@@ -138,6 +145,7 @@ def run_episodes(
         obs, reward, done, infos = venv.step(action)
         info = infos[0]
         ret += float(reward[0])
+        track += tracking_reward(info)
         length += 1
         for k in acc:
             acc[k].append(info[f"eval_{k}_m"])
@@ -151,10 +159,11 @@ def run_episodes(
                     "ee_pos_error_mm": 1e3 * float(np.mean(acc["ee_pos"])),
                     "episode_length": length,
                     "return": ret,
+                    "tracking_reward": track / length,
                 }
             )
             acc = {k: [] for k in acc}
-            ret, length = 0.0, 0
+            ret, track, length = 0.0, 0.0, 0
     if video_path is not None and frames:
         fps = venv.get_attr("metadata")[0].get("render_fps", 50) / video_stride
         write_video(video_path, frames, fps=max(1, int(round(fps))))
@@ -175,7 +184,7 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
 def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
     """Means over episodes (``success_rate`` from the per-episode ``success``)."""
     out = {"episodes": len(rows), "success_rate": float(np.mean([r["success"] for r in rows]))}
-    for k in METRICS[1:]:
+    for k in (*METRICS[1:], "tracking_reward"):
         out[k] = float(np.mean([r[k] for r in rows]))
     return out
 
@@ -243,3 +252,42 @@ def evaluate(
     tmp.write_text(markdown_table(summary, title=run.name))
     os.replace(tmp, md)
     return result
+
+
+def zero_action_baseline(cfg, *, episodes: int, play: bool, seed: int = 0) -> dict[str, Any]:
+    """The evaluation metrics with ``a = 0`` (the servos hold the default stance) on ``cfg``'s env.
+
+    ``play=False`` keeps the training distribution (random start frames, start noise, domain
+    randomisation): the baseline of the training curves. ``play=True`` is the baseline of
+    :func:`evaluate`.
+    """
+    from meshmimic_envs.train.train import make_single_env
+
+    env = TrackingErrorsWrapper(make_single_env(cfg, extra_kwargs={"play": True} if play else None))
+    rows = []
+    env.reset(seed=seed)
+    zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    for _ in range(episodes):
+        env.reset()
+        acc: dict[str, list[float]] = {"mpkpe": [], "torso_pos": [], "ee_pos": []}
+        ret = track = 0.0
+        length, done, truncated = 0, False, False
+        while not done:
+            _, reward, terminated, truncated, info = env.step(zero)
+            ret, track, length = ret + float(reward), track + tracking_reward(info), length + 1
+            for k in acc:
+                acc[k].append(info[f"eval_{k}_m"])
+            done = terminated or truncated
+        rows.append(
+            {
+                "success": float(truncated),
+                "mpkpe_mm": 1e3 * float(np.mean(acc["mpkpe"])),
+                "torso_pos_error_mm": 1e3 * float(np.mean(acc["torso_pos"])),
+                "ee_pos_error_mm": 1e3 * float(np.mean(acc["ee_pos"])),
+                "episode_length": length,
+                "return": ret,
+                "tracking_reward": track / length,
+            }
+        )
+    env.close()
+    return {"play": play, **summarize(rows)}

@@ -266,7 +266,19 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
                         self.logger.record_mean(f"tracking/{k}", float(v))
             return True
 
+    class TimeLimitCallback(BaseCallback):
+        """Stops ``learn`` once ``limit_s`` seconds have passed since training started."""
+
+        def __init__(self, limit_s: float):
+            super().__init__()
+            self.limit_s, self.t0 = limit_s, time.perf_counter()
+
+        def _on_step(self) -> bool:
+            return time.perf_counter() - self.t0 < self.limit_s
+
     cbs = [InfoTermsCallback()]
+    if cfg.time_limit_min is not None:
+        cbs.append(TimeLimitCallback(60.0 * cfg.time_limit_min))
     if cfg.checkpoint_every:
         cbs.append(
             CheckpointCallback(
