@@ -197,3 +197,17 @@ def test_contact_labels_near_and_slow():
     gap = np.ones((7, 1), dtype=bool)
     gap[3] = False
     assert clean_labels(gap).all()
+
+
+def test_penetration_correction_through_a_tsdf_matches_the_exact_sdf():
+    """The paper's variant: the same correction on a TSDF (2 cm voxels) of a box terrain."""
+    from meshmimic_envs.retarget.retarget import correction_sdf
+
+    box = Terrain.from_boxes([Box(center=(0.0, 0.0, 0.1), half_extents=(0.5, 0.5, 0.1))])
+    q = _still(3, dz=0.2 - 0.03)  # standing 3 cm into the 20 cm box top
+    kin = G1Kinematics()
+    sdf = correction_sdf(box, q, RetargetCfg(penetration_tsdf_voxel=0.02), kin)
+    _, off_tsdf = correct_penetration(q, sdf, tolerance=0.005, sigma=0.0, kin=kin)
+    _, off_exact = correct_penetration(q, box.sdf, tolerance=0.005, sigma=0.0, kin=kin)
+    np.testing.assert_allclose(off_exact[:, 2], 0.03 - DEFAULT_CLEARANCE - 0.005, atol=1e-4)
+    np.testing.assert_allclose(off_tsdf, off_exact, atol=3e-3)

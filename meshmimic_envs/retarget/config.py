@@ -101,6 +101,11 @@ class RetargetCfg:
     """Collision points with sdf below this join the mean-gradient direction, m."""
     penetration_smoothing: float = 2.0
     """Gaussian sigma of the temporal smoothing of correction offsets, frames (0: none)."""
+    penetration_tsdf_voxel: float | None = None
+    """Voxel size of a TSDF of the terrain for the correction, m (the paper's TSDF gradient);
+    None: the terrain's exact SDF."""
+    penetration_tsdf_truncation: float = 0.1
+    """Truncation distance of that TSDF, m."""
 
     seed: int = 0
     """Seed of the terrain surface sampling."""

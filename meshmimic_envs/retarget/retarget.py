@@ -125,6 +125,23 @@ def initial_qpos(keypoints: np.ndarray, kin: G1Kinematics, terrain) -> np.ndarra
     return q
 
 
+def correction_sdf(terrain, qpos: np.ndarray, cfg: RetargetCfg, kin: G1Kinematics):
+    """The SDF the penetration correction queries: ``terrain.sdf``, or with
+    ``cfg.penetration_tsdf_voxel`` a TSDF of the terrain (ground included) over the robot's
+    reach."""
+    if cfg.penetration_tsdf_voxel is None:
+        return terrain.sdf
+    from meshmimic_envs.terrain import TSDF
+
+    pts = kin.collision_points_trajectory(qpos).reshape(-1, 3)
+    pad = cfg.penetration_tsdf_truncation + 0.3
+    bounds = np.stack([pts.min(axis=0) - pad, pts.max(axis=0) + pad])
+    tsdf = TSDF.from_mesh(
+        terrain, cfg.penetration_tsdf_voxel, cfg.penetration_tsdf_truncation, bounds=bounds
+    )
+    return tsdf.query
+
+
 def solve_trajectory(
     keypoints: np.ndarray,
     fps: float,
@@ -219,9 +236,10 @@ def solve_trajectory(
         foot_clear_prev = np.array([clear[idx].min() for idx in kin.foot_points])
     offsets = np.zeros((num, 3))
     if cfg.penetration_correction:
+        sdf = correction_sdf(terrain, qpos, cfg, kin)
         qpos, offsets = correct_penetration(
             qpos,
-            terrain.sdf,
+            sdf,
             tolerance=cfg.penetration_tolerance,
             near=cfg.penetration_near,
             sigma=cfg.penetration_smoothing,
