@@ -293,21 +293,22 @@ def test_rollouts_fall_back_to_g1_pd_constants(tmp_path):
 
 
 def test_rollouts_with_policy_file(tmp_path):
-    import torch
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
 
-    net = torch.nn.Linear(3, 2)
-    with torch.no_grad():
-        net.weight.copy_(torch.tensor([[1.0, 0, 0], [0, -1.0, 0]]))
-        net.bias.zero_()
-    path = tmp_path / "policy.onnx"
-    torch.onnx.export(
-        net,
-        torch.zeros(1, 3),
-        str(path),
-        input_names=["obs"],
-        output_names=["action"],
-        dynamo=False,
+    # a linear ONNX policy: action = obs @ W, W maps (x0, x1, phase) -> (x0, -x1)
+    weight = np.array([[1.0, 0.0], [0.0, -1.0], [0.0, 0.0]], dtype=np.float32)
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["obs", "W"], ["action"])],
+        "linear_policy",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 3])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 2])],
+        initializer=[numpy_helper.from_array(weight, "W")],
     )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    path = tmp_path / "policy.onnx"
+    onnx.save(model, str(path))
     data = load_lerobot(export_rollouts(TinyTrackEnv(horizon=4), 1, tmp_path / "ds", policy=path))
     ep = data.episode(0)
     x = ep["observation.state"][:, :2]
@@ -360,6 +361,17 @@ def test_rollouts_on_a_meshmimic_env(flat_scene, tmp_path):
     np.testing.assert_allclose(
         data.episode(0)["action"][0], data.episode(0)["action"][1], atol=1e-6
     )
+
+
+def test_cli_exports_every_built_scene_clip(flat_scene, tmp_path, monkeypatch):
+    from meshmimic_envs.cli import main
+
+    monkeypatch.setenv("MESHMIMIC_DATASETS", str(flat_scene.parent))
+    assert main(["export", "clip", "--all-scenes", "--out", str(tmp_path / "all")]) == 0
+    data = load_lerobot(tmp_path / "all" / "ExportFlat")
+    assert data.num_frames == 30 and data.episode_info(0)["meshmimic/scene"] == "ExportFlat"
+    monkeypatch.setenv("MESHMIMIC_DATASETS", str(tmp_path / "empty"))
+    assert main(["export", "clip", "--all-scenes", "--out", str(tmp_path / "none")]) == 2
 
 
 def test_scene_clip_export_ships_terrain_and_card(flat_scene, tmp_path):

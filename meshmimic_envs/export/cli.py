@@ -25,6 +25,8 @@ def _command_line(args) -> str:
     words = ["meshmimic", "export", args.export_command]
     if getattr(args, "clip", None) is not None:
         words.append(str(args.clip))
+    if getattr(args, "all_scenes", False):
+        words.append("--all-scenes")
     for name in ("scene", "env", "episodes", "policy", "seed", "max_steps", "terrain", "out"):
         value = getattr(args, name, None)
         if value is not None:
@@ -84,9 +86,26 @@ def _clip(args) -> int:
     from meshmimic_envs.clips.clip import Clip
     from meshmimic_envs.export.clip_dataset import export_clip, export_scene_clip
 
-    if (args.clip is None) == (args.scene is None):
-        print("meshmimic export clip: give either CLIP.npz or --scene NAME", file=sys.stderr)
+    given = [args.clip is not None, args.scene is not None, args.all_scenes]
+    if sum(given) != 1:
+        print(
+            "meshmimic export clip: give one of CLIP.npz, --scene NAME, --all-scenes",
+            file=sys.stderr,
+        )
         return 2
+    if args.all_scenes:
+        from meshmimic_envs.scenes.scene import datasets_root, list_scenes
+
+        names = list_scenes()
+        if not names:
+            print(f"meshmimic export clip: no built scene under {datasets_root()}", file=sys.stderr)
+            return 2
+        for name in names:
+            export_scene_clip(
+                scene_dir(name), args.out / name, mode=_mode(args), command=_command_line(args)
+            )
+            _info_of(args.out / name)
+        return 0
     if args.scene:
         root = export_scene_clip(
             scene_dir(args.scene), args.out, mode=_mode(args), command=_command_line(args)
@@ -169,6 +188,11 @@ def register(sub) -> None:
     c.add_argument("clip", nargs="?", type=Path, help="a clip .npz")
     c.add_argument(
         "--scene", help="export datasets/<SCENE>/clip.npz with its terrain mesh and card"
+    )
+    c.add_argument(
+        "--all-scenes",
+        action="store_true",
+        help="export every built scene's clip, each into OUT/<SCENE>/",
     )
     c.add_argument("--terrain", type=Path, help="terrain .obj to ship with a CLIP.npz")
     c.add_argument("--scene-name", help="scene name written into the task and card of a CLIP.npz")
