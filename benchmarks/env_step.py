@@ -12,7 +12,8 @@ alternating
    blocks of 25 steps, raw MuJoCo: each recorded state is written into a second ``MjData`` of the
    same
    compiled model and only ``mj_step(model, data, 4)`` is timed (4 substeps = one control step).
-This runs ``--rounds`` times; medians are printed with the ratio raw_time / env_time (1.0 means
+Times are the thread's CPU time (``time.thread_time``), so that waiting for a core that other
+jobs hold is not counted. This runs ``--rounds`` times; medians are printed with the ratio raw_time / env_time (1.0 means
 the env adds nothing; the goal is >= 0.8). Then vectorised throughput: gymnasium ``AsyncVectorEnv``
 with 1
 and 2 worker processes against the single in-process env.
@@ -67,7 +68,7 @@ def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, 
     env.reset(seed=0)
     step_s = raw_s = reset_s = 0.0
     resets = 0
-    pc = time.perf_counter
+    pc = time.thread_time  # CPU time of this thread: waiting for a shared core is not counted
     for lo in range(0, len(acts), block):
         for a in acts[lo : lo + block]:
             t0 = pc()

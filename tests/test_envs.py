@@ -448,3 +448,13 @@ def test_body_velocities_match_finite_differences(env_squat):
     np.testing.assert_allclose(env.body_lin_vel_w, fd, atol=1e-4)
     root_lin_vel_w = d.qvel[env.root_qvel][:3]  # the pelvis carries the free joint
     np.testing.assert_allclose(env.body_lin_vel_w[0], root_lin_vel_w, atol=1e-12)
+
+
+def test_joint_limit_penalty_counts_radians_beyond_the_soft_range(env_squat):
+    env = env_squat
+    qpos, qvel = _reference_state(env)
+    assert env.reward_terms()["joint_pos_limits"] == 0.0
+    j = g1.joint_index("left_knee_joint")
+    qpos[7 + j] = env.soft_joint_limits[j, 1] + 0.1  # 0.1 rad past 90 % of the knee's range
+    env.set_state(qpos, qvel)
+    assert env.reward_terms()["joint_pos_limits"] == pytest.approx(0.1, abs=1e-9)

@@ -58,7 +58,7 @@ def quat_from_euler_xyz(roll: float, pitch: float, yaw: float) -> np.ndarray:
 def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle (rad) of the rotation between unit quaternions: ``2 acos(|<a, b>|)``, over the last
     axis."""
-    dot = np.abs(np.einsum("...i,...i->...", a, b))
+    dot = np.abs(np.add.reduce(a * b, axis=-1))
     return 2.0 * np.arccos(np.minimum(dot, 1.0, out=dot), out=dot)
 
 

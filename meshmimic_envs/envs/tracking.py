@@ -22,11 +22,8 @@ from meshmimic_envs.robots import g1
 ROBOT_PREFIX = "robot/"
 SCAN_YAW_BINS = 256
 """Torso yaw bins of the precomputed height-scan cells."""
-_EPS = np.zeros((3, 3, 3))
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
-_SKEW = np.ascontiguousarray(np.transpose(_EPS, (2, 0, 1)).reshape(3, 9))
-"""``(r @ _SKEW).reshape(3, 3) @ w == w x r`` (Levi-Civita): batched cross products as matmuls."""
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+"""Cyclic column shifts: ``w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1]``."""
 
 
 class MeshMimicEnv(gym.Env):
@@ -320,7 +317,7 @@ class MeshMimicEnv(gym.Env):
     def _build_observation_layout(self) -> None:
         """Slices of every term. Each distinct term is evaluated once per step into one value
         buffer; a
-        group is then a single gather from it (``values[index]``), so groups share their common
+        group is then a single gather from it (``values.take(index)``), so groups share their common
         terms."""
         self.observation_structure: dict[str, dict[str, slice]] = {}
         self._obs_noise, self._obs_index = {}, {}
@@ -362,15 +359,20 @@ class MeshMimicEnv(gym.Env):
     def _update_state(self) -> None:
         """Read the robot quantities the terms use (tracked bodies, joints, root velocities)."""
         d, ids = self.data, self.body_ids
-        self.body_pos_w = pos = d.xpos[ids]  # (B, 3)
-        self.body_quat_w = d.xquat[ids]  # (B, 4)
-        self.body_mat_w = mat = d.xmat[ids].reshape(-1, 3, 3)  # (B, 3, 3)
+        # ndarray.take, not fancy indexing: about 3x faster on these small arrays
+        self.body_pos_w = pos = d.xpos.take(ids, 0)  # (B, 3)
+        self.body_quat_w = d.xquat.take(ids, 0)  # (B, 4)
+        self.body_mat_w = mat = d.xmat.take(ids, 0).reshape(-1, 3, 3)  # (B, 3, 3)
         self.anchor_pos_w, self.anchor_mat_w = pos[self.anchor], mat[self.anchor]
-        cvel = d.cvel[ids]  # (B, 6) [angular, linear at the tree's centre of mass c], world axes
+        cvel = d.cvel.take(
+            ids, 0
+        )  # (B, 6) [angular, linear at the tree's centre of mass c], world axes
         w, r = cvel[:, :3], pos - d.subtree_com[self.root_body]
         self.body_ang_vel_w = w
         # v + w x (p - c): linear velocity at the body origin
-        self.body_lin_vel_w = cvel[:, 3:] + ((r @ _SKEW).reshape(-1, 3, 3) @ w[:, :, None])[..., 0]
+        self.body_lin_vel_w = (
+            cvel[:, 3:] + w.take(_I1, 1) * r.take(_I2, 1) - w.take(_I2, 1) * r.take(_I1, 1)
+        )
         self.joint_pos = d.qpos[self.joint_qpos]
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
@@ -446,7 +448,7 @@ class MeshMimicEnv(gym.Env):
         )
         i = min(max(int((x - x0) / res), m), nx - 1 - m)
         j = min(max(int((y - y0) / res), m), ny - 1 - m)
-        return self._raster_flat[self._scan_cells[k] + (j * nx + i)]
+        return self._raster_flat.take(self._scan_cells[k] + (j * nx + i))
 
     def count_undesired_contacts(self) -> int:
         """Robot bodies other than the allowed ones (feet, hands) in at least one active contact."""
@@ -454,7 +456,7 @@ class MeshMimicEnv(gym.Env):
         if n == 0:
             return 0
         g = self.data.contact.geom[:n]  # (n, 2) geom ids
-        hit = self._undesired_geom[g]
+        hit = self._undesired_geom.take(g)
         if not hit.any():  # the common case: only feet and hands touch
             return 0
         return len(set(self.model.geom_bodyid[g[hit]].tolist()))
@@ -593,7 +595,7 @@ class MeshMimicEnv(gym.Env):
             values[sl] = func(self, **params)
         out = {}
         for group, index in self._obs_index.items():
-            obs = out[group] = values[index]  # a new array
+            obs = out[group] = values.take(index)  # a new array
             noise = self._obs_noise[group]
             if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
                 span, twice, half = noise

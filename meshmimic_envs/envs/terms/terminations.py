@@ -26,7 +26,8 @@ def bad_anchor_ori(env, threshold: float) -> bool:
 def bad_ee_pos_z(env, threshold: float) -> bool:
     """``max_e |z^ref_e - z_e| > threshold`` over the end effectors (feet, hands), m."""
     e = env.ee_index
-    return bool(np.max(np.abs(env.ref_body_pos_w[e, 2] - env.body_pos_w[e, 2])) > threshold)
+    dz = env.ref_body_pos_w[:, 2].take(e) - env.body_pos_w[:, 2].take(e)
+    return bool(np.abs(dz).max() > threshold)
 
 
 def time_out(env) -> bool:
