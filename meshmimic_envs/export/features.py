@@ -201,5 +201,5 @@ def aggregate_stats(per_episode: list[dict[str, np.ndarray]]) -> dict[str, np.nd
         "std": np.sqrt(var),
         "count": np.array([int(counts.sum())], dtype=np.int64),
     }
-    out.update({k: wsum(k) for k in QUANTILE_KEYS})
+    out.update({k: wsum(k) for k in QUANTILE_KEYS if all(k in s for s in per_episode)})
     return out

@@ -127,7 +127,7 @@ def _read_parquets(folder: Path, what: str) -> pa.Table:
             "fall back to the hub here"
         )
     try:
-        tables = [pq.read_table(p) for p in paths]
+        tables = [pq.read_table(p, memory_map=True) for p in paths]
         return pa.concat_tables(tables, promote_options="default")
     except (pa.ArrowInvalid, OSError) as exc:
         raise InvalidDataset(f"{folder}: unreadable {what} parquet: {exc}") from exc

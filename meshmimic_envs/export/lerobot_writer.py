@@ -45,6 +45,7 @@ from tqdm import tqdm
 from meshmimic_envs.errors import InvalidDataset
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
+    STAT_KEYS,
     Feature,
     aggregate_stats,
     default_features,
@@ -568,13 +569,13 @@ def _write_all(
     write_tasks(tasks, tmp / TASKS_PATH)
     stats = {}
     for key in features:
-        per_episode = [
-            {
-                s: np.asarray(r[f"stats/{key}/{s}"])
-                for s in ("min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99")
-            }
-            for r in episode_rows
+        # episodes appended to a dataset written elsewhere may lack some stats: use those all have
+        have = [
+            s for s in STAT_KEYS if all(r.get(f"stats/{key}/{s}") is not None for r in episode_rows)
         ]
+        if not {"min", "max", "mean", "std", "count"} <= set(have):
+            continue
+        per_episode = [{s: np.asarray(r[f"stats/{key}/{s}"]) for s in have} for r in episode_rows]
         stats[key] = aggregate_stats(per_episode)
     _write_json(stats, tmp / "meta" / "stats.json")
     info = {
