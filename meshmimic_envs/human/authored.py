@@ -262,6 +262,13 @@ class _Piecewise:
         self.segments.append((self.t, t1, fn))
         self.t, self.p, self.v = t1, np.asarray(p1, float), np.asarray(v1, float)
 
+    def velocity(self, t: float, h: float = 1e-5) -> np.ndarray:
+        """``(3,)`` velocity at ``t`` by central differences (one-sided at the ends), m/s."""
+        lo, hi = self.segments[0][0], self.segments[-1][1]
+        a, b = max(t - h, lo), min(t + h, hi)
+        p = self(np.array([a, b]))
+        return (p[1] - p[0]) / (b - a)
+
     def __call__(self, times: np.ndarray) -> np.ndarray:
         out = np.repeat(self.p[None], len(times), axis=0)  # after the last knot: hold
         for t0, t1, fn in self.segments:
@@ -357,6 +364,7 @@ def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     r_chest = r_pelvis @ _rot_y(tg.chest_pitch)
     fwd = np.stack([np.cos(tg.yaw), np.sin(tg.yaw), np.zeros_like(tg.yaw)], -1)
     left = np.stack([-np.sin(tg.yaw), np.cos(tg.yaw), np.zeros_like(tg.yaw)], -1)
+    up = np.array([0.0, 0.0, 1.0])
     j = {"pelvis": tg.pelvis}
     j["spine"] = tg.pelvis + r_pelvis @ SPINE_OFFSET
     j["head"] = j["spine"] + r_chest @ HEAD_OFFSET
@@ -364,15 +372,23 @@ def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     for side, sgn in (("left", 1.0), ("right", -1.0)):
         flip = np.array([1.0, sgn, 1.0])
         j[f"{side}_hip"] = tg.pelvis + r_pelvis @ (HIP_OFFSET * flip)
-        knee, ankle = two_bone_ik(
-            j[f"{side}_hip"], tg.ankles[side], THIGH, SHANK, fwd + 0.1 * sgn * left
-        )
+        # Pole vectors turn with the limb in the sagittal plane: for a unit hip -> ankle direction
+        # u = a fwd + b up the knee points along -b fwd + a up (forward when the foot is below,
+        # up when it is in front, down when it is behind); elbows point the opposite way.
+        u = tg.ankles[side] - j[f"{side}_hip"]
+        u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+        a, b = np.sum(u * fwd, -1, keepdims=True), u[:, 2:3]
+        knee_pole = -b * fwd + a * up + 0.1 * sgn * left
+        knee, ankle = two_bone_ik(j[f"{side}_hip"], tg.ankles[side], THIGH, SHANK, knee_pole)
         j[f"{side}_knee"], j[f"{side}_ankle"] = knee, ankle
         r_foot = _rot_z(tg.foot_yaw[side]) @ _rot_y(tg.foot_pitch[side])
         j[f"{side}_toe"] = ankle + r_foot @ FOOT_VEC
         miss[f"{side}_foot"] = np.linalg.norm(ankle - tg.ankles[side], axis=-1)
         j[f"{side}_shoulder"] = j["spine"] + r_chest @ (SHOULDER_OFFSET * flip)
-        pole = -fwd + 0.4 * sgn * left - 0.2 * np.array([0.0, 0.0, 1.0])
+        u = tg.hands[side] - j[f"{side}_shoulder"]
+        u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+        a, b = np.sum(u * fwd, -1, keepdims=True), u[:, 2:3]
+        pole = b * fwd - a * up + 0.4 * sgn * left
         elbow, wrist = two_bone_ik(j[f"{side}_shoulder"], tg.hands[side], UPPER_ARM, FOREARM, pole)
         j[f"{side}_elbow"], j[f"{side}_hand"] = elbow, wrist
         miss[f"{side}_hand"] = np.linalg.norm(wrist - tg.hands[side], axis=-1)
@@ -382,14 +398,13 @@ def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 def _foot_targets(plan: ContactPlan, side: str, times: np.ndarray, pelvis: _Piecewise):
     """Ankle targets (T, 3), heel-up angles (T,) and yaws (T,) of one foot from the plan's contacts.
 
-    A swing between two contacts moves the ankle relative to the pelvis, from where it left the
-    first
-    contact to where it meets the next, on a minimum-jerk profile ``s(tau)`` plus a vertical bump
-    ``swing_height * sin(pi tau^k)`` (``tau`` the swing's time fraction, ``k = log 0.5 / log
-    swing_peak``
-    puts the peak at ``swing_peak``; ``swing_side`` adds the same bump sideways), so a long swing
-    stays
-    in reach.
+    A swing between two contacts moves the ankle relative to the pelvis, ``ankle = pelvis + r(t)``,
+    with ``r`` a minimum-jerk path from where the foot left the first contact to where it meets the
+    next: at liftoff ``r' = 0`` (the foot leaves with the body, as a straight leg must); over the
+    last 0.15 s a cubic term makes ``r'`` cancel the pelvis' horizontal velocity at touchdown (the
+    foot lands without sliding, moving down with the body). A bump ``sin(pi tau^k)`` (``tau`` the
+    swing's time fraction, ``k = log 0.5 / log swing_peak``) scaled by ``swing_height`` upwards and
+    ``swing_side`` sideways is added. Relative to the pelvis a long swing stays in reach.
     """
     contacts = plan.contacts_of(f"{side}_foot")
     if not contacts:
@@ -418,13 +433,22 @@ def _foot_targets(plan: ContactPlan, side: str, times: np.ndarray, pelvis: _Piec
             nxt = contacts[k + 1]
             sw = (times > c.end) & (times < nxt.start)
             if np.any(sw):
-                tau = (times[sw] - c.end) / (nxt.start - c.end)
+                dur = nxt.start - c.end
+                tau = (times[sw] - c.end) / dur
                 s = _min_jerk(tau)
                 a0, b0 = pose(c, np.array([c.end]))
                 a1, _ = pose(nxt, np.array([nxt.start]))
                 r0 = a0[0] - pelvis(np.array([c.end]))[0]
                 r1 = a1[0] - pelvis(np.array([nxt.start]))[0]
-                ankle[sw] = pelvis(times[sw]) + r0 + s[:, None] * (r1 - r0)
+                # Minimum-jerk from r0 to r1 (r' = 0 at both ends: the foot leaves with the body),
+                # plus a term over the last `win` s that cancels the pelvis' horizontal velocity at
+                # touchdown (the foot lands without sliding): (q^3 - q^2) win d1, C1 at its start.
+                r = r0 + s[:, None] * (r1 - r0)
+                win = min(0.15, 0.5 * dur)
+                q = np.clip((times[sw] - (nxt.start - win)) / win, 0.0, 1.0)[:, None]
+                d1 = -pelvis.velocity(nxt.start) * [1.0, 1.0, 0.0]
+                r = r + (q**3 - q**2) * win * d1
+                ankle[sw] = pelvis(times[sw]) + r
                 bump = np.sin(np.pi * tau ** (np.log(0.5) / np.log(nxt.swing_peak)))
                 ankle[sw, 2] += nxt.swing_height * bump
                 ankle[sw, 1] += nxt.swing_side * bump
@@ -489,7 +513,15 @@ def _build(
     pos0, _ = _solve(_Targets(**{**tg.__dict__, "hands": {"left": p, "right": p}}))
     for side in ("left", "right"):
         shoulder = pos0[:, BODY_PARTS.index(f"{side}_shoulder")]
-        rel = _keyframes(times, hand_keys[side])
+        keys = list(hand_keys[side])
+        for c in plan.contacts_of(f"{side}_hand"):
+            # Key the free hand at the contact point at its ends, so it arrives and leaves smoothly.
+            keys = [k for k in keys if not c.start - 0.1 <= k[0] <= c.end + 0.1]
+            for t_c in (c.start, c.end):
+                f = int(np.clip(round(t_c * fps), 0, n - 1))
+                d = np.asarray(c.position) + [0.0, 0.0, HAND_RADIUS] - shoulder[f]
+                keys.append((t_c, (d @ fwd[f], d @ left[f], d[2])))
+        rel = _keyframes(times, sorted(keys, key=lambda k: k[0]))
         free = (
             shoulder + rel[:, :1] * fwd + rel[:, 1:2] * left + rel[:, 2:3] * np.array([0, 0, 1.0])
         )
@@ -793,7 +825,8 @@ def author_safety_vault(
             [v, 0.0, run_amp * 2 * np.pi / period * np.sin(2 * np.pi * (t - t_first) / period)]
         )
 
-    pelvis = _Piecewise(0.0, run_pelvis(0.0), run_vel(0.0), g)
+    t_pre = t_first - 3 * period  # before the strides that swing the feet in at t = 0
+    pelvis = _Piecewise(t_pre, run_pelvis(t_pre), run_vel(t_pre), g)
     pelvis.custom(t_to_start, run_pelvis, run_pelvis(t_to_start), run_vel(t_to_start))
     # Takeoff: the pelvis dips and is launched forward, a little up and to the side away from the
     # hand;
@@ -808,10 +841,10 @@ def author_safety_vault(
     pelvis.hermite(t_to, p_to, v_to)
     pelvis.ballistic(t_plant)
     pelvis.hermite(t_over, p_over, [u, -0.3, 0.0])
-    p_rel = p_over + [u * (t_release - t_over), -0.03, -0.03]
-    pelvis.hermite(t_release, p_rel, [u, 0.0, -0.5])
-    z_land = 0.84
-    vzr = -0.5
+    p_rel = p_over + [u * (t_release - t_over), -0.03, 0.0]
+    pelvis.hermite(t_release, p_rel, [u, 0.0, 0.3])  # the arm pushes off
+    z_land = 0.80
+    vzr = 0.3
     t_fall = (vzr + np.sqrt(vzr**2 + 2 * g * (p_rel[2] - z_land))) / g
     t_land = t_release + t_fall
     pelvis.ballistic(t_land)
@@ -857,17 +890,19 @@ def author_safety_vault(
                     swing_height=0.15,
                 )
             )
-        # The other foot's stance before the first stride (partly before t = 0), so it swings in.
-        prev, pside = mids[0] - period, ("right" if sides[0] == "left" else "left")
-        contacts.append(
-            Contact(
-                effector=f"{pside}_foot",
-                start=prev - stance / 2,
-                end=prev + stance / 2,
-                position=(v * prev, (1 if pside == "left" else -1) * feet_y, 0.0),
-                heel_rise=0.45,
+        # Two strides before the first (before t = 0), so that both feet swing in.
+        for k in (1, 2):
+            prev = mids[0] - k * period
+            pside = sides[0] if k == 2 else ("right" if sides[0] == "left" else "left")
+            contacts.append(
+                Contact(
+                    effector=f"{pside}_foot",
+                    start=prev - stance / 2,
+                    end=prev + stance / 2,
+                    position=(v * prev, (1 if pside == "left" else -1) * feet_y, 0.0),
+                    heel_rise=0.45,
+                )
             )
-        )
         contacts.append(
             Contact(
                 effector="right_foot",
@@ -936,8 +971,8 @@ def author_safety_vault(
             "left": [
                 (0, (0.0, 0.05, -0.50)),
                 (t_to_start, (0.15, 0.05, -0.45)),
-                (t_land, (0.25, 0.10, -0.35)),
-                (t_absorb, (0.30, 0.10, -0.35)),
+                (t_land, (-0.15, 0.15, -0.45)),
+                (t_absorb, (0.15, 0.10, -0.45)),
                 (t_up, (0.03, 0.03, -0.55)),
             ],
             "right": [
