@@ -1,25 +1,21 @@
-"""MeshMimicEnv step throughput against raw ``mj_step`` on the same compiled model and the same
-states.
+"""MeshMimicEnv step throughput against raw ``mj_step`` on the same compiled model and states.
 
     OMP_NUM_THREADS=1 python benchmarks/env_step.py [--scene NAME | --scene-dir DIR] [--steps 1500]
 
-1. One env (training settings: noise and randomisation on) runs ``--steps`` control steps with
-small random
-   actions, resetting when an episode ends; every pre-step state (qpos, qvel, ctrl, time) is
+1. One env (training settings: noise and randomisation on) runs ``--steps`` control steps with small
+   random actions, resetting when an episode ends; every pre-step state (qpos, qvel, ctrl, time) is
    recorded.
-2. The same seeded run is timed (``env.step`` calls only; resets are timed apart), and, in
-alternating
-   blocks of 25 steps, raw MuJoCo: each recorded state is written into a second ``MjData`` of the
-   same
+2. The same seeded run is timed (``env.step`` calls only; resets apart) and, in alternating blocks
+   of 25 steps, raw MuJoCo: each recorded state is written into a second ``MjData`` of the same
    compiled model and only ``mj_step(model, data, 4)`` is timed (4 substeps = one control step).
-Times are the thread's CPU time (``time.thread_time``), so that waiting for a core that other
-jobs hold is not counted. This runs ``--rounds`` times; medians are printed with the ratio raw_time / env_time (1.0 means
-the env adds nothing; the goal is >= 0.8). Then vectorised throughput: gymnasium ``AsyncVectorEnv``
-with 1
-and 2 worker processes against the single in-process env.
+   Times are the thread's CPU time (``time.thread_time``), so that waiting for a core that other
+   jobs hold is not counted. This runs ``--rounds`` times; medians are printed with the ratio
+   raw_time / env_time (1.0: the env adds nothing; the goal is >= 0.8).
+3. Wall-clock throughput of gymnasium ``AsyncVectorEnv`` with 1 and 2 worker processes next to the
+   single in-process env.
+
 Without ``--scene``/``--scene-dir`` a test scene is built in a temp folder (the G1 squatting beside
-a box).
-"""
+a box)."""
 
 from __future__ import annotations
 
@@ -60,9 +56,8 @@ def record(env, acts):
 
 def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, float, int]:
     """Seconds in ``env.step``, in raw ``mj_step`` (same states, a second MjData of the same model)
-    and in
-    resets, alternating blocks of ``block`` steps so that load changes on a shared machine hit
-    both."""
+    and in resets, alternating blocks of ``block`` steps so that load changes on a shared machine
+    hit both."""
     m, n = env.model, env.cfg.decimation
     raw = mujoco.MjData(m)
     env.reset(seed=0)
@@ -85,6 +80,18 @@ def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, 
             mujoco.mj_step(m, raw, n)
             raw_s += pc() - t0
     return step_s, raw_s, reset_s, resets
+
+
+def single_throughput(env, steps: int) -> float:
+    """Wall-clock steps/s of one in-process env (the baseline of the vector figures)."""
+    env.reset(seed=0)
+    acts = actions(steps)
+    t0 = time.perf_counter()
+    for a in acts:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
 
 
 def vector_throughput(fn, workers: int, steps: int) -> float:
@@ -146,9 +153,10 @@ def main(argv=None) -> int:
     )
     if not args.no_vector:
         fn = functools.partial(make_env, args.scene, args.scene_dir)
-        single = n / env_t
+        single = single_throughput(env, args.vec_steps)
         one = vector_throughput(fn, 1, args.vec_steps)
         two = vector_throughput(fn, 2, args.vec_steps)
+        print("wall-clock throughput (env steps/s, all workers together):")
         print(f"{'single env in-process':34s}{single:10.0f}")
         print(f"{'AsyncVectorEnv, 1 worker':34s}{one:10.0f}")
         label = "AsyncVectorEnv, 2 workers"

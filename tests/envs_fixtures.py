@@ -25,8 +25,8 @@ def env_scene_dir(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def env_test_ids(env_scene_dir):
-    """Registers the test scene as ``MeshMimic-EnvTestSquat-v0`` (+ ``-NoStateEst-v0``); returns
-    the ids."""
+    """Registers the test scene as ``MeshMimic-EnvTestSquat-v0`` (+ ``-NoStateEst-v0``); returns the
+    ids."""
     return register_scene(scene_dir=env_scene_dir, name=TEST_SCENE)
 
 

@@ -37,8 +37,7 @@ from meshmimic_envs.scenes.scene import scene_folder
 
 
 def _built_ids() -> list[str]:
-    """Registered MeshMimic ids whose scene folder exists (the built datasets), at collection
-    time."""
+    """Registered MeshMimic ids whose scene folder exists (built datasets), at collection time."""
     built = set(list_scenes())
     return [i for i in gym.registry if i.startswith("MeshMimic-") and i.split("-")[1] in built]
 

@@ -1,8 +1,7 @@
 """The MeshMimic tracking environment: ``MeshMimicEnv``, its config and terms, and the registration.
 
 ``MeshMimicEnv`` is imported lazily so that ``import meshmimic_envs`` (which registers the ids)
-stays cheap.
-"""
+stays cheap."""
 
 from meshmimic_envs.envs.registration import env_ids, register_envs, register_scene
 

@@ -1,10 +1,8 @@
 """Configuration of the tracking env: term dicts (mjlab style) and dataclasses with units.
 
 ``tracking_cfg(scene="CB2", state_estimation=False)`` returns a fresh config; a variant changes one
-entry
-by key (``cfg.rewards["action_rate_l2"].weight = -0.2``, ``del
-cfg.observations["policy"]["base_lin_vel_b"]``).
-"""
+entry by key (``cfg.rewards["action_rate_l2"].weight = -0.2``, ``del
+cfg.observations["policy"]["base_lin_vel_b"]``)."""
 
 from __future__ import annotations
 
@@ -66,8 +64,7 @@ class RandomizationCfg:
     friction_range: tuple[float, float] = (0.3, 1.6)
     """Sliding friction coefficient of the robot's collision geoms, uniform (unitless)."""
     torso_com_offset: tuple[float, float, float] = (0.025, 0.05, 0.05)
-    """Half-widths of the uniform offset of the torso's centre of mass, x y z in the torso frame,
-    m."""
+    """Half-widths of the uniform torso centre-of-mass offset, x y z in the torso frame, m."""
     joint_offset: float = 0.01
     """Half-width of the uniform per-joint offset of the default pose (encoder calibration error),
     rad."""
@@ -76,14 +73,12 @@ class RandomizationCfg:
     push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)
     """Half-widths of the uniform pelvis velocity change of a push, x y z world, m/s."""
     push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)
-    """Half-widths of the uniform pelvis angular velocity change of a push, roll pitch yaw,
-    rad/s."""
+    """Half-widths of the uniform pelvis angular velocity change of a push, r p y, rad/s."""
 
 
 @dataclass(kw_only=True)
 class SamplingCfg:
-    """Reference-state initialisation: adaptive start-frame sampling and start noise
-    (BeyondMimic)."""
+    """Reference-state initialisation: adaptive start frames and start noise (BeyondMimic)."""
 
     adaptive: bool = True
     """Sample start frames by failure-weighted bins (else uniformly)."""

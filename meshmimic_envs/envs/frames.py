@@ -1,5 +1,4 @@
-"""Rotation helpers the tracking terms share (numpy, batched over leading axes; quaternions
-wxyz)."""
+"""Rotation helpers the tracking terms share (numpy, batched over leading axes; wxyz)."""
 
 from __future__ import annotations
 
@@ -64,6 +63,6 @@ def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def mat_to_6d(mat: np.ndarray) -> np.ndarray:
     """The 6D rotation representation (Zhou et al. 2019): the first two columns of ``mat`` (..., 3,
-    3),
-    flattened row-major to ``(..., 6)`` as BeyondMimic does (``mat[..., :2].reshape(..., 6)``)."""
+    3), flattened row-major to ``(..., 6)`` as BeyondMimic does (``mat[..., :2].reshape(..., 6)``).
+    """
     return mat[..., :2].reshape(*mat.shape[:-2], 6)

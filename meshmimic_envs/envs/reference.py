@@ -1,6 +1,5 @@
 """The reference motion as the env reads it: per-frame tables cut from a
-:class:`~meshmimic_envs.clips.clip.Clip`
-once, so that a control step only indexes them."""
+:class:`~meshmimic_envs.clips.clip.Clip` once, so that a control step only indexes them."""
 
 from __future__ import annotations
 
@@ -50,8 +49,7 @@ def build_reference(
     """Cut the tables the env needs from ``clip`` (any joint order; bodies found by name).
 
     Raises:
-        InvalidClip: a G1 joint, a tracked body or the pelvis is missing from the clip.
-    """
+        InvalidClip: a G1 joint, a tracked body or the pelvis is missing from the clip."""
     missing = [j for j in g1.JOINT_NAMES if j not in clip.joint_names]
     if missing:
         raise InvalidClip(f"{where}: joint_names lacks the G1 joints {missing}")

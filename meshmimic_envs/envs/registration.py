@@ -1,12 +1,9 @@
 """Gymnasium registration of ``MeshMimic-<Scene>-v0`` and ``MeshMimic-<Scene>-NoStateEst-v0``.
 
 Called on ``import meshmimic_envs``. Cheap by design: it lists the scene folders under
-``datasets_root()``
-(a directory listing, no file reads) and registers the eight canonical scenes whether built or not;
-making
-an env of an unbuilt scene raises :class:`~meshmimic_envs.scenes.SceneNotBuilt` with the build
-command.
-"""
+``datasets_root()`` (a directory listing, no file reads) and registers the eight canonical scenes
+whether built or not; making an env of an unbuilt scene raises
+:class:`~meshmimic_envs.scenes.SceneNotBuilt` with the build command."""
 
 from __future__ import annotations
 

@@ -2,10 +2,8 @@
 reference.
 
 The ghost is the reference pose at the current frame, drawn by adding the robot's geoms a second
-time
-(``mjv_addGeoms`` on a second ``MjData`` holding the reference ``qpos``) with a see-through colour.
-Headless: set ``MUJOCO_GL=egl`` (or ``osmesa``) before MuJoCo is imported.
-"""
+time (``mjv_addGeoms`` on a second ``MjData`` holding the reference ``qpos``) with a see-through
+colour. Headless: set ``MUJOCO_GL=egl`` (or ``osmesa``) before MuJoCo is imported."""
 
 from __future__ import annotations
 
@@ -67,8 +65,8 @@ class TrackingRenderer:
 
 
 def render_rgb(env) -> np.ndarray:
-    """Render ``env`` (a :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv`), creating its
-    renderer once."""
+    """Render ``env`` (a :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv`), creating its renderer
+    once."""
     if env._renderer is None:
         env._renderer = TrackingRenderer(env)
     return env._renderer.render(env)
@@ -86,9 +84,8 @@ def record_video(
     (imageio-ffmpeg).
 
     ``policy(obs) -> action``; the default holds the default pose (zero action). The episode runs
-    until it
-    terminates, is truncated or reaches ``max_steps``; the video plays at the control rate (50 fps).
-    """
+    until it terminates, is truncated or reaches ``max_steps``; the video plays at the control rate
+    (50 fps)."""
     import imageio.v2 as imageio
 
     base = getattr(env, "unwrapped", env)

@@ -1,14 +1,10 @@
 """Reference-state initialisation: where in the clip an episode starts, and the start-state noise.
 
 Adaptive sampling (BeyondMimic, Liao et al. 2025, Sec. IV-C): the clip is cut into bins of
-``bin_duration_s``;
-each bin keeps an exponential moving average ``f_i`` of how often episodes failed in it. Start bins
-are drawn
-with ``p_i ∝ sum_{k<K} lambda^k (f_{i+k} + u / N)``, so the bins just before a hard part are drawn
-more often;
-``u`` keeps a uniform floor; the last bin's weight is replicated past the clip's end. The start
-frame is uniform inside the drawn bin.
-"""
+``bin_duration_s``; each bin keeps an exponential moving average ``f_i`` of how often episodes
+failed in it. Start bins are drawn with ``p_i ∝ sum_{k<K} lambda^k (f_{i+k} + u / N)``, so the bins
+just before a hard part are drawn more often; ``u`` keeps a uniform floor; the last bin's weight is
+replicated past the clip's end. The start frame is uniform inside the drawn bin."""
 
 from __future__ import annotations
 
@@ -69,9 +65,8 @@ def perturb_start_state(
     """Add the start noise to a reference state ``qpos (36,)``, ``qvel (35,)`` (root quat wxyz).
 
     Pelvis position += U(+-root_pos_noise); orientation = q(roll, pitch, yaw noise) * q (world
-    frame);
-    velocities += U(+-...); joints += U(+-joint_pos_noise), clipped to ``joint_limits (29, 2)``.
-    """
+    frame); velocities += U(+-...); joints += U(+-joint_pos_noise), clipped to ``joint_limits (29,
+    2)``."""
     qpos, qvel = qpos.copy(), qvel.copy()
     qpos[:3] += rng.uniform(-1, 1, 3) * cfg.root_pos_noise
     rpy = rng.uniform(-1, 1, 3) * cfg.root_rot_noise

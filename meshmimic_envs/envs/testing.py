@@ -1,11 +1,8 @@
 """Small scenes for tests, benchmarks and smoke runs without built datasets.
 
 The clips come from :func:`meshmimic_envs.clips.kinematics.clip_from_qpos`: the default stance held
-still,
-or a squat made by interpolating joint angles, with the pelvis height chosen every frame so that
-the lowest
-foot collision point touches the ground (z = 0).
-"""
+still, or a squat made by interpolating joint angles, with the pelvis height chosen every frame so
+that the lowest foot collision point touches the ground (z = 0)."""
 
 from __future__ import annotations
 

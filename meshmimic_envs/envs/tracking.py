@@ -33,32 +33,27 @@ class MeshMimicEnv(gym.Env):
     ## Description
     A Unitree G1 (29 DoF, mjlab model, BeyondMimic gains) stands on the terrain of a MeshMimic scene
     (``datasets/<Scene>/``: boxes and meshes built from a human capture) and must reproduce the
-    scene's
-    reference clip, a retargeted human motion that climbs, jumps or vaults on that terrain. Physics
-    runs at
-    200 Hz (5 ms, implicitfast, Newton), control at 50 Hz (4 substeps); the clip is played at 50 Hz.
+    scene's reference clip, a retargeted human motion that climbs, jumps or vaults on that terrain.
+    Physics runs at 200 Hz (5 ms, implicitfast, Newton), control at 50 Hz (4 substeps); the clip is
+    played at 50 Hz.
 
     ## Action Space
     ``Box(-action_limit, action_limit, (29,), float32)`` in
-    :data:`~meshmimic_envs.robots.g1.JOINT_NAMES`
-    order. Each joint's position servo gets the target ``q0 + ACTION_SCALE * a`` (rad), where
-    ``q0`` is the
-    default stance (plus the episode's joint offsets when randomising); the servos apply
-    ``kp (target - q) - kd dq`` clamped to the motor's effort limit.
+    :data:`~meshmimic_envs.robots.g1.JOINT_NAMES` order. Each joint's position servo gets the target
+    ``q0 + ACTION_SCALE * a`` (rad), where ``q0`` is the default stance (plus the episode's joint
+    offsets when randomising); the servos apply ``kp (target - q) - kd dq`` clamped to the motor's
+    effort limit.
 
     ## Observation Space
     ``Dict(policy=Box, critic=Box)`` (float32). ``observation_structure`` gives each term's slice:
 
     - ``policy``: ``ref_joint_pos``, ``ref_joint_vel`` (reference joints at frames ``t-5..t+5``, 11
-    x 29
-      each), ``ref_anchor_pos_b`` (3, reference torso position in the robot torso frame),
-      ``ref_anchor_ori_b``
-      (6, its orientation as the 6D representation), ``base_lin_vel_b`` (3), ``base_ang_vel_b`` (3),
-      ``joint_pos_rel`` (29), ``joint_vel`` (29), ``last_action`` (29). In training, BeyondMimic's
-      uniform
-      noise is added (0.25 m, 0.05, 0.5 m/s, 0.2 rad/s, 0.01 rad, 0.5 rad/s). The ``-NoStateEst``
-      variant
-      (``state_estimation=False``) has no ``ref_anchor_pos_b`` and no ``base_lin_vel_b``.
+      x 29 each), ``ref_anchor_pos_b`` (3, reference torso position in the robot torso frame),
+      ``ref_anchor_ori_b`` (6, its orientation as the 6D representation), ``base_lin_vel_b`` (3),
+      ``base_ang_vel_b`` (3), ``joint_pos_rel`` (29), ``joint_vel`` (29), ``last_action`` (29). In
+      training, BeyondMimic's uniform noise is added (0.25 m, 0.05, 0.5 m/s, 0.2 rad/s, 0.01 rad,
+      0.5 rad/s). The ``-NoStateEst`` variant (``state_estimation=False``) has no
+      ``ref_anchor_pos_b`` and no ``base_lin_vel_b``.
     - ``critic``: the same terms without noise (always with the two state-estimation terms), plus
       ``body_pos_b`` (14 x 3) and ``body_ori_b`` (14 x 6) of the tracked bodies in the torso frame,
       ``height_scan`` (11 x 11 torso heights above the terrain on a 0.1 m yaw-aligned grid) and
@@ -66,44 +61,35 @@ class MeshMimicEnv(gym.Env):
 
     ## Rewards
     ``reward = sum_k weight_k * term_k`` (not multiplied by dt); ``info["reward_<k>"]`` holds each
-    weighted
-    term. Tracking terms are ``exp(-err / std^2)`` (see :mod:`meshmimic_envs.envs.terms.rewards`):
-    ``anchor_pos_error_exp`` 0.5 / 0.3 m, ``anchor_ori_error_exp`` 0.5 / 0.4 rad,
-    ``body_pos_error_exp``
-    1.0 / 0.3 m, ``body_ori_error_exp`` 1.0 / 0.4 rad, ``body_lin_vel_error_exp`` 1.0 / 1.0 m/s,
+    weighted term. Tracking terms are ``exp(-err / std^2)`` (see
+    :mod:`meshmimic_envs.envs.terms.rewards`): ``anchor_pos_error_exp`` 0.5 / 0.3 m,
+    ``anchor_ori_error_exp`` 0.5 / 0.4 rad, ``body_pos_error_exp`` 1.0 / 0.3 m,
+    ``body_ori_error_exp`` 1.0 / 0.4 rad, ``body_lin_vel_error_exp`` 1.0 / 1.0 m/s,
     ``body_ang_vel_error_exp`` 1.0 / 3.14 rad/s; penalties ``action_rate_l2`` -0.1,
-    ``joint_pos_limits``
-    -10 (beyond 90 % of each range), ``undesired_contacts`` -0.1 per body other than feet and hands
-    in
-    contact. ``info["error_<k>"]`` holds the raw tracking errors (squared, m^2, rad^2, ...).
+    ``joint_pos_limits`` -10 (beyond 90 % of each range), ``undesired_contacts`` -0.1 per body other
+    than feet and hands in contact. ``info["error_<k>"]`` holds the raw tracking errors (squared,
+    m^2, rad^2, ...).
 
     ## Starting State
     Reference-state initialisation: a start frame drawn by adaptive, failure-weighted bins of 1 s;
-    the G1 is
-    put in the reference pose and velocity of that frame plus uniform noise (pelvis +-5 cm xy, +-1
-    cm z,
-    +-0.1 rad roll/pitch, +-0.2 rad yaw, velocities, joints +-0.1 rad). With ``play=True``: frame
-    0, no noise.
-    ``reset(options={"frame": k})`` starts at frame ``k``.
+    the G1 is put in the reference pose and velocity of that frame plus uniform noise (pelvis +-5 cm
+    xy, +-1 cm z, +-0.1 rad roll/pitch, +-0.2 rad yaw, velocities, joints +-0.1 rad). With
+    ``play=True``: frame 0, no noise. ``reset(options={"frame": k})`` starts at frame ``k``.
 
     ## Episode End
     ``terminated`` when the torso height error exceeds 0.25 m (``bad_anchor_pos_z``), the gravity
-    direction
-    in the torso frame differs from the reference's by more than 0.8 in z (``bad_anchor_ori``), or
-    a foot or
-    hand height error exceeds 0.25 m (``bad_ee_pos_z``). ``truncated`` when the clip ends
-    (``time_out``).
+    direction in the torso frame differs from the reference's by more than 0.8 in z
+    (``bad_anchor_ori``), or a foot or hand height error exceeds 0.25 m (``bad_ee_pos_z``).
+    ``truncated`` when the clip ends (``time_out``).
 
     ## Arguments
     ``MeshMimicEnv(*, scene=None, scene_dir=None, state_estimation=True, play=False, cfg=None,
     render_mode=None, width=640, height=480)``: ``scene`` a name under ``datasets_root()`` or
-    ``scene_dir``
-    a scene folder; ``cfg`` a full :class:`~meshmimic_envs.envs.config.TrackingCfg` (from
-    :func:`~meshmimic_envs.envs.config.tracking_cfg`) wins over the other task arguments; ``play``
-    turns
-    noise and randomisation (friction, torso CoM, joint offsets, pushes) off;
-    ``render_mode="rgb_array"``
-    renders the robot, the terrain and a translucent reference ghost (``MUJOCO_GL=egl`` headless).
+    ``scene_dir`` a scene folder; ``cfg`` a full :class:`~meshmimic_envs.envs.config.TrackingCfg`
+    (from :func:`~meshmimic_envs.envs.config.tracking_cfg`) wins over the other task arguments;
+    ``play`` turns noise and randomisation (friction, torso CoM, joint offsets, pushes) off;
+    ``render_mode="rgb_array"`` renders the robot, the terrain and a translucent reference ghost
+    (``MUJOCO_GL=egl`` headless).
 
     ## Version History
     - v0: initial release (BeyondMimic tracking MDP, asymmetric observations, terrain height scan).
@@ -316,9 +302,8 @@ class MeshMimicEnv(gym.Env):
 
     def _build_observation_layout(self) -> None:
         """Slices of every term. Each distinct term is evaluated once per step into one value
-        buffer; a
-        group is then a single gather from it (``values.take(index)``), so groups share their common
-        terms."""
+        buffer; a group is then a single gather from it (``values.take(index)``), so groups share
+        their common terms."""
         self.observation_structure: dict[str, dict[str, slice]] = {}
         self._obs_noise, self._obs_index = {}, {}
         self._obs_terms: list[tuple] = []  # distinct (func, params, slice in the value buffer)
@@ -388,9 +373,8 @@ class MeshMimicEnv(gym.Env):
         """The reference at ``frame``, and its re-anchoring to the robot torso's xy and yaw.
 
         ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b - p^ref_a) + (x_a,
-        y_a,
-        z^ref_a)`` and ``q^rel_b = qz(dyaw) q^ref_b`` (as the 4x4 matrix of left multiplication).
-        """
+        y_a, z^ref_a)`` and ``q^rel_b = qz(dyaw) q^ref_b`` (as the 4x4 matrix of left
+        multiplication)."""
         f, a, ref = self.frame, self.anchor, self.ref
         self.ref_body_pos_w = ref.body_pos_w[f]
         self.ref_body_quat_w = ref.body_quat_w[f]
@@ -433,10 +417,9 @@ class MeshMimicEnv(gym.Env):
         return self._scan_offsets @ rot + self.body_pos_w[self.anchor, :2]
 
     def scan_heights(self) -> np.ndarray:
-        """Terrain heights (m) at :meth:`scan_points_xy`, fast: raster cells of the grid
-        precomputed for
-        :data:`SCAN_YAW_BINS` torso yaws (placement error <= half a cell + 0.7 m * pi / bins, ~1.9
-        cm)."""
+        """Terrain heights (m) at :meth:`scan_points_xy`, fast: raster cells of the grid precomputed
+        for :data:`SCAN_YAW_BINS` torso yaws (placement error <= half a cell + 0.7 m * pi / bins,
+        ~1.9 cm)."""
         x, y = self.body_pos_w[self.anchor, :2].tolist()
         c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
         k = int(round(math.atan2(s, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
@@ -568,10 +551,9 @@ class MeshMimicEnv(gym.Env):
     def set_state(
         self, qpos: np.ndarray, qvel: np.ndarray | None = None, *, frame: int | None = None
     ) -> None:
-        """Put the robot in ``qpos (36,)`` (root xyz, quat wxyz, joints) and ``qvel (35,)`` (zero
-        if None)
-        against reference ``frame`` (default: the current one); no physics step (``mj_forward``
-        only)."""
+        """Put the robot in ``qpos (36,)`` (root xyz, quat wxyz, joints) and ``qvel (35,)`` (zero if
+        None) against reference ``frame`` (default: the current one); no physics step
+        (``mj_forward`` only)."""
         m, d = self.model, self.data
         d.qpos[self.qpos_slice] = qpos
         d.qvel[self.qvel_slice] = 0.0 if qvel is None else qvel

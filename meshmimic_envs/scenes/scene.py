@@ -4,13 +4,11 @@
 Folder layout (DESIGN.md)::
 
     <Scene>/
-        terrain.obj         visual mesh of the terrain solids   (Terrain.save / Terrain.load)
-        primitives.json     the terrain's primitives (boxes, planes)
-        collision/          convex pieces of non-box solids (filled by compose_scene's
-        decomposition cache)
-        clip.npz            the reference clip (Clip.save / Clip.load)
-        scene.json          the card: name, description, source and licence, build command, build
-        metrics
+        terrain.obj       visual mesh of the terrain solids (Terrain.save / Terrain.load)
+        primitives.json   the terrain's primitives (boxes, planes)
+        collision/        convex collision pieces (written by compose_scene(collision_dir=...))
+        clip.npz          the reference clip (Clip.save / Clip.load)
+        scene.json        the card: name, description, source and licence, build command, metrics
 
 The environment reads only this folder; it never imports reconstruction or retargeting code.
 """
@@ -69,9 +67,7 @@ def datasets_root() -> Path:
 
     Order: ``$MESHMIMIC_DATASETS``; the repository's top-level ``datasets/`` (an editable install);
     an installed copy at ``meshmimic_envs/_datasets``. The first that is set (or exists) wins;
-    without
-    any, the repository path is returned (it may not exist yet).
-    """
+    without any, the repository path is returned (it may not exist yet)."""
     if os.environ.get(DATASETS_ENV):
         return Path(os.environ[DATASETS_ENV]).expanduser()
     import meshmimic_envs
@@ -104,8 +100,7 @@ def scene_folder(name_or_path: str | os.PathLike) -> Path:
     Raises:
         SceneNotBuilt: a canonical scene (or a name) whose folder is missing, with the build
         command.
-        NameNotFound: an unknown scene name, listing the built and canonical scenes.
-    """
+        NameNotFound: an unknown scene name, listing the built and canonical scenes."""
     text = str(name_or_path)
     bare = os.sep not in text and "/" not in text
     if bare and is_scene_folder(datasets_root() / text):  # a bare name: datasets_root() first
@@ -134,8 +129,7 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
     Raises:
         SceneNotBuilt, NameNotFound: see :func:`scene_folder`.
         InvalidDataset: ``scene.json`` is not a JSON object.
-        InvalidClip, InvalidTerrain: from the clip and terrain loaders.
-    """
+        InvalidClip, InvalidTerrain: from the clip and terrain loaders."""
     from meshmimic_envs.terrain import Terrain
 
     folder = scene_folder(name_or_path)
@@ -162,8 +156,7 @@ def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
     """Write ``scene`` into ``folder`` atomically (a temp folder beside it, then a rename).
 
     An existing folder is replaced as a whole, so a reader never sees a half-written scene. The card
-    is written with ``name`` set to ``scene.name``.
-    """
+    is written with ``name`` set to ``scene.name``."""
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))

@@ -2,9 +2,8 @@
 otherwise.
 
 Notation: ``p_a, R_a`` the robot torso position and rotation, ``p^ref_a, R^ref_a`` the reference
-torso at the
-current frame, ``q`` joint positions, ``q0`` the default pose (plus the episode's joint offsets).
-"""
+torso at the current frame, ``q`` joint positions, ``q0`` the default pose (plus the episode's joint
+offsets)."""
 
 from __future__ import annotations
 
@@ -14,8 +13,7 @@ from meshmimic_envs.envs.frames import mat_to_6d
 
 
 def ref_joint_pos(env) -> np.ndarray:
-    """``q^ref[t+k]`` for ``k = -history..future`` (rad), frames clamped to the clip;
-    ``(H*29,)``."""
+    """``q^ref[t+k]``, ``k = -history..future`` (rad), frames clamped to the clip; ``(H*29,)``."""
     return env.ref.joint_pos_horizon[env.frame]
 
 
@@ -73,8 +71,7 @@ def body_ori_b(env) -> np.ndarray:
 
 def height_scan(env) -> np.ndarray:
     """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid
-    ``g_i`` around
-    the torso (m), row-major over the grid; ``(n*n,)``."""
+    ``g_i`` around the torso (m), row-major over the grid; ``(n*n,)``."""
     return env.anchor_pos_w[2] - env.scan_heights()
 
 

@@ -1,14 +1,13 @@
 """Reward terms (BeyondMimic's tracking reward). The env sums ``weight * term`` and reports each
-weighted
-term as ``info["reward_<name>"]``.
+weighted term as ``info["reward_<name>"]``.
 
 Tracking terms compare the robot with the reference *re-anchored* to the robot (BeyondMimic): the
-reference
-bodies are moved so that the reference torso sits at the robot torso's xy and yaw, keeping the
-reference
-heights, ``p^rel_b = (x_a, y_a, z^ref_a) + Rz(dyaw) (p^ref_b - p^ref_a)``, ``q^rel_b = qz(dyaw)
-q^ref_b``.
-The torso terms use the global reference pose. ``angle(q1, q2) = 2 acos |<q1, q2>|``.
+reference bodies are moved so that the reference torso sits at the robot torso's xy and yaw, keeping
+the reference heights::
+
+    p^rel_b = (x_a, y_a, z^ref_a) + Rz(dyaw) (p^ref_b - p^ref_a),   q^rel_b = qz(dyaw) q^ref_b
+
+The torso terms use the global reference pose. ``angle(q1, q2) = 2 acos |<q1, q2>|`` (rad).
 """
 
 from __future__ import annotations
@@ -23,12 +22,13 @@ from meshmimic_envs.envs.frames import quat_angle
 def tracking_errors(env) -> dict[str, float]:
     """The tracking errors of the current step (squared norms, means over the tracked bodies).
 
-    ``anchor_pos``: ``||p^ref_a - p_a||^2`` (m^2); ``anchor_ori``: ``angle(q^ref_a, q_a)^2``
-    (rad^2);
-    ``body_pos``: ``mean_b ||p^rel_b - p_b||^2``; ``body_ori``: ``mean_b angle(q^rel_b, q_b)^2``;
-    ``body_lin_vel``: ``mean_b ||v^ref_b - v_b||^2`` ((m/s)^2); ``body_ang_vel``: ``mean_b
-    ||w^ref_b - w_b||^2``;
-    ``joint_pos``: ``mean_j (q^ref_j - q_j)^2``; ``joint_vel``: ``mean_j (dq^ref_j - dq_j)^2``.
+    - ``anchor_pos``: ``||p^ref_a - p_a||^2`` (m^2)
+    - ``anchor_ori``: ``angle(q^ref_a, q_a)^2`` (rad^2)
+    - ``body_pos``: ``mean_b ||p^rel_b - p_b||^2`` (m^2)
+    - ``body_ori``: ``mean_b angle(q^rel_b, q_b)^2`` (rad^2)
+    - ``body_lin_vel``: ``mean_b ||v^ref_b - v_b||^2`` ((m/s)^2, body origins, world frame)
+    - ``body_ang_vel``: ``mean_b ||w^ref_b - w_b||^2`` ((rad/s)^2, world frame)
+    - ``joint_pos``: ``mean_j (q^ref_j - q_j)^2``; ``joint_vel``: ``mean_j (dq^ref_j - dq_j)^2``
     """
     a, f, ref = env.anchor, env.frame, env.ref
     nb, nj = len(env.body_pos_w), len(env.joint_pos)

@@ -2,8 +2,7 @@
 truncates it.
 
 Heights are compared with the global reference (the re-anchoring of :mod:`.rewards` keeps reference
-heights).
-"""
+heights)."""
 
 from __future__ import annotations
 
