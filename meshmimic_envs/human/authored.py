@@ -39,7 +39,6 @@ from dataclasses import asdict, dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
 from meshmimic_envs.human.motion import BODY_PARTS, HumanMotion
@@ -242,6 +241,8 @@ class _Piecewise:
         self.g = np.array([0.0, 0.0, -gravity])
 
     def hermite(self, t1: float, p1, v1) -> None:
+        from scipy.interpolate import CubicHermiteSpline  # 0.5 s to import: only when authoring
+
         p1, v1 = np.asarray(p1, float), np.asarray(v1, float)
         spline = CubicHermiteSpline([self.t, t1], np.stack([self.p, p1]), np.stack([self.v, v1]))
         self.segments.append((self.t, t1, spline))
@@ -306,6 +307,8 @@ def _rot_x(a: np.ndarray) -> np.ndarray:
 
 def _keyframes(times: np.ndarray, keys: Sequence[tuple[float, object]]) -> np.ndarray:
     """Shape-preserving (PCHIP) interpolation of ``(t, value)`` keys at ``times``, held outside."""
+    from scipy.interpolate import PchipInterpolator
+
     kt = np.array([k[0] for k in keys], float)
     kv = np.array([np.asarray(k[1], float) for k in keys])
     if len(kt) == 1:
