@@ -356,6 +356,18 @@ def test_registration_lists_folders_without_reading_clips(tmp_path, monkeypatch)
         gym.registry.pop(env_id, None)
 
 
+def test_import_registers_without_loading_physics_or_clips():
+    code = (
+        "import sys, gymnasium as gym, meshmimic_envs\n"
+        "assert 'MeshMimic-CB2-NoStateEst-v0' in gym.registry\n"
+        "heavy = [m for m in ('mujoco', 'meshmimic_envs.clips.clip', 'meshmimic_envs.terrain',"
+        " 'meshmimic_envs.envs.tracking') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+
+
 def test_make_by_module_prefix_and_kwargs(env_test_ids):
     env = gym.make(f"meshmimic_envs:{env_test_ids[1]}")
     assert "base_lin_vel_b" not in env.unwrapped.observation_structure["policy"]

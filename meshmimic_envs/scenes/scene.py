@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from meshmimic_envs.clips.clip import Clip
 from meshmimic_envs.errors import InvalidDataset, NameNotFound
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # imported where used: registration (on ``import meshmimic_envs``) only lists
+    from meshmimic_envs.clips.clip import Clip
     from meshmimic_envs.terrain import Terrain
 
 CANONICAL_SCENES: tuple[str, ...] = ("Walk1", "JB1", "JB2", "CB1", "CB2", "SV1", "SV2", "JCD1")
@@ -130,6 +130,7 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
         SceneNotBuilt, NameNotFound: see :func:`scene_folder`.
         InvalidDataset: ``scene.json`` is not a JSON object.
         InvalidClip, InvalidTerrain: from the clip and terrain loaders."""
+    from meshmimic_envs.clips.clip import Clip
     from meshmimic_envs.terrain import Terrain
 
     folder = scene_folder(name_or_path)
