@@ -252,40 +252,42 @@ def parse_bvh(text: str, where: str = "<bvh>") -> BvhData:
 
     n_ch = ncols[0]
     col_names = [f"{j.name}.{c}" for j in joints for c in j.channels]
-    values = np.empty((num_frames, n_ch))
-    k = 0
-    for lineno in range(i + 1, len(lines) + 1):
-        words = lines[lineno - 1].split()
-        if not words:
-            continue
-        if k >= num_frames:
-            raise InvalidMotion(
-                f"{where}: line {lineno}: more frame lines than Frames: {num_frames}"
-            )
+    # One split per line, one C-level float conversion for the block; the slow per-line path runs
+    # only to name the bad line and field.
+    linenos = [ln for ln in range(i + 1, len(lines) + 1) if lines[ln - 1].strip()]
+    rows = [lines[ln - 1].split() for ln in linenos]
+    if len(rows) > num_frames:
+        raise InvalidMotion(
+            f"{where}: line {linenos[num_frames]}: more frame lines than Frames: {num_frames}"
+        )
+    for k, (lineno, words) in enumerate(zip(linenos, rows, strict=True)):
         if len(words) != n_ch:
             raise InvalidMotion(
                 f"{where}: line {lineno}: frame {k} has {len(words)} values, expected "
                 f"{n_ch} (the sum of the CHANNELS counts)"
             )
-        try:
-            row = np.array(words, dtype=float)
-        except ValueError:
-            bad = next(c for c, w in enumerate(words) if not _is_float(w))
-            raise InvalidMotion(
-                f"{where}: line {lineno}: frame {k} field {col_names[bad]} is not a "
-                f"number: {words[bad]!r}"
-            ) from None
-        if not np.all(np.isfinite(row)):
-            bad = int(np.argmax(~np.isfinite(row)))
-            raise InvalidMotion(
-                f"{where}: line {lineno}: frame {k} field {col_names[bad]} is not finite: "
-                f"{words[bad]!r}"
-            )
-        values[k] = row
-        k += 1
-    if k != num_frames:
+    if len(rows) != num_frames:
         raise InvalidMotion(
-            f"{where}: line {len(lines)}: the file has {k} frame lines but Frames: {num_frames}"
+            f"{where}: line {len(lines)}: the file has {len(rows)} frame lines but Frames: "
+            f"{num_frames}"
+        )
+    try:
+        values = np.array(rows, dtype=float).reshape(num_frames, n_ch)
+    except ValueError:
+        for k, (lineno, words) in enumerate(zip(linenos, rows, strict=True)):
+            bad = next((c for c, w in enumerate(words) if not _is_float(w)), None)
+            if bad is not None:
+                raise InvalidMotion(
+                    f"{where}: line {lineno}: frame {k} field {col_names[bad]} is not a "
+                    f"number: {words[bad]!r}"
+                ) from None
+        raise
+    finite = np.isfinite(values)
+    if not finite.all():
+        k, bad = (int(x) for x in np.argwhere(~finite)[0])
+        raise InvalidMotion(
+            f"{where}: line {linenos[k]}: frame {k} field {col_names[bad]} is not finite: "
+            f"{rows[k][bad]!r}"
         )
     return BvhData(where, tuple(joints), frame_time, values)
 
