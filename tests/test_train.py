@@ -352,6 +352,32 @@ def test_cli_train_and_eval(tmp_path, capsys):
     assert "unknown config field 'nope'" in capsys.readouterr().err
 
 
+def test_cli_bench_ray_missing(tmp_path, capsys, monkeypatch):
+    from meshmimic_envs.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    rc = main(
+        [
+            "bench",
+            "--scenes",
+            "Toy",
+            "--algos",
+            "ppo",
+            "--seeds",
+            "0",
+            "--timesteps",
+            "64",
+            "--backend",
+            "ray",
+            "--out",
+            str(tmp_path / "b"),
+            "--import",
+            "train_toy_env",
+        ]
+    )
+    assert rc == 2 and "pip install 'ray[default]'" in capsys.readouterr().err
+
+
 def test_time_limit_stops_and_still_saves(tmp_path):
     run = train(tiny_cfg(tmp_path, timesteps=100_000, time_limit_min=0.0, eval_episodes=0))
     record = json.loads((run / "config.json").read_text())
@@ -371,3 +397,31 @@ def test_zero_action_baseline_and_run_plot(tmp_path):
     assert mon["timesteps"][-1] == mon["length"].sum() and "time/total_timesteps" in prog
     png = plot_run(run, tmp_path / "learning.png", baseline=base)
     assert png.stat().st_size > 5000
+
+
+@pytest.mark.slow
+def test_bench_on_a_local_ray_instance(tmp_path):
+    """The same trials as Ray tasks (a local Ray instance; about 2 minutes on 2 loaded cores)."""
+    pytest.importorskip("ray")
+    from meshmimic_envs.train.bench import bench
+    from meshmimic_envs.train.config import BenchCfg
+
+    base = tiny_cfg(
+        tmp_path, env_id=None, num_envs=1, imports=("train_toy_env",), checkpoint_every=0
+    )
+    result = bench(
+        BenchCfg(
+            scenes=("Toy", "ToyWindy"),
+            algos=("ppo",),
+            seeds=(0,),
+            timesteps=128,
+            base=base,
+            backend="ray",
+            out=str(tmp_path / "ray"),
+        )
+    )
+    assert [(r["scene"], r["algo"]) for r in result["trials"]] == [
+        ("Toy", "ppo"),
+        ("ToyWindy", "ppo"),
+    ]
+    assert all("error" not in r and r["episodes"] >= 1 for r in result["trials"])

@@ -139,9 +139,12 @@ def run_ray(
         import ray
     except ImportError as exc:
         raise MeshMimicError(f"--backend ray needs Ray: {RAY_INSTALL}") from exc
+    started = not ray.is_initialized()
+    local = cfg.ray_address is None and not os.environ.get("RAY_ADDRESS")
     ray.init(
         address=cfg.ray_address,
         ignore_reinit_error=True,
+        **({"include_dashboard": False, "num_cpus": os.cpu_count()} if local else {}),
         runtime_env={
             "env_vars": {
                 "OMP_NUM_THREADS": "1",
@@ -158,6 +161,8 @@ def run_ray(
         done, pending = ray.wait(pending, num_returns=1)
         rows[index[done[0]]] = ray.get(done[0])
         on_done(rows[index[done[0]]])
+    if started:
+        ray.shutdown()
     return rows  # type: ignore[return-value]
 
 
