@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -14,6 +12,7 @@ from meshmimic_envs.human.authored import (
     EFFECTORS,
     GRAVITY,
     HAND_RADIUS,
+    ContactPlan,
     author_jump_onto_box,
     author_safety_vault,
     authored_motion,
@@ -54,7 +53,11 @@ def test_format(authored):
     assert np.linalg.norm(pelvis[0, :2]) < 0.1  # starts near the origin
     assert pelvis[-1, 0] > pelvis[0, 0] + 0.5  # moves along +x
     assert np.all(m.part("head")[:, 2] > pelvis[:, 2])  # z up
-    json.loads(plan.to_json())
+    again = ContactPlan.from_json(plan.to_json())
+    assert again == plan
+    np.testing.assert_array_equal(
+        again.contact_mask(np.arange(10) * 0.3), plan.contact_mask(np.arange(10) * 0.3)
+    )
 
 
 def test_bone_lengths_constant(authored):
@@ -197,3 +200,5 @@ def test_bad_parameters():
         author_safety_vault(hand="both")
     with pytest.raises(NameNotFound, match="authored scene motion 'CB1'.*JB1"):
         authored_motion("CB1")
+    with pytest.raises(InvalidConfig, match="not a contact plan JSON"):
+        ContactPlan.from_json('{"name": "x"}')

@@ -329,6 +329,13 @@ def test_conventions_map_every_part(names, convention):
         assert parts["left_ankle"].endswith("LeftFoot")
 
 
+def test_climbing_mocap_names_map_like_the_loader():
+    from meshmimic_envs.human.mocap import MOCAP53_JOINTS, MOCAP53_PARTS
+
+    assert detect_convention(MOCAP53_JOINTS) == "motionbuilder"
+    assert map_body_parts(MOCAP53_JOINTS) == MOCAP53_PARTS
+
+
 def test_unmapped_part_lists_joints():
     names = [
         "Hips",

@@ -180,6 +180,30 @@ class ContactPlan:
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1)
 
+    @staticmethod
+    def from_json(text: str) -> ContactPlan:
+        """The plan written by :meth:`to_json`."""
+        try:
+            d = json.loads(text)
+            return ContactPlan(
+                name=d["name"],
+                duration=d["duration"],
+                ground_z=d["ground_z"],
+                gravity=d["gravity"],
+                params=d["params"],
+                flights=tuple(tuple(f) for f in d["flights"]),
+                phases=tuple(Phase(**p) for p in d["phases"]),
+                contacts=tuple(
+                    Contact(**{**c, "position": tuple(c["position"])}) for c in d["contacts"]
+                ),
+                boxes=tuple(
+                    Box(min_corner=tuple(b["min_corner"]), max_corner=tuple(b["max_corner"]))
+                    for b in d["boxes"]
+                ),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidConfig(f"not a contact plan JSON: {exc!r}") from exc
+
     def mirrored(self) -> ContactPlan:
         """The plan mirrored about the x-z plane (y -> -y, left <-> right)."""
 

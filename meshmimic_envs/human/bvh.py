@@ -169,7 +169,12 @@ def _parse_joint(
             _parse_joint(r, child, index, joints, ncols, False)
         elif up == "END":
             r.expect("Site")
-            _parse_joint(r, f"{name}_end", index, joints, ncols, True)
+            end_name = f"{name}_end"
+            taken = {j.name for j in joints}
+            k = 2
+            while end_name in taken:  # a second End Site under one joint
+                end_name, k = f"{name}_end{k}", k + 1
+            _parse_joint(r, end_name, index, joints, ncols, True)
         elif is_end:
             raise r.error(
                 f"expected '}}' closing the end site of {name[:-4]!r}, found {tok!r}", lineno
