@@ -9,36 +9,50 @@ the loader makes silently when a tasks or episodes file is missing) fails instea
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 
-os.environ["HF_HUB_OFFLINE"] = "1"
-os.environ["HF_DATASETS_OFFLINE"] = "1"
+import gymnasium as gym
+import numpy as np
+import pytest
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+from meshmimic_envs.clips.kinematics import clip_from_qpos
+from meshmimic_envs.export import export_clip, export_rollouts, load_lerobot
+from meshmimic_envs.robots import g1
 
-from meshmimic_envs.clips.kinematics import clip_from_qpos  # noqa: E402
-from meshmimic_envs.export import export_clip, export_rollouts, load_lerobot  # noqa: E402
-from meshmimic_envs.robots import g1  # noqa: E402
+LOADERS = ("lerobot.datasets.lerobot_dataset", "ledataset.datasets.lerobot_dataset")
 
 
 def _official_loader():
-    for name in ("lerobot.datasets.lerobot_dataset", "ledataset.datasets.lerobot_dataset"):
-        try:
-            return importlib.import_module(name).LeRobotDataset
-        except ImportError:
+    """``(LeRobotDataset, "")`` or ``(None, why)``; sets the offline flags before any hub import."""
+    errors = []
+    for name in LOADERS:
+        if importlib.util.find_spec(name.split(".")[0]) is None:
             continue
-    return None
+        os.environ["HF_HUB_OFFLINE"] = "1"
+        os.environ["HF_DATASETS_OFFLINE"] = "1"
+        try:
+            return importlib.import_module(name).LeRobotDataset, ""
+        except Exception as exc:  # e.g. a torchvision built for another torch
+            errors.append(f"{name} is installed but fails to import: {type(exc).__name__}: {exc}")
+    return None, "; ".join(errors) or (
+        "the official LeRobot loader is not installed (neither lerobot 0.4 nor lerobot-dataset 0.4)"
+    )
 
 
-LeRobotDataset = _official_loader()
+LeRobotDataset, WHY_NOT = _official_loader()
 pytestmark = pytest.mark.skipif(
     LeRobotDataset is None,
-    reason="the official LeRobot loader is not installed (neither lerobot 0.4 nor "
-    "lerobot-dataset 0.4); "
-    "run `bash scripts/check_lerobot_official.sh` to install it in its own venv and run this test",
+    reason=f"{WHY_NOT}; run `bash scripts/check_lerobot_official.sh` to install it in its own venv "
+    "and run this test",
 )
+
+
+@pytest.fixture(autouse=True)
+def _hub_is_offline():
+    from huggingface_hub import constants
+
+    assert constants.HF_HUB_OFFLINE, "HF_HUB_OFFLINE must be on before the loader is imported"
 
 
 class TinyTrackEnv(gym.Env):
