@@ -130,8 +130,10 @@ def main(argv=None) -> int:
         )
     print(
         f"mujoco {mujoco.__version__}, python {sys.version.split()[0]}, "
-        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, scene {args.scene or args.scene_dir}"
+        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.1f} (other jobs share these cores)"
     )
+    print(f"scene {args.scene or args.scene_dir}")
     env = make_env(args.scene, args.scene_dir)
     acts = actions(args.steps)
     states = record(env, acts)
