@@ -227,14 +227,24 @@ def main(argv: list[str] | None = None) -> int:
         ratio = f"{ho / us:.2f}" if isinstance(us, float) and us > 1e-12 else "-"
         print(f"{k:34s}" + "".join(f"{v:>30.4g}" for v in vals) + f"{ratio:>24s}")
     speedup = rows[names[0]]["seconds_per_frame"] / rows[names[1]]["seconds_per_frame"]
+    wall_speedup = (
+        rows[names[0]]["wall_seconds_per_frame"] / rows[names[1]]["wall_seconds_per_frame"]
+    )
     print(
-        f"\nspeed: ours is {speedup:.1f}x faster per frame than holosoma"
-        " (our solve time; holosoma's whole process)"
+        f"\nspeed: ours is {speedup:.1f}x faster per frame than holosoma (frame loops: our solve,"
+        f" its tqdm loop without start-up); {wall_speedup:.1f}x in wall time of the whole runs"
     )
     if args.out:
         Path(args.out).write_text(
             json.dumps(
-                {"seq": args.seq, "frames": [a, a + n], "rows": rows, "speedup": speedup}, indent=2
+                {
+                    "seq": args.seq,
+                    "frames": [a, a + n],
+                    "rows": rows,
+                    "speedup": speedup,
+                    "wall_speedup": wall_speedup,
+                },
+                indent=2,
             )
         )
     return 0
