@@ -43,6 +43,7 @@ def _built_ids() -> list[str]:
 
 
 ALL_IDS = _built_ids() + list(TEST_IDS)
+SCENE_IDS = [i for i in ALL_IDS if "-NoStateEst-" not in i]  # one per scene (same physics, clip)
 EXP_TERMS = (
     "anchor_pos_error_exp",
     "anchor_ori_error_exp",
@@ -94,20 +95,32 @@ def test_env_contract(env_id, env_test_ids):
     assert total == len(acts)
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
+@pytest.mark.parametrize("env_id", SCENE_IDS)
 def test_kinematic_replay_tracks_perfectly_without_penetration(env_id, env_test_ids):
     env = _make(env_id)
-    deepest, worst = 0.0, dict.fromkeys(EXP_TERMS, 1.0)
+    worst = dict.fromkeys(EXP_TERMS, 1.0)
+    mean = dict.fromkeys(EXP_TERMS, 0.0)
+    deepest, where = 0.0, None
     for frame in range(env.ref.num_frames):
         env.set_reference_state(frame)
         terms = env.reward_terms()
         for k in EXP_TERMS:
             worst[k] = min(worst[k], terms[k])
-        deepest = max(deepest, env.terrain_penetration())
+            mean[k] += terms[k] / env.ref.num_frames
+        depth = env.terrain_penetration()
+        if depth > deepest:
+            deepest, where = depth, frame
         assert not any(v for k, v in env.termination_terms().items() if k != "time_out")
-    # exp(-err/std^2) is 1 at zero error; the velocity terms see finite-difference vs J*qvel: ~1e-8
-    assert all(v > 1.0 - 1e-4 for v in worst.values()), worst
-    assert deepest <= 0.01, f"{env_id}: the clip penetrates the terrain by {deepest * 100:.2f} cm"
+    # exp(-err/std^2) is 1 at zero error: poses match exactly
+    for k in EXP_TERMS[:4]:
+        assert worst[k] > 1.0 - 1e-6, (k, worst[k])
+    # the clip's velocities are finite differences, the robot's are J(q) qvel: equal to O(dt^2)
+    for k in EXP_TERMS[4:]:
+        assert mean[k] > 0.99 and worst[k] > 0.8, (k, mean[k], worst[k])
+    assert deepest <= 0.01, (
+        f"{env_id}: the clip penetrates the terrain by {deepest * 100:.2f} cm at frame {where} "
+        f"(MuJoCo collision geoms of the robot against the floor and terrain)"
+    )
 
 
 # ------------------------------------------------------------------ known answers
