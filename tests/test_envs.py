@@ -58,6 +58,12 @@ def _make(env_id):
     return gym.make(env_id).unwrapped
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 # ------------------------------------------------------------------ every registered id
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_env_contract(env_id, env_test_ids):
@@ -405,6 +411,7 @@ def test_scene_round_trip_and_atomic_replace(env_scene_dir, tmp_path):
         "terrain.obj",
     ]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folders left
+    assert (out.stat().st_mode & 0o755) == 0o755 & ~_umask()  # not the private mode of mkdtemp
 
 
 def test_bad_inputs_raise_with_names(env_scene_dir, tmp_path):

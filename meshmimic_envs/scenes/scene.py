@@ -153,6 +153,14 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
     )
 
 
+def _publish_modes(folder: Path) -> None:
+    """Give the temp folder and its files the usual modes (mkdtemp/mkstemp make them private)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in [folder, *folder.rglob("*")]:
+        os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~umask)
+
+
 def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
     """Write ``scene`` into ``folder`` atomically (a temp folder beside it, then a rename).
 
@@ -169,6 +177,7 @@ def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
         scene.clip.save(tmp / CLIP_FILE)
         card = {**scene.card, "name": scene.name}
         (tmp / CARD_FILE).write_text(json.dumps(card, indent=2, sort_keys=True, default=str) + "\n")
+        _publish_modes(tmp)
         old = None
         if folder.exists():
             old = folder.parent / f".{folder.name}-old-{os.getpid()}"
