@@ -1,5 +1,6 @@
-"""Deploy: ONNX bundles (export == torch, SB3 checkpoints, refusal of bad metadata), the observation builder
-against the env, the safety layer under injected faults, and the controller on the in-process sim2sim."""
+"""Deploy: ONNX bundles (export == torch, SB3 checkpoints, refusal of bad metadata), the observation
+builder against the env, the safety layer under injected faults, and the controller on the
+in-process sim2sim."""
 
 import json
 import shutil
@@ -12,25 +13,41 @@ import torch
 
 from meshmimic_envs.clips import clip_from_qpos, qpos_from_clip
 from meshmimic_envs.deploy.backends.faults import FaultInjector
-from meshmimic_envs.deploy.backends.mujoco_sim import LockstepBackend, MotorCommand, MujocoSim, SimCfg
+from meshmimic_envs.deploy.backends.mujoco_sim import (
+    LockstepBackend,
+    MotorCommand,
+    MujocoSim,
+    SimCfg,
+)
 from meshmimic_envs.deploy.bundle import g1_metadata, load_bundle
 from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode
-from meshmimic_envs.deploy.export import NormalizedActor, compare_onnx_torch, export_policy, export_reference_replay
+from meshmimic_envs.deploy.export import (
+    NormalizedActor,
+    compare_onnx_torch,
+    export_policy,
+    export_reference_replay,
+)
 from meshmimic_envs.deploy.observation import ObservationBuilder, RobotState
 from meshmimic_envs.deploy.safety import SafetyCfg, SafetyMonitor, tilt_angle
 from meshmimic_envs.errors import InvalidBundle, MeshMimicError
 from meshmimic_envs.robots import g1
 
 STIFF = SimCfg(kp_scale=8.0, kd_scale=2.0)
-"""The sim2sim gains of the replay tests: the BeyondMimic gains alone let a PD hold tip over in ~1.5 s."""
+"""Sim2sim gains of the replay tests: with the BeyondMimic gains a PD hold tips over in ~1.5 s.
+"""
 
 
 def sway_clip(seconds: float = 12.0):
-    """A flat standing clip (50 Hz): arms swinging in antiphase, elbows and waist yaw, as in walking."""
+    """A flat standing clip (50 Hz): arms swinging in antiphase, elbows, waist yaw."""
     t = np.arange(int(seconds * 50)) / 50.0
     q = np.tile(g1.default_qpos(), (len(t), 1))
-    for name, amp in (("left_shoulder_pitch_joint", 0.3), ("right_shoulder_pitch_joint", -0.3),
-                      ("left_elbow_joint", 0.3), ("right_elbow_joint", 0.3), ("waist_yaw_joint", 0.2)):
+    for name, amp in (
+        ("left_shoulder_pitch_joint", 0.3),
+        ("right_shoulder_pitch_joint", -0.3),
+        ("left_elbow_joint", 0.3),
+        ("right_elbow_joint", 0.3),
+        ("waist_yaw_joint", 0.2),
+    ):
         q[:, 7 + g1.joint_index(name)] += amp * np.sin(2 * np.pi * 0.5 * t)
     return clip_from_qpos(q, 50.0, terrain_id="flat", source="deploy test: standing with arm swing")
 
@@ -42,7 +59,9 @@ def clip():
 
 @pytest.fixture(scope="module")
 def replay_bundle(clip, tmp_path_factory):
-    return load_bundle(export_reference_replay(clip, tmp_path_factory.mktemp("b") / "replay", clip_id="sway"))
+    return load_bundle(
+        export_reference_replay(clip, tmp_path_factory.mktemp("b") / "replay", clip_id="sway")
+    )
 
 
 def make_controller(bundle, clip, *, stand_up_s=0.2, safety=None):
@@ -58,14 +77,21 @@ def test_onnx_equals_torch_with_baked_normaliser(tmp_path):
     torch.manual_seed(0)
     meta = g1_metadata(clip_id="sway")
     n = meta.observation_dim
-    actor = torch.nn.Sequential(torch.nn.Linear(n, 64), torch.nn.ELU(), torch.nn.Linear(64, 64), torch.nn.ELU(),
-                                torch.nn.Linear(64, 29))
+    actor = torch.nn.Sequential(
+        torch.nn.Linear(n, 64),
+        torch.nn.ELU(),
+        torch.nn.Linear(64, 64),
+        torch.nn.ELU(),
+        torch.nn.Linear(64, 29),
+    )
     rng = np.random.default_rng(1)
     mean, var = rng.normal(0, 2, n), rng.uniform(0.01, 4.0, n)
     bundle = load_bundle(export_policy(actor, (mean, var, 5.0), meta, tmp_path / "b"))
     assert bundle.metadata.export_check["max_abs_diff"] <= 1e-5
     assert bundle.metadata.normalization == {"baked": True, "clip": 5.0, "epsilon": 1e-8}
-    obs = mean + rng.normal(0, 10, (300, n)) * np.sqrt(var)  # far out too: the clip at +-5 is exercised
+    obs = mean + rng.normal(0, 10, (300, n)) * np.sqrt(
+        var
+    )  # far out too: the clip at +-5 is exercised
     module = NormalizedActor(actor, mean, var, 5.0)
     assert compare_onnx_torch(module, tmp_path / "b" / "policy.onnx", obs) <= 1e-5
     # the baked formula is VecNormalize's: actor(clip((obs - mean) / sqrt(var + 1e-8), -5, 5))
@@ -79,9 +105,12 @@ class _DictEnv(gym.Env):
     """The env's observation and action spaces, nothing else (for building an SB3 model)."""
 
     def __init__(self, n_policy):
-        self.observation_space = gym.spaces.Dict({
-            "policy": gym.spaces.Box(-np.inf, np.inf, (n_policy,), np.float32),
-            "critic": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32)})
+        self.observation_space = gym.spaces.Dict(
+            {
+                "policy": gym.spaces.Box(-np.inf, np.inf, (n_policy,), np.float32),
+                "critic": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            }
+        )
         self.action_space = gym.spaces.Box(-5.0, 5.0, (29,), np.float32)
 
     def reset(self, *, seed=None, options=None):
@@ -100,45 +129,85 @@ def test_sb3_asymmetric_ppo_checkpoint_exports(tmp_path):
 
     meta = g1_metadata(state_estimation=False)
     n = meta.observation_dim
-    venv = VecNormalize(DummyVecEnv([lambda: _DictEnv(n)]), norm_obs=True, norm_reward=False, clip_obs=10.0)
+    venv = VecNormalize(
+        DummyVecEnv([lambda: _DictEnv(n)]), norm_obs=True, norm_reward=False, clip_obs=10.0
+    )
     rng = np.random.default_rng(0)
-    for key, rms in venv.obs_rms.items():
+    for rms in venv.obs_rms.values():
         rms.mean = rng.normal(0, 1, rms.mean.shape)
         rms.var = rng.uniform(0.1, 3.0, rms.var.shape)
-    model = PPO(AsymmetricActorCriticPolicy, venv, n_steps=8, batch_size=8, device="cpu", seed=0,
-                policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [16]}})
+    model = PPO(
+        AsymmetricActorCriticPolicy,
+        venv,
+        n_steps=8,
+        batch_size=8,
+        device="cpu",
+        seed=0,
+        policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [16]}},
+    )
     run = tmp_path / "run"
     run.mkdir()
     model.save(run / "model.zip")
     venv.save(str(run / "vecnormalize.pkl"))
-    (run / "config.json").write_text(json.dumps({"train": {"scenes": ["Walk1"], "state_estimation": False}}))
+    (run / "config.json").write_text(
+        json.dumps({"train": {"scenes": ["Walk1"], "state_estimation": False}})
+    )
 
     bundle = load_bundle(export_policy(run, None, None, tmp_path / "bundle"))
     assert bundle.metadata.clip_id == "Walk1" and not bundle.metadata.state_estimation
     assert bundle.metadata.normalization["baked"]
-    obs = {"policy": rng.normal(0, 1, (5, n)).astype(np.float32), "critic": np.zeros((5, 7), np.float32)}
+    obs = {
+        "policy": rng.normal(0, 1, (5, n)).astype(np.float32),
+        "critic": np.zeros((5, 7), np.float32),
+    }
     expected, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
     for i in range(5):
         np.testing.assert_allclose(bundle.act(obs["policy"][i]), expected[i], atol=1e-5)
 
 
-@pytest.mark.parametrize("field, edit, message", [
-    ("joint_names", lambda m: m["joint_names"].reverse(), "'joint_names' differs from the robot at index 0"),
-    ("joint_names", lambda m: m["joint_names"].pop(), "'joint_names' has 28 joints"),
-    ("kp", lambda m: m["kp"].pop(), r"'kp' has shape \(28,\)"),
-    ("kp", lambda m: m["kp"].__setitem__(3, 5000.0), "'kp' of 'left_knee_joint' is 5000.00"),
-    ("default_joint_pos", lambda m: m["default_joint_pos"].__setitem__(3, -1.0),
-     "'default_joint_pos' of 'left_knee_joint' is -1.0000 rad, outside the joint limits"),
-    ("control_hz", lambda m: m.__setitem__("control_hz", 33.0), "'control_hz' is 33.0, must divide"),
-    ("robot", lambda m: m.__setitem__("robot", "unitree_h1"), "'robot' is 'unitree_h1'"),
-    ("observation_terms", lambda m: m["observation_terms"].__setitem__("joint_vel", [682, 700]),
-     "term 'joint_vel' has 18 values, expected 29"),
-    ("observation_terms", lambda m: m["observation_terms"].__setitem__("height_scan", [740, 861]),
-     "unknown term 'height_scan'"),
-    ("observation_dim", lambda m: m.__setitem__("observation_dim", 741), "'observation_dim' is 741"),
-    ("extra", lambda m: m.__setitem__("gains", 1), r"unknown metadata field\(s\) \['gains'\]"),
-])
-def test_bundle_that_does_not_match_the_robot_is_refused(replay_bundle, tmp_path, field, edit, message):
+@pytest.mark.parametrize(
+    "field, edit, message",
+    [
+        (
+            "joint_names",
+            lambda m: m["joint_names"].reverse(),
+            "'joint_names' differs from the robot at index 0",
+        ),
+        ("joint_names", lambda m: m["joint_names"].pop(), "'joint_names' has 28 joints"),
+        ("kp", lambda m: m["kp"].pop(), r"'kp' has shape \(28,\)"),
+        ("kp", lambda m: m["kp"].__setitem__(3, 5000.0), "'kp' of 'left_knee_joint' is 5000.00"),
+        (
+            "default_joint_pos",
+            lambda m: m["default_joint_pos"].__setitem__(3, -1.0),
+            "'default_joint_pos' of 'left_knee_joint' is -1.0000 rad, outside the joint limits",
+        ),
+        (
+            "control_hz",
+            lambda m: m.__setitem__("control_hz", 33.0),
+            "'control_hz' is 33.0, must divide",
+        ),
+        ("robot", lambda m: m.__setitem__("robot", "unitree_h1"), "'robot' is 'unitree_h1'"),
+        (
+            "observation_terms",
+            lambda m: m["observation_terms"].__setitem__("joint_vel", [682, 700]),
+            "term 'joint_vel' has 18 values, expected 29",
+        ),
+        (
+            "observation_terms",
+            lambda m: m["observation_terms"].__setitem__("height_scan", [740, 861]),
+            "unknown term 'height_scan'",
+        ),
+        (
+            "observation_dim",
+            lambda m: m.__setitem__("observation_dim", 741),
+            "'observation_dim' is 741",
+        ),
+        ("extra", lambda m: m.__setitem__("gains", 1), r"unknown metadata field\(s\) \['gains'\]"),
+    ],
+)
+def test_bundle_that_does_not_match_the_robot_is_refused(
+    replay_bundle, tmp_path, field, edit, message
+):
     folder = tmp_path / "bad"
     shutil.copytree(replay_bundle.folder, folder)
     meta = json.loads((folder / "metadata.json").read_text())
@@ -167,11 +236,20 @@ def test_reference_replay_policy_targets_the_clip(replay_bundle, clip):
     builder = ObservationBuilder(meta, clip)
     qpos = qpos_from_clip(clip)
     for frame in (0, 137, clip.num_frames - 1):
-        state = RobotState(joint_pos=g1.DEFAULT_JOINT_POS.copy(), joint_vel=np.zeros(29), imu_quat=qpos[frame, 3:7],
-                           imu_gyro=np.zeros(3), stamp=0.0, torso_pos_w=np.array([0.0, 0.0, 1.0]))
+        state = RobotState(
+            joint_pos=g1.DEFAULT_JOINT_POS.copy(),
+            joint_vel=np.zeros(29),
+            imu_quat=qpos[frame, 3:7],
+            imu_gyro=np.zeros(3),
+            stamp=0.0,
+            torso_pos_w=np.array([0.0, 0.0, 1.0]),
+        )
         action = replay_bundle.act(builder.build(state, frame, np.zeros(29)))
-        np.testing.assert_allclose(meta.array("default_joint_pos") + meta.array("action_scale") * action,
-                                   clip.joint_pos[frame], atol=1e-5)
+        np.testing.assert_allclose(
+            meta.array("default_joint_pos") + meta.array("action_scale") * action,
+            clip.joint_pos[frame],
+            atol=1e-5,
+        )
 
 
 # ---------------------------------------------------------------- observation builder vs the env
@@ -184,7 +262,9 @@ def flat_scene(tmp_path_factory):
     q = np.tile(g1.default_qpos(), (len(t), 1))
     q[:, 0] = 0.3 * t
     q[:, 3], q[:, 6] = np.cos(0.1 * t), np.sin(0.1 * t)  # yawing at 0.2 rad/s
-    q[:, 7 + g1.joint_index("waist_pitch_joint")] += 0.2 * np.sin(3 * t)  # torso != pelvis orientation
+    q[:, 7 + g1.joint_index("waist_pitch_joint")] += 0.2 * np.sin(
+        3 * t
+    )  # torso != pelvis orientation
     clip = clip_from_qpos(q, 50.0, terrain_id="flat", source="deploy test")
     folder = tmp_path_factory.mktemp("scenes") / "DeployFlat"
     return save_scene(Scene(name="DeployFlat", terrain=Terrain.flat(), clip=clip, card={}), folder)
@@ -197,14 +277,22 @@ def test_observation_builder_equals_env_policy_observation(flat_scene, state_est
     env = MeshMimicEnv(scene_dir=flat_scene, play=True, state_estimation=state_estimation)
     obs, _ = env.reset(seed=0)
     meta = g1_metadata(state_estimation=state_estimation)
-    assert meta.observation_terms == {k: [s.start, s.stop] for k, s in env.observation_structure["policy"].items()}
+    assert meta.observation_terms == {
+        k: [s.start, s.stop] for k, s in env.observation_structure["policy"].items()
+    }
     builder = ObservationBuilder(meta, env.scene.clip)
     rng = np.random.default_rng(0)
     for _ in range(15):
         qpos = env.data.qpos[env.qpos_slice]
-        state = RobotState(joint_pos=env.joint_pos.copy(), joint_vel=env.joint_vel.copy(), imu_quat=qpos[3:7].copy(),
-                           imu_gyro=env.root_ang_vel_b.copy(), stamp=0.0,
-                           torso_pos_w=env.body_pos_w[env.anchor].copy(), base_lin_vel_b=env.root_lin_vel_b.copy())
+        state = RobotState(
+            joint_pos=env.joint_pos.copy(),
+            joint_vel=env.joint_vel.copy(),
+            imu_quat=qpos[3:7].copy(),
+            imu_gyro=env.root_ang_vel_b.copy(),
+            stamp=0.0,
+            torso_pos_w=env.body_pos_w[env.anchor].copy(),
+            base_lin_vel_b=env.root_lin_vel_b.copy(),
+        )
         mine = builder.build(state, env.frame, env.action)
         np.testing.assert_allclose(mine, obs["policy"], atol=1e-5)
         obs, *_ = env.step(rng.uniform(-0.5, 0.5, 29))
@@ -214,39 +302,63 @@ def test_observation_builder_equals_env_policy_observation(flat_scene, state_est
 def test_base_velocity_is_differenced_from_motion_capture(replay_bundle, clip):
     builder = ObservationBuilder(replay_bundle.metadata, clip)
     quat = np.array([np.cos(0.25), 0, 0, np.sin(0.25)])  # yawed by 0.5 rad
-    kw = dict(joint_pos=g1.DEFAULT_JOINT_POS.copy(), joint_vel=np.zeros(29), imu_quat=quat, imu_gyro=np.zeros(3))
-    builder.build(RobotState(**kw, stamp=0.0, torso_pos_w=np.array([1.0, 2.0, 1.0])), 0, np.zeros(29))
-    obs = builder.build(RobotState(**kw, stamp=0.02, torso_pos_w=np.array([1.01, 2.0, 1.0])), 1, np.zeros(29))
+    kw = dict(
+        joint_pos=g1.DEFAULT_JOINT_POS.copy(),
+        joint_vel=np.zeros(29),
+        imu_quat=quat,
+        imu_gyro=np.zeros(3),
+    )
+    builder.build(
+        RobotState(**kw, stamp=0.0, torso_pos_w=np.array([1.0, 2.0, 1.0])), 0, np.zeros(29)
+    )
+    obs = builder.build(
+        RobotState(**kw, stamp=0.02, torso_pos_w=np.array([1.01, 2.0, 1.0])), 1, np.zeros(29)
+    )
     # 0.5 m/s along world x, seen from a pelvis yawed by 0.5 rad: (cos 0.5, -sin 0.5, 0) * 0.5
-    np.testing.assert_allclose(builder.term(obs, "base_lin_vel_b"), [0.5 * np.cos(0.5), -0.5 * np.sin(0.5), 0],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        builder.term(obs, "base_lin_vel_b"), [0.5 * np.cos(0.5), -0.5 * np.sin(0.5), 0], atol=1e-5
+    )
     with pytest.raises(InvalidBundle, match="no torso_pos_w"):
         builder.build(RobotState(**kw, stamp=0.04), 2, np.zeros(29))
 
 
 # ---------------------------------------------------------------- safety layer
 def test_safety_known_answers():
-    assert tilt_angle(np.array([np.cos(0.25), np.sin(0.25), 0, 0])) == pytest.approx(0.5)  # roll 0.5 rad
+    assert tilt_angle(np.array([np.cos(0.25), np.sin(0.25), 0, 0])) == pytest.approx(
+        0.5
+    )  # roll 0.5 rad
     mon = SafetyMonitor(SafetyCfg(target_margin=0.01))
     lim = g1.joint_limits()
-    state = RobotState(joint_pos=np.zeros(29), joint_vel=np.zeros(29), imu_quat=np.array([1.0, 0, 0, 0]),
-                       imu_gyro=np.zeros(3), stamp=0.0)
+    state = RobotState(
+        joint_pos=np.zeros(29),
+        joint_vel=np.zeros(29),
+        imu_quat=np.array([1.0, 0, 0, 0]),
+        imu_gyro=np.zeros(3),
+        stamp=0.0,
+    )
     kp, kd = np.full(29, 1000.0), np.zeros(29)
     out = mon.clamp_target(lim[:, 1] + 1.0, None, state, kp, kd, 0.002)
-    # torque clamp: |kp (q* - 0)| <= effort  ->  q* <= effort / kp; position clamp: q* <= high - 0.01
+    # torque clamp: |kp (q* - 0)| <= effort -> q* <= effort / kp; position: q* <= high - 0.01
     np.testing.assert_allclose(out, np.minimum(lim[:, 1] - 0.01, g1.EFFORT_LIMIT / 1000.0))
     step = mon.clamp_target(np.full(29, 0.5), np.zeros(29), state, np.zeros(29), kd, 0.002)
-    np.testing.assert_allclose(step, np.minimum(0.5, g1.VELOCITY_LIMIT * 0.002))  # rate limit per 2 ms tick
+    np.testing.assert_allclose(
+        step, np.minimum(0.5, g1.VELOCITY_LIMIT * 0.002)
+    )  # rate limit per 2 ms tick
 
 
-@pytest.mark.parametrize("kind, params, expected", [
-    ("stale", {}, "stale_state"),
-    ("drop", {}, "stale_state"),
-    ("nan", {"field": "joint_pos", "index": 5}, "non_finite"),
-    ("nan", {"field": "imu_quat", "index": 0}, "non_finite"),
-    ("joint_offset", {"joint": "left_knee_joint", "offset": 3.0}, "joint_limit"),
-])
-def test_fault_puts_controller_in_damping_within_one_control_period(replay_bundle, clip, kind, params, expected):
+@pytest.mark.parametrize(
+    "kind, params, expected",
+    [
+        ("stale", {}, "stale_state"),
+        ("drop", {}, "stale_state"),
+        ("nan", {"field": "joint_pos", "index": 5}, "non_finite"),
+        ("nan", {"field": "imu_quat", "index": 0}, "non_finite"),
+        ("joint_offset", {"joint": "left_knee_joint", "offset": 3.0}, "joint_limit"),
+    ],
+)
+def test_fault_puts_controller_in_damping_within_one_control_period(
+    replay_bundle, clip, kind, params, expected
+):
     ctl, sim, backend = make_controller(replay_bundle, clip)
     ctl.run(0.6)
     assert ctl.mode == Mode.RUN and ctl.falls == 0
@@ -256,7 +368,7 @@ def test_fault_puts_controller_in_damping_within_one_control_period(replay_bundl
     assert ctl.mode == Mode.DAMPING
     event = ctl.events[0]
     assert event.kind == expected
-    # detectable at t_fault (+ the watchdog timeout for a frozen state); damped within one 20 ms period
+    # detectable at t_fault (+ the watchdog timeout if frozen); damped within one 20 ms period
     detectable = t_fault + (ctl.cfg.safety.stale_timeout_s if kind == "stale" else 0.0)
     assert 0.0 <= event.time - detectable <= 1.0 / replay_bundle.metadata.control_hz
     assert ctl.transitions[-1].target == Mode.DAMPING and ctl.transitions[-1].source == Mode.RUN
@@ -267,7 +379,9 @@ def test_fault_puts_controller_in_damping_within_one_control_period(replay_bundl
 def test_tilt_and_out_of_range_observation_damp(replay_bundle, clip):
     ctl, sim, _ = make_controller(replay_bundle, clip)
     ctl.run(0.5)
-    sim.data.qpos[sim.root_q] += 2.0  # the robot is 2 m from its reference: ref_anchor_pos_b out of range
+    sim.data.qpos[sim.root_q] += (
+        2.0  # the robot is 2 m from its reference: ref_anchor_pos_b out of range
+    )
     ctl.run(0.1, start=False)
     assert ctl.mode == Mode.DAMPING and ctl.events[0].kind == "observation_range"
     assert "ref_anchor_pos_b" in ctl.events[0].detail
@@ -293,8 +407,14 @@ def test_estop_latches_until_reset(replay_bundle, clip):
     ctl.run(0.4)
     assert ctl.mode == Mode.RUN
     names = [(t.source.value, t.target.value) for t in ctl.transitions]
-    assert names == [("idle", "stand_up"), ("stand_up", "run"), ("run", "estop"), ("estop", "idle"),
-                     ("idle", "stand_up"), ("stand_up", "run")]
+    assert names == [
+        ("idle", "stand_up"),
+        ("stand_up", "run"),
+        ("run", "estop"),
+        ("estop", "idle"),
+        ("idle", "stand_up"),
+        ("stand_up", "run"),
+    ]
 
 
 def test_replay_keeps_the_robot_up_in_lockstep_sim2sim(replay_bundle, clip):
@@ -303,7 +423,9 @@ def test_replay_keeps_the_robot_up_in_lockstep_sim2sim(replay_bundle, clip):
     assert summary["final_state"] == "run" and summary["falls"] == 0 and not sim.fallen
     assert summary["time_up_s"] >= 10.0 and summary["safety_events"] == []
     assert summary["ticks"] == pytest.approx(10.5 * 500, abs=1)  # commands at 500 Hz
-    assert summary["policy_steps"] == pytest.approx(10.3 * 50, abs=1)  # policy at 50 Hz after the 0.2 s stand-up
+    assert summary["policy_steps"] == pytest.approx(
+        10.3 * 50, abs=1
+    )  # policy at 50 Hz after the 0.2 s stand-up
     assert sim.min_torso_height > 0.7
 
 
@@ -322,7 +444,9 @@ def test_lowcmd_crc_and_mode_machine():
     pytest.importorskip("unitree_sdk2py")
     from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2
 
-    cmd = MotorCommand(q=g1.DEFAULT_JOINT_POS, dq=np.zeros(29), kp=g1.KP, kd=g1.KD, tau=np.zeros(29))
+    cmd = MotorCommand(
+        q=g1.DEFAULT_JOINT_POS, dq=np.zeros(29), kp=g1.KP, kd=g1.KD, tau=np.zeros(29)
+    )
     msg = sdk2.fill_lowcmd(sdk2.sdk().new_lowcmd(), cmd, mode_machine=7)
     assert msg.mode_machine == 7 and msg.mode_pr == 0 and sdk2.crc_ok(msg)
     back = sdk2.command_from_lowcmd(msg)

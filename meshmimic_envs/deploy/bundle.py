@@ -1,10 +1,12 @@
-"""The policy bundle: ``policy.onnx`` + ``metadata.json`` (+ an optional ``clip.npz``), and its checks.
+"""The policy bundle: ``policy.onnx`` + ``metadata.json`` (+ an optional ``clip.npz``), and its
+checks.
 
-A bundle is everything the robot side needs to run a tracking policy without this package's training or env
-code: the ONNX actor (observation normalisation baked in, input ``obs (N, obs_dim)`` float32, output
-``action (N, 29)`` float32), the robot constants the policy was trained with, and the observation layout. The
-format is documented in ``docs/deploy.md``. :func:`load_bundle` refuses a bundle whose metadata does not match
-the robot (:class:`~meshmimic_envs.errors.InvalidBundle` naming the field).
+A bundle is everything the robot side needs to run a tracking policy without this package's training
+or env code: the ONNX actor (observation normalisation baked in, input ``obs (N, obs_dim)`` float32,
+output ``action (N, 29)`` float32), the robot constants the policy was trained with, and the
+observation layout. The format is documented in ``docs/deploy.md``. :func:`load_bundle` refuses a
+bundle whose metadata does not match the robot (:class:`~meshmimic_envs.errors.InvalidBundle` naming
+the field).
 """
 
 from __future__ import annotations
@@ -31,14 +33,20 @@ COMMAND_HZ = 500.0
 
 NUM_JOINTS = len(g1.JOINT_NAMES)
 FIXED_TERM_SIZES = {
-    "ref_anchor_pos_b": 3, "ref_anchor_ori_b": 6, "base_lin_vel_b": 3, "base_ang_vel_b": 3,
-    "joint_pos_rel": NUM_JOINTS, "joint_vel": NUM_JOINTS, "last_action": NUM_JOINTS,
+    "ref_anchor_pos_b": 3,
+    "ref_anchor_ori_b": 6,
+    "base_lin_vel_b": 3,
+    "base_ang_vel_b": 3,
+    "joint_pos_rel": NUM_JOINTS,
+    "joint_vel": NUM_JOINTS,
+    "last_action": NUM_JOINTS,
 }
 HORIZON_TERMS = ("ref_joint_pos", "ref_joint_vel")
 KNOWN_TERMS = HORIZON_TERMS + tuple(FIXED_TERM_SIZES)
 """The env's ``policy`` terms the deploy observation builder can compute from robot state."""
 STATE_ESTIMATION_TERMS = ("ref_anchor_pos_b", "base_lin_vel_b")
-"""Terms that need the global torso position (motion capture); ``-NoStateEst`` policies lack them."""
+"""Terms that need the global torso position (motion capture); ``-NoStateEst`` policies lack them.
+"""
 
 
 def term_size(name: str, history_steps: int, future_steps: int) -> int:
@@ -53,19 +61,30 @@ def term_size(name: str, history_steps: int, future_steps: int) -> int:
 
 
 def default_policy_terms(state_estimation: bool = True) -> tuple[str, ...]:
-    """The env's ``policy`` term order (from ``meshmimic_envs.envs.config`` when present, else the contract)."""
+    """The env's ``policy`` term order (from ``meshmimic_envs.envs.config`` when present, else the
+    contract)."""
     try:
         from meshmimic_envs.envs.config import policy_terms
 
         return tuple(policy_terms(state_estimation=state_estimation))
     except ImportError:  # the env is not installed beside the deploy code (on the robot)
-        names = ("ref_joint_pos", "ref_joint_vel", "ref_anchor_pos_b", "ref_anchor_ori_b", "base_lin_vel_b",
-                 "base_ang_vel_b", "joint_pos_rel", "joint_vel", "last_action")
+        names = (
+            "ref_joint_pos",
+            "ref_joint_vel",
+            "ref_anchor_pos_b",
+            "ref_anchor_ori_b",
+            "base_lin_vel_b",
+            "base_ang_vel_b",
+            "joint_pos_rel",
+            "joint_vel",
+            "last_action",
+        )
         return tuple(n for n in names if state_estimation or n not in STATE_ESTIMATION_TERMS)
 
 
-def policy_layout(terms: tuple[str, ...] | list[str], history_steps: int = 5,
-                  future_steps: int = 5) -> dict[str, list[int]]:
+def policy_layout(
+    terms: tuple[str, ...] | list[str], history_steps: int = 5, future_steps: int = 5
+) -> dict[str, list[int]]:
     """``{term: [start, stop]}`` of the concatenated policy observation, in the given order."""
     layout, start = {}, 0
     for name in terms:
@@ -90,7 +109,8 @@ class BundleMetadata:
     action_scale: list[float]
     """Action scale per joint, rad per unit action."""
     observation_terms: dict[str, list[int]]
-    """Policy observation layout ``{term: [start, stop]}`` in order (the env's ``observation_structure``)."""
+    """Policy observation layout ``{term: [start, stop]}`` in order (the env's
+    ``observation_structure``)."""
     observation_dim: int
     """Length of the policy observation vector."""
     history_steps: int = 5
@@ -100,13 +120,14 @@ class BundleMetadata:
     anchor_body: str = g1.ANCHOR_BODY
     """The body the reference terms are expressed in (the torso)."""
     clip_id: str = ""
-    """The scene (``load_scene`` name) or clip the policy tracks; ``clip.npz`` in the bundle wins."""
+    """The scene (``load_scene`` name) or clip the policy tracks; ``clip.npz`` in the bundle wins.
+    """
     control_hz: float = 50.0
     """Policy rate, Hz."""
     action_limit: float | None = 5.0
-    """Actions are clipped to +-this (units of the action scale) before the PD targets; None: no clip."""
+    """Actions are clipped to +-this (units of the action scale) (None: no clip)."""
     normalization: dict = field(default_factory=dict)
-    """How the observation normaliser was baked in: ``{"baked": bool, "clip": float | None, "epsilon": ...}``."""
+    """How the observation normaliser was baked in: ``{"baked", "clip", "epsilon"}``."""
     robot: str = ROBOT_ID
     """Robot identifier; must be ``unitree_g1_29dof``."""
     onnx_input: str = "obs"
@@ -116,7 +137,8 @@ class BundleMetadata:
     source: str = ""
     """Where the policy came from (checkpoint path, reference replay of a clip)."""
     export_check: dict = field(default_factory=dict)
-    """onnxruntime vs torch on random inputs at export: ``{"max_abs_diff": ..., "samples": ...}``."""
+    """onnxruntime vs torch on random inputs at export: ``{"max_abs_diff": ..., "samples": ...}``.
+    """
     schema_version: int = BUNDLE_SCHEMA_VERSION
     """Version of this format."""
 
@@ -144,25 +166,45 @@ class BundleMetadata:
         known = {f for f in cls.__dataclass_fields__}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise InvalidBundle(f"{where}: unknown metadata field(s) {unknown}; valid fields: {sorted(known)}")
-        required = [n for n, f in cls.__dataclass_fields__.items()
-                    if f.default is MISSING and f.default_factory is MISSING]
+            raise InvalidBundle(
+                f"{where}: unknown metadata field(s) {unknown}; valid fields: {sorted(known)}"
+            )
+        required = [
+            n
+            for n, f in cls.__dataclass_fields__.items()
+            if f.default is MISSING and f.default_factory is MISSING
+        ]
         missing = [n for n in required if n not in data]
         if missing:
             raise InvalidBundle(f"{where}: metadata field(s) {missing} missing")
         return cls(**data)
 
 
-def g1_metadata(*, terms: tuple[str, ...] | None = None, state_estimation: bool = True, history_steps: int = 5,
-                future_steps: int = 5, clip_id: str = "", source: str = "", **overrides) -> BundleMetadata:
+def g1_metadata(
+    *,
+    terms: tuple[str, ...] | None = None,
+    state_estimation: bool = True,
+    history_steps: int = 5,
+    future_steps: int = 5,
+    clip_id: str = "",
+    source: str = "",
+    **overrides,
+) -> BundleMetadata:
     """Metadata for a G1 policy trained with the env's defaults (BeyondMimic gains, 50 Hz)."""
     terms = tuple(terms) if terms is not None else default_policy_terms(state_estimation)
     layout = policy_layout(terms, history_steps, future_steps)
     kw = dict(
-        joint_names=list(g1.JOINT_NAMES), kp=g1.KP.tolist(), kd=g1.KD.tolist(),
-        default_joint_pos=g1.DEFAULT_JOINT_POS.tolist(), action_scale=g1.ACTION_SCALE.tolist(),
-        observation_terms=layout, observation_dim=max(s for _, s in layout.values()),
-        history_steps=history_steps, future_steps=future_steps, clip_id=clip_id, source=source,
+        joint_names=list(g1.JOINT_NAMES),
+        kp=g1.KP.tolist(),
+        kd=g1.KD.tolist(),
+        default_joint_pos=g1.DEFAULT_JOINT_POS.tolist(),
+        action_scale=g1.ACTION_SCALE.tolist(),
+        observation_terms=layout,
+        observation_dim=max(s for _, s in layout.values()),
+        history_steps=history_steps,
+        future_steps=future_steps,
+        clip_id=clip_id,
+        source=source,
     )
     kw.update(overrides)
     return BundleMetadata(**kw)
@@ -172,21 +214,26 @@ def _fail(where: str, field_name: str, why: str) -> InvalidBundle:
     return InvalidBundle(f"{where}: metadata field {field_name!r} {why}")
 
 
-def check_metadata(meta: BundleMetadata, *, where: str = METADATA_FILE, kp_max_ratio: float = 10.0) -> None:
+def check_metadata(
+    meta: BundleMetadata, *, where: str = METADATA_FILE, kp_max_ratio: float = 10.0
+) -> None:
     """Refuse metadata that does not match the G1 this package drives.
 
-    Checks: ``robot``; ``joint_names`` equal to :data:`g1.JOINT_NAMES` (same order); per-joint arrays of length
-    29, finite, ``kp, kd >= 0``, ``kp <= kp_max_ratio * g1.KP`` (a guard against gains in the wrong units);
-    ``action_scale > 0``; ``default_joint_pos`` inside the joint limits; ``control_hz`` dividing the 500 Hz
-    command rate; observation terms known, contiguous from 0, of the sizes their history/future imply, adding
-    up to ``observation_dim``.
+    Checks: ``robot``; ``joint_names`` equal to :data:`g1.JOINT_NAMES` (same order); per-joint
+    arrays of length 29, finite, ``kp, kd >= 0``, ``kp <= kp_max_ratio * g1.KP`` (a guard against
+    gains in the wrong units); ``action_scale > 0``; ``default_joint_pos`` inside the joint limits;
+    ``control_hz`` dividing the 500 Hz command rate; observation terms known, contiguous from 0, of
+    the sizes their history/future imply, adding up to ``observation_dim``.
 
     Raises:
         InvalidBundle: naming the first field that does not match and what was expected.
     """
     if meta.schema_version != BUNDLE_SCHEMA_VERSION:
-        raise _fail(where, "schema_version", f"is {meta.schema_version}, this reader knows "
-                                             f"{BUNDLE_SCHEMA_VERSION}")
+        raise _fail(
+            where,
+            "schema_version",
+            f"is {meta.schema_version}, this reader knows {BUNDLE_SCHEMA_VERSION}",
+        )
     if meta.robot != ROBOT_ID:
         raise _fail(where, "robot", f"is {meta.robot!r}, expected {ROBOT_ID!r}")
     names = list(meta.joint_names)
@@ -194,8 +241,12 @@ def check_metadata(meta: BundleMetadata, *, where: str = METADATA_FILE, kp_max_r
         if len(names) != NUM_JOINTS:
             raise _fail(where, "joint_names", f"has {len(names)} joints, the G1 has {NUM_JOINTS}")
         i = next(i for i, (a, b) in enumerate(zip(names, g1.JOINT_NAMES, strict=True)) if a != b)
-        raise _fail(where, "joint_names", f"differs from the robot at index {i}: {names[i]!r} != "
-                                          f"{g1.JOINT_NAMES[i]!r} (robot order: {list(g1.JOINT_NAMES)})")
+        raise _fail(
+            where,
+            "joint_names",
+            f"differs from the robot at index {i}: {names[i]!r} != "
+            f"{g1.JOINT_NAMES[i]!r} (robot order: {list(g1.JOINT_NAMES)})",
+        )
     for name in ("kp", "kd", "default_joint_pos", "action_scale"):
         arr = np.asarray(getattr(meta, name), dtype=np.float64)
         if arr.shape != (NUM_JOINTS,):
@@ -210,8 +261,12 @@ def check_metadata(meta: BundleMetadata, *, where: str = METADATA_FILE, kp_max_r
     over = kp > kp_max_ratio * g1.KP
     if np.any(over):
         j = int(np.argmax(over))
-        raise _fail(where, "kp", f"of {names[j]!r} is {kp[j]:.2f} N m/rad, over {kp_max_ratio} x the robot's "
-                                 f"{g1.KP[j]:.2f}")
+        raise _fail(
+            where,
+            "kp",
+            f"of {names[j]!r} is {kp[j]:.2f} N m/rad, over {kp_max_ratio} x the robot's "
+            f"{g1.KP[j]:.2f}",
+        )
     if np.any(meta.array("action_scale") <= 0):
         raise _fail(where, "action_scale", "must be > 0 for every joint")
     lim = g1.joint_limits()
@@ -219,27 +274,51 @@ def check_metadata(meta: BundleMetadata, *, where: str = METADATA_FILE, kp_max_r
     out = (q0 < lim[:, 0]) | (q0 > lim[:, 1])
     if np.any(out):
         j = int(np.argmax(out))
-        raise _fail(where, "default_joint_pos", f"of {names[j]!r} is {q0[j]:.4f} rad, outside the joint limits "
-                                                f"[{lim[j, 0]:.4f}, {lim[j, 1]:.4f}]")
-    if not (meta.control_hz > 0 and abs(COMMAND_HZ / meta.control_hz - round(COMMAND_HZ / meta.control_hz))
-            < 1e-9):
-        raise _fail(where, "control_hz", f"is {meta.control_hz}, must divide the {COMMAND_HZ:g} Hz command rate")
+        raise _fail(
+            where,
+            "default_joint_pos",
+            f"of {names[j]!r} is {q0[j]:.4f} rad, outside the joint limits "
+            f"[{lim[j, 0]:.4f}, {lim[j, 1]:.4f}]",
+        )
+    if not (
+        meta.control_hz > 0
+        and abs(COMMAND_HZ / meta.control_hz - round(COMMAND_HZ / meta.control_hz)) < 1e-9
+    ):
+        raise _fail(
+            where,
+            "control_hz",
+            f"is {meta.control_hz}, must divide the {COMMAND_HZ:g} Hz command rate",
+        )
     if meta.history_steps < 0 or meta.future_steps < 0:
         raise _fail(where, "history_steps", "and future_steps must be >= 0")
     start = 0
     for term, span in meta.observation_terms.items():
         if term not in KNOWN_TERMS:
-            raise _fail(where, "observation_terms", f"has unknown term {term!r}; valid terms: {list(KNOWN_TERMS)}")
+            raise _fail(
+                where,
+                "observation_terms",
+                f"has unknown term {term!r}; valid terms: {list(KNOWN_TERMS)}",
+            )
         if len(span) != 2 or span[0] != start:
-            raise _fail(where, "observation_terms", f"term {term!r} has slice {span}, expected to start at {start}")
+            raise _fail(
+                where,
+                "observation_terms",
+                f"term {term!r} has slice {span}, expected to start at {start}",
+            )
         size = term_size(term, meta.history_steps, meta.future_steps)
         if span[1] - span[0] != size:
-            raise _fail(where, "observation_terms", f"term {term!r} has {span[1] - span[0]} values, expected "
-                                                    f"{size} (history {meta.history_steps}, future "
-                                                    f"{meta.future_steps})")
+            raise _fail(
+                where,
+                "observation_terms",
+                f"term {term!r} has {span[1] - span[0]} values, expected "
+                f"{size} (history {meta.history_steps}, future "
+                f"{meta.future_steps})",
+            )
         start = span[1]
     if start != meta.observation_dim:
-        raise _fail(where, "observation_dim", f"is {meta.observation_dim}, the terms add up to {start}")
+        raise _fail(
+            where, "observation_dim", f"is {meta.observation_dim}, the terms add up to {start}"
+        )
     if meta.action_limit is not None and not meta.action_limit > 0:
         raise _fail(where, "action_limit", f"is {meta.action_limit}, must be > 0 or null")
 
@@ -277,14 +356,17 @@ def load_bundle(folder: str | os.PathLike) -> PolicyBundle:
 
     Raises:
         InvalidBundle: a missing file, unreadable JSON, metadata that does not match the robot
-            (:func:`check_metadata`), or an ONNX graph whose input/output shapes disagree with the metadata.
+            (:func:`check_metadata`), or an ONNX graph whose input/output shapes disagree with the
+            metadata.
     """
     folder = Path(folder)
     meta_path, onnx_path = folder / METADATA_FILE, folder / ONNX_FILE
     for p in (meta_path, onnx_path):
         if not p.is_file():
-            raise InvalidBundle(f"{folder}: not a policy bundle, {p.name} is missing (needs {ONNX_FILE} and "
-                                f"{METADATA_FILE})")
+            raise InvalidBundle(
+                f"{folder}: not a policy bundle, {p.name} is missing (needs {ONNX_FILE} and "
+                f"{METADATA_FILE})"
+            )
     try:
         data = json.loads(meta_path.read_text())
     except (OSError, ValueError) as exc:
@@ -298,15 +380,29 @@ def load_bundle(folder: str | os.PathLike) -> PolicyBundle:
     inputs, outputs = session.get_inputs(), session.get_outputs()
     in_names, out_names = [i.name for i in inputs], [o.name for o in outputs]
     if meta.onnx_input not in in_names:
-        raise _fail(str(meta_path), "onnx_input", f"is {meta.onnx_input!r}, the graph's inputs are {in_names}")
+        raise _fail(
+            str(meta_path),
+            "onnx_input",
+            f"is {meta.onnx_input!r}, the graph's inputs are {in_names}",
+        )
     if meta.onnx_output not in out_names:
-        raise _fail(str(meta_path), "onnx_output", f"is {meta.onnx_output!r}, the graph's outputs are {out_names}")
+        raise _fail(
+            str(meta_path),
+            "onnx_output",
+            f"is {meta.onnx_output!r}, the graph's outputs are {out_names}",
+        )
     in_dim = inputs[in_names.index(meta.onnx_input)].shape[-1]
     out_dim = outputs[out_names.index(meta.onnx_output)].shape[-1]
     if isinstance(in_dim, int) and in_dim != meta.observation_dim:
-        raise _fail(str(meta_path), "observation_dim", f"is {meta.observation_dim}, the ONNX input takes {in_dim}")
+        raise _fail(
+            str(meta_path),
+            "observation_dim",
+            f"is {meta.observation_dim}, the ONNX input takes {in_dim}",
+        )
     if isinstance(out_dim, int) and out_dim != NUM_JOINTS:
-        raise InvalidBundle(f"{onnx_path}: output has {out_dim} values, the robot has {NUM_JOINTS} joints")
+        raise InvalidBundle(
+            f"{onnx_path}: output has {out_dim} values, the robot has {NUM_JOINTS} joints"
+        )
     clip = None
     if (folder / CLIP_FILE).is_file():
         from meshmimic_envs.clips import Clip
@@ -317,9 +413,11 @@ def load_bundle(folder: str | os.PathLike) -> PolicyBundle:
     return PolicyBundle(folder=folder, metadata=meta, session=session, clip=clip)
 
 
-def write_bundle(folder: str | os.PathLike, onnx_bytes: bytes, metadata: BundleMetadata,
-                 clip=None) -> Path:
-    """Write a bundle folder atomically (a temp folder beside it, then a rename; an old bundle is replaced)."""
+def write_bundle(
+    folder: str | os.PathLike, onnx_bytes: bytes, metadata: BundleMetadata, clip=None
+) -> Path:
+    """Write a bundle folder atomically (a temp folder beside it, then a rename; an old bundle is
+    replaced)."""
     folder = Path(folder)
     check_metadata(metadata, where=str(folder / METADATA_FILE))
     folder.parent.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,4 @@
-"""``meshmimic export-policy`` and ``meshmimic deploy``: bundle a policy, run it on sim2sim or the G1."""
+"""``meshmimic export-policy`` and ``meshmimic deploy``: bundle a policy, run it (sim2sim, G1)."""
 
 from __future__ import annotations
 
@@ -24,19 +24,32 @@ def _export(args) -> int:
 
     if args.replay:
         clip, clip_id = _load_clip(args.checkpoint)
-        out = export_reference_replay(clip, args.out, clip_id=args.clip_id or clip_id,
-                                      state_estimation=not args.no_state_est)
+        out = export_reference_replay(
+            clip, args.out, clip_id=args.clip_id or clip_id, state_estimation=not args.no_state_est
+        )
     else:
         meta = None
         if args.clip_id or args.no_state_est:
             from meshmimic_envs.deploy.bundle import g1_metadata
 
-            meta = g1_metadata(state_estimation=not args.no_state_est, clip_id=args.clip_id or "",
-                               source=str(args.checkpoint))
+            meta = g1_metadata(
+                state_estimation=not args.no_state_est,
+                clip_id=args.clip_id or "",
+                source=str(args.checkpoint),
+            )
         out = export_policy(args.checkpoint, None, meta, args.out)
     meta = json.loads((Path(out) / "metadata.json").read_text())
-    print(json.dumps({"bundle": str(out), "clip_id": meta["clip_id"], "observation_dim": meta["observation_dim"],
-                      "export_check": meta["export_check"]}, indent=2))
+    print(
+        json.dumps(
+            {
+                "bundle": str(out),
+                "clip_id": meta["clip_id"],
+                "observation_dim": meta["observation_dim"],
+                "export_check": meta["export_check"],
+            },
+            indent=2,
+        )
+    )
     return 0
 
 
@@ -45,8 +58,11 @@ def _deploy(args) -> int:
     from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller
     from meshmimic_envs.deploy.safety import SafetyCfg
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s",
-                        stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.INFO,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
     bundle = load_bundle(args.bundle)
     clip = _load_clip(args.clip)[0] if args.clip else None
     safety = SafetyCfg(stale_timeout_s=args.stale_timeout, max_tilt_rad=args.max_tilt)
@@ -62,10 +78,18 @@ def _deploy(args) -> int:
             from meshmimic_envs.scenes import load_scene
 
             ref = load_scene(bundle.metadata.clip_id).clip
-        sim_cfg = DdsSimCfg(sim=SimCfg(kp_scale=args.sim_kp_scale, kd_scale=args.sim_kd_scale,
-                                       foot_friction=args.sim_friction, motor_delay_s=args.sim_delay),
-                            domain_id=args.domain if args.domain is not None else 1, interface=args.interface,
-                            sync=args.sync, lockstep_command_hz=args.command_hz)
+        sim_cfg = DdsSimCfg(
+            sim=SimCfg(
+                kp_scale=args.sim_kp_scale,
+                kd_scale=args.sim_kd_scale,
+                foot_friction=args.sim_friction,
+                motor_delay_s=args.sim_delay,
+            ),
+            domain_id=args.domain if args.domain is not None else 1,
+            interface=args.interface,
+            sync=args.sync,
+            lockstep_command_hz=args.command_hz,
+        )
         sim_proc = start_simulator(sim_cfg, qpos_from_clip(ref)[0], scene=args.scene)
         domain = sim_cfg.domain_id
     else:
@@ -84,8 +108,13 @@ def _deploy(args) -> int:
     finally:
         backend.close()
         record = sim_proc.stop() if sim_proc is not None else None
-    summary["dds"] = {"domain": domain, "interface": args.interface, "commands_sent": backend.commands_sent,
-                      "states_received": backend.states_received, "bad_state_crc": backend.bad_state_crc}
+    summary["dds"] = {
+        "domain": domain,
+        "interface": args.interface,
+        "commands_sent": backend.commands_sent,
+        "states_received": backend.states_received,
+        "bad_state_crc": backend.bad_state_crc,
+    }
     if record is not None:
         summary["sim"] = record
     text = json.dumps(summary, indent=2)
@@ -96,34 +125,79 @@ def _deploy(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export-policy", help="export a trained actor (SB3 checkpoint) or a reference replay "
-                                             "as an ONNX policy bundle")
-    p.add_argument("checkpoint", help="SB3 run folder or model.zip; with --replay a scene name or clip.npz")
-    p.add_argument("--out", required=True, help="bundle folder to write (policy.onnx + metadata.json)")
-    p.add_argument("--replay", action="store_true", help="bundle the reference-replay policy of a clip")
-    p.add_argument("--clip-id", default="", help="scene the policy tracks (default: from the checkpoint)")
-    p.add_argument("--no-state-est", action="store_true", help="a -NoStateEst policy (no torso position)")
+    p = sub.add_parser(
+        "export-policy",
+        help="export a trained actor (SB3 checkpoint) or a reference replay "
+        "as an ONNX policy bundle",
+    )
+    p.add_argument(
+        "checkpoint", help="SB3 run folder or model.zip; with --replay a scene name or clip.npz"
+    )
+    p.add_argument(
+        "--out", required=True, help="bundle folder to write (policy.onnx + metadata.json)"
+    )
+    p.add_argument(
+        "--replay", action="store_true", help="bundle the reference-replay policy of a clip"
+    )
+    p.add_argument(
+        "--clip-id", default="", help="scene the policy tracks (default: from the checkpoint)"
+    )
+    p.add_argument(
+        "--no-state-est", action="store_true", help="a -NoStateEst policy (no torso position)"
+    )
     p.set_defaults(func=_export)
 
-    d = sub.add_parser("deploy", help="run a policy bundle on the sim2sim simulator or a Unitree G1 over DDS")
+    d = sub.add_parser(
+        "deploy", help="run a policy bundle on the sim2sim simulator or a Unitree G1 over DDS"
+    )
     d.add_argument("--bundle", required=True, help="policy bundle folder")
-    d.add_argument("--backend", choices=("sim2sim", "unitree"), required=True,
-                   help="sim2sim: start the MuJoCo simulator on DDS domain 1; unitree: the robot (domain 0)")
+    d.add_argument(
+        "--backend",
+        choices=("sim2sim", "unitree"),
+        required=True,
+        help="sim2sim: start the MuJoCo simulator on DDS domain 1; unitree: the robot (domain 0)",
+    )
     d.add_argument("--duration", type=float, default=10.0, help="seconds to run (default 10)")
     d.add_argument("--interface", default="lo", help="network interface of the robot (default lo)")
-    d.add_argument("--domain", type=int, default=None, help="DDS domain (default 1 sim2sim, 0 unitree)")
-    d.add_argument("--clip", default=None, help="reference clip (.npz or scene) instead of the bundle's")
-    d.add_argument("--scene", default=None, help="sim2sim terrain from this scene (default flat ground)")
+    d.add_argument(
+        "--domain", type=int, default=None, help="DDS domain (default 1 sim2sim, 0 unitree)"
+    )
+    d.add_argument(
+        "--clip", default=None, help="reference clip (.npz or scene) instead of the bundle's"
+    )
+    d.add_argument(
+        "--scene", default=None, help="sim2sim terrain from this scene (default flat ground)"
+    )
     d.add_argument("--stand-up", type=float, default=2.0, help="stand-up ramp, s (default 2)")
-    d.add_argument("--command-hz", type=float, default=500.0, help="motor command rate, Hz (default 500)")
-    d.add_argument("--stale-timeout", type=float, default=0.05, help="stale-state watchdog, s (default 0.05)")
-    d.add_argument("--max-tilt", type=float, default=1.0, help="tilt that triggers damping, rad (default 1)")
-    d.add_argument("--sync", choices=("realtime", "lockstep"), default="realtime",
-                   help="sim2sim clock: realtime, or lockstep (physics advances per received command)")
-    d.add_argument("--sim-kp-scale", type=float, default=1.0, help="sim2sim: multiplier on commanded kp")
-    d.add_argument("--sim-kd-scale", type=float, default=1.0, help="sim2sim: multiplier on commanded kd")
-    d.add_argument("--sim-friction", type=float, default=0.8, help="sim2sim: foot friction (default 0.8)")
-    d.add_argument("--sim-delay", type=float, default=0.004, help="sim2sim: motor delay, s (default 0.004)")
-    d.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the first LowState")
+    d.add_argument(
+        "--command-hz", type=float, default=500.0, help="motor command rate, Hz (default 500)"
+    )
+    d.add_argument(
+        "--stale-timeout", type=float, default=0.05, help="stale-state watchdog, s (default 0.05)"
+    )
+    d.add_argument(
+        "--max-tilt", type=float, default=1.0, help="tilt that triggers damping, rad (default 1)"
+    )
+    d.add_argument(
+        "--sync",
+        choices=("realtime", "lockstep"),
+        default="realtime",
+        help="sim2sim clock: realtime, or lockstep (physics advances per received command)",
+    )
+    d.add_argument(
+        "--sim-kp-scale", type=float, default=1.0, help="sim2sim: multiplier on commanded kp"
+    )
+    d.add_argument(
+        "--sim-kd-scale", type=float, default=1.0, help="sim2sim: multiplier on commanded kd"
+    )
+    d.add_argument(
+        "--sim-friction", type=float, default=0.8, help="sim2sim: foot friction (default 0.8)"
+    )
+    d.add_argument(
+        "--sim-delay", type=float, default=0.004, help="sim2sim: motor delay, s (default 0.004)"
+    )
+    d.add_argument(
+        "--wait", type=float, default=10.0, help="seconds to wait for the first LowState"
+    )
     d.add_argument("--summary", default=None, help="also write the JSON summary to this file")
     d.set_defaults(func=_deploy)

@@ -1,6 +1,8 @@
-"""``G1Controller``: the 50 Hz policy loop with 500 Hz motor commands, a safety layer and explicit states.
+"""``G1Controller``: the 50 Hz policy loop with 500 Hz motor commands, a safety layer and explicit
+states.
 
-States and transitions (each logged on ``meshmimic.deploy`` and kept in :attr:`G1Controller.transitions`)::
+States and transitions (each logged on ``meshmimic.deploy`` and kept in
+:attr:`G1Controller.transitions`)::
 
     idle --start()--> stand_up --(stand_up_s elapsed)--> run
     stand_up | run --(fault: stale state, NaN, limits, tilt, bad observation)--> damping
@@ -9,14 +11,15 @@ States and transitions (each logged on ``meshmimic.deploy`` and kept in :attr:`G
 - ``idle``: no commands are sent (the motors keep whatever mode they are in).
 - ``stand_up``: PD targets move linearly from the measured pose to the reference's first frame over
   ``stand_up_s``, with the bundle's gains.
-- ``run``: every ``500 / control_hz`` command ticks the observation is built, the ONNX policy runs and the PD
-  target becomes ``q0 + action_scale * clip(action)``; between policy steps the same target is re-sent, so
-  the motors get a command every 2 ms. The reference frame advances by one per policy step (held at the end).
-- ``damping`` / ``estop``: ``kp = 0``, ``kd = damping_kd_factor * kd`` (``tau = -kd dq``); latched until
-  :meth:`reset`.
+- ``run``: every ``500 / control_hz`` command ticks the observation is built, the ONNX policy runs
+  and the PD target becomes ``q0 + action_scale * clip(action)``; between policy steps the same
+  target is re-sent, so the motors get a command every 2 ms. The reference frame advances by one per
+  policy step (held at the end).
+- ``damping`` / ``estop``: ``kp = 0``, ``kd = damping_kd_factor * kd`` (``tau = -kd dq``); latched
+  until :meth:`reset`.
 
-The safety checks run on every command tick (2 ms), so a fault found in the state moves the controller to
-damping at that tick, well within one control period (20 ms).
+The safety checks run on every command tick (2 ms), so a fault found in the state moves the
+controller to damping at that tick, well within one control period (20 ms).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -37,7 +40,7 @@ from meshmimic_envs.errors import InvalidBundle, InvalidConfig, MeshMimicError
 log = logging.getLogger("meshmimic.deploy")
 
 
-class Mode(str, Enum):
+class Mode(StrEnum):
     """The controller's states."""
 
     IDLE = "idle"
@@ -54,13 +57,15 @@ class ControllerCfg:
     stand_up_s: float = 2.0
     """Duration of the ramp to the reference's first frame, s (0: straight to run)."""
     auto_run: bool = True
-    """Enter ``run`` when the stand-up ramp ends (else stay in ``stand_up`` until :meth:`G1Controller.run_policy`)."""
+    """Enter ``run`` when the stand-up ramp ends (else stay in ``stand_up`` until
+    :meth:`G1Controller.run_policy`)."""
     fall_tilt_rad: float = 0.8
     """Pelvis tilt counted as a fall in the summary, rad."""
     fall_height: float = 0.4
     """Torso height (motion capture) below which a fall is counted, m."""
     command_hz: float = COMMAND_HZ
-    """Rate of motor commands and safety checks, Hz (the G1 takes 500; a multiple of the policy rate)."""
+    """Rate of motor commands and safety checks, Hz (the G1: 500; a multiple of the policy rate).
+    """
     max_late_s: float = 0.1
     """A loop that falls this far behind its schedule skips ahead instead of catching up, s."""
     safety: SafetyCfg = field(default_factory=SafetyCfg)
@@ -78,24 +83,31 @@ class Transition:
     reason: str
 
     def to_json(self) -> dict:
-        return {"time": round(self.time, 4), "from": self.source.value, "to": self.target.value,
-                "reason": self.reason}
+        return {
+            "time": round(self.time, 4),
+            "from": self.source.value,
+            "to": self.target.value,
+            "reason": self.reason,
+        }
 
 
 class G1Controller:
     """Runs a policy bundle on a backend (sim2sim or the real G1).
 
-    A backend provides ``now() -> s``, ``latest_state() -> RobotState | None``, ``send(MotorCommand)``,
-    ``sleep_until(t)`` and ``close()``.
+    A backend provides ``now() -> s``, ``latest_state() -> RobotState | None``,
+    ``send(MotorCommand)``, ``sleep_until(t)`` and ``close()``.
 
     Args:
         bundle: a loaded :class:`~meshmimic_envs.deploy.bundle.PolicyBundle`.
         backend: the robot (see above).
-        clip: the reference clip; default the bundle's ``clip.npz``, else the scene named by ``clip_id``.
+        clip: the reference clip; default the bundle's ``clip.npz``, else the scene named by
+        ``clip_id``.
         cfg: timing and safety limits.
     """
 
-    def __init__(self, bundle: PolicyBundle, backend, *, clip=None, cfg: ControllerCfg | None = None):
+    def __init__(
+        self, bundle: PolicyBundle, backend, *, clip=None, cfg: ControllerCfg | None = None
+    ):
         self.bundle, self.backend = bundle, backend
         self.cfg = cfg = cfg or ControllerCfg()
         meta = bundle.metadata
@@ -103,18 +115,25 @@ class G1Controller:
             clip = bundle.clip
         if clip is None:
             if not meta.clip_id:
-                raise InvalidBundle(f"{bundle.folder}: no clip.npz and no clip_id; pass the clip explicitly")
+                raise InvalidBundle(
+                    f"{bundle.folder}: no clip.npz and no clip_id; pass the clip explicitly"
+                )
             from meshmimic_envs.scenes import load_scene
 
             clip = load_scene(meta.clip_id).clip
         self.builder = ObservationBuilder(meta, clip)
         self.safety = SafetyMonitor(cfg.safety)
         self.kp, self.kd = meta.array("kp"), meta.array("kd")
-        self.default_joint_pos, self.action_scale = meta.array("default_joint_pos"), meta.array("action_scale")
+        self.default_joint_pos, self.action_scale = (
+            meta.array("default_joint_pos"),
+            meta.array("action_scale"),
+        )
         ratio = cfg.command_hz / meta.control_hz
         if cfg.command_hz <= 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise InvalidConfig(f"ControllerCfg.command_hz {cfg.command_hz} must be a multiple of the policy's "
-                                f"{meta.control_hz} Hz")
+            raise InvalidConfig(
+                f"ControllerCfg.command_hz {cfg.command_hz} must be a multiple of the policy's "
+                f"{meta.control_hz} Hz"
+            )
         self.decimation = int(round(ratio))
         self.command_dt = 1.0 / cfg.command_hz
         self.mode = Mode.IDLE
@@ -129,6 +148,9 @@ class G1Controller:
         self.late_ticks = 0
         self.max_lateness_s = 0.0
         """Largest delay of a tick after its scheduled time, s."""
+        self.max_tick_gap_s = 0.0
+        """Largest time between two consecutive ticks, s (a fault is caught within one gap)."""
+        self._last_tick_at: float | None = None
         self.falls = 0
         self._fallen = False
         self._run_start: float | None = None
@@ -159,7 +181,9 @@ class G1Controller:
     def start(self) -> None:
         """``idle -> stand_up`` (or straight to ``run`` with ``stand_up_s = 0``)."""
         if self.mode != Mode.IDLE:
-            raise MeshMimicError(f"start() needs the idle state, the controller is in {self.mode.value}")
+            raise MeshMimicError(
+                f"start() needs the idle state, the controller is in {self.mode.value}"
+            )
         self._stand = None
         self._enter(Mode.STAND_UP, "start")
 
@@ -187,12 +211,17 @@ class G1Controller:
 
     # ------------------------------------------------------------ commands
     def _send_damping(self, state: RobotState | None) -> None:
-        q = state.joint_pos if state is not None and np.all(np.isfinite(state.joint_pos)) else self.default_joint_pos
+        q = (
+            state.joint_pos
+            if state is not None and np.all(np.isfinite(state.joint_pos))
+            else self.default_joint_pos
+        )
         self.backend.send(MotorCommand.damping(q, self.cfg.safety.damping_kd_factor * self.kd))
 
     def _send_target(self, state: RobotState) -> None:
-        q_cmd = self.safety.clamp_target(self.target, self.prev_command, state, self.kp, self.kd,
-                                         self.command_dt)
+        q_cmd = self.safety.clamp_target(
+            self.target, self.prev_command, state, self.kp, self.kd, self.command_dt
+        )
         self.prev_command = q_cmd
         z = np.zeros_like(q_cmd)
         self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=self.kp, kd=self.kd, tau=z))
@@ -207,7 +236,9 @@ class G1Controller:
             return False
         action = self.bundle.act(obs)
         if not np.all(np.isfinite(action)):
-            self._fault(SafetyEvent(time=now, kind="non_finite", detail="policy action is not finite"))
+            self._fault(
+                SafetyEvent(time=now, kind="non_finite", detail="policy action is not finite")
+            )
             return False
         limit = self.bundle.metadata.action_limit
         if limit is not None:
@@ -221,26 +252,35 @@ class G1Controller:
 
     def _count_falls(self, state: RobotState) -> None:
         fallen = tilt_angle(state.imu_quat) > self.cfg.fall_tilt_rad or (
-            state.torso_pos_w is not None and state.torso_pos_w[2] < self.cfg.fall_height)
+            state.torso_pos_w is not None and state.torso_pos_w[2] < self.cfg.fall_height
+        )
         if fallen and not self._fallen:
             self.falls += 1
             log.warning("fall detected at %.3f s", self.backend.now())
         self._fallen = fallen
 
     def tick(self) -> Mode:
-        """One 2 ms command tick: read the state, check it, step the policy when due, send the command."""
+        """One command tick: read and check the state, step the policy when due, send a command."""
         now = self.backend.now()
         state = self.backend.latest_state()
         self.ticks += 1
-        if state is not None and np.all(np.isfinite(state.imu_quat)) and np.all(np.isfinite(
-                state.torso_pos_w if state.torso_pos_w is not None else 0.0)):
+        if self._last_tick_at is not None:
+            self.max_tick_gap_s = max(self.max_tick_gap_s, now - self._last_tick_at)
+        self._last_tick_at = now
+        if (
+            state is not None
+            and np.all(np.isfinite(state.imu_quat))
+            and np.all(np.isfinite(state.torso_pos_w if state.torso_pos_w is not None else 0.0))
+        ):
             self._count_falls(state)
         if self.mode in (Mode.DAMPING, Mode.ESTOP):
             self._send_damping(state)
             return self.mode
         if self.mode == Mode.IDLE:
             return self.mode
-        event = self.safety.check_state(state, now, need_torso=self.bundle.metadata.state_estimation)
+        event = self.safety.check_state(
+            state, now, need_torso=self.bundle.metadata.state_estimation
+        )
         if event is not None:
             self._fault(event)
             self._send_damping(state)
@@ -278,14 +318,18 @@ class G1Controller:
             now = self.backend.now()
             if now - t_next > self.cfg.max_late_s:
                 self.late_ticks += 1
+                self.max_lateness_s = max(self.max_lateness_s, now - t_next)
                 t_next = now
             self.backend.sleep_until(t_next)
         self.wall_duration_s = self.backend.now() - t_begin
         return self.summary()
 
     def summary(self) -> dict:
-        """Time up (s in ``run``), falls, safety events, transitions, clamps and timing, as JSON-ready data."""
-        time_up = self.time_up_s + (self.backend.now() - self._run_start if self._run_start is not None else 0.0)
+        """Time up (s in ``run``), falls, safety events, transitions, clamps and timing, JSON-ready
+        data."""
+        time_up = self.time_up_s + (
+            self.backend.now() - self._run_start if self._run_start is not None else 0.0
+        )
         pt = np.array(self.policy_time_s) * 1e3 if self.policy_time_s else np.zeros(1)
         return {
             "backend": getattr(self.backend, "name", type(self.backend).__name__),
@@ -301,6 +345,10 @@ class G1Controller:
             "reference_frames": self.builder.num_frames,
             "late_ticks": self.late_ticks,
             "max_tick_lateness_ms": round(self.max_lateness_s * 1e3, 3),
+            "max_tick_gap_ms": round(self.max_tick_gap_s * 1e3, 3),
             "clamps": dict(self.safety.clamp_counts),
-            "policy_ms": {"median": round(float(np.median(pt)), 4), "p99": round(float(np.percentile(pt, 99)), 4)},
+            "policy_ms": {
+                "median": round(float(np.median(pt)), 4),
+                "p99": round(float(np.percentile(pt, 99)), 4),
+            },
         }

@@ -1,8 +1,10 @@
-"""Exporting a policy bundle: an actor (torch module or SB3 checkpoint) with its normaliser baked into ONNX.
+"""Exporting a policy bundle: an actor (torch module or SB3 checkpoint) with its normaliser baked
+into ONNX.
 
-The exported graph computes ``actor(clip((obs - mean) / sqrt(var + eps), -c, c))`` (SB3 ``VecNormalize``'s
-formula, ``eps = 1e-8``), so the robot feeds raw observations. The export is checked: onnxruntime and torch
-agree to ``1e-5`` on random observations, or :class:`~meshmimic_envs.errors.InvalidBundle` is raised.
+The exported graph computes ``actor(clip((obs - mean) / sqrt(var + eps), -c, c))`` (SB3
+``VecNormalize``'s formula, ``eps = 1e-8``), so the robot feeds raw observations. The export is
+checked: onnxruntime and torch agree to ``1e-5`` on random observations, or
+:class:`~meshmimic_envs.errors.InvalidBundle` is raised.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ from meshmimic_envs.deploy.bundle import (
     write_bundle,
 )
 from meshmimic_envs.errors import InvalidBundle
-from meshmimic_envs.robots import g1
 
 ONNX_OPSET = 17
 EXPORT_TOLERANCE = 1e-5
@@ -33,10 +34,16 @@ EXPORT_TOLERANCE = 1e-5
 
 
 class NormalizedActor(nn.Module):
-    """``actor(clip((obs - mean) / sqrt(var + eps), -clip, clip))``; no normaliser: ``actor(obs)``."""
+    """``actor(clip((obs - mean) / sqrt(var + eps), -clip, clip))``, or ``actor(obs)``."""
 
-    def __init__(self, actor: nn.Module, mean: np.ndarray | None = None, var: np.ndarray | None = None,
-                 clip: float | None = None, epsilon: float = 1e-8):
+    def __init__(
+        self,
+        actor: nn.Module,
+        mean: np.ndarray | None = None,
+        var: np.ndarray | None = None,
+        clip: float | None = None,
+        epsilon: float = 1e-8,
+    ):
         super().__init__()
         self.actor = actor
         self.normalize = mean is not None
@@ -55,29 +62,35 @@ class NormalizedActor(nn.Module):
 
 
 class ReferenceReplayActor(nn.Module):
-    """The reference-replay policy: ``a = (q^ref_t - q0) / action_scale``, so the PD target is the clip's pose.
+    """The reference-replay policy: ``a = (q^ref_t - q0) / action_scale``, so the PD target is the
+    clip's pose.
 
-    ``q^ref_t`` is the current frame (index ``history_steps``) of the ``ref_joint_pos`` term of the observation.
+    ``q^ref_t`` is the current frame (index ``history_steps``) of the ``ref_joint_pos`` term of the
+    observation.
     """
 
     def __init__(self, metadata: BundleMetadata):
         super().__init__()
         start, _ = metadata.observation_terms["ref_joint_pos"]
         self.start = start + metadata.history_steps * len(metadata.joint_names)
-        self.register_buffer("default", torch.as_tensor(metadata.default_joint_pos, dtype=torch.float32))
-        self.register_buffer("inv_scale", torch.as_tensor(1.0 / metadata.array("action_scale"),
-                                                          dtype=torch.float32))
+        self.register_buffer(
+            "default", torch.as_tensor(metadata.default_joint_pos, dtype=torch.float32)
+        )
+        self.register_buffer(
+            "inv_scale", torch.as_tensor(1.0 / metadata.array("action_scale"), dtype=torch.float32)
+        )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        q_ref = obs[..., self.start:self.start + self.default.shape[0]]
+        q_ref = obs[..., self.start : self.start + self.default.shape[0]]
         return (q_ref - self.default) * self.inv_scale
 
 
 class Sb3Actor(nn.Module):
-    """The deterministic action of an SB3 ``ActorCriticPolicy``: ``action_net(mlp_extractor.forward_actor(f))``.
+    """The deterministic action of an SB3 ``ActorCriticPolicy``:
+    ``action_net(mlp_extractor.forward_actor(f))``.
 
-    ``f`` is the actor's features of the observation; a Dict observation space gets the vector as its
-    ``"policy"`` entry (the env's actor group).
+    ``f`` is the actor's features of the observation; a Dict observation space gets the vector as
+    its ``"policy"`` entry (the env's actor group).
     """
 
     def __init__(self, policy, obs_key: str | None = None):
@@ -87,7 +100,9 @@ class Sb3Actor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         policy = self.policy
-        if hasattr(policy, "actor_forward"):  # a custom asymmetric policy may expose its actor directly
+        if hasattr(
+            policy, "actor_forward"
+        ):  # a custom asymmetric policy may expose its actor directly
             return policy.actor_forward(obs)
         x = {self.obs_key: obs} if self.obs_key else obs
         extractor = getattr(policy, "pi_features_extractor", None) or policy.features_extractor
@@ -99,7 +114,9 @@ class Sb3Actor(nn.Module):
 def _find_checkpoint(path: Path) -> tuple[Path, Path | None]:
     """``(model.zip, vecnormalize.pkl or None)`` from a run folder or a zip path."""
     if path.is_dir():
-        zips = [path / "model.zip"] if (path / "model.zip").is_file() else sorted(path.glob("*.zip"))
+        zips = (
+            [path / "model.zip"] if (path / "model.zip").is_file() else sorted(path.glob("*.zip"))
+        )
         if not zips:
             raise InvalidBundle(f"{path}: no SB3 checkpoint (model.zip) in this folder")
         model_zip = zips[0]
@@ -107,16 +124,20 @@ def _find_checkpoint(path: Path) -> tuple[Path, Path | None]:
         model_zip = path
     else:
         raise InvalidBundle(f"{path}: no such checkpoint (give a run folder or its model.zip)")
-    norm = [p for p in (model_zip.parent / "vecnormalize.pkl", model_zip.with_suffix(".pkl")) if p.is_file()]
+    norm = [
+        p
+        for p in (model_zip.parent / "vecnormalize.pkl", model_zip.with_suffix(".pkl"))
+        if p.is_file()
+    ]
     return model_zip, (norm[0] if norm else None)
 
 
 def load_sb3_checkpoint(path: str | os.PathLike) -> tuple[nn.Module, tuple | None, dict]:
     """Load an SB3 PPO checkpoint: ``(actor module, (mean, var, clip) or None, run config dict)``.
 
-    ``path`` is a run folder (``model.zip``, optional ``vecnormalize.pkl`` and ``config.json``) or a ``.zip``.
-    The normaliser is read from the pickled ``VecNormalize`` (its ``obs_rms``; for a Dict space the
-    ``"policy"`` entry) without building an env.
+    ``path`` is a run folder (``model.zip``, optional ``vecnormalize.pkl`` and ``config.json``) or a
+    ``.zip``. The normaliser is read from the pickled ``VecNormalize`` (its ``obs_rms``; for a Dict
+    space the ``"policy"`` entry) without building an env.
     """
     from stable_baselines3 import PPO
 
@@ -130,8 +151,10 @@ def load_sb3_checkpoint(path: str | os.PathLike) -> tuple[nn.Module, tuple | Non
     if hasattr(obs_space, "spaces"):  # Dict observation: the actor's group
         actor_keys = tuple(getattr(model.policy, "actor_keys", ("policy",)))
         if len(actor_keys) != 1:
-            raise InvalidBundle(f"{model_zip}: the actor reads {list(actor_keys)}; a bundle takes one "
-                                "observation vector (the env's 'policy' group)")
+            raise InvalidBundle(
+                f"{model_zip}: the actor reads {list(actor_keys)}; a bundle takes one "
+                "observation vector (the env's 'policy' group)"
+            )
         key = actor_keys[0]
     normalizer = None
     if norm_path is not None:
@@ -142,8 +165,12 @@ def load_sb3_checkpoint(path: str | os.PathLike) -> tuple[nn.Module, tuple | Non
             keys = getattr(vecnorm, "norm_obs_keys", None) or list(rms)
             rms = rms.get(key) if key in keys else None
         if rms is not None:
-            normalizer = (np.asarray(rms.mean), np.asarray(rms.var), float(vecnorm.clip_obs),
-                          float(getattr(vecnorm, "epsilon", 1e-8)))
+            normalizer = (
+                np.asarray(rms.mean),
+                np.asarray(rms.var),
+                float(vecnorm.clip_obs),
+                float(getattr(vecnorm, "epsilon", 1e-8)),
+            )
     config = {}
     if (model_zip.parent / "config.json").is_file():
         config = json.loads((model_zip.parent / "config.json").read_text())
@@ -157,14 +184,26 @@ def _export_onnx(module: nn.Module, obs_dim: int, input_name: str, output_name: 
     buf = io.BytesIO()
     dummy = torch.zeros(1, obs_dim, dtype=torch.float32)
     with torch.no_grad():
-        torch.onnx.export(module, (dummy,), buf, input_names=[input_name], output_names=[output_name],
-                          dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}},
-                          opset_version=ONNX_OPSET, dynamo=False)
+        torch.onnx.export(
+            module,
+            (dummy,),
+            buf,
+            input_names=[input_name],
+            output_names=[output_name],
+            dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}},
+            opset_version=ONNX_OPSET,
+            dynamo=False,
+        )
     return buf.getvalue()
 
 
-def compare_onnx_torch(module: nn.Module, onnx_path: str | os.PathLike, obs: np.ndarray,
-                       input_name: str = "obs", output_name: str = "action") -> float:
+def compare_onnx_torch(
+    module: nn.Module,
+    onnx_path: str | os.PathLike,
+    obs: np.ndarray,
+    input_name: str = "obs",
+    output_name: str = "action",
+) -> float:
     """Largest |onnxruntime - torch| over a batch of observations ``(N, obs_dim)``."""
     x = np.asarray(obs, dtype=np.float32)
     with torch.no_grad():
@@ -173,25 +212,35 @@ def compare_onnx_torch(module: nn.Module, onnx_path: str | os.PathLike, obs: np.
     return float(np.max(np.abs(out - ref)))
 
 
-def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | None,
-                  metadata: BundleMetadata | dict | None, out_dir: str | os.PathLike, *, clip=None,
-                  check_samples: int = 256, seed: int = 0) -> Path:
-    """Write a policy bundle (``policy.onnx`` + ``metadata.json`` [+ ``clip.npz``]) into ``out_dir``.
+def export_policy(
+    actor: nn.Module | str | os.PathLike,
+    obs_normalizer: tuple | None,
+    metadata: BundleMetadata | dict | None,
+    out_dir: str | os.PathLike,
+    *,
+    clip=None,
+    check_samples: int = 256,
+    seed: int = 0,
+) -> Path:
+    """Write a policy bundle (``policy.onnx`` + ``metadata.json`` [+ ``clip.npz``]) into
+    ``out_dir``.
 
     Args:
-        actor: a torch module mapping a normalised observation ``(N, obs_dim)`` to the action ``(N, 29)``,
-            or the path of an SB3 PPO checkpoint (run folder or ``model.zip``; its ``vecnormalize.pkl`` is
-            used when ``obs_normalizer`` is None).
-        obs_normalizer: ``(mean, var, clip)`` or ``(mean, var, clip, epsilon)`` of the observation, or None.
+        actor: a torch module mapping a normalised observation ``(N, obs_dim)`` to the action ``(N,
+            29)``, or the path of an SB3 PPO checkpoint (run folder or ``model.zip``; its
+            ``vecnormalize.pkl`` is used when ``obs_normalizer`` is None).
+        obs_normalizer: ``(mean, var, clip)`` or ``(mean, var, clip, epsilon)`` of the observation,
+        or None.
         metadata: the bundle metadata (None with a checkpoint: built from its ``config.json``
             (``train.scenes``, one scene, and ``train.state_estimation``) and the G1 defaults).
-        clip: a :class:`~meshmimic_envs.clips.Clip` to bundle (the robot then needs no scene folder).
-        check_samples: random observations for the onnxruntime-vs-torch check (normal, scale 1 around the
-            normaliser's mean and std when there is one).
+        clip: a :class:`~meshmimic_envs.clips.Clip` to bundle (the robot then needs no scene
+        folder).
+        check_samples: random observations for the onnxruntime-vs-torch check (normal, scale 1
+            around the normaliser's mean and std when there is one).
 
     Raises:
-        InvalidBundle: bad metadata, a checkpoint that does not load, or an ONNX graph that disagrees with torch
-            by more than :data:`EXPORT_TOLERANCE`.
+        InvalidBundle: bad metadata, a checkpoint that does not load, or an ONNX graph that
+            disagrees with torch by more than :data:`EXPORT_TOLERANCE`.
     """
     source = ""
     if not isinstance(actor, nn.Module):
@@ -200,8 +249,11 @@ def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | 
         obs_normalizer = obs_normalizer if obs_normalizer is not None else ckpt_norm
         if metadata is None:
             scenes = config.get("scenes") or ([config["scene"]] if config.get("scene") else [])
-            metadata = g1_metadata(state_estimation=bool(config.get("state_estimation", True)),
-                                   clip_id=str(scenes[0]) if len(scenes) == 1 else "", source=source)
+            metadata = g1_metadata(
+                state_estimation=bool(config.get("state_estimation", True)),
+                clip_id=str(scenes[0]) if len(scenes) == 1 else "",
+                source=source,
+            )
     if metadata is None:
         raise InvalidBundle("export_policy: metadata is required for a torch actor")
     if isinstance(metadata, dict):
@@ -214,10 +266,14 @@ def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | 
         eps = float(rest[0]) if rest else eps
         mean, var = np.asarray(mean, dtype=np.float64), np.asarray(var, dtype=np.float64)
         if mean.shape != (metadata.observation_dim,) or var.shape != mean.shape:
-            raise InvalidBundle(f"obs_normalizer mean/var have shapes {mean.shape}/{var.shape}, expected "
-                                f"({metadata.observation_dim},) (metadata observation_dim)")
+            raise InvalidBundle(
+                f"obs_normalizer mean/var have shapes {mean.shape}/{var.shape}, expected "
+                f"({metadata.observation_dim},) (metadata observation_dim)"
+            )
     module = NormalizedActor(actor, mean, var, norm_clip, eps).eval()
-    onnx_bytes = _export_onnx(module, metadata.observation_dim, metadata.onnx_input, metadata.onnx_output)
+    onnx_bytes = _export_onnx(
+        module, metadata.observation_dim, metadata.onnx_input, metadata.onnx_output
+    )
 
     rng = np.random.default_rng(seed)
     obs = rng.standard_normal((check_samples, metadata.observation_dim))
@@ -231,7 +287,9 @@ def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | 
     finally:
         tmp.unlink(missing_ok=True)
     if not diff <= EXPORT_TOLERANCE:
-        raise InvalidBundle(f"{out_dir}: onnxruntime differs from torch by {diff:.3g} > {EXPORT_TOLERANCE}")
+        raise InvalidBundle(
+            f"{out_dir}: onnxruntime differs from torch by {diff:.3g} > {EXPORT_TOLERANCE}"
+        )
     metadata.export_check = {"max_abs_diff": diff, "samples": check_samples, "opset": ONNX_OPSET}
     metadata.normalization = {"baked": mean is not None, "clip": norm_clip, "epsilon": eps}
     if source and not metadata.source:
@@ -239,15 +297,29 @@ def export_policy(actor: nn.Module | str | os.PathLike, obs_normalizer: tuple | 
     return write_bundle(out_dir, onnx_bytes, metadata, clip=clip)
 
 
-def export_reference_replay(clip, out_dir: str | os.PathLike, *, clip_id: str = "",
-                            state_estimation: bool = True, bundle_clip: bool = True,
-                            **metadata_overrides) -> Path:
-    """A bundle of the reference-replay policy of ``clip`` (PD targets = the clip's joint positions).
+def export_reference_replay(
+    clip,
+    out_dir: str | os.PathLike,
+    *,
+    clip_id: str = "",
+    state_estimation: bool = True,
+    bundle_clip: bool = True,
+    **metadata_overrides,
+) -> Path:
+    """A bundle of the reference-replay policy of ``clip`` (PD targets = the clip's joint
+    positions).
 
-    It needs no training, so the whole deploy path (bundle, observation builder, controller, DDS) can be run
-    end to end. The clip is bundled unless ``bundle_clip=False`` (then ``clip_id`` must name a scene).
+    It needs no training, so the whole deploy path (bundle, observation builder, controller, DDS)
+    can be run end to end. The clip is bundled unless ``bundle_clip=False`` (then ``clip_id`` must
+    name a scene).
     """
-    meta = g1_metadata(state_estimation=state_estimation, clip_id=clip_id or getattr(clip, "terrain_id", ""),
-                       source=f"reference replay of {clip_id or 'a clip'}", **metadata_overrides)
+    meta = g1_metadata(
+        state_estimation=state_estimation,
+        clip_id=clip_id or getattr(clip, "terrain_id", ""),
+        source=f"reference replay of {clip_id or 'a clip'}",
+        **metadata_overrides,
+    )
     check_metadata(meta, where="metadata")
-    return export_policy(ReferenceReplayActor(meta), None, meta, out_dir, clip=clip if bundle_clip else None)
+    return export_policy(
+        ReferenceReplayActor(meta), None, meta, out_dir, clip=clip if bundle_clip else None
+    )

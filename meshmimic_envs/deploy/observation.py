@@ -1,11 +1,14 @@
-"""The policy observation from robot state: the same terms, in the same layout, as the env's ``policy`` group.
+"""The policy observation from robot state: the same terms, in the same layout, as the env's
+``policy`` group.
 
-The robot gives joint encoders (``q, dq``), the pelvis IMU (orientation wxyz and gyro) and, for policies with
-state estimation, the global torso position from an external source (motion capture). The torso orientation
-comes from the IMU through the waist joints (MuJoCo forward kinematics of the G1); the base linear velocity is
-taken from the state when the source gives it, else differenced from the motion-capture torso position.
+The robot gives joint encoders (``q, dq``), the pelvis IMU (orientation wxyz and gyro) and, for
+policies with state estimation, the global torso position from an external source (motion capture).
+The torso orientation comes from the IMU through the waist joints (MuJoCo forward kinematics of the
+G1); the base linear velocity is taken from the state when the source gives it, else differenced
+from the motion-capture torso position.
 
-Terms (``_b``: the robot torso frame ``R_a`` unless named otherwise; see ``meshmimic_envs.envs.terms``)::
+Terms (``_b``: the robot torso frame ``R_a`` unless named otherwise; see
+``meshmimic_envs.envs.terms``)::
 
     ref_joint_pos     q^ref[t+k], k = -history..future (clamped to the clip)       rad
     ref_joint_vel     dq^ref[t+k]                                                   rad/s
@@ -49,7 +52,7 @@ class RobotState:
     torso_pos_w: np.ndarray | None = None  # (3,) m
     """Global torso (``torso_link``) position from motion capture, m (None without one)."""
     base_lin_vel_b: np.ndarray | None = None  # (3,) m/s
-    """Pelvis linear velocity in the pelvis frame, m/s, when the source measures it (else differenced)."""
+    """Pelvis linear velocity in the pelvis frame, m/s, if measured (None: differenced)."""
     torso_stamp: float | None = None
     """When the torso position arrived, s (None: with ``stamp``)."""
     tick: int = 0
@@ -66,11 +69,13 @@ def clip_at_rate(clip, control_hz: float):
 
 
 class ObservationBuilder:
-    """Builds the policy observation of a bundle from :class:`RobotState` and the reference frame index.
+    """Builds the policy observation of a bundle from :class:`RobotState` and the reference frame
+    index.
 
     Args:
         metadata: the bundle metadata (layout, default pose, history/future).
-        clip: the reference :class:`~meshmimic_envs.clips.Clip` (resampled to ``control_hz`` if needed).
+        clip: the reference :class:`~meshmimic_envs.clips.Clip` (resampled to ``control_hz`` if
+        needed).
     """
 
     def __init__(self, metadata: BundleMetadata, clip):
@@ -104,11 +109,14 @@ class ObservationBuilder:
         self._prev_pelvis_pos: np.ndarray | None = None
         self._prev_stamp: float | None = None
 
-    def torso_pose(self, state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(torso position (3,) or zeros, torso rotation (3, 3), pelvis position (3,), pelvis rotation)``.
+    def torso_pose(
+        self, state: RobotState
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(torso position (3,) or zeros, torso rotation (3, 3), pelvis position (3,), pelvis
+        rotation)``.
 
-        Forward kinematics with the root at the origin and the IMU orientation, then shifted so that the torso
-        sits at the motion-capture position (when there is one).
+        Forward kinematics with the root at the origin and the IMU orientation, then shifted so that
+        the torso sits at the motion-capture position (when there is one).
         """
         d = self.data
         d.qpos[:3] = 0.0
@@ -116,7 +124,9 @@ class ObservationBuilder:
         d.qpos[7:] = state.joint_pos
         mujoco.mj_kinematics(self.model, d)
         torso_rel = d.xpos[self.anchor_id].copy()
-        shift = np.zeros(3) if state.torso_pos_w is None else np.asarray(state.torso_pos_w) - torso_rel
+        shift = (
+            np.zeros(3) if state.torso_pos_w is None else np.asarray(state.torso_pos_w) - torso_rel
+        )
         torso_mat = d.xmat[self.anchor_id].reshape(3, 3).copy()
         pelvis_mat = d.xmat[self.pelvis_id].reshape(3, 3).copy()
         return torso_rel + shift, torso_mat, d.xpos[self.pelvis_id] + shift, pelvis_mat
@@ -125,7 +135,8 @@ class ObservationBuilder:
         return np.clip(frame + self.offsets, 0, self.num_frames - 1)
 
     def build(self, state: RobotState, frame: int, last_action: np.ndarray) -> np.ndarray:
-        """The policy observation (obs_dim,) float32 at reference frame ``frame`` (clamped to the clip).
+        """The policy observation (obs_dim,) float32 at reference frame ``frame`` (clamped to the
+        clip).
 
         Raises:
             InvalidBundle: the layout needs the torso position and the state has none.
@@ -140,8 +151,10 @@ class ObservationBuilder:
             terms["ref_joint_vel"] = self.joint_vel_ref[idx].ravel()
         needs_pos = "ref_anchor_pos_b" in lay or "base_lin_vel_b" in lay
         if needs_pos and state.torso_pos_w is None:
-            raise InvalidBundle("the policy reads ref_anchor_pos_b/base_lin_vel_b but the robot state has no "
-                                "torso_pos_w (motion capture); use a -NoStateEst policy or give a mocap source")
+            raise InvalidBundle(
+                "the policy reads ref_anchor_pos_b/base_lin_vel_b but the robot state has no "
+                "torso_pos_w (motion capture); use a -NoStateEst policy or give a mocap source"
+            )
         if "ref_anchor_pos_b" in lay:
             terms["ref_anchor_pos_b"] = (self.anchor_pos_ref[frame] - torso_pos) @ torso_mat
         terms["ref_anchor_ori_b"] = (torso_mat.T @ self.anchor_mat_ref[frame])[:, :2].reshape(6)
@@ -156,8 +169,10 @@ class ObservationBuilder:
             obs[sl] = terms[name]
         return obs
 
-    def _base_lin_vel_b(self, state: RobotState, pelvis_pos: np.ndarray, pelvis_mat: np.ndarray) -> np.ndarray:
-        """Measured, or ``R_pelvis^T (p_t - p_{t-1}) / dt`` between two builds (zero on the first)."""
+    def _base_lin_vel_b(
+        self, state: RobotState, pelvis_pos: np.ndarray, pelvis_mat: np.ndarray
+    ) -> np.ndarray:
+        """Measured, or ``R_pelvis^T (p_t - p_{t-1}) / dt`` between builds (0 at first)."""
         prev, prev_t = self._prev_pelvis_pos, self._prev_stamp
         self._prev_pelvis_pos, self._prev_stamp = pelvis_pos.copy(), state.stamp
         if state.base_lin_vel_b is not None:

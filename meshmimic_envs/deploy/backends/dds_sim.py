@@ -1,11 +1,12 @@
 """The sim2sim simulator served over DDS: it speaks the G1's ``LowState_``/``LowCmd_`` so that the
 real-robot code path (:class:`~.unitree_sdk2.UnitreeSdk2Backend`) runs end to end on one machine.
 
-In real time it steps :class:`~.mujoco_sim.MujocoSim` (2 ms), applies the newest ``rt/lowcmd`` whose CRC is
-right and whose ``mode_machine`` matches (others are counted and dropped), and publishes ``rt/lowstate``
-(with CRC) after every step and the motion-capture torso odometry every ``mocap_every`` steps. It runs in
-its own process (:func:`start_simulator`), on DDS domain 1 and the loopback interface by default, apart
-from a real robot's domain 0. ``drop_state_after_s`` stops the LowState stream (lost DDS messages).
+In real time it steps :class:`~.mujoco_sim.MujocoSim` (2 ms), applies the newest ``rt/lowcmd`` whose
+CRC is right and whose ``mode_machine`` matches (others are counted and dropped), and publishes
+``rt/lowstate`` (with CRC) after every step and the motion-capture torso odometry every
+``mocap_every`` steps. It runs in its own process (:func:`start_simulator`), on DDS domain 1 and the
+loopback interface by default, apart from a real robot's domain 0. ``drop_state_after_s`` stops the
+LowState stream (lost DDS messages).
 """
 
 from __future__ import annotations
@@ -43,9 +44,9 @@ class DdsSimCfg:
     mocap_every: int = 2
     """Physics steps between torso odometry messages (2: 250 Hz, a motion-capture rate)."""
     sync: Literal["realtime", "lockstep"] = "realtime"
-    """``realtime``: physics follows the wall clock; ``lockstep``: every received command advances physics by
-    ``1 / lockstep_command_hz`` and then a state is published (so sim time counts commands, whatever the
-    machine's load)."""
+    """``realtime``: physics follows the wall clock; ``lockstep``: every received command advances
+    physics by ``1 / lockstep_command_hz`` and then a state is published (so sim time counts
+    commands, whatever the machine's load)."""
     lockstep_command_hz: float = 500.0
     """The controller's command rate in ``lockstep`` mode, Hz."""
     hold_until_first_command: bool = True
@@ -59,7 +60,8 @@ class DdsSimCfg:
 
 
 class DdsSimulator:
-    """A :class:`MujocoSim` behind DDS (see the module docstring). Call :meth:`serve` in its own process."""
+    """A :class:`MujocoSim` behind DDS (see the module docstring). Call :meth:`serve` in its own
+    process."""
 
     def __init__(self, cfg: DdsSimCfg, qpos0: np.ndarray, terrain=None):
         self.cfg = cfg
@@ -69,8 +71,13 @@ class DdsSimulator:
         self._inbox: list = []
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
-        self.stats = {"commands": 0, "bad_crc": 0, "bad_mode_machine": 0, "states_published": 0,
-                      "states_dropped": 0}
+        self.stats = {
+            "commands": 0,
+            "bad_crc": 0,
+            "bad_mode_machine": 0,
+            "states_published": 0,
+            "states_dropped": 0,
+        }
         s = self.s
         self._state_msg, self._odom_msg = s.new_lowstate(), s.new_odometry()
         self._state_pub = s.ChannelPublisher(sdk2.LOWSTATE_TOPIC, s.LowState_)
@@ -96,28 +103,35 @@ class DdsSimulator:
     def _publish(self, tick: int, *, both: bool | None = None) -> None:
         cfg, sim = self.cfg, self.sim
         t = sim.time
-        dropped = cfg.drop_state_after_s is not None and \
-            cfg.drop_state_after_s <= t < cfg.drop_state_after_s + cfg.drop_state_for_s
+        dropped = (
+            cfg.drop_state_after_s is not None
+            and cfg.drop_state_after_s <= t < cfg.drop_state_after_s + cfg.drop_state_for_s
+        )
         if both is None:
             send_state, send_mocap = tick % cfg.state_every == 0, tick % cfg.mocap_every == 0
         else:
             send_state = send_mocap = both
         if not (send_state or send_mocap):
             return
-        tick = int(round(t / sim.cfg.timestep))  # physics steps so far: LowState.tick * dt is sim time
+        tick = int(
+            round(t / sim.cfg.timestep)
+        )  # physics steps so far: LowState.tick * dt is sim time
         state = sim.state(tick=tick)
         if dropped:
             self.stats["states_dropped"] += int(send_state)
         else:
             if send_state:
-                self._state_pub.Write(sdk2.fill_lowstate(self._state_msg, state, SIM_MODE_MACHINE, tick))
+                self._state_pub.Write(
+                    sdk2.fill_lowstate(self._state_msg, state, SIM_MODE_MACHINE, tick)
+                )
                 self.stats["states_published"] += 1
             if send_mocap:
-                self._odom_pub.Write(sdk2.fill_odometry(self._odom_msg, state.torso_pos_w, state.base_lin_vel_b,
-                                                        t))
+                self._odom_pub.Write(
+                    sdk2.fill_odometry(self._odom_msg, state.torso_pos_w, state.base_lin_vel_b, t)
+                )
 
     def serve(self, stop: threading.Event | None = None, duration_s: float | None = None) -> dict:
-        """Run in real time until ``stop`` is set or ``duration_s`` (wall) has passed; return a record."""
+        """Serve until ``stop`` is set or ``duration_s`` (wall) has passed; return a record."""
         sim, dt = self.sim, self.sim.cfg.timestep
         t0 = time.monotonic()
         limit = min(duration_s or self.cfg.max_duration_s, self.cfg.max_duration_s)
@@ -134,7 +148,9 @@ class DdsSimulator:
                 if not inbox:  # no command for 50 ms: keep the (frozen) state flowing
                     self._publish(tick, both=True)
                     continue
-                for cmd in inbox:  # a backlog (a loaded machine) is stepped through, then published once
+                for (
+                    cmd
+                ) in inbox:  # a backlog (a loaded machine) is stepped through, then published once
                     sim.command(cmd)
                     sim.step(steps)
                     tick += steps
@@ -155,7 +171,9 @@ class DdsSimulator:
             delay = t_next - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -0.05:  # too far behind (a loaded machine): slow the simulation down instead
+            elif (
+                delay < -0.05
+            ):  # too far behind (a loaded machine): slow the simulation down instead
                 late += 1
                 t_next = time.monotonic()
         wall = time.monotonic() - t0
@@ -164,10 +182,17 @@ class DdsSimulator:
 
     def _record(self, wall: float, late: int) -> dict:
         sim = self.sim
-        return {**self.stats, "sync": self.cfg.sync, "sim_time_s": round(sim.time, 4), "wall_time_s": round(wall, 4),
-                "real_time_factor": round(sim.time / wall, 4) if wall > 0 else 0.0, "late_resyncs": late,
-                "fallen": bool(sim.fallen), "min_torso_height": round(sim.min_torso_height, 4),
-                "torso_height": round(sim.torso_height(), 4)}
+        return {
+            **self.stats,
+            "sync": self.cfg.sync,
+            "sim_time_s": round(sim.time, 4),
+            "wall_time_s": round(wall, 4),
+            "real_time_factor": round(sim.time / wall, 4) if wall > 0 else 0.0,
+            "late_resyncs": late,
+            "fallen": bool(sim.fallen),
+            "min_torso_height": round(sim.min_torso_height, 4),
+            "torso_height": round(sim.torso_height(), 4),
+        }
 
     def close(self) -> None:
         self._cmd_sub.Close()
@@ -193,12 +218,22 @@ def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results) -> None:
 class SimulatorProcess:
     """A :class:`DdsSimulator` in a child process; :meth:`stop` ends it and returns its record."""
 
-    def __init__(self, cfg: DdsSimCfg, qpos0: np.ndarray, scene: str | None = None, *,
-                 ready_timeout_s: float = 60.0):
+    def __init__(
+        self,
+        cfg: DdsSimCfg,
+        qpos0: np.ndarray,
+        scene: str | None = None,
+        *,
+        ready_timeout_s: float = 60.0,
+    ):
         ctx = mp.get_context("spawn")
         self._ready, self._stop, self._results = ctx.Event(), ctx.Event(), ctx.Queue()
-        self.process = ctx.Process(target=_serve_process, name="meshmimic-sim2sim", daemon=True,
-                                   args=(cfg, np.asarray(qpos0), scene, self._ready, self._stop, self._results))
+        self.process = ctx.Process(
+            target=_serve_process,
+            name="meshmimic-sim2sim",
+            daemon=True,
+            args=(cfg, np.asarray(qpos0), scene, self._ready, self._stop, self._results),
+        )
         self.process.start()
         if not self._ready.wait(ready_timeout_s):
             self.process.terminate()
@@ -221,9 +256,12 @@ class SimulatorProcess:
         return record
 
 
-def start_simulator(cfg: DdsSimCfg | None = None, qpos0: np.ndarray | None = None,
-                    scene: str | None = None) -> SimulatorProcess:
-    """Start the DDS simulator in a child process (the robot at ``qpos0``, default the G1 stance)."""
+def start_simulator(
+    cfg: DdsSimCfg | None = None, qpos0: np.ndarray | None = None, scene: str | None = None
+) -> SimulatorProcess:
+    """Start the DDS simulator in a child process (robot at ``qpos0``, default: G1 stance)."""
     from meshmimic_envs.robots import g1
 
-    return SimulatorProcess(cfg or DdsSimCfg(), g1.default_qpos() if qpos0 is None else qpos0, scene)
+    return SimulatorProcess(
+        cfg or DdsSimCfg(), g1.default_qpos() if qpos0 is None else qpos0, scene
+    )

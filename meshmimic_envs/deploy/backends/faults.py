@@ -1,8 +1,8 @@
 """Fault injection between a backend and the controller (bench tests of the safety layer).
 
-:class:`FaultInjector` wraps any backend and, from a given time on, freezes the state it hands out (a stale
-state), replaces a state field with NaN, offsets a joint encoder (a joint-limit breach), or drops states
-altogether. Commands pass through unchanged.
+:class:`FaultInjector` wraps any backend and, from a given time on, freezes the state it hands out
+(a stale state), replaces a state field with NaN, offsets a joint encoder (a joint-limit breach), or
+drops states altogether. Commands pass through unchanged.
 """
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ class FaultInjector:
         self._frozen: RobotState | None = None
 
     def inject(self, kind: str, at: float, **params) -> None:
-        """``kind``: ``stale`` (the state stops updating), ``nan`` (``field`` becomes NaN), ``joint_offset``
-        (``joint`` name, ``offset`` rad added to its encoder), ``drop`` (no state at all)."""
+        """``kind``: ``stale`` (the state stops updating), ``nan`` (``field`` becomes NaN),
+        ``joint_offset`` (``joint`` name, ``offset`` rad added to its encoder), ``drop`` (no state
+        at all)."""
         if kind not in ("stale", "nan", "joint_offset", "drop"):
             from meshmimic_envs.errors import NameNotFound
 

@@ -1,12 +1,14 @@
 """The sim2sim simulator: the G1 in MuJoCo with its own physics, driven like the real motors.
 
-It differs from the training env on purpose: torque-controlled motors (the PD law runs here, at the physics
-rate, from the latest received command: ``tau = kp (q* - q) + kd (dq* - dq) + tau_ff``, clamped to the effort
-limit) instead of MuJoCo position actuators; a 2 ms step (500 Hz) instead of 5 ms; another foot friction; a
-command latency (motor delay); optional encoder noise. The robot stands on a :class:`Terrain` (flat by default).
+It differs from the training env on purpose: torque-controlled motors (the PD law runs here, at the
+physics rate, from the latest received command: ``tau = kp (q* - q) + kd (dq* - dq) + tau_ff``,
+clamped to the effort limit) instead of MuJoCo position actuators; a 2 ms step (500 Hz) instead of 5
+ms; another foot friction; a command latency (motor delay); optional encoder noise. The robot stands
+on a :class:`Terrain` (flat by default).
 
 :class:`LockstepBackend` drives it from the controller in the same process, stepping physics as the
-controller's clock advances (deterministic, faster than real time); :mod:`.dds_sim` serves it over DDS.
+controller's clock advances (deterministic, faster than real time); :mod:`.dds_sim` serves it over
+DDS.
 """
 
 from __future__ import annotations
@@ -39,8 +41,13 @@ class MotorCommand:
     def damping(cls, q: np.ndarray, kd: np.ndarray) -> MotorCommand:
         """Damping mode: ``kp = 0``, velocity target 0, so ``tau = -kd dq``."""
         z = np.zeros(len(g1.JOINT_NAMES))
-        return cls(q=np.asarray(q, dtype=np.float64).copy(), dq=z, kp=z.copy(), kd=np.asarray(kd, float),
-                   tau=z.copy())
+        return cls(
+            q=np.asarray(q, dtype=np.float64).copy(),
+            dq=z,
+            kp=z.copy(),
+            kd=np.asarray(kd, float),
+            tau=z.copy(),
+        )
 
 
 @dataclass(kw_only=True)
@@ -54,7 +61,8 @@ class SimCfg:
     motor_delay_s: float = 0.004
     """Latency from a command's arrival to the motors using it, s."""
     kp_scale: float = 1.0
-    """Multiplier on each command's kp (a stiffer robot for tests that only need one standing), unitless."""
+    """Multiplier on each command's kp (a stiffer robot for tests that only need one standing),
+    unitless."""
     kd_scale: float = 1.0
     """Multiplier on each command's kd, unitless."""
     encoder_noise: float = 0.0
@@ -76,8 +84,9 @@ class MujocoSim:
         self.cfg = cfg = cfg or SimCfg()
         robot = g1.g1_spec(actuators=False)
         for i, name in enumerate(g1.JOINT_NAMES):
-            act = robot.add_actuator(name=name.removesuffix("_joint"), target=name,
-                                     trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act = robot.add_actuator(
+                name=name.removesuffix("_joint"), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+            )
             act.gear = [1, 0, 0, 0, 0, 0]
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             act.ctrlrange = [-g1.EFFORT_LIMIT[i], g1.EFFORT_LIMIT[i]]
@@ -94,7 +103,9 @@ class MujocoSim:
         self.vadr = np.array([j.dofadr[0] for j in jnt])
         root = m.joint(m.body(ROBOT_PREFIX + g1.ROOT_BODY).jntadr[0])
         self.root_q, self.root_v = int(root.qposadr[0]), int(root.dofadr[0])
-        self.act = np.array([m.actuator(ROBOT_PREFIX + j.removesuffix("_joint")).id for j in g1.JOINT_NAMES])
+        self.act = np.array(
+            [m.actuator(ROBOT_PREFIX + j.removesuffix("_joint")).id for j in g1.JOINT_NAMES]
+        )
         self.torso = m.body(ROBOT_PREFIX + g1.ANCHOR_BODY).id
         self.pelvis = m.body(ROBOT_PREFIX + g1.ROOT_BODY).id
         self.effort = g1.EFFORT_LIMIT.copy()
@@ -106,13 +117,13 @@ class MujocoSim:
         return float(self.data.time)
 
     def reset(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
-        """Put the robot at ``qpos`` (36,) = root xyz, root quat wxyz, joints; no command (motors off)."""
+        """Put the robot at ``qpos`` (36,): root xyz, root quat wxyz, joints; motors off."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[self.root_q:self.root_q + 7] = qpos[:7]
+        d.qpos[self.root_q : self.root_q + 7] = qpos[:7]
         d.qpos[self.qadr] = qpos[7:]
         if qvel is not None:
-            d.qvel[self.root_v:self.root_v + 6] = qvel[:6]
+            d.qvel[self.root_v : self.root_v + 6] = qvel[:6]
             d.qvel[self.vadr] = qvel[6:]
         mujoco.mj_forward(m, d)
         self._pending: deque[tuple[float, MotorCommand]] = deque()
@@ -121,7 +132,7 @@ class MujocoSim:
         self.min_torso_height = float(d.xpos[self.torso, 2])
 
     def command(self, cmd: MotorCommand, received_at: float | None = None) -> None:
-        """Queue a command; the motors use it from ``received_at + motor_delay_s`` (default: now)."""
+        """Queue a command; the motors use it from ``received_at + motor_delay_s`` (default now)."""
         t = self.time if received_at is None else received_at
         self._pending.append((t + self.cfg.motor_delay_s, cmd))
 
@@ -151,31 +162,36 @@ class MujocoSim:
         return float(self.data.xpos[self.torso, 2])
 
     def state(self, stamp: float | None = None, tick: int = 0) -> RobotState:
-        """The sensors: encoders, pelvis IMU (quaternion wxyz, gyro), motion-capture torso position, and the
-        true pelvis velocity (what a state estimator would give)."""
+        """The sensors: encoders, pelvis IMU (quaternion wxyz, gyro), motion-capture torso position,
+        and the true pelvis velocity (what a state estimator would give)."""
         d, cfg = self.data, self.cfg
         q = d.qpos[self.qadr].copy()
-        gyro = d.qvel[self.root_v + 3:self.root_v + 6].copy()  # free joint: angular velocity in the body frame
+        gyro = d.qvel[
+            self.root_v + 3 : self.root_v + 6
+        ].copy()  # free joint: angular velocity in the body frame
         if cfg.encoder_noise:
             q += self.rng.normal(0.0, cfg.encoder_noise, q.shape)
         if cfg.gyro_noise:
             gyro += self.rng.normal(0.0, cfg.gyro_noise, 3)
         pelvis_mat = d.xmat[self.pelvis].reshape(3, 3)
         return RobotState(
-            joint_pos=q, joint_vel=d.qvel[self.vadr].copy(),
-            imu_quat=d.qpos[self.root_q + 3:self.root_q + 7].copy(), imu_gyro=gyro,
+            joint_pos=q,
+            joint_vel=d.qvel[self.vadr].copy(),
+            imu_quat=d.qpos[self.root_q + 3 : self.root_q + 7].copy(),
+            imu_gyro=gyro,
             joint_torque=d.actuator_force[self.act].copy(),
             torso_pos_w=d.xpos[self.torso].copy(),
-            base_lin_vel_b=d.qvel[self.root_v:self.root_v + 3] @ pelvis_mat,
-            stamp=self.time if stamp is None else stamp, tick=tick,
+            base_lin_vel_b=d.qvel[self.root_v : self.root_v + 3] @ pelvis_mat,
+            stamp=self.time if stamp is None else stamp,
+            tick=tick,
         )
 
 
 class LockstepBackend:
     """The controller's backend over an in-process :class:`MujocoSim`: its clock is simulation time.
 
-    ``sleep_until(t)`` steps physics up to ``t``; a state is read out after every physics step, as the G1
-    publishes LowState at 500 Hz.
+    ``sleep_until(t)`` steps physics up to ``t``; a state is read out after every physics step, as
+    the G1 publishes LowState at 500 Hz.
     """
 
     name = "sim2sim-lockstep"

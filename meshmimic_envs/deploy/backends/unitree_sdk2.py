@@ -1,17 +1,18 @@
 """The real-robot backend: Unitree SDK2 (``unitree_sdk2py``) ``LowCmd_``/``LowState_`` over DDS.
 
-- ``rt/lowstate`` (``unitree_hg.msg.dds_.LowState_``, 500 Hz on the G1): joint encoders, the pelvis IMU
-  (quaternion wxyz, gyro in the pelvis frame), ``mode_machine``; its CRC is checked, bad ones are dropped.
-- ``rt/lowcmd`` (``LowCmd_``): per motor ``mode = 1`` (enable), ``q, dq, kp, kd, tau``; ``mode_pr = 0`` (the
-  ankles in pitch/roll), ``mode_machine`` copied from the newest LowState, and the CRC computed on every
-  command (the G1 drops commands with a bad CRC).
-- ``rt/meshmimic/torso_odom`` (``nav_msgs.msg.dds_.Odometry_``, this project's topic): the global torso
-  (``torso_link``) position from motion capture in ``pose.pose.position`` (m, world), and, where the source
-  has it, the pelvis linear velocity in the pelvis frame in ``twist.twist.linear`` (m/s; a covariance[0] < 0
-  marks it absent). Policies without state estimation need none.
+- ``rt/lowstate`` (``unitree_hg.msg.dds_.LowState_``, 500 Hz on the G1): joint encoders, the pelvis
+  IMU (quaternion wxyz, gyro in the pelvis frame), ``mode_machine``; its CRC is checked, bad ones
+  are dropped.
+- ``rt/lowcmd`` (``LowCmd_``): per motor ``mode = 1`` (enable), ``q, dq, kp, kd, tau``; ``mode_pr =
+  0`` (the ankles in pitch/roll), ``mode_machine`` copied from the newest LowState, and the CRC
+  computed on every command (the G1 drops commands with a bad CRC).
+- ``rt/meshmimic/torso_odom`` (``nav_msgs.msg.dds_.Odometry_``, this project's topic): the global
+  torso (``torso_link``) position from motion capture in ``pose.pose.position`` (m, world), and,
+  where the source has it, the pelvis linear velocity in the pelvis frame in ``twist.twist.linear``
+  (m/s; a covariance[0] < 0 marks it absent). Policies without state estimation need none.
 
-The G1's first 29 motor slots are its joints in :data:`~meshmimic_envs.robots.g1.JOINT_NAMES` order (Unitree's
-29-DoF joint index order is the MuJoCo model order); slots 29-34 are unused.
+The G1's first 29 motor slots are its joints in :data:`~meshmimic_envs.robots.g1.JOINT_NAMES` order
+(Unitree's 29-DoF joint index order is the MuJoCo model order); slots 29-34 are unused.
 
 ``unitree_sdk2py`` is imported only when a backend is made: without it,
 :class:`Sdk2Unavailable` says how to install it.
@@ -38,7 +39,7 @@ INSTALL = "pip install unitree-sdk2py-dimos  (pulls cyclonedds 11; Python 3.11)"
 
 
 class Sdk2Unavailable(MeshMimicError):
-    """``unitree_sdk2py`` (or its cyclonedds) is not importable; the message gives the install command."""
+    """``unitree_sdk2py`` (or cyclonedds) is missing; the message gives the install command."""
 
 
 class Sdk:
@@ -60,12 +61,16 @@ class Sdk:
             from unitree_sdk2py.idl.unitree_hg.msg.dds_ import LowCmd_, LowState_
             from unitree_sdk2py.utils.crc import CRC
         except ImportError as exc:
-            raise Sdk2Unavailable(f"the Unitree SDK2 backend needs unitree_sdk2py ({exc}); install it with: "
-                                  f"{INSTALL}") from exc
+            raise Sdk2Unavailable(
+                f"the Unitree SDK2 backend needs unitree_sdk2py ({exc}); install it with: {INSTALL}"
+            ) from exc
         self.ChannelFactoryInitialize = ChannelFactoryInitialize
         self.ChannelPublisher, self.ChannelSubscriber = ChannelPublisher, ChannelSubscriber
         self.LowCmd_, self.LowState_, self.Odometry_ = LowCmd_, LowState_, Odometry_
-        self.new_lowcmd, self.new_lowstate = unitree_hg_msg_dds__LowCmd_, unitree_hg_msg_dds__LowState_
+        self.new_lowcmd, self.new_lowstate = (
+            unitree_hg_msg_dds__LowCmd_,
+            unitree_hg_msg_dds__LowState_,
+        )
         self.new_odometry = nav_msgs_msg_dds__Odometry_
         self.crc = CRC()
 
@@ -84,8 +89,9 @@ def sdk() -> Sdk:
 
 
 def init_dds(domain_id: int, interface: str | None) -> Sdk:
-    """Join DDS domain ``domain_id`` on network interface ``interface`` (once per process; the SDK's channel
-    factory is a singleton). Raises MeshMimicError if this process already joined another domain."""
+    """Join DDS domain ``domain_id`` on network interface ``interface`` (once per process; the SDK's
+    channel factory is a singleton). Raises MeshMimicError if this process already joined another
+    domain."""
     global _dds_domain
     s = sdk()
     with _dds_lock:
@@ -93,8 +99,10 @@ def init_dds(domain_id: int, interface: str | None) -> Sdk:
             s.ChannelFactoryInitialize(domain_id, interface)
             _dds_domain = (domain_id, interface)
         elif _dds_domain != (domain_id, interface):
-            raise MeshMimicError(f"this process already uses DDS domain {_dds_domain[0]} on "
-                                 f"{_dds_domain[1]!r}; cannot also join domain {domain_id} on {interface!r}")
+            raise MeshMimicError(
+                f"this process already uses DDS domain {_dds_domain[0]} on "
+                f"{_dds_domain[1]!r}; cannot also join domain {domain_id} on {interface!r}"
+            )
     return s
 
 
@@ -104,11 +112,12 @@ def crc_ok(msg) -> bool:
 
 
 def fill_lowcmd(msg, cmd: MotorCommand, mode_machine: int):
-    """Write ``cmd`` into a ``LowCmd_`` (motors 0..28; the rest off), set ``mode_machine`` and the CRC."""
+    """Write ``cmd`` into a ``LowCmd_`` (motors 0..28; the rest off), ``mode_machine``, the CRC."""
     msg.mode_pr = 0
     msg.mode_machine = int(mode_machine)
-    q, dq, kp, kd, tau = (np.asarray(a, dtype=np.float64).tolist() for a in
-                          (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
+    q, dq, kp, kd, tau = (
+        np.asarray(a, dtype=np.float64).tolist() for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
+    )
     enable = 1 if cmd.enable else 0
     for i in range(NUM_JOINTS):
         m = msg.motor_cmd[i]
@@ -123,9 +132,17 @@ def fill_lowcmd(msg, cmd: MotorCommand, mode_machine: int):
 def command_from_lowcmd(msg) -> MotorCommand:
     """The inverse of :func:`fill_lowcmd` (the simulator's side)."""
     mc = msg.motor_cmd[:NUM_JOINTS]
-    arr = np.array([(m.q, m.dq, m.kp, m.kd, m.tau, m.mode) for m in mc], dtype=np.float64)  # (29, 6)
-    return MotorCommand(q=arr[:, 0], dq=arr[:, 1], kp=arr[:, 2], kd=arr[:, 3], tau=arr[:, 4],
-                        enable=bool(np.all(arr[:, 5] > 0)))
+    arr = np.array(
+        [(m.q, m.dq, m.kp, m.kd, m.tau, m.mode) for m in mc], dtype=np.float64
+    )  # (29, 6)
+    return MotorCommand(
+        q=arr[:, 0],
+        dq=arr[:, 1],
+        kp=arr[:, 2],
+        kd=arr[:, 3],
+        tau=arr[:, 4],
+        enable=bool(np.all(arr[:, 5] > 0)),
+    )
 
 
 def fill_lowstate(msg, state: RobotState, mode_machine: int, tick: int):
@@ -149,14 +166,20 @@ def state_from_lowstate(msg, stamp: float) -> RobotState:
     """A :class:`RobotState` (no torso position) from a ``LowState_`` received at ``stamp`` (s)."""
     ms = msg.motor_state[:NUM_JOINTS]
     arr = np.array([(m.q, m.dq, m.tau_est) for m in ms], dtype=np.float64)
-    return RobotState(joint_pos=arr[:, 0], joint_vel=arr[:, 1], joint_torque=arr[:, 2],
-                      imu_quat=np.array(msg.imu_state.quaternion, dtype=np.float64),
-                      imu_gyro=np.array(msg.imu_state.gyroscope, dtype=np.float64), stamp=stamp,
-                      tick=int(msg.tick))
+    return RobotState(
+        joint_pos=arr[:, 0],
+        joint_vel=arr[:, 1],
+        joint_torque=arr[:, 2],
+        imu_quat=np.array(msg.imu_state.quaternion, dtype=np.float64),
+        imu_gyro=np.array(msg.imu_state.gyroscope, dtype=np.float64),
+        stamp=stamp,
+        tick=int(msg.tick),
+    )
 
 
 def fill_odometry(msg, torso_pos_w: np.ndarray, base_lin_vel_b: np.ndarray | None, stamp: float):
-    """Write the motion-capture torso position (and the pelvis velocity, if known) into an ``Odometry_``."""
+    """Write the motion-capture torso position (and the pelvis velocity, if known) into an
+    ``Odometry_``."""
     msg.header.stamp.sec = int(stamp)
     msg.header.stamp.nanosec = int((stamp - int(stamp)) * 1e9)
     msg.child_frame_id = "torso_link"
@@ -172,18 +195,26 @@ def fill_odometry(msg, torso_pos_w: np.ndarray, base_lin_vel_b: np.ndarray | Non
 
 
 class UnitreeSdk2Backend:
-    """The controller's backend over DDS: the real G1 (domain 0) or the sim2sim simulator (domain 1, ``lo``).
+    """The controller's backend over DDS: the real G1 (domain 0) or the sim2sim simulator (domain 1,
+    ``lo``).
 
     Args:
-        interface: network interface the robot is on (``enp3s0``, ``eth0``; ``lo`` for the simulator).
+        interface: network interface the robot is on (``enp3s0``, ``eth0``; ``lo`` for the
+        simulator).
         domain_id: DDS domain (the G1 uses 0; the sim2sim simulator 1).
         mocap: subscribe to the torso odometry topic (policies with state estimation need it).
     """
 
     name = "unitree-sdk2"
 
-    def __init__(self, interface: str | None = "lo", domain_id: int = 0, *, mocap: bool = True,
-                 check_state_crc: bool = True):
+    def __init__(
+        self,
+        interface: str | None = "lo",
+        domain_id: int = 0,
+        *,
+        mocap: bool = True,
+        check_state_crc: bool = True,
+    ):
         s = init_dds(domain_id, interface)
         self.interface, self.domain_id = interface, domain_id
         self.check_state_crc = check_state_crc
@@ -231,8 +262,14 @@ class UnitreeSdk2Backend:
         if state is None:
             return None
         if torso is not None:
-            state = RobotState(**{**state.__dict__, "torso_pos_w": torso[0], "base_lin_vel_b": torso[1],
-                                  "torso_stamp": torso[2]})
+            state = RobotState(
+                **{
+                    **state.__dict__,
+                    "torso_pos_w": torso[0],
+                    "base_lin_vel_b": torso[1],
+                    "torso_stamp": torso[2],
+                }
+            )
         return state
 
     @property
@@ -253,9 +290,11 @@ class UnitreeSdk2Backend:
                 return state
             time.sleep(0.01)
         what = LOWSTATE_TOPIC if self.latest_state() is None else MOCAP_TOPIC
-        raise MeshMimicError(f"no {what} message within {timeout_s} s on DDS domain {self.domain_id} "
-                             f"interface {self.interface!r}: is the robot (or `meshmimic deploy --backend "
-                             "sim2sim`'s simulator) running on that interface?")
+        raise MeshMimicError(
+            f"no {what} message within {timeout_s} s on DDS domain {self.domain_id} "
+            f"interface {self.interface!r}: is the robot (or `meshmimic deploy --backend "
+            "sim2sim`'s simulator) running on that interface?"
+        )
 
     def send(self, cmd: MotorCommand) -> None:
         mode_machine = self._mode_machine

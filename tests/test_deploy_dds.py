@@ -1,0 +1,173 @@
+"""Deploy over DDS: the real-robot code path (Unitree SDK2 LowCmd/LowState on loopback, domain 1)
+against the sim2sim simulator in its own process. One run serves all tests here: a reference-replay
+bundle keeps the robot up for 10 s of simulated time, then the simulator stops publishing LowState
+(lost DDS messages) and the controller must damp.
+
+The simulator runs in lockstep (each command advances physics by one command period) and the
+controller sends commands at 50 Hz with a 0.3 s watchdog: Python's DDS serialisation costs 0.25-1 ms
+a message, so on these shared 2-core machines 500 Hz real time cannot be held (see docs/deploy.md).
+"""
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("unitree_sdk2py")
+
+from test_deploy import STIFF, sway_clip  # noqa: E402
+
+from meshmimic_envs.clips import qpos_from_clip  # noqa: E402
+from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2  # noqa: E402
+from meshmimic_envs.deploy.backends.dds_sim import SIM_MODE_MACHINE, DdsSimCfg, start_simulator  # noqa: E402
+from meshmimic_envs.deploy.backends.mujoco_sim import MotorCommand, SimCfg  # noqa: E402
+from meshmimic_envs.deploy.bundle import load_bundle  # noqa: E402
+from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode  # noqa: E402
+from meshmimic_envs.deploy.export import export_reference_replay  # noqa: E402
+from meshmimic_envs.deploy.safety import SafetyCfg  # noqa: E402
+from meshmimic_envs.robots import g1  # noqa: E402
+
+COMMAND_HZ = 50.0
+STALE_S = 0.3
+UP_S = 10.0
+STAND_UP_S = 0.5
+DROP_AT = STAND_UP_S + UP_S + 0.3  # sim time at which LowState stops
+
+
+@pytest.fixture(scope="module")
+def dds_run(tmp_path_factory):
+    clip = sway_clip(12.0)
+    bundle = load_bundle(
+        export_reference_replay(clip, tmp_path_factory.mktemp("dds") / "replay", clip_id="sway")
+    )
+    sim_cfg = DdsSimCfg(
+        sim=SimCfg(kp_scale=STIFF.kp_scale, kd_scale=STIFF.kd_scale),
+        sync="lockstep",
+        lockstep_command_hz=COMMAND_HZ,
+        drop_state_after_s=DROP_AT,
+    )
+    proc = start_simulator(sim_cfg, qpos_from_clip(clip)[0])
+    backend = sdk2.UnitreeSdk2Backend("lo", sim_cfg.domain_id)
+    try:
+        backend.wait_for_state(30.0)
+        assert backend.mode_machine == SIM_MODE_MACHINE
+        ctl = G1Controller(
+            bundle,
+            backend,
+            cfg=ControllerCfg(
+                stand_up_s=STAND_UP_S,
+                command_hz=COMMAND_HZ,
+                safety=SafetyCfg(stale_timeout_s=STALE_S),
+            ),
+        )
+        ctl.start()
+        # run until the robot has been in `run` for UP_S s of sim time (LowState.tick * 2 ms)
+        up_summary = up_state = None
+        give_up = time.monotonic() + 120.0
+        while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
+            ctl.run(0.25, start=False)
+            state = backend.latest_state()
+            if up_summary is None and state.tick * SimCfg().timestep >= STAND_UP_S + UP_S:
+                up_summary, up_state = ctl.summary(), state
+        last_state = backend.latest_state()
+        ctl.run(0.2, start=False)
+        # a command with a corrupted CRC must be dropped by the simulated robot
+        bad = sdk2.fill_lowcmd(
+            sdk2.sdk().new_lowcmd(),
+            MotorCommand.damping(g1.DEFAULT_JOINT_POS, g1.KD),
+            backend.mode_machine,
+        )
+        bad.crc ^= 1
+        backend._pub.Write(bad)
+        time.sleep(0.3)
+    finally:
+        backend.close()
+        record = proc.stop()
+    return {
+        "up": up_summary,
+        "up_state": up_state,
+        "ctl": ctl,
+        "record": record,
+        "last_state": last_state,
+        "backend": backend,
+    }
+
+
+@pytest.mark.slow
+def test_sim2sim_over_dds_replay_keeps_robot_up_for_10s(dds_run):
+    up, record = dds_run["up"], dds_run["record"]
+    assert "error" not in record, record
+    assert up is not None, "the simulated robot never reached 10 s of run time"
+    assert up["final_state"] == "run" and up["falls"] == 0 and up["safety_events"] == []
+    assert (
+        dds_run["up_state"].torso_pos_w[2] > 0.7
+    )  # motion capture over DDS: the torso is still up
+    assert (
+        record["min_torso_height"] > 0.7
+    )  # the simulator's own record, through the drop and damping
+    assert record["sim_time_s"] >= STAND_UP_S + UP_S
+    # every command carried a valid CRC and the state's mode_machine (else the robot would drop it)
+    assert (
+        record["bad_mode_machine"] == 0 and record["commands"] >= (STAND_UP_S + UP_S) * COMMAND_HZ
+    )
+    assert record["bad_crc"] == 1  # only the corrupted one
+
+
+@pytest.mark.slow
+def test_lost_dds_messages_put_controller_in_damping(dds_run):
+    ctl, last = dds_run["ctl"], dds_run["last_state"]
+    assert ctl.mode == Mode.DAMPING
+    event = ctl.events[0]
+    assert event.kind == "stale_state"
+    # the last LowState before the drop (lockstep publishes after each batch of received commands)
+    assert DROP_AT - 0.3 <= last.tick * SimCfg().timestep < DROP_AT
+    # damped at the first tick after the watchdog deadline: within one control period, or within the
+    # longest gap between ticks when this shared machine delays the loop
+    lag = event.time - (last.stamp + STALE_S)
+    assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
+    assert np.isfinite(ctl.summary()["time_up_s"])
+
+
+def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
+    """The same fault, quickly: the simulator serves from a thread of this process."""
+    import threading
+
+    from meshmimic_envs.deploy.backends.dds_sim import DdsSimulator
+
+    clip = sway_clip(3.0)
+    bundle = load_bundle(export_reference_replay(clip, tmp_path / "replay", clip_id="sway"))
+    cfg = DdsSimCfg(
+        sim=SimCfg(kp_scale=STIFF.kp_scale, kd_scale=STIFF.kd_scale),
+        sync="lockstep",
+        lockstep_command_hz=COMMAND_HZ,
+        drop_state_after_s=1.0,
+    )
+    sim = DdsSimulator(cfg, qpos_from_clip(clip)[0])
+    stop, out = threading.Event(), {}
+    thread = threading.Thread(target=lambda: out.update(sim.serve(stop)), daemon=True)
+    thread.start()
+    backend = sdk2.UnitreeSdk2Backend("lo", cfg.domain_id)
+    try:
+        backend.wait_for_state(10.0)
+        ctl = G1Controller(
+            bundle,
+            backend,
+            cfg=ControllerCfg(
+                stand_up_s=0.2, command_hz=COMMAND_HZ, safety=SafetyCfg(stale_timeout_s=STALE_S)
+            ),
+        )
+        ctl.start()
+        give_up = time.monotonic() + 30.0
+        while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
+            ctl.run(0.2, start=False)
+        last = backend.latest_state()
+    finally:
+        backend.close()
+        stop.set()
+        thread.join(10.0)
+    assert ctl.mode == Mode.DAMPING and ctl.events[0].kind == "stale_state"
+    assert [t.target for t in ctl.transitions] == [Mode.STAND_UP, Mode.RUN, Mode.DAMPING]
+    assert 0.7 <= last.tick * SimCfg().timestep < 1.0
+    lag = ctl.events[0].time - (last.stamp + STALE_S)
+    assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
+    assert out["bad_crc"] == 0 and out["bad_mode_machine"] == 0 and out["commands"] > 0
