@@ -71,6 +71,48 @@ def peer_write(root: Path, episodes, lerobot_dataset) -> None:
     ds.finalize()
 
 
+def flat_scene_env_id(work: Path) -> str:
+    """Register a flat-ground scene (a walking clip of the default stance) and return its env id."""
+    from meshmimic_envs.clips.kinematics import clip_from_qpos
+    from meshmimic_envs.envs.registration import register_scene
+    from meshmimic_envs.robots import g1
+    from meshmimic_envs.scenes.scene import Scene, save_scene
+    from meshmimic_envs.terrain import Terrain
+
+    qpos = np.tile(g1.default_qpos(), (500, 1))
+    qpos[:, 0] = 0.5 * np.arange(500) / 50
+    clip = clip_from_qpos(qpos, 50, terrain_id="flat", source="benchmark")
+    folder = save_scene(
+        Scene(name="BenchFlat", terrain=Terrain(name="flat"), clip=clip), work / "BenchFlat"
+    )
+    return register_scene(scene_dir=folder, name="BenchFlat")[0]
+
+
+def rollout_overhead(env_id: str, episodes: int, steps: int, work: Path) -> list[tuple[str, float]]:
+    """Plain ``env.step`` loop vs :func:`export_rollouts` on the same env, seeds and zero policy."""
+    import gymnasium as gym
+
+    from meshmimic_envs.export import export_rollouts
+
+    env = gym.make(env_id)
+
+    def plain():
+        for ep in range(episodes):
+            env.reset(seed=ep)
+            for _ in range(steps):
+                _, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape, np.float32))
+                if term or trunc:
+                    break
+
+    def export():
+        export_rollouts(env, episodes, work / f"roll-{time.perf_counter_ns()}", max_steps=steps)
+
+    t_plain = timed(plain, 1)
+    t_export = timed(export, 1)
+    env.close()
+    return [("env.step loop alone", t_plain), ("export_rollouts (same steps, + write)", t_export)]
+
+
 def timed(fn, repeats: int) -> float:
     times = []
     for _ in range(repeats):
@@ -85,6 +127,12 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--frames", type=int, default=500, help="frames per episode")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--rollouts",
+        action="store_true",
+        help="also time export_rollouts against a plain env.step loop (MeshMimic env)",
+    )
+    parser.add_argument("--scene", help="scene for --rollouts (default: a flat scene made here)")
     args = parser.parse_args()
     try:
         from ledataset.datasets.lerobot_dataset import LeRobotDataset
@@ -117,6 +165,10 @@ def main() -> None:
             r_peer = timed(lambda: LeRobotDataset("bench/ours", root=ours_root), args.repeats)
             rows.append(("write, official create/add_frame/save_episode", w_peer))
             rows.append(("open our files, official LeRobotDataset", r_peer))
+        if args.rollouts:
+            env_id = f"MeshMimic-{args.scene}-v0" if args.scene else flat_scene_env_id(work)
+            steps = min(args.frames, 200)
+            roll = rollout_overhead(env_id, 2, steps, work)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print(
@@ -132,6 +184,11 @@ def main() -> None:
         )
     else:
         print("  (official loader not installed: peer rows skipped)")
+    if args.rollouts:
+        print(f"rollouts of {env_id}, 2 episodes, zero action, at most {steps} steps each:")
+        for name, sec in roll:
+            print(f"  {name:48s} {sec * 1e3:9.1f} ms")
+        print(f"  recording + writing overhead: {roll[1][1] / roll[0][1] - 1:+.1%}")
 
 
 if __name__ == "__main__":

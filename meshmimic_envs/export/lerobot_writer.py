@@ -247,8 +247,30 @@ def _json_default(obj):
 
 
 def _write_json(data: dict, path: Path) -> None:
+    """Pretty down to the second level; each value below on one line.
+
+    ``json.dumps(indent=...)`` falls back to the pure-Python encoder, which took 0.3 s for the
+    stats of a MeshMimic rollout dataset; values below the second level go through the C encoder.
+    """
+
+    def compact(value) -> str:
+        return json.dumps(value, ensure_ascii=False, default=_json_default)
+
+    def block(obj: dict, pad: str, depth: int) -> str:
+        if not obj:
+            return "{}"
+        rows = []
+        for key, value in obj.items():
+            text = (
+                block(value, pad + "    ", depth + 1)
+                if isinstance(value, dict) and depth < 2
+                else compact(value)
+            )
+            rows.append(f"{pad}    {compact(key)}: {text}")
+        return "{\n" + ",\n".join(rows) + f"\n{pad}}}"
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=4, ensure_ascii=False, default=_json_default) + "\n")
+    path.write_text(block(data, "", 1) + "\n")
 
 
 def _file_slot(number: int, chunks_size: int) -> tuple[int, int]:
