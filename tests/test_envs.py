@@ -489,3 +489,26 @@ def test_joint_limit_penalty_counts_radians_beyond_the_soft_range(env_squat):
     qpos[7 + j] = env.soft_joint_limits[j, 1] + 0.1  # 0.1 rad past 90 % of the knee's range
     env.set_state(qpos, qvel)
     assert env.reward_terms()["joint_pos_limits"] == pytest.approx(0.1, abs=1e-9)
+
+
+def test_fast_height_scan_matches_exact_heights_away_from_edges(env_squat):
+    from meshmimic_envs.terrain import sample_heights
+
+    env, rng = env_squat, np.random.default_rng(0)
+    terrain = env.scene.terrain
+    qpos, qvel = _reference_state(env, 0)
+    checked = 0
+    for _ in range(20):
+        yaw = rng.uniform(-np.pi, np.pi)
+        qpos[:2] = rng.uniform([0.3, -0.8], [1.7, 0.8])  # around the box (x 0.75..1.25, y +-0.6)
+        qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        env.set_state(qpos, qvel)
+        pts = env.scan_points_xy()
+        exact = sample_heights(terrain, pts)
+        # a point whose 3 cm neighbourhood (per axis) is flat reads exactly; near an edge it may
+        # read the height across the edge
+        shifts = [(dx, dy) for dx in (-0.03, 0, 0.03) for dy in (-0.03, 0, 0.03)]
+        flat = np.all([np.isclose(sample_heights(terrain, pts + d), exact) for d in shifts], axis=0)
+        np.testing.assert_allclose(env.scan_heights()[flat], exact[flat], atol=1e-9)
+        checked += flat.sum()
+    assert checked > 2000

@@ -256,34 +256,23 @@ class MeshMimicEnv(gym.Env):
         self._undesired_geom = self._undesired_body[m.geom_bodyid]  # (ngeom,) bool
 
     def _build_height_raster(self, sample_heights) -> None:
-        """Sample the terrain height once on a grid covering the terrain and the clip (plus a
-        margin)."""
+        """Sample the terrain height once (``sample_heights``) on a ``height_raster_resolution``
+        grid over the solids and the torso path of the clip, plus ``height_raster_margin``."""
         cfg = self.cfg
         xy = self.ref.body_pos_w[:, self.anchor, :2]
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        try:
-            bounds = np.asarray(self.scene.terrain.bounds(), dtype=float)
-            if bounds.shape == (2, 3) and np.all(np.isfinite(bounds)):
-                lo, hi = np.minimum(lo, bounds[0, :2]), np.maximum(hi, bounds[1, :2])
-        except Exception:  # a terrain without solids may have no bounds
-            pass
-        lo, hi = lo - cfg.height_raster_margin, hi + cfg.height_raster_margin
+        bounds = np.asarray(self.scene.terrain.bounds(), dtype=float)  # (2, 3)
+        lo = np.minimum(xy.min(axis=0), bounds[0, :2]) - cfg.height_raster_margin
+        hi = np.maximum(xy.max(axis=0), bounds[1, :2]) + cfg.height_raster_margin
         res = cfg.height_raster_resolution
         xs, ys = np.arange(lo[0], hi[0] + res, res), np.arange(lo[1], hi[1] + res, res)
         gx, gy = np.meshgrid(xs, ys, indexing="xy")
         pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        self._raster = np.asarray(
-            sample_heights(self.scene.terrain, pts), dtype=np.float64
-        ).reshape(gx.shape)
-        self._raster = raster = np.ascontiguousarray(self._raster)
-        self._raster_flat, self._raster_stride, self._raster_res = (
-            raster.ravel(),
-            raster.shape[1],
-            res,
-        )
-        self._raster_corner = (
-            np.array([xs[0], ys[0]]) - 0.5 * res
-        )  # cell (i, j) covers corner + [i, i+1) res
+        heights = np.asarray(sample_heights(self.scene.terrain, pts), dtype=np.float64)
+        self._raster = np.ascontiguousarray(heights.reshape(gx.shape))  # (ny, nx) m
+        self._raster_flat, self._raster_stride = self._raster.ravel(), self._raster.shape[1]
+        self._raster_res = res
+        # cell (i, j) covers corner + [i, i + 1) * res: the nearest sample is a floor division
+        self._raster_corner = np.array([xs[0], ys[0]]) - 0.5 * res
         self._raster_max = np.array([len(xs) - 1, len(ys) - 1], dtype=np.float64)
 
     def _precompute_scan_cells(self) -> None:
@@ -380,9 +369,8 @@ class MeshMimicEnv(gym.Env):
         self.ref_body_quat_w = ref.body_quat_w[f]
         self.ref_body_lin_vel_w = ref.body_lin_vel_w[f]
         self.ref_body_ang_vel_w = ref.body_ang_vel_w[f]
-        c, s = (
-            self.body_mat_w[a, :2] @ ref.anchor_mat[f, 0]
-        ).tolist()  # cos, sin of dyaw (unnormalised)
+        # cos and sin of dyaw (unnormalised): entries (0, 0) and (1, 0) of R_a R^ref_a^T
+        c, s = (self.body_mat_w[a, :2] @ ref.anchor_mat[f, 0]).tolist()
         norm = math.hypot(c, s)
         c, s = (c / norm, s / norm) if norm > 1e-9 else (1.0, 0.0)
         rz = self._yaw_mat
@@ -392,10 +380,8 @@ class MeshMimicEnv(gym.Env):
         offset[:2] = self.body_pos_w[a, :2]
         offset[2] = self.ref_body_pos_w[a, 2]
         self.ref_rel_body_pos_w = ref.body_offset_w[f] @ rz.T + offset
-        ch, sh = (
-            math.sqrt(max(0.0, 0.5 * (1.0 + c))),
-            math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s),
-        )
+        ch = math.sqrt(max(0.0, 0.5 * (1.0 + c)))  # cos(dyaw / 2)
+        sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s)  # sin(dyaw / 2)
         qm = self._yaw_quat_mat
         qm[0, 0] = qm[1, 1] = qm[2, 2] = qm[3, 3] = ch
         qm[0, 3] = qm[1, 2] = -sh
@@ -417,18 +403,14 @@ class MeshMimicEnv(gym.Env):
         return self._scan_offsets @ rot + self.body_pos_w[self.anchor, :2]
 
     def scan_heights(self) -> np.ndarray:
-        """Terrain heights (m) at :meth:`scan_points_xy`, fast: raster cells of the grid precomputed
-        for :data:`SCAN_YAW_BINS` torso yaws (placement error <= half a cell + 0.7 m * pi / bins,
-        ~1.9 cm)."""
+        """Terrain heights (m) near :meth:`scan_points_xy`, fast: the grid's raster cells are
+        precomputed for :data:`SCAN_YAW_BINS` torso yaws; a point lands within one cell plus
+        ``0.7 m * pi / bins`` of its exact place (under 3 cm per axis)."""
         x, y = self.body_pos_w[self.anchor, :2].tolist()
         c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
         k = int(round(math.atan2(s, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
-        res, (x0, y0), (nx, ny), m = (
-            self._raster_res,
-            self._raster_corner,
-            self._raster_shape,
-            self._scan_margin,
-        )
+        res, m = self._raster_res, self._scan_margin
+        (x0, y0), (nx, ny) = self._raster_corner, self._raster_shape
         i = min(max(int((x - x0) / res), m), nx - 1 - m)
         j = min(max(int((y - y0) / res), m), ny - 1 - m)
         return self._raster_flat.take(self._scan_cells[k] + (j * nx + i))
