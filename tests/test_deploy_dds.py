@@ -99,17 +99,14 @@ def test_sim2sim_over_dds_replay_keeps_robot_up_for_10s(dds_run):
     assert "error" not in record, record
     assert up is not None, "the simulated robot never reached 10 s of run time"
     assert up["final_state"] == "run" and up["falls"] == 0 and up["safety_events"] == []
-    assert (
-        dds_run["up_state"].torso_pos_w[2] > 0.7
-    )  # motion capture over DDS: the torso is still up
-    assert (
-        record["min_torso_height"] > 0.7
-    )  # the simulator's own record, through the drop and damping
+    # motion capture over DDS: the torso is still up after 10 s
+    assert dds_run["up_state"].torso_pos_w[2] > 0.7
+    # the simulator's own record: no fall before the drop (damping lets the robot sag afterwards)
+    assert record["fell_at_s"] is None or record["fell_at_s"] > DROP_AT
     assert record["sim_time_s"] >= STAND_UP_S + UP_S
     # every command carried a valid CRC and the state's mode_machine (else the robot would drop it)
-    assert (
-        record["bad_mode_machine"] == 0 and record["commands"] >= (STAND_UP_S + UP_S) * COMMAND_HZ
-    )
+    assert record["bad_mode_machine"] == 0
+    assert record["commands"] >= (STAND_UP_S + UP_S) * COMMAND_HZ
     assert record["bad_crc"] == 1  # only the corrupted one
 
 

@@ -190,6 +190,7 @@ class DdsSimulator:
             "real_time_factor": round(sim.time / wall, 4) if wall > 0 else 0.0,
             "late_resyncs": late,
             "fallen": bool(sim.fallen),
+            "fell_at_s": sim.fell_at,
             "min_torso_height": round(sim.min_torso_height, 4),
             "torso_height": round(sim.torso_height(), 4),
         }

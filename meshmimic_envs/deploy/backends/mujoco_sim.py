@@ -129,6 +129,8 @@ class MujocoSim:
         self._pending: deque[tuple[float, MotorCommand]] = deque()
         self._active: MotorCommand | None = None
         self.fallen = False
+        self.fell_at: float | None = None
+        """Simulated time at which the torso first went under ``fall_height``, s."""
         self.min_torso_height = float(d.xpos[self.torso, 2])
 
     def command(self, cmd: MotorCommand, received_at: float | None = None) -> None:
@@ -156,7 +158,8 @@ class MujocoSim:
             mujoco.mj_step(self.model, d)
             h = float(d.xpos[self.torso, 2])
             self.min_torso_height = min(self.min_torso_height, h)
-            self.fallen |= h < self.cfg.fall_height
+            if h < self.cfg.fall_height and not self.fallen:
+                self.fallen, self.fell_at = True, float(d.time)
 
     def torso_height(self) -> float:
         return float(self.data.xpos[self.torso, 2])
