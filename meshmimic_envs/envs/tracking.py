@@ -422,7 +422,7 @@ class MeshMimicEnv(gym.Env):
             return 0
         g = self.data.contact.geom[:n]  # (n, 2) geom ids
         hit = self._undesired_geom.take(g)
-        if not hit.any():  # the common case: only feet and hands touch
+        if not np.count_nonzero(hit):  # the common case: only feet and hands touch
             return 0
         return len(set(self.model.geom_bodyid[g[hit]].tolist()))
 
