@@ -81,10 +81,15 @@ class CaptureBundle:
         surface_cam: ``(T, S, 3)`` body surface points in the camera frame, metres.
         surface_normals_cam: ``(T, S, 3)`` their outward unit normals, camera frame.
         frame_valid: ``(T,)`` bool; False for frames the trackers dropped (their other fields are ignored).
+        surface_valid: ``(T, S)`` bool, True where a surface point lies on the body's outer surface (not inside
+            another body part); None means all True.
         joint_names: names of the ``J`` joints.
         keypoint_joints: name of the joint each of the ``K`` keypoints detects (each in ``joint_names``).
         parts: body part (see :data:`meshmimic_envs.human.BODY_PARTS`) -> joint name.
-        surface_joint: ``(S,)`` int, index of the joint each surface point belongs to, or None.
+        surface_part: ``(S,)`` int, index into ``surface_part_names`` of the body part (bone) each surface
+            point lies on, or None.
+        surface_part_names: names of the surface parts (e.g. ``left_foot``; see
+            :data:`meshmimic_envs.human.surface.SURFACE_BONES`); required with ``surface_part``.
         rgb: ``(T, H, W, 3)`` uint8 images, or None.
         metadata: free JSON-able dict (producer, model versions, corruption settings).
         truth: ground truth of a synthetic capture, or None.
@@ -104,7 +109,9 @@ class CaptureBundle:
     joint_names: tuple[str, ...]
     keypoint_joints: tuple[str, ...]
     parts: dict[str, str] = field(default_factory=dict)
-    surface_joint: np.ndarray | None = None
+    surface_valid: np.ndarray | None = None
+    surface_part: np.ndarray | None = None
+    surface_part_names: tuple[str, ...] = ()
     rgb: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
     truth: CaptureTruth | None = None
@@ -120,8 +127,11 @@ class CaptureBundle:
         for name in ("cam_to_world", "keypoints_2d", "keypoint_conf", "joints_cam", "surface_cam",
                      "surface_normals_cam"):
             set_(self, name, np.asarray(getattr(self, name), dtype=np.float64))
-        if self.surface_joint is not None:
-            set_(self, "surface_joint", np.asarray(self.surface_joint, dtype=np.int64))
+        set_(self, "surface_part_names", tuple(self.surface_part_names))
+        if self.surface_valid is not None:
+            set_(self, "surface_valid", np.asarray(self.surface_valid).astype(bool))
+        if self.surface_part is not None:
+            set_(self, "surface_part", np.asarray(self.surface_part, dtype=np.int64))
         self.validate()
 
     # ------------------------------------------------------------------ validation
@@ -195,10 +205,13 @@ class CaptureBundle:
         for part, joint in self.parts.items():
             if joint not in self.joint_names:
                 raise bad("parts", f"maps {part!r} to {joint!r}, which is not in joint_names")
-        if self.surface_joint is not None:
-            sj = self.surface_joint
-            if sj.shape != (s,) or (sj < 0).any() or (sj >= j).any():
-                raise bad("surface_joint", f"must have shape ({s},) with values in [0, {j}), got {sj.shape}")
+        if self.surface_valid is not None and self.surface_valid.shape != (t, s):
+            raise bad("surface_valid", f"has shape {self.surface_valid.shape}, expected ({t}, {s})")
+        if self.surface_part is not None:
+            sp, n_names = self.surface_part, len(self.surface_part_names)
+            if sp.shape != (s,) or (sp < 0).any() or (sp >= n_names).any():
+                raise bad("surface_part", f"must have shape ({s},) with values in [0, {n_names}) "
+                          f"(len(surface_part_names)), got shape {sp.shape}")
         if self.rgb is not None:
             if self.rgb.shape != (t, h, w, 3) or self.rgb.dtype != np.uint8:
                 raise bad("rgb", f"has shape {self.rgb.shape} and dtype {self.rgb.dtype}, expected "
@@ -213,13 +226,15 @@ class CaptureBundle:
             "schema_version": SCHEMA_VERSION, "fps": float(self.fps), "image_size": list(self.image_size),
             "intrinsics": self.intrinsics.tolist(), "joint_names": list(self.joint_names),
             "keypoint_joints": list(self.keypoint_joints), "parts": dict(self.parts),
-            "metadata": self.metadata,
+            "surface_part_names": list(self.surface_part_names), "metadata": self.metadata,
         }
         arrays = {name: getattr(self, name) for name in _REQUIRED_ARRAYS}
         arrays["depth"] = self.depth.astype(np.float32)
         arrays["mask"] = self.mask.astype(np.uint8)
-        if self.surface_joint is not None:
-            arrays["surface_joint"] = self.surface_joint
+        if self.surface_part is not None:
+            arrays["surface_part"] = self.surface_part
+        if self.surface_valid is not None:
+            arrays["surface_valid"] = self.surface_valid.astype(np.uint8)
         if self.rgb is not None:
             arrays["rgb"] = self.rgb
         _atomic_write(folder / "frames.npz", lambda p: np.savez_compressed(p, **arrays), ".npz")
@@ -277,7 +292,9 @@ class CaptureBundle:
                 fps=fps, intrinsics=intrinsics,
                 **{key: arrays[key] for key in _REQUIRED_ARRAYS},
                 joint_names=tuple(header["joint_names"]), keypoint_joints=tuple(header["keypoint_joints"]),
-                parts=dict(header.get("parts", {})), surface_joint=arrays.get("surface_joint"),
+                parts=dict(header.get("parts", {})), surface_part=arrays.get("surface_part"),
+                surface_valid=arrays.get("surface_valid"),
+                surface_part_names=tuple(header.get("surface_part_names", ())),
                 rgb=arrays.get("rgb"), metadata=dict(header.get("metadata", {})), truth=truth,
             )
         except InvalidCapture as exc:

@@ -1,7 +1,7 @@
 """Synthetic monocular captures made from real mocap and its terrain, with known ground truth.
 
 A virtual hand-held camera follows the person (a smoothed look-at of the pelvis from a slowly orbiting
-position, plus shake); MuJoCo's offscreen renderer draws the terrain and the body proxy (capsules per bone)
+position, plus shake); MuJoCo's offscreen renderer draws the terrain and the body proxy (:mod:`meshmimic_envs.human.surface` capsules per bone)
 into depth and segmentation images (``MUJOCO_GL=egl``; pixels at the far plane get depth 0). The perception
 models' errors are then simulated:
 
@@ -26,7 +26,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter, minimum_filter
 
 from meshmimic_envs.capture.bundle import CaptureBundle
-from meshmimic_envs.capture.proxy import body_capsules, body_surface
+from meshmimic_envs.capture.proxy import body_capsules, body_surface, outer_surface_mask
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.human.motion import BODY_PARTS
 
@@ -235,7 +235,7 @@ def _keypoint_joints(motion) -> tuple[str, ...]:
 
 def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "medium",
                        scale: float | None = None, seed: int = 0, cam: CameraCfg | None = None,
-                       rgb: bool = False) -> tuple[CaptureBundle, dict]:
+                       rgb: bool = False, points_per_bone: int = 160) -> tuple[CaptureBundle, dict]:
     """Render and corrupt a monocular capture of ``motion`` (world metres) on ``terrain``.
 
     Args:
@@ -246,6 +246,7 @@ def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "
         seed: seeds the camera path and every corruption.
         cam: camera settings (default :class:`CameraCfg`).
         rgb: also render colour images (slower).
+        points_per_bone: body surface points per proxy capsule in ``surface_cam``.
 
     Returns:
         ``(bundle, truth)`` where ``truth`` holds ``scale`` (metres per unit, ``1/k``), ``cam_to_world``
@@ -269,7 +270,8 @@ def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "
     pelvis = motion.part("pelvis") if "pelvis" in motion.parts else motion.positions.mean(axis=1)
     pose = camera_path(pelvis, motion.fps, cam, terrain, rng)
     ends, radius, _ = body_capsules(motion)
-    surf_w, surf_n_w, surf_joint = body_surface(motion, seed=seed)
+    surf_w, surf_n_w, surf_part, surf_part_names = body_surface(motion, points_per_bone=points_per_bone)
+    surf_outer = outer_surface_mask(motion, surf_w, surf_part)
     renderer = DepthRenderer(terrain, radius, cam)
     h, w = cam.height, cam.width
     depth = np.zeros((n, h, w), np.float32)
@@ -381,7 +383,8 @@ def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "
         fps=motion.fps, intrinsics=kmat, depth=depth, mask=mask, cam_to_world=given, keypoints_2d=kp,
         keypoint_conf=conf, joints_cam=joints_obs, surface_cam=surf_obs, surface_normals_cam=surf_n_cam,
         frame_valid=valid, joint_names=motion.joint_names, keypoint_joints=kp_names, parts=dict(motion.parts),
-        surface_joint=surf_joint, rgb=images, metadata=meta,
+        surface_part=surf_part, surface_valid=surf_outer,
+        surface_part_names=surf_part_names, rgb=images, metadata=meta,
     )
     return bundle, {"scale": 1.0 / k, "cam_to_world": pose, "ray_error": e}
 
@@ -393,7 +396,7 @@ def _unit2(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def climb_capture(index: int, *, frames: tuple[int, int] | None = None, fps: float = 30.0,
                   noise: NoiseLevel | CorruptionCfg = "medium", scale: float | None = None, seed: int = 0,
-                  cam: CameraCfg | None = None, rgb: bool = False):
+                  cam: CameraCfg | None = None, rgb: bool = False, points_per_bone: int = 160):
     """Synthetic capture of climbing sequence ``index`` (frames ``A:B`` of the 120 Hz mocap, resampled).
 
     Returns ``(bundle, truth_motion, truth_terrain, truth)`` (see :func:`synthesize_capture`).
@@ -408,5 +411,6 @@ def climb_capture(index: int, *, frames: tuple[int, int] | None = None, fps: flo
     if fps != motion.fps:
         motion = motion.resample(fps)
     terrain = Terrain.from_mesh_files(climb_box_files(index), name=f"climb/{index}")
-    bundle, truth = synthesize_capture(motion, terrain, noise=noise, scale=scale, seed=seed, cam=cam, rgb=rgb)
+    bundle, truth = synthesize_capture(motion, terrain, noise=noise, scale=scale, seed=seed, cam=cam, rgb=rgb,
+                                       points_per_bone=points_per_bone)
     return bundle, motion, terrain, truth

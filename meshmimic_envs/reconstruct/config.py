@@ -1,0 +1,132 @@
+"""``ReconstructCfg``: weights and scales of the alignment and kinematic-consistency energies.
+
+Every loss term is a mean of squared (Huber) residuals divided by a scale of its own unit (pixels, metres,
+m/s^2), so the terms are dimensionless and the weights ``l_*`` compare them directly:
+
+``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+from meshmimic_envs.errors import InvalidConfig
+
+
+@dataclass(kw_only=True)
+class ReconstructCfg:
+    """Configuration of :func:`meshmimic_envs.reconstruct.reconstruct`."""
+
+    l_a: float = 1.0
+    """Weight of L_align (2D reprojection + symmetric Chamfer to the person's depth points), dimensionless."""
+    l_c: float = 0.5
+    """Weight of L_contact (body points pulled to the scene's contact pixels), dimensionless."""
+    l_p: float = 1.0
+    """Weight of L_pen (TSDF penetration beyond the slack, Huber), dimensionless."""
+    l_s: float = 1.0
+    """Weight of L_smooth (second differences of world joints times fps^2), dimensionless."""
+    l_f: float = 0.5
+    """Weight of L_foot (snapping of feet that are already near the surface), dimensionless."""
+
+    reproj_sigma_px: float = 4.0
+    """Scale of the 2D reprojection residual, pixels."""
+    reproj_huber_px: float = 10.0
+    """Huber threshold of the reprojection residual, pixels."""
+    chamfer_weight: float = 1.0
+    """Weight of the Chamfer part of L_align relative to the reprojection part, dimensionless."""
+    chamfer_sigma: float = 0.02
+    """Scale of the Chamfer residual, m."""
+    chamfer_huber: float = 0.05
+    """Huber threshold of the Chamfer residual, m."""
+    chamfer_max_dist: float = 0.3
+    """Correspondences farther than this are dropped (flying pixels, occluders), m."""
+    facing_angle_deg: float = 50.0
+    """A body point is camera-facing when its normal is within this angle of the direction to the camera, deg."""
+    align_outer_iters: int = 6
+    """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage."""
+    lbfgs_iters: int = 25
+    """L-BFGS iterations per alternation."""
+    refine_outer_iters: int = 3
+    """Alternations in the kinematic-consistency stage (Chamfer correspondences and activations refreshed)."""
+
+    contact_band_px: int = 2
+    """Half width of the morphological band around the person mask, pixels."""
+    depth_edge_rel: float = 0.08
+    """A depth edge: the 3x3 depth range exceeds this fraction of the depth (relative)."""
+    edge_exclusion_px: int = 2
+    """Dilation of the depth edges that are excluded from contact pixels, pixels."""
+    contact_max_dist: float = 0.06
+    """A contact pixel pairs with the nearest body point within this distance after alignment, m."""
+    contact_sigma: float = 0.02
+    """Scale of the contact residual, m."""
+    contact_per_frame: int = 20
+    """Most contact pairs kept per frame."""
+
+    pen_slack: float = 0.01
+    """Penetration allowed before L_pen acts, m."""
+    pen_sigma: float = 0.01
+    """Scale of the penetration residual, m."""
+    pen_huber: float = 0.05
+    """Huber threshold of the penetration residual, m."""
+    pen_points: int = 400
+    """Body surface points per frame tested for penetration (subsampled evenly)."""
+    pen_active: float = 0.15
+    """Only points within this distance of the surface at the last refresh enter L_pen, m."""
+    pen_sdf: str = "tsdf"
+    """SDF of L_pen and L_foot: 'tsdf' (TSDF grid of the fitted primitives and ground), 'tsdf_points' (TSDF
+    of the background cloud itself; slow) or 'terrain' (the fitted primitives' exact SDF)."""
+    tsdf_voxel: float = 0.04
+    """TSDF voxel size, m."""
+    tsdf_truncation: float = 0.12
+    """TSDF truncation distance, m."""
+
+    smooth_sigma: float = 2.0
+    """Scale of the world-joint acceleration residual, m/s^2."""
+
+    foot_snap_dist: float = 0.04
+    """A foot is snapped only where its lowest point is within this distance of the surface, m."""
+    foot_sigma: float = 0.02
+    """Scale of the foot snapping residual, m."""
+
+    cloud_stride: int = 2
+    """Pixel stride of the background cloud, pixels."""
+    cloud_voxel: float = 0.02
+    """Voxel size of the background cloud's downsampling, m."""
+    mask_dilation_px: int = 3
+    """Dilation of the person mask before taking the background, pixels."""
+    scene_margin: float = 1.5
+    """The scene is reconstructed within the person's horizontal bounding box grown by this margin, m."""
+    scene_top: float = 0.5
+    """... and up to this height above the person's highest joint, m."""
+    segment_frames: int = 100
+    """Segment length of W-MPJPE / WA-MPJPE, frames."""
+
+    def __post_init__(self) -> None:
+        for name in ("l_a", "l_c", "l_p", "l_s", "l_f", "chamfer_weight"):
+            if getattr(self, name) < 0:
+                raise InvalidConfig(f"ReconstructCfg.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("reproj_sigma_px", "chamfer_sigma", "contact_sigma", "pen_sigma", "smooth_sigma",
+                     "foot_sigma", "tsdf_voxel", "tsdf_truncation", "cloud_voxel"):
+            if not getattr(self, name) > 0:
+                raise InvalidConfig(f"ReconstructCfg.{name} must be > 0, got {getattr(self, name)}")
+        if self.pen_sdf not in ("tsdf", "tsdf_points", "terrain"):
+            raise InvalidConfig(f"ReconstructCfg.pen_sdf is {self.pen_sdf!r}; valid choices: tsdf, "
+                                "tsdf_points, terrain")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def without(self, *terms: str) -> ReconstructCfg:
+        """A copy with the weights of ``terms`` ('align', 'contact', 'pen', 'smooth', 'foot') set to 0."""
+        keys = {"align": "l_a", "contact": "l_c", "pen": "l_p", "smooth": "l_s", "foot": "l_f"}
+        for t in terms:
+            if t not in keys:
+                from meshmimic_envs.errors import NameNotFound
+
+                raise NameNotFound("loss term", t, keys)
+        return replace(self, **{keys[t]: 0.0 for t in terms})
+
+
+def reconstruct_cfg(**overrides) -> ReconstructCfg:
+    """A fresh default configuration with ``overrides``."""
+    return ReconstructCfg(**overrides)

@@ -1,0 +1,189 @@
+"""The energy terms of human-scene alignment and kinematic-consistency optimisation (torch, float64).
+
+Unknowns: a camera-frame translation ``tau_t`` (m) of the body in every valid frame and one scene scale ``s``
+(metres per scene unit). The body's pose and shape are fixed: a camera-frame body point ``q`` of frame ``t``
+is the world point ``p = s c_t + R_t (q + tau_t)`` with ``cam_to_world_t = [R_t | c_t]`` in scene units. Scene
+points are ``s x`` for a scene point ``x`` in scene units.
+
+Terms (each a mean of squared residuals over a scale, Huber ``rho_delta`` where stated; MeshMimic, Sec. 3):
+
+* ``L_align = mean_k c_k rho(|pi(K (J_k + tau)) - u_k| / sigma_px) + w_ch [Chamfer(body -> person) +
+  Chamfer(person -> body)]``, the Chamfer parts ``mean rho(|q + tau - s x| / sigma_ch)`` over fixed nearest
+  neighbour pairs between camera-facing body points and the person's depth points;
+* ``L_contact = mean rho(|p - s x_contact| / sigma_c)`` over contact pixel pairs;
+* ``L_pen = mean_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's (T)SDF, over the
+  body surface points within ``pen_active`` of the surface (the others have no gradient);
+* ``L_smooth = mean |a_t|^2 / sigma_a^2``, ``a_t`` the second divided difference of world joints (m/s^2,
+  i.e. second differences times fps^2 at a constant rate; the true time steps across dropped frames);
+* ``L_foot = mean rho(phi(p_foot) / sigma_f)`` over the lowest foot points of frames where that foot was
+  within ``foot_snap_dist`` of the surface when the term was activated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+SdfFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
+    """``x^2`` below ``delta``, ``delta (2|x| - delta)`` above (so it equals the squared residual near 0)."""
+    ax = x.abs()
+    return torch.where(ax <= delta, x * x, delta * (2 * ax - delta))
+
+
+def _robust_norm(v: torch.Tensor) -> torch.Tensor:
+    return torch.sqrt((v * v).sum(-1) + 1e-12)
+
+
+class _SdfQuery(torch.autograd.Function):
+    """``phi(p)`` of a numpy SDF ``fn(points) -> (dist, grad)``, with its gradient in the backward pass."""
+
+    @staticmethod
+    def forward(ctx, points, fn):  # type: ignore[override]
+        dist, grad = fn(points.detach().cpu().numpy().reshape(-1, 3))
+        ctx.save_for_backward(torch.as_tensor(np.asarray(grad), dtype=points.dtype).reshape(points.shape))
+        return torch.as_tensor(np.asarray(dist), dtype=points.dtype).reshape(points.shape[:-1])
+
+    @staticmethod
+    def backward(ctx, g):  # type: ignore[override]
+        (grad,) = ctx.saved_tensors
+        return g[..., None] * grad, None
+
+
+def scaled_sdf(points: torch.Tensor, fn: SdfFn, s: torch.Tensor, s_ref: float) -> torch.Tensor:
+    """Signed distance at world points (m) of a scene whose SDF ``fn`` was built at scale ``s_ref``.
+
+    Scaling the scene by ``s / s_ref`` about the origin scales distances alike:
+    ``phi_s(p) = (s / s_ref) phi(p s_ref / s)``.
+    """
+    ratio = s / s_ref
+    return ratio * _SdfQuery.apply(points / ratio, fn)
+
+
+@dataclass(eq=False)
+class Problem:
+    """The fixed data of the optimisation over the ``V`` valid frames (torch float64 tensors).
+
+    Camera-frame body points are metres; scene points and camera positions are scene units.
+    """
+
+    intrinsics: torch.Tensor  # (3, 3)
+    cam_rot: torch.Tensor  # (V, 3, 3)
+    cam_pos: torch.Tensor  # (V, 3) units
+    times: torch.Tensor  # (V,) s
+    kp_cam: torch.Tensor  # (V, K, 3) m, body joints the keypoints detect
+    kp_2d: torch.Tensor  # (V, K, 2) px
+    kp_conf: torch.Tensor  # (V, K)
+    smooth_cam: torch.Tensor  # (V, P, 3) m, joints whose world acceleration is penalised
+    # Chamfer pairs, both directions: frame index, body point (m), person point (units), direction 0/1
+    ch_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    ch_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    ch_scene: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    ch_dir: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    # contact pairs: frame index, body point (m, camera frame), scene point (units, world)
+    ct_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    ct_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    ct_scene_w: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    # body points tested for penetration (those near the surface): frame index, body point (m, camera frame)
+    pen_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    pen_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    # active foot snapping points: frame index, body point (m, camera frame)
+    ft_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    ft_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    sdf: SdfFn | None = None
+    sdf_scale: float = 1.0
+
+
+def to_world(q_cam: torch.Tensor, tau: torch.Tensor, s: torch.Tensor, cam_rot: torch.Tensor,
+             cam_pos: torch.Tensor) -> torch.Tensor:
+    """``s c + R (q + tau)``: world metres of camera-frame body points ``q_cam (V, N, 3)``."""
+    return s * cam_pos[:, None] + torch.einsum("vij,vnj->vni", cam_rot, q_cam + tau[:, None])
+
+
+def loss_align(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
+    """2D reprojection + symmetric Chamfer (see the module docstring)."""
+    cam = pb.kp_cam + tau[:, None]
+    uvw = cam @ pb.intrinsics.T
+    uv = uvw[..., :2] / uvw[..., 2:3].clamp_min(1e-3)
+    err = _robust_norm(uv - pb.kp_2d) / cfg.reproj_sigma_px
+    reproj = (pb.kp_conf * huber(err, cfg.reproj_huber_px / cfg.reproj_sigma_px)).sum() / (
+        pb.kp_conf.sum().clamp_min(1e-9))
+    total = reproj
+    if len(pb.ch_frame) and cfg.chamfer_weight > 0:
+        r = pb.ch_body + tau[pb.ch_frame] - s * pb.ch_scene
+        e = huber(_robust_norm(r) / cfg.chamfer_sigma, cfg.chamfer_huber / cfg.chamfer_sigma)
+        ch = 0.0
+        for d in (0, 1):
+            sel = pb.ch_dir == d
+            if sel.any():
+                ch = ch + e[sel].mean()
+        total = total + cfg.chamfer_weight * ch
+    return total
+
+
+def loss_contact(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
+    """Contact pairs pulled together: ``mean rho(|s c + R (q + tau) - s x| / sigma_c)``."""
+    if not len(pb.ct_frame):
+        return tau.sum() * 0.0
+    f = pb.ct_frame
+    p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ct_body + tau[f])
+    e = _robust_norm(p - s * pb.ct_scene_w) / cfg.contact_sigma
+    return huber(e, 3.0).mean()
+
+
+def loss_pen(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
+    """TSDF penetration beyond the slack, Huber."""
+    if pb.sdf is None or not len(pb.pen_frame):
+        return tau.sum() * 0.0
+    f = pb.pen_frame
+    p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.pen_body + tau[f])
+    phi = scaled_sdf(p, pb.sdf, s, pb.sdf_scale)
+    depth = torch.relu(-(phi + cfg.pen_slack)) / cfg.pen_sigma
+    return huber(depth, cfg.pen_huber / cfg.pen_sigma).mean()
+
+
+def loss_smooth(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
+    """Mean squared world-joint acceleration (second divided differences, m/s^2) over sigma_a^2."""
+    if tau.shape[0] < 3:
+        return tau.sum() * 0.0
+    p = to_world(pb.smooth_cam, tau, s, pb.cam_rot, pb.cam_pos)  # (V, P, 3)
+    t = pb.times
+    v = (p[1:] - p[:-1]) / (t[1:] - t[:-1])[:, None, None]
+    a = 2 * (v[1:] - v[:-1]) / (t[2:] - t[:-2])[:, None, None]
+    return ((a / cfg.smooth_sigma) ** 2).sum(-1).mean()
+
+
+def loss_foot(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
+    """Active feet snapped onto the surface: ``mean rho(phi(p_foot) / sigma_f)``."""
+    if pb.sdf is None or not len(pb.ft_frame):
+        return tau.sum() * 0.0
+    f = pb.ft_frame
+    p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ft_body + tau[f])
+    phi = scaled_sdf(p, pb.sdf, s, pb.sdf_scale)
+    return huber(phi / cfg.foot_sigma, 3.0).mean()
+
+
+LOSSES = {"align": loss_align, "contact": loss_contact, "pen": loss_pen, "smooth": loss_smooth,
+          "foot": loss_foot}
+"""Loss term name -> function ``(tau (V, 3), s (), problem, cfg) -> scalar``."""
+
+WEIGHTS = {"align": "l_a", "contact": "l_c", "pen": "l_p", "smooth": "l_s", "foot": "l_f"}
+"""Loss term name -> its weight's field in :class:`ReconstructCfg`."""
+
+
+def total_loss(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg, terms=None) -> tuple[torch.Tensor, dict]:
+    """``sum_k l_k L_k`` over ``terms`` (default: all with a positive weight) and the unweighted terms."""
+    parts, total = {}, tau.sum() * 0.0
+    for name, fn in LOSSES.items():
+        w = getattr(cfg, WEIGHTS[name])
+        if (terms is not None and name not in terms) or w <= 0:
+            continue
+        val = fn(tau, s, pb, cfg)
+        parts[name] = val
+        total = total + w * val
+    return total, parts

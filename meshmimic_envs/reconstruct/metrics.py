@@ -1,0 +1,109 @@
+"""Reconstruction metrics: world-frame joint errors, scene Chamfer and physical plausibility.
+
+* **W-MPJPE** (GLAMR/SLAHMR/WHAM convention): split into segments of ``segment`` frames; rigidly align each
+  predicted segment to the truth with the rotation and translation (Kabsch) that best fits its first two
+  frames; mean joint error over the segment. **WA-MPJPE**: the same, aligned over the whole segment. Both are
+  rigid (no scale), so a wrong metric scale shows. Metres.
+* **scene Chamfer**: symmetric mean nearest distance between points sampled on the predicted and the true
+  solids (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
+* **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min phi)``); mean
+  over frames, max, and fraction of frames deeper than 1 cm.
+* **floating**: over frames where the true body touches the true scene (lowest proxy point within 2 cm),
+  the mean of ``max(0, min phi - 2 cm)`` of the prediction, metres.
+* **foot skating**: mean horizontal speed of the foot joints (ankles, toes) over frames where that foot's
+  lowest proxy point is within 3 cm of the true surface, m/s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation ``R`` (3, 3) and translation ``t`` minimising ``sum |R src + t - dst|^2`` (N, 3)."""
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    u, _, vt = np.linalg.svd((src - mu_s).T @ (dst - mu_d))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, mu_d - rot @ mu_s
+
+
+def _segments(n: int, segment: int) -> list[slice]:
+    starts = range(0, n, segment)
+    out = [slice(a, min(a + segment, n)) for a in starts]
+    return [sl for sl in out if sl.stop - sl.start >= 2]
+
+
+def w_mpjpe(pred: np.ndarray, truth: np.ndarray, segment: int = 100, *, whole: bool = False) -> float:
+    """Mean over segments of the MPJPE after rigid alignment on the first two frames (``whole``: all), m."""
+    errs = []
+    for sl in _segments(len(pred), segment):
+        p, g = pred[sl], truth[sl]
+        fit = slice(None) if whole else slice(0, 2)
+        rot, t = kabsch(p[fit].reshape(-1, 3), g[fit].reshape(-1, 3))
+        errs.append(np.linalg.norm(p @ rot.T + t - g, axis=-1).mean())
+    return float(np.mean(errs))
+
+
+def _phi(terrain, pts: np.ndarray) -> np.ndarray:
+    return terrain.sdf(pts.reshape(-1, 3))[0].reshape(pts.shape[:-1])
+
+
+def plausibility(motion, terrain, truth_motion=None) -> dict:
+    """Penetration, floating and foot skating of ``motion`` against ``terrain`` (see the module docstring)."""
+    pts, _, part = body_surface_points(motion, points_per_bone=16)
+    phi = _phi(terrain, pts)  # (T, N)
+    low = phi.min(axis=1)
+    pen = np.maximum(0.0, -low)
+    out = {"penetration_mean_m": float(pen.mean()), "penetration_max_m": float(pen.max()),
+           "penetration_frames_1cm": float((pen > 0.01).mean())}
+    if truth_motion is not None:
+        tp, _, _ = body_surface_points(truth_motion, points_per_bone=16)
+        touching = _phi(terrain, tp).min(axis=1) < 0.02
+        out["floating_m"] = float(np.maximum(0.0, low[touching] - 0.02).mean()) if touching.any() else 0.0
+    speeds = []
+    for side in ("left", "right"):
+        foot = part == SURFACE_BONES.index(f"{side}_foot")
+        near = phi[:, foot].min(axis=1) < 0.03
+        joints = [motion.part(p) for p in (f"{side}_ankle", f"{side}_toe") if p in motion.parts]
+        if not joints or motion.num_frames < 2:
+            continue
+        vel = np.stack([np.linalg.norm(np.diff(j[:, :2], axis=0), axis=1) * motion.fps for j in joints]).mean(0)
+        both = near[1:] & near[:-1]
+        if both.any():
+            speeds.append(vel[both])
+    out["foot_skating_mps"] = float(np.concatenate(speeds).mean()) if speeds else 0.0
+    return out
+
+
+def scene_chamfer(pred_terrain, truth_terrain, n: int = 20000, seed: int = 0) -> float:
+    """Symmetric Chamfer between points on the two terrains' solids (with ground if one has no solids), m."""
+    from meshmimic_envs.terrain import chamfer_distance
+
+    def sample(ter):
+        if len(ter.boxes) or len(getattr(ter, "meshes", ()) or ()):
+            import trimesh
+
+            mesh = ter.mesh()
+            return np.asarray(trimesh.sample.sample_surface(mesh, n, seed=seed)[0])
+        return ter.surface_points(n, rng=seed)
+
+    return float(chamfer_distance(sample(pred_terrain), sample(truth_terrain)))
+
+
+def reconstruction_metrics(motion, terrain, truth_motion, truth_terrain, *, segment: int = 100) -> dict:
+    """All metrics of a reconstruction against the truth; joint errors in metres."""
+    n = min(motion.num_frames, truth_motion.num_frames)
+    pred, gt = motion.positions[:n], truth_motion.positions[:n]
+    out = {"w_mpjpe_m": w_mpjpe(pred, gt, segment), "wa_mpjpe_m": w_mpjpe(pred, gt, segment, whole=True),
+           "root_error_m": float(np.linalg.norm(motion.part("pelvis")[:n] - truth_motion.part("pelvis")[:n],
+                                                axis=1).mean()) if "pelvis" in motion.parts else None}
+    try:
+        out["scene_chamfer_m"] = scene_chamfer(terrain, truth_terrain)
+    except Exception as exc:  # a degenerate fitted scene must not hide the motion metrics
+        out["scene_chamfer_m"] = None
+        out["scene_chamfer_error"] = str(exc)
+    out.update(plausibility(motion, truth_terrain, truth_motion))
+    return out
