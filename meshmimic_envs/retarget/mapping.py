@@ -68,31 +68,51 @@ def height_ratio(motion: HumanMotion, robot_height: float) -> float:
 
 
 def foot_anchor(
-    keypoints: np.ndarray, *, softness: float = 0.03, sigma_frames: float = 3.0
+    keypoints: np.ndarray,
+    *,
+    softness: float = 0.03,
+    sigma_frames: float = 3.0,
+    clearance: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``(T, 3)`` scaling centre near the supporting foot: a soft-min over the foot keypoints'
-    heights.
+    """``(T, 3)`` scaling centre at the support: a soft-min over the foot keypoints' heights, or the
+    supporting hand while both feet are off the terrain.
 
     ``a_t = sum_i w_i p_i / sum_i w_i`` with ``w_i = exp(-(z_i - min_j z_j) / softness)`` over both
-    ankles and toes, smoothed over time (Gaussian, ``sigma_frames``). Continuous in time, unlike the
-    lowest foot.
+    ankles and toes. With ``clearance`` ((T, K) distance of every keypoint to the terrain, m), a hand
+    takes over while it rests on a surface and no foot is near one (a vault, a hang):
+    ``a_t <- (1 - g) a_t + g p_hand`` with ``g = clip((c_feet - 0.10) / 0.05, 0, 1) *
+    clip((0.10 - c_hand) / 0.03, 0, 1)``, ``c_feet`` the lowest foot clearance and ``c_hand`` the
+    lower hand's. Smoothed over time (Gaussian, ``sigma_frames``): continuous, unlike the lowest foot.
     """
     idx = [KEYPOINT_PARTS.index(p) for pair in FOOT_PARTS for p in pair]
     feet = keypoints[:, idx]  # (T, 4, 3)
     z = feet[..., 2]
     w = np.exp(-(z - z.min(axis=1, keepdims=True)) / softness)
     anchor = (w[..., None] * feet).sum(axis=1) / w.sum(axis=1)[:, None]
+    if clearance is not None:
+        hands = [KEYPOINT_PARTS.index(p) for p in HAND_PARTS]
+        c_feet = clearance[:, idx].min(axis=1)
+        c_hands = clearance[:, hands]  # (T, 2)
+        lower = np.argmin(c_hands, axis=1)
+        c_hand = c_hands[np.arange(len(c_hands)), lower]
+        gate = np.clip((c_feet - 0.10) / 0.05, 0, 1) * np.clip((0.10 - c_hand) / 0.03, 0, 1)
+        hand_pos = keypoints[np.arange(len(keypoints)), np.asarray(hands)[lower]]
+        anchor = (1 - gate[:, None]) * anchor + gate[:, None] * hand_pos
     if sigma_frames > 0 and len(anchor) > 1:
         anchor = gaussian_filter1d(anchor, sigma_frames, axis=0, mode="nearest")
     return anchor
 
 
 def scale_keypoints(
-    keypoints: np.ndarray, scale: float, about: Literal["feet", "origin"] = "feet"
+    keypoints: np.ndarray, scale: float, about: Literal["feet", "origin"] = "feet", terrain=None
 ) -> np.ndarray:
-    """Scaled keypoints ``a_t + s (p - a_t)``: about the supporting foot (``"feet"``) or the
-    origin."""
+    """Scaled keypoints ``a_t + s (p - a_t)``: about the support (``"feet"``, see
+    :func:`foot_anchor`; with ``terrain``, a supporting hand counts) or the origin."""
     if about == "origin":
         return keypoints * scale
-    anchor = foot_anchor(keypoints)[:, None, :]
+    clearance = None
+    if terrain is not None:
+        t, k = keypoints.shape[:2]
+        clearance = terrain.sdf(keypoints.reshape(-1, 3))[0].reshape(t, k)
+    anchor = foot_anchor(keypoints, clearance=clearance)[:, None, :]
     return anchor + scale * (keypoints - anchor)

@@ -272,7 +272,9 @@ def retarget_detailed(
     scale = (
         cfg.human_scale if cfg.human_scale is not None else height_ratio(motion, cfg.robot_height)
     )
-    keypoints = scale_keypoints(raw, scale, cfg.scale_about)
+    keypoints = scale_keypoints(
+        raw, scale, cfg.scale_about, human_terrain if human_terrain is not None else terrain
+    )
     fps = motion.fps
     contacts_h = human_contact_labels(
         keypoints, fps, human_terrain if human_terrain is not None else terrain, cfg

@@ -104,23 +104,22 @@ def plan_summary(plan) -> dict:
 
 
 def _reconstructed(recipe: SceneRecipe, work_dir: Path | None):
-    """Synthesise a monocular capture of a climbing sequence, then reconstruct motion and terrain from it."""
-    import tempfile
+    """Synthesise a monocular capture of a climbing sequence, then reconstruct motion and terrain from it.
 
+    The reconstruction sees only the bundle (depth of unknown scale, camera, keypoints, body in the camera
+    frame); the truth is used for the report's metrics alone.
+    """
     from meshmimic_envs.capture.synthetic import climb_capture
     from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
 
     m = recipe.motion
-    fps = float(m.params.get("fps", 30.0))
     frames = None
     if m.seconds is not None:
         frames = (int(round(m.seconds[0] * 120)), int(round(m.seconds[1] * 120)))
-    with tempfile.TemporaryDirectory(dir=work_dir) as tmp:
-        bundle = climb_capture(m.sequence, frames=frames, fps=fps, noise=m.params.get("noise", "medium"),
-                               seed=int(m.params.get("seed", 0)), out=Path(tmp) / "capture")
-        motion, terrain, report = reconstruct(bundle, ReconstructCfg())
-    terrain = replace(terrain, name=recipe.name) if hasattr(terrain, "name") else terrain
-    return motion, terrain, {"reconstruction": report}
+    bundle, _, _, _ = climb_capture(m.sequence, frames=frames, fps=float(m.params.get("fps", 30.0)),
+                                    noise=m.params.get("noise", "medium"), seed=int(m.params.get("seed", 0)))
+    motion, terrain, report = reconstruct(bundle, ReconstructCfg())
+    return motion, replace(terrain, name=recipe.name), {"reconstruction": report}
 
 
 def retarget_recipe(recipe: SceneRecipe, motion, terrain):

@@ -134,7 +134,7 @@ SCENES: dict[str, SceneRecipe] = {
     "SV1": SceneRecipe(
         name="SV1",
         description="Safety vault over a box: run up, the left hand on the box top, the legs swing over the "
-                    "side, land beyond and run on.",
+                    "side and land beyond it.",
         motion=MotionSource(kind="authored", authored="author_safety_vault",
                             params={"box_height": 0.55, "hand": "left", "approach_speed": 2.5}),
         terrain=TerrainSource(kind="authored"),
