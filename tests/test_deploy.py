@@ -29,6 +29,7 @@ from meshmimic_envs.deploy.export import (
 )
 from meshmimic_envs.deploy.observation import ObservationBuilder, RobotState
 from meshmimic_envs.deploy.safety import SafetyCfg, SafetyMonitor, tilt_angle
+from meshmimic_envs.envs.frames import quat_mul
 from meshmimic_envs.errors import InvalidBundle, MeshMimicError
 from meshmimic_envs.robots import g1
 
@@ -320,6 +321,27 @@ def test_base_velocity_is_differenced_from_motion_capture(replay_bundle, clip):
     )
     with pytest.raises(InvalidBundle, match="no torso_pos_w"):
         builder.build(RobotState(**kw, stamp=0.04), 2, np.zeros(29))
+
+
+def test_heading_alignment_removes_an_imu_yaw_offset(replay_bundle, clip):
+    meta = replay_bundle.metadata
+    builder = ObservationBuilder(meta, clip)
+    q0 = qpos_from_clip(clip)[0]
+    kw = dict(
+        joint_pos=clip.joint_pos[0].copy(),
+        joint_vel=np.zeros(29),
+        imu_gyro=np.zeros(3),
+        stamp=0.0,
+        torso_pos_w=np.array([0.1, 0.0, 1.0]),
+    )
+    true = builder.build(RobotState(**kw, imu_quat=q0[3:7]), 0, np.zeros(29))
+    yawed = quat_mul(
+        np.array([np.cos(0.5), 0, 0, np.sin(0.5)]), q0[3:7]
+    )  # the IMU's heading is off by 1 rad
+    state = RobotState(**kw, imu_quat=yawed)
+    assert not np.allclose(builder.build(state, 0, np.zeros(29)), true, atol=1e-3)
+    assert builder.align_yaw(state) == pytest.approx(-1.0)
+    np.testing.assert_allclose(builder.build(state, 0, np.zeros(29)), true, atol=1e-5)
 
 
 # ---------------------------------------------------------------- safety layer

@@ -66,6 +66,9 @@ class ControllerCfg:
     command_hz: float = COMMAND_HZ
     """Rate of motor commands and safety checks, Hz (the G1: 500; a multiple of the policy rate).
     """
+    align_yaw: bool = True
+    """On entering ``run``, turn the IMU's heading onto the reference torso's first-frame heading
+    (the robot is placed where the clip starts; a real IMU's yaw is arbitrary)."""
     max_late_s: float = 0.1
     """A loop that falls this far behind its schedule skips ahead instead of catching up, s."""
     safety: SafetyCfg = field(default_factory=SafetyCfg)
@@ -176,6 +179,10 @@ class G1Controller:
             self._run_tick0 = self.ticks
             self.frame = 0
             self.builder.reset()
+            state = self.backend.latest_state()
+            if self.cfg.align_yaw and state is not None and np.all(np.isfinite(state.imu_quat)):
+                dyaw = self.builder.align_yaw(state, 0)
+                log.info("heading aligned to the reference: yaw offset %.3f rad", dyaw)
             self.last_action[:] = 0.0
 
     def start(self) -> None:

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.deploy.bundle import BundleMetadata
+from meshmimic_envs.envs.frames import quat_mul, quat_to_mat
 from meshmimic_envs.errors import InvalidBundle, InvalidClip
 from meshmimic_envs.robots import g1
 
@@ -90,8 +91,6 @@ class ObservationBuilder:
         self.joint_vel_ref = clip.joint_vel[:, jidx]
         anchor = clip.body_index(metadata.anchor_body)
         self.anchor_pos_ref = clip.body_pos_w[:, anchor]  # (T, 3)
-        from meshmimic_envs.envs.frames import quat_to_mat
-
         self.anchor_mat_ref = quat_to_mat(clip.body_quat_w[:, anchor])  # (T, 3, 3)
         self.num_frames = clip.num_frames
         self.clip = clip
@@ -102,12 +101,25 @@ class ObservationBuilder:
         self.anchor_id = self.model.body(metadata.anchor_body).id
         self.pelvis_id = self.model.body(g1.ROOT_BODY).id
         self.layout = {k: slice(*v) for k, v in metadata.observation_terms.items()}
+        self.yaw_offset = 0.0
+        """Yaw (rad) added to the IMU orientation: the IMU's heading -> the clip's world frame."""
         self.reset()
 
     def reset(self) -> None:
         """Forget the previous pelvis position (used to difference the base velocity)."""
         self._prev_pelvis_pos: np.ndarray | None = None
         self._prev_stamp: float | None = None
+
+    def align_yaw(self, state: RobotState, frame: int = 0) -> float:
+        """Set :attr:`yaw_offset` so that the robot torso's heading equals the reference torso's at
+        ``frame``: ``dyaw = yaw(R^ref_a) - yaw(R_a)`` (the IMU's heading is arbitrary; the robot
+        stands where the clip starts). Returns ``dyaw`` (rad)."""
+        self.yaw_offset = 0.0
+        _, torso_mat, _, _ = self.torso_pose(state)
+        ref = self.anchor_mat_ref[int(np.clip(frame, 0, self.num_frames - 1))]
+        dyaw = np.arctan2(ref[1, 0], ref[0, 0]) - np.arctan2(torso_mat[1, 0], torso_mat[0, 0])
+        self.yaw_offset = float(np.arctan2(np.sin(dyaw), np.cos(dyaw)))
+        return self.yaw_offset
 
     def torso_pose(
         self, state: RobotState
@@ -120,7 +132,11 @@ class ObservationBuilder:
         """
         d = self.data
         d.qpos[:3] = 0.0
-        d.qpos[3:7] = state.imu_quat
+        quat = np.asarray(state.imu_quat, dtype=np.float64)
+        if self.yaw_offset:
+            half = 0.5 * self.yaw_offset
+            quat = quat_mul(np.array([np.cos(half), 0.0, 0.0, np.sin(half)]), quat)
+        d.qpos[3:7] = quat
         d.qpos[7:] = state.joint_pos
         mujoco.mj_kinematics(self.model, d)
         torso_rel = d.xpos[self.anchor_id].copy()
