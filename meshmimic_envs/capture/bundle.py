@@ -32,8 +32,17 @@ from meshmimic_envs.errors import InvalidCapture, MeshMimicError
 
 SCHEMA_VERSION = 1
 
-_REQUIRED_ARRAYS = ("depth", "mask", "cam_to_world", "keypoints_2d", "keypoint_conf", "joints_cam",
-                    "surface_cam", "surface_normals_cam", "frame_valid")
+_REQUIRED_ARRAYS = (
+    "depth",
+    "mask",
+    "cam_to_world",
+    "keypoints_2d",
+    "keypoint_conf",
+    "joints_cam",
+    "surface_cam",
+    "surface_normals_cam",
+    "frame_valid",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,8 +133,14 @@ class CaptureBundle:
         set_(self, "depth", np.asarray(self.depth, dtype=np.float32))
         set_(self, "mask", np.asarray(self.mask).astype(bool))
         set_(self, "frame_valid", np.asarray(self.frame_valid).astype(bool))
-        for name in ("cam_to_world", "keypoints_2d", "keypoint_conf", "joints_cam", "surface_cam",
-                     "surface_normals_cam"):
+        for name in (
+            "cam_to_world",
+            "keypoints_2d",
+            "keypoint_conf",
+            "joints_cam",
+            "surface_cam",
+            "surface_normals_cam",
+        ):
             set_(self, name, np.asarray(getattr(self, name), dtype=np.float64))
         set_(self, "surface_part_names", tuple(self.surface_part_names))
         if self.surface_valid is not None:
@@ -153,35 +168,60 @@ class CaptureBundle:
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise bad("fps", f"must be > 0, got {self.fps}")
         if self.depth.ndim != 3 or min(self.depth.shape) < 1:
-            raise bad("depth", f"has shape {self.depth.shape}, expected (T, H, W) with T, H, W >= 1")
+            raise bad(
+                "depth", f"has shape {self.depth.shape}, expected (T, H, W) with T, H, W >= 1"
+            )
         t, h, w = self.depth.shape
         j, k = len(self.joint_names), len(self.keypoint_joints)
         s = self.surface_cam.shape[1] if self.surface_cam.ndim == 3 else -1
         expected = {
-            "intrinsics": (3, 3), "mask": (t, h, w), "cam_to_world": (t, 4, 4), "keypoints_2d": (t, k, 2),
-            "keypoint_conf": (t, k), "joints_cam": (t, j, 3), "surface_cam": (t, s, 3),
-            "surface_normals_cam": (t, s, 3), "frame_valid": (t,),
+            "intrinsics": (3, 3),
+            "mask": (t, h, w),
+            "cam_to_world": (t, 4, 4),
+            "keypoints_2d": (t, k, 2),
+            "keypoint_conf": (t, k),
+            "joints_cam": (t, j, 3),
+            "surface_cam": (t, s, 3),
+            "surface_normals_cam": (t, s, 3),
+            "frame_valid": (t,),
         }
         for fld, shape in expected.items():
             got = getattr(self, fld).shape
             if got != shape:
                 want = "(" + ", ".join(str(d) for d in shape) + ")"
-                raise bad(fld, f"has shape {got}, expected {want} (T={t}, H={h}, W={w}, J={j}, K={k})")
+                raise bad(
+                    fld, f"has shape {got}, expected {want} (T={t}, H={h}, W={w}, J={j}, K={k})"
+                )
         if j < 1:
             raise bad("joint_names", "is empty")
         if s < 1:
             raise bad("surface_cam", "has no points")
         kmat = self.intrinsics
-        if not (np.all(np.isfinite(kmat)) and kmat[0, 0] > 0 and kmat[1, 1] > 0
-                and np.allclose(kmat[2], [0, 0, 1])):
-            raise bad("intrinsics", f"is not a pinhole matrix with fx, fy > 0 and last row [0, 0, 1]: {kmat}")
+        if not (
+            np.all(np.isfinite(kmat))
+            and kmat[0, 0] > 0
+            and kmat[1, 1] > 0
+            and np.allclose(kmat[2], [0, 0, 1])
+        ):
+            raise bad(
+                "intrinsics",
+                f"is not a pinhole matrix with fx, fy > 0 and last row [0, 0, 1]: {kmat}",
+            )
         if not self.frame_valid.any():
             raise bad("frame_valid", "marks every frame as dropped")
         v = self.frame_valid
         if not np.all(np.isfinite(self.depth[v])) or (self.depth[v] < 0).any():
-            raise bad("depth", "has negative or non-finite values in valid frames (use 0 for no depth)")
-        for fld in ("cam_to_world", "keypoints_2d", "keypoint_conf", "joints_cam", "surface_cam",
-                    "surface_normals_cam"):
+            raise bad(
+                "depth", "has negative or non-finite values in valid frames (use 0 for no depth)"
+            )
+        for fld in (
+            "cam_to_world",
+            "keypoints_2d",
+            "keypoint_conf",
+            "joints_cam",
+            "surface_cam",
+            "surface_normals_cam",
+        ):
             arr = getattr(self, fld)[v]
             if not np.all(np.isfinite(arr)):
                 frame = int(np.flatnonzero(v)[np.argwhere(~np.isfinite(arr))[0][0]])
@@ -210,12 +250,18 @@ class CaptureBundle:
         if self.surface_part is not None:
             sp, n_names = self.surface_part, len(self.surface_part_names)
             if sp.shape != (s,) or (sp < 0).any() or (sp >= n_names).any():
-                raise bad("surface_part", f"must have shape ({s},) with values in [0, {n_names}) "
-                          f"(len(surface_part_names)), got shape {sp.shape}")
+                raise bad(
+                    "surface_part",
+                    f"must have shape ({s},) with values in [0, {n_names}) "
+                    f"(len(surface_part_names)), got shape {sp.shape}",
+                )
         if self.rgb is not None:
             if self.rgb.shape != (t, h, w, 3) or self.rgb.dtype != np.uint8:
-                raise bad("rgb", f"has shape {self.rgb.shape} and dtype {self.rgb.dtype}, expected "
-                          f"({t}, {h}, {w}, 3) uint8")
+                raise bad(
+                    "rgb",
+                    f"has shape {self.rgb.shape} and dtype {self.rgb.dtype}, expected "
+                    f"({t}, {h}, {w}, 3) uint8",
+                )
 
     # ------------------------------------------------------------------ io
     def save(self, folder: str | os.PathLike) -> Path:
@@ -223,10 +269,15 @@ class CaptureBundle:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         header = {
-            "schema_version": SCHEMA_VERSION, "fps": float(self.fps), "image_size": list(self.image_size),
-            "intrinsics": self.intrinsics.tolist(), "joint_names": list(self.joint_names),
-            "keypoint_joints": list(self.keypoint_joints), "parts": dict(self.parts),
-            "surface_part_names": list(self.surface_part_names), "metadata": self.metadata,
+            "schema_version": SCHEMA_VERSION,
+            "fps": float(self.fps),
+            "image_size": list(self.image_size),
+            "intrinsics": self.intrinsics.tolist(),
+            "joint_names": list(self.joint_names),
+            "keypoint_joints": list(self.keypoint_joints),
+            "parts": dict(self.parts),
+            "surface_part_names": list(self.surface_part_names),
+            "metadata": self.metadata,
         }
         arrays = {name: getattr(self, name) for name in _REQUIRED_ARRAYS}
         arrays["depth"] = self.depth.astype(np.float32)
@@ -238,8 +289,11 @@ class CaptureBundle:
         if self.rgb is not None:
             arrays["rgb"] = self.rgb
         _atomic_write(folder / "frames.npz", lambda p: np.savez_compressed(p, **arrays), ".npz")
-        _atomic_write(folder / "bundle.json",
-                      lambda p: Path(p).write_text(json.dumps(header, indent=1)), ".json")
+        _atomic_write(
+            folder / "bundle.json",
+            lambda p: Path(p).write_text(json.dumps(header, indent=1)),
+            ".json",
+        )
         return folder
 
     @staticmethod
@@ -251,7 +305,9 @@ class CaptureBundle:
         """
         folder = Path(folder)
         if not folder.is_dir():
-            raise InvalidCapture(f"{folder}: not a capture bundle folder (expected bundle.json, frames.npz)")
+            raise InvalidCapture(
+                f"{folder}: not a capture bundle folder (expected bundle.json, frames.npz)"
+            )
         hpath, fpath = folder / "bundle.json", folder / "frames.npz"
         for p in (hpath, fpath):
             if not p.is_file():
@@ -266,13 +322,17 @@ class CaptureBundle:
             if key not in header:
                 raise InvalidCapture(f"{hpath}: field {key!r} is missing")
         if header["schema_version"] != SCHEMA_VERSION:
-            raise InvalidCapture(f"{hpath}: field 'schema_version' is {header['schema_version']!r}, "
-                                 f"this reader knows {SCHEMA_VERSION}")
+            raise InvalidCapture(
+                f"{hpath}: field 'schema_version' is {header['schema_version']!r}, "
+                f"this reader knows {SCHEMA_VERSION}"
+            )
         try:
             with np.load(fpath, allow_pickle=False) as z:
                 for key in _REQUIRED_ARRAYS:
                     if key not in z.files:
-                        raise InvalidCapture(f"{fpath}: field {key!r} is missing (has {sorted(z.files)})")
+                        raise InvalidCapture(
+                            f"{fpath}: field {key!r} is missing (has {sorted(z.files)})"
+                        )
                 arrays = {key: z[key] for key in z.files}
         except MeshMimicError:
             raise
@@ -282,20 +342,31 @@ class CaptureBundle:
             intrinsics = np.asarray(header["intrinsics"], dtype=np.float64)
             fps = float(header["fps"])
         except (TypeError, ValueError) as exc:
-            raise InvalidCapture(f"{hpath}: field 'intrinsics' or 'fps' is not numeric: {exc}") from exc
-        if "image_size" in header and tuple(header["image_size"]) != tuple(arrays["depth"].shape[1:3]):
-            raise InvalidCapture(f"{hpath}: field 'image_size' {header['image_size']} does not match the "
-                                 f"depth maps {tuple(arrays['depth'].shape[1:3])}")
+            raise InvalidCapture(
+                f"{hpath}: field 'intrinsics' or 'fps' is not numeric: {exc}"
+            ) from exc
+        if "image_size" in header and tuple(header["image_size"]) != tuple(
+            arrays["depth"].shape[1:3]
+        ):
+            raise InvalidCapture(
+                f"{hpath}: field 'image_size' {header['image_size']} does not match the "
+                f"depth maps {tuple(arrays['depth'].shape[1:3])}"
+            )
         truth = _load_truth(folder / "truth")
         try:
             return CaptureBundle(
-                fps=fps, intrinsics=intrinsics,
+                fps=fps,
+                intrinsics=intrinsics,
                 **{key: arrays[key] for key in _REQUIRED_ARRAYS},
-                joint_names=tuple(header["joint_names"]), keypoint_joints=tuple(header["keypoint_joints"]),
-                parts=dict(header.get("parts", {})), surface_part=arrays.get("surface_part"),
+                joint_names=tuple(header["joint_names"]),
+                keypoint_joints=tuple(header["keypoint_joints"]),
+                parts=dict(header.get("parts", {})),
+                surface_part=arrays.get("surface_part"),
                 surface_valid=arrays.get("surface_valid"),
                 surface_part_names=tuple(header.get("surface_part_names", ())),
-                rgb=arrays.get("rgb"), metadata=dict(header.get("metadata", {})), truth=truth,
+                rgb=arrays.get("rgb"),
+                metadata=dict(header.get("metadata", {})),
+                truth=truth,
             )
         except InvalidCapture as exc:
             raise InvalidCapture(str(exc).replace("CaptureBundle", str(folder), 1)) from None
@@ -312,20 +383,37 @@ def _load_truth(folder: Path) -> CaptureTruth | None:
         with np.load(tpath, allow_pickle=False) as z:
             scale, c2w, ray = float(z["scale"]), z["cam_to_world"], z["ray_error"]
     except Exception as exc:
-        raise InvalidCapture(f"{tpath}: not a readable truth file (scale, cam_to_world, ray_error): {exc}") from exc
-    return CaptureTruth(motion_path=folder / "motion.npz", terrain_path=folder / "terrain.obj", scale=scale,
-                        cam_to_world=c2w, ray_error=ray)
+        raise InvalidCapture(
+            f"{tpath}: not a readable truth file (scale, cam_to_world, ray_error): {exc}"
+        ) from exc
+    return CaptureTruth(
+        motion_path=folder / "motion.npz",
+        terrain_path=folder / "terrain.obj",
+        scale=scale,
+        cam_to_world=c2w,
+        ray_error=ray,
+    )
 
 
-def save_truth(folder: str | os.PathLike, *, motion, terrain_mesh, scale: float, cam_to_world: np.ndarray,
-               ray_error: np.ndarray) -> Path:
+def save_truth(
+    folder: str | os.PathLike,
+    *,
+    motion,
+    terrain_mesh,
+    scale: float,
+    cam_to_world: np.ndarray,
+    ray_error: np.ndarray,
+) -> Path:
     """Write ``folder/truth/{motion.npz, terrain.obj, truth.npz}`` (atomic per file)."""
     truth = Path(folder) / "truth"
     truth.mkdir(parents=True, exist_ok=True)
     motion.save(truth / "motion.npz")
     _atomic_write(truth / "terrain.obj", lambda p: terrain_mesh.export(p, file_type="obj"), ".obj")
-    _atomic_write(truth / "truth.npz", lambda p: np.savez(p, scale=scale, cam_to_world=cam_to_world,
-                                                          ray_error=ray_error), ".npz")
+    _atomic_write(
+        truth / "truth.npz",
+        lambda p: np.savez(p, scale=scale, cam_to_world=cam_to_world, ray_error=ray_error),
+        ".npz",
+    )
     return truth
 
 

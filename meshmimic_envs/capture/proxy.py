@@ -15,16 +15,24 @@ from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points, cap
 def body_capsules(motion) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """``(ends (T, B, 2, 3) m, radius (B,) m, names (B,))`` of the capsule proxy of ``motion``."""
     caps = capsules(motion)
-    return np.stack([caps.start, caps.end], axis=2), np.asarray(caps.radius, float), tuple(caps.names)
+    return (
+        np.stack([caps.start, caps.end], axis=2),
+        np.asarray(caps.radius, float),
+        tuple(caps.names),
+    )
 
 
-def body_surface(motion, *, points_per_bone: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
+def body_surface(
+    motion, *, points_per_bone: int = 32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
     """``(points (T, S, 3), normals (T, S, 3), part (S,), part_names)`` on the proxy of ``motion``, metres."""
     points, normals, part = body_surface_points(motion, points_per_bone=points_per_bone)
     return points, normals, np.asarray(part, int), SURFACE_BONES
 
 
-def outer_surface_mask(motion, points: np.ndarray, part: np.ndarray, tol: float = 1e-3) -> np.ndarray:
+def outer_surface_mask(
+    motion, points: np.ndarray, part: np.ndarray, tol: float = 1e-3
+) -> np.ndarray:
     """``(T, S)`` bool: the point is not inside another capsule (deeper than ``tol`` m), i.e. on the body's
     outer surface, as a body model's mesh vertices would be."""
     caps = capsules(motion)

@@ -59,15 +59,39 @@ class CorruptionCfg:
 
 NOISE_LEVELS: dict[str, CorruptionCfg] = {
     "none": CorruptionCfg(),
-    "low": CorruptionCfg(depth_noise=0.005, flying_pixel_prob=0.05, keypoint_noise_px=1.0,
-                         keypoint_outlier_prob=0.01, occlusion_prob=0.01, drop_prob=0.01, ray_error=0.05,
-                         cam_rot_jitter_deg=0.1, cam_pos_jitter=0.005),
-    "medium": CorruptionCfg(depth_noise=0.01, flying_pixel_prob=0.15, keypoint_noise_px=2.0,
-                            keypoint_outlier_prob=0.02, occlusion_prob=0.02, drop_prob=0.02, ray_error=0.1,
-                            cam_rot_jitter_deg=0.3, cam_pos_jitter=0.01),
-    "high": CorruptionCfg(depth_noise=0.02, flying_pixel_prob=0.3, keypoint_noise_px=4.0,
-                          keypoint_outlier_prob=0.05, occlusion_prob=0.04, drop_prob=0.05, ray_error=0.2,
-                          cam_rot_jitter_deg=0.6, cam_pos_jitter=0.02),
+    "low": CorruptionCfg(
+        depth_noise=0.005,
+        flying_pixel_prob=0.05,
+        keypoint_noise_px=1.0,
+        keypoint_outlier_prob=0.01,
+        occlusion_prob=0.01,
+        drop_prob=0.01,
+        ray_error=0.05,
+        cam_rot_jitter_deg=0.1,
+        cam_pos_jitter=0.005,
+    ),
+    "medium": CorruptionCfg(
+        depth_noise=0.01,
+        flying_pixel_prob=0.15,
+        keypoint_noise_px=2.0,
+        keypoint_outlier_prob=0.02,
+        occlusion_prob=0.02,
+        drop_prob=0.02,
+        ray_error=0.1,
+        cam_rot_jitter_deg=0.3,
+        cam_pos_jitter=0.01,
+    ),
+    "high": CorruptionCfg(
+        depth_noise=0.02,
+        flying_pixel_prob=0.3,
+        keypoint_noise_px=4.0,
+        keypoint_outlier_prob=0.05,
+        occlusion_prob=0.04,
+        drop_prob=0.05,
+        ray_error=0.2,
+        cam_rot_jitter_deg=0.6,
+        cam_pos_jitter=0.02,
+    ),
 }
 """Corruption presets of ``meshmimic capture synth --noise``."""
 
@@ -122,8 +146,9 @@ def _rotvec_matrix(rv: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(rv.shape[:-1] + (3, 3))
 
 
-def camera_path(pelvis_w: np.ndarray, fps: float, cam: CameraCfg, terrain, rng: np.random.Generator
-                ) -> np.ndarray:
+def camera_path(
+    pelvis_w: np.ndarray, fps: float, cam: CameraCfg, terrain, rng: np.random.Generator
+) -> np.ndarray:
     """``(T, 4, 4)`` true camera-to-world poses following ``pelvis_w (T, 3)``, metres.
 
     The orbit's mean azimuth is the one of 16 candidates whose camera path keeps the most clearance from the
@@ -172,28 +197,41 @@ class DepthRenderer:
         if getattr(terrain, "ground", True):
             world.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1])
         for box in terrain.boxes:
-            world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(box.center), size=list(box.half_extents),
-                           quat=[np.cos(box.yaw / 2), 0, 0, np.sin(box.yaw / 2)])
+            world.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=list(box.center),
+                size=list(box.half_extents),
+                quat=[np.cos(box.yaw / 2), 0, 0, np.sin(box.yaw / 2)],
+            )
         for k, mesh in enumerate(getattr(terrain, "meshes", ()) or ()):
-            spec.add_mesh(name=f"terrain_mesh{k}", uservert=np.asarray(mesh.vertices, float).ravel().tolist(),
-                          userface=np.asarray(mesh.faces, int).ravel().tolist())
+            spec.add_mesh(
+                name=f"terrain_mesh{k}",
+                uservert=np.asarray(mesh.vertices, float).ravel().tolist(),
+                userface=np.asarray(mesh.faces, int).ravel().tolist(),
+            )
             world.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"terrain_mesh{k}")
         self._body_geoms = []
         for k, r in enumerate(radius):
             body = world.add_body(name=f"bone{k}", mocap=True)
-            body.add_geom(name=f"bone{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[float(r), 0.1, 0])
+            body.add_geom(
+                name=f"bone{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[float(r), 0.1, 0]
+            )
         camb = world.add_body(name="camera", mocap=True)
         camb.add_camera(name="cam", fovy=cam.fovy_deg)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self._body_geoms = np.array([self.model.geom(f"bone{k}").id for k in range(len(radius))])
-        self._bone_mocap = np.array([self.model.body(f"bone{k}").mocapid[0] for k in range(len(radius))])
+        self._bone_mocap = np.array(
+            [self.model.body(f"bone{k}").mocapid[0] for k in range(len(radius))]
+        )
         self._cam_mocap = self.model.body("camera").mocapid[0]
         self._radius = np.asarray(radius, float)
         self.renderer = mujoco.Renderer(self.model, cam.height, cam.width)
         self.far = cam.far
 
-    def render(self, bone_ends: np.ndarray, cam_to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def render(
+        self, bone_ends: np.ndarray, cam_to_world: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Depth ``(H, W)`` m (0 where nothing is hit) and person mask ``(H, W)`` of one frame."""
         mj, m, d = self._mj, self.model, self.data
         a, b = bone_ends[:, 0], bone_ends[:, 1]
@@ -233,9 +271,17 @@ def _keypoint_joints(motion) -> tuple[str, ...]:
     return tuple(motion.parts[p] for p in BODY_PARTS if p in motion.parts)
 
 
-def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "medium",
-                       scale: float | None = None, seed: int = 0, cam: CameraCfg | None = None,
-                       rgb: bool = False, points_per_bone: int = 160) -> tuple[CaptureBundle, dict]:
+def synthesize_capture(
+    motion,
+    terrain,
+    *,
+    noise: NoiseLevel | CorruptionCfg = "medium",
+    scale: float | None = None,
+    seed: int = 0,
+    cam: CameraCfg | None = None,
+    rgb: bool = False,
+    points_per_bone: int = 160,
+) -> tuple[CaptureBundle, dict]:
     """Render and corrupt a monocular capture of ``motion`` (world metres) on ``terrain``.
 
     Args:
@@ -270,7 +316,9 @@ def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "
     pelvis = motion.part("pelvis") if "pelvis" in motion.parts else motion.positions.mean(axis=1)
     pose = camera_path(pelvis, motion.fps, cam, terrain, rng)
     ends, radius, _ = body_capsules(motion)
-    surf_w, surf_n_w, surf_part, surf_part_names = body_surface(motion, points_per_bone=points_per_bone)
+    surf_w, surf_n_w, surf_part, surf_part_names = body_surface(
+        motion, points_per_bone=points_per_bone
+    )
     surf_outer = outer_surface_mask(motion, surf_w, surf_part)
     renderer = DepthRenderer(terrain, radius, cam)
     h, w = cam.height, cam.width
@@ -363,7 +411,9 @@ def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "
 
     # camera-pose jitter, then the unknown scale on depth and camera translations
     given = pose.copy()
-    given[:, :3, :3] = rot @ _rotvec_matrix(np.radians(corr.cam_rot_jitter_deg) * rng.normal(size=(n, 3)))
+    given[:, :3, :3] = rot @ _rotvec_matrix(
+        np.radians(corr.cam_rot_jitter_deg) * rng.normal(size=(n, 3))
+    )
     given[:, :3, 3] = pos + corr.cam_pos_jitter * rng.normal(size=(n, 3))
     given[:, :3, 3] *= k
     depth *= k
@@ -375,16 +425,36 @@ def synthesize_capture(motion, terrain, *, noise: NoiseLevel | CorruptionCfg = "
     surf_n_cam = surf_n_cam.copy()
     surf_n_cam[~valid] = [0.0, 0.0, 1.0]
     given[~valid] = np.eye(4)
-    meta = {"producer": "meshmimic_envs.capture.synthetic", "source": motion.source, "seed": seed,
-            "noise": noise if isinstance(noise, str) else "custom", "corruption": vars(corr).copy(),
-            "camera": vars(cam).copy(), "occluded_frames": int(occluded.sum()),
-            "dropped_frames": int((~valid).sum())}
+    meta = {
+        "producer": "meshmimic_envs.capture.synthetic",
+        "source": motion.source,
+        "seed": seed,
+        "noise": noise if isinstance(noise, str) else "custom",
+        "corruption": vars(corr).copy(),
+        "camera": vars(cam).copy(),
+        "occluded_frames": int(occluded.sum()),
+        "dropped_frames": int((~valid).sum()),
+    }
     bundle = CaptureBundle(
-        fps=motion.fps, intrinsics=kmat, depth=depth, mask=mask, cam_to_world=given, keypoints_2d=kp,
-        keypoint_conf=conf, joints_cam=joints_obs, surface_cam=surf_obs, surface_normals_cam=surf_n_cam,
-        frame_valid=valid, joint_names=motion.joint_names, keypoint_joints=kp_names, parts=dict(motion.parts),
-        surface_part=surf_part, surface_valid=surf_outer,
-        surface_part_names=surf_part_names, rgb=images, metadata=meta,
+        fps=motion.fps,
+        intrinsics=kmat,
+        depth=depth,
+        mask=mask,
+        cam_to_world=given,
+        keypoints_2d=kp,
+        keypoint_conf=conf,
+        joints_cam=joints_obs,
+        surface_cam=surf_obs,
+        surface_normals_cam=surf_n_cam,
+        frame_valid=valid,
+        joint_names=motion.joint_names,
+        keypoint_joints=kp_names,
+        parts=dict(motion.parts),
+        surface_part=surf_part,
+        surface_valid=surf_outer,
+        surface_part_names=surf_part_names,
+        rgb=images,
+        metadata=meta,
     )
     return bundle, {"scale": 1.0 / k, "cam_to_world": pose, "ray_error": e}
 
@@ -394,9 +464,18 @@ def _unit2(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
 
-def climb_capture(index: int, *, frames: tuple[int, int] | None = None, fps: float = 30.0,
-                  noise: NoiseLevel | CorruptionCfg = "medium", scale: float | None = None, seed: int = 0,
-                  cam: CameraCfg | None = None, rgb: bool = False, points_per_bone: int = 160):
+def climb_capture(
+    index: int,
+    *,
+    frames: tuple[int, int] | None = None,
+    fps: float = 30.0,
+    noise: NoiseLevel | CorruptionCfg = "medium",
+    scale: float | None = None,
+    seed: int = 0,
+    cam: CameraCfg | None = None,
+    rgb: bool = False,
+    points_per_bone: int = 160,
+):
     """Synthetic capture of climbing sequence ``index`` (frames ``A:B`` of the 120 Hz mocap, resampled).
 
     Returns ``(bundle, truth_motion, truth_terrain, truth)`` (see :func:`synthesize_capture`).
@@ -411,6 +490,14 @@ def climb_capture(index: int, *, frames: tuple[int, int] | None = None, fps: flo
     if fps != motion.fps:
         motion = motion.resample(fps)
     terrain = Terrain.from_mesh_files(climb_box_files(index), name=f"climb/{index}")
-    bundle, truth = synthesize_capture(motion, terrain, noise=noise, scale=scale, seed=seed, cam=cam, rgb=rgb,
-                                       points_per_bone=points_per_bone)
+    bundle, truth = synthesize_capture(
+        motion,
+        terrain,
+        noise=noise,
+        scale=scale,
+        seed=seed,
+        cam=cam,
+        rgb=rgb,
+        points_per_bone=points_per_bone,
+    )
     return bundle, motion, terrain, truth

@@ -1,0 +1,57 @@
+"""``meshmimic reconstruct DIR --out OUT``: metric motion and terrain from a capture bundle."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def _write_json(path: Path, data: dict) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1, default=float)
+    os.replace(tmp, path)
+
+
+def _reconstruct(args) -> int:
+    from meshmimic_envs.capture import CaptureBundle
+    from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
+
+    overrides = json.loads(args.cfg) if args.cfg else {}
+    cfg = ReconstructCfg(**overrides)
+    bundle = CaptureBundle.load(args.bundle)
+    motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    motion.save(out / "motion.npz")
+    mesh = terrain.mesh() if (terrain.boxes or terrain.meshes) else None
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=".terrain.obj-", suffix=".obj")
+    os.close(fd)
+    try:
+        if mesh is not None and len(mesh.faces):
+            mesh.export(tmp, file_type="obj")
+        else:  # no solids: an empty OBJ (the ground z = 0 is implied)
+            Path(tmp).write_text("# no solids; ground plane z = 0\n")
+        os.replace(tmp, out / "terrain.obj")
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    terrain.save(out / "terrain")
+    report["config"] = cfg.to_dict()
+    report["bundle"] = str(args.bundle)
+    _write_json(out / "report.json", report)
+    print(json.dumps({"out": str(out), "scale": report["scale"], **report.get("metrics", {}),
+                      "frames_per_s": report["timings"]["frames_per_s"]}, default=float))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("reconstruct", help="metric human motion and terrain from a capture bundle")
+    p.add_argument("bundle", type=Path, help="capture bundle folder (see docs/capture.md)")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--mode", default="full", choices=("raw", "align", "full"),
+                   help="raw input, alignment only, or alignment + kinematic optimisation (default)")
+    p.add_argument("--cfg", default=None, help='JSON overrides of ReconstructCfg, e.g. \'{"l_s": 0.5}\'')
+    p.set_defaults(func=_reconstruct)
