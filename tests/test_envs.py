@@ -512,3 +512,19 @@ def test_fast_height_scan_matches_exact_heights_away_from_edges(env_squat):
         np.testing.assert_allclose(env.scan_heights()[flat], exact[flat], atol=1e-9)
         checked += flat.sum()
     assert checked > 2000
+
+
+def test_clip_at_another_rate_is_resampled_to_the_control_rate(tmp_path):
+    from meshmimic_envs.clips.kinematics import clip_from_qpos
+    from meshmimic_envs.envs.testing import motion_qpos
+    from meshmimic_envs.scenes import Scene
+    from meshmimic_envs.terrain import Terrain
+
+    qpos = motion_qpos("squat", seconds=2.0, fps=30.0)  # 61 frames at 30 Hz
+    clip = clip_from_qpos(qpos, 30.0)
+    scene = Scene(name="Squat30", terrain=Terrain.flat(), clip=clip)
+    folder = save_scene(scene, tmp_path / "Squat30")
+    env = MeshMimicEnv(scene_dir=folder, play=True)
+    assert env.ref.fps == 50.0 and env.ref.num_frames == 101  # 2 s at 50 Hz
+    env.set_reference_state(50)  # t = 1 s, the deepest point of the squat: frame 30 at 30 Hz
+    np.testing.assert_allclose(env.ref.qpos[50, 7:], qpos[30, 7:], atol=1e-9)
