@@ -477,3 +477,60 @@ def test_lowcmd_crc_and_mode_machine():
     assert all(m.mode == 0 for m in msg.motor_cmd[29:])
     msg.motor_cmd[3].q += 0.1
     assert not sdk2.crc_ok(msg)
+
+
+# ---------------------------------------------------------------- command line
+def test_cli_export_policy_replay_and_errors(clip, tmp_path, capsys):
+    from meshmimic_envs.cli import main as cli_main
+
+    clip.save(tmp_path / "sway.npz")
+    assert (
+        cli_main(
+            [
+                "export-policy",
+                str(tmp_path / "sway.npz"),
+                "--replay",
+                "--no-state-est",
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert out["observation_dim"] == 734 and out["clip_id"] == "sway"
+    bundle = load_bundle(tmp_path / "b")
+    assert not bundle.metadata.state_estimation and bundle.clip is not None
+    assert cli_main(["export-policy", str(tmp_path / "none"), "--out", str(tmp_path / "c")]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+
+
+def test_cli_deploy_without_a_robot_fails_with_a_message(replay_bundle):
+    """In a separate process: it joins another DDS domain than the DDS tests here (1)."""
+    import subprocess
+
+    pytest.importorskip("unitree_sdk2py")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "meshmimic_envs.cli",
+            "deploy",
+            "--bundle",
+            str(replay_bundle.folder),
+            "--backend",
+            "unitree",
+            "--interface",
+            "lo",
+            "--domain",
+            "7",
+            "--wait",
+            "0.5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 2
+    assert "no rt/lowstate message within 0.5 s on DDS domain 7" in proc.stderr
