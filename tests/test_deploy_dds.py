@@ -168,3 +168,52 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
     lag = ctl.events[0].time - (last.stamp + STALE_S)
     assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
     assert out["bad_crc"] == 0 and out["bad_mode_machine"] == 0 and out["commands"] > 0
+
+
+@pytest.mark.slow
+def test_cli_deploy_sim2sim_prints_summary(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    clip = sway_clip(4.0)
+    export_reference_replay(clip, tmp_path / "replay", clip_id="sway")
+    cmd = [
+        sys.executable,
+        "-m",
+        "meshmimic_envs.cli",
+        "deploy",
+        "--bundle",
+        str(tmp_path / "replay"),
+        "--backend",
+        "sim2sim",
+        "--duration",
+        "2",
+        "--sync",
+        "lockstep",
+        "--command-hz",
+        "50",
+        "--stale-timeout",
+        "0.3",
+        "--sim-kp-scale",
+        "8",
+        "--sim-kd-scale",
+        "2",
+        "--stand-up",
+        "0.3",
+        "--summary",
+        str(tmp_path / "summary.json"),
+    ]
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"}
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary == json.loads((tmp_path / "summary.json").read_text())
+    assert (
+        summary["final_state"] == "run" and summary["falls"] == 0 and summary["safety_events"] == []
+    )
+    assert summary["time_up_s"] > 1.5 and not summary["sim"]["fallen"]
+    assert summary["dds"]["domain"] == 1 and summary["sim"]["bad_crc"] == 0
+    assert "state idle -> stand_up" in proc.stderr and "state stand_up -> run" in proc.stderr
