@@ -6,7 +6,9 @@
 import os as _os
 
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
-    _os.environ["MUJOCO_GL"] = "egl"  # headless machines: offscreen rendering through EGL (before mujoco loads)
+    _os.environ["MUJOCO_GL"] = (
+        "egl"  # headless machines: offscreen rendering through EGL (before mujoco loads)
+    )
 
 from meshmimic_envs.errors import (  # noqa: F401
     AssetUnavailable,

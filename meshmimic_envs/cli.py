@@ -1,7 +1,8 @@
 """``meshmimic``: one command line over the pipeline's stages.
 
-Each concept owns its sub-commands in a ``cli.py`` of its own (``meshmimic_envs/<package>/cli.py`` with a
-``register(subparsers)`` function), so adding a stage never edits a shared file beyond :data:`COMMAND_MODULES`.
+Each concept owns its sub-commands in a ``cli.py`` of its own (``meshmimic_envs/<package>/cli.py``
+with a ``register(subparsers)`` function), so adding a stage never edits a shared file beyond
+:data:`COMMAND_MODULES`.
 Every command that writes results also writes its resolved configuration as JSON beside them.
 """
 

@@ -2,8 +2,8 @@
 
 1. fetches the third-party assets (G1 model, real climbing mocap) into the cache;
 2. loads a real climbing sequence with its boxes and the G1, and writes a picture of both;
-3. when the scene is built (``datasets/<Scene>/``), rolls out ``MeshMimic-<Scene>-v0`` and writes an mp4 of the
-   robot tracking its reference clip, plus a plot of the per-step tracking reward.
+3. when the scene is built (``datasets/<Scene>/``), rolls out ``MeshMimic-<Scene>-v0`` and writes an
+   mp4 of the robot tracking its reference clip, plus a plot of the per-step tracking reward.
 """
 
 from __future__ import annotations
@@ -15,11 +15,22 @@ from pathlib import Path
 import numpy as np
 
 _BONES = (
-    ("pelvis", "spine"), ("spine", "head"), ("spine", "left_shoulder"), ("left_shoulder", "left_elbow"),
-    ("left_elbow", "left_hand"), ("spine", "right_shoulder"), ("right_shoulder", "right_elbow"),
-    ("right_elbow", "right_hand"), ("pelvis", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
-    ("left_ankle", "left_toe"), ("pelvis", "right_hip"), ("right_hip", "right_knee"),
-    ("right_knee", "right_ankle"), ("right_ankle", "right_toe"),
+    ("pelvis", "spine"),
+    ("spine", "head"),
+    ("spine", "left_shoulder"),
+    ("left_shoulder", "left_elbow"),
+    ("left_elbow", "left_hand"),
+    ("spine", "right_shoulder"),
+    ("right_shoulder", "right_elbow"),
+    ("right_elbow", "right_hand"),
+    ("pelvis", "left_hip"),
+    ("left_hip", "left_knee"),
+    ("left_knee", "left_ankle"),
+    ("left_ankle", "left_toe"),
+    ("pelvis", "right_hip"),
+    ("right_hip", "right_knee"),
+    ("right_knee", "right_ankle"),
+    ("right_ankle", "right_toe"),
 )
 
 
@@ -32,7 +43,9 @@ def render_g1_pose(qpos: np.ndarray, width: int = 480, height: int = 640) -> np.
     spec = g1.g1_spec(actuators=False)
     spec.worldbody.add_light(pos=[1.5, -1.5, 3.0], dir=[-0.4, 0.4, -1.0], diffuse=[0.8, 0.8, 0.8])
     spec.worldbody.add_light(pos=[-1.0, 1.0, 3.0], dir=[0.3, -0.3, -1.0], diffuse=[0.4, 0.4, 0.4])
-    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], rgba=[0.85, 0.87, 0.9, 1])
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], rgba=[0.85, 0.87, 0.9, 1]
+    )
     spec.visual.global_.offwidth, spec.visual.global_.offheight = max(width, 640), max(height, 480)
     model = spec.compile()
     data = mujoco.MjData(model)
@@ -51,7 +64,8 @@ def _box_faces(vertices: np.ndarray, faces: np.ndarray):
 
 
 def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
-    """Write a figure: the real climbing sequence's skeleton over its boxes (left) and the G1 (right)."""
+    """Write a figure: the real climbing sequence's skeleton over its boxes (left) and the G1
+    (right)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -68,8 +82,15 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     for path in climb_box_files(sequence):
         mesh = trimesh.load(path, force="mesh")
-        ax.add_collection3d(Poly3DCollection(_box_faces(mesh.vertices, mesh.faces), alpha=0.25,
-                                             facecolor="tab:orange", edgecolor="k", linewidths=0.3))
+        ax.add_collection3d(
+            Poly3DCollection(
+                _box_faces(mesh.vertices, mesh.faces),
+                alpha=0.25,
+                facecolor="tab:orange",
+                edgecolor="k",
+                linewidths=0.3,
+            )
+        )
     frames = np.linspace(0, motion.num_frames - 1, 9).astype(int)
     colors = plt.cm.viridis(np.linspace(0, 1, len(frames)))
     for c, f in zip(colors, frames, strict=True):
@@ -88,7 +109,10 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.legend(loc="upper left")
-    ax.set_title(f"real mocap: climbing sequence {sequence} ({motion.num_frames} frames at {motion.fps:.0f} Hz)")
+    ax.set_title(
+        f"real mocap: climbing sequence {sequence} "
+        f"({motion.num_frames} frames at {motion.fps:.0f} Hz)"
+    )
     ax2 = fig.add_subplot(1, 2, 2)
     ax2.imshow(render_g1_pose(g1.default_qpos()))
     ax2.set_axis_off()
@@ -97,12 +121,17 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
-    return {"picture": str(out_png), "sequence": sequence, "frames": motion.num_frames,
-            "human_height_m": round(motion.height(), 3)}
+    return {
+        "picture": str(out_png),
+        "sequence": sequence,
+        "frames": motion.num_frames,
+        "human_height_m": round(motion.height(), 3),
+    }
 
 
 def rollout_video(scene: str, out_dir: Path, seconds: float = 4.0) -> dict:
-    """Roll out ``MeshMimic-<scene>-v0`` (play mode) with the reference-replay policy; write mp4 and a plot."""
+    """Roll out ``MeshMimic-<scene>-v0`` (play mode) with the reference-replay policy; write mp4 and
+    a plot."""
     import gymnasium as gym
     import imageio.v2 as imageio
     import matplotlib
@@ -164,7 +193,9 @@ def _main(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="fetch assets, picture real mocap + G1, roll out a scene's env to mp4")
+    p = sub.add_parser(
+        "demo", help="fetch assets, picture real mocap + G1, roll out a scene's env to mp4"
+    )
     p.add_argument("--out", default="out/demo", help="output folder")
     p.add_argument("--sequence", type=int, default=0, help="climbing sequence to picture (0-4)")
     p.add_argument("--scene", default="CB2", help="scene to roll out when built")

@@ -1,7 +1,8 @@
 """The exception hierarchy of meshmimic-envs.
 
-Every error raised on bad input derives from :class:`MeshMimicError`. Messages name the file, the field and,
-where there is a fixed set, the valid choices, so that a user can fix the input without reading our code.
+Every error raised on bad input derives from :class:`MeshMimicError`. Messages name the file, the
+field and, where there is a fixed set, the valid choices, so that a user can fix the input without
+reading our code.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ class InvalidCapture(MeshMimicError):
 
 
 class RetargetFailed(MeshMimicError):
-    """The retargeting solver failed (an infeasible QP); the message names the frame and constraints."""
+    """The retargeting solver failed (an infeasible QP); the message names the frame and
+    constraints."""
 
 
 class InvalidBundle(MeshMimicError):

@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from meshmimic_envs.clips import Clip, clip_from_qpos, export_mjlab_motion, import_mjlab_motion, qpos_from_clip
+from meshmimic_envs.clips import (
+    Clip,
+    clip_from_qpos,
+    export_mjlab_motion,
+    import_mjlab_motion,
+    qpos_from_clip,
+)
 from meshmimic_envs.clips.resample import resample_clip
 from meshmimic_envs.errors import InvalidClip, MeshMimicError
 from meshmimic_envs.robots import g1
@@ -11,7 +17,8 @@ from meshmimic_envs.robots import g1
 
 @pytest.fixture(scope="module")
 def walking_qpos():
-    """3 s at 30 Hz: the root moves at 0.5 m/s along x and yaws at 0.4 rad/s; the left hip swings."""
+    """3 s at 30 Hz: the root moves at 0.5 m/s along x and yaws at 0.4 rad/s; the left hip
+    swings."""
     t = np.arange(90) / 30.0
     q = np.tile(g1.default_qpos(), (len(t), 1))
     q[:, 0] = 0.5 * t
@@ -31,17 +38,27 @@ def test_fk_known_answers(clip, walking_qpos):
     assert clip.body_pos_w.shape == (90, 30, 3) and clip.body_names[0] == "pelvis"
     np.testing.assert_allclose(clip.body_pos_w[:, 0], walking_qpos[:, :3], atol=1e-12)
     np.testing.assert_allclose(clip.body_quat_w[:, 0], walking_qpos[:, 3:7], atol=1e-12)
-    # constant yaw rate 0.4 rad/s about z, forward speed 0.5 m/s (exact for central differences of linear motion)
+    # constant yaw rate 0.4 rad/s about z, forward speed 0.5 m/s (exact for central differences of
+    # linear motion)
     np.testing.assert_allclose(clip.body_ang_vel_w[1:-1, 0], [[0, 0, 0.4]] * 88, atol=1e-9)
     np.testing.assert_allclose(clip.body_lin_vel_w[1:-1, 0], [[0.5, 0, 0]] * 88, atol=1e-9)
-    np.testing.assert_allclose(clip.joint_vel[1:-1, 0], 0.6 * np.cos(2 * np.arange(1, 89) / 30), atol=2e-3)
+    np.testing.assert_allclose(
+        clip.joint_vel[1:-1, 0], 0.6 * np.cos(2 * np.arange(1, 89) / 30), atol=2e-3
+    )
     np.testing.assert_allclose(qpos_from_clip(clip), walking_qpos, atol=1e-12)
 
 
 def test_round_trip(clip, tmp_path):
     back = Clip.load(clip.save(tmp_path / "clip.npz"))
-    for name in ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w",
-                 "contacts"):
+    for name in (
+        "joint_pos",
+        "joint_vel",
+        "body_pos_w",
+        "body_quat_w",
+        "body_lin_vel_w",
+        "body_ang_vel_w",
+        "contacts",
+    ):
         np.testing.assert_array_equal(getattr(back, name), getattr(clip, name))
     assert back.joint_names == g1.JOINT_NAMES and back.contact_names == g1.CONTACT_NAMES
     assert back.terrain_id == "flat" and back.source == "test" and back.fps == 30.0
@@ -62,8 +79,15 @@ def test_mjlab_round_trip(clip, tmp_path):
     np.testing.assert_allclose(back.joint_pos, clip.joint_pos, atol=1e-6)
     assert back.fps == 30.0 and back.body_names == clip.body_names
     with np.load(tmp_path / "motion.npz") as z:
-        assert set(z.files) == {"fps", "joint_pos", "joint_vel", "body_pos_w", "body_quat_w",
-                                "body_lin_vel_w", "body_ang_vel_w"}
+        assert set(z.files) == {
+            "fps",
+            "joint_pos",
+            "joint_vel",
+            "body_pos_w",
+            "body_quat_w",
+            "body_lin_vel_w",
+            "body_ang_vel_w",
+        }
 
 
 def _with(clip, **kw):

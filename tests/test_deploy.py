@@ -368,6 +368,55 @@ def test_safety_known_answers():
     )  # rate limit per 2 ms tick
 
 
+def test_safety_check_state_each_fault():
+    mon = SafetyMonitor(SafetyCfg(stale_timeout_s=0.05))
+    ok = dict(
+        joint_pos=g1.DEFAULT_JOINT_POS.copy(),
+        joint_vel=np.zeros(29),
+        imu_quat=np.array([1.0, 0, 0, 0]),
+        imu_gyro=np.zeros(3),
+        stamp=1.0,
+        torso_pos_w=np.array([0, 0, 1.0]),
+        torso_stamp=1.0,
+    )
+    assert mon.check_state(RobotState(**ok), 1.01, need_torso=True) is None
+    fast = np.zeros(29)
+    fast[g1.joint_index("left_knee_joint")] = (
+        1.3 * g1.VELOCITY_LIMIT[g1.joint_index("left_knee_joint")]
+    )
+    cases = [
+        (None, 1.0, "stale_state", "no state received yet"),
+        (RobotState(**ok), 1.06, "stale_state", "newest state is 60.0 ms old"),
+        (
+            RobotState(**{**ok, "torso_stamp": 0.9}),
+            1.01,
+            "stale_state",
+            "torso position is 110.0 ms old",
+        ),
+        (RobotState(**{**ok, "torso_pos_w": None}), 1.01, "stale_state", "no torso position"),
+        (
+            RobotState(**{**ok, "imu_gyro": np.array([0, np.inf, 0])}),
+            1.01,
+            "non_finite",
+            "imu_gyro",
+        ),
+        (RobotState(**{**ok, "joint_vel": fast}), 1.01, "joint_velocity", "left_knee_joint"),
+        (
+            RobotState(**{**ok, "imu_quat": np.array([np.cos(0.6), np.sin(0.6), 0, 0])}),
+            1.01,
+            "tilt",
+            "pelvis tilt 1.20 rad",
+        ),
+    ]
+    for state, now, kind, detail in cases:
+        event = mon.check_state(state, now, need_torso=True)
+        assert event is not None and event.kind == kind and detail in event.detail, (kind, event)
+    layout = {"a": slice(0, 2), "joint_vel": slice(2, 4)}
+    nan = mon.check_observation(np.array([0, np.nan, 0, 0]), layout, 0.0)
+    assert nan.kind == "non_finite" and "['a']" in nan.detail
+    assert mon.check_observation(np.array([0, 0, 0, 70.0]), layout, 0.0).kind == "observation_range"
+
+
 @pytest.mark.parametrize(
     "kind, params, expected",
     [

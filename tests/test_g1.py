@@ -12,7 +12,11 @@ PUBLISHED = {
     ("hip_pitch", "hip_yaw", "waist_yaw"): (40.18, 2.56, 0.548),
     ("hip_roll", "knee"): (99.10, 6.31, 0.351),
     ("ankle_pitch", "ankle_roll", "waist_roll", "waist_pitch"): (28.50, 1.81, 0.439),
-    ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll"): (14.25, 0.91, 0.439),
+    ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll"): (
+        14.25,
+        0.91,
+        0.439,
+    ),
     ("wrist_pitch", "wrist_yaw"): (16.78, 1.07, 0.075),
 }
 
@@ -28,7 +32,11 @@ def _published(joint):
 def test_model_compiles_with_29_actuated_joints_in_order():
     model = g1.g1_model()
     assert model.nu == 29 and model.nq == 36 and model.nv == 35
-    hinge = [model.joint(i).name for i in range(model.njnt) if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE]
+    hinge = [
+        model.joint(i).name
+        for i in range(model.njnt)
+        if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE
+    ]
     assert tuple(hinge) == g1.JOINT_NAMES
     acts = [model.joint(model.actuator_trnid[a, 0]).name for a in range(model.nu)]
     assert tuple(acts) == g1.JOINT_NAMES
@@ -45,7 +53,8 @@ def test_gains_match_published(joint):
 
 
 def test_armature_formula_known_answer():
-    # 5020: 0.139e-4 * (3.5556 * 4.5)^2 + 0.017e-4 * 4.5^2 + 0.169e-4 = 0.0035584 + 0.0000344 + 0.0000169
+    # 5020: 0.139e-4 * (3.5556 * 4.5)^2 + 0.017e-4 * 4.5^2 + 0.169e-4
+    #     = 0.0035584 + 0.0000344 + 0.0000169
     assert g1.MOTORS["left_elbow_joint"].armature == pytest.approx(0.0036097, rel=1e-4)
     assert g1.MOTORS["left_ankle_pitch_joint"].armature == pytest.approx(2 * 0.0036097, rel=1e-4)
 

@@ -15,7 +15,8 @@ def test_each_climbing_sequence_loads(index):
     assert m.positions.shape == (EXPECTED_FRAMES[index], 53, 3)
     assert m.fps == 120.0 and len(MOCAP53_JOINTS) == 53
     assert set(m.parts) == set(BODY_PARTS)
-    # z up, metres: the head is about 1.5-1.7 m above the feet of a standing adult in the first frame
+    # z up, metres: the head is about 1.5-1.7 m above the feet of a standing adult in the first
+    # frame
     head, toe = m.part("head")[0], m.part("left_toe")[0]
     assert 1.3 < head[2] - toe[2] < 1.9
     assert "Apache-2.0" in m.source

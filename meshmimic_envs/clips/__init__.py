@@ -1,4 +1,5 @@
-"""Reference clips: the format (:class:`Clip`), G1 forward kinematics, resampling, mjlab motion I/O."""
+"""Reference clips: the format (:class:`Clip`), G1 forward kinematics, resampling, mjlab motion
+I/O."""
 
 from meshmimic_envs.clips.clip import Clip  # noqa: F401
 from meshmimic_envs.clips.kinematics import clip_from_qpos, qpos_from_clip  # noqa: F401

@@ -13,19 +13,31 @@ def clip_summary(clip) -> dict:
 
     root = clip.body_pos_w[:, 0]
     out = {
-        "frames": clip.num_frames, "fps": clip.fps, "duration_s": round(clip.duration, 4),
-        "joints": len(clip.joint_names), "bodies": len(clip.body_names), "terrain_id": clip.terrain_id,
-        "source": clip.source, "schema_version": clip.schema_version,
-        "root_start_w": np.round(root[0], 4).tolist(), "root_end_w": np.round(root[-1], 4).tolist(),
-        "root_height_range_m": [round(float(root[:, 2].min()), 4), round(float(root[:, 2].max()), 4)],
+        "frames": clip.num_frames,
+        "fps": clip.fps,
+        "duration_s": round(clip.duration, 4),
+        "joints": len(clip.joint_names),
+        "bodies": len(clip.body_names),
+        "terrain_id": clip.terrain_id,
+        "source": clip.source,
+        "schema_version": clip.schema_version,
+        "root_start_w": np.round(root[0], 4).tolist(),
+        "root_end_w": np.round(root[-1], 4).tolist(),
+        "root_height_range_m": [
+            round(float(root[:, 2].min()), 4),
+            round(float(root[:, 2].max()), 4),
+        ],
         "max_joint_speed_rad_s": round(float(np.abs(clip.joint_vel).max()), 3),
-        "contact_fraction": {n: round(float(clip.contacts[:, i].mean()), 3) for i, n in enumerate(clip.contact_names)},
+        "contact_fraction": {
+            n: round(float(clip.contacts[:, i].mean()), 3) for i, n in enumerate(clip.contact_names)
+        },
         "extras": sorted(clip.extras),
     }
     if tuple(clip.joint_names) == g1.JOINT_NAMES:
         lim = g1.joint_limits()
-        out["joint_limit_violations"] = int(np.sum((clip.joint_pos < lim[:, 0] - 1e-3) |
-                                                   (clip.joint_pos > lim[:, 1] + 1e-3)))
+        out["joint_limit_violations"] = int(
+            np.sum((clip.joint_pos < lim[:, 0] - 1e-3) | (clip.joint_pos > lim[:, 1] + 1e-3))
+        )
     return out
 
 

@@ -10,7 +10,8 @@ Keys are the BeyondMimic/mjlab motion keys, so a clip trains in those stacks too
     body_lin_vel_w      (T, B, 3)   m/s
     body_ang_vel_w      (T, B, 3)   rad/s, world frame
     joint_names         (29,)       str
-    body_names          (B,)        str; ``body_*`` rows follow this order (all G1 bodies, model order)
+    body_names          (B,)        str; ``body_*`` rows follow this order (all G1 bodies,
+                                    model order)
     contacts            (T, C)      bool, end-effector contact with the terrain
     contact_names       (C,)        str
     terrain_id          ()          str, the scene/terrain this clip belongs to
@@ -31,12 +32,21 @@ from meshmimic_envs.errors import InvalidClip, MeshMimicError, NameNotFound
 
 SCHEMA_VERSION = 1
 
-_ARRAYS = ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w", "contacts")
+_ARRAYS = (
+    "joint_pos",
+    "joint_vel",
+    "body_pos_w",
+    "body_quat_w",
+    "body_lin_vel_w",
+    "body_ang_vel_w",
+    "contacts",
+)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Clip:
-    """A G1 reference motion. See the module docstring for shapes and units; quaternions are wxyz."""
+    """A G1 reference motion. See the module docstring for shapes and units; quaternions are
+    wxyz."""
 
     fps: float
     joint_pos: np.ndarray  # (T, 29) rad
@@ -53,10 +63,18 @@ class Clip:
     source: str = ""
     schema_version: int = SCHEMA_VERSION
     extras: dict = field(default_factory=dict)
-    """Further arrays kept through save/load (for example ``root_pos_w``, ``qpos``); names are free."""
+    """Further arrays kept through save/load (for example ``root_pos_w``, ``qpos``); names are
+    free."""
 
     def __post_init__(self) -> None:
-        for name in ("joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w", "body_ang_vel_w"):
+        for name in (
+            "joint_pos",
+            "joint_vel",
+            "body_pos_w",
+            "body_quat_w",
+            "body_lin_vel_w",
+            "body_ang_vel_w",
+        ):
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
         object.__setattr__(self, "contacts", np.asarray(self.contacts, dtype=bool))
         for name in ("joint_names", "body_names", "contact_names"):
@@ -81,7 +99,9 @@ class Clip:
     def body_indices(self, names) -> np.ndarray:
         return np.array([self.body_index(n) for n in names], dtype=int)
 
-    def validate(self, *, joint_limits: np.ndarray | None = None, where: str = "clip", tol: float = 1e-3) -> Clip:
+    def validate(
+        self, *, joint_limits: np.ndarray | None = None, where: str = "clip", tol: float = 1e-3
+    ) -> Clip:
         """Check shapes, finite values, unit quaternions, fps and (optionally) joint limits.
 
         Args:
@@ -94,58 +114,82 @@ class Clip:
         """
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise InvalidClip(f"{where}: fps must be > 0, got {self.fps}")
-        t, nj, nb, nc = self.num_frames, len(self.joint_names), len(self.body_names), len(self.contact_names)
+        t, nj, nb, nc = (
+            self.num_frames,
+            len(self.joint_names),
+            len(self.body_names),
+            len(self.contact_names),
+        )
         if t < 1:
             raise InvalidClip(f"{where}: joint_pos has no frames")
         expected = {
-            "joint_pos": (t, nj), "joint_vel": (t, nj), "body_pos_w": (t, nb, 3), "body_quat_w": (t, nb, 4),
-            "body_lin_vel_w": (t, nb, 3), "body_ang_vel_w": (t, nb, 3), "contacts": (t, nc),
+            "joint_pos": (t, nj),
+            "joint_vel": (t, nj),
+            "body_pos_w": (t, nb, 3),
+            "body_quat_w": (t, nb, 4),
+            "body_lin_vel_w": (t, nb, 3),
+            "body_ang_vel_w": (t, nb, 3),
+            "contacts": (t, nc),
         }
         for name, shape in expected.items():
             arr = getattr(self, name)
             if arr.shape != shape:
-                raise InvalidClip(f"{where}: {name} has shape {arr.shape}, expected {shape} "
-                                  f"(T={t}, joints={nj}, bodies={nb}, contacts={nc})")
+                raise InvalidClip(
+                    f"{where}: {name} has shape {arr.shape}, expected {shape} "
+                    f"(T={t}, joints={nj}, bodies={nb}, contacts={nc})"
+                )
             if name != "contacts" and not np.all(np.isfinite(arr)):
                 frame = int(np.argwhere(~np.isfinite(arr))[0][0])
                 raise InvalidClip(f"{where}: {name} has non-finite values (first at frame {frame})")
         norms = np.linalg.norm(self.body_quat_w, axis=-1)
         if np.any(np.abs(norms - 1.0) > tol):
             frame, body = np.argwhere(np.abs(norms - 1.0) > tol)[0]
-            raise InvalidClip(f"{where}: body_quat_w is not unit (norm {norms[frame, body]:.4f} at frame {frame}, "
-                              f"body {self.body_names[body]!r}); quaternions are wxyz")
+            raise InvalidClip(
+                f"{where}: body_quat_w is not unit (norm {norms[frame, body]:.4f} at frame "
+                f"{frame}, body {self.body_names[body]!r}); quaternions are wxyz"
+            )
         if len(set(self.joint_names)) != nj or len(set(self.body_names)) != nb:
             raise InvalidClip(f"{where}: joint_names or body_names has duplicates")
         if joint_limits is not None:
             lim = np.asarray(joint_limits)
             if lim.shape != (nj, 2):
-                raise InvalidClip(f"{where}: joint_limits has shape {lim.shape}, expected ({nj}, 2)")
+                raise InvalidClip(
+                    f"{where}: joint_limits has shape {lim.shape}, expected ({nj}, 2)"
+                )
             low, high = self.joint_pos < lim[:, 0] - tol, self.joint_pos > lim[:, 1] + tol
             if np.any(low | high):
                 frame, j = np.argwhere(low | high)[0]
                 raise InvalidClip(
-                    f"{where}: joint_pos of {self.joint_names[j]!r} is {self.joint_pos[frame, j]:.4f} rad at "
-                    f"frame {frame}, outside its limits [{lim[j, 0]:.4f}, {lim[j, 1]:.4f}]"
+                    f"{where}: joint_pos of {self.joint_names[j]!r} is "
+                    f"{self.joint_pos[frame, j]:.4f} rad at frame {frame}, outside its limits "
+                    f"[{lim[j, 0]:.4f}, {lim[j, 1]:.4f}]"
                 )
         return self
 
     def slice(self, start: int, stop: int | None = None) -> Clip:
         """Frames ``start:stop`` (extras with a leading T axis are sliced too)."""
         kw = {n: getattr(self, n)[start:stop] for n in _ARRAYS}
-        extras = {k: (v[start:stop] if np.ndim(v) and len(v) == self.num_frames else v)
-                  for k, v in self.extras.items()}
+        extras = {
+            k: (v[start:stop] if np.ndim(v) and len(v) == self.num_frames else v)
+            for k, v in self.extras.items()
+        }
         return replace(self, **kw, extras=extras)
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Validate and write an ``.npz``, atomically (temp file in the same folder, then rename)."""
+        """Validate and write an ``.npz``, atomically (temp file in the same folder, then
+        rename)."""
         path = Path(path)
         self.validate(where=str(path))
         path.parent.mkdir(parents=True, exist_ok=True)
         data = {n: getattr(self, n) for n in _ARRAYS}
         data.update(
-            fps=np.float64(self.fps), joint_names=np.array(self.joint_names), body_names=np.array(self.body_names),
-            contact_names=np.array(self.contact_names, dtype=str), terrain_id=np.array(self.terrain_id),
-            source=np.array(self.source), schema_version=np.int64(self.schema_version),
+            fps=np.float64(self.fps),
+            joint_names=np.array(self.joint_names),
+            body_names=np.array(self.body_names),
+            contact_names=np.array(self.contact_names, dtype=str),
+            terrain_id=np.array(self.terrain_id),
+            source=np.array(self.source),
+            schema_version=np.int64(self.schema_version),
         )
         for k, v in self.extras.items():
             if k in data:
@@ -176,24 +220,34 @@ class Clip:
             with np.load(path, allow_pickle=False) as z:
                 missing = [k for k in required if k not in z.files]
                 if missing:
-                    raise InvalidClip(f"{path}: field {missing[0]!r} is missing (has {sorted(z.files)})")
+                    raise InvalidClip(
+                        f"{path}: field {missing[0]!r} is missing (has {sorted(z.files)})"
+                    )
                 known = set(required) | {"terrain_id", "source", "schema_version"}
                 clip = Clip(
-                    fps=float(z["fps"]), **{n: z[n] for n in _ARRAYS},
-                    joint_names=tuple(z["joint_names"].tolist()), body_names=tuple(z["body_names"].tolist()),
+                    fps=float(z["fps"]),
+                    **{n: z[n] for n in _ARRAYS},
+                    joint_names=tuple(z["joint_names"].tolist()),
+                    body_names=tuple(z["body_names"].tolist()),
                     contact_names=tuple(z["contact_names"].tolist()),
                     terrain_id=str(z["terrain_id"]) if "terrain_id" in z.files else "",
                     source=str(z["source"]) if "source" in z.files else "",
-                    schema_version=int(z["schema_version"]) if "schema_version" in z.files else SCHEMA_VERSION,
+                    schema_version=int(z["schema_version"])
+                    if "schema_version" in z.files
+                    else SCHEMA_VERSION,
                     extras={k: z[k] for k in z.files if k not in known},
                 )
         except MeshMimicError:
             raise
         except Exception as exc:  # corrupt zip, truncated file, pickled objects
-            raise InvalidClip(f"{path}: not a readable clip .npz: {type(exc).__name__}: {exc}") from exc
+            raise InvalidClip(
+                f"{path}: not a readable clip .npz: {type(exc).__name__}: {exc}"
+            ) from exc
         if clip.schema_version > SCHEMA_VERSION:
-            raise InvalidClip(f"{path}: schema_version {clip.schema_version} is newer than this package's "
-                              f"{SCHEMA_VERSION}; upgrade meshmimic-envs")
+            raise InvalidClip(
+                f"{path}: schema_version {clip.schema_version} is newer than this package's "
+                f"{SCHEMA_VERSION}; upgrade meshmimic-envs"
+            )
         return clip.validate(where=str(path)) if validate else clip
 
 

@@ -1,4 +1,5 @@
-"""G1 forward kinematics through MuJoCo: a ``qpos`` trajectory -> a :class:`Clip` with every body's state."""
+"""G1 forward kinematics through MuJoCo: a ``qpos`` trajectory -> a :class:`Clip` with every body's
+state."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from meshmimic_envs.robots import g1
 
 
 def g1_body_names(model: mujoco.MjModel | None = None) -> tuple[str, ...]:
-    """Names of the G1's bodies in model order, without the world body (30 bodies, ``pelvis`` first)."""
+    """Names of the G1's bodies in model order, without the world body (30 bodies, ``pelvis``
+    first)."""
     model = model or g1.g1_model(actuators=False)
     return tuple(model.body(i).name for i in range(1, model.nbody))
 
@@ -27,14 +29,16 @@ def continuous_quat(quat: np.ndarray) -> np.ndarray:
 
 
 def finite_difference(x: np.ndarray, dt: float) -> np.ndarray:
-    """Time derivative along axis 0: central differences inside, one-sided at the ends (zeros if T == 1)."""
+    """Time derivative along axis 0: central differences inside, one-sided at the ends (zeros if T
+    == 1)."""
     if len(x) < 2:
         return np.zeros_like(x)
     return np.gradient(x, dt, axis=0)
 
 
 def angular_velocity_w(quat_w: np.ndarray, dt: float) -> np.ndarray:
-    """World-frame angular velocity (T, B, 3) rad/s from orientations (T, B, 4) wxyz, by rotation differences.
+    """World-frame angular velocity (T, B, 3) rad/s from orientations (T, B, 4) wxyz, by rotation
+    differences.
 
     Central: ``w_t = log(R_{t+1} R_{t-1}^T) / (2 dt)``; one-sided at the ends.
     """
@@ -52,8 +56,11 @@ def angular_velocity_w(quat_w: np.ndarray, dt: float) -> np.ndarray:
     return rotvec / span[:, None, None]
 
 
-def forward_kinematics(qpos: np.ndarray, model: mujoco.MjModel | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Body positions (T, B, 3) and wxyz orientations (T, B, 4) in the world for each row of ``qpos`` (T, nq)."""
+def forward_kinematics(
+    qpos: np.ndarray, model: mujoco.MjModel | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Body positions (T, B, 3) and wxyz orientations (T, B, 4) in the world for each row of
+    ``qpos`` (T, nq)."""
     model = model or g1.g1_model(actuators=False)
     data = mujoco.MjData(model)
     qpos = np.asarray(qpos, dtype=np.float64)
@@ -80,13 +87,13 @@ def clip_from_qpos(
     """A G1 :class:`Clip` from a ``qpos`` trajectory by MuJoCo forward kinematics.
 
     Args:
-        qpos: ``(T, 36)``: root position (m, world), root orientation (wxyz), 29 joint angles (rad) in
-            :data:`g1.JOINT_NAMES` order.
+        qpos: ``(T, 36)``: root position (m, world), root orientation (wxyz), 29 joint angles (rad)
+            in :data:`g1.JOINT_NAMES` order.
         fps: frame rate of ``qpos``, Hz.
         contacts: ``(T, C)`` bool end-effector contact labels (default: all False).
 
-    Velocities are finite differences of the positions (central inside, one-sided at the ends); angular
-    velocities come from rotation differences in the world frame.
+    Velocities are finite differences of the positions (central inside, one-sided at the ends);
+    angular velocities come from rotation differences in the world frame.
 
     Raises:
         InvalidClip: wrong ``qpos`` shape, non-finite values, non-unit root quaternion or fps <= 0.
@@ -94,16 +101,22 @@ def clip_from_qpos(
     qpos = np.asarray(qpos, dtype=np.float64)
     model = g1.g1_model(actuators=False)
     if qpos.ndim != 2 or qpos.shape[1] != model.nq:
-        raise InvalidClip(f"qpos has shape {qpos.shape}, expected (T, {model.nq}) "
-                          "(root xyz, root quat wxyz, 29 joints)")
+        raise InvalidClip(
+            f"qpos has shape {qpos.shape}, expected (T, {model.nq}) "
+            "(root xyz, root quat wxyz, 29 joints)"
+        )
     if not np.all(np.isfinite(qpos)):
-        raise InvalidClip(f"qpos has non-finite values (first at frame {np.argwhere(~np.isfinite(qpos))[0][0]})")
+        raise InvalidClip(
+            f"qpos has non-finite values (first at frame {np.argwhere(~np.isfinite(qpos))[0][0]})"
+        )
     if not fps > 0:
         raise InvalidClip(f"fps must be > 0, got {fps}")
     norms = np.linalg.norm(qpos[:, 3:7], axis=1)
     if np.any(np.abs(norms - 1) > 1e-3):
-        raise InvalidClip(f"qpos root quaternion (wxyz, columns 3:7) is not unit at frame "
-                          f"{int(np.argmax(np.abs(norms - 1)))}")
+        raise InvalidClip(
+            f"qpos root quaternion (wxyz, columns 3:7) is not unit at frame "
+            f"{int(np.argmax(np.abs(norms - 1)))}"
+        )
     qpos = qpos.copy()
     qpos[:, 3:7] /= norms[:, None]
     dt = 1.0 / fps

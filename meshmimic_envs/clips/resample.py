@@ -24,7 +24,8 @@ def interpolate_quat(t_in: np.ndarray, quat: np.ndarray, t_out: np.ndarray) -> n
 
 
 def resample_qpos(qpos: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
-    """G1 ``qpos`` (T, 36) resampled: root position and joints linearly, root orientation by slerp."""
+    """G1 ``qpos`` (T, 36) resampled: root position and joints linearly, root orientation by
+    slerp."""
     t_in, t_out = _time_grid(len(qpos), fps_in, fps_out)
     lin = np.stack([np.interp(t_out, t_in, qpos[:, k]) for k in range(qpos.shape[1])], axis=1)
     lin[:, 3:7] = interpolate_quat(t_in, qpos[:, 3:7], t_out)
@@ -32,8 +33,9 @@ def resample_qpos(qpos: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray
 
 
 def resample_clip(clip: Clip, fps: float) -> Clip:
-    """The clip at ``fps``: a G1 clip through its qpos and forward kinematics (exact body consistency);
-    velocities recomputed by finite differences; contacts take the nearest earlier frame's label.
+    """The clip at ``fps``: a G1 clip through its qpos and forward kinematics (exact body
+    consistency); velocities recomputed by finite differences; contacts take the nearest earlier
+    frame's label.
 
     Raises:
         InvalidClip: ``fps`` <= 0 or the clip is not a full G1 clip.
@@ -43,10 +45,21 @@ def resample_clip(clip: Clip, fps: float) -> Clip:
     from meshmimic_envs.clips.kinematics import clip_from_qpos, g1_body_names, qpos_from_clip
 
     if tuple(clip.body_names) != g1_body_names():
-        raise InvalidClip("resample_clip needs a clip with every G1 body (body_names in model order)")
+        raise InvalidClip(
+            "resample_clip needs a clip with every G1 body (body_names in model order)"
+        )
     qpos = resample_qpos(qpos_from_clip(clip), clip.fps, fps)
     t_in, t_out = _time_grid(clip.num_frames, clip.fps, fps)
     nearest = np.clip(np.round(t_out * clip.fps).astype(int), 0, clip.num_frames - 1)
-    extras = {k: v for k, v in clip.extras.items() if not (np.ndim(v) and len(v) == clip.num_frames)}
-    return clip_from_qpos(qpos, fps, contacts=clip.contacts[nearest], contact_names=clip.contact_names,
-                          terrain_id=clip.terrain_id, source=clip.source, extras=extras)
+    extras = {
+        k: v for k, v in clip.extras.items() if not (np.ndim(v) and len(v) == clip.num_frames)
+    }
+    return clip_from_qpos(
+        qpos,
+        fps,
+        contacts=clip.contacts[nearest],
+        contact_names=clip.contact_names,
+        terrain_id=clip.terrain_id,
+        source=clip.source,
+        extras=extras,
+    )

@@ -1,7 +1,8 @@
 """The 53-joint optical mocap skeleton of the climbing sequences (holosoma-retargeting's demo data).
 
-Files are ``(T, 53, 3)`` float arrays of joint positions in metres, z up, at 120 Hz. The joint order is that
-of the capture's skeleton (a MotionBuilder-style hierarchy with finger joints and two extra foot markers).
+Files are ``(T, 53, 3)`` float arrays of joint positions in metres, z up, at 120 Hz. The joint order
+is that of the capture's skeleton (a MotionBuilder-style hierarchy with finger joints and two extra
+foot markers).
 """
 
 from __future__ import annotations
@@ -31,11 +32,23 @@ MOCAP53_JOINTS: tuple[str, ...] = (
 """Joint names of the 53-joint mocap skeleton, in file order."""
 
 MOCAP53_PARTS: dict[str, str] = {
-    "pelvis": "Hips", "spine": "Spine1", "head": "Head",
-    "left_shoulder": "LeftArm", "left_elbow": "LeftForeArm", "left_hand": "LeftHand",
-    "right_shoulder": "RightArm", "right_elbow": "RightForeArm", "right_hand": "RightHand",
-    "left_hip": "LeftUpLeg", "left_knee": "LeftLeg", "left_ankle": "LeftFoot", "left_toe": "LeftToeBase",
-    "right_hip": "RightUpLeg", "right_knee": "RightLeg", "right_ankle": "RightFoot", "right_toe": "RightToeBase",
+    "pelvis": "Hips",
+    "spine": "Spine1",
+    "head": "Head",
+    "left_shoulder": "LeftArm",
+    "left_elbow": "LeftForeArm",
+    "left_hand": "LeftHand",
+    "right_shoulder": "RightArm",
+    "right_elbow": "RightForeArm",
+    "right_hand": "RightHand",
+    "left_hip": "LeftUpLeg",
+    "left_knee": "LeftLeg",
+    "left_ankle": "LeftFoot",
+    "left_toe": "LeftToeBase",
+    "right_hip": "RightUpLeg",
+    "right_knee": "RightLeg",
+    "right_ankle": "RightFoot",
+    "right_toe": "RightToeBase",
 }
 """Common body part -> mocap joint."""
 
@@ -53,16 +66,22 @@ def load_mocap_npy(path: str | os.PathLike, *, fps: float = MOCAP53_FPS) -> Huma
         raise InvalidMotion(f"{path}: not a readable .npy array: {exc}") from exc
     if arr.ndim != 3 or arr.shape[1:] != (len(MOCAP53_JOINTS), 3):
         raise InvalidMotion(
-            f"{path}: joint positions have shape {arr.shape}, expected (T, {len(MOCAP53_JOINTS)}, 3) "
-            "for the 53-joint mocap skeleton"
+            f"{path}: joint positions have shape {arr.shape}, "
+            f"expected (T, {len(MOCAP53_JOINTS)}, 3) for the 53-joint mocap skeleton"
         )
     return HumanMotion(MOCAP53_JOINTS, arr, fps, dict(MOCAP53_PARTS), source=str(path))
 
 
 def load_climb(index: int) -> HumanMotion:
-    """Real climbing sequence ``index`` (0..4) from holosoma-retargeting 0.1.0 (Apache-2.0), 120 Hz."""
+    """Real climbing sequence ``index`` (0..4) from holosoma-retargeting 0.1.0 (Apache-2.0), 120
+    Hz."""
     from meshmimic_envs.assets import climb_motion_file
 
     motion = load_mocap_npy(climb_motion_file(index))
-    return HumanMotion(motion.joint_names, motion.positions, motion.fps, motion.parts,
-                       source=f"holosoma-retargeting==0.1.0 demo_data/climb/mocap_climb_seq_{index} (Apache-2.0)")
+    return HumanMotion(
+        motion.joint_names,
+        motion.positions,
+        motion.fps,
+        motion.parts,
+        source=f"holosoma-retargeting==0.1.0 demo_data/climb/mocap_climb_seq_{index} (Apache-2.0)",
+    )

@@ -14,9 +14,23 @@ from meshmimic_envs.errors import InvalidMotion, MeshMimicError, NameNotFound
 SCHEMA_VERSION = 1
 
 BODY_PARTS: tuple[str, ...] = (
-    "pelvis", "spine", "head",
-    "left_shoulder", "left_elbow", "left_hand", "right_shoulder", "right_elbow", "right_hand",
-    "left_hip", "left_knee", "left_ankle", "left_toe", "right_hip", "right_knee", "right_ankle", "right_toe",
+    "pelvis",
+    "spine",
+    "head",
+    "left_shoulder",
+    "left_elbow",
+    "left_hand",
+    "right_shoulder",
+    "right_elbow",
+    "right_hand",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "left_toe",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "right_toe",
 )
 """The common body parts every skeleton maps onto (the retargeter's keypoints)."""
 
@@ -50,7 +64,8 @@ class HumanMotion:
             raise InvalidMotion(f"{where}: positions has no frames")
         if pos.shape[1] != len(self.joint_names):
             raise InvalidMotion(
-                f"{where}: positions has {pos.shape[1]} joints but joint_names has {len(self.joint_names)}"
+                f"{where}: positions has {pos.shape[1]} joints but joint_names has "
+                f"{len(self.joint_names)}"
             )
         if not np.all(np.isfinite(pos)):
             bad = np.argwhere(~np.isfinite(pos))[0]
@@ -96,7 +111,9 @@ class HumanMotion:
         """Frames ``start:stop:step`` (the frame rate is divided by ``step``)."""
         pos = self.positions[start:stop:step]
         if len(pos) == 0:
-            raise InvalidMotion(f"{self.source}: frames {start}:{stop}:{step} select nothing of {self.num_frames}")
+            raise InvalidMotion(
+                f"{self.source}: frames {start}:{stop}:{step} select nothing of {self.num_frames}"
+            )
         return HumanMotion(self.joint_names, pos, self.fps / step, dict(self.parts), self.source)
 
     def resample(self, fps: float) -> HumanMotion:
@@ -106,31 +123,42 @@ class HumanMotion:
         t_new = np.arange(n_new) / fps
         flat = self.positions.reshape(self.num_frames, -1)
         out = np.stack([np.interp(t_new, t_old, flat[:, k]) for k in range(flat.shape[1])], axis=1)
-        return HumanMotion(self.joint_names, out.reshape(n_new, -1, 3), fps, dict(self.parts), self.source)
+        return HumanMotion(
+            self.joint_names, out.reshape(n_new, -1, 3), fps, dict(self.parts), self.source
+        )
 
-    def transformed(self, rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0),
-                    scale: float = 1.0) -> HumanMotion:
+    def transformed(
+        self, rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0), scale: float = 1.0
+    ) -> HumanMotion:
         """``scale * R p + t`` applied to every position."""
         r = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
         pos = scale * self.positions @ r.T + np.asarray(translation, dtype=float)
         return HumanMotion(self.joint_names, pos, self.fps, dict(self.parts), self.source)
 
     def height(self) -> float:
-        """Standing height estimate, m: the 95th percentile over frames of head-top minus lowest foot height."""
+        """Standing height estimate, m: the 95th percentile over frames of head-top minus lowest
+        foot height."""
         z = self.positions[..., 2]
         return float(np.percentile(z.max(axis=1) - z.min(axis=1), 95))
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write ``positions``, ``joint_names``, ``fps`` (+ parts, source) to an ``.npz``, atomically."""
+        """Write ``positions``, ``joint_names``, ``fps`` (+ parts, source) to an ``.npz``,
+        atomically."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".npz")
         os.close(fd)
         try:
-            np.savez(tmp, positions=self.positions, joint_names=np.array(self.joint_names), fps=self.fps,
-                     part_names=np.array(list(self.parts.keys()), dtype=str),
-                     part_joints=np.array(list(self.parts.values()), dtype=str),
-                     source=np.array(self.source), schema_version=SCHEMA_VERSION)
+            np.savez(
+                tmp,
+                positions=self.positions,
+                joint_names=np.array(self.joint_names),
+                fps=self.fps,
+                part_names=np.array(list(self.parts.keys()), dtype=str),
+                part_joints=np.array(list(self.parts.values()), dtype=str),
+                source=np.array(self.source),
+                schema_version=SCHEMA_VERSION,
+            )
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):
@@ -139,19 +167,29 @@ class HumanMotion:
 
     @staticmethod
     def load(path: str | os.PathLike) -> HumanMotion:
-        """Read an ``.npz`` written by :meth:`save` (``positions``, ``joint_names``, ``fps`` required)."""
+        """Read an ``.npz`` written by :meth:`save` (``positions``, ``joint_names``, ``fps``
+        required)."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
                 for key in ("positions", "joint_names", "fps"):
                     if key not in z.files:
-                        raise InvalidMotion(f"{path}: field {key!r} is missing (has {sorted(z.files)})")
+                        raise InvalidMotion(
+                            f"{path}: field {key!r} is missing (has {sorted(z.files)})"
+                        )
                 parts = {}
                 if "part_names" in z.files:
-                    parts = dict(zip(z["part_names"].tolist(), z["part_joints"].tolist(), strict=True))
+                    parts = dict(
+                        zip(z["part_names"].tolist(), z["part_joints"].tolist(), strict=True)
+                    )
                 source = str(z["source"]) if "source" in z.files else str(path)
-                return HumanMotion(tuple(z["joint_names"].tolist()), z["positions"], float(z["fps"]),
-                                   parts, source or str(path))
+                return HumanMotion(
+                    tuple(z["joint_names"].tolist()),
+                    z["positions"],
+                    float(z["fps"]),
+                    parts,
+                    source or str(path),
+                )
         except MeshMimicError:
             raise
         except Exception as exc:  # zipfile, pickle and OS errors of a corrupt file

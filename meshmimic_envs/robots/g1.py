@@ -1,14 +1,15 @@
 """The Unitree G1 (29 DoF): joint order, default pose, limits, motors, PD gains and tracked bodies.
 
-The MJCF comes from mjlab 1.6.0 (fetched by :func:`meshmimic_envs.assets.resolve`); it carries no armature and no
-actuators, so this module adds them. Gains follow the BeyondMimic recipe: with the reflected motor inertia ``a``
-(armature) of each joint, natural frequency ``w = 2*pi*10`` rad/s and damping ratio ``zeta = 2``::
+The MJCF comes from mjlab 1.6.0 (fetched by :func:`meshmimic_envs.assets.resolve`); it carries no
+armature and no actuators, so this module adds them. Gains follow the BeyondMimic recipe: with the
+reflected motor inertia ``a`` (armature) of each joint, natural frequency ``w = 2*pi*10`` rad/s and
+damping ratio ``zeta = 2``::
 
     kp = a * w**2,   kd = 2 * zeta * a * w,   action_scale = 0.25 * effort_limit / kp
 
 and the armature of a two-stage planetary drive with rotor inertias ``(I1, I2, I3)`` and stage gears
-``(1, g2, g3)`` is ``a = I1 * (g2*g3)**2 + I2 * g3**2 + I3`` (Unitree motor figures). Nothing here is typed in
-from the published gains: a test compares the computed values with them.
+``(1, g2, g3)`` is ``a = I1 * (g2*g3)**2 + I2 * g3**2 + I3`` (Unitree motor figures). Nothing here
+is typed in from the published gains: a test compares the computed values with them.
 
 Units: radians, rad/s, N m, kg m^2, seconds. Quaternions are wxyz (MuJoCo).
 """
@@ -45,32 +46,79 @@ class Motor:
 
     @property
     def armature(self) -> float:
-        """Reflected rotor inertia at the joint, kg m^2: ``count * (I1 (g2 g3)^2 + I2 g3^2 + I3)``."""
+        """Reflected rotor inertia at the joint, kg m^2: ``count * (I1 (g2 g3)^2 + I2 g3^2 +
+        I3)``."""
         (i1, i2, i3), (_, g2, g3) = self.rotor_inertia, self.gears
         return self.count * (i1 * (g2 * g3) ** 2 + i2 * g3**2 + i3)
 
 
-_M5020 = Motor(name="5020", rotor_inertia=(0.139e-4, 0.017e-4, 0.169e-4), gears=(1, 1 + 46 / 18, 1 + 56 / 16),
-               effort_limit=25.0, velocity_limit=37.0)
-_M7520_14 = Motor(name="7520-14", rotor_inertia=(0.489e-4, 0.098e-4, 0.533e-4), gears=(1, 4.5, 1 + 48 / 22),
-                  effort_limit=88.0, velocity_limit=32.0)
-_M7520_22 = Motor(name="7520-22", rotor_inertia=(0.489e-4, 0.109e-4, 0.738e-4), gears=(1, 4.5, 5),
-                  effort_limit=139.0, velocity_limit=20.0)
-_M4010 = Motor(name="4010", rotor_inertia=(0.068e-4, 0.0, 0.0), gears=(1, 5, 5), effort_limit=5.0,
-               velocity_limit=22.0)
-_M5020x2 = Motor(name="2x5020", rotor_inertia=_M5020.rotor_inertia, gears=_M5020.gears, effort_limit=50.0,
-                 velocity_limit=37.0, count=2)
+_M5020 = Motor(
+    name="5020",
+    rotor_inertia=(0.139e-4, 0.017e-4, 0.169e-4),
+    gears=(1, 1 + 46 / 18, 1 + 56 / 16),
+    effort_limit=25.0,
+    velocity_limit=37.0,
+)
+_M7520_14 = Motor(
+    name="7520-14",
+    rotor_inertia=(0.489e-4, 0.098e-4, 0.533e-4),
+    gears=(1, 4.5, 1 + 48 / 22),
+    effort_limit=88.0,
+    velocity_limit=32.0,
+)
+_M7520_22 = Motor(
+    name="7520-22",
+    rotor_inertia=(0.489e-4, 0.109e-4, 0.738e-4),
+    gears=(1, 4.5, 5),
+    effort_limit=139.0,
+    velocity_limit=20.0,
+)
+_M4010 = Motor(
+    name="4010",
+    rotor_inertia=(0.068e-4, 0.0, 0.0),
+    gears=(1, 5, 5),
+    effort_limit=5.0,
+    velocity_limit=22.0,
+)
+_M5020x2 = Motor(
+    name="2x5020",
+    rotor_inertia=_M5020.rotor_inertia,
+    gears=_M5020.gears,
+    effort_limit=50.0,
+    velocity_limit=37.0,
+    count=2,
+)
 
 JOINT_NAMES: tuple[str, ...] = (
-    "left_hip_pitch_joint", "left_hip_roll_joint", "left_hip_yaw_joint", "left_knee_joint",
-    "left_ankle_pitch_joint", "left_ankle_roll_joint",
-    "right_hip_pitch_joint", "right_hip_roll_joint", "right_hip_yaw_joint", "right_knee_joint",
-    "right_ankle_pitch_joint", "right_ankle_roll_joint",
-    "waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint",
-    "left_shoulder_pitch_joint", "left_shoulder_roll_joint", "left_shoulder_yaw_joint", "left_elbow_joint",
-    "left_wrist_roll_joint", "left_wrist_pitch_joint", "left_wrist_yaw_joint",
-    "right_shoulder_pitch_joint", "right_shoulder_roll_joint", "right_shoulder_yaw_joint", "right_elbow_joint",
-    "right_wrist_roll_joint", "right_wrist_pitch_joint", "right_wrist_yaw_joint",
+    "left_hip_pitch_joint",
+    "left_hip_roll_joint",
+    "left_hip_yaw_joint",
+    "left_knee_joint",
+    "left_ankle_pitch_joint",
+    "left_ankle_roll_joint",
+    "right_hip_pitch_joint",
+    "right_hip_roll_joint",
+    "right_hip_yaw_joint",
+    "right_knee_joint",
+    "right_ankle_pitch_joint",
+    "right_ankle_roll_joint",
+    "waist_yaw_joint",
+    "waist_roll_joint",
+    "waist_pitch_joint",
+    "left_shoulder_pitch_joint",
+    "left_shoulder_roll_joint",
+    "left_shoulder_yaw_joint",
+    "left_elbow_joint",
+    "left_wrist_roll_joint",
+    "left_wrist_pitch_joint",
+    "left_wrist_yaw_joint",
+    "right_shoulder_pitch_joint",
+    "right_shoulder_roll_joint",
+    "right_shoulder_yaw_joint",
+    "right_elbow_joint",
+    "right_wrist_roll_joint",
+    "right_wrist_pitch_joint",
+    "right_wrist_yaw_joint",
 )  # MuJoCo model order (depth-first over the MJCF tree)
 """The 29 actuated joints in MuJoCo model order."""
 
@@ -104,14 +152,22 @@ KD = 2.0 * DAMPING_RATIO * ARMATURE * NATURAL_FREQ  # (29,) N m s / rad
 ACTION_SCALE = 0.25 * EFFORT_LIMIT / KP  # (29,) rad per unit action
 
 _STANCE = {
-    "left_hip_pitch_joint": -0.312, "right_hip_pitch_joint": -0.312,
-    "left_knee_joint": 0.669, "right_knee_joint": 0.669,
-    "left_ankle_pitch_joint": -0.363, "right_ankle_pitch_joint": -0.363,
-    "left_elbow_joint": 0.6, "right_elbow_joint": 0.6,
-    "left_shoulder_pitch_joint": 0.2, "right_shoulder_pitch_joint": 0.2,
-    "left_shoulder_roll_joint": 0.2, "right_shoulder_roll_joint": -0.2,
+    "left_hip_pitch_joint": -0.312,
+    "right_hip_pitch_joint": -0.312,
+    "left_knee_joint": 0.669,
+    "right_knee_joint": 0.669,
+    "left_ankle_pitch_joint": -0.363,
+    "right_ankle_pitch_joint": -0.363,
+    "left_elbow_joint": 0.6,
+    "right_elbow_joint": 0.6,
+    "left_shoulder_pitch_joint": 0.2,
+    "right_shoulder_pitch_joint": 0.2,
+    "left_shoulder_roll_joint": 0.2,
+    "right_shoulder_roll_joint": -0.2,
 }
-DEFAULT_JOINT_POS = np.array([_STANCE.get(j, 0.0) for j in JOINT_NAMES])  # (29,) rad, knees-bent stance
+DEFAULT_JOINT_POS = np.array(
+    [_STANCE.get(j, 0.0) for j in JOINT_NAMES]
+)  # (29,) rad, knees-bent stance
 DEFAULT_ROOT_HEIGHT = 0.76
 """Pelvis height of the default stance, m."""
 
@@ -119,10 +175,20 @@ ROOT_BODY = "pelvis"
 ANCHOR_BODY = "torso_link"
 """The body whose pose the tracking MDP is anchored to."""
 TRACKED_BODIES: tuple[str, ...] = (
-    "pelvis", "left_hip_roll_link", "left_knee_link", "left_ankle_roll_link",
-    "right_hip_roll_link", "right_knee_link", "right_ankle_roll_link", "torso_link",
-    "left_shoulder_roll_link", "left_elbow_link", "left_wrist_yaw_link",
-    "right_shoulder_roll_link", "right_elbow_link", "right_wrist_yaw_link",
+    "pelvis",
+    "left_hip_roll_link",
+    "left_knee_link",
+    "left_ankle_roll_link",
+    "right_hip_roll_link",
+    "right_knee_link",
+    "right_ankle_roll_link",
+    "torso_link",
+    "left_shoulder_roll_link",
+    "left_elbow_link",
+    "left_wrist_yaw_link",
+    "right_shoulder_roll_link",
+    "right_elbow_link",
+    "right_wrist_yaw_link",
 )
 """The 14 bodies whose poses the tracking rewards compare (BeyondMimic's set)."""
 FEET: tuple[str, ...] = ("left_ankle_roll_link", "right_ankle_roll_link")
@@ -151,12 +217,13 @@ def mjcf_path() -> Path:
 
 
 def g1_spec(*, actuators: bool = True) -> mujoco.MjSpec:
-    """The G1 as an ``MjSpec`` with armature, joint limits, contact settings and (optionally) PD actuators.
+    """The G1 as an ``MjSpec`` with armature, joint limits, contact settings and (optionally) PD
+    actuators.
 
-    Adds per joint: ``armature``, ``actuatorfrcrange = +-effort_limit``; per actuator a position servo with
-    ``kp`` and ``kv = kd`` (force clamped to the effort limit). Foot capsules get condim 3, priority 1 and
-    friction 0.6; the other collision geoms condim 1. Physics options: 5 ms timestep, implicitfast, Newton
-    (10 iterations, 20 line-search), pyramidal cone.
+    Adds per joint: ``armature``, ``actuatorfrcrange = +-effort_limit``; per actuator a position
+    servo with ``kp`` and ``kv = kd`` (force clamped to the effort limit). Foot capsules get condim
+    3, priority 1 and friction 0.6; the other collision geoms condim 1. Physics options: 5 ms
+    timestep, implicitfast, Newton (10 iterations, 20 line-search), pyramidal cone.
     """
     spec = mujoco.MjSpec.from_file(str(mjcf_path()))
     spec.option.timestep = 0.005
@@ -171,8 +238,9 @@ def g1_spec(*, actuators: bool = True) -> mujoco.MjSpec:
         joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
         joint.actfrcrange = [-EFFORT_LIMIT[i], EFFORT_LIMIT[i]]
         if actuators:
-            act = spec.add_actuator(name=name.removesuffix("_joint"), target=name,
-                                    trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act = spec.add_actuator(
+                name=name.removesuffix("_joint"), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+            )
             act.set_to_position(kp=float(KP[i]), kv=float(KD[i]))
             act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
             act.forcerange = [-EFFORT_LIMIT[i], EFFORT_LIMIT[i]]
@@ -198,7 +266,8 @@ def g1_model(*, actuators: bool = True) -> mujoco.MjModel:
 
 
 def default_qpos(model: mujoco.MjModel | None = None) -> np.ndarray:
-    """``qpos`` (36,) of the default stance: root at (0, 0, 0.76), identity orientation (wxyz), joints."""
+    """``qpos`` (36,) of the default stance: root at (0, 0, 0.76), identity orientation (wxyz),
+    joints."""
     q = np.zeros(7 + len(JOINT_NAMES))
     q[2], q[3] = DEFAULT_ROOT_HEIGHT, 1.0
     q[7:] = DEFAULT_JOINT_POS
@@ -213,9 +282,14 @@ def joint_limits(model: mujoco.MjModel | None = None) -> np.ndarray:
 
 def check_model_joint_order(model: mujoco.MjModel, prefix: str = "") -> None:
     """Raise if ``model``'s hinge joints (after the free joint) differ from :data:`JOINT_NAMES`."""
-    names = [model.joint(i).name.removeprefix(prefix) for i in range(model.njnt)
-             if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE]
+    names = [
+        model.joint(i).name.removeprefix(prefix)
+        for i in range(model.njnt)
+        if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE
+    ]
     if tuple(names) != JOINT_NAMES:
         from meshmimic_envs.errors import MeshMimicError
 
-        raise MeshMimicError(f"G1 model joint order {names} differs from JOINT_NAMES {list(JOINT_NAMES)}")
+        raise MeshMimicError(
+            f"G1 model joint order {names} differs from JOINT_NAMES {list(JOINT_NAMES)}"
+        )

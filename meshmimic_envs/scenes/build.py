@@ -1,7 +1,8 @@
-"""``build_scene``: run the pipeline (human motion -> terrain -> MeshRetarget -> clip) into ``datasets/<Scene>/``.
+"""``build_scene``: run the pipeline (human motion -> terrain -> MeshRetarget -> clip) into
+``datasets/<Scene>/``.
 
-Deterministic: every random choice is seeded by the recipe, so ``meshmimic build-scene <Scene>`` rebuilds the
-committed scene exactly (same clip arrays, same terrain).
+Deterministic: every random choice is seeded by the recipe, so ``meshmimic build-scene <Scene>``
+rebuilds the committed scene exactly (same clip arrays, same terrain).
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ def _load_file_motion(path: str):
         return load_mocap_npy(path)
     if suffix == ".npz":
         return HumanMotion.load(path)
-    raise InvalidMotion(f"{path}: unknown motion format {suffix!r}; valid: .bvh, .npy (53-joint mocap), "
-                        ".npz (HumanMotion.save)")
+    raise InvalidMotion(
+        f"{path}: unknown motion format {suffix!r}; valid: .bvh, .npy (53-joint mocap), "
+        ".npz (HumanMotion.save)"
+    )
 
 
 def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None):
@@ -75,14 +78,24 @@ def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None)
     elif t.kind == "flat":
         terrain = Terrain.flat(name=recipe.name)
     elif t.kind == "boxes":
-        terrain = Terrain.from_boxes([Box(center=(b.center_xy[0], b.center_xy[1], b.height / 2),
-                                          half_extents=(b.size_xy[0] / 2, b.size_xy[1] / 2, b.height / 2),
-                                          yaw=b.yaw) for b in t.boxes], name=recipe.name)
+        terrain = Terrain.from_boxes(
+            [
+                Box(
+                    center=(b.center_xy[0], b.center_xy[1], b.height / 2),
+                    half_extents=(b.size_xy[0] / 2, b.size_xy[1] / 2, b.height / 2),
+                    yaw=b.yaw,
+                )
+                for b in t.boxes
+            ],
+            name=recipe.name,
+        )
     elif t.kind == "file":
         terrain = Terrain.from_mesh_files([t.file], name=recipe.name)
     elif t.kind in ("authored", "reconstructed"):
         if terrain is None:
-            raise InvalidConfig(f"recipe {recipe.name}: terrain kind {t.kind!r} needs a motion that brings one")
+            raise InvalidConfig(
+                f"recipe {recipe.name}: terrain kind {t.kind!r} needs a motion that brings one"
+            )
     else:
         raise InvalidConfig(f"recipe {recipe.name}: unknown terrain kind {t.kind!r}")
     return motion, terrain, report
@@ -104,10 +117,11 @@ def plan_summary(plan) -> dict:
 
 
 def _reconstructed(recipe: SceneRecipe, work_dir: Path | None):
-    """Synthesise a monocular capture of a climbing sequence, then reconstruct motion and terrain from it.
+    """Synthesise a monocular capture of a climbing sequence, then reconstruct motion and terrain
+    from it.
 
-    The reconstruction sees only the bundle (depth of unknown scale, camera, keypoints, body in the camera
-    frame); the truth is used for the report's metrics alone.
+    The reconstruction sees only the bundle (depth of unknown scale, camera, keypoints, body in the
+    camera frame); the truth is used for the report's metrics alone.
     """
     from meshmimic_envs.capture.synthetic import climb_capture
     from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
@@ -116,8 +130,13 @@ def _reconstructed(recipe: SceneRecipe, work_dir: Path | None):
     frames = None
     if m.seconds is not None:
         frames = (int(round(m.seconds[0] * 120)), int(round(m.seconds[1] * 120)))
-    bundle, _, _, _ = climb_capture(m.sequence, frames=frames, fps=float(m.params.get("fps", 30.0)),
-                                    noise=m.params.get("noise", "medium"), seed=int(m.params.get("seed", 0)))
+    bundle, _, _, _ = climb_capture(
+        m.sequence,
+        frames=frames,
+        fps=float(m.params.get("fps", 30.0)),
+        noise=m.params.get("noise", "medium"),
+        seed=int(m.params.get("seed", 0)),
+    )
     motion, terrain, report = reconstruct(bundle, ReconstructCfg())
     return motion, replace(terrain, name=recipe.name), {"reconstruction": report}
 
@@ -134,8 +153,10 @@ def retarget_recipe(recipe: SceneRecipe, motion, terrain):
         from meshmimic_envs.retarget.augment import retarget_augmented
 
         if len(recipe.terrain.resize) != 1:
-            raise InvalidConfig(f"recipe {recipe.name}: terrain augmentation resizes one box at a time")
-        (index, height), = recipe.terrain.resize
+            raise InvalidConfig(
+                f"recipe {recipe.name}: terrain augmentation resizes one box at a time"
+            )
+        ((index, height),) = recipe.terrain.resize
         result, target = retarget_augmented(motion, terrain, cfg, box_index=index, height=height)
         return result, target, cfg
     return retarget_detailed(motion, terrain, cfg), terrain, cfg
@@ -145,7 +166,8 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     """Build a scene into ``out_root/<name>`` (default :func:`datasets_root`) and return the folder.
 
     The folder gets ``terrain.obj`` + ``primitives.json``, ``collision/``, ``clip.npz`` (50 Hz) and
-    ``scene.json`` (description, source data and licence, build command and parameters, build metrics).
+    ``scene.json`` (description, source data and licence, build command and parameters, build
+    metrics).
     """
     from meshmimic_envs.scenes.scene import Scene, datasets_root, save_scene
 
@@ -157,9 +179,12 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     clip = replace(result.clip, terrain_id=recipe.name, source=recipe.source)
     metrics = result.metrics(terrain)
     build_s = time.perf_counter() - t0
-    command = (f"meshmimic build-scene {recipe.name}" if recipe.motion.kind != "file" else
-               f"meshmimic build-scene --motion {recipe.motion.file} --terrain {recipe.terrain.file} "
-               f"--name {recipe.name}")
+    command = (
+        f"meshmimic build-scene {recipe.name}"
+        if recipe.motion.kind != "file"
+        else f"meshmimic build-scene --motion {recipe.motion.file} --terrain {recipe.terrain.file} "
+        f"--name {recipe.name}"
+    )
     import meshmimic_envs
 
     card = {
@@ -177,14 +202,23 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
             "retarget_cfg": cfg.to_dict(),
             "seconds": round(build_s, 2),
         },
-        "clip": {"frames": clip.num_frames, "fps": clip.fps, "duration_s": round(clip.duration, 3),
-                 "contact_names": list(clip.contact_names),
-                 "contact_fraction": np.round(clip.contacts.mean(axis=0), 3).tolist()},
-        "terrain": {"boxes": len(terrain.boxes), "bounds_m": np.round(terrain.bounds(), 3).tolist()},
+        "clip": {
+            "frames": clip.num_frames,
+            "fps": clip.fps,
+            "duration_s": round(clip.duration, 3),
+            "contact_names": list(clip.contact_names),
+            "contact_fraction": np.round(clip.contacts.mean(axis=0), 3).tolist(),
+        },
+        "terrain": {
+            "boxes": len(terrain.boxes),
+            "bounds_m": np.round(terrain.bounds(), 3).tolist(),
+        },
         "metrics": _jsonable(metrics),
         "build_report": _jsonable(report),
     }
-    folder = save_scene(Scene(name=recipe.name, terrain=terrain, clip=clip, card=card), root / recipe.name)
+    folder = save_scene(
+        Scene(name=recipe.name, terrain=terrain, clip=clip, card=card), root / recipe.name
+    )
     return folder
 
 
@@ -193,10 +227,16 @@ def _jsonable(obj):
 
 
 def recipe_from_files(*, motion: str, terrain: str | None, name: str, seconds=None) -> SceneRecipe:
-    """A recipe for a user's own data: a motion file (.bvh, 53-joint .npy or HumanMotion .npz) and a mesh."""
+    """A recipe for a user's own data: a motion file (.bvh, 53-joint .npy or HumanMotion .npz) and a
+    mesh."""
     return SceneRecipe(
-        name=name, description=f"user scene from {Path(motion).name}",
+        name=name,
+        description=f"user scene from {Path(motion).name}",
         motion=MotionSource(kind="file", file=str(motion), seconds=seconds),
-        terrain=TerrainSource(kind="file", file=str(terrain)) if terrain else TerrainSource(kind="flat"),
-        captured=True, licence="as the user's source data", source=f"user data: {motion}, {terrain}",
+        terrain=TerrainSource(kind="file", file=str(terrain))
+        if terrain
+        else TerrainSource(kind="flat"),
+        captured=True,
+        licence="as the user's source data",
+        source=f"user data: {motion}, {terrain}",
     )

@@ -1,4 +1,5 @@
-"""``meshmimic build-scene <Scene>`` and ``meshmimic build-scene --motion F --terrain F --name X``."""
+"""``meshmimic build-scene <Scene>`` and ``meshmimic build-scene --motion F --terrain F --name
+X``."""
 
 from __future__ import annotations
 
@@ -12,27 +13,41 @@ def _build(args) -> int:
 
     if args.motion:
         if not args.name:
-            raise InvalidConfig("build-scene --motion needs --name X (the env becomes MeshMimic-X-v0)")
+            raise InvalidConfig(
+                "build-scene --motion needs --name X (the env becomes MeshMimic-X-v0)"
+            )
         targets = [recipe_from_files(motion=args.motion, terrain=args.terrain, name=args.name)]
     elif args.all:
         targets = list(SCENES)
     elif args.scenes:
         targets = args.scenes
     else:
-        raise InvalidConfig(f"build-scene: name a scene ({', '.join(SCENES)}), --all, or --motion FILE --name X")
+        raise InvalidConfig(
+            f"build-scene: name a scene ({', '.join(SCENES)}), --all, or --motion FILE --name X"
+        )
     for target in targets:
         folder = build_scene(target, out_root=args.out)
         card = json.loads((folder / "scene.json").read_text())
-        print(json.dumps({"scene": card["name"], "folder": str(folder), "metrics": card["metrics"]}, indent=2))
+        print(
+            json.dumps(
+                {"scene": card["name"], "folder": str(folder), "metrics": card["metrics"]}, indent=2
+            )
+        )
     return 0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("build-scene", help="build scenes (motion -> terrain -> retarget -> clip) into datasets/")
+    p = sub.add_parser(
+        "build-scene", help="build scenes (motion -> terrain -> retarget -> clip) into datasets/"
+    )
     p.add_argument("scenes", nargs="*", help="scene names (Walk1 JB1 JB2 CB1 CB2 SV1 SV2 JCD1)")
     p.add_argument("--all", action="store_true", help="build all eight scenes")
-    p.add_argument("--motion", help="your own motion: .bvh, 53-joint mocap .npy, or HumanMotion .npz")
+    p.add_argument(
+        "--motion", help="your own motion: .bvh, 53-joint mocap .npy, or HumanMotion .npz"
+    )
     p.add_argument("--terrain", help="your own terrain mesh (.obj/.stl/.ply); default flat ground")
     p.add_argument("--name", help="scene name for --motion (env id MeshMimic-<name>-v0)")
-    p.add_argument("--out", default=None, help="datasets folder (default: $MESHMIMIC_DATASETS or datasets/)")
+    p.add_argument(
+        "--out", default=None, help="datasets folder (default: $MESHMIMIC_DATASETS or datasets/)"
+    )
     p.set_defaults(func=_build)

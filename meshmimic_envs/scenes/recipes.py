@@ -1,9 +1,10 @@
 """The eight MeshMimic scene recipes: where each scene's human motion and terrain come from.
 
-A recipe is data: the motion source (a real climbing capture, a real CMU capture, a synthetic monocular capture
-that goes through reconstruction, or a motion authored from a contact plan), the frame range, the terrain
-(the capture's own boxes, boxes given by dimensions, or the reconstructed terrain), an optional terrain
-augmentation (a box resized, the interaction mesh deformed with it) and retargeting overrides.
+A recipe is data: the motion source (a real climbing capture, a real CMU capture, a synthetic
+monocular capture that goes through reconstruction, or a motion authored from a contact plan), the
+frame range, the terrain (the capture's own boxes, boxes given by dimensions, or the reconstructed
+terrain), an optional terrain augmentation (a box resized, the interaction mesh deformed with it)
+and retargeting overrides.
 :func:`meshmimic_envs.scenes.build.build_scene` turns a recipe into ``datasets/<Scene>/``.
 """
 
@@ -22,8 +23,9 @@ class MotionSource:
     """Where a scene's human motion comes from."""
 
     kind: MotionKind
-    """climb: real 53-joint mocap (holosoma); bvh: a real CMU clip; capture: a synthetic monocular capture of a
-    climbing sequence, reconstructed; authored: a contact-plan motion; file: a user's .npy/.bvh/.npz."""
+    """climb: real 53-joint mocap (holosoma); bvh: a real CMU clip; capture: a synthetic monocular
+    capture of a climbing sequence, reconstructed; authored: a contact-plan motion; file: a user's
+    .npy/.bvh/.npz."""
     sequence: int | None = None
     """Climbing sequence 0..4 (climb, capture)."""
     file: str | None = None
@@ -38,7 +40,8 @@ class MotionSource:
 
 @dataclass(frozen=True, kw_only=True)
 class BoxSpec:
-    """A box given by dimensions: centre of its footprint, size, height and yaw (metres, radians)."""
+    """A box given by dimensions: centre of its footprint, size, height and yaw (metres,
+    radians)."""
 
     center_xy: tuple[float, float]
     size_xy: tuple[float, float]
@@ -51,8 +54,9 @@ class TerrainSource:
     """Where a scene's terrain comes from."""
 
     kind: Literal["climb", "boxes", "flat", "authored", "reconstructed", "file"]
-    """climb: the boxes of climbing sequence ``sequence``; boxes: ``boxes``; flat: ground only; authored: the
-    box of the authored motion's contact plan; reconstructed: from the capture; file: a mesh file."""
+    """climb: the boxes of climbing sequence ``sequence``; boxes: ``boxes``; flat: ground only;
+    authored: the box of the authored motion's contact plan; reconstructed: from the capture; file:
+    a mesh file."""
     sequence: int | None = None
     boxes: tuple[BoxSpec, ...] = ()
     file: str | None = None
@@ -79,91 +83,120 @@ class SceneRecipe:
 
 
 _CLIMB = "holosoma-retargeting==0.1.0 demo_data/climb/mocap_climb_seq_{i} (real optical mocap)"
-_CMU = ("CMU Graphics Lab Motion Capture Database, clip {clip} (mocap.cs.cmu.edu, cgspeed BVH, 30 fps). "
-        "The data used in this project was obtained from mocap.cs.cmu.edu. The database was created with "
-        "funding from NSF EIA-0196217.")
+_CMU = (
+    "CMU Graphics Lab Motion Capture Database, clip {clip} (mocap.cs.cmu.edu, cgspeed BVH, "
+    "30 fps). The data used in this project was obtained from mocap.cs.cmu.edu. The database was "
+    "created with funding from NSF EIA-0196217."
+)
 _CMU_LICENCE = "CMU mocap terms: free for research and products; the data itself may not be resold"
 
 SCENES: dict[str, SceneRecipe] = {
     "Walk1": SceneRecipe(
         name="Walk1",
-        description="Flat walking: a straight level walk at about 1.3 m/s (a little more than one gait cycle).",
+        description="Flat walking: a straight level walk at about 1.3 m/s (a little more than one "
+        "gait cycle).",
         motion=MotionSource(kind="bvh", file="cmu_07_01_walk_30fps.bvh"),
         terrain=TerrainSource(kind="flat"),
-        captured=True, licence=_CMU_LICENCE, source=_CMU.format(clip="07_01 walk"),
+        captured=True,
+        licence=_CMU_LICENCE,
+        source=_CMU.format(clip="07_01 walk"),
     ),
     "JB1": SceneRecipe(
         name="JB1",
-        description="Jump onto a 40 cm box: a two-footed standing jump from the ground onto the box top.",
-        motion=MotionSource(kind="authored", authored="author_jump_onto_box", params={"box_height": 0.40}),
+        description="Jump onto a 40 cm box: a two-footed standing jump from the ground onto the "
+        "box top.",
+        motion=MotionSource(
+            kind="authored", authored="author_jump_onto_box", params={"box_height": 0.40}
+        ),
         terrain=TerrainSource(kind="authored"),
-        captured=False, licence="CC0-1.0 (authored by this project)",
-        source="authored, not captured: a contact plan (takeoff, ballistic flight to the apex the box height "
-               "needs, landing) solved by inverse kinematics on a 1.7 m human skeleton",
+        captured=False,
+        licence="CC0-1.0 (authored by this project)",
+        source="authored, not captured: a contact plan (takeoff, ballistic flight to the apex the "
+        "box height needs, landing) solved by inverse kinematics on a 1.7 m human skeleton",
     ),
     "JB2": SceneRecipe(
         name="JB2",
-        description="Running single-leg jump onto a box: running at about 3 m/s, the left foot steps up onto a "
-                    "0.3 m platform, runs along it and steps down.",
+        description="Running single-leg jump onto a box: running at about 3 m/s, the left foot "
+        "steps up onto a 0.3 m platform, runs along it and steps down.",
         motion=MotionSource(kind="bvh", file="cmu_127_34_run_over_step_onto_obstacle_30fps.bvh"),
-        terrain=TerrainSource(kind="boxes", boxes=(BoxSpec(center_xy=(0.28, -0.05), size_xy=(2.1, 1.0),
-                                                           height=0.30),)),
-        captured=True, licence=_CMU_LICENCE, source=_CMU.format(clip="127_34 run over (step onto obstacle)"),
-        notes="The platform is placed from the capture's elevated foot contacts (toe joints at 0.30-0.38 m "
-              "between x = -0.6 and 1.2 m); CMU gives no scene geometry.",
+        terrain=TerrainSource(
+            kind="boxes", boxes=(BoxSpec(center_xy=(0.28, -0.05), size_xy=(2.1, 1.0), height=0.30),)
+        ),
+        captured=True,
+        licence=_CMU_LICENCE,
+        source=_CMU.format(clip="127_34 run over (step onto obstacle)"),
+        notes="The platform is placed from the capture's elevated foot contacts (toe joints at "
+        "0.30-0.38 m between x = -0.6 and 1.2 m); CMU gives no scene geometry.",
     ),
     "CB1": SceneRecipe(
         name="CB1",
-        description="Climbing boxes, from video: walk up to a 47 cm box and step onto it, then climb onto the "
-                    "95 cm box; the motion and the boxes are reconstructed from a synthetic monocular capture.",
-        motion=MotionSource(kind="capture", sequence=3, seconds=(0.5, 8.0),
-                            params={"noise": "medium", "seed": 0, "fps": 30.0}),
+        description="Climbing boxes, from video: walk up to a 47 cm box and step onto it, then "
+        "climb onto the 95 cm box; the motion and the boxes are reconstructed from a synthetic "
+        "monocular capture.",
+        motion=MotionSource(
+            kind="capture",
+            sequence=3,
+            seconds=(0.5, 8.0),
+            params={"noise": "medium", "seed": 0, "fps": 30.0},
+        ),
         terrain=TerrainSource(kind="reconstructed", sequence=3),
-        captured=True, licence="Apache-2.0 (holosoma-retargeting demo data); capture synthesised by this project",
-        source=_CLIMB.format(i=3) + ", rendered as a synthetic monocular capture (unknown depth scale, depth and "
-               "keypoint noise) and reconstructed by meshmimic_envs.reconstruct",
+        captured=True,
+        licence="Apache-2.0 (holosoma-retargeting demo data); capture synthesised by this project",
+        source=_CLIMB.format(i=3)
+        + ", rendered as a synthetic monocular capture (unknown depth scale, depth and "
+        "keypoint noise) and reconstructed by meshmimic_envs.reconstruct",
     ),
     "CB2": SceneRecipe(
         name="CB2",
-        description="Side climb onto a 60 cm box: the real capture climbs a 47 cm box; terrain augmentation "
-                    "raises it to 60 cm and the interaction mesh carries the motion with it.",
+        description="Side climb onto a 60 cm box: the real capture climbs a 47 cm box; terrain "
+        "augmentation raises it to 60 cm and the interaction mesh carries the motion with it.",
         motion=MotionSource(kind="climb", sequence=2, seconds=(1.0, 5.5)),
         terrain=TerrainSource(kind="climb", sequence=2, resize=((1, 0.60),)),
-        captured=True, licence="Apache-2.0", source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
+        captured=True,
+        licence="Apache-2.0",
+        source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
     ),
     "SV1": SceneRecipe(
         name="SV1",
-        description="Safety vault over a box: run up, the left hand on the box top, the legs swing over the "
-                    "side and land beyond it.",
-        motion=MotionSource(kind="authored", authored="author_safety_vault",
-                            params={"box_height": 0.55, "hand": "left", "approach_speed": 2.5}),
+        description="Safety vault over a box: run up, the left hand on the box top, the legs swing "
+        "over the side and land beyond it.",
+        motion=MotionSource(
+            kind="authored",
+            authored="author_safety_vault",
+            params={"box_height": 0.55, "hand": "left", "approach_speed": 2.5},
+        ),
         terrain=TerrainSource(kind="authored"),
-        captured=False, licence="CC0-1.0 (authored by this project)",
-        source="authored, not captured: a contact plan (approach, hand support, flight over the box, landing) "
-               "solved by inverse kinematics on a 1.7 m human skeleton",
+        captured=False,
+        licence="CC0-1.0 (authored by this project)",
+        source="authored, not captured: a contact plan (approach, hand support, flight over the "
+        "box, landing) solved by inverse kinematics on a 1.7 m human skeleton",
     ),
     "SV2": SceneRecipe(
         name="SV2",
-        description="Safety vault over a higher, shallower box, mirrored: the right hand supports, faster "
-                    "approach.",
-        motion=MotionSource(kind="authored", authored="author_safety_vault",
-                            params={"box_height": 0.60, "hand": "right", "approach_speed": 2.8,
-                                    "box_depth": 0.3}),
+        description="Safety vault over a higher, shallower box, mirrored: the right hand supports, "
+        "faster approach.",
+        motion=MotionSource(
+            kind="authored",
+            authored="author_safety_vault",
+            params={"box_height": 0.60, "hand": "right", "approach_speed": 2.8, "box_depth": 0.3},
+        ),
         terrain=TerrainSource(kind="authored"),
-        captured=False, licence="CC0-1.0 (authored by this project)",
-        source="authored, not captured: a contact plan (approach, hand support, flight over the box, landing) "
-               "solved by inverse kinematics on a 1.7 m human skeleton",
+        captured=False,
+        licence="CC0-1.0 (authored by this project)",
+        source="authored, not captured: a contact plan (approach, hand support, flight over the "
+        "box, landing) solved by inverse kinematics on a 1.7 m human skeleton",
     ),
     "JCD1": SceneRecipe(
         name="JCD1",
-        description="From a 18 cm box, climb onto a 60 cm box and climb down again with hand support on its "
-                    "top (real capture on a 95 cm box, augmented to 60 cm).",
+        description="From a 18 cm box, climb onto a 60 cm box and climb down again with hand "
+        "support on its top (real capture on a 95 cm box, augmented to 60 cm).",
         motion=MotionSource(kind="climb", sequence=1, seconds=(2.5, 16.5)),
         terrain=TerrainSource(kind="climb", sequence=1, resize=((0, 0.60),)),
-        captured=True, licence="Apache-2.0",
+        captured=True,
+        licence="Apache-2.0",
         source=_CLIMB.format(i=1) + ", box 1 resized 0.95 -> 0.60 m",
-        notes="The capture starts standing on the low (18 cm) box: the paper's jump onto a 20 cm box is not "
-              "in it, and the descent uses both hands where the paper's uses one.",
+        notes="The capture starts standing on the low (18 cm) box: the paper's jump onto a 20 cm "
+        "box is not in it, and the descent uses both hands where the paper's uses one.",
     ),
 }
 """Scene name -> recipe."""
