@@ -61,12 +61,27 @@ class RetargetResult:
     """Solve time (meshes, SQP, penetration correction) per solved frame, s."""
 
     def metrics(self, terrain) -> dict:
-        """:func:`metrics.retarget_metrics` of this run on ``terrain``."""
+        """:func:`metrics.retarget_metrics` of this run on ``terrain``, at the solve rate."""
         return retarget_metrics(
             self.qpos,
             self.fps,
             terrain,
             self.human_contacts,
+            seconds_per_frame=self.seconds_per_frame,
+        )
+
+    def clip_metrics(self, terrain) -> dict:
+        """The same metrics on the shipped clip (``cfg.clip_fps``), human contacts taken from the
+        nearest solved frame: what a scene card reports."""
+        from meshmimic_envs.clips.kinematics import qpos_from_clip
+
+        nearest = np.clip(np.round(np.arange(self.clip.num_frames) * self.fps / self.clip.fps), 0,
+                          len(self.qpos) - 1).astype(int)
+        return retarget_metrics(
+            qpos_from_clip(self.clip),
+            self.clip.fps,
+            terrain,
+            self.human_contacts[nearest],
             seconds_per_frame=self.seconds_per_frame,
         )
 
@@ -294,17 +309,35 @@ def retarget_detailed(
     spf = (time.perf_counter() - start) / len(qpos)
     contacts_r = robot_contact_labels(qpos, fps, terrain, cfg, kin)
     from meshmimic_envs.clips.kinematics import clip_from_qpos
-    from meshmimic_envs.clips.resample import resample_clip
+    from meshmimic_envs.clips.resample import resample_qpos
 
     source = (
         f"meshmimic retarget (interaction mesh + SQP, scale {scale:.4f}) of "
         f"{motion.source or 'a human motion'}"
     )
-    clip = clip_from_qpos(
-        qpos, fps, contacts=contacts_r, terrain_id=getattr(terrain, "name", ""), source=source
-    )
     if abs(cfg.clip_fps - fps) > 1e-9:
-        clip = resample_clip(clip, cfg.clip_fps)
+        # Interpolated frames can dip into the terrain where the solved ones do not (a foot passing
+        # a box edge): the correction runs again at the clip rate, on what is shipped.
+        qpos_clip = resample_qpos(qpos, fps, cfg.clip_fps)
+        if cfg.penetration_correction:
+            qpos_clip, _ = correct_penetration(
+                qpos_clip,
+                correction_sdf(terrain, qpos_clip, cfg, kin),
+                tolerance=cfg.penetration_tolerance,
+                near=cfg.penetration_near,
+                sigma=cfg.penetration_smoothing * cfg.clip_fps / fps,
+                kin=kin,
+            )
+        contacts_clip = robot_contact_labels(qpos_clip, cfg.clip_fps, terrain, cfg, kin)
+    else:
+        qpos_clip, contacts_clip = qpos, contacts_r
+    clip = clip_from_qpos(
+        qpos_clip,
+        cfg.clip_fps,
+        contacts=contacts_clip,
+        terrain_id=getattr(terrain, "name", ""),
+        source=source,
+    )
     return RetargetResult(
         clip=clip,
         qpos=qpos,

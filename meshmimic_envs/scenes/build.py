@@ -148,7 +148,9 @@ def retarget_recipe(recipe: SceneRecipe, motion, terrain):
     """
     from meshmimic_envs.retarget import RetargetCfg, retarget_detailed
 
-    cfg = RetargetCfg(**{"progress": True, **recipe.retarget})
+    # Scenes solve at the 50 Hz control rate, so the shipped clip is the solved one (no interpolated
+    # frames that cut a box edge); the 30 Hz solve rate is the peer benchmark's setting.
+    cfg = RetargetCfg(**{"progress": True, "solve_fps": 50.0, **recipe.retarget})
     if recipe.terrain.resize:
         from meshmimic_envs.retarget.augment import retarget_augmented
 
@@ -177,7 +179,7 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     motion, terrain, report = source_motion_and_terrain(recipe, work_dir=None)
     result, terrain, cfg = retarget_recipe(recipe, motion, terrain)
     clip = replace(result.clip, terrain_id=recipe.name, source=recipe.source)
-    metrics = result.metrics(terrain)
+    metrics = result.clip_metrics(terrain)
     build_s = time.perf_counter() - t0
     command = (
         f"meshmimic build-scene {recipe.name}"
