@@ -398,10 +398,13 @@ def test_cli_rollouts_of_a_scene_by_name(flat_scene, tmp_path, monkeypatch, caps
     monkeypatch.setenv("MESHMIMIC_DATASETS", str(flat_scene.parent))
     ids = register_scene("ExportFlat")
     out = tmp_path / "ds"
-    args = ["export", "rollouts", "--scene", "ExportFlat", "--episodes", "2", "--max-steps", "4"]
+    args = ["--scene", "ExportFlat", "--episodes", "2", "--max-steps", "4"]
     try:
-        assert main([*args, "--out", str(out)]) == 0
-        assert main([*args, "--out", str(out), "--append", "--seed", "7"]) == 0
+        assert main(["export", "rollouts", *args, "--out", str(out)]) == 0
+        # the short form, without the action word
+        assert main(["export", *args, "--out", str(out), "--append", "--seed", "7"]) == 0
+        assert main(["export", "--scene", "ExportFlat", "--out", str(out)]) == 2
+        assert "missing --episodes" in capsys.readouterr().err
     finally:
         for env_id in ids:
             gym.registry.pop(env_id, None)

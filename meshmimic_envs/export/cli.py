@@ -1,8 +1,8 @@
 """``meshmimic export rollouts|clip|info``: LeRobot v3.0 datasets of rollouts and clips (no hub).
 
-meshmimic export rollouts --scene CB2 --episodes 10 [--policy FILE] --out DIR
+meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE] --out DIR
                           [--overwrite | --append] [--video] [--seed S] [--max-steps N]
-meshmimic export clip (CLIP.npz | --scene CB2) --out DIR [--overwrite | --append]
+meshmimic export clip (CLIP.npz | --scene CB2 | --all-scenes) --out DIR [--overwrite | --append]
 meshmimic export info DIR
 """
 
@@ -145,28 +145,20 @@ def _info(args) -> int:
     return _info_of(args.root)
 
 
-def _out_options(p) -> None:
-    p.add_argument("--out", required=True, type=Path, help="dataset folder to write")
+def _out_options(p, *, required: bool = True) -> None:
+    p.add_argument("--out", required=required, type=Path, help="dataset folder to write")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     g.add_argument("--append", action="store_true", help="add the episodes to the dataset at --out")
 
 
-def register(sub) -> None:
-    p = sub.add_parser(
-        "export", help="write LeRobot v3.0 datasets (rollouts, reference clips) without the hub"
-    )
-    s = p.add_subparsers(dest="export_command", metavar="ACTION", required=True)
-
-    r = s.add_parser(
-        "rollouts", help="policy rollouts of MeshMimic-<SCENE>-v0 as a LeRobot dataset"
-    )
-    which = r.add_mutually_exclusive_group(required=True)
+def _rollout_options(r, *, required: bool) -> None:
+    which = r.add_mutually_exclusive_group(required=required)
     which.add_argument(
         "--scene", help="scene name, e.g. CB2 (env MeshMimic-<SCENE>-v0, card from its scene.json)"
     )
     which.add_argument("--env", help="any registered Gymnasium env id instead of a scene")
-    r.add_argument("--episodes", type=int, required=True, help="number of episodes")
+    r.add_argument("--episodes", type=int, required=required, help="number of episodes")
     r.add_argument(
         "--policy", help="policy file: .onnx or a stable-baselines3 .zip (default: zero action)"
     )
@@ -179,7 +171,45 @@ def register(sub) -> None:
     r.add_argument(
         "--video", action="store_true", help="also record env.render() frames as an mp4 video"
     )
-    _out_options(r)
+    _out_options(r, required=required)
+
+
+def _export_without_action(args) -> int:
+    """``meshmimic export --scene CB2 --episodes 10 --out DIR``: the short ``export rollouts``."""
+    missing = [
+        flag
+        for flag, ok in (
+            ("--scene or --env", args.scene or args.env),
+            ("--episodes", args.episodes),
+            ("--out", args.out),
+        )
+        if not ok
+    ]
+    if missing:
+        print(
+            f"meshmimic export: give an ACTION (rollouts, clip, info) or the rollouts options; "
+            f"missing {', '.join(missing)}",
+            file=sys.stderr,
+        )
+        return 2
+    args.export_command = "rollouts"
+    return _rollouts(args)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "export",
+        help="write LeRobot v3.0 datasets (rollouts, reference clips) without the hub",
+        description="Without an ACTION, the options are those of `export rollouts`.",
+    )
+    _rollout_options(p, required=False)
+    p.set_defaults(func=_export_without_action)
+    s = p.add_subparsers(dest="export_command", metavar="ACTION")
+
+    r = s.add_parser(
+        "rollouts", help="policy rollouts of MeshMimic-<SCENE>-v0 as a LeRobot dataset"
+    )
+    _rollout_options(r, required=True)
     r.set_defaults(func=_rollouts)
 
     c = s.add_parser(
