@@ -145,3 +145,15 @@ def test_failed_save_keeps_existing_file(clip, tmp_path):
     with pytest.raises(InvalidClip):
         _with(clip, fps=-1.0).save(path)
     assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["clip.npz"]
+
+
+def test_body_velocities_agree_with_finite_differences_and_mujoco(clip):
+    """Clip body velocities come from MuJoCo's velocity kinematics; they agree with finite differences
+    of the body positions and orientations to O(dt^2) for this smooth motion."""
+    from meshmimic_envs.clips.kinematics import angular_velocity_w, finite_difference
+
+    dt = 1.0 / clip.fps
+    fd_lin = finite_difference(clip.body_pos_w, dt)[2:-2]
+    fd_ang = angular_velocity_w(clip.body_quat_w, dt)[2:-2]
+    np.testing.assert_allclose(clip.body_lin_vel_w[2:-2], fd_lin, atol=5e-3)
+    np.testing.assert_allclose(clip.body_ang_vel_w[2:-2], fd_ang, atol=5e-3)

@@ -74,6 +74,42 @@ def forward_kinematics(
     return pos, continuous_quat(quat)
 
 
+def generalized_velocity(qpos: np.ndarray, fps: float, model: mujoco.MjModel) -> np.ndarray:
+    """``qvel`` (T, nv) from a ``qpos`` trajectory by ``mj_differentiatePos``: central differences
+    inside (``(q_{t+1} - q_{t-1}) / 2dt`` on the configuration manifold, so the free joint's angular
+    velocity comes out in its body frame as MuJoCo defines it), one-sided at the ends."""
+    t_len = len(qpos)
+    qvel = np.zeros((t_len, model.nv))
+    if t_len < 2:
+        return qvel
+    dt = 1.0 / fps
+    for t in range(t_len):
+        lo, hi = max(t - 1, 0), min(t + 1, t_len - 1)
+        mujoco.mj_differentiatePos(model, qvel[t], (hi - lo) * dt, qpos[lo], qpos[hi])
+    return qvel
+
+
+def body_velocities(
+    qpos: np.ndarray, qvel: np.ndarray, model: mujoco.MjModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame linear velocity of each body frame's origin (``xpos``) and angular velocity,
+    (T, B, 3) each, from MuJoCo's velocity kinematics (``mj_objectVelocity``): the quantities the
+    simulator reports for the robot, so a kinematic replay matches the clip exactly."""
+    data = mujoco.MjData(model)
+    nb = model.nbody - 1
+    lin, ang = np.empty((len(qpos), nb, 3)), np.empty((len(qpos), nb, 3))
+    vel6 = np.empty(6)
+    for t in range(len(qpos)):
+        data.qpos[:], data.qvel[:] = qpos[t], qvel[t]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_comVel(model, data)
+        for b in range(1, model.nbody):
+            mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_XBODY, b, vel6, 0)
+            ang[t, b - 1], lin[t, b - 1] = vel6[:3], vel6[3:]
+    return lin, ang
+
+
 def clip_from_qpos(
     qpos: np.ndarray,
     fps: float,
@@ -92,8 +128,8 @@ def clip_from_qpos(
         fps: frame rate of ``qpos``, Hz.
         contacts: ``(T, C)`` bool end-effector contact labels (default: all False).
 
-    Velocities are finite differences of the positions (central inside, one-sided at the ends);
-    angular velocities come from rotation differences in the world frame.
+    Velocities: ``qvel`` by central differences of ``qpos`` on the configuration manifold, then
+    MuJoCo's velocity kinematics for every body (see :func:`body_velocities`).
 
     Raises:
         InvalidClip: wrong ``qpos`` shape, non-finite values, non-unit root quaternion or fps <= 0.
@@ -124,14 +160,16 @@ def clip_from_qpos(
     t_len = len(qpos)
     if contacts is None:
         contacts = np.zeros((t_len, len(contact_names)), dtype=bool)
+    qvel = generalized_velocity(qpos, fps, model)
+    body_lin_vel, body_ang_vel = body_velocities(qpos, qvel, model)
     clip = Clip(
         fps=fps,
         joint_pos=qpos[:, 7:],
-        joint_vel=finite_difference(qpos[:, 7:], dt),
+        joint_vel=qvel[:, 6:],
         body_pos_w=body_pos,
         body_quat_w=body_quat,
-        body_lin_vel_w=finite_difference(body_pos, dt),
-        body_ang_vel_w=angular_velocity_w(body_quat, dt),
+        body_lin_vel_w=body_lin_vel,
+        body_ang_vel_w=body_ang_vel,
         joint_names=g1.JOINT_NAMES,
         body_names=g1_body_names(model),
         contacts=contacts,
