@@ -148,8 +148,8 @@ def test_failed_save_keeps_existing_file(clip, tmp_path):
 
 
 def test_body_velocities_agree_with_finite_differences_and_mujoco(clip):
-    """Clip body velocities come from MuJoCo's velocity kinematics; they agree with finite differences
-    of the body positions and orientations to O(dt^2) for this smooth motion."""
+    """Clip body velocities come from MuJoCo's velocity kinematics; they agree with finite
+    differences of the body positions and orientations to O(dt^2) for this smooth motion."""
     from meshmimic_envs.clips.kinematics import angular_velocity_w, finite_difference
 
     dt = 1.0 / clip.fps

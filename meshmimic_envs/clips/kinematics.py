@@ -155,7 +155,6 @@ def clip_from_qpos(
         )
     qpos = qpos.copy()
     qpos[:, 3:7] /= norms[:, None]
-    dt = 1.0 / fps
     body_pos, body_quat = forward_kinematics(qpos, model)
     t_len = len(qpos)
     if contacts is None:
