@@ -6,7 +6,8 @@ A cloud is sampled on its exposed surface (boxes plus the ground within 1 m of t
 cloud replaced by points uniform in the scene's bounding box (0.3 m padding). Printed per scene:
 
 - Chamfer distance (symmetric mean, m) between the exposed surfaces of the true and fitted solids
-  (ground excluded; 20,000 samples each);
+  (ground excluded; ``--samples`` each), and its sampling floor ``floor_m`` (the truth against a
+  second sampling of itself);
 - the top-height error: for each true solid, the median over its exposed top-face samples of
   ``|h_fit(x, y) - h_true(x, y)|``; the worst solid is shown;
 - the number of true and fitted solids and the fit time.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -48,7 +50,7 @@ def noisy_cloud(terrain: Terrain, *, density: float, noise: float, outliers: flo
 def top_errors(truth: Terrain, fitted: Terrain, rng: np.random.Generator) -> list[float]:
     """Per true solid: median |h_fit - h_true| over its exposed top-face samples, m."""
     errors = []
-    for k, solid in enumerate(truth.solid_meshes()):
+    for solid in truth.solid_meshes():
         one = Terrain(name="one", meshes=(solid,), ground=False)
         pts, nrm = one.surface_points(4000, rng=rng, return_normals=True)
         pts = pts[(nrm[:, 2] > 0.5) & (pts[:, 2] > 0.01)]
@@ -67,28 +69,43 @@ def main() -> None:
     ap.add_argument("--noise", type=float, default=0.02, help="Gaussian noise per axis, m")
     ap.add_argument("--outliers", type=float, default=0.10, help="fraction of outliers")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--samples", type=int, default=100_000,
+                    help="surface samples per side of the Chamfer distance")
     ap.add_argument("--scenes", type=int, nargs="*", default=list(range(5)))
+    ap.add_argument("--verbose", action="store_true", help="print the true and fitted solids")
+    ap.add_argument("--save-clouds", help="folder to save each noisy cloud in (<scene>.npy)")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     print(f"noise {args.noise} m, outliers {args.outliers:.0%}, density {args.density:.0f} pts/m^2")
     print(f"{'scene':<18} {'points':>7} {'solids':>7} {'fitted':>7} {'chamfer_m':>10} "
-          f"{'top_err_m':>10} {'fit_s':>6}")
+          f"{'floor_m':>8} {'top_err_m':>10} {'fit_s':>6}")
     worst_cd, worst_top = 0.0, 0.0
     for i in args.scenes:
         truth = Terrain.from_mesh_files(assets.climb_box_files(i))
         cloud = noisy_cloud(truth, density=args.density, noise=args.noise, outliers=args.outliers,
                             rng=rng)
+        if args.save_clouds:
+            Path(args.save_clouds).mkdir(parents=True, exist_ok=True)
+            np.save(Path(args.save_clouds) / f"{truth.name}.npy", cloud)
         t0 = time.perf_counter()
         fitted = fit_terrain(cloud, cfg=FitCfg(name=f"fit_{truth.name}", noise=args.noise))
         dt = time.perf_counter() - t0
-        a = truth.surface_points(20000, rng=rng, ground=False)
-        b = fitted.surface_points(20000, rng=rng, ground=False)
+        a = truth.surface_points(args.samples, rng=rng, ground=False)
+        b = fitted.surface_points(args.samples, rng=rng, ground=False)
         cd = chamfer_distance(a, b)
+        floor = chamfer_distance(a, truth.surface_points(args.samples, rng=rng, ground=False))
         top = max(top_errors(truth, fitted, rng))
         worst_cd, worst_top = max(worst_cd, cd), max(worst_top, top)
+        if args.verbose:
+            for tag, t in (("true", truth), ("fit", fitted)):
+                for b in t.boxes:
+                    print(f"  {tag} box c={np.round(b.center, 3)} h={np.round(b.half_extents, 3)} "
+                          f"yaw={b.yaw:.3f}")
+                for m in t.meshes:
+                    print(f"  {tag} solid bounds={np.round(m.bounds, 3).tolist()}")
         n_true = len(truth.boxes) + len(truth.meshes)
         n_fit = len(fitted.boxes) + len(fitted.meshes)
-        print(f"{truth.name:<18} {len(cloud):>7} {n_true:>7} {n_fit:>7} {cd:>10.4f} {top:>10.4f} "
+        print(f"{truth.name:<18} {len(cloud):>7} {n_true:>7} {n_fit:>7} {cd:>10.4f} {floor:>8.4f} {top:>10.4f} "
               f"{dt:>6.2f}")
     ok = worst_cd <= 0.015 and worst_top <= 0.01
     print(f"worst chamfer {worst_cd:.4f} m (goal 0.015), worst top-height error {worst_top:.4f} m "

@@ -56,17 +56,23 @@ class FitCfg:
     """Neighbour rank whose distance flags outliers."""
     outlier_ratio: float = 2.5
     """A point is an outlier if its outlier_k-th neighbour is farther than this times the median."""
-    ransac_iterations: int = 300
+    ransac_iterations: int = 200
     """Hypotheses per extracted plane."""
     aligned_preference: float = 0.7
     """A horizontal/vertical hypothesis wins if it scores at least this fraction of the best free one
     (a free plane through the edges of two tops at different heights can out-score each top)."""
-    ransac_subset: int = 8000
+    local_refinements: int = 4
+    """Best free and best gravity-aligned hypotheses refined per plane (LO-RANSAC)."""
+    ransac_subset: int = 3000
     """Points scored per hypothesis (a random subset of the remaining ones)."""
-    min_plane_points: int = 120
+    min_plane_points: int = 80
     """Smallest planar region kept, points."""
-    min_region_width: float = 0.12
+    min_region_width: float = 0.05
     """Narrowest planar region kept (its 5-95% width across), m; rejects slivers along edges."""
+    min_top_width: float = 0.15
+    """Narrowest horizontal region made into a box top, m (narrower ones are edge slivers)."""
+    min_ramp_width: float = 0.25
+    """Narrowest sloped region made into a ramp, m (blurred edges between faces look sloped)."""
     max_planes: int = 40
     """Most planes extracted."""
     cluster_cell: float = 0.04
@@ -81,6 +87,8 @@ class FitCfg:
     """Tops lower than this above the ground are part of the ground, m."""
     ground_tol: float = 0.05
     """The fitted terrain has a ground plane z = 0 if the ground is found within this of z = 0, m."""
+    max_slab_thickness: float = 0.3
+    """Two parallel sloped regions closer than this (m) are the top and underside of one slab."""
     wall_search: float = 0.12
     """How far (m) from a top's edge estimate a parallel wall may lie to define that side."""
     edge_bin: float = 0.01
@@ -187,6 +195,29 @@ def _split_regions(points: np.ndarray, normal: np.ndarray, cell: float) -> list[
     return [np.flatnonzero(lab == k) for k in range(1, count + 1)]
 
 
+def _three_point_normals(points: np.ndarray, normals: np.ndarray, seeds: np.ndarray, pool: np.ndarray,
+                         rng: np.random.Generator, cos_tol: float, radius: float = 0.6) -> np.ndarray:
+    """Normals (H, 3) of planes through each seed and two random compatible points 0.2-0.6 m from it.
+
+    A longer baseline than a PCA neighbourhood gives a far more accurate normal on noisy sloped faces;
+    seeds without two such points keep their own normal.
+    """
+    tree = cKDTree(points[pool])
+    out = normals[seeds].copy()
+    for i, (s, near) in enumerate(zip(seeds, tree.query_ball_point(points[seeds], radius), strict=True)):
+        cand = pool[near]
+        gap = np.linalg.norm(points[cand] - points[s], axis=1)
+        cand = cand[(gap > radius / 3) & (np.abs(normals[cand] @ normals[s]) >= cos_tol)]
+        if len(cand) < 2:
+            continue
+        a, b = points[rng.choice(cand, 2, replace=False)] - points[s]
+        n = np.cross(a, b)
+        norm = np.linalg.norm(n)
+        if norm > 0.2 * np.linalg.norm(a) * np.linalg.norm(b):  # not nearly collinear
+            out[i] = n / norm
+    return out
+
+
 def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list[_Region]:
     """Planar regions by sequential one-point RANSAC (step 3 of the module docstring)."""
     rng = np.random.default_rng(cfg.seed)
@@ -207,33 +238,56 @@ def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list
         flat = np.tile([0.0, 0.0, 1.0], (len(seeds), 1))
         wall = np.c_[raw[:, :2], np.zeros(len(seeds))]
         wall /= np.maximum(np.linalg.norm(wall, axis=1, keepdims=True), 1e-12)
-        n0 = np.concatenate([raw, flat, wall])  # (3H, 3)
-        d0 = (n0 * np.tile(points[seeds], (3, 1))).sum(axis=1)
+        free_n = np.concatenate([raw, _three_point_normals(points, normals, seeds, sub, rng, cos_tol)])
+        n0 = np.concatenate([free_n, flat, wall])  # (4H, 3): 2H free, then H flat and H vertical
+        d0 = (n0 * np.tile(points[seeds], (4, 1))).sum(axis=1)
         dist = np.abs(points[sub] @ n0.T - d0)  # (S, H)
         compat = np.abs(normals[sub] @ n0.T) >= cos_tol
         score = ((dist < tol) & compat).sum(axis=0)
-        best = int(np.argmax(score))
-        h = len(seeds)
-        if score[h:].max() >= cfg.aligned_preference * score[:h].max():
-            best = h + int(np.argmax(score[h:]))  # see FitCfg.aligned_preference
-        n, d = n0[best], float(d0[best])
         pts_r, nrm_r = points[remaining], normals[remaining]
-        def inliers(n, d):
-            return (np.abs(pts_r @ n - d) < tol) & (np.abs(nrm_r @ n) >= cos_tol)
 
-        inl = inliers(n, d)
-        for _ in range(5):
-            if inl.sum() < 3:
-                break
-            n, d = _snapped(pts_r[inl], cfg)
+        def inliers(n, d, band=tol):
+            return (np.abs(pts_r @ n - d) < band) & (np.abs(nrm_r @ n) >= cos_tol)
+
+        def refined(n, d):
             inl = inliers(n, d)
-            # a slightly tilted plane can out-score the true horizontal/vertical one by taking in the
-            # blurred points along an edge; prefer the gravity-aligned plane when it keeps most inliers
-            for cand in _aligned(pts_r[inl], n):
-                cand_inl = inliers(*cand)
-                if cand_inl.sum() >= 0.85 * inl.sum():
-                    n, d, inl = cand[0], cand[1], cand_inl
+            for _ in range(6):
+                if inl.sum() < 3:
                     break
+                n, d = _snapped(pts_r[inl], cfg)
+                new = inliers(n, d)
+                if new.sum() < 3:
+                    break
+                # a slightly tilted plane can out-score the true horizontal/vertical one by taking in
+                # the blurred points along an edge; prefer the gravity-aligned plane when it keeps most
+                for cand in _aligned(pts_r[new], n):
+                    cand_inl = inliers(*cand)
+                    if cand_inl.sum() >= 0.85 * new.sum():
+                        n, d, new = cand[0], cand[1], cand_inl
+                        break
+                if (new == inl).all():
+                    break
+                inl = new
+            # MSAC quality (truncated quadratic): a plane cutting diagonally through a thin slab takes
+            # in many points but fits none of them well, a true face fits its points to the noise level
+            quality = float(np.maximum(0.0, 1.0 - np.square((pts_r[inl] @ n - d) / tol)).sum())
+            return n, d, inl, quality
+
+        # locally optimised RANSAC (Chum et al. 2003): refine the best few hypotheses and keep the one
+        # with most inliers after refinement. A noisy seed normal only catches a band of a large
+        # sloped face; refinement widens it to the whole face, while a plane cutting diagonally through
+        # a thin slab (its top at one end, its underside at the other) stays put with fewer points.
+        h = 2 * len(seeds)
+        picks = list(np.argsort(-score[:h])[: cfg.local_refinements])
+        picks += list(h + np.argsort(-score[h:])[: cfg.local_refinements])
+        results = [refined(n0[i], float(d0[i])) for i in picks]
+        quality = np.array([r[3] for r in results])
+        free, aligned = quality[: len(picks) // 2], quality[len(picks) // 2:]
+        if aligned.max() >= cfg.aligned_preference * free.max():
+            best = len(picks) // 2 + int(np.argmax(aligned))  # see FitCfg.aligned_preference
+        else:
+            best = int(np.argmax(free))
+        n, d, inl, _ = results[best]
         if inl.sum() < cfg.min_plane_points:
             break
         members = remaining[inl]
@@ -251,6 +305,134 @@ def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list
         if misses >= 3:
             break  # what is left is scattered points, not faces
     return regions
+
+
+def reassign(points: np.ndarray, normals: np.ndarray, regions: list[_Region], cfg: FitCfg) -> list[_Region]:
+    """Give each region point to the nearby compatible region whose plane is closest, then re-split.
+
+    Sequential extraction hands a big plane the points of a smaller one where the two meet at a shallow
+    angle (a ramp's upper end joining a platform); near a region means within ``2 * cluster_cell`` of
+    one of its points.
+    """
+    if len(regions) < 2:
+        return regions
+    cos_tol = math.cos(math.radians(cfg.normal_tol_deg))
+    owner = np.full(len(points), -1)
+    for k, r in enumerate(regions):
+        owner[r.idx] = k
+    members = np.flatnonzero(owner >= 0)
+    q, qn = points[members], normals[members]
+    cost = np.full((len(members), len(regions)), np.inf)
+    for k, r in enumerate(regions):
+        near = cKDTree(points[r.idx]).query(q, k=1, distance_upper_bound=2 * cfg.cluster_cell)[0] < np.inf
+        ok = near & (np.abs(qn @ r.normal) >= cos_tol)
+        ok |= owner[members] == k
+        cost[ok, k] = np.abs(q[ok] @ r.normal - r.offset)
+    new_owner = cost.argmin(axis=1)
+    out = []
+    for k, r in enumerate(regions):
+        idx = members[new_owner == k]
+        if len(idx) < cfg.min_plane_points:
+            continue
+        for part in _split_regions(points[idx], r.normal, cfg.cluster_cell):
+            if len(part) < cfg.min_plane_points:
+                continue
+            sub = idx[part]
+            n, d = _snapped(points[sub], cfg)
+            if min(_extent_in_plane(points[sub], n)) >= cfg.min_region_width:
+                out.append(_Region(n, d, sub))
+    return out
+
+
+def _offset_peaks(offsets: np.ndarray, tol: float, bin_size: float) -> list[tuple[float, float]]:
+    """Peaks ``(offset, MSAC quality)`` of the offsets of points along one normal (at most two, apart
+    by more than ``2 tol``; the second kept if it has a fifth of the first's quality)."""
+    lo, hi = offsets.min() - tol, offsets.max() + tol
+    hist, edges = np.histogram(offsets, bins=max(3, int(np.ceil((hi - lo) / bin_size))), range=(lo, hi))
+    half = int(np.ceil(tol / bin_size))
+    x = np.arange(-half, half + 1) * bin_size
+    quality = np.convolve(hist, np.maximum(0.0, 1.0 - np.square(x / tol)), mode="same")
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    first = int(np.argmax(quality))
+    peaks = [(float(centres[first]), float(quality[first]))]
+    far = np.abs(centres - centres[first]) > 2 * tol
+    if far.any():
+        second = int(np.flatnonzero(far)[np.argmax(quality[far])])
+        if quality[second] >= 0.2 * quality[first]:
+            peaks.append((float(centres[second]), float(quality[second])))
+    return peaks
+
+
+def refit_sloped(sloped: list[_Region], points: np.ndarray, cfg: FitCfg) -> list[_Region]:
+    """Re-fit the sloped regions' points jointly: for each slope orientation, the normal whose offset
+    histogram has the sharpest one or two peaks (a face, or a slab's top and underside sharing it),
+    refined by least squares with the clusters' means removed.
+
+    Greedy plane extraction on a thin slab with noisy normals tends to return planes that cut
+    diagonally through it (its top at one end, its underside at the other); the offset histogram along
+    such a plane's normal is smeared, so the search below does not pick it.
+    """
+    if not sloped:
+        return []
+    tol = cfg.plane_tol if cfg.plane_tol is not None else 2.5 * cfg.noise
+    pool = np.unique(np.concatenate([r.idx for r in sloped]))
+    seeds = [r.normal if r.normal[2] > 0 else -r.normal for r in sorted(sloped, key=lambda r: -len(r.idx))]
+    out: list[_Region] = []
+    for _ in range(4):
+        if len(pool) < cfg.min_plane_points or not seeds:
+            break
+        pts = points[pool]
+        cands = []
+        for n in seeds:
+            u, v = _plane_axes(n)
+            for a in np.radians(np.arange(-8, 9, 2)):
+                for b in np.radians(np.arange(-8, 9, 2)):
+                    c = n + math.tan(a) * u + math.tan(b) * v
+                    cands.append(c / np.linalg.norm(c))
+        scored = [(sum(q for _, q in _offset_peaks(pts @ c, tol, cfg.noise / 2)), c) for c in cands]
+        n = max(scored, key=lambda t: t[0])[1]
+        for _ in range(4):
+            peaks = _offset_peaks(pts @ n, tol, cfg.noise / 2)
+            groups = [np.abs(pts @ n - off) < tol for off, _ in peaks]
+            stacked = np.concatenate([pts[g] - pts[g].mean(axis=0) for g in groups if g.sum() >= 3])
+            n = np.linalg.svd(stacked, full_matrices=False)[2][2]
+            n = n if n[2] > 0 else -n
+        peaks = _offset_peaks(pts @ n, tol, cfg.noise / 2)
+        taken = np.zeros(len(pool), bool)
+        for off, _ in peaks:
+            member = np.abs(pts @ n - off) < tol
+            taken |= member
+            idx = pool[member]
+            if len(idx) < cfg.min_plane_points:
+                continue
+            for part in _split_regions(points[idx], n, cfg.cluster_cell):
+                if len(part) >= cfg.min_plane_points:
+                    out.append(_Region(n.copy(), float(np.median(points[idx[part]] @ n)), idx[part]))
+        pool = pool[~taken]
+        seeds = [s for s in seeds if s @ n < math.cos(math.radians(10.0))]
+    return out
+
+
+def _merge_coplanar(regions: list[_Region], points: np.ndarray, cfg: FitCfg) -> list[_Region]:
+    """Merge horizontal regions at the same height (within the plane tolerance) that touch (closer
+    than two raster cells): one top split by a seam of points taken by another plane."""
+    tol = cfg.plane_tol if cfg.plane_tol is not None else 2.5 * cfg.noise
+    regions = sorted(regions, key=lambda r: -len(r.idx))
+    merged: list[_Region] = []
+    for r in regions:
+        z = float(np.median(points[r.idx, 2]))
+        for m in merged:
+            if abs(float(np.median(points[m.idx, 2])) - z) > tol:
+                continue
+            gap = cKDTree(points[m.idx, :2]).query(points[r.idx, :2], k=1)[0].min()
+            if gap < 2 * cfg.cluster_cell:
+                m.idx = np.concatenate([m.idx, r.idx])
+                break
+        else:
+            merged.append(_Region(r.normal, r.offset, r.idx.copy()))
+    for m in merged:
+        m.offset = float(np.median(points[m.idx, 2]))
+    return merged
 
 
 def _extent_in_plane(points: np.ndarray, normal: np.ndarray) -> tuple[float, float]:
@@ -321,7 +503,8 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
         wp = points[w.idx]
         below = wp[:, 2] <= height + cfg.noise * 2.5
         near = tree.query(wp[:, :2], k=1, distance_upper_bound=cfg.wall_search)[0] < np.inf
-        if (below & near).sum() >= max(20, 0.3 * len(wp)):
+        # its own wall ends at the top (a taller neighbour's wall rises above it)
+        if below.mean() >= 0.8 and (below & near).sum() >= max(20, 0.3 * len(wp)):
             own.append(k)
             own_w.append(float((below & near).sum()))
     if own:
@@ -337,6 +520,7 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
     used = []
     for a in range(2):
         lo, hi = half_density_edges(local[:, a], cfg.edge_bin)
+        estimates = (lo, hi)
         t_lo, t_hi = np.quantile(local[:, 1 - a], [0.05, 0.95])
         for sign, est in ((-1, lo), (1, hi)):
             best, best_gap = est, cfg.wall_search
@@ -353,11 +537,14 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
                     continue
                 span = np.quantile(wl[:, 1 - a], [0.05, 0.95])
                 overlap = min(span[1], t_hi) - max(span[0], t_lo)
-                reaches = wp[:, 2].max() >= height - 0.1 and wp[:, 2].min() <= height
+                reaches = (wp[:, 2].max() >= height - 0.1
+                           and wp[:, 2].min() <= height + cfg.wall_search)
                 if overlap >= 0.3 * (t_hi - t_lo) and reaches:
                     best, best_gap = pos, gap
                     used.append(k)
             sides.append(best)
+        if sides[-1] - sides[-2] < 0.5 * (estimates[1] - estimates[0]):
+            sides[-2:] = estimates  # one wall taken for both sides of a narrow top: keep the estimates
     x_lo, x_hi, y_lo, y_hi = sides
     mid = centre + np.array([(x_lo + x_hi) / 2, (y_lo + y_hi) / 2]) @ axes
     half = ((x_hi - x_lo) / 2, (y_hi - y_lo) / 2, (height - bottom) / 2)
@@ -365,22 +552,84 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
     return _canonical(box), used
 
 
-def _ramp_from_top(region: _Region, points: np.ndarray, bottom: float, cfg: FitCfg) -> trimesh.Trimesh:
+def _wall_crossing(centre: np.ndarray, direction: np.ndarray, est: float, walls: list[_Region],
+                   points: np.ndarray, cfg: FitCfg) -> float:
+    """Where the line ``centre + t * direction`` meets the nearest parallel wall near ``t = est``."""
+    d_xy = direction[:2] / max(np.linalg.norm(direction[:2]), 1e-12)
+    best, best_gap = est, cfg.wall_search
+    edge_point = centre + est * direction
+    for w in walls:
+        w_xy = w.normal[:2] / max(np.linalg.norm(w.normal[:2]), 1e-12)
+        if abs(w_xy @ d_xy) < math.cos(math.radians(10.0)):
+            continue
+        pos = float((w.offset - w.normal @ centre) / (w.normal @ direction))
+        gap = abs(pos - est)
+        near = np.min(np.linalg.norm(points[w.idx] - edge_point, axis=1)) < 2 * cfg.wall_search
+        if gap < best_gap and near:
+            best, best_gap = pos, gap
+    return best
+
+
+def _slope_rectangle(region: _Region, points: np.ndarray, walls: list[_Region], bottom: float,
+                     cfg: FitCfg) -> np.ndarray:
+    """Corners (4, 3) of a sloped region's rectangle: half-density edges across and along the slope,
+    moved onto a parallel wall next to them, and the downhill edge onto the ground where it meets it."""
     flip = 1.0 if region.normal[2] > 0 else -1.0
     n, offset = flip * region.normal, flip * region.offset
     across = np.array([-n[1], n[0], 0.0])
     across /= np.linalg.norm(across)
     up = np.cross(n, across)
+    if up[2] < 0:
+        up, across = -up, -across
     rp = points[region.idx]
     centre = rp.mean(axis=0)
+    centre = centre - n * (n @ centre - offset)  # onto the plane
     loc = np.c_[(rp - centre) @ across, (rp - centre) @ up]
     a_lo, a_hi = half_density_edges(loc[:, 0], cfg.edge_bin)
     u_lo, u_hi = half_density_edges(loc[:, 1], cfg.edge_bin)
-    plane_centre = centre - n * (n @ centre - offset)
-    corners = np.array([plane_centre + a * across + u * up for a in (a_lo, a_hi) for u in (u_lo, u_hi)])
-    base = corners.copy()
-    base[:, 2] = np.minimum(bottom, corners[:, 2])
-    return trimesh.convex.convex_hull(np.concatenate([corners, base]))
+    a_lo, a_hi = (_wall_crossing(centre, across, a, walls, points, cfg) for a in (a_lo, a_hi))
+    u_hi = _wall_crossing(centre, up, u_hi, walls, points, cfg)
+    if flip > 0 and centre[2] + u_lo * up[2] < bottom + cfg.wall_search * up[2] + 2.5 * cfg.noise:
+        u_lo = (bottom - centre[2]) / up[2]  # a top face that runs into the ground
+    return np.array([centre + a * across + u * up for a in (a_lo, a_hi) for u in (u_lo, u_hi)])
+
+
+def _ramp_solids(sloped: list[_Region], walls: list[_Region], points: np.ndarray, bottom: float,
+                 cfg: FitCfg) -> list[trimesh.Trimesh]:
+    """Ramp solids from sloped regions: two parallel regions close together are the top and underside
+    of a slab (their rectangles' convex hull); a lone region is a wedge down to the ground."""
+    oriented = [(r.normal if r.normal[2] > 0 else -r.normal, r.offset if r.normal[2] > 0 else -r.offset)
+                for r in sloped]
+    used: set[int] = set()
+    solids = []
+    order = np.argsort([-len(r.idx) for r in sloped])
+    for i in order:
+        if i in used:
+            continue
+        used.add(int(i))
+        top = _slope_rectangle(sloped[i], points, walls, bottom, cfg)
+        mate = None
+        for j in order:
+            if j in used:
+                continue
+            parallel = oriented[i][0] @ oriented[j][0] >= math.cos(math.radians(5.0))
+            gap = oriented[i][1] - oriented[j][1]
+            if parallel and abs(gap) <= cfg.max_slab_thickness:
+                other = _slope_rectangle(sloped[j], points, walls, bottom, cfg)
+                lo_i, hi_i = top[:, :2].min(axis=0), top[:, :2].max(axis=0)
+                lo_j, hi_j = other[:, :2].min(axis=0), other[:, :2].max(axis=0)
+                if (np.minimum(hi_i, hi_j) > np.maximum(lo_i, lo_j)).all():
+                    mate = other
+                    used.add(int(j))
+                    break
+        if mate is not None:
+            corners = np.concatenate([top, mate])
+        else:
+            base = top.copy()
+            base[:, 2] = np.minimum(bottom, top[:, 2])
+            corners = np.concatenate([top, base])
+        solids.append(trimesh.convex.convex_hull(corners))
+    return solids
 
 
 def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitCfg | None = None) -> Terrain:
@@ -403,23 +652,31 @@ def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitC
     if len(p) < cfg.min_plane_points:
         raise InvalidTerrain(f"fit_terrain: only {len(p)} points left after outlier removal")
     n = n[keep] if n is not None else estimate_normals(p, k=cfg.normal_k)
-    regions = extract_planes(p, n, cfg)
+    regions = reassign(p, n, extract_planes(p, n, cfg), cfg)
     if not regions:
         raise InvalidTerrain("fit_terrain: no planar surface found (is the cloud in metres? try a larger "
                              "FitCfg.noise)")
-    horizontal = [r for r in regions if r.tilt_deg() <= cfg.horizontal_deg]
+    horizontal = _merge_coplanar([r for r in regions if r.tilt_deg() <= cfg.horizontal_deg], p, cfg)
     walls = [r for r in regions if r.tilt_deg() >= 90.0 - cfg.vertical_deg]
-    sloped = [r for r in regions if cfg.horizontal_deg < r.tilt_deg() <= cfg.max_slope_deg]
+    sloped = refit_sloped([r for r in regions if cfg.horizontal_deg < r.tilt_deg() <= cfg.max_slope_deg
+                           and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_ramp_width], p, cfg)
     ground_z = None
     if horizontal:
         largest = max(len(r.idx) for r in horizontal)
         big = [r for r in horizontal if len(r.idx) >= 0.2 * largest]
         ground_z = float(min(np.median(p[r.idx, 2]) for r in big))
     bottom = ground_z if ground_z is not None else float(p[:, 2].min())
-    tops = [r for r in horizontal if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height]
-    boxes = [_box_from_top(r, walls, p, bottom, cfg)[0] for r in tops]
-    ramps = [_ramp_from_top(r, p, bottom, cfg) for r in sloped
-             if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height / 2]
+    tops = [r for r in horizontal if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height
+            and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_top_width]
+    boxes = []
+    for r in tops:
+        try:
+            boxes.append(_box_from_top(r, walls, p, bottom, cfg)[0])
+        except InvalidTerrain:
+            continue  # a degenerate top (no width): not a solid
+    sloped = [r for r in sloped if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height / 2
+              and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_ramp_width]
+    ramps = _ramp_solids(sloped, walls, p, bottom, cfg)
     planes = [poly for r in regions if (poly := _polygon(p[r.idx], r.normal, r.offset)) is not None]
     ground = ground_z is not None and abs(ground_z) <= cfg.ground_tol
     meta = {
