@@ -428,6 +428,12 @@ def test_no_overwrite_without_flag_and_overwrite_replaces(clip, clip2, tmp_path)
     assert tree_digest(root) == before
     export_clip(clip2, root, mode="overwrite")
     assert load_lerobot(root).num_frames == clip2.num_frames
+    precious = tmp_path / "home"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("do not delete")
+    with pytest.raises(DatasetExists, match="refusing to overwrite .* not a LeRobot dataset"):
+        export_clip(clip, precious, mode="overwrite")
+    assert (precious / "thesis.tex").read_text() == "do not delete"
 
 
 def test_append_adds_episodes_and_keeps_existing_files(clip, clip2, tmp_path):

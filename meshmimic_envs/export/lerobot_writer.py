@@ -366,7 +366,8 @@ def export_lerobot(
         ``root``.
 
     Raises:
-        DatasetExists: ``root`` exists and ``mode`` is ``create``.
+        DatasetExists: ``root`` exists and ``mode`` is ``create``, or ``mode`` is ``overwrite`` and
+            ``root`` is a non-empty folder that is not a LeRobot dataset.
         InvalidDataset: no episodes; an episode lacks a feature, has one that is not declared, a
             wrong shape or non-finite values; ``append`` onto an incompatible or broken dataset. The
             existing dataset is left untouched in every case.
@@ -390,9 +391,15 @@ def export_lerobot(
             f"{root} already exists; pass overwrite (--overwrite) to replace it or append "
             "(--append) to add episodes"
         )
+    if exists and mode == "overwrite" and not (root / "meta" / "info.json").is_file():
+        # --overwrite pointed at the wrong folder must not delete it
+        raise DatasetExists(
+            f"refusing to overwrite {root}: it is not a LeRobot dataset (no meta/info.json)"
+        )
     existing = load_lerobot(root) if exists and mode == "append" else None
     if existing is not None:
         _check_compatible(existing.info, {**default_features(), **features}, fps, robot_type, root)
+        chunks_size = int(existing.info.get("chunks_size", chunks_size))
 
     all_features = {**default_features(), **features}
     video_keys = [k for k, f in features.items() if f.is_video]
