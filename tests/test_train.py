@@ -425,3 +425,28 @@ def test_bench_on_a_local_ray_instance(tmp_path):
         ("ToyWindy", "ppo"),
     ]
     assert all("error" not in r and r["episodes"] >= 1 for r in result["trials"])
+
+
+def test_kl_adaptive_learning_rate(tmp_path):
+    """rsl_rl's rule: /1.5 above 2 x desired, x1.5 below desired / 2, unchanged between, clamped."""
+    from meshmimic_envs.train.curves import read_progress
+    from meshmimic_envs.train.train import KLAdaptiveLR
+
+    s = KLAdaptiveLR(1e-3, desired_kl=0.01)
+    assert s.update(0.05) == pytest.approx(1e-3 / 1.5)
+    assert s.update(0.01) == pytest.approx(1e-3 / 1.5)
+    assert s.update(0.001) == pytest.approx(1e-3) and s(0.5) == pytest.approx(1e-3)
+    assert KLAdaptiveLR(1.1e-5, 0.01).update(1.0) == 1e-5
+    run = train(
+        tiny_cfg(
+            tmp_path,
+            timesteps=512,
+            eval_episodes=0,
+            checkpoint_every=0,
+            ppo=PPOCfg(n_steps=64, batch_size=64, desired_kl=1e-6),
+        )
+    )
+    lr = read_progress(run / "progress.csv")["train/learning_rate"]
+    lr = lr[np.isfinite(lr)]  # the first dump comes before the first update
+    assert lr[0] == pytest.approx(3e-4) and lr[-1] < lr[0]  # KL far above 2e-6: the rate falls
+    assert PPO.load(run / "model.zip").learning_rate.lr <= lr[-1]  # the schedule is saved

@@ -56,7 +56,11 @@ class PPOCfg:
     max_grad_norm: float = 1.0
     """Gradient-norm clip (unitless)."""
     target_kl: float | None = 0.02
-    """Stop an update's epochs when the approximate KL exceeds this (nats; None: never)."""
+    """Stop an update's epochs when the approximate KL exceeds 1.5 x this (nats; None: never)."""
+    desired_kl: float | None = None
+    """KL-adaptive learning rate (rsl_rl's rule, BeyondMimic uses 0.01): after each update
+    ``lr /= 1.5`` when the approximate KL exceeds twice this, ``lr *= 1.5`` below half of it,
+    within [1e-5, 1e-2] (nats; None: fixed ``learning_rate``)."""
     log_std_init: float = 0.0
     """Initial log standard deviation of the Gaussian actions (in action units; 0: std 1 as
     BeyondMimic)."""

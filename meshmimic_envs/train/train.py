@@ -51,6 +51,28 @@ def algo_class(algo: str):
     raise InvalidConfig(f"unknown algorithm {algo!r}")
 
 
+class KLAdaptiveLR:
+    """A learning-rate schedule that :class:`KLAdaptiveCallback` adapts to the policy's KL change.
+
+    rsl_rl's rule (used by BeyondMimic): ``lr /= 1.5`` if ``KL > 2 desired``, ``lr *= 1.5`` if
+    ``KL < desired / 2``, clamped to ``[lr_min, lr_max]``. SB3 reads it through ``lr_schedule``.
+    """
+
+    def __init__(self, lr: float, desired_kl: float, lr_min: float = 1e-5, lr_max: float = 1e-2):
+        self.lr, self.desired_kl, self.lr_min, self.lr_max = lr, desired_kl, lr_min, lr_max
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.lr
+
+    def update(self, kl: float) -> float:
+        """Adapt to the last update's approximate KL (nats); returns the new rate."""
+        if kl > 2.0 * self.desired_kl:
+            self.lr = max(self.lr_min, self.lr / 1.5)
+        elif 0.0 < kl < 0.5 * self.desired_kl:
+            self.lr = min(self.lr_max, self.lr * 1.5)
+        return self.lr
+
+
 def _ensure_registered(env_id: str) -> None:
     if env_id.startswith("MeshMimic-") and env_id not in gym.registry:
         import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
@@ -142,8 +164,11 @@ def build_model(cfg: TrainCfg, venv):
     common = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=None)
     if cfg.algo in ON_POLICY:
         p = cfg.ppo
+        lr = (
+            p.learning_rate if p.desired_kl is None else KLAdaptiveLR(p.learning_rate, p.desired_kl)
+        )
         hp = dict(
-            learning_rate=p.learning_rate,
+            learning_rate=lr,
             n_steps=p.n_steps,
             batch_size=p.batch_size,
             n_epochs=p.n_epochs,
@@ -276,7 +301,20 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
         def _on_step(self) -> bool:
             return time.perf_counter() - self.t0 < self.limit_s
 
+    class KLAdaptiveCallback(BaseCallback):
+        """Feeds the last update's ``train/approx_kl`` to the model's :class:`KLAdaptiveLR`."""
+
+        def _on_rollout_start(self) -> None:
+            kl = self.logger.name_to_value.get("train/approx_kl")
+            if kl is not None and isinstance(self.model.learning_rate, KLAdaptiveLR):
+                self.model.learning_rate.update(float(kl))
+
+        def _on_step(self) -> bool:
+            return True
+
     cbs = [InfoTermsCallback()]
+    if cfg.algo in ON_POLICY and cfg.ppo.desired_kl is not None:
+        cbs.append(KLAdaptiveCallback())
     if cfg.time_limit_min is not None:
         cbs.append(TimeLimitCallback(60.0 * cfg.time_limit_min))
     if cfg.checkpoint_every:
@@ -318,6 +356,8 @@ def train(cfg: TrainCfg) -> Path:
     import torch
 
     torch.set_num_threads(cfg.torch_threads)
+    # the argument checks of torch.distributions cost about 5 % of a PPO step here, for no gain
+    torch.distributions.Distribution.set_default_validate_args(False)
     run_dir = Path(cfg.out)
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {"train": cfg_to_dict(cfg), "status": "running", "started_unix": time.time()}
