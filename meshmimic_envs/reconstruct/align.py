@@ -38,8 +38,14 @@ def initial_scale(person_depth: list, surface_cam: np.ndarray, facing: np.ndarra
     return float(np.median(ratios)) if ratios else 1.0
 
 
-def chamfer_pairs(tau: np.ndarray, s: float, body_cam: list, person_cam: list, max_dist: float,
-                  body_visible: list | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def chamfer_pairs(
+    tau: np.ndarray,
+    s: float,
+    body_cam: list,
+    person_cam: list,
+    max_dist: float,
+    body_visible: list | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Nearest-neighbour pairs in both directions between body points + ``tau[i]`` and ``s person_cam[i]``.
 
     Body -> person pairs start from ``body_cam[i]`` (the camera-facing points); person -> body pairs end on
@@ -64,7 +70,12 @@ def chamfer_pairs(tau: np.ndarray, s: float, body_cam: list, person_cam: list, m
         dirs += [np.zeros(k0.sum(), int), np.ones(k1.sum(), int)]
     if not frames:
         return np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, int)
-    return (np.concatenate(frames), np.concatenate(bodies), np.concatenate(scenes), np.concatenate(dirs))
+    return (
+        np.concatenate(frames),
+        np.concatenate(bodies),
+        np.concatenate(scenes),
+        np.concatenate(dirs),
+    )
 
 
 def set_chamfer(pb: Problem, pairs) -> None:
@@ -76,12 +87,25 @@ def set_chamfer(pb: Problem, pairs) -> None:
     pb.ch_dir = torch.as_tensor(d, dtype=torch.long)
 
 
-def align(pb: Problem, body_cam: list, person_cam: list, tau0: np.ndarray, s0: float, cfg,
-          *, body_visible: list | None = None, outer_iters: int | None = None) -> tuple[np.ndarray, float]:
+def align(
+    pb: Problem,
+    body_cam: list,
+    person_cam: list,
+    tau0: np.ndarray,
+    s0: float,
+    cfg,
+    *,
+    body_visible: list | None = None,
+    outer_iters: int | None = None,
+) -> tuple[np.ndarray, float]:
     """Alternate Chamfer correspondences and L-BFGS on ``L_align``; returns ``(tau (V, 3) m, s)``."""
     tau, s = np.asarray(tau0, float).copy(), float(s0)
-    cfg = replace(cfg, l_a=1.0)  # the alignment stage always minimises L_align, whatever the later weight
+    cfg = replace(
+        cfg, l_a=1.0
+    )  # the alignment stage always minimises L_align, whatever the later weight
     for _ in range(cfg.align_outer_iters if outer_iters is None else outer_iters):
-        set_chamfer(pb, chamfer_pairs(tau, s, body_cam, person_cam, cfg.chamfer_max_dist, body_visible))
+        set_chamfer(
+            pb, chamfer_pairs(tau, s, body_cam, person_cam, cfg.chamfer_max_dist, body_visible)
+        )
         tau, s = minimize(tau, s, pb, cfg, terms=("align",), iters=cfg.lbfgs_iters)
     return tau, s

@@ -64,8 +64,15 @@ class Clouds:
     edges: np.ndarray
 
 
-def split_clouds(bundle, *, valid_idx: np.ndarray, edge_rel: float, stride: int, voxel_units: float,
-                 mask_dilation_px: int) -> Clouds:
+def split_clouds(
+    bundle,
+    *,
+    valid_idx: np.ndarray,
+    edge_rel: float,
+    stride: int,
+    voxel_units: float,
+    mask_dilation_px: int,
+) -> Clouds:
     """Back-project the valid frames of ``bundle`` and split person / background by the mask.
 
     Flying pixels sit on depth edges: the background drops every edge pixel; the person drops pixels whose
@@ -102,7 +109,9 @@ def split_clouds(bundle, *, valid_idx: np.ndarray, edge_rel: float, stride: int,
     return Clouds(person_cam=person, background_w=pts_w, background_n=nrm_w, edges=edges)
 
 
-def voxel_downsample(points: np.ndarray, normals: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+def voxel_downsample(
+    points: np.ndarray, normals: np.ndarray, voxel: float
+) -> tuple[np.ndarray, np.ndarray]:
     """One point per occupied voxel: the mean point and the normalised mean normal."""
     keys = np.floor(points / voxel).astype(np.int64)
     _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)

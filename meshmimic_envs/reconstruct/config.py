@@ -42,18 +42,18 @@ class ReconstructCfg:
     """Correspondences farther than this are dropped (flying pixels, occluders), m."""
     facing_angle_deg: float = 50.0
     """A body point is camera-facing when its normal is within this angle of the direction to the camera, deg."""
-    align_outer_iters: int = 6
+    align_outer_iters: int = 4
     """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage."""
     lbfgs_iters: int = 25
     """L-BFGS iterations per alternation."""
-    refine_outer_iters: int = 3
+    refine_outer_iters: int = 2
     """Alternations in the kinematic-consistency stage (Chamfer correspondences and activations refreshed)."""
 
     contact_band_px: int = 2
     """Half width of the morphological band around the person mask, pixels."""
     depth_edge_rel: float = 0.08
     """A depth edge: the 3x3 depth range exceeds this fraction of the depth (relative)."""
-    edge_exclusion_px: int = 2
+    edge_exclusion_px: int = 1
     """Dilation of the depth edges that are excluded from contact pixels, pixels."""
     contact_max_dist: float = 0.06
     """A contact pixel pairs with the nearest body point within this distance after alignment, m."""
@@ -75,7 +75,7 @@ class ReconstructCfg:
     pen_sdf: str = "tsdf"
     """SDF of L_pen and L_foot: 'tsdf' (TSDF grid of the fitted primitives and ground), 'tsdf_points' (TSDF
     of the background cloud itself; slow) or 'terrain' (the fitted primitives' exact SDF)."""
-    tsdf_voxel: float = 0.04
+    tsdf_voxel: float = 0.05
     """TSDF voxel size, m."""
     tsdf_truncation: float = 0.12
     """TSDF truncation distance, m."""
@@ -90,7 +90,7 @@ class ReconstructCfg:
 
     cloud_stride: int = 2
     """Pixel stride of the background cloud, pixels."""
-    cloud_voxel: float = 0.02
+    cloud_voxel: float = 0.03
     """Voxel size of the background cloud's downsampling, m."""
     mask_dilation_px: int = 3
     """Dilation of the person mask before taking the background, pixels."""
@@ -104,14 +104,27 @@ class ReconstructCfg:
     def __post_init__(self) -> None:
         for name in ("l_a", "l_c", "l_p", "l_s", "l_f", "chamfer_weight"):
             if getattr(self, name) < 0:
-                raise InvalidConfig(f"ReconstructCfg.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("reproj_sigma_px", "chamfer_sigma", "contact_sigma", "pen_sigma", "smooth_sigma",
-                     "foot_sigma", "tsdf_voxel", "tsdf_truncation", "cloud_voxel"):
+                raise InvalidConfig(
+                    f"ReconstructCfg.{name} must be >= 0, got {getattr(self, name)}"
+                )
+        for name in (
+            "reproj_sigma_px",
+            "chamfer_sigma",
+            "contact_sigma",
+            "pen_sigma",
+            "smooth_sigma",
+            "foot_sigma",
+            "tsdf_voxel",
+            "tsdf_truncation",
+            "cloud_voxel",
+        ):
             if not getattr(self, name) > 0:
                 raise InvalidConfig(f"ReconstructCfg.{name} must be > 0, got {getattr(self, name)}")
         if self.pen_sdf not in ("tsdf", "tsdf_points", "terrain"):
-            raise InvalidConfig(f"ReconstructCfg.pen_sdf is {self.pen_sdf!r}; valid choices: tsdf, "
-                                "tsdf_points, terrain")
+            raise InvalidConfig(
+                f"ReconstructCfg.pen_sdf is {self.pen_sdf!r}; valid choices: tsdf, "
+                "tsdf_points, terrain"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)

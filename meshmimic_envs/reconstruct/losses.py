@@ -46,7 +46,9 @@ class _SdfQuery(torch.autograd.Function):
     @staticmethod
     def forward(ctx, points, fn):  # type: ignore[override]
         dist, grad = fn(points.detach().cpu().numpy().reshape(-1, 3))
-        ctx.save_for_backward(torch.as_tensor(np.asarray(grad), dtype=points.dtype).reshape(points.shape))
+        ctx.save_for_backward(
+            torch.as_tensor(np.asarray(grad), dtype=points.dtype).reshape(points.shape)
+        )
         return torch.as_tensor(np.asarray(dist), dtype=points.dtype).reshape(points.shape[:-1])
 
     @staticmethod
@@ -99,8 +101,13 @@ class Problem:
     sdf_scale: float = 1.0
 
 
-def to_world(q_cam: torch.Tensor, tau: torch.Tensor, s: torch.Tensor, cam_rot: torch.Tensor,
-             cam_pos: torch.Tensor) -> torch.Tensor:
+def to_world(
+    q_cam: torch.Tensor,
+    tau: torch.Tensor,
+    s: torch.Tensor,
+    cam_rot: torch.Tensor,
+    cam_pos: torch.Tensor,
+) -> torch.Tensor:
     """``s c + R (q + tau)``: world metres of camera-frame body points ``q_cam (V, N, 3)``."""
     return s * cam_pos[:, None] + torch.einsum("vij,vnj->vni", cam_rot, q_cam + tau[:, None])
 
@@ -112,7 +119,8 @@ def loss_align(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Te
     uv = uvw[..., :2] / uvw[..., 2:3].clamp_min(1e-3)
     err = _robust_norm(uv - pb.kp_2d) / cfg.reproj_sigma_px
     reproj = (pb.kp_conf * huber(err, cfg.reproj_huber_px / cfg.reproj_sigma_px)).sum() / (
-        pb.kp_conf.sum().clamp_min(1e-9))
+        pb.kp_conf.sum().clamp_min(1e-9)
+    )
     total = reproj
     if len(pb.ch_frame) and cfg.chamfer_weight > 0:
         r = pb.ch_body + tau[pb.ch_frame] - s * pb.ch_scene
@@ -168,15 +176,22 @@ def loss_foot(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Ten
     return huber(phi / cfg.foot_sigma, 3.0).mean()
 
 
-LOSSES = {"align": loss_align, "contact": loss_contact, "pen": loss_pen, "smooth": loss_smooth,
-          "foot": loss_foot}
+LOSSES = {
+    "align": loss_align,
+    "contact": loss_contact,
+    "pen": loss_pen,
+    "smooth": loss_smooth,
+    "foot": loss_foot,
+}
 """Loss term name -> function ``(tau (V, 3), s (), problem, cfg) -> scalar``."""
 
 WEIGHTS = {"align": "l_a", "contact": "l_c", "pen": "l_p", "smooth": "l_s", "foot": "l_f"}
 """Loss term name -> its weight's field in :class:`ReconstructCfg`."""
 
 
-def total_loss(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg, terms=None) -> tuple[torch.Tensor, dict]:
+def total_loss(
+    tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg, terms=None
+) -> tuple[torch.Tensor, dict]:
     """``sum_k l_k L_k`` over ``terms`` (default: all with a positive weight) and the unweighted terms."""
     parts, total = {}, tau.sum() * 0.0
     for name, fn in LOSSES.items():

@@ -36,7 +36,9 @@ def _segments(n: int, segment: int) -> list[slice]:
     return [sl for sl in out if sl.stop - sl.start >= 2]
 
 
-def w_mpjpe(pred: np.ndarray, truth: np.ndarray, segment: int = 100, *, whole: bool = False) -> float:
+def w_mpjpe(
+    pred: np.ndarray, truth: np.ndarray, segment: int = 100, *, whole: bool = False
+) -> float:
     """Mean over segments of the MPJPE after rigid alignment on the first two frames (``whole``: all), m."""
     errs = []
     for sl in _segments(len(pred), segment):
@@ -57,12 +59,17 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
     phi = _phi(terrain, pts)  # (T, N)
     low = phi.min(axis=1)
     pen = np.maximum(0.0, -low)
-    out = {"penetration_mean_m": float(pen.mean()), "penetration_max_m": float(pen.max()),
-           "penetration_frames_1cm": float((pen > 0.01).mean())}
+    out = {
+        "penetration_mean_m": float(pen.mean()),
+        "penetration_max_m": float(pen.max()),
+        "penetration_frames_1cm": float((pen > 0.01).mean()),
+    }
     if truth_motion is not None:
         tp, _, _ = body_surface_points(truth_motion, points_per_bone=16)
         touching = _phi(terrain, tp).min(axis=1) < 0.02
-        out["floating_m"] = float(np.maximum(0.0, low[touching] - 0.02).mean()) if touching.any() else 0.0
+        out["floating_m"] = (
+            float(np.maximum(0.0, low[touching] - 0.02).mean()) if touching.any() else 0.0
+        )
     speeds = []
     for side in ("left", "right"):
         foot = part == SURFACE_BONES.index(f"{side}_foot")
@@ -70,7 +77,9 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
         joints = [motion.part(p) for p in (f"{side}_ankle", f"{side}_toe") if p in motion.parts]
         if not joints or motion.num_frames < 2:
             continue
-        vel = np.stack([np.linalg.norm(np.diff(j[:, :2], axis=0), axis=1) * motion.fps for j in joints]).mean(0)
+        vel = np.stack(
+            [np.linalg.norm(np.diff(j[:, :2], axis=0), axis=1) * motion.fps for j in joints]
+        ).mean(0)
         both = near[1:] & near[:-1]
         if both.any():
             speeds.append(vel[both])
@@ -93,13 +102,23 @@ def scene_chamfer(pred_terrain, truth_terrain, n: int = 20000, seed: int = 0) ->
     return float(chamfer_distance(sample(pred_terrain), sample(truth_terrain)))
 
 
-def reconstruction_metrics(motion, terrain, truth_motion, truth_terrain, *, segment: int = 100) -> dict:
+def reconstruction_metrics(
+    motion, terrain, truth_motion, truth_terrain, *, segment: int = 100
+) -> dict:
     """All metrics of a reconstruction against the truth; joint errors in metres."""
     n = min(motion.num_frames, truth_motion.num_frames)
     pred, gt = motion.positions[:n], truth_motion.positions[:n]
-    out = {"w_mpjpe_m": w_mpjpe(pred, gt, segment), "wa_mpjpe_m": w_mpjpe(pred, gt, segment, whole=True),
-           "root_error_m": float(np.linalg.norm(motion.part("pelvis")[:n] - truth_motion.part("pelvis")[:n],
-                                                axis=1).mean()) if "pelvis" in motion.parts else None}
+    out = {
+        "w_mpjpe_m": w_mpjpe(pred, gt, segment),
+        "wa_mpjpe_m": w_mpjpe(pred, gt, segment, whole=True),
+        "root_error_m": float(
+            np.linalg.norm(
+                motion.part("pelvis")[:n] - truth_motion.part("pelvis")[:n], axis=1
+            ).mean()
+        )
+        if "pelvis" in motion.parts
+        else None,
+    }
     try:
         out["scene_chamfer_m"] = scene_chamfer(terrain, truth_terrain)
     except Exception as exc:  # a degenerate fitted scene must not hide the motion metrics

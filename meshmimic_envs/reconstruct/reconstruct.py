@@ -25,7 +25,13 @@ from scipy.spatial import cKDTree
 
 from meshmimic_envs.errors import InvalidCapture, InvalidTerrain
 from meshmimic_envs.human.motion import HumanMotion
-from meshmimic_envs.reconstruct.align import align, chamfer_pairs, facing_mask, initial_scale, set_chamfer
+from meshmimic_envs.reconstruct.align import (
+    align,
+    chamfer_pairs,
+    facing_mask,
+    initial_scale,
+    set_chamfer,
+)
 from meshmimic_envs.reconstruct.backproject import pixel_rays, split_clouds
 from meshmimic_envs.reconstruct.config import ReconstructCfg
 from meshmimic_envs.reconstruct.contact import contact_pixels
@@ -46,9 +52,13 @@ def build_problem(bundle, valid_idx: np.ndarray, cfg: ReconstructCfg) -> Problem
     smooth_idx = sorted(set(kp_idx)) or list(range(len(bundle.joint_names)))
     c2w = bundle.cam_to_world[valid_idx]
     return Problem(
-        intrinsics=_t(bundle.intrinsics), cam_rot=_t(c2w[:, :3, :3]), cam_pos=_t(c2w[:, :3, 3]),
-        times=_t(valid_idx / bundle.fps), kp_cam=_t(bundle.joints_cam[valid_idx][:, kp_idx]),
-        kp_2d=_t(bundle.keypoints_2d[valid_idx]), kp_conf=_t(bundle.keypoint_conf[valid_idx]),
+        intrinsics=_t(bundle.intrinsics),
+        cam_rot=_t(c2w[:, :3, :3]),
+        cam_pos=_t(c2w[:, :3, 3]),
+        times=_t(valid_idx / bundle.fps),
+        kp_cam=_t(bundle.joints_cam[valid_idx][:, kp_idx]),
+        kp_2d=_t(bundle.keypoints_2d[valid_idx]),
+        kp_conf=_t(bundle.keypoint_conf[valid_idx]),
         smooth_cam=_t(bundle.joints_cam[valid_idx][:, smooth_idx]),
     )
 
@@ -64,15 +74,20 @@ def foot_points(bundle) -> dict[str, np.ndarray]:
     if bundle.surface_part is not None:
         for name in FOOT_PARTS:
             if name in bundle.surface_part_names:
-                out[name] = np.flatnonzero(bundle.surface_part == bundle.surface_part_names.index(name))
+                out[name] = np.flatnonzero(
+                    bundle.surface_part == bundle.surface_part_names.index(name)
+                )
         if out:
             return out
     t0 = int(np.flatnonzero(bundle.frame_valid)[0])
     joints = bundle.joints_cam[t0]
     owner = cKDTree(joints).query(bundle.surface_cam[t0])[1]
     for side in ("left", "right"):
-        idx = [bundle.joint_names.index(bundle.parts[p]) for p in (f"{side}_ankle", f"{side}_toe")
-               if p in bundle.parts]
+        idx = [
+            bundle.joint_names.index(bundle.parts[p])
+            for p in (f"{side}_ankle", f"{side}_toe")
+            if p in bundle.parts
+        ]
         if idx:
             out[f"{side}_foot"] = np.flatnonzero(np.isin(owner, idx))
     return out
@@ -87,15 +102,18 @@ def scene_bounds(joints_w: np.ndarray, cfg: ReconstructCfg) -> np.ndarray:
     return np.stack([lo, hi])
 
 
-def build_scene(points_w: np.ndarray, normals_w: np.ndarray, bounds: np.ndarray, cfg: ReconstructCfg,
-                name: str):
+def build_scene(
+    points_w: np.ndarray, normals_w: np.ndarray, bounds: np.ndarray, cfg: ReconstructCfg, name: str
+):
     """Terrain primitives and TSDF of the metric background cloud inside ``bounds`` (2, 3)."""
     from meshmimic_envs.terrain import TSDF, Terrain, fit_terrain
 
     inside = np.all((points_w >= bounds[0]) & (points_w <= bounds[1]), axis=1)
     points_w, normals_w = points_w[inside], normals_w[inside]
     if len(points_w) < 10:
-        raise InvalidCapture(f"{name}: the background cloud has only {len(points_w)} points near the person")
+        raise InvalidCapture(
+            f"{name}: the background cloud has only {len(points_w)} points near the person"
+        )
     try:
         terrain = fit_terrain(points_w, normals_w)
     except InvalidTerrain as exc:  # keep the motion: fall back to the ground plane and say why
@@ -103,10 +121,32 @@ def build_scene(points_w: np.ndarray, normals_w: np.ndarray, bounds: np.ndarray,
     if cfg.pen_sdf == "terrain":
         return terrain, None
     if cfg.pen_sdf == "tsdf_points":
-        return terrain, TSDF.from_points(points_w, normals_w, voxel_size=cfg.tsdf_voxel,
-                                         truncation=cfg.tsdf_truncation, bounds=bounds)
-    return terrain, TSDF.from_mesh(terrain, voxel_size=cfg.tsdf_voxel, truncation=cfg.tsdf_truncation,
-                                   bounds=bounds)
+        return terrain, TSDF.from_points(
+            points_w,
+            normals_w,
+            voxel_size=cfg.tsdf_voxel,
+            truncation=cfg.tsdf_truncation,
+            bounds=bounds,
+        )
+    return terrain, TSDF.from_mesh(
+        terrain, voxel_size=cfg.tsdf_voxel, truncation=cfg.tsdf_truncation, bounds=bounds
+    )
+
+
+def scaled_terrain(terrain, factor: float):
+    """``terrain`` scaled by ``factor`` about the world origin (the ground z = 0 stays)."""
+    from meshmimic_envs.terrain import Box, Terrain
+
+    boxes = tuple(Box(center=tuple(factor * np.asarray(b.center)),
+                      half_extents=tuple(factor * np.asarray(b.half_extents)), yaw=b.yaw)
+                  for b in terrain.boxes)
+    meshes = []
+    for m in terrain.meshes:
+        m = m.copy()
+        m.apply_scale(factor)
+        meshes.append(m)
+    return Terrain(name=terrain.name, boxes=boxes, ground=terrain.ground, meshes=tuple(meshes),
+                   metadata={**terrain.metadata, "scaled_by": factor})
 
 
 def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
@@ -115,8 +155,13 @@ def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
     rays = pixel_rays(bundle.intrinsics, h, w)
     frames, bodies, scenes = [], [], []
     for i, t in enumerate(valid_idx):
-        px = contact_pixels(bundle.mask[t], bundle.depth[t], clouds.edges[i], band_px=cfg.contact_band_px,
-                            exclusion_px=cfg.edge_exclusion_px)
+        px = contact_pixels(
+            bundle.mask[t],
+            bundle.depth[t],
+            band_px=cfg.contact_band_px,
+            edge_rel=cfg.depth_edge_rel,
+            exclusion_px=cfg.edge_exclusion_px,
+        )
         if not px.any():
             continue
         c2w = bundle.cam_to_world[t]
@@ -163,7 +208,9 @@ def set_feet(pb: Problem, bundle, valid_idx, tau, s, cfg, feet: dict) -> int:
             continue
         q = bundle.surface_cam[valid_idx][:, idx]
         p = world_of(q, tau, s, c2w)
-        phi = pb.sdf(p.reshape(-1, 3) * (pb.sdf_scale / s))[0].reshape(p.shape[:2]) * (s / pb.sdf_scale)
+        phi = pb.sdf(p.reshape(-1, 3) * (pb.sdf_scale / s))[0].reshape(p.shape[:2]) * (
+            s / pb.sdf_scale
+        )
         low = np.argmin(phi, axis=1)
         near = np.abs(phi[np.arange(len(low)), low]) < cfg.foot_snap_dist
         frames.append(np.flatnonzero(near))
@@ -206,13 +253,24 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     h, w = bundle.image_size
     person_depth = [bundle.depth[t][bundle.mask[t] & (bundle.depth[t] > 0)] for t in valid_idx]
     s0 = initial_scale(person_depth, surf, facing)
-    clouds = split_clouds(bundle, valid_idx=valid_idx, edge_rel=cfg.depth_edge_rel, stride=cfg.cloud_stride,
-                          voxel_units=cfg.cloud_voxel / s0, mask_dilation_px=cfg.mask_dilation_px)
+    clouds = split_clouds(
+        bundle,
+        valid_idx=valid_idx,
+        edge_rel=cfg.depth_edge_rel,
+        stride=cfg.cloud_stride,
+        voxel_units=cfg.cloud_voxel / s0,
+        mask_dilation_px=cfg.mask_dilation_px,
+    )
     timings["backproject_s"] = time.perf_counter() - t0
 
     tau, s = np.zeros((len(valid_idx), 3)), s0
-    report: dict = {"mode": mode, "frames": int(bundle.num_frames), "valid_frames": int(len(valid_idx)),
-                    "image_size": [h, w], "scale_init": s0}
+    report: dict = {
+        "mode": mode,
+        "frames": int(bundle.num_frames),
+        "valid_frames": int(len(valid_idx)),
+        "image_size": [h, w],
+        "scale_init": s0,
+    }
     t1 = time.perf_counter()
     if mode != "raw":
         tau, s = align(pb, body_cam, clouds.person_cam, tau, s, cfg, body_visible=body_vis)
@@ -220,8 +278,12 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     report["scale_align"] = s
 
     t2 = time.perf_counter()
-    bounds = scene_bounds(world_of(bundle.joints_cam[valid_idx], tau, s, bundle.cam_to_world[valid_idx]), cfg)
-    terrain, tsdf = build_scene(s * clouds.background_w, clouds.background_n, bounds, cfg, "reconstruct")
+    bounds = scene_bounds(
+        world_of(bundle.joints_cam[valid_idx], tau, s, bundle.cam_to_world[valid_idx]), cfg
+    )
+    terrain, tsdf = build_scene(
+        s * clouds.background_w, clouds.background_n, bounds, cfg, "reconstruct"
+    )
     timings["terrain_s"] = time.perf_counter() - t2
     pb.sdf, pb.sdf_scale = (terrain.sdf if tsdf is None else tsdf.query), s
 
@@ -229,40 +291,59 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     if mode == "full":
         n_ct = set_contacts(pb, bundle, valid_idx, clouds, tau, s, cfg)
         n_ft = set_feet(pb, bundle, valid_idx, tau, s, cfg, foot_points(bundle))
-        set_chamfer(pb, chamfer_pairs(tau, s, body_cam, clouds.person_cam, cfg.chamfer_max_dist, body_vis))
+        set_chamfer(
+            pb, chamfer_pairs(tau, s, body_cam, clouds.person_cam, cfg.chamfer_max_dist, body_vis)
+        )
         set_pen(pb, bundle, valid_idx, tau, s, cfg)
         report["loss_before"] = evaluate(tau, s, pb, cfg)
         s_align = s
         for k in range(cfg.refine_outer_iters):
             tau, s = minimize(tau, s, pb, cfg, iters=cfg.lbfgs_iters)
             if k + 1 < cfg.refine_outer_iters:
-                set_chamfer(pb, chamfer_pairs(tau, s, body_cam, clouds.person_cam, cfg.chamfer_max_dist,
-                                              body_vis))
+                set_chamfer(
+                    pb,
+                    chamfer_pairs(
+                        tau, s, body_cam, clouds.person_cam, cfg.chamfer_max_dist, body_vis
+                    ),
+                )
                 set_pen(pb, bundle, valid_idx, tau, s, cfg)
         report["loss_after"] = evaluate(tau, s, pb, cfg)
         report.update(contact_pairs=n_ct, foot_snaps=n_ft)
-        if abs(s / s_align - 1) > 1e-4:  # the scene follows the refined scale
-            terrain, _ = build_scene(s * clouds.background_w, clouds.background_n, bounds * (s / s_align), cfg,
-                                     "reconstruct")
+        if abs(s / s_align - 1) > 1e-9:  # the scene follows the refined scale
+            terrain = scaled_terrain(terrain, s / s_align)
     timings["refine_s"] = time.perf_counter() - t3
     report["scale"] = s
 
     joints_w = world_of(bundle.joints_cam[valid_idx], tau, s, bundle.cam_to_world[valid_idx])
-    motion = HumanMotion(bundle.joint_names, _fill_dropped(joints_w, valid_idx, bundle.num_frames),
-                         bundle.fps, dict(bundle.parts), source="meshmimic reconstruct")
+    motion = HumanMotion(
+        bundle.joint_names,
+        _fill_dropped(joints_w, valid_idx, bundle.num_frames),
+        bundle.fps,
+        dict(bundle.parts),
+        source="meshmimic reconstruct",
+    )
     timings["total_s"] = time.perf_counter() - t0
     timings["frames_per_s"] = bundle.num_frames / timings["total_s"]
-    timings["optimise_frames_per_s"] = bundle.num_frames / max(timings["align_s"] + timings["refine_s"], 1e-9)
+    timings["optimise_frames_per_s"] = bundle.num_frames / max(
+        timings["align_s"] + timings["refine_s"], 1e-9
+    )
     report["timings"] = timings
     report["background_points"] = int(len(clouds.background_w))
-    report["terrain"] = {"boxes": len(terrain.boxes), "ground": bool(terrain.ground),
-                         **({"fit_error": terrain.metadata["fit_error"]} if "fit_error" in terrain.metadata
-                            else {})}
+    report["terrain"] = {
+        "boxes": len(terrain.boxes),
+        "ground": bool(terrain.ground),
+        **({"fit_error": terrain.metadata["fit_error"]} if "fit_error" in terrain.metadata else {}),
+    }
     if bundle.truth is not None:
         from meshmimic_envs.reconstruct.metrics import reconstruction_metrics
 
-        report["metrics"] = reconstruction_metrics(motion, terrain, bundle.truth.motion(),
-                                                   bundle.truth.terrain(), segment=cfg.segment_frames)
+        report["metrics"] = reconstruction_metrics(
+            motion,
+            terrain,
+            bundle.truth.motion(),
+            bundle.truth.terrain(),
+            segment=cfg.segment_frames,
+        )
         report["metrics"]["scale_error"] = s / bundle.truth.scale - 1.0
     return motion, terrain, report
 
