@@ -117,12 +117,10 @@ def test_kinematic_replay_tracks_perfectly_without_penetration(env_id, env_test_
         if depth > deepest:
             deepest, where = depth, frame
         assert not any(v for k, v in env.termination_terms().items() if k != "time_out")
-    # exp(-err/std^2) is 1 at zero error: poses match exactly
-    for k in EXP_TERMS[:4]:
+    # exp(-err/std^2) is 1 at zero error: poses and velocities match exactly (the clip's body
+    # velocities are MuJoCo's velocity kinematics of the same qpos/qvel the replay sets)
+    for k in EXP_TERMS:
         assert worst[k] > 1.0 - 1e-6, (k, worst[k])
-    # the clip's velocities are finite differences, the robot's are J(q) qvel: equal to O(dt^2)
-    for k in EXP_TERMS[4:]:
-        assert mean[k] > 0.99 and worst[k] > 0.8, (k, mean[k], worst[k])
     assert deepest <= 0.01, (
         f"{env_id}: the clip penetrates the terrain by {deepest * 100:.2f} cm at frame {where} "
         f"(MuJoCo collision geoms of the robot against the floor and terrain)"
