@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import sys
@@ -96,18 +97,26 @@ def _deploy(args) -> int:
         domain = args.domain if args.domain is not None else 0
     from meshmimic_envs.deploy.backends.unitree_sdk2 import UnitreeSdk2Backend
 
-    backend = UnitreeSdk2Backend(args.interface, domain, mocap=bundle.metadata.state_estimation)
-    try:
-        backend.wait_for_state(args.wait)
-        controller = G1Controller(bundle, backend, clip=clip, cfg=cfg)
+    # the SDK prints reader errors to stdout (from DDS threads): keep stdout for the JSON summary
+    record = None
+    with contextlib.redirect_stdout(sys.stderr):
         try:
-            summary = controller.run(args.duration)
-        except KeyboardInterrupt:
-            controller.estop("keyboard interrupt")
-            summary = controller.summary()
-    finally:
-        backend.close()
-        record = sim_proc.stop() if sim_proc is not None else None
+            backend = UnitreeSdk2Backend(
+                args.interface, domain, mocap=bundle.metadata.state_estimation
+            )
+            try:
+                backend.wait_for_state(args.wait)
+                controller = G1Controller(bundle, backend, clip=clip, cfg=cfg)
+                try:
+                    summary = controller.run(args.duration)
+                except KeyboardInterrupt:
+                    controller.estop("keyboard interrupt")
+                    summary = controller.summary()
+            finally:
+                backend.close()
+        finally:
+            if sim_proc is not None:
+                record = sim_proc.stop()
     summary["dds"] = {
         "domain": domain,
         "interface": args.interface,

@@ -68,6 +68,7 @@ class DdsSimulator:
         self.s = sdk2.init_dds(cfg.domain_id, cfg.interface)
         self.sim = MujocoSim(cfg.sim, terrain=terrain)
         self.sim.reset(np.asarray(qpos0, dtype=np.float64))
+        self._closed = False
         self._inbox: list = []
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
@@ -88,6 +89,8 @@ class DdsSimulator:
         self._cmd_sub.Init(self._on_lowcmd, 0)
 
     def _on_lowcmd(self, msg) -> None:
+        if self._closed:
+            return
         if not sdk2.crc_ok(msg):
             self.stats["bad_crc"] += 1
             return
@@ -196,12 +199,15 @@ class DdsSimulator:
         }
 
     def close(self) -> None:
-        self._cmd_sub.Close()
-        self._state_pub.Close()
-        self._odom_pub.Close()
+        """Stop taking commands; the channels are retired (see ``UnitreeSdk2Backend.close``)."""
+        self._closed = True
+        sdk2.retire(self._cmd_sub, self._state_pub, self._odom_pub)
 
 
 def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results) -> None:
+    import sys
+
+    sys.stdout = sys.stderr  # the SDK prints reader errors; the parent's stdout may carry JSON
     try:
         terrain = None
         if scene:

@@ -106,6 +106,14 @@ def init_dds(domain_id: int, interface: str | None) -> Sdk:
     return s
 
 
+_RETIRED: list = []
+
+
+def retire(*channels) -> None:
+    """Keep closed DDS channels alive until the process ends (see ``UnitreeSdk2Backend.close``)."""
+    _RETIRED.extend(c for c in channels if c is not None)
+
+
 def crc_ok(msg) -> bool:
     """True if ``msg.crc`` equals the SDK's CRC32 of the message."""
     return int(sdk().crc.Crc(msg)) == int(msg.crc)
@@ -219,6 +227,7 @@ class UnitreeSdk2Backend:
         self.interface, self.domain_id = interface, domain_id
         self.check_state_crc = check_state_crc
         self._lock = threading.Lock()
+        self._closed = False
         self._state: RobotState | None = None
         self._mode_machine: int | None = None
         self._torso: tuple[np.ndarray, np.ndarray | None, float] | None = None
@@ -237,6 +246,8 @@ class UnitreeSdk2Backend:
             self._mocap_sub.Init(self._on_odometry, 0)
 
     def _on_lowstate(self, msg) -> None:
+        if self._closed:
+            return
         stamp = time.monotonic()
         if self.check_state_crc and not crc_ok(msg):
             self.bad_state_crc += 1
@@ -247,6 +258,8 @@ class UnitreeSdk2Backend:
             self.states_received += 1
 
     def _on_odometry(self, msg) -> None:
+        if self._closed:
+            return
         p = msg.pose.pose.position
         v = msg.twist.twist.linear
         vel = None if msg.twist.covariance[0] < 0 else np.array([v.x, v.y, v.z])
@@ -298,6 +311,8 @@ class UnitreeSdk2Backend:
 
     def send(self, cmd: MotorCommand) -> None:
         mode_machine = self._mode_machine
+        if self._closed:
+            raise MeshMimicError("send() on a closed UnitreeSdk2Backend")
         if mode_machine is None:
             self.commands_skipped += 1  # the robot has not spoken yet: no mode_machine to copy
             return
@@ -310,7 +325,8 @@ class UnitreeSdk2Backend:
             time.sleep(delay)
 
     def close(self) -> None:
-        for ch in (self._sub, self._mocap_sub):
-            if ch is not None:
-                ch.Close()
-        self._pub.Close()
+        """Stop reading and writing. The DDS entities are retired, not deleted: deleting a reader
+        while its listener fires, concurrently with a write elsewhere in the process, deadlocks
+        cyclonedds (seen with the simulator publishing at 500 Hz); they go with the process."""
+        self._closed = True
+        retire(self._sub, self._mocap_sub, self._pub)
