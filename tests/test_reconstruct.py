@@ -150,4 +150,4 @@ def test_noisy_capture_lower_loss_and_error_end_to_end(tmp_path):
     full = report["metrics"]
     assert full["root_error_m"] < raw["metrics"]["root_error_m"]
     assert full["w_mpjpe_m"] < raw["metrics"]["w_mpjpe_m"]
-    assert abs(report["scale"] / truth["scale"] - 1) < abs(raw["scale"] / truth["scale"] - 1)
+    assert abs(report["scale"] / truth["scale"] - 1) < 0.02
