@@ -129,9 +129,14 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     }
 
 
-def rollout_video(scene: str, out_dir: Path, seconds: float = 4.0) -> dict:
-    """Roll out ``MeshMimic-<scene>-v0`` (play mode) with the reference-replay policy; write mp4 and
-    a plot."""
+def rollout_video(scene: str, out_dir: Path, *, stride: int = 2, max_seconds: float = 8.0) -> dict:
+    """Two videos of ``MeshMimic-<scene>-v0`` and a reward plot.
+
+    ``<scene>_reference.mp4``: the reference clip replayed kinematically on its terrain (what the policy
+    must learn); ``<scene>_rollout.mp4``: a physics rollout (play mode) of a PD policy that targets the
+    reference joint angles, with the reference as a translucent ghost. Without a trained policy that
+    rollout falls within a second or two: tracking needs a policy (``meshmimic train``).
+    """
     import gymnasium as gym
     import imageio.v2 as imageio
     import matplotlib
@@ -140,33 +145,58 @@ def rollout_video(scene: str, out_dir: Path, seconds: float = 4.0) -> dict:
     import matplotlib.pyplot as plt
 
     import meshmimic_envs  # noqa: F401  (registers the envs)
+    from meshmimic_envs.robots import g1
 
-    env = gym.make(f"MeshMimic-{scene}-v0", render_mode="rgb_array", play=True)
-    obs, info = env.reset(seed=0)
-    frames, rewards = [env.render()], []
-    steps = int(seconds * 50)
-    for _ in range(steps):
-        action = np.zeros(env.action_space.shape, dtype=np.float32)
-        if hasattr(env.unwrapped, "reference_action"):
-            action = env.unwrapped.reference_action()
-        obs, reward, terminated, truncated, info = env.step(action)
-        rewards.append(reward)
+    env = gym.make(
+        f"MeshMimic-{scene}-v0", render_mode="rgb_array", play=True, width=400, height=300
+    )
+    base = env.unwrapped
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env.reset(seed=0)
+    last = min(base.ref.num_frames, int(max_seconds * base.ref.fps))
+    frames = []
+    for frame in range(0, last, stride):
+        base.set_reference_state(frame)
         frames.append(env.render())
+    reference = out_dir / f"{scene}_reference.mp4"
+    imageio.mimsave(reference, frames, fps=base.ref.fps / stride)
+
+    env.reset(seed=0, options={"frame": 0})
+    frames, rewards, terms = [env.render()], [], {}
+    for step in range(last):
+        ref_joint_pos = base.ref.qpos[min(base.frame, base.ref.num_frames - 1), 7:]
+        action = (ref_joint_pos - g1.DEFAULT_JOINT_POS) / g1.ACTION_SCALE
+        _, reward, terminated, truncated, info = env.step(action.astype(np.float32))
+        rewards.append(reward)
+        for k, v in info.items():
+            if k.startswith("reward_"):
+                terms.setdefault(k[7:], []).append(v)
+        if step % stride == 0:
+            frames.append(env.render())
         if terminated or truncated:
             break
     env.close()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    video = out_dir / f"{scene}_rollout.mp4"
-    imageio.mimsave(video, frames, fps=50)
-    fig, ax = plt.subplots(figsize=(6, 3))
-    ax.plot(np.arange(len(rewards)) / 50.0, rewards)
+    rollout = out_dir / f"{scene}_rollout.mp4"
+    imageio.mimsave(rollout, frames, fps=50 / stride)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    t = np.arange(len(rewards)) / 50.0
+    ax.plot(t, rewards, color="k", lw=2, label="total")
+    for k, v in terms.items():
+        ax.plot(t, v, lw=0.8, label=k)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("reward per step")
-    ax.set_title(f"MeshMimic-{scene}-v0, reference-replay PD policy")
+    ax.set_title(f"MeshMimic-{scene}-v0: PD on reference joints (no policy), play mode")
+    ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     fig.savefig(out_dir / f"{scene}_reward.png", dpi=110)
     plt.close(fig)
-    return {"video": str(video), "steps": len(rewards), "mean_reward": float(np.mean(rewards))}
+    return {
+        "reference_video": str(reference),
+        "rollout_video": str(rollout),
+        "rollout_steps": len(rewards),
+        "terminated": bool(terminated),
+        "mean_reward": float(np.mean(rewards)),
+    }
 
 
 def run(out: Path, sequence: int = 0, scene: str = "CB2") -> dict:

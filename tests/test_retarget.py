@@ -287,3 +287,34 @@ def _box_files(i: int):
     from meshmimic_envs import assets
 
     return assets.climb_box_files(i)
+
+
+def test_infeasible_qp_falls_back_to_soft_anchors_and_no_deeper_penetration(standing_on_box):
+    """The same infeasible frame with the fallbacks on: the step is taken, no sphere goes deeper."""
+    motion, terrain = standing_on_box
+    kin = G1Kinematics()
+    kp = scale_keypoints(human_keypoints(motion), 0.83)[0]
+    mesh = build_interaction_mesh(kp, terrain.surface_points(60, np.random.default_rng(0)))
+    q = g1.default_qpos()
+    q[2] += BOX_TOP - 0.02  # feet 2 cm inside the box top
+    kin.set(q)
+    before = np.asarray(terrain.sdf(kin.collision_points())[0]) - kin.point_radius
+    pos, rot = kin.body_pose(kin.foot_bodies[0])
+    far = {kin.foot_bodies[0]: (pos + np.array([0.5, 0.0, 0.0]), rot)}
+    out = solve_frame(
+        kin,
+        q,
+        q,
+        mesh,
+        terrain,
+        RetargetCfg(),
+        goals=FrameGoals(anchors=far),
+        iters=2,
+        trust_region=0.01,
+        dt=1 / 30,
+        frame=7,
+    )
+    kin.set(out)
+    after = np.asarray(terrain.sdf(kin.collision_points())[0]) - kin.point_radius
+    inside = before < 0
+    assert inside.any() and np.all(after[inside] >= before[inside] - 1e-3)

@@ -95,9 +95,14 @@ def build_frame_qp(
     trust_region: float,
     dt: float,
     soft_anchors: bool = False,
+    relax_penetration: bool = False,
 ) -> FrameQP:
     """The QP of one SQP iteration at ``qpos`` (see the module docstring). Calls
-    ``kin.set(qpos)``."""
+    ``kin.set(qpos)``.
+
+    ``relax_penetration``: a sphere already inside the terrain must only not go deeper
+    (``grad . J dq >= 0``) instead of recovering this step; ``dq = 0`` is then feasible, so the QP
+    always is (the last fallback of :func:`solve_frame`; the penetration correction runs after)."""
     nv = kin.nv
     kin.set(qpos)
     P = np.zeros((nv, nv))
@@ -132,6 +137,8 @@ def build_frame_qp(
     for i in np.flatnonzero(clearance < cfg.activation_distance):
         jp = kin.point_jacobian(pts[i], kin.point_body[i])
         need = min(cfg.collision_margin - clearance[i], _MAX_RECOVERY)
+        if relax_penetration:
+            need = min(need, 0.0)
         g_rows.append(-(grad[i] @ jp))
         h_rows.append(-need)
         g_names.append(
@@ -282,8 +289,8 @@ def solve_frame(
     QP solver's tolerance-level overshoot).
 
     Raises:
-        RetargetFailed: a QP is infeasible (after one retry with soft anchors if
-        ``cfg.soften_on_infeasible``);
+        RetargetFailed: a QP is infeasible (after retries with soft anchors, then also with
+            penetrating spheres only kept from going deeper, if ``cfg.soften_on_infeasible``);
             the message names the frame and the active constraints.
     """
     q = np.array(qpos_init, dtype=float, copy=True)
@@ -307,6 +314,21 @@ def solve_frame(
                 soft_anchors=True,
             )
             dq = solve_frame_qp(qp_soft, cfg.solver)
+        if dq is None and cfg.soften_on_infeasible:
+            qp_relaxed = build_frame_qp(
+                kin,
+                q,
+                qpos_prev,
+                mesh,
+                terrain,
+                cfg,
+                goals=goals,
+                trust_region=trust_region,
+                dt=dt,
+                soft_anchors=True,
+                relax_penetration=True,
+            )
+            dq = solve_frame_qp(qp_relaxed, cfg.solver)
         if dq is None:
             active = qp.active_constraints()
             shown = "; ".join(active[:20]) + (
