@@ -132,10 +132,10 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
 def rollout_video(scene: str, out_dir: Path, *, stride: int = 2, max_seconds: float = 8.0) -> dict:
     """Two videos of ``MeshMimic-<scene>-v0`` and a reward plot.
 
-    ``<scene>_reference.mp4``: the reference clip replayed kinematically on its terrain (what the policy
-    must learn); ``<scene>_rollout.mp4``: a physics rollout (play mode) of a PD policy that targets the
-    reference joint angles, with the reference as a translucent ghost. Without a trained policy that
-    rollout falls within a second or two: tracking needs a policy (``meshmimic train``).
+    ``<scene>_reference.mp4``: the reference clip replayed kinematically on its terrain (what the
+    policy must learn); ``<scene>_rollout.mp4``: a physics rollout (play mode) of a PD policy that
+    targets the reference joint angles, with the reference as a translucent ghost. Without a trained
+    policy that rollout falls within a second or two: tracking needs a policy (``meshmimic train``).
     """
     import gymnasium as gym
     import imageio.v2 as imageio

@@ -76,8 +76,8 @@ class RetargetCfg:
     anchor_touch_distance: float = 0.02
     """A robot foot is on the surface when its lowest collision point is this close, m."""
     soften_on_infeasible: bool = True
-    """If a QP is infeasible, retry it with stance anchoring as a penalty, then also with penetrating
-    spheres only kept from going deeper, before raising."""
+    """If a QP is infeasible, retry it with stance anchoring as a penalty, then also with
+    penetrating spheres only kept from going deeper, before raising."""
     solver: str = "clarabel"
     """QP solver name for ``qpsolvers.solve_qp`` (clarabel, osqp, proxsuite, daqp, quadprog...)."""
 
