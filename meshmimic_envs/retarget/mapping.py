@@ -77,12 +77,13 @@ def foot_anchor(
     """``(T, 3)`` scaling centre at the support: a soft-min over the foot keypoints' heights, or the
     supporting hand while both feet are off the terrain.
 
-    ``a_t = sum_i w_i p_i / sum_i w_i`` with ``w_i = exp(-(z_i - min_j z_j) / softness)`` over both
-    ankles and toes. With ``clearance`` ((T, K) distance of every keypoint to the terrain, m), a hand
-    takes over while it rests on a surface and no foot is near one (a vault, a hang):
+    ``a_t = sum_i w_i p_i / sum_i w_i`` with ``w_i = exp(-(z_i - min_j z_j) / softness)`` over
+    both ankles and toes. With ``clearance`` ((T, K) distance of every keypoint to the terrain, m),
+    a hand takes over while it rests on a surface and no foot is near one (a vault, a hang):
     ``a_t <- (1 - g) a_t + g p_hand`` with ``g = clip((c_feet - 0.10) / 0.05, 0, 1) *
     clip((0.10 - c_hand) / 0.03, 0, 1)``, ``c_feet`` the lowest foot clearance and ``c_hand`` the
-    lower hand's. Smoothed over time (Gaussian, ``sigma_frames``): continuous, unlike the lowest foot.
+    lower hand's. Smoothed over time (Gaussian, ``sigma_frames``): continuous, unlike the lowest
+    foot.
     """
     idx = [KEYPOINT_PARTS.index(p) for pair in FOOT_PARTS for p in pair]
     feet = keypoints[:, idx]  # (T, 4, 3)
