@@ -24,6 +24,7 @@ from meshmimic_envs.terrain import (
 )
 from meshmimic_envs.terrain.fit import half_density_edges
 from meshmimic_envs.terrain.normals import estimate_normals, orient_normals
+from meshmimic_envs.terrain.readers import load_points_file
 
 
 def _noisy(terrain: Terrain, n: int, noise: float, outliers: float, seed: int) -> np.ndarray:
@@ -60,7 +61,9 @@ def test_half_density_edge_of_a_blurred_uniform():
 
 
 def test_normals_oriented_outwards_on_a_box():
-    t = Terrain.from_boxes([Box(center=(0, 0, 0.5), half_extents=(0.6, 0.4, 0.5), yaw=0.3)], ground=False)
+    t = Terrain.from_boxes(
+        [Box(center=(0, 0, 0.5), half_extents=(0.6, 0.4, 0.5), yaw=0.3)], ground=False
+    )
     pts, true_n = t.surface_points(6000, rng=1, return_normals=True)
     n = orient_normals(pts, estimate_normals(pts, k=16))
     agree = (n * true_n).sum(axis=1)
@@ -87,7 +90,7 @@ def test_fit_procedural_steps_and_ramp():
     stairs = steps(num_steps=3, rise=0.15, run=0.4, width=1.0, start_xy=(0.0, 0.0))
     wedge = ramp(start_xy=(0.0, 1.5), length=1.6, width=1.0, height=0.4)
     truth = Terrain(name="stairs+ramp", boxes=stairs, meshes=(wedge,))
-    cloud = _noisy(truth, 30000, noise=0.01, outliers=0.05, seed=3)
+    cloud = _noisy(truth, 24000, noise=0.01, outliers=0.05, seed=3)
     fitted = fit_terrain(cloud, cfg=FitCfg(noise=0.01))
     assert len(fitted.boxes) == 3 and len(fitted.meshes) == 1
     xy = np.array([[0.2, 0.0], [0.6, 0.0], [1.0, 0.0], [0.8, 1.5], [1.4, 1.5], [3.0, 3.0]])
@@ -101,8 +104,11 @@ def test_fit_with_given_normals_and_rotated_box():
     box = Box(center=(0.2, -0.1, 0.3), half_extents=(0.7, 0.35, 0.3), yaw=0.6)
     truth = Terrain.from_boxes([box])
     pts, nrm = truth.surface_points(15000, rng=4, return_normals=True)
-    fitted = fit_terrain(pts + np.random.default_rng(5).normal(scale=0.005, size=pts.shape), nrm,
-                         cfg=FitCfg(noise=0.005))
+    fitted = fit_terrain(
+        pts + np.random.default_rng(5).normal(scale=0.005, size=pts.shape),
+        nrm,
+        cfg=FitCfg(noise=0.005),
+    )
     (got,) = fitted.boxes
     assert abs(got.top_height - 0.6) < 0.005
     assert abs(math.remainder(got.yaw - box.yaw, math.pi / 2)) < math.radians(1.0)
@@ -131,16 +137,33 @@ def test_fit_bad_clouds():
 
 
 def test_cli_fit_and_info(tmp_path, capsys):
-    truth = Terrain.from_boxes([Box(center=(0, 0, 0.25), half_extents=(0.5, 0.5, 0.25))], name="cube")
-    pts = truth.surface_points(12000, rng=0) + np.random.default_rng(1).normal(scale=0.005,
-                                                                                size=(12000, 3))
+    truth = Terrain.from_boxes(
+        [Box(center=(0, 0, 0.25), half_extents=(0.5, 0.5, 0.25))], name="cube"
+    )
+    pts = truth.surface_points(8000, rng=0) + np.random.default_rng(1).normal(
+        scale=0.005, size=(8000, 3)
+    )
     np.save(tmp_path / "cloud.npy", pts)
     np.savetxt(tmp_path / "cloud.xyz", pts)
     trimesh.PointCloud(pts).export(tmp_path / "cloud.ply")
-    for ext in ("npy", "xyz", "ply"):
+    for ext in ("xyz", "ply"):  # every format reads back the same points
+        np.testing.assert_allclose(load_points_file(tmp_path / f"cloud.{ext}"), pts, atol=1e-6)
+    for ext in ("npy",):
         out = tmp_path / f"fit_{ext}"
-        assert cli_main(["terrain", "fit", str(tmp_path / f"cloud.{ext}"), "--out", str(out),
-                         "--noise", "0.005"]) == 0
+        assert (
+            cli_main(
+                [
+                    "terrain",
+                    "fit",
+                    str(tmp_path / f"cloud.{ext}"),
+                    "--out",
+                    str(out),
+                    "--noise",
+                    "0.005",
+                ]
+            )
+            == 0
+        )
         assert (out / "terrain.obj").is_file() and (out / "primitives.json").is_file()
         cfg = json.loads((out / "fit_config.json").read_text())
         assert cfg["cfg"]["noise"] == 0.005
@@ -152,8 +175,12 @@ def test_cli_fit_and_info(tmp_path, capsys):
     assert info["name"] == "cloud" and len(info["boxes"]) == 1 and info["union_mesh"]["watertight"]
     assert cli_main(["terrain", "info", str(assets.climb_box_files(0)[0])]) == 0
     (tmp_path / "cloud.pcd").write_text("x")
-    assert cli_main(["terrain", "fit", str(tmp_path / "cloud.pcd"), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        cli_main(["terrain", "fit", str(tmp_path / "cloud.pcd"), "--out", str(tmp_path / "o")]) == 2
+    )
     assert "unknown point-cloud format '.pcd'" in capsys.readouterr().err
     np.save(tmp_path / "flat.npy", np.zeros((5, 2)))
-    assert cli_main(["terrain", "fit", str(tmp_path / "flat.npy"), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        cli_main(["terrain", "fit", str(tmp_path / "flat.npy"), "--out", str(tmp_path / "o")]) == 2
+    )
     assert "flat.npy: points must have shape (N, 3)" in capsys.readouterr().err

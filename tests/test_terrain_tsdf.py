@@ -34,7 +34,9 @@ def test_tsdf_from_mesh_within_half_a_voxel():
 def test_tsdf_of_a_terrain_and_a_ramp_mesh():
     wedge = ramp(start_xy=(0, 0), length=1.5, width=0.8, height=0.4, yaw=0.2)
     truth = Terrain(name="r", meshes=(wedge,), boxes=(BOX,))
-    grid = TSDF.from_mesh(truth, 0.05, TRUNC, bounds=np.array([[-0.6, -0.6, -0.2], [1.8, 1.0, 0.9]]))
+    grid = TSDF.from_mesh(
+        truth, 0.05, TRUNC, bounds=np.array([[-0.6, -0.6, -0.2], [1.8, 1.0, 0.9]])
+    )
     p = _queries(grid, seed=1)
     assert np.abs(grid.query(p)[0] - _analytic(p, truth)).max() <= 0.05 / 2
 
@@ -44,8 +46,9 @@ def test_tsdf_gradient_is_the_interpolant_derivative():
     p = _queries(grid, 500, seed=2)
     _, g = grid.query(p)
     h = 1e-6
-    fd = np.stack([(grid.query(p + h * e)[0] - grid.query(p - h * e)[0]) / (2 * h) for e in np.eye(3)],
-                  axis=1)
+    fd = np.stack(
+        [(grid.query(p + h * e)[0] - grid.query(p - h * e)[0]) / (2 * h) for e in np.eye(3)], axis=1
+    )
     # away from cell faces (where the derivative jumps) they agree to round-off
     u = (p - grid.origin) / VOXEL
     inner = (np.abs(u - np.round(u)) > 1e-3).all(axis=1)

@@ -1,8 +1,8 @@
 """Chamfer distance between point sets: the scene-reconstruction metric.
 
-``CD(A, B) = 1/2 (mean_{a in A} min_{b in B} |a - b| + mean_{b in B} min_{a in A} |a - b|)`` in metres
-(the symmetric mean of the two directed mean nearest-neighbour distances, not squared), with nearest
-neighbours from scipy's KD-tree.
+``CD(A, B) = 1/2 (mean_{a in A} min_{b in B} |a - b| + mean_{b in B} min_{a in A} |a - b|)`` in
+metres (the symmetric mean of the two directed mean nearest-neighbour distances, not squared), with
+nearest neighbours from scipy's KD-tree.
 """
 
 from __future__ import annotations
@@ -16,7 +16,9 @@ from meshmimic_envs.errors import InvalidTerrain
 def _cloud(points: np.ndarray, name: str) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-        raise InvalidTerrain(f"chamfer_distance: {name} must have shape (N, 3) with N >= 1, got {p.shape}")
+        raise InvalidTerrain(
+            f"chamfer_distance: {name} must have shape (N, 3) with N >= 1, got {p.shape}"
+        )
     if not np.isfinite(p).all():
         raise InvalidTerrain(f"chamfer_distance: {name} holds NaN or inf")
     return p

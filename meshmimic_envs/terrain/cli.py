@@ -14,14 +14,21 @@ def _fit(args) -> int:
     from meshmimic_envs.terrain.readers import load_points_file
 
     points = load_points_file(args.points)
-    overrides = {f.name: getattr(args, f.name) for f in fields(FitCfg)
-                 if getattr(args, f.name, None) is not None}
+    overrides = {
+        f.name: getattr(args, f.name)
+        for f in fields(FitCfg)
+        if getattr(args, f.name, None) is not None
+    }
     overrides.setdefault("name", Path(args.points).stem)
     cfg = FitCfg(**overrides)
     terrain = fit_terrain(points, cfg=cfg)
     out = terrain.save(args.out)
-    resolved = {"command": "meshmimic terrain fit", "points": str(Path(args.points).resolve()),
-                "out": str(out.resolve()), "cfg": asdict(cfg)}
+    resolved = {
+        "command": "meshmimic terrain fit",
+        "points": str(Path(args.points).resolve()),
+        "out": str(out.resolve()),
+        "cfg": asdict(cfg),
+    }
     fd, tmp = tempfile.mkstemp(dir=out, suffix=".json")
     with os.fdopen(fd, "w") as f:
         json.dump(resolved, f, indent=1)
@@ -39,26 +46,45 @@ def _info(args) -> int:
     path = Path(args.file)
     if path.suffix.lower() in POINT_FORMATS and path.suffix.lower() != ".ply":
         pts = load_points_file(path)
-        print(json.dumps({"file": str(path), "points": len(pts), "bounds": [pts.min(0).tolist(),
-                                                                           pts.max(0).tolist()]},
-                         indent=1))
+        print(
+            json.dumps(
+                {
+                    "file": str(path),
+                    "points": len(pts),
+                    "bounds": [pts.min(0).tolist(), pts.max(0).tolist()],
+                },
+                indent=1,
+            )
+        )
         return 0
     print(json.dumps({"file": str(path), **Terrain.load(path).summary()}, indent=1))
     return 0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("terrain", help="fit terrain primitives to point clouds; inspect terrain files")
+    p = sub.add_parser(
+        "terrain", help="fit terrain primitives to point clouds; inspect terrain files"
+    )
     s = p.add_subparsers(dest="terrain_command", metavar="ACTION", required=True)
-    f = s.add_parser("fit", help="fit planar primitives (boxes, ramps) to POINTS.{npy,ply,xyz} (m, z up)")
+    f = s.add_parser(
+        "fit", help="fit planar primitives (boxes, ramps) to POINTS.{npy,ply,xyz} (m, z up)"
+    )
     f.add_argument("points", help="point cloud: .npy (N, 3), .ply, or .xyz/.txt/.csv columns x y z")
-    f.add_argument("--out", required=True, help="folder to write terrain.obj and primitives.json into")
+    f.add_argument(
+        "--out", required=True, help="folder to write terrain.obj and primitives.json into"
+    )
     f.add_argument("--name", help="terrain name (default: the file stem)")
     f.add_argument("--noise", type=float, help="expected noise std of the points, m (default 0.02)")
-    f.add_argument("--min-plane-points", dest="min_plane_points", type=int,
-                   help="smallest planar region kept, points (default 80)")
+    f.add_argument(
+        "--min-plane-points",
+        dest="min_plane_points",
+        type=int,
+        help="smallest planar region kept, points (default 80)",
+    )
     f.add_argument("--seed", type=int, help="RANSAC seed (default 0)")
     f.set_defaults(func=_fit)
-    i = s.add_parser("info", help="describe a terrain (folder, primitives.json, OBJ/STL/PLY) or a cloud")
+    i = s.add_parser(
+        "info", help="describe a terrain (folder, primitives.json, OBJ/STL/PLY) or a cloud"
+    )
     i.add_argument("file")
     i.set_defaults(func=_info)

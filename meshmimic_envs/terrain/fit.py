@@ -2,24 +2,34 @@
 
 Method (``fit_terrain``):
 
-1. Validation, then outlier removal: a point is an outlier when its distance to its ``outlier_k``-th
-   neighbour exceeds ``outlier_ratio`` times the median of that distance (surface points are dense,
-   scattered outliers sparse).
+1. Validation, then outlier removal: a point is an outlier when its distance to its
+   ``outlier_k``-th neighbour exceeds ``outlier_ratio`` times the median of that distance (surface
+   points are dense, scattered outliers sparse).
 2. Normals by local PCA when not given (only their direction is used, not their sign).
-3. Sequential one-point RANSAC (each hypothesis is a point and its normal, scored on a random subset;
-   Schnabel et al., "Efficient RANSAC for point-cloud shape detection", 2007): inliers lie within
-   ``plane_tol`` of the plane with a normal within ``normal_tol_deg``; the best plane is refined by
-   least squares (PCA of its inliers) and split into connected regions on a raster of its plane
-   coordinates. Each region is a planar polygon (the convex hull of its inliers).
-4. Classification by the normal's tilt: horizontal regions are the ground (the lowest large one) or
-   box tops; sloped ones are ramp tops; vertical ones are walls.
-5. Closed solids: each top becomes a :class:`Box` from the ground up. Its yaw comes from the normals of
-   its own walls (the circular mean of ``4 * azimuth``) or else from the minimum-area rectangle of its
-   points; each of its four sides is the plane of a parallel wall next to the top's edge when there is
-   one (its own wall, or the wall of a taller box that hides part of the top), or else the top points'
-   half-density edge (the edge of a uniform distribution blurred by Gaussian noise lies where the
-   density falls to half its plateau). A ramp top becomes the convex solid between its rectangle (edges
-   as above, in the plane) and the ground.
+3. Sequential RANSAC plane extraction (Schnabel et al., "Efficient RANSAC for point-cloud shape
+   detection", 2007). Hypotheses per round: each seed point with its PCA normal, with a 3-point
+   normal (two compatible points 0.2-0.6 m away), and with its gravity-aligned versions (horizontal,
+   vertical). Inliers lie within ``plane_tol`` of the plane with a normal within ``normal_tol_deg``.
+   The best few hypotheses are refined by iterated least squares (LO-RANSAC, Chum et al. 2003),
+   snapped to horizontal/vertical when close, and ranked by MSAC quality; aligned planes win ties
+   (``aligned_preference``). The winner is split into connected regions on a raster of its plane
+   coordinates. Afterwards each region point goes to the nearby compatible plane closest to it.
+4. Classification by tilt: horizontal regions are the ground (the lowest large one) or box tops
+   (touching coplanar pieces merged); sloped ones are ramp faces; vertical ones are walls. Sloped
+   points are re-fitted jointly: per slope orientation, the normal whose offset histogram has the
+   sharpest one or two peaks (a face, or a slab's top and underside).
+5. Closed solids: each top becomes a :class:`Box` from the ground up. Its yaw is the circular mean
+   of ``4 * azimuth`` of its own walls' normals (else the minimum-area rectangle of its points);
+   each of its four sides is the plane of a parallel wall at the top's edge when there is one (its
+   own wall, or a taller neighbour's wall hiding part of it), else the top points' half-density edge
+   (a uniform distribution blurred by Gaussian noise has half its plateau density at the edge). A
+   sloped face becomes a rectangle (edges likewise, the downhill edge moved onto the ground where
+   it meets it); two parallel ones close together are a slab (the convex hull of both rectangles),
+   a lone one is a wedge down to the ground.
+
+Every fitted region is also kept as a :class:`PlanarPolygon` (the convex hull of its inliers).
+Limitations: tops are rectangles (an L-shaped top becomes its bounding rectangle); curved
+surfaces are not modelled.
 """
 
 from __future__ import annotations
@@ -59,7 +69,7 @@ class FitCfg:
     ransac_iterations: int = 200
     """Hypotheses per extracted plane."""
     aligned_preference: float = 0.7
-    """A horizontal/vertical hypothesis wins if it scores at least this fraction of the best free one
+    """A horizontal/vertical hypothesis wins if it scores this fraction of the best free one
     (a free plane through the edges of two tops at different heights can out-score each top)."""
     local_refinements: int = 4
     """Best free and best gravity-aligned hypotheses refined per plane (LO-RANSAC)."""
@@ -86,7 +96,7 @@ class FitCfg:
     min_box_height: float = 0.04
     """Tops lower than this above the ground are part of the ground, m."""
     ground_tol: float = 0.05
-    """The fitted terrain has a ground plane z = 0 if the ground is found within this of z = 0, m."""
+    """The fit has a ground plane z = 0 if the ground is found within this of z = 0, m."""
     max_slab_thickness: float = 0.3
     """Two parallel sloped regions closer than this (m) are the top and underside of one slab."""
     wall_search: float = 0.12
@@ -107,7 +117,9 @@ class _Region:
         return math.degrees(math.acos(min(1.0, abs(float(self.normal[2])))))
 
 
-def _validated(points: np.ndarray, normals: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+def _validated(
+    points: np.ndarray, normals: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None]:
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InvalidTerrain(f"fit_terrain: points must have shape (N, 3), got {p.shape}")
@@ -116,17 +128,23 @@ def _validated(points: np.ndarray, normals: np.ndarray | None) -> tuple[np.ndarr
     bad = ~np.isfinite(p).all(axis=1)
     if bad.any():
         rows = np.flatnonzero(bad)
-        raise InvalidTerrain(f"fit_terrain: points hold NaN or inf in {len(rows)} rows (first: "
-                             f"{rows[:5].tolist()}); drop them before fitting")
+        raise InvalidTerrain(
+            f"fit_terrain: points hold NaN or inf in {len(rows)} rows (first: "
+            f"{rows[:5].tolist()}); drop them before fitting"
+        )
     extent = p.max(axis=0) - p.min(axis=0)
     if np.sort(extent)[-2] < 1e-3 or np.linalg.matrix_rank(p - p.mean(axis=0), tol=1e-6) < 2:
-        raise InvalidTerrain(f"fit_terrain: the points are degenerate (coincident or collinear; extent "
-                             f"{extent.round(4).tolist()} m)")
+        raise InvalidTerrain(
+            f"fit_terrain: the points are degenerate (coincident or collinear; extent "
+            f"{extent.round(4).tolist()} m)"
+        )
     n = None
     if normals is not None:
         n = np.asarray(normals, dtype=np.float64)
         if n.shape != p.shape or not np.isfinite(n).all():
-            raise InvalidTerrain(f"fit_terrain: normals must be finite with shape {p.shape}, got {n.shape}")
+            raise InvalidTerrain(
+                f"fit_terrain: normals must be finite with shape {p.shape}, got {n.shape}"
+            )
         n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     return p, n
 
@@ -183,7 +201,7 @@ def _aligned(points: np.ndarray, normal: np.ndarray) -> list[tuple[np.ndarray, f
 
 
 def _split_regions(points: np.ndarray, normal: np.ndarray, cell: float) -> list[np.ndarray]:
-    """Connected regions (index arrays) of points lying on one plane, by 8-connected raster cells."""
+    """Connected regions (index arrays) of points on one plane, by 8-connected raster cells."""
     u, v = _plane_axes(normal)
     uv = np.c_[points @ u, points @ v]
     ij = np.floor((uv - uv.min(axis=0)) / cell).astype(np.int64)
@@ -195,16 +213,26 @@ def _split_regions(points: np.ndarray, normal: np.ndarray, cell: float) -> list[
     return [np.flatnonzero(lab == k) for k in range(1, count + 1)]
 
 
-def _three_point_normals(points: np.ndarray, normals: np.ndarray, seeds: np.ndarray, pool: np.ndarray,
-                         rng: np.random.Generator, cos_tol: float, radius: float = 0.6) -> np.ndarray:
-    """Normals (H, 3) of planes through each seed and two random compatible points 0.2-0.6 m from it.
+def _three_point_normals(
+    points: np.ndarray,
+    normals: np.ndarray,
+    seeds: np.ndarray,
+    pool: np.ndarray,
+    rng: np.random.Generator,
+    cos_tol: float,
+    radius: float = 0.6,
+) -> np.ndarray:
+    """Normals (H, 3) of planes through each seed and two random compatible points 0.2-0.6 m from
+    it.
 
-    A longer baseline than a PCA neighbourhood gives a far more accurate normal on noisy sloped faces;
-    seeds without two such points keep their own normal.
+    A longer baseline than a PCA neighbourhood gives a far more accurate normal on noisy sloped
+    faces; seeds without two such points keep their own normal.
     """
     tree = cKDTree(points[pool])
     out = normals[seeds].copy()
-    for i, (s, near) in enumerate(zip(seeds, tree.query_ball_point(points[seeds], radius), strict=True)):
+    for i, (s, near) in enumerate(
+        zip(seeds, tree.query_ball_point(points[seeds], radius), strict=True)
+    ):
         cand = pool[near]
         gap = np.linalg.norm(points[cand] - points[s], axis=1)
         cand = cand[(gap > radius / 3) & (np.abs(normals[cand] @ normals[s]) >= cos_tol)]
@@ -218,6 +246,46 @@ def _three_point_normals(points: np.ndarray, normals: np.ndarray, seeds: np.ndar
     return out
 
 
+def _plane_inliers(
+    pts: np.ndarray, nrm: np.ndarray, n: np.ndarray, d: float, tol: float, cos_tol: float
+) -> np.ndarray:
+    return (np.abs(pts @ n - d) < tol) & (np.abs(nrm @ n) >= cos_tol)
+
+
+def _refined_plane(
+    pts: np.ndarray,
+    nrm: np.ndarray,
+    n: np.ndarray,
+    d: float,
+    tol: float,
+    cos_tol: float,
+    cfg: FitCfg,
+) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """Iterated least squares of a plane over its inliers: ``(n, d, inliers, quality)``."""
+    inl = _plane_inliers(pts, nrm, n, d, tol, cos_tol)
+    for _ in range(6):
+        if inl.sum() < 3:
+            break
+        n, d = _snapped(pts[inl], cfg)
+        new = _plane_inliers(pts, nrm, n, d, tol, cos_tol)
+        if new.sum() < 3:
+            break
+        # a slightly tilted plane can out-score the true horizontal/vertical one by taking in the
+        # blurred points along an edge; prefer the gravity-aligned plane when it keeps most of them
+        for cand_n, cand_d in _aligned(pts[new], n):
+            cand = _plane_inliers(pts, nrm, cand_n, cand_d, tol, cos_tol)
+            if cand.sum() >= 0.85 * new.sum():
+                n, d, new = cand_n, cand_d, cand
+                break
+        if (new == inl).all():
+            break
+        inl = new
+    # MSAC quality (truncated quadratic): a plane cutting diagonally through a thin slab takes in
+    # many points but fits none of them well; a true face fits its points to the noise level
+    quality = float(np.maximum(0.0, 1.0 - np.square((pts[inl] @ n - d) / tol)).sum())
+    return n, d, inl, quality
+
+
 def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list[_Region]:
     """Planar regions by sequential one-point RANSAC (step 3 of the module docstring)."""
     rng = np.random.default_rng(cfg.seed)
@@ -229,16 +297,22 @@ def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list
     for _ in range(cfg.max_planes):
         if len(remaining) < cfg.min_plane_points:
             break
-        sub = remaining if len(remaining) <= cfg.ransac_subset else \
-            rng.choice(remaining, cfg.ransac_subset, replace=False)
+        sub = (
+            remaining
+            if len(remaining) <= cfg.ransac_subset
+            else rng.choice(remaining, cfg.ransac_subset, replace=False)
+        )
         seeds = rng.choice(sub, min(cfg.ransac_iterations, len(sub)), replace=False)
-        # hypotheses: each seed's own normal, and its gravity-aligned versions (horizontal plane through
-        # it; vertical plane with its normal's azimuth), which noisy PCA normals rarely hit by themselves
+        # hypotheses: each seed's own normal, a 3-point normal, and its gravity-aligned versions
+        # (horizontal plane through it; vertical plane with its normal's azimuth), which noisy PCA
+        # normals rarely hit by themselves
         raw = normals[seeds]
         flat = np.tile([0.0, 0.0, 1.0], (len(seeds), 1))
         wall = np.c_[raw[:, :2], np.zeros(len(seeds))]
         wall /= np.maximum(np.linalg.norm(wall, axis=1, keepdims=True), 1e-12)
-        free_n = np.concatenate([raw, _three_point_normals(points, normals, seeds, sub, rng, cos_tol)])
+        free_n = np.concatenate(
+            [raw, _three_point_normals(points, normals, seeds, sub, rng, cos_tol)]
+        )
         n0 = np.concatenate([free_n, flat, wall])  # (4H, 3): 2H free, then H flat and H vertical
         d0 = (n0 * np.tile(points[seeds], (4, 1))).sum(axis=1)
         dist = np.abs(points[sub] @ n0.T - d0)  # (S, H)
@@ -246,43 +320,18 @@ def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list
         score = ((dist < tol) & compat).sum(axis=0)
         pts_r, nrm_r = points[remaining], normals[remaining]
 
-        def inliers(n, d, band=tol):
-            return (np.abs(pts_r @ n - d) < band) & (np.abs(nrm_r @ n) >= cos_tol)
-
-        def refined(n, d):
-            inl = inliers(n, d)
-            for _ in range(6):
-                if inl.sum() < 3:
-                    break
-                n, d = _snapped(pts_r[inl], cfg)
-                new = inliers(n, d)
-                if new.sum() < 3:
-                    break
-                # a slightly tilted plane can out-score the true horizontal/vertical one by taking in
-                # the blurred points along an edge; prefer the gravity-aligned plane when it keeps most
-                for cand in _aligned(pts_r[new], n):
-                    cand_inl = inliers(*cand)
-                    if cand_inl.sum() >= 0.85 * new.sum():
-                        n, d, new = cand[0], cand[1], cand_inl
-                        break
-                if (new == inl).all():
-                    break
-                inl = new
-            # MSAC quality (truncated quadratic): a plane cutting diagonally through a thin slab takes
-            # in many points but fits none of them well, a true face fits its points to the noise level
-            quality = float(np.maximum(0.0, 1.0 - np.square((pts_r[inl] @ n - d) / tol)).sum())
-            return n, d, inl, quality
-
-        # locally optimised RANSAC (Chum et al. 2003): refine the best few hypotheses and keep the one
-        # with most inliers after refinement. A noisy seed normal only catches a band of a large
-        # sloped face; refinement widens it to the whole face, while a plane cutting diagonally through
-        # a thin slab (its top at one end, its underside at the other) stays put with fewer points.
+        # locally optimised RANSAC (Chum et al. 2003): refine the best few hypotheses, keep the
+        # best after refinement. A noisy seed normal only catches a band of a large sloped face;
+        # refinement widens it to the whole face, while a plane cutting diagonally through a thin
+        # slab (its top at one end, its underside at the other) fits its points worse.
         h = 2 * len(seeds)
         picks = list(np.argsort(-score[:h])[: cfg.local_refinements])
         picks += list(h + np.argsort(-score[h:])[: cfg.local_refinements])
-        results = [refined(n0[i], float(d0[i])) for i in picks]
+        results = [
+            _refined_plane(pts_r, nrm_r, n0[i], float(d0[i]), tol, cos_tol, cfg) for i in picks
+        ]
         quality = np.array([r[3] for r in results])
-        free, aligned = quality[: len(picks) // 2], quality[len(picks) // 2:]
+        free, aligned = quality[: len(picks) // 2], quality[len(picks) // 2 :]
         if aligned.max() >= cfg.aligned_preference * free.max():
             best = len(picks) // 2 + int(np.argmax(aligned))  # see FitCfg.aligned_preference
         else:
@@ -307,12 +356,14 @@ def extract_planes(points: np.ndarray, normals: np.ndarray, cfg: FitCfg) -> list
     return regions
 
 
-def reassign(points: np.ndarray, normals: np.ndarray, regions: list[_Region], cfg: FitCfg) -> list[_Region]:
+def reassign(
+    points: np.ndarray, normals: np.ndarray, regions: list[_Region], cfg: FitCfg
+) -> list[_Region]:
     """Give each region point to the nearby compatible region whose plane is closest, then re-split.
 
-    Sequential extraction hands a big plane the points of a smaller one where the two meet at a shallow
-    angle (a ramp's upper end joining a platform); near a region means within ``2 * cluster_cell`` of
-    one of its points.
+    Sequential extraction hands a big plane the points of a smaller one where the two meet at a
+    shallow angle (a ramp's upper end joining a platform); near a region means within ``2 *
+    cluster_cell`` of one of its points.
     """
     if len(regions) < 2:
         return regions
@@ -324,7 +375,10 @@ def reassign(points: np.ndarray, normals: np.ndarray, regions: list[_Region], cf
     q, qn = points[members], normals[members]
     cost = np.full((len(members), len(regions)), np.inf)
     for k, r in enumerate(regions):
-        near = cKDTree(points[r.idx]).query(q, k=1, distance_upper_bound=2 * cfg.cluster_cell)[0] < np.inf
+        near = (
+            cKDTree(points[r.idx]).query(q, k=1, distance_upper_bound=2 * cfg.cluster_cell)[0]
+            < np.inf
+        )
         ok = near & (np.abs(qn @ r.normal) >= cos_tol)
         ok |= owner[members] == k
         cost[ok, k] = np.abs(q[ok] @ r.normal - r.offset)
@@ -345,10 +399,12 @@ def reassign(points: np.ndarray, normals: np.ndarray, regions: list[_Region], cf
 
 
 def _offset_peaks(offsets: np.ndarray, tol: float, bin_size: float) -> list[tuple[float, float]]:
-    """Peaks ``(offset, MSAC quality)`` of the offsets of points along one normal (at most two, apart
-    by more than ``2 tol``; the second kept if it has a fifth of the first's quality)."""
+    """Peaks ``(offset, MSAC quality)`` of the offsets of points along one normal (at most two,
+    apart by more than ``2 tol``; the second kept if it has a fifth of the first's quality)."""
     lo, hi = offsets.min() - tol, offsets.max() + tol
-    hist, edges = np.histogram(offsets, bins=max(3, int(np.ceil((hi - lo) / bin_size))), range=(lo, hi))
+    hist, edges = np.histogram(
+        offsets, bins=max(3, int(np.ceil((hi - lo) / bin_size))), range=(lo, hi)
+    )
     half = int(np.ceil(tol / bin_size))
     x = np.arange(-half, half + 1) * bin_size
     quality = np.convolve(hist, np.maximum(0.0, 1.0 - np.square(x / tol)), mode="same")
@@ -364,19 +420,22 @@ def _offset_peaks(offsets: np.ndarray, tol: float, bin_size: float) -> list[tupl
 
 
 def refit_sloped(sloped: list[_Region], points: np.ndarray, cfg: FitCfg) -> list[_Region]:
-    """Re-fit the sloped regions' points jointly: for each slope orientation, the normal whose offset
-    histogram has the sharpest one or two peaks (a face, or a slab's top and underside sharing it),
-    refined by least squares with the clusters' means removed.
+    """Re-fit the sloped regions' points jointly: for each slope orientation, the normal whose
+    offset histogram has the sharpest one or two peaks (a face, or a slab's top and underside
+    sharing it), refined by least squares with the clusters' means removed.
 
     Greedy plane extraction on a thin slab with noisy normals tends to return planes that cut
-    diagonally through it (its top at one end, its underside at the other); the offset histogram along
-    such a plane's normal is smeared, so the search below does not pick it.
+    diagonally through it (its top at one end, its underside at the other); the offset histogram
+    along such a plane's normal is smeared, so the search below does not pick it.
     """
     if not sloped:
         return []
     tol = cfg.plane_tol if cfg.plane_tol is not None else 2.5 * cfg.noise
     pool = np.unique(np.concatenate([r.idx for r in sloped]))
-    seeds = [r.normal if r.normal[2] > 0 else -r.normal for r in sorted(sloped, key=lambda r: -len(r.idx))]
+    seeds = [
+        r.normal if r.normal[2] > 0 else -r.normal
+        for r in sorted(sloped, key=lambda r: -len(r.idx))
+    ]
     out: list[_Region] = []
     for _ in range(4):
         if len(pool) < cfg.min_plane_points or not seeds:
@@ -407,7 +466,9 @@ def refit_sloped(sloped: list[_Region], points: np.ndarray, cfg: FitCfg) -> list
                 continue
             for part in _split_regions(points[idx], n, cfg.cluster_cell):
                 if len(part) >= cfg.min_plane_points:
-                    out.append(_Region(n.copy(), float(np.median(points[idx[part]] @ n)), idx[part]))
+                    out.append(
+                        _Region(n.copy(), float(np.median(points[idx[part]] @ n)), idx[part])
+                    )
         pool = pool[~taken]
         seeds = [s for s in seeds if s @ n < math.cos(math.radians(10.0))]
     return out
@@ -459,7 +520,7 @@ def _polygon(points: np.ndarray, normal: np.ndarray, offset: float) -> PlanarPol
 
 
 def half_density_edges(coords: np.ndarray, bin_size: float = 0.01) -> tuple[float, float]:
-    """Edges (lo, hi) of a blurred uniform 1-D distribution: where the density falls to half its plateau."""
+    """Edges (lo, hi) of a blurred uniform 1-D distribution: where the density halves."""
     c = np.asarray(coords, float)
     if len(c) < 20:
         return float(c.min()), float(c.max())
@@ -475,7 +536,9 @@ def half_density_edges(coords: np.ndarray, bin_size: float = 0.01) -> tuple[floa
     above = np.flatnonzero(hist >= half)
     i, j = int(above[0]), int(above[-1])
 
-    def cross(a: int, b: int) -> float:  # linear interpolation of the half crossing between bins a, b
+    def cross(
+        a: int, b: int
+    ) -> float:  # linear interpolation of the half crossing between bins a, b
         ha, hb = hist[a], hist[b]
         t = 0.0 if hb == ha else (half - ha) / (hb - ha)
         return float(centres[a] + t * (centres[b] - centres[a]))
@@ -491,9 +554,10 @@ def _axis_yaw(normals_xy: np.ndarray, weights: np.ndarray) -> float:
     return float(np.angle(z) / 4.0)
 
 
-def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom: float,
-                  cfg: FitCfg) -> tuple[Box, list[int]]:
-    """A box from a horizontal top region and the walls around it (step 5). Returns the wall ids used."""
+def _box_from_top(
+    top: _Region, walls: list[_Region], points: np.ndarray, bottom: float, cfg: FitCfg
+) -> tuple[Box, list[int]]:
+    """A box from a horizontal top region and the walls around it (step 5), and the walls used."""
     tp = points[top.idx]
     height = float(np.median(tp[:, 2]))
     xy = tp[:, :2]
@@ -522,7 +586,7 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
         lo, hi = half_density_edges(local[:, a], cfg.edge_bin)
         estimates = (lo, hi)
         t_lo, t_hi = np.quantile(local[:, 1 - a], [0.05, 0.95])
-        for sign, est in ((-1, lo), (1, hi)):
+        for est in (lo, hi):
             best, best_gap = est, cfg.wall_search
             for k, w in enumerate(walls):
                 wn = w.normal[:2] / max(np.linalg.norm(w.normal[:2]), 1e-12)
@@ -537,14 +601,17 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
                     continue
                 span = np.quantile(wl[:, 1 - a], [0.05, 0.95])
                 overlap = min(span[1], t_hi) - max(span[0], t_lo)
-                reaches = (wp[:, 2].max() >= height - 0.1
-                           and wp[:, 2].min() <= height + cfg.wall_search)
+                reaches = (
+                    wp[:, 2].max() >= height - 0.1 and wp[:, 2].min() <= height + cfg.wall_search
+                )
                 if overlap >= 0.3 * (t_hi - t_lo) and reaches:
                     best, best_gap = pos, gap
                     used.append(k)
             sides.append(best)
         if sides[-1] - sides[-2] < 0.5 * (estimates[1] - estimates[0]):
-            sides[-2:] = estimates  # one wall taken for both sides of a narrow top: keep the estimates
+            sides[-2:] = (
+                estimates  # one wall taken for both sides of a narrow top: keep the estimates
+            )
     x_lo, x_hi, y_lo, y_hi = sides
     mid = centre + np.array([(x_lo + x_hi) / 2, (y_lo + y_hi) / 2]) @ axes
     half = ((x_hi - x_lo) / 2, (y_hi - y_lo) / 2, (height - bottom) / 2)
@@ -552,9 +619,15 @@ def _box_from_top(top: _Region, walls: list[_Region], points: np.ndarray, bottom
     return _canonical(box), used
 
 
-def _wall_crossing(centre: np.ndarray, direction: np.ndarray, est: float, walls: list[_Region],
-                   points: np.ndarray, cfg: FitCfg) -> float:
-    """Where the line ``centre + t * direction`` meets the nearest parallel wall near ``t = est``."""
+def _wall_crossing(
+    centre: np.ndarray,
+    direction: np.ndarray,
+    est: float,
+    walls: list[_Region],
+    points: np.ndarray,
+    cfg: FitCfg,
+) -> float:
+    """Where the line ``centre + t * direction`` meets a parallel wall near ``t = est``."""
     d_xy = direction[:2] / max(np.linalg.norm(direction[:2]), 1e-12)
     best, best_gap = est, cfg.wall_search
     edge_point = centre + est * direction
@@ -570,10 +643,12 @@ def _wall_crossing(centre: np.ndarray, direction: np.ndarray, est: float, walls:
     return best
 
 
-def _slope_rectangle(region: _Region, points: np.ndarray, walls: list[_Region], bottom: float,
-                     cfg: FitCfg) -> np.ndarray:
+def _slope_rectangle(
+    region: _Region, points: np.ndarray, walls: list[_Region], bottom: float, cfg: FitCfg
+) -> np.ndarray:
     """Corners (4, 3) of a sloped region's rectangle: half-density edges across and along the slope,
-    moved onto a parallel wall next to them, and the downhill edge onto the ground where it meets it."""
+    moved onto a parallel wall next to them, and the downhill edge onto the ground where it meets
+    it."""
     flip = 1.0 if region.normal[2] > 0 else -1.0
     n, offset = flip * region.normal, flip * region.offset
     across = np.array([-n[1], n[0], 0.0])
@@ -594,12 +669,16 @@ def _slope_rectangle(region: _Region, points: np.ndarray, walls: list[_Region], 
     return np.array([centre + a * across + u * up for a in (a_lo, a_hi) for u in (u_lo, u_hi)])
 
 
-def _ramp_solids(sloped: list[_Region], walls: list[_Region], points: np.ndarray, bottom: float,
-                 cfg: FitCfg) -> list[trimesh.Trimesh]:
-    """Ramp solids from sloped regions: two parallel regions close together are the top and underside
-    of a slab (their rectangles' convex hull); a lone region is a wedge down to the ground."""
-    oriented = [(r.normal if r.normal[2] > 0 else -r.normal, r.offset if r.normal[2] > 0 else -r.offset)
-                for r in sloped]
+def _ramp_solids(
+    sloped: list[_Region], walls: list[_Region], points: np.ndarray, bottom: float, cfg: FitCfg
+) -> list[trimesh.Trimesh]:
+    """Ramp solids from sloped regions: two parallel regions close together are the top and
+    underside of a slab (their rectangles' convex hull); a lone region is a wedge down to the
+    ground."""
+    oriented = [
+        (r.normal if r.normal[2] > 0 else -r.normal, r.offset if r.normal[2] > 0 else -r.offset)
+        for r in sloped
+    ]
     used: set[int] = set()
     solids = []
     order = np.argsort([-len(r.idx) for r in sloped])
@@ -632,7 +711,9 @@ def _ramp_solids(sloped: list[_Region], walls: list[_Region], points: np.ndarray
     return solids
 
 
-def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitCfg | None = None) -> Terrain:
+def fit_terrain(
+    points: np.ndarray, normals: np.ndarray | None = None, cfg: FitCfg | None = None
+) -> Terrain:
     """Fit planar primitives and closed solids to a terrain point cloud (N, 3), m, z up.
 
     See the module docstring for the method. The result's ``planes`` are the fitted planar polygons,
@@ -646,7 +727,9 @@ def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitC
     cfg = cfg or FitCfg()
     p, n = _validated(points, normals)
     if len(p) < cfg.min_plane_points:
-        raise InvalidTerrain(f"fit_terrain: {len(p)} points are too few (need >= {cfg.min_plane_points})")
+        raise InvalidTerrain(
+            f"fit_terrain: {len(p)} points are too few (need >= {cfg.min_plane_points})"
+        )
     keep = remove_outliers(p, cfg.outlier_k, cfg.outlier_ratio)
     p = p[keep]
     if len(p) < cfg.min_plane_points:
@@ -654,28 +737,46 @@ def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitC
     n = n[keep] if n is not None else estimate_normals(p, k=cfg.normal_k)
     regions = reassign(p, n, extract_planes(p, n, cfg), cfg)
     if not regions:
-        raise InvalidTerrain("fit_terrain: no planar surface found (is the cloud in metres? try a larger "
-                             "FitCfg.noise)")
+        raise InvalidTerrain(
+            "fit_terrain: no planar surface found (is the cloud in metres? try a larger "
+            "FitCfg.noise)"
+        )
     horizontal = _merge_coplanar([r for r in regions if r.tilt_deg() <= cfg.horizontal_deg], p, cfg)
     walls = [r for r in regions if r.tilt_deg() >= 90.0 - cfg.vertical_deg]
-    sloped = refit_sloped([r for r in regions if cfg.horizontal_deg < r.tilt_deg() <= cfg.max_slope_deg
-                           and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_ramp_width], p, cfg)
+    sloped = refit_sloped(
+        [
+            r
+            for r in regions
+            if cfg.horizontal_deg < r.tilt_deg() <= cfg.max_slope_deg
+            and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_ramp_width
+        ],
+        p,
+        cfg,
+    )
     ground_z = None
     if horizontal:
         largest = max(len(r.idx) for r in horizontal)
         big = [r for r in horizontal if len(r.idx) >= 0.2 * largest]
         ground_z = float(min(np.median(p[r.idx, 2]) for r in big))
     bottom = ground_z if ground_z is not None else float(p[:, 2].min())
-    tops = [r for r in horizontal if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height
-            and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_top_width]
+    tops = [
+        r
+        for r in horizontal
+        if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height
+        and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_top_width
+    ]
     boxes = []
     for r in tops:
         try:
             boxes.append(_box_from_top(r, walls, p, bottom, cfg)[0])
         except InvalidTerrain:
             continue  # a degenerate top (no width): not a solid
-    sloped = [r for r in sloped if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height / 2
-              and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_ramp_width]
+    sloped = [
+        r
+        for r in sloped
+        if np.median(p[r.idx, 2]) > bottom + cfg.min_box_height / 2
+        and min(_extent_in_plane(p[r.idx], r.normal)) >= cfg.min_ramp_width
+    ]
     ramps = _ramp_solids(sloped, walls, p, bottom, cfg)
     planes = [poly for r in regions if (poly := _polygon(p[r.idx], r.normal, r.offset)) is not None]
     ground = ground_z is not None and abs(ground_z) <= cfg.ground_tol
@@ -685,8 +786,18 @@ def fit_terrain(points: np.ndarray, normals: np.ndarray | None = None, cfg: FitC
         "num_points": int(len(keep)),
         "outliers_removed": int((~keep).sum()),
         "ground_height": ground_z,
-        "regions": {"horizontal": len(horizontal), "walls": len(walls), "sloped": len(sloped),
-                    "other": len(regions) - len(horizontal) - len(walls) - len(sloped)},
+        "regions": {
+            "horizontal": len(horizontal),
+            "walls": len(walls),
+            "sloped": len(sloped),
+            "other": len(regions) - len(horizontal) - len(walls) - len(sloped),
+        },
     }
-    return Terrain(name=cfg.name, boxes=tuple(boxes), planes=tuple(planes), ground=ground,
-                   meshes=tuple(ramps), metadata=meta)
+    return Terrain(
+        name=cfg.name,
+        boxes=tuple(boxes),
+        planes=tuple(planes),
+        ground=ground,
+        meshes=tuple(ramps),
+        metadata=meta,
+    )

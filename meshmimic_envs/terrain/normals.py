@@ -1,10 +1,11 @@
 """Point-cloud normals: local PCA estimates and a consistent outward orientation.
 
 Normals: the eigenvector of the smallest eigenvalue of the covariance of each point's ``k`` nearest
-neighbours (Hoppe et al., "Surface reconstruction from unorganized points", SIGGRAPH 1992, section 3.2).
-Orientation: Hoppe's propagation along a minimum spanning tree of the k-nearest-neighbour graph with edge
-weights ``1 - |n_i . n_j|`` (section 3.3), rooted in each connected component at its highest point, whose
-normal is turned upwards (for terrain, the highest point lies on a top face seen from above).
+neighbours (Hoppe et al., "Surface reconstruction from unorganized points", SIGGRAPH 1992, section
+3.2). Orientation: Hoppe's propagation along a minimum spanning tree of the k-nearest-neighbour
+graph with edge weights ``1 - |n_i . n_j|`` (section 3.3), rooted in each connected component at its
+highest point, whose normal is turned upwards (for terrain, the highest point lies on a top face
+seen from above).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from meshmimic_envs.errors import InvalidTerrain
 
 
 def estimate_normals(points: np.ndarray, k: int = 24, tree: cKDTree | None = None) -> np.ndarray:
-    """Unit normals (N, 3) of points (N, 3) by PCA over the ``k`` nearest neighbours (sign arbitrary)."""
+    """Unit normals (N, 3) of points (N, 3): PCA of the ``k`` nearest neighbours (any sign)."""
     p = np.asarray(points, dtype=np.float64)
     if len(p) < 3:
         raise InvalidTerrain(f"estimate_normals: need at least 3 points, got {len(p)}")
@@ -32,9 +33,10 @@ def estimate_normals(points: np.ndarray, k: int = 24, tree: cKDTree | None = Non
     return vecs[:, :, 0]
 
 
-def orient_normals(points: np.ndarray, normals: np.ndarray, k: int = 12,
-                   tree: cKDTree | None = None) -> np.ndarray:
-    """Normals (N, 3) flipped to a consistent orientation (Hoppe's MST propagation, see module doc)."""
+def orient_normals(
+    points: np.ndarray, normals: np.ndarray, k: int = 12, tree: cKDTree | None = None
+) -> np.ndarray:
+    """Normals (N, 3) flipped to a consistent orientation (Hoppe's MST propagation)."""
     p = np.asarray(points, dtype=np.float64)
     n = np.array(normals, dtype=np.float64)
     count = len(p)
@@ -54,7 +56,9 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, k: int = 12,
         root = members[np.argmax(p[members, 2])]
         if n[root, 2] < 0:
             n[root] *= -1.0
-        order, pred = breadth_first_order(tree_graph, root, directed=False, return_predecessors=True)
+        order, pred = breadth_first_order(
+            tree_graph, root, directed=False, return_predecessors=True
+        )
         for node in order[1:]:
             if n[node] @ n[pred[node]] < 0.0:
                 n[node] *= -1.0
