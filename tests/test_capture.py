@@ -1,4 +1,5 @@
-"""Capture bundles: synthetic rendering against the true geometry, save/load, malformed bundles, CLI."""
+"""Capture bundles: synthetic rendering against the true geometry, save/load, malformed bundles,
+CLI."""
 
 from __future__ import annotations
 
@@ -17,8 +18,9 @@ CAM = CameraCfg(width=160, height=120)
 
 @pytest.fixture(scope="module")
 def clean():
-    return climb_capture(0, frames=(400, 560), fps=30, noise="none", scale=1.25, seed=3, cam=CAM,
-                         points_per_bone=24)
+    return climb_capture(
+        0, frames=(400, 560), fps=30, noise="none", scale=1.25, seed=3, cam=CAM, points_per_bone=24
+    )
 
 
 def test_noise_free_depth_lies_on_the_true_scene_and_body(clean):
@@ -33,7 +35,9 @@ def test_noise_free_depth_lies_on_the_true_scene_and_body(clean):
     pts = (rays[bg] * d[bg][:, None]) @ pose[:3, :3].T + pose[:3, 3]
     assert np.abs(terrain.sdf(pts)[0]).max() < 1e-4  # depth is the exact z-depth of the scene
     # the given pose is the true one with translation in scene units (no jitter without noise)
-    np.testing.assert_allclose(bundle.cam_to_world[t, :3, 3] * truth["scale"], pose[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(
+        bundle.cam_to_world[t, :3, 3] * truth["scale"], pose[:3, 3], atol=1e-9
+    )
     # pixels that hit nothing (the sky above the horizon) are masked as 0, never the far plane
     assert (bundle.depth[t] == 0).any() and bundle.depth.max() * truth["scale"] < 0.99 * CAM.far
     assert bundle.mask[t].sum() > 30
@@ -44,8 +48,9 @@ def test_noise_free_depth_lies_on_the_true_scene_and_body(clean):
 
 
 def test_corruptions_are_applied():
-    bundle, motion, _, truth = climb_capture(1, frames=(0, 240), fps=30, noise="high", seed=5, cam=CAM,
-                                             points_per_bone=8)
+    bundle, motion, _, truth = climb_capture(
+        1, frames=(0, 240), fps=30, noise="high", seed=5, cam=CAM, points_per_bone=8
+    )
     assert 0.6 <= 1 / truth["scale"] <= 1.6
     assert np.abs(truth["ray_error"]).max() > 0.05
     conf = bundle.keypoint_conf[bundle.frame_valid]
@@ -61,8 +66,14 @@ def test_save_load_round_trip(clean, tmp_path):
 
     bundle, motion, terrain, truth = clean
     bundle.save(tmp_path / "b")
-    save_truth(tmp_path / "b", motion=motion, terrain_mesh=terrain.mesh(), scale=truth["scale"],
-               cam_to_world=truth["cam_to_world"], ray_error=truth["ray_error"])
+    save_truth(
+        tmp_path / "b",
+        motion=motion,
+        terrain_mesh=terrain.mesh(),
+        scale=truth["scale"],
+        cam_to_world=truth["cam_to_world"],
+        ray_error=truth["ray_error"],
+    )
     back = CaptureBundle.load(tmp_path / "b")
     np.testing.assert_array_equal(back.depth, bundle.depth)
     np.testing.assert_array_equal(back.mask, bundle.mask)
@@ -95,7 +106,9 @@ def test_malformed_bundles_name_the_field(clean, tmp_path):
         CaptureBundle.load(_write(tmp_path, bundle, mask=bundle.mask[:, :10]))
     bad = bundle.joints_cam.copy()
     bad[3, 0, 0] = np.nan
-    with pytest.raises(InvalidCapture, match="field 'joints_cam' has non-finite values in valid frame 3"):
+    with pytest.raises(
+        InvalidCapture, match="field 'joints_cam' has non-finite values in valid frame 3"
+    ):
         CaptureBundle.load(_write(tmp_path, bundle, joints_cam=bad))
     rot = bundle.cam_to_world.copy()
     rot[2, :3, :3] *= 2
@@ -104,7 +117,9 @@ def test_malformed_bundles_name_the_field(clean, tmp_path):
     with pytest.raises(InvalidCapture, match="'keypoint_conf' must lie in"):
         CaptureBundle.load(_write(tmp_path, bundle, keypoint_conf=bundle.keypoint_conf + 2))
     with pytest.raises(InvalidCapture, match="'frame_valid' marks every frame"):
-        CaptureBundle.load(_write(tmp_path, bundle, frame_valid=np.zeros(bundle.num_frames, np.uint8)))
+        CaptureBundle.load(
+            _write(tmp_path, bundle, frame_valid=np.zeros(bundle.num_frames, np.uint8))
+        )
     folder = _write(tmp_path, bundle)
     header = json.loads((folder / "bundle.json").read_text())
     header["intrinsics"] = [[0, 0, 1], [0, 1, 1], [0, 0, 1]]
@@ -124,10 +139,36 @@ def test_cli_synth_writes_bundle_and_truth(tmp_path):
     from meshmimic_envs.cli import main
 
     out = tmp_path / "cap"
-    rc = main(["capture", "synth", "--sequence", "climb/2", "--out", str(out), "--frames", "600:640",
-               "--fps", "30", "--scale", "0.8", "--noise", "low", "--width", "96", "--height", "72"])
+    rc = main(
+        [
+            "capture",
+            "synth",
+            "--sequence",
+            "climb/2",
+            "--out",
+            str(out),
+            "--frames",
+            "600:640",
+            "--fps",
+            "30",
+            "--scale",
+            "0.8",
+            "--noise",
+            "low",
+            "--width",
+            "96",
+            "--height",
+            "72",
+        ]
+    )
     assert rc == 0
-    for name in ("bundle.json", "frames.npz", "truth/motion.npz", "truth/terrain.obj", "truth/truth.npz"):
+    for name in (
+        "bundle.json",
+        "frames.npz",
+        "truth/motion.npz",
+        "truth/terrain.obj",
+        "truth/truth.npz",
+    ):
         assert (out / name).is_file(), name
     from meshmimic_envs.human import HumanMotion
 

@@ -1,4 +1,5 @@
-"""Reconstruction: exact recovery on noise-free data, finite-difference gradients of every loss, lower loss
+"""Reconstruction: exact recovery on noise-free data, finite-difference gradients of every loss,
+lower loss
 and error on noisy data, metrics' invariances, the CLI end to end."""
 
 from __future__ import annotations
@@ -24,12 +25,14 @@ CAM = CameraCfg(width=160, height=120)
 
 @pytest.fixture(scope="module")
 def clean():
-    return climb_capture(0, frames=(400, 640), fps=30, noise="none", scale=1.3, seed=1, cam=CAM,
-                         points_per_bone=48)
+    return climb_capture(
+        0, frames=(400, 640), fps=30, noise="none", scale=1.3, seed=1, cam=CAM, points_per_bone=48
+    )
 
 
 def test_alignment_recovers_scale_and_translations_exactly(clean):
-    """With exact correspondences available (person points = the true facing body points in scene units),
+    """With exact correspondences available (person points = the true facing body points in scene
+    units),
     the alignment's minimum is the truth: s and every tau_t to numerical tolerance."""
     bundle, _, _, truth = clean
     s_true = truth["scale"]
@@ -38,11 +41,18 @@ def test_alignment_recovers_scale_and_translations_exactly(clean):
     pelvis = bundle.joints_cam[:, bundle.joint_names.index(bundle.parts["pelvis"])]
     ray = pelvis / np.linalg.norm(pelvis, axis=1, keepdims=True)
     err = rng.normal(0, 0.15, len(ray))[:, None] * ray  # metres along the viewing ray
-    moved = dataclasses.replace(bundle, joints_cam=bundle.joints_cam + err[:, None],
-                                surface_cam=bundle.surface_cam + err[:, None], truth=None)
+    moved = dataclasses.replace(
+        bundle,
+        joints_cam=bundle.joints_cam + err[:, None],
+        surface_cam=bundle.surface_cam + err[:, None],
+        truth=None,
+    )
     cfg = ReconstructCfg(align_outer_iters=8, lbfgs_iters=40)
     pb = rec.build_problem(moved, v, cfg)
-    fac = facing_mask(bundle.surface_cam[v], bundle.surface_normals_cam[v], 50) & bundle.surface_valid[v]
+    fac = (
+        facing_mask(bundle.surface_cam[v], bundle.surface_normals_cam[v], 50)
+        & bundle.surface_valid[v]
+    )
     person = [bundle.surface_cam[t][fac[i]] / s_true for i, t in enumerate(v)]
     body = [moved.surface_cam[t][fac[i]] for i, t in enumerate(v)]
     tau, s = align(pb, body, person, np.zeros((len(v), 3)), 1.03 * s_true, cfg)
@@ -73,13 +83,21 @@ def _small_problem(seed=0):
     k = np.array([[200.0, 0, 80], [0, 200, 60], [0, 0, 1]])
     kp_cam = rng.normal(0, 0.3, (v, 6, 3)) + [0, 0, 3]
     terrain = Terrain.from_boxes([Box(center=(0, 0, 0.5), half_extents=(0.6, 0.6, 0.5))])
-    # penetration / foot points: world targets inside (and near) the box, expressed in the camera frames
+    # penetration / foot points: world targets inside (and near) the box, expressed in the camera
+    # frames
     target = rng.uniform([-0.4, -0.4, 0.6], [0.4, 0.4, 0.95], (v, 5, 3))
     q_pen = np.einsum("vji,vnj->vni", rot, target - pos[:, None])
     t = lambda x, dt=torch.float64: torch.as_tensor(np.asarray(x), dtype=dt)  # noqa: E731
-    pb = Problem(intrinsics=t(k), cam_rot=t(rot), cam_pos=t(pos), times=t([0.0, 0.1, 0.2, 0.35]),
-                 kp_cam=t(kp_cam), kp_2d=t(rng.normal([80, 60], 20, (v, 6, 2))),
-                 kp_conf=t(rng.uniform(0.2, 1, (v, 6))), smooth_cam=t(kp_cam[:, :3]))
+    pb = Problem(
+        intrinsics=t(k),
+        cam_rot=t(rot),
+        cam_pos=t(pos),
+        times=t([0.0, 0.1, 0.2, 0.35]),
+        kp_cam=t(kp_cam),
+        kp_2d=t(rng.normal([80, 60], 20, (v, 6, 2))),
+        kp_conf=t(rng.uniform(0.2, 1, (v, 6))),
+        smooth_cam=t(kp_cam[:, :3]),
+    )
     m = 12
     pb.ch_frame = t(rng.integers(0, v, m), torch.long)
     pb.ch_body = t(rng.normal(0, 0.3, (m, 3)) + [0, 0, 3])
@@ -105,8 +123,9 @@ def test_loss_gradient_matches_finite_differences(name):
     s = torch.tensor(1.0, dtype=torch.float64, requires_grad=True)
     fn = LOSSES[name]
     assert float(fn(tau, s, pb, cfg)) > 0  # the term is active at this point
-    assert torch.autograd.gradcheck(lambda a, b: fn(a, b, pb, cfg), (tau, s), eps=1e-6, atol=1e-5,
-                                    rtol=1e-4)
+    assert torch.autograd.gradcheck(
+        lambda a, b: fn(a, b, pb, cfg), (tau, s), eps=1e-6, atol=1e-5, rtol=1e-4
+    )
 
 
 def test_huber_is_quadratic_then_linear():
@@ -125,7 +144,8 @@ def test_metrics_are_invariant_to_rigid_motion():
     assert w_mpjpe(moved, truth, whole=True) == pytest.approx(0, abs=1e-9)
     r, t = kabsch(truth.reshape(-1, 3), moved.reshape(-1, 3))
     np.testing.assert_allclose(r, rot, atol=1e-9)
-    # a drift that the first two frames cannot see counts in W-MPJPE but is partly aligned away in WA
+    # a drift that the first two frames cannot see counts in W-MPJPE but is partly aligned away in
+    # WA
     drift = truth + np.linspace(0, 0.3, 250)[:, None, None] * [1, 0, 0]
     assert w_mpjpe(drift, truth) > w_mpjpe(drift, truth, whole=True) > 0
 
@@ -133,11 +153,18 @@ def test_metrics_are_invariant_to_rigid_motion():
 def test_noisy_capture_lower_loss_and_error_end_to_end(tmp_path):
     from meshmimic_envs.cli import main
 
-    bundle, motion, terrain, truth = climb_capture(0, frames=(400, 760), fps=30, noise="medium", seed=2,
-                                                   cam=CAM, points_per_bone=48)
+    bundle, motion, terrain, truth = climb_capture(
+        0, frames=(400, 760), fps=30, noise="medium", seed=2, cam=CAM, points_per_bone=48
+    )
     bundle.save(tmp_path / "cap")
-    save_truth(tmp_path / "cap", motion=motion, terrain_mesh=terrain.mesh(), scale=truth["scale"],
-               cam_to_world=truth["cam_to_world"], ray_error=truth["ray_error"])
+    save_truth(
+        tmp_path / "cap",
+        motion=motion,
+        terrain_mesh=terrain.mesh(),
+        scale=truth["scale"],
+        cam_to_world=truth["cam_to_world"],
+        ray_error=truth["ray_error"],
+    )
     assert main(["reconstruct", str(tmp_path / "cap"), "--out", str(tmp_path / "rec")]) == 0
     report = json.loads((tmp_path / "rec" / "report.json").read_text())
     assert report["loss_after"]["total"] < report["loss_before"]["total"]

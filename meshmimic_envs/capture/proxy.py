@@ -1,7 +1,10 @@
-"""The body proxy a synthetic capture renders: :mod:`meshmimic_envs.human.surface` capsules and points.
+"""The body proxy a synthetic capture renders: :mod:`meshmimic_envs.human.surface` capsules and
+points.
 
-Thin adapters that put the proxy's capsules and surface points into the arrays the renderer and the bundle use:
-capsule end points ``(T, B, 2, 3)`` and radii ``(B,)`` in metres; surface points ``(T, S, 3)`` with outward
+Thin adapters that put the proxy's capsules and surface points into the arrays the renderer and the
+bundle use:
+capsule end points ``(T, B, 2, 3)`` and radii ``(B,)`` in metres; surface points ``(T, S, 3)`` with
+outward
 unit normals and the index of the capsule (body part) each point lies on.
 """
 
@@ -25,7 +28,8 @@ def body_capsules(motion) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
 def body_surface(
     motion, *, points_per_bone: int = 32
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
-    """``(points (T, S, 3), normals (T, S, 3), part (S,), part_names)`` on the proxy of ``motion``, metres."""
+    """``(points (T, S, 3), normals (T, S, 3), part (S,), part_names)`` on the proxy of ``motion``,
+    metres."""
     points, normals, part = body_surface_points(motion, points_per_bone=points_per_bone)
     return points, normals, np.asarray(part, int), SURFACE_BONES
 
@@ -33,7 +37,8 @@ def body_surface(
 def outer_surface_mask(
     motion, points: np.ndarray, part: np.ndarray, tol: float = 1e-3
 ) -> np.ndarray:
-    """``(T, S)`` bool: the point is not inside another capsule (deeper than ``tol`` m), i.e. on the body's
+    """``(T, S)`` bool: the point is not inside another capsule (deeper than ``tol`` m), i.e. on
+    the body's
     outer surface, as a body model's mesh vertices would be."""
     caps = capsules(motion)
     out = np.ones(points.shape[:2], bool)

@@ -1,17 +1,25 @@
 """Synthetic monocular captures made from real mocap and its terrain, with known ground truth.
 
-A virtual hand-held camera follows the person (a smoothed look-at of the pelvis from a slowly orbiting
-position, plus shake); MuJoCo's offscreen renderer draws the terrain and the body proxy (:mod:`meshmimic_envs.human.surface` capsules per bone)
-into depth and segmentation images (``MUJOCO_GL=egl``; pixels at the far plane get depth 0). The perception
+A virtual hand-held camera follows the person (a smoothed look-at of the pelvis from a slowly
+orbiting
+position, plus shake); MuJoCo's offscreen renderer draws the terrain and the body proxy
+(:mod:`meshmimic_envs.human.surface` capsules per bone)
+into depth and segmentation images (``MUJOCO_GL=egl``; pixels at the far plane get depth 0). The
+perception
 models' errors are then simulated:
 
-* one unknown global depth scale ``k`` (0.6 to 1.6): depth maps and camera translations are in units of
+* one unknown global depth scale ``k`` (0.6 to 1.6): depth maps and camera translations are in
+units of
   ``1/k`` metres (``truth.scale = 1/k`` metres per unit);
-* depth noise (multiplicative Gaussian) and flying pixels at depth edges (a mix of the near and far depth);
-* keypoint noise (Gaussian pixels), outliers with low confidence, scene-occluded keypoints at confidence 0;
-* occluded frames (a vertical band hides the person: mask, depth and keypoints there are lost) and dropped
+* depth noise (multiplicative Gaussian) and flying pixels at depth edges (a mix of the near and far
+depth);
+* keypoint noise (Gaussian pixels), outliers with low confidence, scene-occluded keypoints at
+confidence 0;
+* occluded frames (a vertical band hides the person: mask, depth and keypoints there are lost) and
+dropped
   frames (``frame_valid`` False);
-* a per-frame error of the body's distance along the pelvis viewing ray (AR(1) noise, metres), applied to
+* a per-frame error of the body's distance along the pelvis viewing ray (AR(1) noise, metres),
+applied to
   ``joints_cam`` and ``surface_cam``;
 * camera-pose jitter (small rotation and translation noise on ``cam_to_world``).
 """
@@ -40,7 +48,8 @@ class CorruptionCfg:
     depth_noise: float = 0.0
     """Standard deviation of the multiplicative depth noise, fraction of the depth."""
     flying_pixel_prob: float = 0.0
-    """Probability that a depth-edge pixel becomes a flying pixel (random mix of near and far depth)."""
+    """Probability that a depth-edge pixel becomes a flying pixel (random mix of near and far
+    depth)."""
     keypoint_noise_px: float = 0.0
     """Standard deviation of the 2D keypoint noise, pixels."""
     keypoint_outlier_prob: float = 0.0
@@ -125,13 +134,15 @@ class CameraCfg:
 
 
 def camera_intrinsics(cam: CameraCfg) -> np.ndarray:
-    """``(3, 3)`` K of square pixels with the principal point at the image centre (pixel centres integer)."""
+    """``(3, 3)`` K of square pixels with the principal point at the image centre (pixel centres
+    integer)."""
     fy = 0.5 * cam.height / np.tan(np.radians(cam.fovy_deg) / 2)
     return np.array([[fy, 0, (cam.width - 1) / 2], [0, fy, (cam.height - 1) / 2], [0, 0, 1.0]])
 
 
 def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``(..., 3, 3)`` OpenCV camera-to-world rotations (x right, y down, z forward) looking at target."""
+    """``(..., 3, 3)`` OpenCV camera-to-world rotations (x right, y down, z forward) looking at
+    target."""
     z = target - eye
     z /= np.linalg.norm(z, axis=-1, keepdims=True)
     x = np.cross(z, [0.0, 0.0, 1.0])
@@ -151,7 +162,8 @@ def camera_path(
 ) -> np.ndarray:
     """``(T, 4, 4)`` true camera-to-world poses following ``pelvis_w (T, 3)``, metres.
 
-    The orbit's mean azimuth is the one of 16 candidates whose camera path keeps the most clearance from the
+    The orbit's mean azimuth is the one of 16 candidates whose camera path keeps the most clearance
+    from the
     terrain solids (ties broken by ``rng``).
     """
     t = np.arange(len(pelvis_w)) / fps
@@ -180,7 +192,8 @@ def camera_path(
 
 
 class DepthRenderer:
-    """MuJoCo offscreen depth + segmentation of a terrain and a capsule body proxy from a moving camera."""
+    """MuJoCo offscreen depth + segmentation of a terrain and a capsule body proxy from a moving
+    camera."""
 
     def __init__(self, terrain, radius: np.ndarray, cam: CameraCfg):
         os.environ.setdefault("MUJOCO_GL", "egl")
@@ -288,14 +301,16 @@ def synthesize_capture(
         motion: the true :class:`HumanMotion` (its frame rate is the video's).
         terrain: the true :class:`Terrain` (rendered with its ground plane).
         noise: a preset of :data:`NOISE_LEVELS` or a :class:`CorruptionCfg`.
-        scale: the unknown depth scale ``k`` (scene units per metre); None draws it from U(0.6, 1.6).
+        scale: the unknown depth scale ``k`` (scene units per metre); None draws it from U(0.6,
+        1.6).
         seed: seeds the camera path and every corruption.
         cam: camera settings (default :class:`CameraCfg`).
         rgb: also render colour images (slower).
         points_per_bone: body surface points per proxy capsule in ``surface_cam``.
 
     Returns:
-        ``(bundle, truth)`` where ``truth`` holds ``scale`` (metres per unit, ``1/k``), ``cam_to_world``
+        ``(bundle, truth)`` where ``truth`` holds ``scale`` (metres per unit, ``1/k``),
+        ``cam_to_world``
         (true poses, metres) and ``ray_error (T,)`` metres, for :func:`save_truth`.
     """
     if isinstance(noise, str):
@@ -476,7 +491,8 @@ def climb_capture(
     rgb: bool = False,
     points_per_bone: int = 160,
 ):
-    """Synthetic capture of climbing sequence ``index`` (frames ``A:B`` of the 120 Hz mocap, resampled).
+    """Synthetic capture of climbing sequence ``index`` (frames ``A:B`` of the 120 Hz mocap,
+    resampled).
 
     Returns ``(bundle, truth_motion, truth_terrain, truth)`` (see :func:`synthesize_capture`).
     """

@@ -42,8 +42,17 @@ def _reconstruct(args) -> int:
     report["config"] = cfg.to_dict()
     report["bundle"] = str(args.bundle)
     _write_json(out / "report.json", report)
-    print(json.dumps({"out": str(out), "scale": report["scale"], **report.get("metrics", {}),
-                      "frames_per_s": report["timings"]["frames_per_s"]}, default=float))
+    print(
+        json.dumps(
+            {
+                "out": str(out),
+                "scale": report["scale"],
+                **report.get("metrics", {}),
+                "frames_per_s": report["timings"]["frames_per_s"],
+            },
+            default=float,
+        )
+    )
     return 0
 
 
@@ -51,7 +60,13 @@ def register(sub) -> None:
     p = sub.add_parser("reconstruct", help="metric human motion and terrain from a capture bundle")
     p.add_argument("bundle", type=Path, help="capture bundle folder (see docs/capture.md)")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--mode", default="full", choices=("raw", "align", "full"),
-                   help="raw input, alignment only, or alignment + kinematic optimisation (default)")
-    p.add_argument("--cfg", default=None, help='JSON overrides of ReconstructCfg, e.g. \'{"l_s": 0.5}\'')
+    p.add_argument(
+        "--mode",
+        default="full",
+        choices=("raw", "align", "full"),
+        help="raw input, alignment only, or alignment + kinematic optimisation (default)",
+    )
+    p.add_argument(
+        "--cfg", default=None, help="JSON overrides of ReconstructCfg, e.g. '{\"l_s\": 0.5}'"
+    )
     p.set_defaults(func=_reconstruct)

@@ -1,6 +1,7 @@
 """``ReconstructCfg``: weights and scales of the alignment and kinematic-consistency energies.
 
-Every loss term is a mean of squared (Huber) residuals divided by a scale of its own unit (pixels, metres,
+Every loss term is a mean of squared (Huber) residuals divided by a scale of its own unit (pixels,
+metres,
 m/s^2), so the terms are dimensionless and the weights ``l_*`` compare them directly:
 
 ``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
@@ -18,7 +19,8 @@ class ReconstructCfg:
     """Configuration of :func:`meshmimic_envs.reconstruct.reconstruct`."""
 
     l_a: float = 1.0
-    """Weight of L_align (2D reprojection + symmetric Chamfer to the person's depth points), dimensionless."""
+    """Weight of L_align (2D reprojection + symmetric Chamfer to the person's depth points),
+    dimensionless."""
     l_c: float = 0.5
     """Weight of L_contact (body points pulled to the scene's contact pixels), dimensionless."""
     l_p: float = 1.0
@@ -41,13 +43,15 @@ class ReconstructCfg:
     chamfer_max_dist: float = 0.3
     """Correspondences farther than this are dropped (flying pixels, occluders), m."""
     facing_angle_deg: float = 50.0
-    """A body point is camera-facing when its normal is within this angle of the direction to the camera, deg."""
+    """A body point is camera-facing when its normal is within this angle of the direction to the
+    camera, deg."""
     align_outer_iters: int = 4
     """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage."""
     lbfgs_iters: int = 25
     """L-BFGS iterations per alternation."""
     refine_outer_iters: int = 2
-    """Alternations in the kinematic-consistency stage (Chamfer correspondences and activations refreshed)."""
+    """Alternations in the kinematic-consistency stage (Chamfer correspondences and activations
+    refreshed)."""
 
     contact_band_px: int = 2
     """Half width of the morphological band around the person mask, pixels."""
@@ -73,7 +77,8 @@ class ReconstructCfg:
     pen_active: float = 0.15
     """Only points within this distance of the surface at the last refresh enter L_pen, m."""
     pen_sdf: str = "tsdf"
-    """SDF of L_pen and L_foot: 'tsdf' (TSDF grid of the fitted primitives and ground), 'tsdf_points' (TSDF
+    """SDF of L_pen and L_foot: 'tsdf' (TSDF grid of the fitted primitives and ground),
+    'tsdf_points' (TSDF
     of the background cloud itself; slow) or 'terrain' (the fitted primitives' exact SDF)."""
     tsdf_voxel: float = 0.05
     """TSDF voxel size, m."""
@@ -95,7 +100,8 @@ class ReconstructCfg:
     mask_dilation_px: int = 3
     """Dilation of the person mask before taking the background, pixels."""
     scene_margin: float = 1.5
-    """The scene is reconstructed within the person's horizontal bounding box grown by this margin, m."""
+    """The scene is reconstructed within the person's horizontal bounding box grown by this margin,
+    m."""
     scene_top: float = 0.5
     """... and up to this height above the person's highest joint, m."""
     segment_frames: int = 100
@@ -130,7 +136,8 @@ class ReconstructCfg:
         return asdict(self)
 
     def without(self, *terms: str) -> ReconstructCfg:
-        """A copy with the weights of ``terms`` ('align', 'contact', 'pen', 'smooth', 'foot') set to 0."""
+        """A copy with the weights of ``terms`` ('align', 'contact', 'pen', 'smooth', 'foot') set
+        to 0."""
         keys = {"align": "l_a", "contact": "l_c", "pen": "l_p", "smooth": "l_s", "foot": "l_f"}
         for t in terms:
             if t not in keys:

@@ -3,15 +3,22 @@
 Method (per frame, ``M`` the person mask, ``D`` the depth):
 
 1. band = morphological gradient of the mask, outside it: ``dilate(M, r) & ~M`` with valid depth;
-2. depth edges between person and scene: a band pixel touches the body only where its depth lies within the
-   range of the person depths around it (``min/max`` filters of the masked depth over the band radius) widened
-   by ``depth_edge_rel`` of the depth; where the silhouette jumps in depth to a farther (or nearer) surface,
+2. depth edges between person and scene: a band pixel touches the body only where its depth lies
+within the
+   range of the person depths around it (``min/max`` filters of the masked depth over the band
+   radius) widened
+   by ``depth_edge_rel`` of the depth; where the silhouette jumps in depth to a farther (or nearer)
+   surface,
    body and scene do not touch;
-3. minus the exclusion region: the scene's own depth edges (computed with the person removed: box edges
-   against the far ground, flying pixels), dilated by ``edge_exclusion_px``, whose depth is unreliable.
+3. minus the exclusion region: the scene's own depth edges (computed with the person removed: box
+edges
+   against the far ground, flying pixels), dilated by ``edge_exclusion_px``, whose depth is
+   unreliable.
 
-Where the body touches a surface the depth is continuous across the silhouette, so the remaining band pixels
-lie on the scene right next to the body. Each is paired with the nearest body point after alignment if that is
+Where the body touches a surface the depth is continuous across the silhouette, so the remaining
+band pixels
+lie on the scene right next to the body. Each is paired with the nearest body point after alignment
+if that is
 within ``contact_max_dist``.
 """
 
@@ -23,8 +30,9 @@ from scipy.ndimage import binary_dilation, maximum_filter, minimum_filter
 from meshmimic_envs.reconstruct.backproject import depth_edges
 
 
-def contact_pixels(mask: np.ndarray, depth: np.ndarray, *, band_px: int, edge_rel: float,
-                   exclusion_px: int) -> np.ndarray:
+def contact_pixels(
+    mask: np.ndarray, depth: np.ndarray, *, band_px: int, edge_rel: float, exclusion_px: int
+) -> np.ndarray:
     """``(H, W)`` bool contact pixels of one frame (see the module docstring)."""
     size = 2 * band_px + 1
     band = binary_dilation(mask, np.ones((size, size), bool)) & ~mask & (depth > 0)

@@ -1,21 +1,31 @@
-"""The energy terms of human-scene alignment and kinematic-consistency optimisation (torch, float64).
+"""The energy terms of human-scene alignment and kinematic-consistency optimisation (torch,
+float64).
 
-Unknowns: a camera-frame translation ``tau_t`` (m) of the body in every valid frame and one scene scale ``s``
-(metres per scene unit). The body's pose and shape are fixed: a camera-frame body point ``q`` of frame ``t``
-is the world point ``p = s c_t + R_t (q + tau_t)`` with ``cam_to_world_t = [R_t | c_t]`` in scene units. Scene
+Unknowns: a camera-frame translation ``tau_t`` (m) of the body in every valid frame and one scene
+scale ``s``
+(metres per scene unit). The body's pose and shape are fixed: a camera-frame body point ``q`` of
+frame ``t``
+is the world point ``p = s c_t + R_t (q + tau_t)`` with ``cam_to_world_t = [R_t | c_t]`` in scene
+units. Scene
 points are ``s x`` for a scene point ``x`` in scene units.
 
-Terms (each a mean of squared residuals over a scale, Huber ``rho_delta`` where stated; MeshMimic, Sec. 3):
+Terms (each a mean of squared residuals over a scale, Huber ``rho_delta`` where stated; MeshMimic,
+Sec. 3):
 
 * ``L_align = mean_k c_k rho(|pi(K (J_k + tau)) - u_k| / sigma_px) + w_ch [Chamfer(body -> person) +
-  Chamfer(person -> body)]``, the Chamfer parts ``mean rho(|q + tau - s x| / sigma_ch)`` over fixed nearest
+  Chamfer(person -> body)]``, the Chamfer parts ``mean rho(|q + tau - s x| / sigma_ch)`` over fixed
+  nearest
   neighbour pairs between camera-facing body points and the person's depth points;
 * ``L_contact = mean rho(|p - s x_contact| / sigma_c)`` over contact pixel pairs;
-* ``L_pen = mean_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's (T)SDF, over the
+* ``L_pen = mean_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's (T)SDF,
+over the
   body surface points within ``pen_active`` of the surface (the others have no gradient);
-* ``L_smooth = mean |a_t|^2 / sigma_a^2``, ``a_t`` the second divided difference of world joints (m/s^2,
-  i.e. second differences times fps^2 at a constant rate; the true time steps across dropped frames);
-* ``L_foot = mean rho(phi(p_foot) / sigma_f)`` over the lowest foot points of frames where that foot was
+* ``L_smooth = mean |a_t|^2 / sigma_a^2``, ``a_t`` the second divided difference of world joints
+(m/s^2,
+  i.e. second differences times fps^2 at a constant rate; the true time steps across dropped
+  frames);
+* ``L_foot = mean rho(phi(p_foot) / sigma_f)`` over the lowest foot points of frames where that
+foot was
   within ``foot_snap_dist`` of the surface when the term was activated.
 """
 
@@ -31,7 +41,8 @@ SdfFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
-    """``x^2`` below ``delta``, ``delta (2|x| - delta)`` above (so it equals the squared residual near 0)."""
+    """``x^2`` below ``delta``, ``delta (2|x| - delta)`` above (so it equals the squared residual
+    near 0)."""
     ax = x.abs()
     return torch.where(ax <= delta, x * x, delta * (2 * ax - delta))
 
@@ -41,7 +52,8 @@ def _robust_norm(v: torch.Tensor) -> torch.Tensor:
 
 
 class _SdfQuery(torch.autograd.Function):
-    """``phi(p)`` of a numpy SDF ``fn(points) -> (dist, grad)``, with its gradient in the backward pass."""
+    """``phi(p)`` of a numpy SDF ``fn(points) -> (dist, grad)``, with its gradient in the backward
+    pass."""
 
     @staticmethod
     def forward(ctx, points, fn):  # type: ignore[override]
@@ -82,7 +94,8 @@ class Problem:
     kp_2d: torch.Tensor  # (V, K, 2) px
     kp_conf: torch.Tensor  # (V, K)
     smooth_cam: torch.Tensor  # (V, P, 3) m, joints whose world acceleration is penalised
-    # Chamfer pairs, both directions: frame index, body point (m), person point (units), direction 0/1
+    # Chamfer pairs, both directions: frame index, body point (m), person point (units), direction
+    # 0/1
     ch_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     ch_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     ch_scene: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
@@ -91,7 +104,8 @@ class Problem:
     ct_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     ct_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     ct_scene_w: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
-    # body points tested for penetration (those near the surface): frame index, body point (m, camera frame)
+    # body points tested for penetration (those near the surface): frame index, body point (m,
+    # camera frame)
     pen_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     pen_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     # active foot snapping points: frame index, body point (m, camera frame)
@@ -192,7 +206,8 @@ WEIGHTS = {"align": "l_a", "contact": "l_c", "pen": "l_p", "smooth": "l_s", "foo
 def total_loss(
     tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg, terms=None
 ) -> tuple[torch.Tensor, dict]:
-    """``sum_k l_k L_k`` over ``terms`` (default: all with a positive weight) and the unweighted terms."""
+    """``sum_k l_k L_k`` over ``terms`` (default: all with a positive weight) and the unweighted
+    terms."""
     parts, total = {}, tau.sum() * 0.0
     for name, fn in LOSSES.items():
         w = getattr(cfg, WEIGHTS[name])

@@ -1,16 +1,23 @@
 """Reconstruction metrics: world-frame joint errors, scene Chamfer and physical plausibility.
 
-* **W-MPJPE** (GLAMR/SLAHMR/WHAM convention): split into segments of ``segment`` frames; rigidly align each
-  predicted segment to the truth with the rotation and translation (Kabsch) that best fits its first two
-  frames; mean joint error over the segment. **WA-MPJPE**: the same, aligned over the whole segment. Both are
+* **W-MPJPE** (GLAMR/SLAHMR/WHAM convention): split into segments of ``segment`` frames; rigidly
+align each
+  predicted segment to the truth with the rotation and translation (Kabsch) that best fits its
+  first two
+  frames; mean joint error over the segment. **WA-MPJPE**: the same, aligned over the whole
+  segment. Both are
   rigid (no scale), so a wrong metric scale shows. Metres.
-* **scene Chamfer**: symmetric mean nearest distance between points sampled on the predicted and the true
+* **scene Chamfer**: symmetric mean nearest distance between points sampled on the predicted and
+the true
   solids (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
-* **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min phi)``); mean
+* **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min
+phi)``); mean
   over frames, max, and fraction of frames deeper than 1 cm.
-* **floating**: over frames where the true body touches the true scene (lowest proxy point within 2 cm),
+* **floating**: over frames where the true body touches the true scene (lowest proxy point within 2
+cm),
   the mean of ``max(0, min phi - 2 cm)`` of the prediction, metres.
-* **foot skating**: mean horizontal speed of the foot joints (ankles, toes) over frames where that foot's
+* **foot skating**: mean horizontal speed of the foot joints (ankles, toes) over frames where that
+foot's
   lowest proxy point is within 3 cm of the true surface, m/s.
 """
 
@@ -39,7 +46,8 @@ def _segments(n: int, segment: int) -> list[slice]:
 def w_mpjpe(
     pred: np.ndarray, truth: np.ndarray, segment: int = 100, *, whole: bool = False
 ) -> float:
-    """Mean over segments of the MPJPE after rigid alignment on the first two frames (``whole``: all), m."""
+    """Mean over segments of the MPJPE after rigid alignment on the first two frames (``whole``:
+    all), m."""
     errs = []
     for sl in _segments(len(pred), segment):
         p, g = pred[sl], truth[sl]
@@ -54,7 +62,8 @@ def _phi(terrain, pts: np.ndarray) -> np.ndarray:
 
 
 def plausibility(motion, terrain, truth_motion=None) -> dict:
-    """Penetration, floating and foot skating of ``motion`` against ``terrain`` (see the module docstring)."""
+    """Penetration, floating and foot skating of ``motion`` against ``terrain`` (see the module
+    docstring)."""
     pts, _, part = body_surface_points(motion, points_per_bone=16)
     phi = _phi(terrain, pts)  # (T, N)
     low = phi.min(axis=1)
@@ -88,7 +97,8 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
 
 
 def scene_chamfer(pred_terrain, truth_terrain, n: int = 20000, seed: int = 0) -> float:
-    """Symmetric Chamfer between points on the two terrains' solids (with ground if one has no solids), m."""
+    """Symmetric Chamfer between points on the two terrains' solids (with ground if one has no
+    solids), m."""
     from meshmimic_envs.terrain import chamfer_distance
 
     def sample(ter):

@@ -1,16 +1,21 @@
-"""``reconstruct(bundle, cfg) -> (HumanMotion, Terrain, report)``: metric, world-aligned human and scene.
+"""``reconstruct(bundle, cfg) -> (HumanMotion, Terrain, report)``: metric, world-aligned human and
+scene.
 
 Stages (MeshMimic, Sec. 3.1-3.2):
 
-1. back-project the depth maps; split person and background points by the mask (edge pixels dropped);
-2. joint human-scene alignment (:mod:`~meshmimic_envs.reconstruct.align`): per-frame body translation and
+1. back-project the depth maps; split person and background points by the mask (edge pixels
+dropped);
+2. joint human-scene alignment (:mod:`~meshmimic_envs.reconstruct.align`): per-frame body
+translation and
    one global scene scale from 2D reprojection + symmetric Chamfer;
-3. the terrain from the metric background cloud: planar primitives (:func:`terrain.fit_terrain`) and a TSDF
+3. the terrain from the metric background cloud: planar primitives (:func:`terrain.fit_terrain`)
+and a TSDF
    (:class:`terrain.TSDF`);
 4. kinematic-consistency optimisation over translations and scale:
    ``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
    (:mod:`~meshmimic_envs.reconstruct.losses`), contact pixels from the depth-edge band
-   (:mod:`~meshmimic_envs.reconstruct.contact`), foot snapping only for feet already near the surface;
+   (:mod:`~meshmimic_envs.reconstruct.contact`), foot snapping only for feet already near the
+   surface;
 5. world joints of every frame (dropped frames linearly interpolated in time).
 """
 
@@ -69,7 +74,8 @@ def world_of(q_cam: np.ndarray, tau: np.ndarray, s: float, c2w: np.ndarray) -> n
 
 
 def foot_points(bundle) -> dict[str, np.ndarray]:
-    """Surface point indices of each foot (from ``surface_part``, else nearest to the ankle/toe joints)."""
+    """Surface point indices of each foot (from ``surface_part``, else nearest to the ankle/toe
+    joints)."""
     out = {}
     if bundle.surface_part is not None:
         for name in FOOT_PARTS:
@@ -94,7 +100,8 @@ def foot_points(bundle) -> dict[str, np.ndarray]:
 
 
 def scene_bounds(joints_w: np.ndarray, cfg: ReconstructCfg) -> np.ndarray:
-    """``(2, 3)`` region of the scene to reconstruct: the person's bounds grown by the margins, metres."""
+    """``(2, 3)`` region of the scene to reconstruct: the person's bounds grown by the margins,
+    metres."""
     lo, hi = joints_w.reshape(-1, 3).min(0), joints_w.reshape(-1, 3).max(0)
     lo[:2] -= cfg.scene_margin
     hi[:2] += cfg.scene_margin
@@ -137,20 +144,31 @@ def scaled_terrain(terrain, factor: float):
     """``terrain`` scaled by ``factor`` about the world origin (the ground z = 0 stays)."""
     from meshmimic_envs.terrain import Box, Terrain
 
-    boxes = tuple(Box(center=tuple(factor * np.asarray(b.center)),
-                      half_extents=tuple(factor * np.asarray(b.half_extents)), yaw=b.yaw)
-                  for b in terrain.boxes)
+    boxes = tuple(
+        Box(
+            center=tuple(factor * np.asarray(b.center)),
+            half_extents=tuple(factor * np.asarray(b.half_extents)),
+            yaw=b.yaw,
+        )
+        for b in terrain.boxes
+    )
     meshes = []
     for m in terrain.meshes:
         m = m.copy()
         m.apply_scale(factor)
         meshes.append(m)
-    return Terrain(name=terrain.name, boxes=boxes, ground=terrain.ground, meshes=tuple(meshes),
-                   metadata={**terrain.metadata, "scaled_by": factor})
+    return Terrain(
+        name=terrain.name,
+        boxes=boxes,
+        ground=terrain.ground,
+        meshes=tuple(meshes),
+        metadata={**terrain.metadata, "scaled_by": factor},
+    )
 
 
 def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
-    """Pair contact pixels with the nearest body surface points after alignment; returns the pair count."""
+    """Pair contact pixels with the nearest body surface points after alignment; returns the pair
+    count."""
     h, w = bundle.image_size
     rays = pixel_rays(bundle.intrinsics, h, w)
     frames, bodies, scenes = [], [], []
@@ -183,7 +201,8 @@ def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
 
 
 def set_pen(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
-    """Body surface points (``pen_points`` per frame) within ``pen_active`` of the surface enter L_pen."""
+    """Body surface points (``pen_points`` per frame) within ``pen_active`` of the surface enter
+    L_pen."""
     if pb.sdf is None:
         return 0
     n_surf = bundle.surface_cam.shape[1]
@@ -198,7 +217,8 @@ def set_pen(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
 
 
 def set_feet(pb: Problem, bundle, valid_idx, tau, s, cfg, feet: dict) -> int:
-    """Activate foot snapping where a foot's lowest point lies within ``foot_snap_dist`` of the surface."""
+    """Activate foot snapping where a foot's lowest point lies within ``foot_snap_dist`` of the
+    surface."""
     if pb.sdf is None:
         return 0
     c2w = bundle.cam_to_world[valid_idx]
@@ -227,12 +247,15 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     Args:
         bundle: the capture (its ``truth``, when present, adds metrics to the report).
         cfg: weights and settings (default :class:`ReconstructCfg`).
-        mode: ``"raw"`` (initial scale from depth ratios, no optimisation), ``"align"`` (alignment only) or
+        mode: ``"raw"`` (initial scale from depth ratios, no optimisation), ``"align"`` (alignment
+        only) or
             ``"full"`` (alignment then kinematic-consistency optimisation).
 
     Returns:
-        ``(motion, terrain, report)``: world joints of every frame (metres, z up), the fitted terrain (metres)
-        and a JSON-able dict (scale, losses before/after, counts, timings, metrics when truth is known).
+        ``(motion, terrain, report)``: world joints of every frame (metres, z up), the fitted
+        terrain (metres)
+        and a JSON-able dict (scale, losses before/after, counts, timings, metrics when truth is
+        known).
 
     Raises:
         InvalidCapture: the bundle has too few valid points to reconstruct from.
@@ -349,7 +372,8 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
 
 
 def _fill_dropped(joints_w: np.ndarray, valid_idx: np.ndarray, n: int) -> np.ndarray:
-    """``(n, J, 3)``: valid frames as given, dropped frames linearly interpolated (held at the ends)."""
+    """``(n, J, 3)``: valid frames as given, dropped frames linearly interpolated (held at the
+    ends)."""
     if len(valid_idx) == n:
         return joints_w
     flat = joints_w.reshape(len(valid_idx), -1)
