@@ -118,40 +118,40 @@ def ground_sdf(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def closest_points_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Closest point on each triangle for each point: (N, T, 3) from points (N, 3) and triangles (T,
-    3, 3).
+    """Closest point on each triangle for each point: (N, T, 3) from points (N, 3), triangles (T, 3, 3).
 
-    Ericson's Voronoi-region test, vectorised; the first matching region wins, so overrides run in
-    reverse order.
+    Ericson's Voronoi-region test, vectorised on the barycentric coordinates ``(v, w)`` of the closest
+    point ``a + v ab + w ac``; the first matching region wins, so overrides run in reverse order.
     """
     p = points[:, None, :]
     a, b, c = tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]
     ab, ac = b - a, c - a
-    ap, bp, cp = p - a, p - b, p - c
+    ap = p - a
     d1, d2 = (ab * ap).sum(-1), (ac * ap).sum(-1)
-    d3, d4 = (ab * bp).sum(-1), (ac * bp).sum(-1)
-    d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
+    ab_ab, ab_ac, ac_ac = (ab * ab).sum(-1), (ab * ac).sum(-1), (ac * ac).sum(-1)
+    # bp . ab = d1 - |ab|^2 etc.: the dot products at b and c follow from those at a
+    d3, d4 = d1 - ab_ab, d2 - ab_ac
+    d5, d6 = d1 - ab_ac, d2 - ac_ac
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
     with np.errstate(divide="ignore", invalid="ignore"):
         denom = va + vb + vc
         v, w = vb / denom, vc / denom
-        out = a + ab * v[..., None] + ac * w[..., None]
         wbc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
-        out = np.where(m[..., None], b + (c - b) * wbc[..., None], out)
+        v, w = np.where(m, 1.0 - wbc, v), np.where(m, wbc, w)
         wac = d2 / (d2 - d6)
         m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        out = np.where(m[..., None], a + ac * wac[..., None], out)
+        v, w = np.where(m, 0.0, v), np.where(m, wac, w)
         m = (d6 >= 0) & (d5 <= d6)
-        out = np.where(m[..., None], c, out)
+        v, w = np.where(m, 0.0, v), np.where(m, 1.0, w)
         vab = d1 / (d1 - d3)
         m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        out = np.where(m[..., None], a + ab * vab[..., None], out)
+        v, w = np.where(m, vab, v), np.where(m, 0.0, w)
         m = (d3 >= 0) & (d4 <= d3)
-        out = np.where(m[..., None], b, out)
+        v, w = np.where(m, 1.0, v), np.where(m, 0.0, w)
         m = (d1 <= 0) & (d2 <= 0)
-        out = np.where(m[..., None], a, out)
-    return out
+        v, w = np.where(m, 0.0, v), np.where(m, 0.0, w)
+    return a + ab * v[..., None] + ac * w[..., None]
 
 
 def winding_numbers(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
