@@ -395,6 +395,7 @@ def test_zero_action_baseline_and_run_plot(tmp_path):
     run = train(cfg)
     mon, prog = read_monitor(run / "monitor.csv"), read_progress(run / "progress.csv")
     assert mon["timesteps"][-1] == mon["length"].sum() and "time/total_timesteps" in prog
+    assert "tracking/episode_tracking_reward" in prog  # per-episode sums (0 here: no exp terms)
     png = plot_run(run, tmp_path / "learning.png", baseline=base)
     assert png.stat().st_size > 5000
 

@@ -88,11 +88,22 @@ def plot_run(
         axes[1].plot(
             grid, smoothed_curve(mon, grid, "return", window=50), label="PPO (50-episode mean)"
         )
+    prog = read_progress(run / "progress.csv")
+    per_episode = "tracking/episode_tracking_reward" in prog
+    if per_episode:
+        ok = np.isfinite(prog["tracking/episode_tracking_reward"])
+        steps, track = (
+            prog["time/total_timesteps"][ok],
+            prog["tracking/episode_tracking_reward"][ok],
+        )
     axes[2].plot(steps, track, label="PPO (per rollout)")
-    labels = ("episode length (control steps)", "episode return", "tracking reward per step")
-    for ax, label, key in zip(
-        axes, labels, ("episode_length", "return", "tracking_reward"), strict=True
-    ):
+    labels = (
+        "episode length (control steps)",
+        "episode return",
+        "tracking reward per episode" if per_episode else "tracking reward per step",
+    )
+    track_key = "episode_tracking_reward" if per_episode else "tracking_reward"
+    for ax, label, key in zip(axes, labels, ("episode_length", "return", track_key), strict=True):
         if baseline is not None and key in baseline:
             ax.axhline(baseline[key], color="k", ls="--", lw=1, label="zero action")
         ax.set_xlabel("control steps (50 per simulated second)")

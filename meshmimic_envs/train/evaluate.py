@@ -186,6 +186,9 @@ def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
     out = {"episodes": len(rows), "success_rate": float(np.mean([r["success"] for r in rows]))}
     for k in (*METRICS[1:], "tracking_reward"):
         out[k] = float(np.mean([r[k] for r in rows]))
+    out["episode_tracking_reward"] = float(
+        np.mean([r["tracking_reward"] * r["episode_length"] for r in rows])
+    )
     return out
 
 

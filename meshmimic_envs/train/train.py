@@ -282,13 +282,26 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
 
     class InfoTermsCallback(BaseCallback):
         """Logs the mean of every ``info["reward_*"]`` and ``info["error_*"]`` between two log
-        dumps."""
+        dumps, and ``tracking/episode_tracking_reward``: the sum over an episode of its weighted
+        ``*_error_exp`` terms, averaged over the episodes that ended between two dumps."""
+
+        def _on_training_start(self) -> None:
+            self.episode_sums = np.zeros(self.training_env.num_envs)
 
         def _on_step(self) -> bool:
-            for info in self.locals.get("infos", ()):
+            from meshmimic_envs.train.evaluate import tracking_reward
+
+            dones = self.locals.get("dones", ())
+            for i, info in enumerate(self.locals.get("infos", ())):
                 for k, v in info.items():
                     if k.startswith(LOGGED_INFO_PREFIXES) and np.isscalar(v):
                         self.logger.record_mean(f"tracking/{k}", float(v))
+                self.episode_sums[i] += tracking_reward(info)
+                if i < len(dones) and dones[i]:
+                    self.logger.record_mean(
+                        "tracking/episode_tracking_reward", self.episode_sums[i]
+                    )
+                    self.episode_sums[i] = 0.0
             return True
 
     class TimeLimitCallback(BaseCallback):
