@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -54,10 +55,18 @@ def _contact(geom, condim: int = 3) -> None:
 
 
 def _write_obj(path: Path, mesh: trimesh.Trimesh) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".obj")
-    with os.fdopen(fd, "w") as f:
-        f.write(trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False))
-    os.replace(tmp, path)
+    """Write ``mesh`` atomically unless ``path`` already holds the same text (so envs built from a
+    shipped, possibly read-only scene folder write nothing)."""
+    text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False)
+    try:
+        if path.is_file() and path.read_text() == text:
+            return
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".obj")
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        warnings.warn(f"could not write collision piece {path}: {exc}", stacklevel=3)
 
 
 def add_terrain(
@@ -71,7 +80,8 @@ def add_terrain(
     the names.
 
     With ``collision_dir``, every collision piece is also written there as ``<geom name>.obj``
-    (without the prefix), the scene format's ``collision/`` folder.
+    (without the prefix), the scene format's ``collision/`` folder; files that already hold the same
+    piece are left alone, and an unwritable folder only warns (the geoms do not depend on it).
     """
     world = spec.worldbody
     names: list[str] = []
@@ -125,7 +135,11 @@ def add_terrain(
             pieces[name] = piece
     if collision_dir is not None:
         out = Path(collision_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            warnings.warn(f"could not create {out}: {exc}", stacklevel=2)
+            return names
         for name, piece in pieces.items():
             _write_obj(out / f"{name.removeprefix(TERRAIN_PREFIX)}.obj", piece)
     return names
