@@ -65,3 +65,13 @@ def test_decompose_bad_input():
     bad.vertices[0] = np.nan
     with pytest.raises(InvalidTerrain, match="non-finite"):
         decompose_convex(bad)
+
+
+def test_collision_dir_rewrites_only_changed_pieces(tmp_path):
+    t = Terrain.from_boxes([Box(center=(0, 0, 0.2), half_extents=(0.3, 0.3, 0.2))])
+    compose_scene(t, robot=False, collision_dir=tmp_path)
+    piece = tmp_path / "box_0.obj"
+    stamp = piece.stat().st_mtime_ns
+    compose_scene(t, robot=False, collision_dir=tmp_path)  # same pieces: nothing rewritten
+    assert piece.stat().st_mtime_ns == stamp
+    assert trimesh.load(piece, force="mesh").volume == pytest.approx(0.6 * 0.6 * 0.4)

@@ -118,10 +118,11 @@ def ground_sdf(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def closest_points_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Closest point on each triangle for each point: (N, T, 3) from points (N, 3), triangles (T, 3, 3).
+    """Closest point (N, T, 3) on each triangle (T, 3, 3) for each point (N, 3).
 
-    Ericson's Voronoi-region test, vectorised on the barycentric coordinates ``(v, w)`` of the closest
-    point ``a + v ab + w ac``; the first matching region wins, so overrides run in reverse order.
+    Ericson's Voronoi-region test, vectorised on the barycentric coordinates ``(v, w)`` of the
+    closest point ``a + v ab + w ac``; the first matching region wins, so overrides run in reverse
+    order.
     """
     p = points[:, None, :]
     a, b, c = tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]
