@@ -1,6 +1,5 @@
 """Reconstruction: exact recovery on noise-free data, finite-difference gradients of every loss,
-lower loss
-and error on noisy data, metrics' invariances, the CLI end to end."""
+lower loss and error on noisy data, metrics' invariances, the CLI end to end."""
 
 from __future__ import annotations
 
@@ -32,8 +31,7 @@ def clean():
 
 def test_alignment_recovers_scale_and_translations_exactly(clean):
     """With exact correspondences available (person points = the true facing body points in scene
-    units),
-    the alignment's minimum is the truth: s and every tau_t to numerical tolerance."""
+    units), the alignment's minimum is the truth: s and every tau_t to numerical tolerance."""
     bundle, _, _, truth = clean
     s_true = truth["scale"]
     v = np.flatnonzero(bundle.frame_valid)

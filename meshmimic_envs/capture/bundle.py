@@ -1,10 +1,8 @@
 """``CaptureBundle``: what reconstruction takes from the perception models of one monocular video.
 
 A bundle is a plain folder that scripts around the perception models (pi^3 for depth, camera poses
-and intrinsics;
-ViTDet + SAM2 for the person's mask; a body model such as SAM3D-Body for 2D keypoints, 3D joints
-and surface
-points) can write with numpy alone::
+and intrinsics; ViTDet + SAM2 for the person's mask; a body model such as SAM3D-Body for 2D
+keypoints, 3D joints and surface points) can write with numpy alone::
 
     DIR/bundle.json    schema_version, fps, image_size [H, W], intrinsics (3x3), joint_names,
     keypoint_joints,
@@ -14,16 +12,12 @@ points) can write with numpy alone::
     truth.npz)
 
 Conventions: cameras are OpenCV-style (x right, y down, z forward); pixel ``(u, v)`` has its centre
-at integer
+    at integer
 coordinates, so pixel ``[v, u]`` of a depth map looks along ``K^-1 [u, v, 1]``. The world of the
-depth maps and
-camera poses is gravity aligned (z up, ground at z = 0) but its scale is unknown: one "scene unit"
-is an unknown
-number of metres, the same for all frames. The body fields (``joints_cam``, ``surface_cam``) are
-metric (the body
-model knows human size) but their distance along the viewing ray is uncertain frame by frame.
-docs/capture.md
-describes every field.
+depth maps and camera poses is gravity aligned (z up, ground at z = 0) but its scale is unknown: one
+"scene unit" is an unknown number of metres, the same for all frames. The body fields
+(``joints_cam``, ``surface_cam``) are metric (the body model knows human size) but their distance
+along the viewing ray is uncertain frame by frame. docs/capture.md describes every field.
 """
 
 from __future__ import annotations
@@ -59,10 +53,10 @@ class CaptureTruth:
     """Ground truth stored beside a synthetic bundle (``DIR/truth/``).
 
     Attributes:
-        motion_path: ``truth/motion.npz`` (a :class:`HumanMotion` file: world metres, same frames
-        as the bundle).
+        motion_path: ``truth/motion.npz`` (a :class:`HumanMotion` file: world metres, same frames as
+            the bundle).
         terrain_path: ``truth/terrain.obj`` (the scene's solids, metres; the ground z = 0 is
-        implied).
+            implied).
         scale: metres per scene unit (multiply depth and camera translations by it to get metres).
         cam_to_world: ``(T, 4, 4)`` true camera poses, metres.
         ray_error: ``(T,)`` metres the body fields were pushed along the pelvis viewing ray.
@@ -93,27 +87,25 @@ class CaptureBundle:
         fps: frames per second of the video (> 0).
         intrinsics: ``(3, 3)`` pinhole matrix ``K`` shared by all frames, pixels.
         depth: ``(T, H, W)`` float32 z-depth along the optical axis, scene units (unknown scale); 0
-        = no depth.
+            = no depth.
         mask: ``(T, H, W)`` bool, True on the tracked person's pixels.
-        cam_to_world: ``(T, 4, 4)`` camera-to-world poses (OpenCV camera axes), translation in
-        scene units.
+        cam_to_world: ``(T, 4, 4)`` camera-to-world poses (OpenCV camera axes), translation in scene
+            units.
         keypoints_2d: ``(T, K, 2)`` detected 2D keypoints ``(u, v)``, pixels.
         keypoint_conf: ``(T, K)`` keypoint confidence in [0, 1]; 0 = not seen.
         joints_cam: ``(T, J, 3)`` 3D body joints in the camera frame, metres.
         surface_cam: ``(T, S, 3)`` body surface points in the camera frame, metres.
         surface_normals_cam: ``(T, S, 3)`` their outward unit normals, camera frame.
         frame_valid: ``(T,)`` bool; False for frames the trackers dropped (their other fields are
-        ignored).
+            ignored).
         surface_valid: ``(T, S)`` bool, True where a surface point lies on the body's outer surface
-        (not inside
-            another body part); None means all True.
+            (not inside another body part); None means all True.
         joint_names: names of the ``J`` joints.
         keypoint_joints: name of the joint each of the ``K`` keypoints detects (each in
-        ``joint_names``).
+            ``joint_names``).
         parts: body part (see :data:`meshmimic_envs.human.BODY_PARTS`) -> joint name.
         surface_part: ``(S,)`` int, index into ``surface_part_names`` of the body part (bone) each
-        surface
-            point lies on, or None.
+            surface point lies on, or None.
         surface_part_names: names of the surface parts (e.g. ``left_foot``; see
             :data:`meshmimic_envs.human.surface.SURFACE_BONES`); required with ``surface_part``.
         rgb: ``(T, H, W, 3)`` uint8 images, or None.
@@ -320,7 +312,7 @@ class CaptureBundle:
 
         Raises:
             InvalidCapture: a file or field is missing, unreadable or malformed; the message names
-            it.
+                it.
         """
         folder = Path(folder)
         if not folder.is_dir():

@@ -2,10 +2,8 @@
 points.
 
 Thin adapters that put the proxy's capsules and surface points into the arrays the renderer and the
-bundle use:
-capsule end points ``(T, B, 2, 3)`` and radii ``(B,)`` in metres; surface points ``(T, S, 3)`` with
-outward
-unit normals and the index of the capsule (body part) each point lies on.
+bundle use: capsule end points ``(T, B, 2, 3)`` and radii ``(B,)`` in metres; surface points ``(T,
+S, 3)`` with outward unit normals and the index of the capsule (body part) each point lies on.
 """
 
 from __future__ import annotations
@@ -37,9 +35,8 @@ def body_surface(
 def outer_surface_mask(
     motion, points: np.ndarray, part: np.ndarray, tol: float = 1e-3
 ) -> np.ndarray:
-    """``(T, S)`` bool: the point is not inside another capsule (deeper than ``tol`` m), i.e. on
-    the body's
-    outer surface, as a body model's mesh vertices would be."""
+    """``(T, S)`` bool: the point is not inside another capsule (deeper than ``tol`` m), i.e. on the
+    body's outer surface, as a body model's mesh vertices would be."""
     caps = capsules(motion)
     out = np.ones(points.shape[:2], bool)
     for b in range(len(caps.radius)):

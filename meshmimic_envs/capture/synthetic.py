@@ -1,26 +1,21 @@
 """Synthetic monocular captures made from real mocap and its terrain, with known ground truth.
 
 A virtual hand-held camera follows the person (a smoothed look-at of the pelvis from a slowly
-orbiting
-position, plus shake); MuJoCo's offscreen renderer draws the terrain and the body proxy
-(:mod:`meshmimic_envs.human.surface` capsules per bone)
-into depth and segmentation images (``MUJOCO_GL=egl``; pixels at the far plane get depth 0). The
-perception
-models' errors are then simulated:
+orbiting position, plus shake); MuJoCo's offscreen renderer draws the terrain and the body proxy
+(:mod:`meshmimic_envs.human.surface` capsules per bone) into depth and segmentation images
+(``MUJOCO_GL=egl``; pixels at the far plane get depth 0). The perception models' errors are then
+simulated:
 
-* one unknown global depth scale ``k`` (0.6 to 1.6): depth maps and camera translations are in
-units of
-  ``1/k`` metres (``truth.scale = 1/k`` metres per unit);
+* one unknown global depth scale ``k`` (0.6 to 1.6): depth maps and camera translations are in units
+  of ``1/k`` metres (``truth.scale = 1/k`` metres per unit);
 * depth noise (multiplicative Gaussian) and flying pixels at depth edges (a mix of the near and far
-depth);
+  depth);
 * keypoint noise (Gaussian pixels), outliers with low confidence, scene-occluded keypoints at
-confidence 0;
+  confidence 0;
 * occluded frames (a vertical band hides the person: mask, depth and keypoints there are lost) and
-dropped
-  frames (``frame_valid`` False);
+  dropped frames (``frame_valid`` False);
 * a per-frame error of the body's distance along the pelvis viewing ray (AR(1) noise, metres),
-applied to
-  ``joints_cam`` and ``surface_cam``;
+  applied to ``joints_cam`` and ``surface_cam``;
 * camera-pose jitter (small rotation and translation noise on ``cam_to_world``).
 """
 
@@ -163,8 +158,7 @@ def camera_path(
     """``(T, 4, 4)`` true camera-to-world poses following ``pelvis_w (T, 3)``, metres.
 
     The orbit's mean azimuth is the one of 16 candidates whose camera path keeps the most clearance
-    from the
-    terrain solids (ties broken by ``rng``).
+    from the terrain solids (ties broken by ``rng``).
     """
     t = np.arange(len(pelvis_w)) / fps
     target = gaussian_filter1d(pelvis_w, cam.follow_smoothing * fps, axis=0, mode="nearest")
@@ -302,7 +296,7 @@ def synthesize_capture(
         terrain: the true :class:`Terrain` (rendered with its ground plane).
         noise: a preset of :data:`NOISE_LEVELS` or a :class:`CorruptionCfg`.
         scale: the unknown depth scale ``k`` (scene units per metre); None draws it from U(0.6,
-        1.6).
+            1.6).
         seed: seeds the camera path and every corruption.
         cam: camera settings (default :class:`CameraCfg`).
         rgb: also render colour images (slower).
@@ -310,8 +304,7 @@ def synthesize_capture(
 
     Returns:
         ``(bundle, truth)`` where ``truth`` holds ``scale`` (metres per unit, ``1/k``),
-        ``cam_to_world``
-        (true poses, metres) and ``ray_error (T,)`` metres, for :func:`save_truth`.
+        ``cam_to_world`` (true poses, metres) and ``ray_error (T,)`` metres, for :func:`save_truth`.
     """
     if isinstance(noise, str):
         if noise not in NOISE_LEVELS:

@@ -1,15 +1,11 @@
 """Joint human-scene alignment: per-frame body translations and one global scene scale.
 
 The body (metric, camera frame) keeps its pose and shape; its translation ``tau_t`` and the scale
-``s``
-(metres per scene unit) minimise ``L_align``: the 2D reprojection of the body joints against the
-detected
-keypoints (which fixes the body's distance through its known size) plus the symmetric Chamfer
-distance between
-the camera-facing body points (normal within ``facing_angle_deg`` of the direction to the camera)
-and the
-person's depth points scaled by ``s`` (which fixes ``s``). Correspondences are nearest neighbours
-(KD-tree), refreshed between L-BFGS runs.
+``s`` (metres per scene unit) minimise ``L_align``: the 2D reprojection of the body joints against
+the detected keypoints (which fixes the body's distance through its known size) plus the symmetric
+Chamfer distance between the camera-facing body points (normal within ``facing_angle_deg`` of the
+direction to the camera) and the person's depth points scaled by ``s`` (which fixes ``s``).
+Correspondences are nearest neighbours (KD-tree), refreshed between L-BFGS runs.
 """
 
 from __future__ import annotations
@@ -25,8 +21,8 @@ from meshmimic_envs.reconstruct.optimize import minimize
 
 
 def facing_mask(surface_cam: np.ndarray, normals_cam: np.ndarray, angle_deg: float) -> np.ndarray:
-    """``(V, S)`` bool: the outward normal is within ``angle_deg`` of the direction to the
-    camera."""
+    """``(V, S)`` bool: the outward normal is within ``angle_deg`` of the direction to the camera.
+    """
     to_cam = -surface_cam / np.linalg.norm(surface_cam, axis=-1, keepdims=True)
     return np.sum(normals_cam * to_cam, axis=-1) > np.cos(np.radians(angle_deg))
 
@@ -55,16 +51,13 @@ def chamfer_pairs(
     """Nearest-neighbour pairs in both directions between body points + ``tau[i]`` and ``s
     person_cam[i]``.
 
-    Body -> person pairs start from ``body_cam[i]`` (the camera-facing points); person -> body
-    pairs end on
-    ``body_visible[i]`` (default ``body_cam``): every point that could be seen, since a depth pixel
-    at a grazing
-    angle lies on the body where its normal is far from the view direction.
+    Body -> person pairs start from ``body_cam[i]`` (the camera-facing points); person -> body pairs
+    end on ``body_visible[i]`` (default ``body_cam``): every point that could be seen, since a depth
+    pixel at a grazing angle lies on the body where its normal is far from the view direction.
 
     Returns ``(frame (M,), body point (M, 3) m without tau, person point (M, 3) units, direction
-    (M,))`` with
-    direction 0 = body -> person and 1 = person -> body; pairs farther than ``max_dist`` m are
-    dropped.
+    (M,))`` with direction 0 = body -> person and 1 = person -> body; pairs farther than
+    ``max_dist`` m are dropped.
     """
     body_visible = body_cam if body_visible is None else body_visible
     frames, bodies, scenes, dirs = [], [], [], []
@@ -109,8 +102,8 @@ def align(
     body_visible: list | None = None,
     outer_iters: int | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Alternate Chamfer correspondences and L-BFGS on ``L_align``; returns ``(tau (V, 3) m,
-    s)``."""
+    """Alternate Chamfer correspondences and L-BFGS on ``L_align``; returns ``(tau (V, 3) m, s)``.
+    """
     tau, s = np.asarray(tau0, float).copy(), float(s0)
     cfg = replace(
         cfg, l_a=1.0

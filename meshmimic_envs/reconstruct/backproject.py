@@ -2,8 +2,7 @@
 mask.
 
 A pixel ``(u, v)`` with depth ``d`` (z along the optical axis, scene units) is the camera-frame
-point
-``d K^-1 [u, v, 1]`` and the world point ``R_c d K^-1 [u, v, 1] + c`` (``cam_to_world = [R_c |
+point ``d K^-1 [u, v, 1]`` and the world point ``R_c d K^-1 [u, v, 1] + c`` (``cam_to_world = [R_c |
 c]``).
 """
 
@@ -37,8 +36,7 @@ def depth_edges(depth: np.ndarray, rel: float, *, holes: bool = True) -> np.ndar
 
 def depth_normals(points_cam: np.ndarray) -> np.ndarray:
     """``(H, W, 3)`` unit normals of a back-projected depth map (cross product of central
-    differences),
-    oriented towards the camera; zero where undefined."""
+    differences), oriented towards the camera; zero where undefined."""
     dx = np.zeros_like(points_cam)
     dy = np.zeros_like(points_cam)
     dx[:, 1:-1] = points_cam[:, 2:] - points_cam[:, :-2]
@@ -55,9 +53,8 @@ class Clouds:
     """The person's and the background's points of a bundle, in scene units.
 
     Attributes:
-        person_cam: per valid frame, ``(N_t, 3)`` camera-frame person points (masked; flying
-        pixels, i.e.
-            depth edges among the masked pixels alone, removed).
+        person_cam: per valid frame, ``(N_t, 3)`` camera-frame person points (masked; flying pixels,
+            i.e. depth edges among the masked pixels alone, removed).
         background_w: ``(M, 3)`` world points of the background (voxel-downsampled, edges removed).
         background_n: ``(M, 3)`` their unit normals (world frame).
         edges: ``(V, H, W)`` depth-edge maps of the valid frames.
@@ -80,13 +77,11 @@ def split_clouds(
 ) -> Clouds:
     """Back-project the valid frames of ``bundle`` and split person / background by the mask.
 
-    Flying pixels sit on depth edges: the background drops every edge pixel; the person drops
-    pixels whose
-    depth jumps with respect to the other masked pixels (so its true silhouette pixels stay). The
-    background keeps pixels
-    outside the person mask dilated by ``mask_dilation_px``, every ``stride``-th pixel, then one
-    point per voxel
-    of ``voxel_units`` (scene units; the mean of the voxel's points and normals).
+    Flying pixels sit on depth edges: the background drops every edge pixel; the person drops pixels
+    whose depth jumps with respect to the other masked pixels (so its true silhouette pixels stay).
+    The background keeps pixels outside the person mask dilated by ``mask_dilation_px``, every
+    ``stride``-th pixel, then one point per voxel of ``voxel_units`` (scene units; the mean of the
+    voxel's points and normals).
     """
     h, w = bundle.image_size
     rays = pixel_rays(bundle.intrinsics, h, w)

@@ -1,8 +1,7 @@
 """``ReconstructCfg``: weights and scales of the alignment and kinematic-consistency energies.
 
 Every loss term is a mean of squared (Huber) residuals divided by a scale of its own unit (pixels,
-metres,
-m/s^2), so the terms are dimensionless and the weights ``l_*`` compare them directly:
+metres, m/s^2), so the terms are dimensionless and the weights ``l_*`` compare them directly:
 
 ``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
 """
@@ -78,8 +77,8 @@ class ReconstructCfg:
     """Only points within this distance of the surface at the last refresh enter L_pen, m."""
     pen_sdf: str = "tsdf"
     """SDF of L_pen and L_foot: 'tsdf' (TSDF grid of the fitted primitives and ground),
-    'tsdf_points' (TSDF
-    of the background cloud itself; slow) or 'terrain' (the fitted primitives' exact SDF)."""
+    'tsdf_points' (TSDF of the background cloud itself; slow) or 'terrain' (the fitted primitives'
+    exact SDF)."""
     tsdf_voxel: float = 0.05
     """TSDF voxel size, m."""
     tsdf_truncation: float = 0.12
@@ -136,8 +135,8 @@ class ReconstructCfg:
         return asdict(self)
 
     def without(self, *terms: str) -> ReconstructCfg:
-        """A copy with the weights of ``terms`` ('align', 'contact', 'pen', 'smooth', 'foot') set
-        to 0."""
+        """A copy with the weights of ``terms`` ('align', 'contact', 'pen', 'smooth', 'foot') set to
+        0."""
         keys = {"align": "l_a", "contact": "l_c", "pen": "l_p", "smooth": "l_s", "foot": "l_f"}
         for t in terms:
             if t not in keys:

@@ -6,20 +6,16 @@ Method (per frame, ``M`` the person mask, ``D`` the depth):
 2. depth edges between person and scene: a band pixel touches the body only where its depth lies
 within the
    range of the person depths around it (``min/max`` filters of the masked depth over the band
-   radius) widened
-   by ``depth_edge_rel`` of the depth; where the silhouette jumps in depth to a farther (or nearer)
-   surface,
-   body and scene do not touch;
+   radius) widened by ``depth_edge_rel`` of the depth; where the silhouette jumps in depth to a
+   farther (or nearer) surface, body and scene do not touch;
 3. minus the exclusion region: the scene's own depth edges (computed with the person removed: box
 edges
    against the far ground, flying pixels), dilated by ``edge_exclusion_px``, whose depth is
    unreliable.
 
 Where the body touches a surface the depth is continuous across the silhouette, so the remaining
-band pixels
-lie on the scene right next to the body. Each is paired with the nearest body point after alignment
-if that is
-within ``contact_max_dist``.
+band pixels lie on the scene right next to the body. Each is paired with the nearest body point
+after alignment if that is within ``contact_max_dist``.
 """
 
 from __future__ import annotations

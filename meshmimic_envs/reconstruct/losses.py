@@ -2,31 +2,25 @@
 float64).
 
 Unknowns: a camera-frame translation ``tau_t`` (m) of the body in every valid frame and one scene
-scale ``s``
+    scale ``s``
 (metres per scene unit). The body's pose and shape are fixed: a camera-frame body point ``q`` of
-frame ``t``
-is the world point ``p = s c_t + R_t (q + tau_t)`` with ``cam_to_world_t = [R_t | c_t]`` in scene
-units. Scene
-points are ``s x`` for a scene point ``x`` in scene units.
+frame ``t`` is the world point ``p = s c_t + R_t (q + tau_t)`` with ``cam_to_world_t = [R_t | c_t]``
+in scene units. Scene points are ``s x`` for a scene point ``x`` in scene units.
 
 Terms (each a mean of squared residuals over a scale, Huber ``rho_delta`` where stated; MeshMimic,
 Sec. 3):
 
 * ``L_align = mean_k c_k rho(|pi(K (J_k + tau)) - u_k| / sigma_px) + w_ch [Chamfer(body -> person) +
   Chamfer(person -> body)]``, the Chamfer parts ``mean rho(|q + tau - s x| / sigma_ch)`` over fixed
-  nearest
-  neighbour pairs between camera-facing body points and the person's depth points;
+  nearest neighbour pairs between camera-facing body points and the person's depth points;
 * ``L_contact = mean rho(|p - s x_contact| / sigma_c)`` over contact pixel pairs;
 * ``L_pen = mean_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's (T)SDF,
-over the
-  body surface points within ``pen_active`` of the surface (the others have no gradient);
+  over the body surface points within ``pen_active`` of the surface (the others have no gradient);
 * ``L_smooth = mean |a_t|^2 / sigma_a^2``, ``a_t`` the second divided difference of world joints
-(m/s^2,
-  i.e. second differences times fps^2 at a constant rate; the true time steps across dropped
+  (m/s^2, i.e. second differences times fps^2 at a constant rate; the true time steps across dropped
   frames);
-* ``L_foot = mean rho(phi(p_foot) / sigma_f)`` over the lowest foot points of frames where that
-foot was
-  within ``foot_snap_dist`` of the surface when the term was activated.
+* ``L_foot = mean rho(phi(p_foot) / sigma_f)`` over the lowest foot points of frames where that foot
+  was within ``foot_snap_dist`` of the surface when the term was activated.
 """
 
 from __future__ import annotations

@@ -1,24 +1,18 @@
 """Reconstruction metrics: world-frame joint errors, scene Chamfer and physical plausibility.
 
 * **W-MPJPE** (GLAMR/SLAHMR/WHAM convention): split into segments of ``segment`` frames; rigidly
-align each
-  predicted segment to the truth with the rotation and translation (Kabsch) that best fits its
-  first two
-  frames; mean joint error over the segment. **WA-MPJPE**: the same, aligned over the whole
-  segment. Both are
-  rigid (no scale), so a wrong metric scale shows. Metres.
-* **scene Chamfer**: symmetric mean nearest distance between points sampled on the predicted and
-the true
-  solids (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
+  align each predicted segment to the truth with the rotation and translation (Kabsch) that best
+  fits its first two frames; mean joint error over the segment. **WA-MPJPE**: the same, aligned over
+  the whole segment. Both are rigid (no scale), so a wrong metric scale shows. Metres.
+* **scene Chamfer**: symmetric mean nearest distance between points sampled on the predicted and the
+  true exposed surfaces (solids and ground) within 1 m of the person's horizontal bounds
+  (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
 * **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min
-phi)``); mean
-  over frames, max, and fraction of frames deeper than 1 cm.
+  phi)``); mean over frames, max, and fraction of frames deeper than 1 cm.
 * **floating**: over frames where the true body touches the true scene (lowest proxy point within 2
-cm),
-  the mean of ``max(0, min phi - 2 cm)`` of the prediction, metres.
+  cm), the mean of ``max(0, min phi - 2 cm)`` of the prediction, metres.
 * **foot skating**: mean horizontal speed of the foot joints (ankles, toes) over frames where that
-foot's
-  lowest proxy point is within 3 cm of the true surface, m/s.
+  foot's lowest proxy point is within 3 cm of the true surface, m/s.
 """
 
 from __future__ import annotations
@@ -96,20 +90,34 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
     return out
 
 
-def scene_chamfer(pred_terrain, truth_terrain, n: int = 20000, seed: int = 0) -> float:
-    """Symmetric Chamfer between points on the two terrains' solids (with ground if one has no
-    solids), m."""
+def scene_chamfer(
+    pred_terrain, truth_terrain, region: np.ndarray | None = None, n: int = 30000, seed: int = 0
+) -> float:
+    """Symmetric Chamfer between the exposed surfaces (solids and ground) of two terrains, m.
+
+    Both are sampled with ``Terrain.surface_points`` (the ground over a 3 m margin around the
+    solids) and cropped to ``region`` ``(2, 3)`` (where the person moves), so that the compared
+    ground areas agree and a fitted ground slab counts as ground.
+    """
     from meshmimic_envs.terrain import chamfer_distance
 
     def sample(ter):
-        if len(ter.boxes) or len(getattr(ter, "meshes", ()) or ()):
-            import trimesh
-
-            mesh = ter.mesh()
-            return np.asarray(trimesh.sample.sample_surface(mesh, n, seed=seed)[0])
-        return ter.surface_points(n, rng=seed)
+        pts = np.asarray(ter.surface_points(n, rng=seed, ground=True, margin=3.0))
+        if region is not None:
+            pts = pts[np.all((pts >= region[0]) & (pts <= region[1]), axis=1)]
+        return pts
 
     return float(chamfer_distance(sample(pred_terrain), sample(truth_terrain)))
+
+
+def person_region(motion, margin: float = 1.0) -> np.ndarray:
+    """``(2, 3)``: the motion's joint bounds grown by ``margin`` m horizontally, m."""
+    pts = motion.positions.reshape(-1, 3)
+    lo, hi = pts.min(0), pts.max(0)
+    lo[:2] -= margin
+    hi[:2] += margin
+    lo[2], hi[2] = -0.5, hi[2] + 0.3
+    return np.stack([lo, hi])
 
 
 def reconstruction_metrics(
@@ -130,7 +138,7 @@ def reconstruction_metrics(
         else None,
     }
     try:
-        out["scene_chamfer_m"] = scene_chamfer(terrain, truth_terrain)
+        out["scene_chamfer_m"] = scene_chamfer(terrain, truth_terrain, person_region(truth_motion))
     except Exception as exc:  # a degenerate fitted scene must not hide the motion metrics
         out["scene_chamfer_m"] = None
         out["scene_chamfer_error"] = str(exc)

@@ -1,10 +1,9 @@
 """Minimisation of the reconstruction energy over per-frame translations and the scene scale.
 
 L-BFGS (torch, strong-Wolfe line search) over ``x = (tau (V, 3) m, s)``; all terms are vectorised
-over frames,
-so one evaluation costs a few milliseconds for hundreds of frames. Correspondences (Chamfer pairs)
-are fixed
-inside one call; the caller alternates correspondence search and :func:`minimize` (ICP style).
+over frames, so one evaluation costs a few milliseconds for hundreds of frames. Correspondences
+(Chamfer pairs) are fixed inside one call; the caller alternates correspondence search and
+:func:`minimize` (ICP style).
 """
 
 from __future__ import annotations

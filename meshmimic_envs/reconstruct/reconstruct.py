@@ -8,8 +8,8 @@ dropped);
 2. joint human-scene alignment (:mod:`~meshmimic_envs.reconstruct.align`): per-frame body
 translation and
    one global scene scale from 2D reprojection + symmetric Chamfer;
-3. the terrain from the metric background cloud: planar primitives (:func:`terrain.fit_terrain`)
-and a TSDF
+3. the terrain from the metric background cloud: planar primitives (:func:`terrain.fit_terrain`) and
+a TSDF
    (:class:`terrain.TSDF`);
 4. kinematic-consistency optimisation over translations and scale:
    ``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
@@ -248,14 +248,12 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         bundle: the capture (its ``truth``, when present, adds metrics to the report).
         cfg: weights and settings (default :class:`ReconstructCfg`).
         mode: ``"raw"`` (initial scale from depth ratios, no optimisation), ``"align"`` (alignment
-        only) or
-            ``"full"`` (alignment then kinematic-consistency optimisation).
+            only) or ``"full"`` (alignment then kinematic-consistency optimisation).
 
     Returns:
         ``(motion, terrain, report)``: world joints of every frame (metres, z up), the fitted
-        terrain (metres)
-        and a JSON-able dict (scale, losses before/after, counts, timings, metrics when truth is
-        known).
+        terrain (metres) and a JSON-able dict (scale, losses before/after, counts, timings, metrics
+        when truth is known).
 
     Raises:
         InvalidCapture: the bundle has too few valid points to reconstruct from.
