@@ -76,8 +76,10 @@ def oriented_boxes_sdf(
     cols = np.ascontiguousarray(p.T)
     best = np.full(n, np.inf)
     which = np.zeros(n, dtype=np.int64)
+    frames = []
     for i in range(len(centers)):
         local = _box_frame(cols, centers[i], rotations[i])
+        frames.append(local)
         q = [np.abs(local[k]) - half_extents[i, k] for k in range(3)]
         qmax = np.maximum(np.maximum(q[0], q[1]), q[2])
         outside = np.square(np.maximum(q[0], 0.0))
@@ -91,21 +93,29 @@ def oriented_boxes_sdf(
             closer = dist < best
             np.copyto(best, dist, where=closer)
             np.copyto(which, i, where=closer)
-    grad = np.zeros((n, 3))
+    grad_rows = np.zeros((3, n))
     for i in range(len(centers)):
-        sel = np.flatnonzero(which == i) if len(centers) > 1 else slice(None)
-        local = (p[sel] - centers[i]) @ rotations[i]
-        q = np.abs(local) - half_extents[i]
-        qpos = np.maximum(q, 0.0)
-        norm = np.sqrt(np.square(qpos).sum(axis=1))
+        sel = np.flatnonzero(which == i) if len(centers) > 1 else None
+        local = [f if sel is None else f[sel] for f in frames[i]]
+        q = [np.abs(local[k]) - half_extents[i, k] for k in range(3)]
+        qpos = [np.maximum(qk, 0.0) for qk in q]
+        norm = np.sqrt(qpos[0] ** 2 + qpos[1] ** 2 + qpos[2] ** 2)
         out = norm > 0.0
-        g = np.zeros_like(local)
-        g[out] = qpos[out] / norm[out, None]
-        inside = np.flatnonzero(~out)
-        g[inside, q[inside].argmax(axis=1)] = 1.0
-        g *= np.where(local >= 0.0, 1.0, -1.0)
-        grad[sel] = g @ rotations[i].T
-    return best, grad
+        inv = np.divide(1.0, norm, out=np.zeros_like(norm), where=out)
+        # inside: the unit axis of the nearest face (k = argmax q, first on ties)
+        kx = (q[0] >= q[1]) & (q[0] >= q[2])
+        ky = ~kx & (q[1] >= q[2])
+        kz = ~kx & ~ky
+        g = [np.where(out, qpos[k] * inv, onehot) * np.where(local[k] >= 0.0, 1.0, -1.0)
+             for k, onehot in enumerate((kx, ky, kz))]
+        rot = rotations[i]
+        for r in range(3):
+            row = rot[r, 0] * g[0] + rot[r, 1] * g[1] + rot[r, 2] * g[2]
+            if sel is None:
+                grad_rows[r] = row
+            else:
+                grad_rows[r, sel] = row
+    return best, np.ascontiguousarray(grad_rows.T)
 
 
 def ground_sdf(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
