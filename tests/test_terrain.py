@@ -318,3 +318,13 @@ def test_compose_scene_with_g1_prefixes():
     tilted = model.geom("terrain/solid_0")  # the tilted ramp: a box geom with a pitch quaternion
     assert tilted.type == mujoco.mjtGeom.mjGEOM_BOX and abs(tilted.quat[1]) > 0.05
     assert model.opt.timestep == 0.005 and model.nu == 29
+
+
+def test_large_mesh_sdf_through_rtree_matches_trimesh():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5).apply_translation([0, 0, 0.6])
+    assert len(sphere.faces) > 2000  # the rtree path
+    t = Terrain(name="ball", meshes=(sphere,), ground=False)
+    p = np.random.default_rng(5).uniform(-1, 1.5, (400, 3))
+    d, g = t.sdf(p)
+    np.testing.assert_allclose(d, -trimesh.proximity.signed_distance(sphere, p), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(g, axis=1), 1.0, atol=1e-9)

@@ -27,6 +27,8 @@ import trimesh
 from meshmimic_envs.terrain.primitives import Box, oriented_box
 
 _PAIRS_PER_CHUNK = 1 << 21  # point-triangle pairs evaluated at once (bounds the temporary memory)
+BRUTE_FORCE_FACES = 2000
+"""Meshes with more faces are queried through trimesh's rtree (exact too, slower per face pair)."""
 
 
 def box_sdf(points: np.ndarray, box: Box) -> tuple[np.ndarray, np.ndarray]:
@@ -185,6 +187,9 @@ class MeshSolid:
     plane_normals: np.ndarray  # (P, 3) unique face planes (convex only)
     plane_offsets: np.ndarray  # (P,) m
     box: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    """(center, rotation, half extents) when the mesh is a box in any orientation (closed form)."""
+    mesh: trimesh.Trimesh | None = None
+    """The mesh itself when it is large (queried through trimesh's rtree, not brute force)."""
     """(center, rotation, half extents) when the mesh is a box in any orientation: the closed-form
     path."""
 
@@ -197,7 +202,8 @@ class MeshSolid:
         planes = np.unique(np.round(np.c_[normals, offsets], 9), axis=0)
         obb = oriented_box(mesh) if convex else None
         box = None if obb is None else (obb[0], obb[2], obb[1])
-        return cls(tri, normals, convex, planes[:, :3], planes[:, 3], box)
+        large = None if len(tri) <= BRUTE_FORCE_FACES else mesh
+        return cls(tri, normals, convex, planes[:, :3], planes[:, 3], box, large)
 
 
 def mesh_sdf(points: np.ndarray, solid: MeshSolid) -> tuple[np.ndarray, np.ndarray]:
@@ -206,6 +212,8 @@ def mesh_sdf(points: np.ndarray, solid: MeshSolid) -> tuple[np.ndarray, np.ndarr
     if solid.box is not None:
         center, rot, half = solid.box
         return oriented_boxes_sdf(p, center[None], rot[None], half[None])
+    if solid.mesh is not None:
+        return _large_mesh_sdf(p, solid)
     n, t = len(p), len(solid.triangles)
     dist = np.empty(n)
     grad = np.empty((n, 3))
@@ -240,6 +248,19 @@ def mesh_sdf(points: np.ndarray, solid: MeshSolid) -> tuple[np.ndarray, np.ndarr
         dist[lo : lo + chunk] = d
         grad[lo : lo + chunk] = g
     return dist, grad
+
+
+def _large_mesh_sdf(p: np.ndarray, solid: MeshSolid) -> tuple[np.ndarray, np.ndarray]:
+    """Exact SDF of a mesh with many faces: closest points from trimesh's rtree query, sign from its
+    inside test (ray parity)."""
+    nearest, unsigned, face = trimesh.proximity.closest_point(solid.mesh, p)
+    inside = solid.mesh.contains(p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = (p - nearest) / unsigned[:, None]
+    on_surface = unsigned < 1e-12
+    g[on_surface] = solid.face_normals[face[on_surface]]
+    g[inside] *= -1.0
+    return np.where(inside, -unsigned, unsigned), g
 
 
 def union_sdf(parts: list[tuple[np.ndarray, np.ndarray]], n: int) -> tuple[np.ndarray, np.ndarray]:

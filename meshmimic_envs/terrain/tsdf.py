@@ -31,7 +31,6 @@ from meshmimic_envs.terrain.normals import estimate_normals, orient_normals
 from meshmimic_envs.terrain.sdf import MeshSolid, mesh_sdf
 
 _MAX_NODES = 64_000_000
-_BRUTE_FORCE_FACES = 4000  # above this, exact distances come from trimesh's rtree-based query
 
 
 def _grid(bounds: np.ndarray, voxel_size: float, truncation: float) -> tuple[np.ndarray, tuple]:
@@ -62,9 +61,7 @@ def _nodes(origin: np.ndarray, shape: tuple, voxel_size: float) -> np.ndarray:
 
 
 def _exact_mesh_sdf(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    if len(mesh.faces) <= _BRUTE_FORCE_FACES:
-        return mesh_sdf(points, MeshSolid.from_mesh(mesh))[0]
-    return -trimesh.proximity.signed_distance(mesh, points)  # trimesh: positive inside
+    return mesh_sdf(points, MeshSolid.from_mesh(mesh))[0]
 
 
 @dataclass(frozen=True, eq=False)
