@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from meshmimic_envs.capture import CaptureBundle, save_truth
+from meshmimic_envs.capture import save_truth
 from meshmimic_envs.capture.synthetic import CameraCfg, climb_capture
 from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
 from meshmimic_envs.reconstruct.align import align, facing_mask
@@ -152,7 +152,7 @@ def test_noisy_capture_lower_loss_and_error_end_to_end(tmp_path):
     from meshmimic_envs.cli import main
 
     bundle, motion, terrain, truth = climb_capture(
-        0, frames=(400, 760), fps=30, noise="medium", seed=2, cam=CAM, points_per_bone=48
+        0, frames=(400, 640), fps=30, noise="medium", seed=2, cam=CAM, points_per_bone=48
     )
     bundle.save(tmp_path / "cap")
     save_truth(
@@ -171,8 +171,17 @@ def test_noisy_capture_lower_loss_and_error_end_to_end(tmp_path):
     out = HumanMotion.load(tmp_path / "rec" / "motion.npz")
     assert out.positions.shape == motion.positions.shape and out.fps == 30
     assert (tmp_path / "rec" / "terrain.obj").is_file()
-    _, _, raw = reconstruct(CaptureBundle.load(tmp_path / "cap"), mode="raw")
-    full = report["metrics"]
-    assert full["root_error_m"] < raw["metrics"]["root_error_m"]
-    assert full["w_mpjpe_m"] < raw["metrics"]["w_mpjpe_m"]
+    # the raw input: initial scale, no translation (mode="raw" without its scene fit)
+    v = np.flatnonzero(bundle.frame_valid)
+    raw = rec.world_of(
+        bundle.joints_cam[v], np.zeros((len(v), 3)), report["scale_init"], bundle.cam_to_world[v]
+    )
+    pelvis = bundle.joint_names.index(bundle.parts["pelvis"])
+    raw_root = np.linalg.norm(raw[:, pelvis] - motion.positions[v, pelvis], axis=1).mean()
+    full_root = np.linalg.norm(
+        out.positions[v, pelvis] - motion.positions[v, pelvis], axis=1
+    ).mean()
+    assert full_root < 0.5 * raw_root
+    assert w_mpjpe(out.positions[v], motion.positions[v]) < w_mpjpe(raw, motion.positions[v])
     assert abs(report["scale"] / truth["scale"] - 1) < 0.02
+    assert report["metrics"]["root_error_m"] < 0.05
