@@ -433,6 +433,7 @@ def _atomic_write(path: Path, write, suffix: str) -> None:
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; bundles are shared data
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

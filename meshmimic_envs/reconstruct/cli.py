@@ -12,6 +12,7 @@ def _write_json(path: Path, data: dict) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".json")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=1, default=float)
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
 
 
@@ -19,7 +20,18 @@ def _reconstruct(args) -> int:
     from meshmimic_envs.capture import CaptureBundle
     from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
 
-    overrides = json.loads(args.cfg) if args.cfg else {}
+    import dataclasses
+
+    from meshmimic_envs.errors import InvalidConfig
+
+    try:
+        overrides = json.loads(args.cfg) if args.cfg else {}
+    except ValueError as exc:
+        raise InvalidConfig(f"--cfg is not valid JSON: {exc}") from None
+    fields = {f.name for f in dataclasses.fields(ReconstructCfg)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise InvalidConfig(f"--cfg: unknown ReconstructCfg fields {unknown}; valid: {sorted(fields)}")
     cfg = ReconstructCfg(**overrides)
     bundle = CaptureBundle.load(args.bundle)
     motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)
@@ -34,6 +46,7 @@ def _reconstruct(args) -> int:
             mesh.export(tmp, file_type="obj")
         else:  # no solids: an empty OBJ (the ground z = 0 is implied)
             Path(tmp).write_text("# no solids; ground plane z = 0\n")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, out / "terrain.obj")
     finally:
         if os.path.exists(tmp):
