@@ -17,12 +17,11 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def _reconstruct(args) -> int:
-    from meshmimic_envs.capture import CaptureBundle
-    from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
-
     import dataclasses
 
+    from meshmimic_envs.capture import CaptureBundle
     from meshmimic_envs.errors import InvalidConfig
+    from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
 
     try:
         overrides = json.loads(args.cfg) if args.cfg else {}
@@ -31,7 +30,9 @@ def _reconstruct(args) -> int:
     fields = {f.name for f in dataclasses.fields(ReconstructCfg)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
-        raise InvalidConfig(f"--cfg: unknown ReconstructCfg fields {unknown}; valid: {sorted(fields)}")
+        raise InvalidConfig(
+            f"--cfg: unknown ReconstructCfg fields {unknown}; valid: {sorted(fields)}"
+        )
     cfg = ReconstructCfg(**overrides)
     bundle = CaptureBundle.load(args.bundle)
     motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)
