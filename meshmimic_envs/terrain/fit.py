@@ -587,7 +587,9 @@ def _box_from_top(
         estimates = (lo, hi)
         t_lo, t_hi = np.quantile(local[:, 1 - a], [0.05, 0.95])
         for est in (lo, hi):
-            best, best_gap = est, cfg.wall_search
+            # the largest qualifying wall wins: a sliver parallel to a wall along its blurred edge
+            # may lie closer to the (inward-biased) estimate than the wall itself
+            best, best_count = est, 0
             for k, w in enumerate(walls):
                 wn = w.normal[:2] / max(np.linalg.norm(w.normal[:2]), 1e-12)
                 if abs(wn @ axes[a]) < math.cos(math.radians(10.0)):
@@ -596,8 +598,7 @@ def _box_from_top(
                 wl = (wp[:, :2] - centre) @ axes.T
                 # where the wall's plane crosses the line through the centre along this axis
                 pos = float((w.offset - w.normal[:2] @ centre) / (w.normal[:2] @ axes[a]))
-                gap = abs(pos - est)
-                if gap >= best_gap:
+                if abs(pos - est) >= cfg.wall_search or len(w.idx) <= best_count:
                     continue
                 span = np.quantile(wl[:, 1 - a], [0.05, 0.95])
                 overlap = min(span[1], t_hi) - max(span[0], t_lo)
@@ -605,7 +606,7 @@ def _box_from_top(
                     wp[:, 2].max() >= height - 0.1 and wp[:, 2].min() <= height + cfg.wall_search
                 )
                 if overlap >= 0.3 * (t_hi - t_lo) and reaches:
-                    best, best_gap = pos, gap
+                    best, best_count = pos, len(w.idx)
                     used.append(k)
             sides.append(best)
         if sides[-1] - sides[-2] < 0.5 * (estimates[1] - estimates[0]):
@@ -629,17 +630,17 @@ def _wall_crossing(
 ) -> float:
     """Where the line ``centre + t * direction`` meets a parallel wall near ``t = est``."""
     d_xy = direction[:2] / max(np.linalg.norm(direction[:2]), 1e-12)
-    best, best_gap = est, cfg.wall_search
+    best, best_count = est, 0  # the largest qualifying wall wins (see _box_from_top)
     edge_point = centre + est * direction
     for w in walls:
         w_xy = w.normal[:2] / max(np.linalg.norm(w.normal[:2]), 1e-12)
         if abs(w_xy @ d_xy) < math.cos(math.radians(10.0)):
             continue
         pos = float((w.offset - w.normal @ centre) / (w.normal @ direction))
-        gap = abs(pos - est)
-        near = np.min(np.linalg.norm(points[w.idx] - edge_point, axis=1)) < 2 * cfg.wall_search
-        if gap < best_gap and near:
-            best, best_gap = pos, gap
+        if abs(pos - est) >= cfg.wall_search or len(w.idx) <= best_count:
+            continue
+        if np.min(np.linalg.norm(points[w.idx] - edge_point, axis=1)) < 2 * cfg.wall_search:
+            best, best_count = pos, len(w.idx)
     return best
 
 
