@@ -157,3 +157,15 @@ def test_body_velocities_agree_with_finite_differences_and_mujoco(clip):
     fd_ang = angular_velocity_w(clip.body_quat_w, dt)[2:-2]
     np.testing.assert_allclose(clip.body_lin_vel_w[2:-2], fd_lin, atol=5e-3)
     np.testing.assert_allclose(clip.body_ang_vel_w[2:-2], fd_ang, atol=5e-3)
+
+
+def test_atomic_path_keeps_the_old_file_when_writing_fails(tmp_path):
+    from meshmimic_envs.atomic import atomic_path, write_json_atomic
+
+    target = write_json_atomic(tmp_path / "a.json", {"v": 1})
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("disk full")
+    assert target.read_text() == '{\n  "v": 1\n}\n'
+    assert [p.name for p in tmp_path.iterdir()] == ["a.json"]

@@ -22,12 +22,12 @@ Keys are the BeyondMimic/mjlab motion keys, so a clip trains in those stacks too
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_path
 from meshmimic_envs.errors import InvalidClip, MeshMimicError, NameNotFound
 
 SCHEMA_VERSION = 1
@@ -195,14 +195,8 @@ class Clip:
             if k in data:
                 raise InvalidClip(f"{path}: extra {k!r} collides with a clip field")
             data[k] = np.asarray(v)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=".npz") as tmp:
             np.savez_compressed(tmp, **data)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         return path
 
     @staticmethod

@@ -10,11 +10,11 @@ G1 model.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_path
 from meshmimic_envs.clips.clip import Clip
 from meshmimic_envs.errors import InvalidClip, MeshMimicError
 from meshmimic_envs.robots import g1
@@ -33,19 +33,12 @@ def export_mjlab_motion(clip: Clip, path: str | os.PathLike) -> Path:
     """Write ``clip`` as an mjlab/BeyondMimic ``motion.npz`` (atomic)."""
     path = Path(path)
     clip.validate(where=str(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".npz")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".npz") as tmp:
         np.savez(
             tmp,
             fps=np.array([clip.fps]),
             **{k: getattr(clip, k).astype(np.float32) for k in MJLAB_KEYS},
         )
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_path
 from meshmimic_envs.errors import InvalidMotion, MeshMimicError, NameNotFound
 
 SCHEMA_VERSION = 1
@@ -145,10 +145,7 @@ class HumanMotion:
         """Write ``positions``, ``joint_names``, ``fps`` (+ parts, source) to an ``.npz``,
         atomically."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=".npz") as tmp:
             np.savez(
                 tmp,
                 positions=self.positions,
@@ -159,10 +156,6 @@ class HumanMotion:
                 source=np.array(self.source),
                 schema_version=SCHEMA_VERSION,
             )
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         return path
 
     @staticmethod

@@ -13,18 +13,14 @@ box OBJs). Writes the clip, ``<name>.metrics.json`` and the resolved configurati
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
+from meshmimic_envs.atomic import write_json_atomic
 from meshmimic_envs.errors import InvalidConfig
 
 
 def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-    os.replace(tmp, path)
+    write_json_atomic(path, data)
 
 
 def parse_frames(text: str | None) -> tuple[int, int | None] | None:

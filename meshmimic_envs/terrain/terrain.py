@@ -16,8 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -25,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from meshmimic_envs.atomic import write_text_atomic
 from meshmimic_envs.errors import InvalidTerrain, NameNotFound
 from meshmimic_envs.terrain.heights import sample_heights
 from meshmimic_envs.terrain.primitives import Box, PlanarPolygon, box_from_mesh
@@ -461,15 +460,7 @@ class Terrain:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text_atomic(path, text)
 
 
 def mesh_planes(mesh: trimesh.Trimesh) -> list[PlanarPolygon]:
