@@ -22,8 +22,9 @@ from meshmimic_envs.robots import g1
 ROBOT_PREFIX = "robot/"
 SCAN_YAW_BINS = 256
 """Torso yaw bins of the precomputed height-scan cells."""
-_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
-"""Cyclic column shifts: ``w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1]``."""
+_CROSS_W, _CROSS_R = np.array([[1, 2, 0], [2, 0, 1]]), np.array([[2, 0, 1], [1, 2, 0]])
+"""Column gathers of the cross product: ``w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1]`` with the
+cyclic shifts ``I1 = (1, 2, 0)``, ``I2 = (2, 0, 1)``, as one ``(B, 2, 3)`` product."""
 
 
 class MeshMimicEnv(gym.Env):
@@ -148,12 +149,14 @@ class MeshMimicEnv(gym.Env):
                 f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}"
             )
         self._index_model()
+        self._cache_views()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
 
         tracked = list(cfg.tracked_bodies)
         self.anchor = tracked.index(cfg.anchor_body)
         self._root_in_tracked = tracked.index(g1.ROOT_BODY) if g1.ROOT_BODY in tracked else None
         self.ee_index = np.array([tracked.index(b) for b in cfg.end_effectors])
+        self.ee_list = self.ee_index.tolist()
         self.nominal_joint_pos = g1.DEFAULT_JOINT_POS.copy()
         self.default_joint_pos = self.nominal_joint_pos.copy()
         self.action_scale = g1.ACTION_SCALE.copy()
@@ -172,7 +175,8 @@ class MeshMimicEnv(gym.Env):
         gx, gy = np.meshgrid(g, g, indexing="xy")
         self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) torso-yaw frame
         self._precompute_scan_cells()
-        self._yaw_mat, self._yaw_quat_mat, self._anchor_offset = np.eye(3), np.eye(4), np.zeros(3)
+        self._yaw_mat_t, self._yaw_quat_mat_t = np.eye(3), np.eye(4)
+        self._anchor_offset = np.zeros(3)
 
         self.sampler = StartFrameSampler(self.ref.num_frames, self.ref.fps, cfg.sampling)
         self.randomizer = Randomizer(
@@ -188,6 +192,7 @@ class MeshMimicEnv(gym.Env):
         self.frame = 0
         self._reset_physics(0, noise=False)
         self._build_observation_layout()
+        self._error_keys = ["error_" + k for k in tracking_errors(self)]
         self._reward_plan = [
             ("reward_" + k, t.weight, t.func, t.params) for k, t in cfg.rewards.items()
         ]
@@ -290,31 +295,35 @@ class MeshMimicEnv(gym.Env):
             raise InvalidConfig("height_raster_margin is too small for the height scan grid")
 
     def _build_observation_layout(self) -> None:
-        """Slices of every term. Each distinct term is evaluated once per step into one value
-        buffer; a group is then a single gather from it (``values.take(index)``), so groups share
-        their common terms."""
+        """Slices of every term. Each distinct term is evaluated once per step; a group is then a
+        single ``np.concatenate`` of its terms' values (cast to float32), so groups share their
+        common terms."""
         self.observation_structure: dict[str, dict[str, slice]] = {}
-        self._obs_noise, self._obs_index = {}, {}
-        self._obs_terms: list[tuple] = []  # distinct (func, params, slice in the value buffer)
-        keys: dict[tuple, slice] = {}
-        spaces_, size = {}, 0
+        self._obs_noise, self._obs_gather = {}, {}
+        self._obs_terms: list[tuple] = []  # distinct (func, params)
+        keys: dict[tuple, int] = {}
+        spaces_ = {}
         for group, terms in self.cfg.observations.items():
-            layout, index, start, noise = {}, [], 0, []
+            layout, members, start, noise = {}, [], 0, []
             for name, term in terms.items():
                 key = (name, term.func, repr(sorted(term.params.items())))
                 if key not in keys:
-                    n = np.asarray(term.func(self, **term.params)).size
-                    keys[key] = slice(size, size + n)
-                    self._obs_terms.append((term.func, term.params, keys[key]))
-                    size += n
-                src = keys[key]
-                n = src.stop - src.start
+                    value = np.asarray(term.func(self, **term.params))
+                    if value.ndim != 1:
+                        raise InvalidConfig(
+                            f"observation term {group}.{name} returns shape {value.shape}; "
+                            "terms return 1-D arrays"
+                        )
+                    keys[key] = len(self._obs_terms)
+                    self._obs_terms.append((term.func, term.params, value.size))
+                k = keys[key]
+                n = self._obs_terms[k][2]
                 layout[name] = slice(start, start + n)
-                index.append(np.arange(src.start, src.stop))
+                members.append(k)
                 noise.append(np.full(n, term.noise if group == "policy" else 0.0))
                 start += n
             self.observation_structure[group] = layout
-            self._obs_index[group] = np.concatenate(index) if index else np.zeros(0, np.intp)
+            self._obs_gather[group] = members
             scale = np.concatenate(noise).astype(np.float32) if noise else np.zeros(0, np.float32)
             if self.cfg.policy_noise and np.any(scale):
                 lo, hi = np.flatnonzero(scale)[[0, -1]]
@@ -326,37 +335,47 @@ class MeshMimicEnv(gym.Env):
             else:
                 self._obs_noise[group] = None
             spaces_[group] = spaces.Box(-np.inf, np.inf, (start,), np.float32)
-        self._obs_values = np.zeros(size, dtype=np.float32)
+        self._obs_plan = [
+            (group, members, self._obs_noise[group]) for group, members in self._obs_gather.items()
+        ]
         self.observation_space = spaces.Dict(spaces_)
 
     # ---------------------------------------------------------------- physics accessors
     def _update_state(self) -> None:
-        """Read the robot quantities the terms use (tracked bodies, joints, root velocities)."""
-        d, ids = self.data, self.body_ids
+        """Read the robot quantities the terms use (tracked bodies, joints, root velocities).
+
+        ``joint_pos``, ``joint_vel`` and the root velocity are views of ``qpos``/``qvel`` made once
+        (:meth:`_cache_views`); the body arrays are one ``take`` each per step."""
+        ids = self.body_ids
         # ndarray.take, not fancy indexing: about 3x faster on these small arrays
-        self.body_pos_w = pos = d.xpos.take(ids, 0)  # (B, 3)
-        self.body_quat_w = d.xquat.take(ids, 0)  # (B, 4)
-        self.body_mat_w = mat = d.xmat.take(ids, 0).reshape(-1, 3, 3)  # (B, 3, 3)
+        self.body_pos_w = pos = self._xpos.take(ids, 0)  # (B, 3)
+        self.body_quat_w = self._xquat.take(ids, 0)  # (B, 4)
+        self.body_mat_w = mat = self._xmat.take(ids, 0).reshape(-1, 3, 3)  # (B, 3, 3)
         self.anchor_pos_w, self.anchor_mat_w = pos[self.anchor], mat[self.anchor]
-        cvel = d.cvel.take(
-            ids, 0
-        )  # (B, 6) [angular, linear at the tree's centre of mass c], world axes
-        w, r = cvel[:, :3], pos - d.subtree_com[self.root_body]
-        self.body_ang_vel_w = w
-        # v + w x (p - c): linear velocity at the body origin
-        self.body_lin_vel_w = (
-            cvel[:, 3:] + w.take(_I1, 1) * r.take(_I2, 1) - w.take(_I2, 1) * r.take(_I1, 1)
-        )
-        self.joint_pos = d.qpos[self.joint_qpos]
+        cvel = self._cvel.take(ids, 0)  # (B, 6) [angular, linear at the tree's CoM c], world axes
+        w = self.body_ang_vel_w = cvel[:, :3]
+        r = pos - self._root_com  # (B, 3) p - c
+        # v + w x (p - c): linear velocity at the body origin; both cross-product terms at once,
+        # w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1] as one (B, 2, 3) product
+        wr = w.take(_CROSS_W, 1) * r.take(_CROSS_R, 1)
+        self.body_lin_vel_w = cvel[:, 3:] + (wr[:, 0] - wr[:, 1])
+        self.root_lin_vel_b = self._root_lin_vel @ self._root_mat()
+
+    def _cache_views(self) -> None:
+        """Views of the ``MjData`` arrays the step reads (MuJoCo never moves them): attribute access
+        on ``MjData`` and slicing cost more than the reads themselves."""
+        d = self.data
+        self._xpos, self._xquat, self._xmat, self._cvel = d.xpos, d.xquat, d.xmat, d.cvel
+        self._root_com = d.subtree_com[self.root_body]  # (3,) view
+        self.joint_pos = d.qpos[self.joint_qpos]  # (29,) views: always the current state
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
-        self.root_lin_vel_b = root_v[:3] @ self._root_mat(d)
-        self.root_ang_vel_b = root_v[3:]
+        self._root_lin_vel, self.root_ang_vel_b = root_v[:3], root_v[3:]
 
-    def _root_mat(self, d) -> np.ndarray:
+    def _root_mat(self) -> np.ndarray:
         if self._root_in_tracked is not None:
             return self.body_mat_w[self._root_in_tracked]
-        return d.xmat[self.root_body].reshape(3, 3)
+        return self._xmat[self.root_body].reshape(3, 3)
 
     def _update_reference(self) -> None:
         """The reference at ``frame``, and its re-anchoring to the robot torso's xy and yaw.
@@ -369,24 +388,27 @@ class MeshMimicEnv(gym.Env):
         self.ref_body_quat_w = ref.body_quat_w[f]
         self.ref_body_lin_vel_w = ref.body_lin_vel_w[f]
         self.ref_body_ang_vel_w = ref.body_ang_vel_w[f]
-        # cos and sin of dyaw (unnormalised): entries (0, 0) and (1, 0) of R_a R^ref_a^T
-        c, s = (self.body_mat_w[a, :2] @ ref.anchor_mat[f, 0]).tolist()
+        # cos and sin of dyaw (unnormalised): entries (0, 0) and (1, 0) of R_a R^ref_a^T, in
+        # Python floats (cheaper than NumPy calls on 3-vectors)
+        m0, m1, m2, m3, m4, m5 = self.anchor_mat_w[:2].ravel().tolist()
+        r0, r1, r2 = ref.anchor_mat[f, 0].tolist()
+        c, s = m0 * r0 + m1 * r1 + m2 * r2, m3 * r0 + m4 * r1 + m5 * r2
         norm = math.hypot(c, s)
         c, s = (c / norm, s / norm) if norm > 1e-9 else (1.0, 0.0)
-        rz = self._yaw_mat
-        rz[0, 0] = rz[1, 1] = c
-        rz[1, 0], rz[0, 1] = s, -s
+        rzt = self._yaw_mat_t  # Rz(dyaw)^T
+        rzt[0, 0] = rzt[1, 1] = c
+        rzt[0, 1], rzt[1, 0] = s, -s
         offset = self._anchor_offset
-        offset[:2] = self.body_pos_w[a, :2]
+        offset[:2] = self.anchor_pos_w[:2]
         offset[2] = self.ref_body_pos_w[a, 2]
-        self.ref_rel_body_pos_w = ref.body_offset_w[f] @ rz.T + offset
+        self.ref_rel_body_pos_w = ref.body_offset_w[f] @ rzt + offset
         ch = math.sqrt(max(0.0, 0.5 * (1.0 + c)))  # cos(dyaw / 2)
         sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s)  # sin(dyaw / 2)
-        qm = self._yaw_quat_mat
-        qm[0, 0] = qm[1, 1] = qm[2, 2] = qm[3, 3] = ch
-        qm[0, 3] = qm[1, 2] = -sh
-        qm[2, 1] = qm[3, 0] = sh
-        self.ref_rel_body_quat_w = self.ref_body_quat_w @ qm.T
+        qmt = self._yaw_quat_mat_t  # transpose of the left multiplication by qz(dyaw)
+        qmt[0, 0] = qmt[1, 1] = qmt[2, 2] = qmt[3, 3] = ch
+        qmt[3, 0] = qmt[2, 1] = -sh
+        qmt[1, 2] = qmt[0, 3] = sh
+        self.ref_rel_body_quat_w = self.ref_body_quat_w @ qmt
 
     def terrain_heights(self, points_xy: np.ndarray) -> np.ndarray:
         """Terrain surface height (m) at ``points_xy (N, 2)``: nearest cell of the height raster."""
@@ -502,8 +524,7 @@ class MeshMimicEnv(gym.Env):
             value = weight * func(self, **params)
             info[key] = value
             reward += value
-        for name, err in errors.items():
-            info["error_" + name] = err
+        info.update(zip(self._error_keys, errors.values(), strict=True))
         terminated = truncated = False
         for key, time_out, func, params in self._termination_plan:
             hit = bool(func(self, **params))
@@ -554,13 +575,15 @@ class MeshMimicEnv(gym.Env):
         self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
-        values = self._obs_values
-        for func, params, sl in self._obs_terms:
-            values[sl] = func(self, **params)
+        values = [func(self, **params) for func, params, _ in self._obs_terms]
         out = {}
-        for group, index in self._obs_index.items():
-            obs = out[group] = values.take(index)  # a new array
-            noise = self._obs_noise[group]
+        for group, members, noise in self._obs_plan:
+            # one concatenate per group, cast to float32 as it copies: a new array
+            obs = out[group] = (
+                np.concatenate([values[k] for k in members], dtype=np.float32, casting="same_kind")
+                if members
+                else np.zeros(0, np.float32)
+            )
             if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
                 span, twice, half = noise
                 obs[span] += twice * self.np_random.random(len(twice), dtype=np.float32) - half

@@ -32,15 +32,19 @@ def tracking_errors(env) -> dict[str, float]:
     """
     a, f, ref = env.anchor, env.frame, env.ref
     nb, nj = len(env.body_pos_w), len(env.joint_pos)
-    d_anchor = env.ref_body_pos_w[a] - env.body_pos_w[a]
+    # the torso terms on 3- and 4-vectors in Python floats: cheaper than NumPy calls
+    px, py, pz = env.body_pos_w[a].tolist()
+    rx, ry, rz = env.ref_body_pos_w[a].tolist()
+    qw, qx, qy, qz = env.body_quat_w[a].tolist()
+    sw, sx, sy, sz = env.ref_body_quat_w[a].tolist()
+    anchor_dot = min(abs(sw * qw + sx * qx + sy * qy + sz * qz), 1.0)
     d_pos = env.ref_rel_body_pos_w - env.body_pos_w
     d_lin = env.ref_body_lin_vel_w - env.body_lin_vel_w
     d_ang = env.ref_body_ang_vel_w - env.body_ang_vel_w
     ori = quat_angle(env.ref_rel_body_quat_w, env.body_quat_w)
-    anchor_dot = min(abs(float(env.ref_body_quat_w[a] @ env.body_quat_w[a])), 1.0)
     d_q, d_dq = ref.joint_pos[f] - env.joint_pos, ref.joint_vel[f] - env.joint_vel
     return {
-        "anchor_pos": float(d_anchor @ d_anchor),
+        "anchor_pos": (rx - px) ** 2 + (ry - py) ** 2 + (rz - pz) ** 2,
         "anchor_ori": (2.0 * math.acos(anchor_dot)) ** 2,
         "body_pos": float(np.vdot(d_pos, d_pos)) / nb,
         "body_ori": float(ori @ ori) / nb,

@@ -6,7 +6,6 @@ heights)."""
 
 from __future__ import annotations
 
-import numpy as np
 
 
 def bad_anchor_pos_z(env, threshold: float) -> bool:
@@ -24,9 +23,8 @@ def bad_anchor_ori(env, threshold: float) -> bool:
 
 def bad_ee_pos_z(env, threshold: float) -> bool:
     """``max_e |z^ref_e - z_e| > threshold`` over the end effectors (feet, hands), m."""
-    e = env.ee_index
-    dz = env.ref_body_pos_w[:, 2].take(e) - env.body_pos_w[:, 2].take(e)
-    return bool(np.abs(dz).max() > threshold)
+    ref_z, z = env.ref_body_pos_w[:, 2].tolist(), env.body_pos_w[:, 2].tolist()
+    return max(abs(ref_z[e] - z[e]) for e in env.ee_list) > threshold
 
 
 def time_out(env) -> bool:
