@@ -7,7 +7,6 @@ heights)."""
 from __future__ import annotations
 
 
-
 def bad_anchor_pos_z(env, threshold: float) -> bool:
     """``|z^ref_a - z_a| > threshold``: torso height error, m."""
     a = env.anchor
