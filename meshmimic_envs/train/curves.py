@@ -75,6 +75,7 @@ def plot_run(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     run = Path(run_dir)
     mon = read_monitor(run / "monitor.csv")
@@ -107,6 +108,7 @@ def plot_run(
         if baseline is not None and key in baseline:
             ax.axhline(baseline[key], color="k", ls="--", lw=1, label="zero action")
         ax.set_xlabel("control steps (50 per simulated second)")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e3:g}k"))
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
