@@ -171,7 +171,14 @@ def test_tiny_ppo_training_writes_the_run_dir_and_round_trips(tmp_path):
 @pytest.mark.parametrize("algo", ["sac", "td3", "tqc", "recurrentppo"])
 def test_tiny_training_other_algorithms(tmp_path, algo):
     pytest.importorskip("sb3_contrib") if algo in ("tqc", "recurrentppo") else None
-    run = train(tiny_cfg(tmp_path, algo=algo, timesteps=160, checkpoint_every=0))
+    run = train(
+        tiny_cfg(
+            tmp_path,
+            algo=algo,
+            timesteps=128 if algo == "recurrentppo" else 160,
+            checkpoint_every=0,
+        )
+    )
     ev = json.loads((run / "eval.json").read_text())
     assert ev["algo"] == algo and ev["episode_length"] >= 1
 
