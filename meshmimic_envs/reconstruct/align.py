@@ -21,8 +21,7 @@ from meshmimic_envs.reconstruct.optimize import minimize
 
 
 def facing_mask(surface_cam: np.ndarray, normals_cam: np.ndarray, angle_deg: float) -> np.ndarray:
-    """``(V, S)`` bool: the outward normal is within ``angle_deg`` of the direction to the camera.
-    """
+    """``(V, S)`` bool: the outward normal lies within ``angle_deg`` of the way to the camera."""
     to_cam = -surface_cam / np.linalg.norm(surface_cam, axis=-1, keepdims=True)
     return np.sum(normals_cam * to_cam, axis=-1) > np.cos(np.radians(angle_deg))
 
@@ -102,8 +101,7 @@ def align(
     body_visible: list | None = None,
     outer_iters: int | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Alternate Chamfer correspondences and L-BFGS on ``L_align``; returns ``(tau (V, 3) m, s)``.
-    """
+    """Alternate Chamfer correspondences and L-BFGS on ``L_align``; returns ``(tau (V, 3), s)``."""
     tau, s = np.asarray(tau0, float).copy(), float(s0)
     cfg = replace(
         cfg, l_a=1.0

@@ -60,6 +60,9 @@ class ReconstructCfg:
     """Dilation of the depth edges that are excluded from contact pixels, pixels."""
     contact_max_dist: float = 0.06
     """A contact pixel pairs with the nearest body point within this distance after alignment, m."""
+    contact_gap_px: float = 1.0
+    """Dead zone of the contact residual in pixel footprints at the pair's depth (a contact pixel
+    lies about one footprint off the body even at the truth), pixels."""
     contact_sigma: float = 0.02
     """Scale of the contact residual, m."""
     contact_per_frame: int = 20

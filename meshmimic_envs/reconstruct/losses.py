@@ -13,7 +13,8 @@ Sec. 3):
 * ``L_align = mean_k c_k rho(|pi(K (J_k + tau)) - u_k| / sigma_px) + w_ch [Chamfer(body -> person) +
   Chamfer(person -> body)]``, the Chamfer parts ``mean rho(|q + tau - s x| / sigma_ch)`` over fixed
   nearest neighbour pairs between camera-facing body points and the person's depth points;
-* ``L_contact = mean rho(|p - s x_contact| / sigma_c)`` over contact pixel pairs;
+* ``L_contact = mean rho(max(0, |p - s x_contact| - g) / sigma_c)`` over contact pixel pairs, with
+  a dead zone ``g`` of ``contact_gap_px`` pixel footprints (a contact pixel lies next to the body);
 * ``L_pen = mean_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's (T)SDF,
   over the body surface points within ``pen_active`` of the surface (the others have no gradient);
 * ``L_smooth = mean |a_t|^2 / sigma_a^2``, ``a_t`` the second divided difference of world joints
@@ -98,6 +99,7 @@ class Problem:
     ct_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     ct_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     ct_scene_w: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    ct_gap: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.float64))
     # body points tested for penetration (those near the surface): frame index, body point (m,
     # camera frame)
     pen_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
@@ -143,13 +145,14 @@ def loss_align(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Te
 
 
 def loss_contact(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
-    """Contact pairs pulled together: ``mean rho(|s c + R (q + tau) - s x| / sigma_c)``."""
+    """Contact pairs pulled together: ``mean rho(max(0, |s c + R (q + tau) - s x| - g) / sigma_c)``,
+    ``g`` the pair's dead zone (``contact_gap_px`` pixel footprints at its depth)."""
     if not len(pb.ct_frame):
         return tau.sum() * 0.0
     f = pb.ct_frame
     p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ct_body + tau[f])
-    e = _robust_norm(p - s * pb.ct_scene_w) / cfg.contact_sigma
-    return huber(e, 3.0).mean()
+    gap = torch.relu(_robust_norm(p - s * pb.ct_scene_w) - pb.ct_gap)
+    return huber(gap / cfg.contact_sigma, 3.0).mean()
 
 
 def loss_pen(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:

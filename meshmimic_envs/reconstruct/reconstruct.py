@@ -171,7 +171,8 @@ def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
     count."""
     h, w = bundle.image_size
     rays = pixel_rays(bundle.intrinsics, h, w)
-    frames, bodies, scenes = [], [], []
+    frames, bodies, scenes, gaps = [], [], [], []
+    focal = float(np.mean(np.diag(bundle.intrinsics)[:2]))
     for i, t in enumerate(valid_idx):
         px = contact_pixels(
             bundle.mask[t],
@@ -194,9 +195,11 @@ def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
         frames.append(np.full(len(keep), i))
         bodies.append(q[j[keep]])
         scenes.append(x_w[keep])
+        gaps.append(cfg.contact_gap_px * s * x_cam[keep, 2] / focal)  # pixel footprint, m
     if frames:
         pb.ct_frame = _t(np.concatenate(frames), torch.long)
         pb.ct_body, pb.ct_scene_w = _t(np.concatenate(bodies)), _t(np.concatenate(scenes))
+        pb.ct_gap = _t(np.concatenate(gaps))
     return len(pb.ct_frame)
 
 
