@@ -53,6 +53,26 @@ def read_progress(path: str | os.PathLike) -> dict[str, np.ndarray]:
     }
 
 
+def read_tensorboard(tb_dir: str | os.PathLike) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Scalars of a run's TensorBoard event files: ``tag -> (steps, values)``.
+
+    Preferred to ``progress.csv``, whose SB3 writer rewrites the file when a dump brings new keys
+    and can leave rows misaligned with the header."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for events in sorted(Path(tb_dir).glob("**/events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            ev = acc.Scalars(tag)
+            out[tag] = (
+                np.array([e.step for e in ev], float),
+                np.array([e.value for e in ev], float),
+            )
+    return out
+
+
 def tracking_reward_curve(progress: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """``(timesteps, r)``, ``r`` the mean per-step sum of the ``*_error_exp`` tracking reward
     terms (``tracking/reward_*_error_exp`` of the log dumps)."""
@@ -79,7 +99,7 @@ def plot_run(
 
     run = Path(run_dir)
     mon = read_monitor(run / "monitor.csv")
-    steps, track = tracking_reward_curve(read_progress(run / "progress.csv"))
+    steps, track = tracking_reward_curve(read_progress(run / "progress.csv"))  # without TensorBoard
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     if len(mon["return"]):
         grid = np.linspace(mon["timesteps"][0], mon["timesteps"][-1], 300)
@@ -89,14 +109,13 @@ def plot_run(
         axes[1].plot(
             grid, smoothed_curve(mon, grid, "return", window=50), label="PPO (50-episode mean)"
         )
-    prog = read_progress(run / "progress.csv")
-    per_episode = "tracking/episode_tracking_reward" in prog
+    tb = read_tensorboard(run / "tb") if (run / "tb").is_dir() else {}
+    per_episode = "tracking/episode_tracking_reward" in tb
     if per_episode:
-        ok = np.isfinite(prog["tracking/episode_tracking_reward"])
-        steps, track = (
-            prog["time/total_timesteps"][ok],
-            prog["tracking/episode_tracking_reward"][ok],
-        )
+        steps, track = tb["tracking/episode_tracking_reward"]
+    elif any(k.endswith("_error_exp") for k in tb):
+        keys = [k for k in tb if k.startswith("tracking/reward_") and k.endswith("_error_exp")]
+        steps, track = tb[keys[0]][0], np.sum([tb[k][1] for k in keys], axis=0)
     axes[2].plot(steps, track, label="PPO (per rollout)")
     labels = (
         "episode length (control steps)",
