@@ -271,15 +271,23 @@ def climb_box_files(index: int) -> list[Path]:
 
 def cmu_dir() -> Path:
     """Folder holding the CMU BVH clips: ``$MESHMIMIC_CMU_DIR``, or the ``shared/data/cmu`` of a
-    checkout."""
+    checkout.
+
+    Raises:
+        AssetUnavailable: no such folder, or it holds no ``.bvh`` file.
+    """
     env = os.environ.get("MESHMIMIC_CMU_DIR")
-    if env:
-        return Path(env).expanduser()
     here = Path(__file__).resolve().parents[1]
-    for cand in (here.parent / "shared" / "data" / "cmu", here / "shared" / "data" / "cmu"):
-        if cand.is_dir():
+    candidates = (
+        [Path(env).expanduser()]
+        if env
+        else [here.parent / "shared" / "data" / "cmu", here / "shared" / "data" / "cmu"]
+    )
+    for cand in candidates:
+        if cand.is_dir() and any(cand.glob("*.bvh")):
             return cand
+    where = f"MESHMIMIC_CMU_DIR={env} has no .bvh files" if env else "no shared/data/cmu folder"
     raise AssetUnavailable(
-        "the CMU BVH clips were not found: set MESHMIMIC_CMU_DIR to a folder holding "
+        f"the CMU BVH clips were not found ({where}): set MESHMIMIC_CMU_DIR to a folder holding "
         "cmu_127_34_run_over_step_onto_obstacle_30fps.bvh etc. (see docs/data.md)"
     )

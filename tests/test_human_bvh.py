@@ -167,9 +167,20 @@ CMU_FILES = [
 ]
 
 
+def _cmu_dir():
+    """The CMU clips' folder; without them (a user's clone) these tests skip and say how to get
+    them. CI and developers have them in ../shared/data/cmu (.ci/run sets MESHMIMIC_CMU_DIR)."""
+    from meshmimic_envs.errors import AssetUnavailable
+
+    try:
+        return cmu_dir()
+    except AssetUnavailable as exc:
+        pytest.skip(str(exc))
+
+
 @pytest.mark.parametrize("name", CMU_FILES)
 def test_cmu_files_load(name):
-    path = cmu_dir() / name
+    path = _cmu_dir() / name
     m = load_bvh(path)
     rest = load_bvh(path, rest_pose=True)
     assert m.fps == 30.0
@@ -194,8 +205,8 @@ def test_cmu_files_load(name):
 
 
 def test_cmu_conventions():
-    walk = read_bvh(cmu_dir() / CMU_FILES[0]).joint_names
-    run = read_bvh(cmu_dir() / CMU_FILES[1]).joint_names
+    walk = read_bvh(_cmu_dir() / CMU_FILES[0]).joint_names
+    run = read_bvh(_cmu_dir() / CMU_FILES[1]).joint_names
     assert detect_convention(walk) == "motionbuilder"
     assert detect_convention(run) == "3dsmax"
     # MotionBuilder's LeftShoulder is the clavicle; 3ds Max's is the shoulder joint.
