@@ -221,6 +221,9 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     folder = save_scene(
         Scene(name=recipe.name, terrain=terrain, clip=clip, card=card), root / recipe.name
     )
+    from meshmimic_envs.envs.registration import register_scene
+
+    register_scene(recipe.name, scene_dir=folder)  # gymnasium.make("MeshMimic-X-v0") works at once
     return folder
 
 

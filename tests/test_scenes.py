@@ -1,0 +1,100 @@
+"""The eight built scenes: complete cards, clips in the G1's limits, exact rebuilds, user data."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import meshmimic_envs  # noqa: F401  (registers the envs)
+from meshmimic_envs.clips import Clip
+from meshmimic_envs.errors import NameNotFound
+from meshmimic_envs.robots import g1
+from meshmimic_envs.scenes import SCENES, build_scene, datasets_root, load_scene, recipe_from_files
+from meshmimic_envs.terrain import Box, Terrain
+
+CARD_KEYS = (
+    "name",
+    "description",
+    "captured",
+    "motion_origin",
+    "source",
+    "licence",
+    "build",
+    "clip",
+    "terrain",
+    "metrics",
+)
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_scene_is_built_small_and_carded(name):
+    folder = datasets_root() / name
+    card = json.loads((folder / "scene.json").read_text())
+    assert all(k in card for k in CARD_KEYS), sorted(set(CARD_KEYS) - set(card))
+    assert card["build"]["command"] == f"meshmimic build-scene {name}"
+    assert card["licence"] and card["source"]
+    assert card["motion_origin"] == (
+        "captured" if SCENES[name].captured else "authored, not captured"
+    )
+    m = card["metrics"]
+    assert m["fps"] == 50.0 and m["frames"] == card["clip"]["frames"]  # metrics of the shipped clip
+    assert m["penetration_max_m"] <= 0.01 and m["penetration_frames_over_1cm"] == 0
+    assert m["contact_preservation"] >= 0.95
+    assert m["joint_limit_violation_frames"] == 0 and m["velocity_limit_violation_frames"] == 0
+    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    assert size < 5 * 2**20, f"{name} is {size / 2**20:.1f} MiB"
+    scene = load_scene(name)
+    scene.clip.validate(joint_limits=g1.joint_limits())
+    assert scene.clip.fps == 50.0 and scene.clip.terrain_id == name
+    assert scene.clip.joint_names == g1.JOINT_NAMES
+
+
+def test_sv1_rebuild_is_exact(tmp_path):
+    """``meshmimic build-scene SV1`` regenerates the committed clip and terrain (authored)."""
+    folder = build_scene("SV1", out_root=tmp_path)
+    new, old = Clip.load(folder / "clip.npz"), Clip.load(datasets_root() / "SV1" / "clip.npz")
+    for key in ("joint_pos", "body_pos_w", "body_quat_w", "joint_vel", "body_lin_vel_w"):
+        np.testing.assert_allclose(getattr(new, key), getattr(old, key), atol=1e-9, err_msg=key)
+    np.testing.assert_array_equal(new.contacts, old.contacts)
+    assert (folder / "terrain.obj").read_text() == (
+        datasets_root() / "SV1" / "terrain.obj"
+    ).read_text()
+
+
+def test_user_motion_and_terrain_become_an_env(tmp_path):
+    """A user's motion file and mesh (build-scene --motion --terrain --name) -> MeshMimic-X-v0."""
+    from meshmimic_envs.human import load_climb
+
+    motion = load_climb(2).slice(0, 121)  # 1 s of walking on the floor before the boxes
+    motion_file = motion.save(tmp_path / "walk.npz")
+    Terrain.from_boxes(
+        [Box(center=(-0.45, 0.23, 0.235), half_extents=(0.5, 0.5, 0.235))], name="box"
+    ).save(tmp_path / "terrain_in")
+    recipe = recipe_from_files(
+        motion=str(motion_file),
+        terrain=str(tmp_path / "terrain_in" / "terrain.obj"),
+        name="UserWalk",
+    )
+    folder = build_scene(recipe, out_root=tmp_path / "datasets")
+    card = json.loads((folder / "scene.json").read_text())
+    assert card["build"]["command"].startswith("meshmimic build-scene --motion ")
+    env = gym.make("MeshMimic-UserWalk-v0")
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert len(load_scene(folder).terrain.boxes) == 1
+    env.close()
+
+
+def test_unknown_scene_lists_the_eight():
+    with pytest.raises(
+        NameNotFound, match="valid choices: Walk1, JB1, JB2, CB1, CB2, SV1, SV2, JCD1"
+    ):
+        build_scene("CB3")
+
+
+def test_build_scene_cli_needs_a_target(capsys):
+    from meshmimic_envs.cli import main
+
+    assert main(["build-scene"]) == 2
+    assert "name a scene (Walk1, JB1" in capsys.readouterr().err
