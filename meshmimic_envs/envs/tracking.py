@@ -164,6 +164,9 @@ class MeshMimicEnv(gym.Env):
         mid, half = limits.mean(axis=1), 0.5 * (limits[:, 1] - limits[:, 0])
         self.joint_limits = limits
         self.soft_joint_mid, self.soft_joint_half = mid, cfg.soft_joint_limit_factor * half
+        self._soft_joint_mid_half = list(
+            zip(mid.tolist(), self.soft_joint_half.tolist(), strict=True)
+        )
         self.soft_joint_limits = np.stack(
             [mid - cfg.soft_joint_limit_factor * half, mid + cfg.soft_joint_limit_factor * half],
             axis=1,
@@ -291,6 +294,9 @@ class MeshMimicEnv(gym.Env):
         dj = np.rint((s * ox + c * oy) / res).astype(np.intp)
         self._scan_cells = dj * self._raster_shape[0] + di
         self._scan_margin = int(max(np.abs(di).max(), np.abs(dj).max())) + 1
+        self._scan_key, self._scan_last = None, None  # the last gather (yaw bin, cell)
+        (x0, y0), (nx, ny) = self._raster_corner.tolist(), self._raster_shape
+        self._scan_grid = (x0, y0, float(res), self._scan_margin, int(nx), int(ny))
         if 2 * self._scan_margin + 1 > min(self._raster_shape):
             raise InvalidConfig("height_raster_margin is too small for the height scan grid")
 
@@ -367,6 +373,13 @@ class MeshMimicEnv(gym.Env):
         d = self.data
         self._xpos, self._xquat, self._xmat, self._cvel = d.xpos, d.xquat, d.xmat, d.cvel
         self._root_com = d.subtree_com[self.root_body]  # (3,) view
+        self._xmat_flat = d.xmat.reshape(-1)  # (nbody*9,) view
+        # flat xmat indices of columns 0 and 1 of each tracked body's rotation: (B, 2, 3)
+        j, k = np.arange(2)[:, None], np.arange(3)[None, :]
+        self._mat_col_index = (9 * self.body_ids[:, None, None] + 3 * k + j).ravel()
+        # columns 0 and 1 of the reference torso rotation as rows, per frame: (T, 2, 3)
+        ref_cols = self.ref.anchor_mat[:, :, :2].transpose(0, 2, 1)
+        self._ref_anchor_cols = np.ascontiguousarray(ref_cols)
         self.joint_pos = d.qpos[self.joint_qpos]  # (29,) views: always the current state
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
@@ -409,6 +422,27 @@ class MeshMimicEnv(gym.Env):
         qmt[3, 0] = qmt[2, 1] = -sh
         qmt[1, 2] = qmt[0, 3] = sh
         self.ref_rel_body_quat_w = self.ref_body_quat_w @ qmt
+        self._update_body_frame()
+
+    def _update_body_frame(self) -> None:
+        """The torso-frame quantities of the observation terms, as one ``(3B+3, 3) @ (3, 3)``
+        product ``V R_a`` (a row ``v`` gives ``R_a^T v``). Rows of ``V``: ``p_b - p_a`` (B),
+        ``p^ref_a - p_a`` (1), the first two columns of each ``R_b`` (2B) and of ``R^ref_a`` (2).
+
+        Sets ``body_pos_b (B, 3)``, ``ref_anchor_pos_b (3,)``, ``body_ori_b`` (``6d(R_a^T R_b)``
+        flattened, ``(B*6,)``) and ``ref_anchor_ori_b`` (``6d(R_a^T R^ref_a)``, ``(6,)``); the
+        same floating-point operations as the per-term formulas."""
+        nb, a = len(self.body_ids), self.anchor
+        cols = self._xmat_flat.take(self._mat_col_index).reshape(2 * nb, 3)  # rows R_b[:, j]
+        ref_pos_a, ref_cols = self.ref_body_pos_w[a : a + 1], self._ref_anchor_cols[self.frame]
+        v = np.concatenate((self.body_pos_w, ref_pos_a, cols, ref_cols))
+        v[: nb + 1] -= self.anchor_pos_w
+        y = v @ self.anchor_mat_w
+        self.body_pos_b = y[:nb]
+        self.ref_anchor_pos_b = y[nb]
+        # rows (b, j) hold column j of R_a^T R_b; 6d is row-major over (i, j)
+        self.body_ori_b = y[nb + 1 : 3 * nb + 1].reshape(nb, 2, 3).transpose(0, 2, 1).ravel()
+        self.ref_anchor_ori_b = y[3 * nb + 1 :].T.ravel()
 
     def terrain_heights(self, points_xy: np.ndarray) -> np.ndarray:
         """Terrain surface height (m) at ``points_xy (N, 2)``: nearest cell of the height raster."""
@@ -427,15 +461,22 @@ class MeshMimicEnv(gym.Env):
     def scan_heights(self) -> np.ndarray:
         """Terrain heights (m) near :meth:`scan_points_xy`, fast: the grid's raster cells are
         precomputed for :data:`SCAN_YAW_BINS` torso yaws; a point lands within one cell plus
-        ``0.7 m * pi / bins`` of its exact place (under 3 cm per axis)."""
-        x, y = self.body_pos_w[self.anchor, :2].tolist()
-        c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
+        ``0.7 m * pi / bins`` of its exact place (under 3 cm per axis). The result is read-only and
+        reused while the torso stays in the same raster cell and yaw bin."""
+        a, mat = self.anchor, self.anchor_mat_w
+        x, y = self.body_pos_w.item(a, 0), self.body_pos_w.item(a, 1)
+        c, s = mat.item(0, 0), mat.item(1, 0)
         k = int(round(math.atan2(s, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
-        res, m = self._raster_res, self._scan_margin
-        (x0, y0), (nx, ny) = self._raster_corner, self._raster_shape
+        # Python floats and ints throughout: NumPy scalars cost several times more
+        x0, y0, res, m, nx, ny = self._scan_grid
         i = min(max(int((x - x0) / res), m), nx - 1 - m)
         j = min(max(int((y - y0) / res), m), ny - 1 - m)
-        return self._raster_flat.take(self._scan_cells[k] + (j * nx + i))
+        key = (k, j * nx + i)
+        if key != self._scan_key:  # the torso moved to another cell or yaw bin: gather anew
+            self._scan_key = key
+            self._scan_last = self._raster_flat.take(self._scan_cells[k] + key[1])
+            self._scan_last.flags.writeable = False  # shared by later calls with the same key
+        return self._scan_last
 
     def count_undesired_contacts(self) -> int:
         """Robot bodies other than the allowed ones (feet, hands) in at least one active contact."""

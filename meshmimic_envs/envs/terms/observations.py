@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmimic_envs.envs.frames import mat_to_6d
-
 
 def ref_joint_pos(env) -> np.ndarray:
     """``q^ref[t+k]``, ``k = -history..future`` (rad), frames clamped to the clip; ``(H*29,)``."""
@@ -26,12 +24,12 @@ def ref_joint_vel(env) -> np.ndarray:
 def ref_anchor_pos_b(env) -> np.ndarray:
     """``R_a^T (p^ref_a - p_a)``: the reference torso position in the robot torso frame (m);
     ``(3,)``."""
-    return (env.ref_body_pos_w[env.anchor] - env.anchor_pos_w) @ env.anchor_mat_w
+    return env.ref_anchor_pos_b  # computed once per step with the other torso-frame terms
 
 
 def ref_anchor_ori_b(env) -> np.ndarray:
     """``6d(R_a^T R^ref_a)``: the reference torso orientation in the robot torso frame; ``(6,)``."""
-    return mat_to_6d(env.anchor_mat_w.T @ env.ref.anchor_mat[env.frame])
+    return env.ref_anchor_ori_b
 
 
 def base_lin_vel_b(env) -> np.ndarray:
@@ -61,18 +59,18 @@ def last_action(env) -> np.ndarray:
 
 def body_pos_b(env) -> np.ndarray:
     """``R_a^T (p_b - p_a)`` for the tracked bodies (m), flattened; ``(B*3,)``."""
-    return ((env.body_pos_w - env.anchor_pos_w) @ env.anchor_mat_w).ravel()
+    return env.body_pos_b.ravel()
 
 
 def body_ori_b(env) -> np.ndarray:
     """``6d(R_a^T R_b)`` for the tracked bodies, flattened; ``(B*6,)``."""
-    return mat_to_6d(env.anchor_mat_w.T @ env.body_mat_w).ravel()
+    return env.body_ori_b
 
 
 def height_scan(env) -> np.ndarray:
     """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid
     ``g_i`` around the torso (m), row-major over the grid; ``(n*n,)``."""
-    return env.anchor_pos_w[2] - env.scan_heights()
+    return env.anchor_pos_w.item(2) - env.scan_heights()
 
 
 def anchor_pos_w(env) -> np.ndarray:

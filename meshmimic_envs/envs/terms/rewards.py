@@ -92,11 +92,15 @@ def action_rate_l2(env) -> float:
 
 
 def joint_pos_limits(env) -> float:
-    """``sum_j max(q_j - u_j, 0) + max(l_j - q_j, 0)`` (rad) against the soft limits ``[l, u]``."""
-    excess = (
-        np.abs(env.joint_pos - env.soft_joint_mid) - env.soft_joint_half
-    )  # (29,) rad, > 0 outside
-    return float(excess[excess > 0.0].sum()) if excess.max() > 0.0 else 0.0
+    """``sum_j max(q_j - u_j, 0) + max(l_j - q_j, 0)`` (rad) against the soft limits ``[l, u]``,
+    as ``sum_j max(|q_j - m_j| - h_j, 0)`` with the soft range's middle ``m`` and half-width
+    ``h`` (a Python loop over 29 floats: cheaper than NumPy calls)."""
+    total = 0.0
+    for q, (mid, half) in zip(env.joint_pos.tolist(), env._soft_joint_mid_half, strict=True):
+        excess = abs(q - mid) - half  # rad, > 0 outside
+        if excess > 0.0:
+            total += excess
+    return total
 
 
 def undesired_contacts(env) -> float:

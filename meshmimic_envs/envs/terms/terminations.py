@@ -10,14 +10,14 @@ from __future__ import annotations
 def bad_anchor_pos_z(env, threshold: float) -> bool:
     """``|z^ref_a - z_a| > threshold``: torso height error, m."""
     a = env.anchor
-    return bool(abs(env.ref_body_pos_w[a, 2] - env.body_pos_w[a, 2]) > threshold)
+    return abs(env.ref_body_pos_w.item(a, 2) - env.body_pos_w.item(a, 2)) > threshold
 
 
 def bad_anchor_ori(env, threshold: float) -> bool:
     """``|g^ref_z - g_z| > threshold`` with ``g = R_a^T (0, 0, -1)`` the gravity direction in the
     torso frame."""
     a = env.anchor
-    return bool(abs(env.ref.anchor_mat[env.frame][2, 2] - env.body_mat_w[a][2, 2]) > threshold)
+    return abs(env.ref.anchor_mat.item(env.frame, 2, 2) - env.body_mat_w.item(a, 2, 2)) > threshold
 
 
 def bad_ee_pos_z(env, threshold: float) -> bool:
