@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from typing import Any
@@ -25,6 +26,12 @@ SCAN_YAW_BINS = 256
 _CROSS_W, _CROSS_R = np.array([[1, 2, 0], [2, 0, 1]]), np.array([[2, 0, 1], [1, 2, 0]])
 """Column gathers of the cross product: ``w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1]`` with the
 cyclic shifts ``I1 = (1, 2, 0)``, ``I2 = (2, 0, 1)``, as one ``(B, 2, 3)`` product."""
+
+
+def _bind(func, params: dict):
+    """``func(env, **params)`` as a one-argument callable; ``func`` itself when ``params`` is empty
+    (a plain call skips building the keyword dict every step)."""
+    return functools.partial(func, **params) if params else func
 
 
 class MeshMimicEnv(gym.Env):
@@ -197,10 +204,11 @@ class MeshMimicEnv(gym.Env):
         self._build_observation_layout()
         self._error_keys = ["error_" + k for k in tracking_errors(self)]
         self._reward_plan = [
-            ("reward_" + k, t.weight, t.func, t.params) for k, t in cfg.rewards.items()
+            ("reward_" + k, t.weight, _bind(t.func, t.params)) for k, t in cfg.rewards.items()
         ]
         self._termination_plan = [
-            ("termination_" + k, t.time_out, t.func, t.params) for k, t in cfg.terminations.items()
+            ("termination_" + k, t.time_out, _bind(t.func, t.params))
+            for k, t in cfg.terminations.items()
         ]
         lim = np.float32(cfg.action_limit)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
@@ -306,7 +314,7 @@ class MeshMimicEnv(gym.Env):
         common terms."""
         self.observation_structure: dict[str, dict[str, slice]] = {}
         self._obs_noise, self._obs_gather = {}, {}
-        self._obs_terms: list[tuple] = []  # distinct (func, params)
+        self._obs_terms: list[tuple] = []  # distinct (term(env), size)
         keys: dict[tuple, int] = {}
         spaces_ = {}
         for group, terms in self.cfg.observations.items():
@@ -321,9 +329,9 @@ class MeshMimicEnv(gym.Env):
                             "terms return 1-D arrays"
                         )
                     keys[key] = len(self._obs_terms)
-                    self._obs_terms.append((term.func, term.params, value.size))
+                    self._obs_terms.append((_bind(term.func, term.params), value.size))
                 k = keys[key]
-                n = self._obs_terms[k][2]
+                n = self._obs_terms[k][1]
                 layout[name] = slice(start, start + n)
                 members.append(k)
                 noise.append(np.full(n, term.noise if group == "policy" else 0.0))
@@ -561,14 +569,14 @@ class MeshMimicEnv(gym.Env):
         self.errors = errors = tracking_errors(self)
         info: dict[str, Any] = {"frame": self.frame}
         reward = 0.0
-        for key, weight, func, params in self._reward_plan:
-            value = weight * func(self, **params)
+        for key, weight, term in self._reward_plan:
+            value = weight * term(self)
             info[key] = value
             reward += value
         info.update(zip(self._error_keys, errors.values(), strict=True))
         terminated = truncated = False
-        for key, time_out, func, params in self._termination_plan:
-            hit = bool(func(self, **params))
+        for key, time_out, term in self._termination_plan:
+            hit = bool(term(self))
             info[key] = hit
             if time_out:
                 truncated |= hit
@@ -616,7 +624,7 @@ class MeshMimicEnv(gym.Env):
         self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
-        values = [func(self, **params) for func, params, _ in self._obs_terms]
+        values = [term(self) for term, _ in self._obs_terms]
         out = {}
         for group, members, noise in self._obs_plan:
             # one concatenate per group, cast to float32 as it copies: a new array
