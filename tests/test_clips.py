@@ -168,4 +168,5 @@ def test_atomic_path_keeps_the_old_file_when_writing_fails(tmp_path):
             tmp.write_text("half")
             raise RuntimeError("disk full")
     assert target.read_text() == '{\n  "v": 1\n}\n'
+    assert target.stat().st_mode & 0o044  # readable by others like any new file (not 0600)
     assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
