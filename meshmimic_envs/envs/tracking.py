@@ -270,6 +270,7 @@ class MeshMimicEnv(gym.Env):
         self._undesired_body = robot.copy()
         self._undesired_body[list(allowed)] = False
         self._undesired_geom = self._undesired_body[m.geom_bodyid]  # (ngeom,) bool
+        self._geom_bodyid = m.geom_bodyid
 
     def _build_height_raster(self, sample_heights) -> None:
         """Sample the terrain height once (``sample_heights``) on a ``height_raster_resolution``
@@ -491,11 +492,11 @@ class MeshMimicEnv(gym.Env):
         n = self.data.ncon
         if n == 0:
             return 0
-        g = self.data.contact.geom[:n]  # (n, 2) geom ids
+        g = self.data.contact.geom  # (ncon, 2) geom ids
         hit = self._undesired_geom.take(g)
-        if not np.count_nonzero(hit):  # the common case: only feet and hands touch
+        if not hit.any():  # the common case: only feet and hands touch
             return 0
-        return len(set(self.model.geom_bodyid[g[hit]].tolist()))
+        return len(set(self._geom_bodyid.take(g[hit]).tolist()))
 
     def terrain_penetration(self) -> float:
         """Deepest penetration (m, >= 0) of a robot geom into a non-robot geom (terrain, floor)."""

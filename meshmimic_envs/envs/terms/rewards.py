@@ -16,8 +16,6 @@ import math
 
 import numpy as np
 
-from meshmimic_envs.envs.frames import quat_angle
-
 
 def tracking_errors(env) -> dict[str, float]:
     """The tracking errors of the current step (squared norms, means over the tracked bodies).
@@ -41,13 +39,18 @@ def tracking_errors(env) -> dict[str, float]:
     d_pos = env.ref_rel_body_pos_w - env.body_pos_w
     d_lin = env.ref_body_lin_vel_w - env.body_lin_vel_w
     d_ang = env.ref_body_ang_vel_w - env.body_ang_vel_w
-    ori = quat_angle(env.ref_rel_body_quat_w, env.body_quat_w)
+    # angle(q^rel_b, q_b)^2 summed in Python floats over the B dot products (one NumPy product
+    # and one reduction instead of five calls)
+    ori_sq = 0.0
+    for dot in np.add.reduce(env.ref_rel_body_quat_w * env.body_quat_w, 1).tolist():
+        angle = 2.0 * math.acos(min(abs(dot), 1.0))
+        ori_sq += angle * angle
     d_q, d_dq = ref.joint_pos[f] - env.joint_pos, ref.joint_vel[f] - env.joint_vel
     return {
         "anchor_pos": (rx - px) ** 2 + (ry - py) ** 2 + (rz - pz) ** 2,
         "anchor_ori": (2.0 * math.acos(anchor_dot)) ** 2,
         "body_pos": float(np.vdot(d_pos, d_pos)) / nb,
-        "body_ori": float(ori @ ori) / nb,
+        "body_ori": ori_sq / nb,
         "body_lin_vel": float(np.vdot(d_lin, d_lin)) / nb,
         "body_ang_vel": float(np.vdot(d_ang, d_ang)) / nb,
         "joint_pos": float(d_q @ d_q) / nj,
