@@ -34,6 +34,11 @@ def _bind(func, params: dict):
     return functools.partial(func, **params) if params else func
 
 
+def _raveled(term, env) -> np.ndarray:
+    """``term(env)`` flattened to 1-D (for observation terms that return scalars or 2-D arrays)."""
+    return np.ravel(term(env))
+
+
 class MeshMimicEnv(gym.Env):
     """Motion tracking on terrain: the G1 follows a scene's reference clip (BeyondMimic's tracking
     MDP).
@@ -323,14 +328,12 @@ class MeshMimicEnv(gym.Env):
             for name, term in terms.items():
                 key = (name, term.func, repr(sorted(term.params.items())))
                 if key not in keys:
-                    value = np.asarray(term.func(self, **term.params))
-                    if value.ndim != 1:
-                        raise InvalidConfig(
-                            f"observation term {group}.{name} returns shape {value.shape}; "
-                            "terms return 1-D arrays"
-                        )
+                    call = _bind(term.func, term.params)
+                    value = np.asarray(call(self))
+                    if value.ndim != 1:  # scalars and (n, m) arrays: flattened every step
+                        call = functools.partial(_raveled, call)
                     keys[key] = len(self._obs_terms)
-                    self._obs_terms.append((_bind(term.func, term.params), value.size))
+                    self._obs_terms.append((call, value.size))
                 k = keys[key]
                 n = self._obs_terms[k][1]
                 layout[name] = slice(start, start + n)
