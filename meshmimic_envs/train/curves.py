@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import os
 from pathlib import Path
 
@@ -39,18 +40,22 @@ def smoothed_curve(
     return curve
 
 
+def _float(text: str | None) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
 def read_progress(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """SB3 ``progress.csv`` as columns (floats; NaN where a dump lacks a key)."""
     path = Path(path)
     if not path.is_file():
         return {}
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    text = path.read_text().replace("\x00", "")  # SB3's header rewrite can leave NUL padding
+    rows = [r for r in csv.DictReader(io.StringIO(text)) if any(r.values())]
     keys = list(rows[0]) if rows else []
-    return {
-        k: np.array([float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows])
-        for k in keys
-    }
+    return {k: np.array([_float(r.get(k)) for r in rows]) for k in keys}
 
 
 def read_tensorboard(tb_dir: str | os.PathLike) -> dict[str, tuple[np.ndarray, np.ndarray]]:
