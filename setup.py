@@ -1,6 +1,7 @@
-"""Packaging detail pyproject.toml cannot express: the built scenes under the top-level ``datasets/`` folder
-ship inside the wheel as ``meshmimic_envs/_datasets`` (so ``gymnasium.make("MeshMimic-CB2-v0")`` works after a
-plain ``pip install``); an editable install reads ``datasets/`` in place."""
+"""Packaging detail pyproject.toml cannot express: the built scenes under the top-level
+``datasets/`` folder ship inside the wheel as ``meshmimic_envs/_datasets`` (so
+``gymnasium.make("MeshMimic-CB2-v0")`` works after a plain ``pip install``); an editable install
+reads ``datasets/`` in place."""
 
 from setuptools import find_packages, setup
 

@@ -28,7 +28,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=4)
     args = ap.parse_args()
     scenes = [s for s in SCENES if s in list_scenes()]
-    fig, axes = plt.subplots(len(scenes), args.frames, figsize=(3.2 * args.frames, 2.5 * len(scenes)))
+    size = (3.2 * args.frames, 2.5 * len(scenes))
+    fig, axes = plt.subplots(len(scenes), args.frames, figsize=size)
     for row, name in enumerate(scenes):
         env = gym.make(f"MeshMimic-{name}-v0", render_mode="rgb_array", play=True, width=320,
                        height=240)

@@ -1,4 +1,5 @@
-"""Human motion: the :class:`HumanMotion` container, importers (53-joint mocap, BVH) and a body surface proxy."""
+"""Human motion: the :class:`HumanMotion` container, importers (53-joint mocap, BVH) and a body
+surface proxy."""
 
 from meshmimic_envs.human.authored import (  # noqa: F401
     AuthoredMotion,

@@ -11,8 +11,6 @@ physics options are copied to the world, since attaching does not carry them ove
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -20,6 +18,7 @@ import mujoco
 import numpy as np
 import trimesh
 
+from meshmimic_envs.atomic import write_text_atomic
 from meshmimic_envs.terrain.decompose import decompose_convex, is_convex_solid
 from meshmimic_envs.terrain.primitives import matrix_to_quat, oriented_box
 from meshmimic_envs.terrain.terrain import Terrain
@@ -61,10 +60,7 @@ def _write_obj(path: Path, mesh: trimesh.Trimesh) -> None:
     try:
         if path.is_file() and path.read_text() == text:
             return
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".obj")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        write_text_atomic(path, text)
     except OSError as exc:
         warnings.warn(f"could not write collision piece {path}: {exc}", stacklevel=3)
 
