@@ -295,40 +295,31 @@ def solve_frame(
     """
     q = np.array(qpos_init, dtype=float, copy=True)
     lim = kin.joint_limits
-    for _ in range(iters):
-        qp = build_frame_qp(
-            kin, q, qpos_prev, mesh, terrain, cfg, goals=goals, trust_region=trust_region, dt=dt
+
+    def build(qpos: np.ndarray, **relax) -> FrameQP:
+        return build_frame_qp(
+            kin,
+            qpos,
+            qpos_prev,
+            mesh,
+            terrain,
+            cfg,
+            goals=goals,
+            trust_region=trust_region,
+            dt=dt,
+            **relax,
         )
+
+    for _ in range(iters):
+        qp = build(q)
         dq = solve_frame_qp(qp, cfg.solver)
-        if dq is None and cfg.soften_on_infeasible and goals.anchors:
-            qp_soft = build_frame_qp(
-                kin,
-                q,
-                qpos_prev,
-                mesh,
-                terrain,
-                cfg,
-                goals=goals,
-                trust_region=trust_region,
-                dt=dt,
-                soft_anchors=True,
-            )
-            dq = solve_frame_qp(qp_soft, cfg.solver)
-        if dq is None and cfg.soften_on_infeasible:
-            qp_relaxed = build_frame_qp(
-                kin,
-                q,
-                qpos_prev,
-                mesh,
-                terrain,
-                cfg,
-                goals=goals,
-                trust_region=trust_region,
-                dt=dt,
-                soft_anchors=True,
-                relax_penetration=True,
-            )
-            dq = solve_frame_qp(qp_relaxed, cfg.solver)
+        # fallbacks, weakest relaxation first: soft stance anchors, then also no-deeper penetration
+        fallbacks = [{"soft_anchors": True}] if goals.anchors else []
+        fallbacks.append({"soft_anchors": True, "relax_penetration": True})
+        for relax in fallbacks if cfg.soften_on_infeasible else ():
+            if dq is not None:
+                break
+            dq = solve_frame_qp(build(q, **relax), cfg.solver)
         if dq is None:
             active = qp.active_constraints()
             shown = "; ".join(active[:20]) + (
