@@ -107,7 +107,8 @@ def record_video(
         steps += 1
         if terminated or truncated:
             break
-    tmp = path.with_name(f".{path.stem}-{os.getpid()}{path.suffix}")
-    imageio.mimwrite(tmp, frames, fps=base.metadata["render_fps"], macro_block_size=1)
-    os.replace(tmp, path)
+    from meshmimic_envs.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        imageio.mimwrite(tmp, frames, fps=base.metadata["render_fps"], macro_block_size=1)
     return path

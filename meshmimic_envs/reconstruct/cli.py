@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
+
+from meshmimic_envs.atomic import atomic_path, write_text_atomic
 
 
 def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1, default=float)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=1, default=float))
 
 
 def _reconstruct(args) -> int:
@@ -40,18 +36,11 @@ def _reconstruct(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     motion.save(out / "motion.npz")
     mesh = terrain.mesh() if (terrain.boxes or terrain.meshes) else None
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".terrain.obj-", suffix=".obj")
-    os.close(fd)
-    try:
+    with atomic_path(out / "terrain.obj") as tmp:
         if mesh is not None and len(mesh.faces):
             mesh.export(tmp, file_type="obj")
         else:  # no solids: an empty OBJ (the ground z = 0 is implied)
-            Path(tmp).write_text("# no solids; ground plane z = 0\n")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out / "terrain.obj")
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+            tmp.write_text("# no solids; ground plane z = 0\n")
     terrain.save(out / "terrain")
     report["config"] = cfg.to_dict()
     report["bundle"] = str(args.bundle)

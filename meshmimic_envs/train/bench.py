@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_path, write_text_atomic
 from meshmimic_envs.errors import MeshMimicError
 from meshmimic_envs.train.config import BenchCfg, TrainCfg, cfg_to_dict, train_cfg_from_dict
 from meshmimic_envs.train.curves import read_monitor, smoothed_curve
@@ -190,8 +191,7 @@ def bench(cfg: BenchCfg) -> dict[str, Any]:
     write_json(out / "results.json", result)
     (out / "results.partial.json").unlink(missing_ok=True)
     md = out / "results.md"
-    md.with_name("results.md.tmp").write_text(results_table(rows))
-    os.replace(md.with_name("results.md.tmp"), md)
+    write_text_atomic(md, results_table(rows))
     result["plots"] = [str(p) for p in plot_curves(rows, out)]
     return result
 
@@ -268,8 +268,8 @@ def plot_curves(rows: list[dict[str, Any]], out: Path, points: int = 200) -> lis
         fig.suptitle(f"{scene}: training curves (trailing 20-episode mean)")
         fig.tight_layout()
         path = out / f"curves_{scene}.png"
-        fig.savefig(path.with_name(path.stem + ".tmp.png"), dpi=100)
-        os.replace(path.with_name(path.stem + ".tmp.png"), path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100)
         plt.close(fig)
         paths.append(path)
     return paths

@@ -25,6 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_path, write_text_atomic
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
 
 METRICS = (
@@ -174,11 +175,10 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
     """An H.264 MP4 of RGB ``frames`` (written to a temp path first)."""
     import imageio.v2 as imageio
 
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    imageio.mimsave(
-        tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps, macro_block_size=1
-    )
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        imageio.mimsave(
+            tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps, macro_block_size=1
+        )
 
 
 def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
@@ -251,9 +251,7 @@ def evaluate(
     }
     write_json(out_dir / "eval.json", result)
     md = out_dir / "eval.md"
-    tmp = md.with_name("eval.md.tmp")
-    tmp.write_text(markdown_table(summary, title=run.name))
-    os.replace(tmp, md)
+    write_text_atomic(md, markdown_table(summary, title=run.name))
     return result
 
 

@@ -12,10 +12,10 @@ per scene.
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 from typing import Any
 
+from meshmimic_envs.atomic import write_text_atomic
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.train.config import PretrainCfg, cfg_to_dict
 from meshmimic_envs.train.evaluate import METRICS, evaluate
@@ -66,9 +66,7 @@ def pretrain(cfg: PretrainCfg) -> dict[str, Any]:
         }
         write_json(out / "summary.json", summary)
     md = out / "summary.md"
-    tmp = md.with_name("summary.md.tmp")
-    tmp.write_text(summary_table(summary))
-    os.replace(tmp, md)
+    write_text_atomic(md, summary_table(summary))
     return summary
 
 
