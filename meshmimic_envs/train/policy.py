@@ -145,6 +145,16 @@ class AsymmetricActorCriticPolicy(MultiInputActorCriticPolicy):
 class _AsymmetricOffPolicyMixin:
     """Actor over ``actor_keys``, Q-networks over ``critic_keys`` (SAC, TD3, TQC policies)."""
 
+    def __init__(
+        self,
+        *args,
+        actor_keys: Sequence[str] = ACTOR_KEYS,
+        critic_keys: Sequence[str] = CRITIC_KEYS,
+        **kwargs,
+    ):
+        self._set_keys(actor_keys, critic_keys, kwargs)
+        super().__init__(*args, **kwargs)
+
     def _set_keys(
         self, actor_keys: Sequence[str], critic_keys: Sequence[str], kwargs: dict
     ) -> None:
@@ -174,29 +184,9 @@ class _AsymmetricOffPolicyMixin:
 class AsymmetricSACPolicy(_AsymmetricOffPolicyMixin, SACMultiInputPolicy):
     """SAC with an actor over ``actor_keys`` and twin Q-networks over ``critic_keys`` + action."""
 
-    def __init__(
-        self,
-        *args,
-        actor_keys: Sequence[str] = ACTOR_KEYS,
-        critic_keys: Sequence[str] = CRITIC_KEYS,
-        **kwargs,
-    ):
-        self._set_keys(actor_keys, critic_keys, kwargs)
-        super().__init__(*args, **kwargs)
-
 
 class AsymmetricTD3Policy(_AsymmetricOffPolicyMixin, TD3MultiInputPolicy):
     """TD3 with an actor over ``actor_keys`` and twin Q-networks over ``critic_keys`` + action."""
-
-    def __init__(
-        self,
-        *args,
-        actor_keys: Sequence[str] = ACTOR_KEYS,
-        critic_keys: Sequence[str] = CRITIC_KEYS,
-        **kwargs,
-    ):
-        self._set_keys(actor_keys, critic_keys, kwargs)
-        super().__init__(*args, **kwargs)
 
 
 try:  # sb3-contrib is optional (TQC, RecurrentPPO)
@@ -207,13 +197,3 @@ else:
 
     class AsymmetricTQCPolicy(_AsymmetricOffPolicyMixin, TQCMultiInputPolicy):
         """TQC: an actor over ``actor_keys``, quantile critics over ``critic_keys`` + action."""
-
-        def __init__(
-            self,
-            *args,
-            actor_keys: Sequence[str] = ACTOR_KEYS,
-            critic_keys: Sequence[str] = CRITIC_KEYS,
-            **kwargs,
-        ):
-            self._set_keys(actor_keys, critic_keys, kwargs)
-            super().__init__(*args, **kwargs)
