@@ -89,6 +89,11 @@ _CMU = (
     "created with funding from NSF EIA-0196217."
 )
 _CMU_LICENCE = "CMU mocap terms: free for research and products; the data itself may not be resold"
+_AUTHORED_LICENCE = "CC0-1.0 (authored by this project)"
+_VAULT_SOURCE = (
+    "authored, not captured: a contact plan (approach, hand support, flight over the box, "
+    "landing) solved by inverse kinematics on a 1.7 m human skeleton"
+)
 
 SCENES: dict[str, SceneRecipe] = {
     "Walk1": SceneRecipe(
@@ -110,7 +115,7 @@ SCENES: dict[str, SceneRecipe] = {
         ),
         terrain=TerrainSource(kind="authored"),
         captured=False,
-        licence="CC0-1.0 (authored by this project)",
+        licence=_AUTHORED_LICENCE,
         source="authored, not captured: a contact plan (takeoff, ballistic flight to the apex the "
         "box height needs, landing) solved by inverse kinematics on a 1.7 m human skeleton",
     ),
@@ -167,9 +172,8 @@ SCENES: dict[str, SceneRecipe] = {
         ),
         terrain=TerrainSource(kind="authored"),
         captured=False,
-        licence="CC0-1.0 (authored by this project)",
-        source="authored, not captured: a contact plan (approach, hand support, flight over the "
-        "box, landing) solved by inverse kinematics on a 1.7 m human skeleton",
+        licence=_AUTHORED_LICENCE,
+        source=_VAULT_SOURCE,
     ),
     "SV2": SceneRecipe(
         name="SV2",
@@ -182,9 +186,8 @@ SCENES: dict[str, SceneRecipe] = {
         ),
         terrain=TerrainSource(kind="authored"),
         captured=False,
-        licence="CC0-1.0 (authored by this project)",
-        source="authored, not captured: a contact plan (approach, hand support, flight over the "
-        "box, landing) solved by inverse kinematics on a 1.7 m human skeleton",
+        licence=_AUTHORED_LICENCE,
+        source=_VAULT_SOURCE,
     ),
     "JCD1": SceneRecipe(
         name="JCD1",
