@@ -70,6 +70,18 @@ def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None)
         motion, terrain, report = _reconstructed(recipe, work_dir)
     else:
         raise InvalidConfig(f"recipe {recipe.name}: unknown motion kind {m.kind!r}")
+    if m.loop_seconds is not None:
+        from meshmimic_envs.human.loop import loop_motion
+
+        # Loop at 120 Hz so the cycle length is not rounded to a 30 fps frame.
+        motion, cycle = loop_motion(motion.resample(max(motion.fps, 120.0)), m.loop_seconds)
+        report["loop"] = {
+            "cycle_start_frame": cycle.start,
+            "cycle_frames": cycle.length,
+            "cycle_s": cycle.length / motion.fps,
+            "cycle_displacement_m": [round(float(x), 4) for x in cycle.displacement],
+            "seam_mismatch_m": round(cycle.mismatch, 4),
+        }
 
     if t.kind == "climb":
         from meshmimic_envs.assets import climb_box_files

@@ -36,6 +36,9 @@ class MotionSource:
     """Name of the authoring function in :mod:`meshmimic_envs.human.authored` (authored)."""
     params: dict = field(default_factory=dict)
     """Keyword arguments of the authoring function or the synthetic capture."""
+    loop_seconds: float | None = None
+    """Loop the motion's best gait cycle to this duration, s (None: no loop); see
+    :func:`meshmimic_envs.human.loop.loop_motion`."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -98,13 +101,17 @@ _VAULT_SOURCE = (
 SCENES: dict[str, SceneRecipe] = {
     "Walk1": SceneRecipe(
         name="Walk1",
-        description="Flat walking: a straight level walk at about 1.3 m/s (a little more than one "
-        "gait cycle).",
-        motion=MotionSource(kind="bvh", file="cmu_07_01_walk_30fps.bvh"),
+        description="Flat walking: a straight level walk at about 1.35 m/s for 12 s (the real "
+        "capture's gait cycle, looped).",
+        motion=MotionSource(kind="bvh", file="cmu_07_01_walk_30fps.bvh", loop_seconds=12.0),
         terrain=TerrainSource(kind="flat"),
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="07_01 walk"),
+        notes="The capture holds 1.5 s (a little more than one gait cycle). Its best-matching "
+        "1.08 s cycle is repeated to 12 s at 120 Hz, each repetition shifted by the cycle's "
+        "displacement and the 3 cm seam mismatch spread over the cycle "
+        "(meshmimic_envs.human.loop).",
     ),
     "JB1": SceneRecipe(
         name="JB1",
