@@ -511,16 +511,16 @@ def test_env_failure_midway_leaves_existing_rollouts_intact(tmp_path):
 
 @pytest.mark.parametrize("atomic", [True, False])
 def test_replace_dir_swaps_folders(tmp_path, monkeypatch, atomic):
-    from meshmimic_envs.export import lerobot_writer
+    from meshmimic_envs import atomic as atomic_module
 
     if not atomic:
-        monkeypatch.setattr(lerobot_writer, "_exchange", lambda a, b: False)
+        monkeypatch.setattr(atomic_module, "_exchange", lambda a, b: False)
     new, target = tmp_path / "new", tmp_path / "target"
     new.mkdir()
     target.mkdir()
     (new / "f").write_text("new")
     (target / "f").write_text("old")
-    lerobot_writer.replace_dir(new, target)
+    atomic_module.replace_dir(new, target)
     assert (target / "f").read_text() == "new" and (new / "f").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "target"]
 

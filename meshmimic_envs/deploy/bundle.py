@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_dir
 from meshmimic_envs.errors import InvalidBundle
 from meshmimic_envs.robots import g1
 
@@ -416,25 +415,13 @@ def load_bundle(folder: str | os.PathLike) -> PolicyBundle:
 def write_bundle(
     folder: str | os.PathLike, onnx_bytes: bytes, metadata: BundleMetadata, clip=None
 ) -> Path:
-    """Write a bundle folder atomically (a temp folder beside it, then a rename; an old bundle is
-    replaced)."""
+    """Write a bundle folder atomically (:func:`meshmimic_envs.atomic.atomic_dir`; an old bundle is
+    replaced as a whole)."""
     folder = Path(folder)
     check_metadata(metadata, where=str(folder / METADATA_FILE))
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-    try:
+    with atomic_dir(folder) as tmp:
         (tmp / ONNX_FILE).write_bytes(onnx_bytes)
         (tmp / METADATA_FILE).write_text(json.dumps(metadata.to_json(), indent=2) + "\n")
         if clip is not None:
             clip.save(tmp / CLIP_FILE)
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old.{os.getpid()}")
-            os.replace(folder, old)
-            os.replace(tmp, folder)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder

@@ -25,13 +25,10 @@ episodes file is missing, so the writer always writes both.
 
 from __future__ import annotations
 
-import ctypes
 import importlib.util
 import json
 import os
 import shutil
-import sys
-import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +39,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from meshmimic_envs.atomic import atomic_dir
 from meshmimic_envs.errors import InvalidDataset
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
@@ -108,41 +106,6 @@ class DatasetCard:
     """The terrain the episodes were recorded on."""
     command: str = ""
     """The command line that wrote the dataset."""
-
-
-_RENAME_EXCHANGE = 2  # linux/fs.h
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
-    if sys.platform != "linux":
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    at_fdcwd = -100
-    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
-    return rc == 0
-
-
-def replace_dir(new: Path, target: Path) -> None:
-    """Put folder ``new`` in place of folder ``target``; afterwards ``new`` holds the old contents.
-
-    An atomic exchange where the OS has one (readers see the old or the new dataset, never
-    neither); elsewhere two renames, the old folder kept aside until the second one has succeeded.
-    """
-    if _exchange(new, target):
-        return
-    old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
-    os.replace(target, old)
-    try:
-        os.replace(new, target)
-    except OSError:
-        os.replace(old, target)
-        raise
-    os.replace(old, new)
 
 
 def _link_or_copy(src: str, dst: str) -> None:
@@ -403,10 +366,7 @@ def export_lerobot(
 
     all_features = {**default_features(), **features}
     video_keys = [k for k, f in features.items() if f.is_video]
-    root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = root.parent / f".{root.name}.tmp-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with atomic_dir(root) as tmp:
         _write_all(
             tmp,
             root,
@@ -423,13 +383,6 @@ def export_lerobot(
             chunks_size,
             progress,
         )
-        if root.exists():
-            replace_dir(tmp, root)  # tmp now holds the old dataset and is removed below
-        else:
-            os.replace(tmp, root)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return root
 
 

@@ -18,11 +18,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from meshmimic_envs.atomic import atomic_dir
 from meshmimic_envs.errors import InvalidDataset, NameNotFound
 
 if TYPE_CHECKING:  # imported where used: registration (on ``import meshmimic_envs``) only lists
@@ -153,23 +153,13 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
     )
 
 
-def _publish_modes(folder: Path) -> None:
-    """Give the temp folder and its files the usual modes (mkdtemp/mkstemp make them private)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    for path in [folder, *folder.rglob("*")]:
-        os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~umask)
-
-
 def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
-    """Write ``scene`` into ``folder`` atomically (a temp folder beside it, then a rename).
+    """Write ``scene`` into ``folder`` atomically (:func:`meshmimic_envs.atomic.atomic_dir`).
 
     An existing folder is replaced as a whole, so a reader never sees a half-written scene. The card
     is written with ``name`` set to ``scene.name``."""
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))
-    try:
+    with atomic_dir(folder) as tmp:
         scene.terrain.save(tmp)
         (tmp / COLLISION_DIR).mkdir(exist_ok=True)
         if scene.folder is not None and (scene.folder / COLLISION_DIR).is_dir():
@@ -177,15 +167,4 @@ def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
         scene.clip.save(tmp / CLIP_FILE)
         card = {**scene.card, "name": scene.name}
         (tmp / CARD_FILE).write_text(json.dumps(card, indent=2, sort_keys=True, default=str) + "\n")
-        _publish_modes(tmp)
-        old = None
-        if folder.exists():
-            old = folder.parent / f".{folder.name}-old-{os.getpid()}"
-            os.replace(folder, old)
-        os.replace(tmp, folder)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return folder
