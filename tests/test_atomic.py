@@ -1,4 +1,4 @@
-"""Atomic folder swaps (scenes, policy bundles, LeRobot datasets all write through ``atomic_dir``)."""
+"""Atomic folder swaps: scenes, policy bundles and LeRobot datasets write through ``atomic_dir``."""
 
 import os
 import stat
@@ -9,7 +9,8 @@ from meshmimic_envs import atomic
 
 
 def _tree(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    files = (p for p in folder.rglob("*") if p.is_file())
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in files}
 
 
 @pytest.mark.parametrize("exchange", [True, False])
