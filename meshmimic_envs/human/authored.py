@@ -66,6 +66,48 @@ HAND_RADIUS = 0.04
 STAND_PELVIS_Z = 0.94
 """Pelvis height standing, knees slightly bent, m (straight legs: 0.956)."""
 
+
+@dataclass(frozen=True, kw_only=True)
+class AuthoredSkeleton:
+    """Segment lengths and offsets of the skeleton an authored motion is solved on (m; offsets in
+    the pelvis, chest or foot frame: x forward, y left, z up; right side mirrored in y).
+
+    The default is the 1.7 m person above; :func:`meshmimic_envs.human.splice.skeleton_of` measures
+    one on a captured subject, so that an authored motion can be spliced onto that capture.
+    """
+
+    thigh: float = THIGH
+    """Hip to knee, m."""
+    shank: float = SHANK
+    """Knee to ankle, m."""
+    ankle_height: float = ANKLE_HEIGHT
+    """Ankle joint above the sole of a flat foot, m."""
+    foot_vec: tuple[float, float, float] = tuple(float(v) for v in FOOT_VEC)
+    """Ankle to toe joint, foot frame, m."""
+    hip_offset: tuple[float, float, float] = tuple(float(v) for v in HIP_OFFSET)
+    """Pelvis to left hip, pelvis frame, m."""
+    spine_offset: tuple[float, float, float] = tuple(float(v) for v in SPINE_OFFSET)
+    """Pelvis to spine (chest), pelvis frame, m."""
+    shoulder_offset: tuple[float, float, float] = tuple(float(v) for v in SHOULDER_OFFSET)
+    """Spine to left shoulder, chest frame, m."""
+    head_offset: tuple[float, float, float] = tuple(float(v) for v in HEAD_OFFSET)
+    """Spine to head, chest frame, m."""
+    upper_arm: float = UPPER_ARM
+    """Shoulder to elbow, m."""
+    forearm: float = FOREARM
+    """Elbow to wrist, m."""
+    stand_pelvis_z: float = STAND_PELVIS_Z
+    """Pelvis height above the floor standing, m."""
+
+    def __post_init__(self) -> None:
+        lengths = (self.thigh, self.shank, self.upper_arm, self.forearm, self.stand_pelvis_z)
+        if not all(np.isfinite(v) and v > 0 for v in lengths) or not self.ankle_height >= 0:
+            raise InvalidConfig(f"AuthoredSkeleton: segment lengths must be > 0, got {self}")
+
+
+DEFAULT_SKELETON = AuthoredSkeleton()
+"""The 1.7 m person every authored scene motion uses unless told otherwise."""
+
 EFFECTORS: tuple[str, ...] = ("left_foot", "right_foot", "left_hand", "right_hand")
 """End effectors a contact plan names, in the column order of :meth:`ContactPlan.contact_mask`."""
 
@@ -385,7 +427,9 @@ class _Targets:
     hands: dict[str, np.ndarray]  # side -> (T, 3) wrist targets, world
 
 
-def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def _solve(
+    tg: _Targets, sk: AuthoredSkeleton = DEFAULT_SKELETON
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Joint positions ``(T, 17, 3)`` in BODY_PARTS order, and per-effector target misses (T,) m."""
     r_pelvis = _rot_z(tg.yaw) @ _rot_y(tg.pitch) @ _rot_x(tg.roll)
     r_chest = r_pelvis @ _rot_y(tg.chest_pitch)
@@ -393,12 +437,12 @@ def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     left = np.stack([-np.sin(tg.yaw), np.cos(tg.yaw), np.zeros_like(tg.yaw)], -1)
     up = np.array([0.0, 0.0, 1.0])
     j = {"pelvis": tg.pelvis}
-    j["spine"] = tg.pelvis + r_pelvis @ SPINE_OFFSET
-    j["head"] = j["spine"] + r_chest @ HEAD_OFFSET
+    j["spine"] = tg.pelvis + r_pelvis @ np.asarray(sk.spine_offset)
+    j["head"] = j["spine"] + r_chest @ np.asarray(sk.head_offset)
     miss = {}
     for side, sgn in (("left", 1.0), ("right", -1.0)):
         flip = np.array([1.0, sgn, 1.0])
-        j[f"{side}_hip"] = tg.pelvis + r_pelvis @ (HIP_OFFSET * flip)
+        j[f"{side}_hip"] = tg.pelvis + r_pelvis @ (np.asarray(sk.hip_offset) * flip)
         # Pole vectors turn with the limb in the sagittal plane: for a unit hip -> ankle direction
         # u = a fwd + b up the knee points along -b fwd + a up (forward when the foot is below,
         # up when it is in front, down when it is behind); elbows point the opposite way.
@@ -406,23 +450,31 @@ def _solve(tg: _Targets) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
         a, b = np.sum(u * fwd, -1, keepdims=True), u[:, 2:3]
         knee_pole = -b * fwd + a * up + 0.1 * sgn * left
-        knee, ankle = two_bone_ik(j[f"{side}_hip"], tg.ankles[side], THIGH, SHANK, knee_pole)
+        knee, ankle = two_bone_ik(j[f"{side}_hip"], tg.ankles[side], sk.thigh, sk.shank, knee_pole)
         j[f"{side}_knee"], j[f"{side}_ankle"] = knee, ankle
         r_foot = _rot_z(tg.foot_yaw[side]) @ _rot_y(tg.foot_pitch[side])
-        j[f"{side}_toe"] = ankle + r_foot @ FOOT_VEC
+        j[f"{side}_toe"] = ankle + r_foot @ np.asarray(sk.foot_vec)
         miss[f"{side}_foot"] = np.linalg.norm(ankle - tg.ankles[side], axis=-1)
-        j[f"{side}_shoulder"] = j["spine"] + r_chest @ (SHOULDER_OFFSET * flip)
+        j[f"{side}_shoulder"] = j["spine"] + r_chest @ (np.asarray(sk.shoulder_offset) * flip)
         u = tg.hands[side] - j[f"{side}_shoulder"]
         u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
         a, b = np.sum(u * fwd, -1, keepdims=True), u[:, 2:3]
         pole = b * fwd - a * up + 0.4 * sgn * left
-        elbow, wrist = two_bone_ik(j[f"{side}_shoulder"], tg.hands[side], UPPER_ARM, FOREARM, pole)
+        elbow, wrist = two_bone_ik(
+            j[f"{side}_shoulder"], tg.hands[side], sk.upper_arm, sk.forearm, pole
+        )
         j[f"{side}_elbow"], j[f"{side}_hand"] = elbow, wrist
         miss[f"{side}_hand"] = np.linalg.norm(wrist - tg.hands[side], axis=-1)
     return np.stack([j[p] for p in BODY_PARTS], axis=1), miss
 
 
-def _foot_targets(plan: ContactPlan, side: str, times: np.ndarray, pelvis: _Piecewise):
+def _foot_targets(
+    plan: ContactPlan,
+    side: str,
+    times: np.ndarray,
+    pelvis: _Piecewise,
+    sk: AuthoredSkeleton = DEFAULT_SKELETON,
+):
     """Ankle targets (T, 3), heel-up angles (T,) and yaws (T,) of one foot from the plan's contacts.
 
     A swing between two contacts moves the ankle relative to the pelvis, ``ankle = pelvis + r(t)``,
@@ -444,9 +496,10 @@ def _foot_targets(plan: ContactPlan, side: str, times: np.ndarray, pelvis: _Piec
         beta = np.zeros_like(t)
         if c.heel_rise:
             beta = c.heel_rise * _min_jerk((t - (c.end - c.heel_rise_time)) / c.heel_rise_time)
-        toe = np.asarray(c.position) + _rot_z(np.array(c.yaw)) @ FOOT_VEC + [0, 0, ANKLE_HEIGHT]
+        foot_vec = np.asarray(sk.foot_vec)
+        toe = np.asarray(c.position) + _rot_z(np.array(c.yaw)) @ foot_vec + [0, 0, sk.ankle_height]
         r = _rot_z(np.full_like(t, c.yaw)) @ _rot_y(beta)
-        return toe - r @ FOOT_VEC, beta
+        return toe - r @ foot_vec, beta
 
     for k, c in enumerate(contacts):
         sel = (times >= c.start - 1e-12) & (times <= c.end + 1e-12)
@@ -514,6 +567,7 @@ def _build(
     fps: float,
     source: str,
     max_miss: float = 0.002,
+    skeleton: AuthoredSkeleton = DEFAULT_SKELETON,
 ) -> AuthoredMotion:
     n = int(round(plan.duration * fps)) + 1
     times = np.arange(n) / fps
@@ -521,7 +575,7 @@ def _build(
     p = pelvis(times)
     yaw = _keyframes(times, yaw_keys)
     for side in ("left", "right"):
-        ankles[side], fpitch[side], fyaw[side] = _foot_targets(plan, side, times, pelvis)
+        ankles[side], fpitch[side], fyaw[side] = _foot_targets(plan, side, times, pelvis, skeleton)
     fwd = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], -1)
     left = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], -1)
     tg = _Targets(
@@ -537,7 +591,7 @@ def _build(
         hands,
     )
     # Free hands are keyed relative to the shoulder in the heading frame (fwd, left, up).
-    pos0, _ = _solve(_Targets(**{**tg.__dict__, "hands": {"left": p, "right": p}}))
+    pos0, _ = _solve(_Targets(**{**tg.__dict__, "hands": {"left": p, "right": p}}), skeleton)
     for side in ("left", "right"):
         shoulder = pos0[:, BODY_PARTS.index(f"{side}_shoulder")]
         keys = list(hand_keys[side])
@@ -553,7 +607,7 @@ def _build(
             shoulder + rel[:, :1] * fwd + rel[:, 1:2] * left + rel[:, 2:3] * np.array([0, 0, 1.0])
         )
         hands[side] = _hand_targets(plan, side, times, free)
-    positions, miss = _solve(tg)
+    positions, miss = _solve(tg, skeleton)
     mask = plan.contact_mask(times)
     for k, eff in enumerate(EFFECTORS):
         worst = float(miss[eff][mask[:, k]].max(initial=0.0))
@@ -621,18 +675,35 @@ def author_jump_onto_box(
     box_width: float = 1.0,
     apex_above_landing: float = 0.08,
     fps: float = AUTHORED_FPS,
+    skeleton: AuthoredSkeleton | None = None,
+    landing_depth: float = 0.28,
+    feet: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+    stand_offset: tuple[float, float] = (0.08, 0.0),
+    landing_reach: float = 1.0,
+    landing_lean: float = 1.0,
 ) -> AuthoredMotion:
-    """A standing two-footed jump onto a box (JB1: 0.4 m; JCD1's first part: 0.2 m).
+    """A standing two-footed jump onto a box (JB1: 0.4 m; JCD1's first part onto the capture's low
+    box).
 
     Phases: stand 0.6 s, countermovement to a crouch (pelvis 0.62 m) 0.6 s, push-off 0.28 s with the
     heels rising, ballistic flight to an apex ``apex_above_landing`` above the landing pelvis height
-    (``box_height + 0.90``), landing flat on the box top 0.28 m beyond its front face, absorption
-    (pelvis down 0.22 m) 0.3 s, standing up 0.6 s, stand 0.5 s. The feet start at x = 0, y =
-    +/-0.11.
+    (``box_height + 0.90``), landing flat on the box top ``landing_depth`` beyond its front face,
+    absorption (pelvis down 0.22 m) 0.3 s, standing up 0.6 s, stand 0.5 s. The feet start at x = 0,
+    y = +/-0.11. Pelvis heights are those of the default skeleton shifted by the difference of the
+    standing pelvis heights.
 
     Args:
         box_height: m. box_front_x: x of the box's front face, m. box_depth, box_width: m.
         apex_above_landing: pelvis apex above its landing height, m. fps: output frame rate, Hz.
+        skeleton: segment lengths (default :data:`DEFAULT_SKELETON`).
+        landing_depth: distance of the landing feet's centre beyond the box front face, m.
+        feet: ``(dx, dy, yaw)`` of the left and right foot (m, m, rad) from the feet's centre, at
+            takeoff and landing (default ``(0, +/-0.11, 0)``).
+        stand_offset: final standing pelvis ``(x, y)`` from the landing feet's centre, m.
+        landing_reach: factor on how far forward of the shoulders the hands are at landing and
+            absorption (1: 0.40 and 0.35 m; less for an obstacle in front of the landing).
+        landing_lean: factor on the forward lean of pelvis and chest at landing and absorption
+            (1: 0.35 and 0.55 + 0.15 rad).
 
     Raises:
         InvalidConfig: bad dimensions, or a plan the body cannot follow (a contact out of reach,
@@ -647,6 +718,19 @@ def author_jump_onto_box(
         apex_above_landing=apex_above_landing,
         fps=fps,
     )
+    # Only non-default extras enter ``params``, so the JB1 plan and source stay as they were.
+    if skeleton is not None:
+        params["skeleton"] = asdict(skeleton)
+    if landing_depth != 0.28:
+        params["landing_depth"] = landing_depth
+    if feet is not None:
+        params["feet"] = [list(map(float, f)) for f in feet]
+    if tuple(stand_offset) != (0.08, 0.0):
+        params["stand_offset"] = list(map(float, stand_offset))
+    if landing_reach != 1.0:
+        params["landing_reach"] = landing_reach
+    if landing_lean != 1.0:
+        params["landing_lean"] = landing_lean
     if not (
         0.0 < box_height <= 0.8
         and box_depth >= 0.4
@@ -654,19 +738,25 @@ def author_jump_onto_box(
         and box_front_x >= 0.3
         and apex_above_landing > 0
         and fps > 0
+        and 0.1 <= landing_depth <= box_depth - 0.1
     ):
         raise InvalidConfig(
             f"author_jump_onto_box: need 0 < box_height <= 0.8 m, box_depth and box_width "
-            f">= 0.4 m, box_front_x >= 0.3 m, apex_above_landing > 0, fps > 0; got {params}"
+            f">= 0.4 m, box_front_x >= 0.3 m, apex_above_landing > 0, fps > 0, 0.1 m <= "
+            f"landing_depth <= box_depth - 0.1 m; got {params}"
         )
+    sk = DEFAULT_SKELETON if skeleton is None else skeleton
+    dz = sk.stand_pelvis_z - STAND_PELVIS_Z
     g = GRAVITY
     feet_y = 0.11
+    foot_offsets = feet if feet is not None else ((0.0, feet_y, 0.0), (0.0, -feet_y, 0.0))
+    y_pel = float(stand_offset[1])
     t_cm, t_crouch, t_push = 0.6, 1.2, 0.28
     t_to = t_crouch + t_push
-    z_to, x_to = 0.97, 0.12
-    x_land = box_front_x + 0.28
-    z_land = box_height + 0.90
-    p_land = np.array([x_land - 0.05, 0.0, z_land])
+    z_to, x_to = 0.97 + dz, 0.12
+    x_land = box_front_x + landing_depth
+    z_land = box_height + 0.90 + dz
+    p_land = np.array([x_land - 0.05, y_pel, z_land])
     apex = z_land + apex_above_landing
     vz0 = np.sqrt(2 * g * (apex - z_to))
     t_flight = vz0 / g + np.sqrt(2 * (apex - z_land) / g)
@@ -675,15 +765,15 @@ def author_jump_onto_box(
     t_absorb, t_up = t_land + 0.30, t_land + 0.90
     duration = t_up + 0.5
 
-    pelvis = _Piecewise(0.0, [0.0, 0.0, STAND_PELVIS_Z], [0, 0, 0], g)
-    pelvis.hermite(t_cm, [0.0, 0.0, STAND_PELVIS_Z], [0, 0, 0])
-    pelvis.hermite(t_crouch, [-0.05, 0.0, 0.62], [0, 0, 0])
-    pelvis.hermite(t_to, [x_to, 0.0, z_to], [vx, 0.0, vz0])
+    pelvis = _Piecewise(0.0, [0.0, y_pel, sk.stand_pelvis_z], [0, 0, 0], g)
+    pelvis.hermite(t_cm, [0.0, y_pel, sk.stand_pelvis_z], [0, 0, 0])
+    pelvis.hermite(t_crouch, [-0.05, y_pel, 0.62 + dz], [0, 0, 0])
+    pelvis.hermite(t_to, [x_to, y_pel, z_to], [vx, 0.0, vz0])
     pelvis.ballistic(t_land)
-    v_land = pelvis.v
-    pelvis.hermite(t_absorb, [x_land + 0.12, 0.0, z_land - 0.22], [0, 0, 0])
-    pelvis.hermite(t_up, [x_land + 0.08, 0.0, box_height + STAND_PELVIS_Z], [0, 0, 0])
-    del v_land
+    pelvis.hermite(t_absorb, [x_land + 0.12, y_pel, z_land - 0.22], [0, 0, 0])
+    pelvis.hermite(
+        t_up, [x_land + stand_offset[0], y_pel, box_height + sk.stand_pelvis_z], [0, 0, 0]
+    )
 
     box = Box(
         min_corner=(box_front_x, -box_width / 2, 0.0),
@@ -701,13 +791,14 @@ def author_jump_onto_box(
 
     def plan_with(swing: float) -> ContactPlan:
         contacts = []
-        for side, sgn in (("left", 1.0), ("right", -1.0)):
+        for side, (dx, dy, yaw) in zip(("left", "right"), foot_offsets, strict=True):
             contacts.append(
                 Contact(
                     effector=f"{side}_foot",
                     start=0.0,
                     end=t_to,
-                    position=(0.0, sgn * feet_y, 0.0),
+                    position=(dx, dy, 0.0),
+                    yaw=yaw,
                     heel_rise=0.5,
                 )
             )
@@ -716,7 +807,8 @@ def author_jump_onto_box(
                     effector=f"{side}_foot",
                     start=t_land,
                     end=duration,
-                    position=(x_land, sgn * feet_y, box_height),
+                    position=(x_land + dx, dy, box_height),
+                    yaw=yaw,
                     swing_height=swing,
                 )
             )
@@ -738,20 +830,26 @@ def author_jump_onto_box(
             (t_crouch, 0.55),
             (t_to, 0.15),
             (t_to + 0.5 * t_flight, 0.3),
-            (t_land, 0.35),
-            (t_absorb, 0.55),
+            (t_land, 0.35 * landing_lean),
+            (t_absorb, 0.55 * landing_lean),
             (t_up, 0.05),
         ],
         roll_keys=[(0.0, 0.0)],
-        chest_keys=[(0, 0.0), (t_crouch, 0.2), (t_to, 0.0), (t_absorb, 0.15), (t_up, 0.0)],
+        chest_keys=[
+            (0, 0.0),
+            (t_crouch, 0.2),
+            (t_to, 0.0),
+            (t_absorb, 0.15 * landing_lean),
+            (t_up, 0.0),
+        ],
         hand_keys={
             side: [
                 (0, (0.03, sgn * 0.03, -0.55)),
                 (t_cm, (0.03, sgn * 0.03, -0.55)),
                 (t_crouch, (-0.35, sgn * 0.06, -0.40)),
                 (t_to, (0.40, sgn * 0.06, 0.05)),
-                (t_land, (0.40, sgn * 0.10, -0.22)),
-                (t_absorb, (0.35, sgn * 0.10, -0.35)),
+                (t_land, (0.40 * landing_reach, sgn * 0.10, -0.22)),
+                (t_absorb, (0.35 * landing_reach, sgn * 0.10, -0.35)),
                 (t_up, (0.03, sgn * 0.03, -0.55)),
             ]
             for side, sgn in (("left", 1.0), ("right", -1.0))
@@ -759,7 +857,14 @@ def author_jump_onto_box(
     )
     for swing in np.arange(0.15, 0.61, 0.05):
         plan = plan_with(float(swing))
-        out = _build(plan, pelvis, fps=fps, source=_source("jump onto a box", params), **key)
+        out = _build(
+            plan,
+            pelvis,
+            fps=fps,
+            source=_source("jump onto a box", params),
+            skeleton=sk,
+            **key,
+        )
         if _check_clearance(out.motion, plan) == 0.0:
             return out
     raise InvalidConfig(f"author_jump_onto_box: the feet cannot clear the box edge with {params}")

@@ -110,7 +110,26 @@ def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None)
             )
     else:
         raise InvalidConfig(f"recipe {recipe.name}: unknown terrain kind {t.kind!r}")
+    if m.kind == "climb" and m.params:
+        motion, report["motion_edits"] = _edit_climb(recipe, motion, terrain)
     return motion, terrain, report
+
+
+def _edit_climb(recipe: SceneRecipe, motion, terrain):
+    """The edits a climbing recipe names in ``motion.params`` (``free_arm_edit``,
+    ``prepend_jump``: see :func:`meshmimic_envs.human.splice.edit_capture`), on the capture's own
+    (un-augmented) terrain."""
+    from meshmimic_envs.human.splice import edit_capture
+
+    m = recipe.motion
+    unknown = sorted(set(m.params) - {"free_arm_edit", "prepend_jump"})
+    if unknown:
+        raise InvalidConfig(
+            f"recipe {recipe.name}: unknown climb edits {unknown}; valid: free_arm_edit, "
+            "prepend_jump"
+        )
+    clock_start = m.seconds[0] if m.seconds is not None else 0.0
+    return edit_capture(motion, terrain, clock_start=clock_start, **m.params)
 
 
 def _terrain_box(box):
@@ -163,17 +182,47 @@ def retarget_recipe(recipe: SceneRecipe, motion, terrain):
     # Scenes solve at the 50 Hz control rate, so the shipped clip is the solved one (no interpolated
     # frames that cut a box edge); the 30 Hz solve rate is the peer benchmark's setting.
     cfg = RetargetCfg(**{"progress": True, "solve_fps": 50.0, **recipe.retarget})
-    if recipe.terrain.resize:
+    if len(recipe.terrain.resize) == 1:
         from meshmimic_envs.retarget.augment import retarget_augmented
 
-        if len(recipe.terrain.resize) != 1:
-            raise InvalidConfig(
-                f"recipe {recipe.name}: terrain augmentation resizes one box at a time"
-            )
         ((index, height),) = recipe.terrain.resize
         result, target = retarget_augmented(motion, terrain, cfg, box_index=index, height=height)
         return result, target, cfg
+    if recipe.terrain.resize:
+        from functools import partial
+
+        target = terrain
+        for index, height in recipe.terrain.resize:
+            target = target.resized(index, height=height)
+        deform = partial(deform_each_box, terrain_old=terrain, terrain_new=target)
+        result = retarget_detailed(motion, target, cfg, human_terrain=terrain, deform_points=deform)
+        return result, target, cfg
     return retarget_detailed(motion, terrain, cfg), terrain, cfg
+
+
+def deform_each_box(points, *, terrain_old, terrain_new, falloff: float = 0.3) -> np.ndarray:
+    """Terrain augmentation of several boxes at once (``points`` (N, 3) -> moved points).
+
+    A point on a box's surface moves with that box's own deformation only; the other points (the
+    ground) move with every changed box's deformation in turn
+    (:func:`meshmimic_envs.retarget.augment.deform_points`). Boxes that stand side by side (JCD1's
+    two) would otherwise drag each other's surfaces within the falloff: the low box's top lowered
+    with the tall box, the tall box's edge raised with the low box.
+    """
+    from meshmimic_envs.retarget.augment import deform_points
+    from meshmimic_envs.terrain import Terrain
+    from meshmimic_envs.terrain.sdf import box_sdf
+
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    out = deform_points(pts, terrain_old, terrain_new, falloff=falloff)
+    for old, new in zip(terrain_old.boxes, terrain_new.boxes, strict=True):
+        on_box = np.abs(box_sdf(pts, old)[0]) < 1e-6
+        if old == new:
+            out[on_box] = pts[on_box]
+        elif np.any(on_box):
+            one_old, one_new = Terrain.from_boxes([old]), Terrain.from_boxes([new])
+            out[on_box] = deform_points(pts[on_box], one_old, one_new, falloff=falloff)
+    return out
 
 
 def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | None = None) -> Path:
@@ -230,6 +279,8 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
         "metrics": _jsonable(metrics),
         "build_report": _jsonable(report),
     }
+    if "motion_edits" in report:  # which seconds of the clip are captured, authored or edited
+        card["motion_parts"] = _jsonable(report["motion_edits"]["motion_parts"])
     folder = save_scene(
         Scene(name=recipe.name, terrain=terrain, clip=clip, card=card), root / recipe.name
     )

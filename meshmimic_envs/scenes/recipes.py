@@ -35,7 +35,8 @@ class MotionSource:
     authored: str | None = None
     """Name of the authoring function in :mod:`meshmimic_envs.human.authored` (authored)."""
     params: dict = field(default_factory=dict)
-    """Keyword arguments of the authoring function or the synthetic capture."""
+    """Keyword arguments of the authoring function or the synthetic capture; for climb, edits of
+    the capture (:func:`meshmimic_envs.human.splice.edit_capture`)."""
     loop_seconds: float | None = None
     """Loop the motion's best gait cycle to this duration, s (None: no loop); see
     :func:`meshmimic_envs.human.loop.loop_motion`."""
@@ -198,15 +199,64 @@ SCENES: dict[str, SceneRecipe] = {
     ),
     "JCD1": SceneRecipe(
         name="JCD1",
-        description="From a 18 cm box, climb onto a 60 cm box and climb down again with hand "
-        "support on its top (real capture on a 95 cm box, augmented to 60 cm).",
-        motion=MotionSource(kind="climb", sequence=1, seconds=(2.5, 16.5)),
-        terrain=TerrainSource(kind="climb", sequence=1, resize=((0, 0.60),)),
+        description="Jump onto a 20 cm box, climb onto a 60 cm box, climb down with one hand on "
+        "its top: an authored two-footed jump onto the capture's low box, then the real climb "
+        "(boxes augmented from 18 to 20 cm and from 95 to 60 cm), the descent edited to "
+        "single-hand support.",
+        motion=MotionSource(
+            kind="climb",
+            sequence=1,
+            seconds=(2.0, 16.5),
+            params={
+                # The capture's descent uses both hands (so do those of sequences 0 and 3; in
+                # sequence 2 the hands are lifted while stepping down onto its 47 cm box, which
+                # this terrain lacks): the right arm is replaced by the relaxed right arm of
+                # t = 7.8 s (standing on the high box), carried with the torso.
+                "free_arm_edit": {
+                    "side": "right",
+                    "start": 10.8,
+                    "end": 16.1,
+                    "fade": 0.4,
+                    "donor": 7.8,
+                },
+                "prepend_jump": {
+                    "box_index": 1,
+                    "blend": 0.5,
+                    "takeoff_gap": 0.35,
+                    "apex_above_landing": 0.12,
+                    "landing_reach": 0.2,
+                    "landing_lean": 0.4,
+                },
+            },
+        ),
+        terrain=TerrainSource(kind="climb", sequence=1, resize=((0, 0.60), (1, 0.20))),
         captured=True,
-        licence="Apache-2.0",
-        source=_CLIMB.format(i=1) + ", box 1 resized 0.95 -> 0.60 m",
-        notes="The capture starts standing on the low (18 cm) box: the paper's jump onto a 20 cm "
-        "box is not in it, and the descent uses both hands where the paper's uses one.",
+        # Standing on the high box (capture 8-10.6 s) this subject's right toe joint is 4.8-4.9 cm
+        # above its top (scaled): at the default 5 cm its contact label flickers and the robot
+        # foot, released for two frames, hovers 3 cm up for 2 s.
+        retarget={"foot_contact_height": 0.055},
+        licence="Apache-2.0 (the climbing capture, holosoma-retargeting demo data); the "
+        "authored jump CC0-1.0 (authored by this project)",
+        source="authored, not captured: the jump (a contact plan solved by inverse kinematics "
+        "on the captured subject's segment lengths, meshmimic_envs.human.authored); then "
+        + _CLIMB.format(i=1)
+        + " 2.0-16.5 s, its right arm edited 10.8-16.1 s; boxes resized 0.18 -> 0.20 m and "
+        "0.95 -> 0.60 m",
+        notes="Parts (clip clock in scene.json motion_parts): (1) authored, not captured: a "
+        "standing two-footed jump from the ground onto the capture's low box (takeoff 0.35 m "
+        "before its edge, landing where the capture's feet stand at 2.0 s), on the capture "
+        "subject's own segment lengths, placed by a yaw and a translation so that its final "
+        "pose is the capture's pose at 2.0 s, cross-faded into the capture over 0.5 s "
+        "(length-keeping joint cross-fade; the feet stay put). (2) captured: holosoma climbing "
+        "sequence 1 from 2.0 s: hands onto the high box, climb onto it, stand, sit on its edge "
+        "and slide down to the floor. (3) edited: from 10.8 to 16.1 s of the capture the right "
+        "elbow and wrist are replaced by those of the capture's frame at 7.8 s (arm hanging "
+        "relaxed while standing on the high box) in the torso frame, carried rigidly with the "
+        "torso (shoulder as captured), faded in and out over 0.4 s; the capture's right hand "
+        "rested on the box top from about 11.8 to 15.6 s, so the descent is supported by the "
+        "left hand alone. The human motion is the 17 common body parts (finger joints dropped). "
+        "The robot's boxes are 0.20 and 0.60 m; the human's stay the captured 0.18 and 0.95 m "
+        "(terrain augmentation).",
     ),
 }
 """Scene name -> recipe."""
