@@ -1150,7 +1150,8 @@ AUTHORED_SCENE_MOTIONS: dict[str, Callable[[], AuthoredMotion]] = {
     ),
 }
 """Scene -> the authored motion it uses (SV2: a higher, shallower box, a faster run-up,
-mirrored)."""
+mirrored). ``JCD1_jump`` is the default-skeleton jump onto a 0.2 m box; the JCD1 scene authors its
+jump on the captured subject instead (:func:`meshmimic_envs.human.splice.prepend_jump_onto_box`)."""
 
 
 def authored_motion(scene: str) -> AuthoredMotion:
