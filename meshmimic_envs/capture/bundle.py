@@ -74,8 +74,14 @@ class CaptureTruth:
         return HumanMotion.load(self.motion_path)
 
     def terrain(self):
+        """The true terrain: its primitives when ``truth/primitives.json`` lies beside the OBJ
+        (exact, vectorised SDF), else the OBJ's mesh."""
+        from dataclasses import replace
+
         from meshmimic_envs.terrain import Terrain
 
+        if (self.terrain_path.parent / "primitives.json").is_file():
+            return replace(Terrain.load(self.terrain_path), name="truth")
         return Terrain.from_mesh_files([self.terrain_path], name="truth")
 
 
@@ -414,12 +420,20 @@ def save_truth(
     scale: float,
     cam_to_world: np.ndarray,
     ray_error: np.ndarray,
+    terrain=None,
 ) -> Path:
-    """Write ``folder/truth/{motion.npz, terrain.obj, truth.npz}`` (atomic per file)."""
+    """Write ``folder/truth/{motion.npz, terrain.obj, truth.npz}`` (atomic per file), and with
+    ``terrain`` (the true :class:`~meshmimic_envs.terrain.Terrain`) its ``primitives.json``."""
     truth = Path(folder) / "truth"
     truth.mkdir(parents=True, exist_ok=True)
     motion.save(truth / "motion.npz")
     _atomic_write(truth / "terrain.obj", lambda p: terrain_mesh.export(p, file_type="obj"), ".obj")
+    if terrain is not None:
+        _atomic_write(
+            truth / "primitives.json",
+            lambda p: Path(p).write_text(json.dumps(terrain.to_dict(), indent=1)),
+            ".json",
+        )
     _atomic_write(
         truth / "truth.npz",
         lambda p: np.savez(p, scale=scale, cam_to_world=cam_to_world, ray_error=ray_error),

@@ -51,6 +51,7 @@ def _synth(args) -> int:
         scale=truth["scale"],
         cam_to_world=truth["cam_to_world"],
         ray_error=truth["ray_error"],
+        terrain=terrain,
     )
     summary = {
         "out": str(args.out),

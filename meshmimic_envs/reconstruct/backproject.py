@@ -8,8 +8,6 @@ c]``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.ndimage import binary_dilation, maximum_filter, minimum_filter
 
@@ -48,81 +46,110 @@ def depth_normals(points_cam: np.ndarray) -> np.ndarray:
     return np.where(flip, -n, n)
 
 
-@dataclass(frozen=True, eq=False)
-class Clouds:
-    """The person's and the background's points of a bundle, in scene units.
+def mask_box(mask: np.ndarray, pad: int) -> tuple[slice, slice] | None:
+    """Row and column slices of the bounding box of ``mask (H, W)`` grown by ``pad`` pixels (None
+    when the mask is empty)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not len(rows):
+        return None
+    h, w = mask.shape
+    return (
+        slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+        slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)),
+    )
 
-    Attributes:
-        person_cam: per valid frame, ``(N_t, 3)`` camera-frame person points (masked; flying pixels,
-            i.e. depth edges among the masked pixels alone, removed).
-        background_w: ``(M, 3)`` world points of the background (voxel-downsampled, edges removed).
-        background_n: ``(M, 3)`` their unit normals (world frame).
-        edges: ``(V, H, W)`` depth-edge maps of the valid frames.
+
+def person_clouds(
+    bundle, *, valid_idx: np.ndarray, edge_rel: float, max_points: int | None = None
+) -> list[np.ndarray]:
+    """Camera-frame person points ``(N_t, 3)`` (scene units) of each valid frame.
+
+    Masked pixels with depth, minus flying pixels: depth edges among the masked pixels alone (so the
+    true silhouette pixels stay). Only the mask's bounding box (grown by 2 pixels, enough for the
+    3x3 edge test) is processed. With ``max_points``, every k-th of them (raster order, an even
+    spatial subsample) so that at most ``max_points`` remain: the Chamfer terms are means, and a
+    few hundred points per frame pin the scale and translation as well as thousands.
     """
+    h, w = bundle.image_size
+    rays = pixel_rays(bundle.intrinsics, h, w)
+    out = []
+    for t in valid_idx:
+        m = bundle.mask[t]
+        box = mask_box(m, 2)
+        if box is None:
+            out.append(np.zeros((0, 3)))
+            continue
+        d, m = bundle.depth[t][box].astype(np.float64), m[box]
+        edge = depth_edges(np.where(m, d, 0.0), edge_rel, holes=False)
+        keep = (d > 0) & m & ~edge
+        pts = rays[box][keep] * d[keep][:, None]
+        if max_points is not None and len(pts) > max_points:
+            pts = pts[:: int(np.ceil(len(pts) / max_points))]
+        out.append(pts)
+    return out
 
-    person_cam: list
-    background_w: np.ndarray
-    background_n: np.ndarray
-    edges: np.ndarray
 
-
-def split_clouds(
+def background_cloud(
     bundle,
     *,
-    valid_idx: np.ndarray,
+    frames: np.ndarray,
     edge_rel: float,
     stride: int,
     voxel_units: float,
     mask_dilation_px: int,
-) -> Clouds:
-    """Back-project the valid frames of ``bundle`` and split person / background by the mask.
+    bounds_units: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """World points ``(M, 3)`` (scene units) and unit normals ``(M, 3)`` of the background.
 
-    Flying pixels sit on depth edges: the background drops every edge pixel; the person drops pixels
-    whose depth jumps with respect to the other masked pixels (so its true silhouette pixels stay).
-    The background keeps pixels outside the person mask dilated by ``mask_dilation_px``, every
-    ``stride``-th pixel, then one point per voxel of ``voxel_units`` (scene units; the mean of the
-    voxel's points and normals).
+    From the frames ``frames`` (the scene is static: a subset of the frames sees all of it), pixels
+    outside the person mask dilated by ``mask_dilation_px``, off every depth edge (flying pixels),
+    every ``stride``-th pixel; normals from central differences of the back-projected points on
+    that ``stride`` grid (a longer baseline is less noisy), oriented to the camera. Points outside
+    ``bounds_units`` (2, 3) are dropped, then one point per voxel of ``voxel_units`` remains (the
+    mean of its points and normals).
     """
     h, w = bundle.image_size
-    rays = pixel_rays(bundle.intrinsics, h, w)
-    depth = bundle.depth[valid_idx]
-    edges = depth_edges(depth, edge_rel)
-    person_edges = depth_edges(np.where(bundle.mask[valid_idx], depth, 0), edge_rel, holes=False)
-    person, bg_pts, bg_nrm = [], [], []
+    rays = pixel_rays(bundle.intrinsics, h, w)[::stride, ::stride]
     struct = np.ones((2 * mask_dilation_px + 1,) * 2, bool)
-    sub = np.zeros((h, w), bool)
-    sub[::stride, ::stride] = True
-    for i, t in enumerate(valid_idx):
-        d = depth[i]
-        pts = rays * d[..., None]
-        good = (d > 0) & ~edges[i]
+    pts_all, nrm_all = [], []
+    for t in frames:
+        depth = bundle.depth[t]
+        good = ~depth_edges(depth, edge_rel) & (depth > 0)
         m = bundle.mask[t]
-        person.append(pts[(d > 0) & m & ~person_edges[i]])
-        bg = good & ~binary_dilation(m, struct) & sub
-        if bg.any():
-            nrm = depth_normals(pts)
-            rot, pos = bundle.cam_to_world[t, :3, :3], bundle.cam_to_world[t, :3, 3]
-            ok = bg & (np.linalg.norm(nrm, axis=-1) > 0)
-            bg_pts.append(pts[ok] @ rot.T + pos)
-            bg_nrm.append(nrm[ok] @ rot.T)
-    if bg_pts:
-        pts_w, nrm_w = voxel_downsample(np.concatenate(bg_pts), np.concatenate(bg_nrm), voxel_units)
-    else:
-        pts_w, nrm_w = np.zeros((0, 3)), np.zeros((0, 3))
-    return Clouds(person_cam=person, background_w=pts_w, background_n=nrm_w, edges=edges)
+        if m.any():
+            good &= ~binary_dilation(m, struct)
+        good = good[::stride, ::stride]
+        pts = rays * depth[::stride, ::stride, None].astype(np.float64)
+        nrm = depth_normals(pts)
+        ok = good & (np.abs(nrm).sum(axis=-1) > 0)
+        if not ok.any():
+            continue
+        rot, pos = bundle.cam_to_world[t, :3, :3], bundle.cam_to_world[t, :3, 3]
+        p_w = pts[ok] @ rot.T + pos
+        n_w = nrm[ok] @ rot.T
+        if bounds_units is not None:
+            inside = np.all((p_w >= bounds_units[0]) & (p_w <= bounds_units[1]), axis=1)
+            p_w, n_w = p_w[inside], n_w[inside]
+        pts_all.append(p_w)
+        nrm_all.append(n_w)
+    if not pts_all:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return voxel_downsample(np.concatenate(pts_all), np.concatenate(nrm_all), voxel_units)
 
 
 def voxel_downsample(
     points: np.ndarray, normals: np.ndarray, voxel: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """One point per occupied voxel: the mean point and the normalised mean normal."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    out_p = np.zeros((len(counts), 3))
-    out_n = np.zeros((len(counts), 3))
-    np.add.at(out_p, inv, points)
-    np.add.at(out_n, inv, normals)
+    if not len(points):
+        return points.copy(), normals.copy()
+    cell = np.floor(points / voxel).astype(np.int64)
+    cell -= cell.min(axis=0)
+    dims = cell.max(axis=0) + 1
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]  # one integer per voxel
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    out_p = np.stack([np.bincount(inv, points[:, k]) for k in range(3)], axis=1)
+    out_n = np.stack([np.bincount(inv, normals[:, k]) for k in range(3)], axis=1)
     out_p /= counts[:, None]
     nn = np.linalg.norm(out_n, axis=1, keepdims=True)
     keep = nn[:, 0] > 1e-6

@@ -76,8 +76,9 @@ class ReconstructCfg:
     """Huber threshold of the penetration residual, m."""
     pen_points: int = 400
     """Body surface points per frame tested for penetration (subsampled evenly)."""
-    pen_active: float = 0.15
-    """Only points within this distance of the surface at the last refresh enter L_pen, m."""
+    pen_active: float = 0.08
+    """Only points within this distance of the surface at the last refresh enter L_pen (kept below
+    the TSDF truncation, where every farther point reads the same value), m."""
     pen_sdf: str = "tsdf"
     """SDF of L_pen and L_foot: 'tsdf' (TSDF grid of the fitted primitives and ground),
     'tsdf_points' (TSDF of the background cloud itself; slow) or 'terrain' (the fitted primitives'
@@ -95,8 +96,18 @@ class ReconstructCfg:
     foot_sigma: float = 0.02
     """Scale of the foot snapping residual, m."""
 
+    chamfer_points: int | None = 300
+    """Most person depth points and most camera-facing body points per frame in the Chamfer terms
+    (an even subsample; None: all)."""
     cloud_stride: int = 2
     """Pixel stride of the background cloud, pixels."""
+    cloud_frame_stride: int = 4
+    """Every this many valid frames give background points (the scene is static), frames."""
+    fit_points: int | None = 60000
+    """Most background points the terrain fit sees (an even random subsample; None: all)."""
+    sdf_margin: float | None = 0.3
+    """The penetration TSDF covers the body's surface points grown by this margin (None: the whole
+    reconstructed scene), m."""
     cloud_voxel: float = 0.03
     """Voxel size of the background cloud's downsampling, m."""
     mask_dilation_px: int = 3

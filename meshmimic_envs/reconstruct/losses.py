@@ -64,13 +64,42 @@ class _SdfQuery(torch.autograd.Function):
         return g[..., None] * grad, None
 
 
-def scaled_sdf(points: torch.Tensor, fn: SdfFn, s: torch.Tensor, s_ref: float) -> torch.Tensor:
-    """Signed distance at world points (m) of a scene whose SDF ``fn`` was built at scale ``s_ref``.
+class GridSdf:
+    """Trilinear lookup of a :class:`~meshmimic_envs.terrain.TSDF` in torch, differentiable in the
+    points (``grid_sample``; the same interpolant as ``TSDF.query``, points outside the grid clamped
+    onto it with zero gradient)."""
 
-    Scaling the scene by ``s / s_ref`` about the origin scales distances alike:
+    def __init__(self, tsdf, dtype=torch.float64):
+        self.values = torch.as_tensor(np.asarray(tsdf.values), dtype=dtype)[None, None]
+        self.origin = torch.as_tensor(np.asarray(tsdf.origin), dtype=dtype)
+        self.extent = torch.as_tensor(
+            tsdf.voxel_size * (np.array(tsdf.shape) - 1.0), dtype=dtype
+        ).clamp_min(1e-12)
+
+    def __call__(self, points: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(N,)`` at world points ``(N, 3)``, m."""
+        # grid_sample's last coordinate indexes the first grid axis, so x, y, z go in reverse
+        u = (2.0 * (points - self.origin) / self.extent - 1.0).flip(-1)
+        out = torch.nn.functional.grid_sample(
+            self.values.to(points.dtype),
+            u.reshape(1, -1, 1, 1, 3),
+            mode="bilinear",
+            padding_mode="border",
+            align_corners=True,
+        )
+        return out.reshape(points.shape[:-1])
+
+
+def scaled_sdf(points: torch.Tensor, fn, s: torch.Tensor, s_ref: float) -> torch.Tensor:
+    """Signed distance at world points (m) of a scene whose SDF was built at scale ``s_ref``.
+
+    ``fn`` is a :class:`GridSdf` (torch) or a numpy ``fn(points) -> (dist, grad)``. Scaling the
+    scene by ``s / s_ref`` about the origin scales distances alike:
     ``phi_s(p) = (s / s_ref) phi(p s_ref / s)``.
     """
     ratio = s / s_ref
+    if isinstance(fn, GridSdf):
+        return ratio * fn(points / ratio)
     return ratio * _SdfQuery.apply(points / ratio, fn)
 
 
@@ -108,6 +137,7 @@ class Problem:
     ft_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     ft_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     sdf: SdfFn | None = None
+    sdf_grid: GridSdf | None = None  # the same SDF in torch when it is a TSDF (faster)
     sdf_scale: float = 1.0
 
 
@@ -161,7 +191,7 @@ def loss_pen(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tens
         return tau.sum() * 0.0
     f = pb.pen_frame
     p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.pen_body + tau[f])
-    phi = scaled_sdf(p, pb.sdf, s, pb.sdf_scale)
+    phi = scaled_sdf(p, pb.sdf_grid or pb.sdf, s, pb.sdf_scale)
     depth = torch.relu(-(phi + cfg.pen_slack)) / cfg.pen_sigma
     return huber(depth, cfg.pen_huber / cfg.pen_sigma).mean()
 
@@ -183,7 +213,7 @@ def loss_foot(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Ten
         return tau.sum() * 0.0
     f = pb.ft_frame
     p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ft_body + tau[f])
-    phi = scaled_sdf(p, pb.sdf, s, pb.sdf_scale)
+    phi = scaled_sdf(p, pb.sdf_grid or pb.sdf, s, pb.sdf_scale)
     return huber(phi / cfg.foot_sigma, 3.0).mean()
 
 

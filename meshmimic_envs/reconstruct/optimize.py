@@ -1,9 +1,10 @@
 """Minimisation of the reconstruction energy over per-frame translations and the scene scale.
 
-L-BFGS (torch, strong-Wolfe line search) over ``x = (tau (V, 3) m, s)``; all terms are vectorised
-over frames, so one evaluation costs a few milliseconds for hundreds of frames. Correspondences
-(Chamfer pairs) are fixed inside one call; the caller alternates correspondence search and
-:func:`minimize` (ICP style).
+L-BFGS (scipy's L-BFGS-B, gradients from torch autograd) over ``x = (tau (V, 3) m, s)``; all
+terms are vectorised over frames, so one evaluation costs a few milliseconds for hundreds of
+frames. Correspondences (Chamfer pairs) are fixed inside one call; the caller alternates
+correspondence search and :func:`minimize` (ICP style). (scipy rather than ``torch.optim.LBFGS``:
+the same iterations, and no second-long import of torch's compiler at the first optimiser.)
 """
 
 from __future__ import annotations
@@ -37,25 +38,44 @@ def minimize(
     iters: int = 25,
     optimise_scale: bool = True,
 ) -> tuple[np.ndarray, float]:
-    """L-BFGS on ``sum_k l_k L_k`` from ``(tau0 (V, 3), s0)``; returns the minimiser."""
-    tau = torch.tensor(np.asarray(tau0, float), dtype=torch.float64, requires_grad=True)
-    s = torch.tensor(float(s0), dtype=torch.float64, requires_grad=optimise_scale)
-    params = [tau, s] if optimise_scale else [tau]
-    opt = torch.optim.LBFGS(
-        params,
-        lr=1.0,
-        max_iter=iters,
-        history_size=20,
-        line_search_fn="strong_wolfe",
-        tolerance_grad=1e-10,
-        tolerance_change=1e-12,
-    )
+    """L-BFGS on ``sum_k l_k L_k`` from ``(tau0 (V, 3), s0)``; returns the minimiser.
 
-    def closure():
-        opt.zero_grad()
+    scipy's L-BFGS-B (at most ``iters`` iterations and ``1.25 iters`` evaluations) with the value
+    and gradient of each evaluation from torch autograd in float64.
+    """
+    from scipy.optimize import minimize as scipy_minimize
+
+    tau_shape = np.shape(tau0)
+    n_tau = int(np.prod(tau_shape))
+
+    def value_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
+        tau = torch.tensor(x[:n_tau].reshape(tau_shape), dtype=torch.float64, requires_grad=True)
+        s_val = x[n_tau] if optimise_scale else s0
+        s = torch.tensor(float(s_val), dtype=torch.float64, requires_grad=optimise_scale)
         loss, _ = total_loss(tau, s, pb, cfg, terms)
+        if not loss.requires_grad:  # no active term depends on the unknowns
+            return float(loss), np.zeros_like(x)
         loss.backward()
-        return loss
+        grad = [tau.grad.numpy().ravel()]
+        if optimise_scale:
+            grad.append([float(s.grad) if s.grad is not None else 0.0])
+        return float(loss.detach()), np.concatenate(grad)
 
-    opt.step(closure)
-    return tau.detach().numpy().copy(), float(s.detach())
+    x0 = np.asarray(tau0, float).ravel()
+    if optimise_scale:
+        x0 = np.append(x0, float(s0))
+    res = scipy_minimize(
+        value_and_grad,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        options={
+            "maxiter": iters,
+            "maxfun": int(np.ceil(1.25 * iters)),
+            "maxcor": 20,
+            "ftol": 1e-12,
+            "gtol": 1e-10,
+        },
+    )
+    tau = res.x[:n_tau].reshape(tau_shape).copy()
+    return tau, float(res.x[n_tau]) if optimise_scale else float(s0)

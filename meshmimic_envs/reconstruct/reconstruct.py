@@ -37,10 +37,15 @@ from meshmimic_envs.reconstruct.align import (
     initial_scale,
     set_chamfer,
 )
-from meshmimic_envs.reconstruct.backproject import pixel_rays, split_clouds
+from meshmimic_envs.reconstruct.backproject import (
+    background_cloud,
+    mask_box,
+    person_clouds,
+    pixel_rays,
+)
 from meshmimic_envs.reconstruct.config import ReconstructCfg
 from meshmimic_envs.reconstruct.contact import contact_pixels
-from meshmimic_envs.reconstruct.losses import Problem
+from meshmimic_envs.reconstruct.losses import GridSdf, Problem
 from meshmimic_envs.reconstruct.optimize import evaluate, minimize
 
 Mode = Literal["raw", "align", "full"]
@@ -110,9 +115,20 @@ def scene_bounds(joints_w: np.ndarray, cfg: ReconstructCfg) -> np.ndarray:
 
 
 def build_scene(
-    points_w: np.ndarray, normals_w: np.ndarray, bounds: np.ndarray, cfg: ReconstructCfg, name: str
+    points_w: np.ndarray,
+    normals_w: np.ndarray,
+    bounds: np.ndarray,
+    cfg: ReconstructCfg,
+    name: str,
+    *,
+    sdf_bounds: np.ndarray | None = None,
 ):
-    """Terrain primitives and TSDF of the metric background cloud inside ``bounds`` (2, 3)."""
+    """Terrain primitives and TSDF of the metric background cloud inside ``bounds`` (2, 3).
+
+    The fit sees at most ``cfg.fit_points`` of the points (an even random subsample: the fit's
+    edge estimates read point densities, which such a subsample keeps). The TSDF covers
+    ``sdf_bounds`` (default ``bounds``): only the region the body visits is ever queried.
+    """
     from meshmimic_envs.terrain import TSDF, Terrain, fit_terrain
 
     inside = np.all((points_w >= bounds[0]) & (points_w <= bounds[1]), axis=1)
@@ -121,10 +137,17 @@ def build_scene(
         raise InvalidCapture(
             f"{name}: the background cloud has only {len(points_w)} points near the person"
         )
+    fit_p, fit_n = points_w, normals_w
+    if cfg.fit_points and len(points_w) > cfg.fit_points:
+        pick = np.sort(
+            np.random.default_rng(0).choice(len(points_w), cfg.fit_points, replace=False)
+        )
+        fit_p, fit_n = points_w[pick], normals_w[pick]
     try:
-        terrain = fit_terrain(points_w, normals_w)
+        terrain = fit_terrain(fit_p, fit_n)
     except InvalidTerrain as exc:  # keep the motion: fall back to the ground plane and say why
         terrain = Terrain(name="ground (fit failed)", ground=True, metadata={"fit_error": str(exc)})
+    grid = bounds if sdf_bounds is None else sdf_bounds
     if cfg.pen_sdf == "terrain":
         return terrain, None
     if cfg.pen_sdf == "tsdf_points":
@@ -133,11 +156,42 @@ def build_scene(
             normals_w,
             voxel_size=cfg.tsdf_voxel,
             truncation=cfg.tsdf_truncation,
-            bounds=bounds,
+            bounds=grid,
         )
-    return terrain, TSDF.from_mesh(
-        terrain, voxel_size=cfg.tsdf_voxel, truncation=cfg.tsdf_truncation, bounds=bounds
-    )
+    return terrain, terrain_tsdf(terrain, grid, cfg.tsdf_voxel, cfg.tsdf_truncation)
+
+
+def terrain_tsdf(terrain, bounds: np.ndarray, voxel: float, truncation: float):
+    """The :class:`~meshmimic_envs.terrain.TSDF` of ``terrain``'s exact SDF on the grid of
+    ``bounds`` (2, 3), m (the nodes of ``TSDF.from_mesh``).
+
+    Only nodes within ``truncation`` of a solid's bounding box or of the ground get the exact
+    (vectorised) SDF; every other node is farther than the truncation from all surfaces, so it
+    holds ``+truncation`` without evaluation.
+    """
+    from meshmimic_envs.terrain import TSDF
+
+    bounds = np.asarray(bounds, float)
+    shape = tuple(int(n) for n in np.ceil((bounds[1] - bounds[0]) / voxel).astype(int) + 2)
+    axes = [bounds[0, d] + voxel * np.arange(shape[d]) for d in range(3)]
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    near = np.zeros(len(nodes), bool)
+    if terrain.ground:
+        near |= nodes[:, 2] < truncation
+    solids = [b.corners() for b in terrain.boxes] + [np.asarray(m.vertices) for m in terrain.meshes]
+    for corners in solids:
+        lo, hi = corners.min(axis=0) - truncation, corners.max(axis=0) + truncation
+        near |= np.all((nodes >= lo) & (nodes <= hi), axis=1)
+    values = np.full(len(nodes), truncation)
+    if near.any():
+        values[near] = np.clip(terrain.sdf(nodes[near])[0], -truncation, truncation)
+    return TSDF(bounds[0].copy(), float(voxel), float(truncation), values.reshape(shape))
+
+
+def body_bounds(points_w: np.ndarray, margin: float) -> np.ndarray:
+    """``(2, 3)`` bounds of world points ``(..., 3)`` grown by ``margin`` m on every side."""
+    flat = points_w.reshape(-1, 3)
+    return np.stack([flat.min(0) - margin, flat.max(0) + margin])
 
 
 def scaled_terrain(terrain, factor: float):
@@ -166,17 +220,24 @@ def scaled_terrain(terrain, factor: float):
     )
 
 
-def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
+def set_contacts(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
     """Pair contact pixels with the nearest body surface points after alignment; returns the pair
     count."""
     h, w = bundle.image_size
     rays = pixel_rays(bundle.intrinsics, h, w)
     frames, bodies, scenes, gaps = [], [], [], []
     focal = float(np.mean(np.diag(bundle.intrinsics)[:2]))
+    # the band, its filters and the dilated exclusion region reach this far from the mask, so the
+    # crop gives the same pixels as the whole image
+    pad = 2 * cfg.contact_band_px + cfg.edge_exclusion_px + 2
     for i, t in enumerate(valid_idx):
+        box = mask_box(bundle.mask[t], pad)
+        if box is None:
+            continue
+        depth = bundle.depth[t][box].astype(np.float64)
         px = contact_pixels(
-            bundle.mask[t],
-            bundle.depth[t],
+            bundle.mask[t][box],
+            depth,
             band_px=cfg.contact_band_px,
             edge_rel=cfg.depth_edge_rel,
             exclusion_px=cfg.edge_exclusion_px,
@@ -184,7 +245,7 @@ def set_contacts(pb: Problem, bundle, valid_idx, clouds, tau, s, cfg) -> int:
         if not px.any():
             continue
         c2w = bundle.cam_to_world[t]
-        x_cam = rays[px] * bundle.depth[t][px][:, None]
+        x_cam = rays[box][px] * depth[px][:, None]
         x_w = x_cam @ c2w[:3, :3].T + c2w[:3, 3]
         q = bundle.surface_cam[t]
         body_w = s * c2w[:3, 3] + (q + tau[i]) @ c2w[:3, :3].T
@@ -213,7 +274,8 @@ def set_pen(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
     q = bundle.surface_cam[valid_idx][:, sel]
     p = world_of(q, tau, s, bundle.cam_to_world[valid_idx])
     phi = pb.sdf(p.reshape(-1, 3) * (pb.sdf_scale / s))[0].reshape(p.shape[:2]) * (s / pb.sdf_scale)
-    near = phi < cfg.pen_active
+    # a TSDF reads +truncation everywhere farther than it: such points are not near
+    near = phi < min(cfg.pen_active, cfg.tsdf_truncation - cfg.tsdf_voxel)
     pb.pen_frame = _t(np.nonzero(near)[0], torch.long)
     pb.pen_body = _t(q[near])
     return int(near.sum())
@@ -277,14 +339,10 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     h, w = bundle.image_size
     person_depth = [bundle.depth[t][bundle.mask[t] & (bundle.depth[t] > 0)] for t in valid_idx]
     s0 = initial_scale(person_depth, surf, facing)
-    clouds = split_clouds(
-        bundle,
-        valid_idx=valid_idx,
-        edge_rel=cfg.depth_edge_rel,
-        stride=cfg.cloud_stride,
-        voxel_units=cfg.cloud_voxel / s0,
-        mask_dilation_px=cfg.mask_dilation_px,
+    person_cam = person_clouds(
+        bundle, valid_idx=valid_idx, edge_rel=cfg.depth_edge_rel, max_points=cfg.chamfer_points
     )
+    body_cam = [_every_kth(b, cfg.chamfer_points) for b in body_cam]
     timings["backproject_s"] = time.perf_counter() - t0
 
     tau, s = np.zeros((len(valid_idx), 3)), s0
@@ -297,27 +355,36 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     }
     t1 = time.perf_counter()
     if mode != "raw":
-        tau, s = align(pb, body_cam, clouds.person_cam, tau, s, cfg, body_visible=body_vis)
+        tau, s = align(pb, body_cam, person_cam, tau, s, cfg, body_visible=body_vis)
     timings["align_s"] = time.perf_counter() - t1
     report["scale_align"] = s
 
     t2 = time.perf_counter()
-    bounds = scene_bounds(
-        world_of(bundle.joints_cam[valid_idx], tau, s, bundle.cam_to_world[valid_idx]), cfg
+    c2w_valid = bundle.cam_to_world[valid_idx]
+    bounds = scene_bounds(world_of(bundle.joints_cam[valid_idx], tau, s, c2w_valid), cfg)
+    bg_w, bg_n = background_cloud(
+        bundle,
+        frames=valid_idx[:: max(1, cfg.cloud_frame_stride)],
+        edge_rel=cfg.depth_edge_rel,
+        stride=cfg.cloud_stride,
+        voxel_units=cfg.cloud_voxel / s,
+        mask_dilation_px=cfg.mask_dilation_px,
+        bounds_units=bounds / s,
     )
-    terrain, tsdf = build_scene(
-        s * clouds.background_w, clouds.background_n, bounds, cfg, "reconstruct"
-    )
+    timings["background_s"] = time.perf_counter() - t2
+    sdf_bounds = None
+    if cfg.sdf_margin is not None:
+        sdf_bounds = body_bounds(world_of(surf, tau, s, c2w_valid), cfg.sdf_margin + cfg.tsdf_voxel)
+    terrain, tsdf = build_scene(s * bg_w, bg_n, bounds, cfg, "reconstruct", sdf_bounds=sdf_bounds)
     timings["terrain_s"] = time.perf_counter() - t2
     pb.sdf, pb.sdf_scale = (terrain.sdf if tsdf is None else tsdf.query), s
+    pb.sdf_grid = None if tsdf is None else GridSdf(tsdf)
 
     t3 = time.perf_counter()
     if mode == "full":
-        n_ct = set_contacts(pb, bundle, valid_idx, clouds, tau, s, cfg)
+        n_ct = set_contacts(pb, bundle, valid_idx, tau, s, cfg)
         n_ft = set_feet(pb, bundle, valid_idx, tau, s, cfg, foot_points(bundle))
-        set_chamfer(
-            pb, chamfer_pairs(tau, s, body_cam, clouds.person_cam, cfg.chamfer_max_dist, body_vis)
-        )
+        set_chamfer(pb, chamfer_pairs(tau, s, body_cam, person_cam, cfg.chamfer_max_dist, body_vis))
         set_pen(pb, bundle, valid_idx, tau, s, cfg)
         report["loss_before"] = evaluate(tau, s, pb, cfg)
         s_align = s
@@ -326,9 +393,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
             if k + 1 < cfg.refine_outer_iters:
                 set_chamfer(
                     pb,
-                    chamfer_pairs(
-                        tau, s, body_cam, clouds.person_cam, cfg.chamfer_max_dist, body_vis
-                    ),
+                    chamfer_pairs(tau, s, body_cam, person_cam, cfg.chamfer_max_dist, body_vis),
                 )
                 set_pen(pb, bundle, valid_idx, tau, s, cfg)
         report["loss_after"] = evaluate(tau, s, pb, cfg)
@@ -352,7 +417,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         timings["align_s"] + timings["refine_s"], 1e-9
     )
     report["timings"] = timings
-    report["background_points"] = int(len(clouds.background_w))
+    report["background_points"] = int(len(bg_w))
     report["terrain"] = {
         "boxes": len(terrain.boxes),
         "ground": bool(terrain.ground),
@@ -370,6 +435,13 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         )
         report["metrics"]["scale_error"] = s / bundle.truth.scale - 1.0
     return motion, terrain, report
+
+
+def _every_kth(points: np.ndarray, most: int | None) -> np.ndarray:
+    """Every k-th row of ``points`` so that at most ``most`` remain (all when ``most`` is None)."""
+    if most is None or len(points) <= most:
+        return points
+    return points[:: int(np.ceil(len(points) / most))]
 
 
 def _fill_dropped(joints_w: np.ndarray, valid_idx: np.ndarray, n: int) -> np.ndarray:
