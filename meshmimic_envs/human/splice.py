@@ -22,7 +22,7 @@ ankles) are thus exactly the mixed positions: two standing feet that agree stay 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -134,6 +134,11 @@ def skeleton_of(motion: HumanMotion, *, frame: int, support_z: float) -> Authore
     )
 
 
+def _two_bone_ik_vec(root, target, l1, l2, pole):
+    """:func:`two_bone_ik` with per-frame lengths (T,)."""
+    return two_bone_ik(root, target, l1[:, None], l2[:, None], pole)
+
+
 def blend_poses(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Length-keeping cross-fade of poses ``a`` and ``b`` (T, 17, 3) with weights ``w`` (T,) in
     [0, 1] (0: ``a``, 1: ``b``); see the module docstring for the method."""
@@ -159,11 +164,6 @@ def blend_poses(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
         d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
         out[:, _IDX[toe]] = out[:, _IDX[ankle]] + length(ankle, toe)[:, None] * d
     return out
-
-
-def _two_bone_ik_vec(root, target, l1, l2, pole):
-    """:func:`two_bone_ik` with per-frame lengths (T,)."""
-    return two_bone_ik(root, target, l1[:, None], l2[:, None], pole)
 
 
 def _smooth_step(x: np.ndarray) -> np.ndarray:
@@ -262,7 +262,9 @@ def prepend_jump_onto_box(
     p0 = cap.positions[0]
     ankles = p0[[_IDX["left_ankle"], _IDX["right_ankle"]]]
     toes = p0[[_IDX["left_toe"], _IDX["right_toe"]]]
-    if not np.all(np.abs(ankles[:, 2] - top - 0.09) < 0.06):
+    local_xy = (ankles[:, :2] - np.asarray(box.center[:2])) @ box.rotation[:2, :2]
+    over = np.all(np.abs(local_xy) < np.asarray(box.half_extents[:2]), axis=1)
+    if not np.all(over & (ankles[:, 2] > top) & (ankles[:, 2] < top + 0.15)):
         raise InvalidConfig(
             f"prepend_jump_onto_box: the capture's first frame does not stand on box {box_index} "
             f"(ankles at z = {ankles[:, 2].round(3)} m, box top {top:.3f} m)"
@@ -319,7 +321,7 @@ def prepend_jump_onto_box(
         takeoff_gap=takeoff_gap,
         max_foot_speed_in_blend=float(speed.max()),
         max_foot_penetration=float(max(0.0, -np.min(dist))),
-        skeleton=skeleton.__dict__.copy(),
+        skeleton=asdict(skeleton),
     )
     source = f"{capture.source}, after an authored jump onto its box ({plan.name})"
     return (
@@ -417,7 +419,7 @@ def best_donor(
     lo, hi = int(np.ceil(t0 * motion.fps)), int(np.floor(t1 * motion.fps)) + 1
     best = (float("nan"), -np.inf)
     for c in candidates:
-        edited = free_arm(motion, ArmEdit(**{**edit.__dict__, "donor": float(c)}))
+        edited = free_arm(motion, replace(edit, donor=float(c)))
         clear = float(arm_clearance(edited.slice(lo, hi), terrain, edit.side).min())
         if clear > best[1] + 1e-9:
             best = (float(c), clear)
@@ -471,10 +473,10 @@ def edit_capture(
                 f"(< {min_arm_clearance} m); choose another donor frame (best_donor)"
             )
         arm = (edit, local)
-        report["free_arm"] = {**edit.__dict__, "min_clearance_m": clear}
+        report["free_arm"] = {**asdict(edit), "min_clearance_m": clear}
     if prepend_jump is not None:
         out, splice_report = prepend_jump_onto_box(out, terrain, **prepend_jump)
-        report["prepend_jump"] = splice_report.__dict__.copy()
+        report["prepend_jump"] = asdict(splice_report)
         shift = splice_report.jump_frames / out.fps
         blend = (splice_report.blend_frames - 1) / out.fps
         parts.append({"seconds": [0.0, shift], "origin": "authored, not captured"})

@@ -211,7 +211,9 @@ SCENES: dict[str, SceneRecipe] = {
                 # The capture's descent uses both hands (so do those of sequences 0 and 3; in
                 # sequence 2 the hands are lifted while stepping down onto its 47 cm box, which
                 # this terrain lacks): the right arm is replaced by the relaxed right arm of
-                # t = 7.8 s (standing on the high box), carried with the torso.
+                # t = 7.8 s (standing on the high box), carried with the torso. splice.best_donor
+                # ranks t = 2.1 s higher (18 cm from the boxes against 12.8 cm), but that arm is
+                # reaching out for the box.
                 "free_arm_edit": {
                     "side": "right",
                     "start": 10.8,
