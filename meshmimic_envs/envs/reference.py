@@ -9,6 +9,7 @@ import numpy as np
 
 from meshmimic_envs.clips.clip import Clip
 from meshmimic_envs.envs.frames import quat_to_mat
+from meshmimic_envs.envs.readout import ERROR_BLOCKS
 from meshmimic_envs.errors import InvalidClip
 from meshmimic_envs.robots import g1
 
@@ -28,9 +29,17 @@ class ReferenceTables:
     body_lin_vel_w: np.ndarray  # (T, B, 3) m/s
     body_ang_vel_w: np.ndarray  # (T, B, 3) rad/s
     body_offset_w: np.ndarray  # (T, B, 3) m, p^ref_b - p^ref_anchor
+    body_offset_h: np.ndarray  # (T, B, 4) (p^ref_b - p^ref_anchor, 1): homogeneous rows
+    body_quat_yaw_basis: np.ndarray  # (T, B*8) per body q^ref_b, then k q^ref_b (k = (0, 0, 0, 1))
     anchor_mat: np.ndarray  # (T, 3, 3) reference torso rotation
+    anchor_mat_cols: np.ndarray  # (T, 3, 2) its first two columns (contiguous)
+    error_ref: np.ndarray  # (T, 2*29 + 9B) the reference side of the error vector (see below)
     qpos: np.ndarray  # (T, 36) root xyz, root quat wxyz, joints: the clip as a MuJoCo state
     qvel: np.ndarray  # (T, 35) root linear (world), root angular (pelvis frame), joints
+
+    """``error_ref`` holds, in :data:`~meshmimic_envs.envs.readout.ERROR_BLOCKS` order, the joint
+    positions and velocities, zeros where the re-anchored body positions go (they depend on the
+    robot's torso, so the env adds them each step), and the body linear and angular velocities."""
 
     @property
     def num_frames(self) -> int:
@@ -67,18 +76,35 @@ def build_reference(
     root_quat = clip.body_quat_w[:, root]
     root_mat = quat_to_mat(root_quat)  # (T, 3, 3)
     root_ang_vel_b = np.einsum("tji,tj->ti", root_mat, clip.body_ang_vel_w[:, root])
+    body_pos_w = np.ascontiguousarray(clip.body_pos_w[:, bidx])
+    body_quat_w = np.ascontiguousarray(clip.body_quat_w[:, bidx])
+    body_offset_w = np.ascontiguousarray(body_pos_w - clip.body_pos_w[:, [anchor]])
+    w, x, y, z = np.moveaxis(body_quat_w, -1, 0)
+    k_quat = np.stack([-z, -y, x, w], axis=-1)  # (0, 0, 0, 1) * q (Hamilton product), wxyz
+    anchor_mat = quat_to_mat(clip.body_quat_w[:, anchor])
+    error_parts = {
+        "joint_pos": joint_pos,
+        "joint_vel": joint_vel,
+        "body_pos_w": np.zeros((t, 3 * len(bidx))),
+        "body_lin_vel_w": clip.body_lin_vel_w[:, bidx].reshape(t, -1),
+        "body_ang_vel_w": clip.body_ang_vel_w[:, bidx].reshape(t, -1),
+    }
     return ReferenceTables(
         fps=clip.fps,
         joint_pos=joint_pos,
         joint_vel=joint_vel,
         joint_pos_horizon=joint_pos[frames].reshape(t, -1).astype(np.float32),
         joint_vel_horizon=joint_vel[frames].reshape(t, -1).astype(np.float32),
-        body_pos_w=np.ascontiguousarray(clip.body_pos_w[:, bidx]),
-        body_quat_w=np.ascontiguousarray(clip.body_quat_w[:, bidx]),
+        body_pos_w=body_pos_w,
+        body_quat_w=body_quat_w,
         body_lin_vel_w=np.ascontiguousarray(clip.body_lin_vel_w[:, bidx]),
         body_ang_vel_w=np.ascontiguousarray(clip.body_ang_vel_w[:, bidx]),
-        body_offset_w=np.ascontiguousarray(clip.body_pos_w[:, bidx] - clip.body_pos_w[:, [anchor]]),
-        anchor_mat=quat_to_mat(clip.body_quat_w[:, clip.body_index(anchor_body)]),
+        body_offset_w=body_offset_w,
+        body_offset_h=np.concatenate([body_offset_w, np.ones((t, len(bidx), 1))], axis=2),
+        body_quat_yaw_basis=np.stack([body_quat_w, k_quat], axis=2).reshape(t, -1),
+        anchor_mat=anchor_mat,
+        anchor_mat_cols=np.ascontiguousarray(anchor_mat[:, :, :2]),
+        error_ref=np.concatenate([error_parts[b] for b in ERROR_BLOCKS], axis=1),
         qpos=np.concatenate([clip.body_pos_w[:, root], root_quat, joint_pos], axis=1),
         qvel=np.concatenate([clip.body_lin_vel_w[:, root], root_ang_vel_b, joint_vel], axis=1),
     )

@@ -14,18 +14,19 @@ from gymnasium import spaces
 
 from meshmimic_envs.envs.config import TrackingCfg, tracking_cfg
 from meshmimic_envs.envs.randomization import Randomizer
+from meshmimic_envs.envs.readout import Readout, ReadoutSpec, add_readout_sensors
 from meshmimic_envs.envs.reference import build_reference
 from meshmimic_envs.envs.sampling import StartFrameSampler, perturb_start_state
-from meshmimic_envs.envs.terms.rewards import tracking_errors
+from meshmimic_envs.envs.terms.rewards import step_errors
 from meshmimic_envs.errors import InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
 
 ROBOT_PREFIX = "robot/"
 SCAN_YAW_BINS = 256
 """Torso yaw bins of the precomputed height-scan cells."""
-_CROSS_W, _CROSS_R = np.array([[1, 2, 0], [2, 0, 1]]), np.array([[2, 0, 1], [1, 2, 0]])
-"""Column gathers of the cross product: ``w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1]`` with the
-cyclic shifts ``I1 = (1, 2, 0)``, ``I2 = (2, 0, 1)``, as one ``(B, 2, 3)`` product."""
+_ORI_6D = np.array([0, 3, 1, 4, 2, 5])
+"""Per body, the readout's columns ``(x0, x1, x2, y0, y1, y2)`` of ``R_a^T R_b`` in the 6D order
+(first two columns, row-major: ``x0, y0, x1, y1, x2, y2``)."""
 
 
 def _bind(func, params: dict):
@@ -142,10 +143,7 @@ class MeshMimicEnv(gym.Env):
         self.scene = load_scene(cfg.scene_dir if cfg.scene_dir is not None else cfg.scene)
 
         spec = compose_scene(self.scene.terrain, collision_dir=self.scene.collision_dir)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self.dt = m.opt.timestep * cfg.decimation
+        self.dt = spec.option.timestep * cfg.decimation
         where = str(self.scene.folder or self.scene.name)
         clip = self._clip_at_control_rate(self.scene.clip, where)
         self.ref = build_reference(
@@ -160,8 +158,24 @@ class MeshMimicEnv(gym.Env):
             raise InvalidClip(
                 f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}"
             )
+        p = ROBOT_PREFIX if spec.body(ROBOT_PREFIX + g1.ROOT_BODY) is not None else ""
+        self._readout_spec = ReadoutSpec(
+            anchor_body=p + cfg.anchor_body,
+            root_body=p + g1.ROOT_BODY,
+            tracked_bodies=tuple(p + b for b in cfg.tracked_bodies),
+            end_effectors=tuple(p + b for b in cfg.end_effectors),
+            joints=tuple(p + j for j in g1.JOINT_NAMES),
+        )
+        add_readout_sensors(spec, self._readout_spec)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        # the substeps skip MuJoCo's sensor stage; _advance evaluates the sensors once at the end
+        self._opt = self.model.opt
+        self._flags_readout = int(self._opt.disableflags)
+        self._flags_substep = self._flags_readout | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        self._opt.disableflags = self._flags_substep
+        m = self.model
         self._index_model()
-        self._cache_views()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
 
         tracked = list(cfg.tracked_bodies)
@@ -176,9 +190,6 @@ class MeshMimicEnv(gym.Env):
         mid, half = limits.mean(axis=1), 0.5 * (limits[:, 1] - limits[:, 0])
         self.joint_limits = limits
         self.soft_joint_mid, self.soft_joint_half = mid, cfg.soft_joint_limit_factor * half
-        self._soft_joint_mid_half = list(
-            zip(mid.tolist(), self.soft_joint_half.tolist(), strict=True)
-        )
         self.soft_joint_limits = np.stack(
             [mid - cfg.soft_joint_limit_factor * half, mid + cfg.soft_joint_limit_factor * half],
             axis=1,
@@ -190,8 +201,7 @@ class MeshMimicEnv(gym.Env):
         gx, gy = np.meshgrid(g, g, indexing="xy")
         self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) torso-yaw frame
         self._precompute_scan_cells()
-        self._yaw_mat_t, self._yaw_quat_mat_t = np.eye(3), np.eye(4)
-        self._anchor_offset = np.zeros(3)
+        self._build_step_tables()
 
         self.sampler = StartFrameSampler(self.ref.num_frames, self.ref.fps, cfg.sampling)
         self.randomizer = Randomizer(
@@ -207,7 +217,7 @@ class MeshMimicEnv(gym.Env):
         self.frame = 0
         self._reset_physics(0, noise=False)
         self._build_observation_layout()
-        self._error_keys = ["error_" + k for k in tracking_errors(self)]
+        self._error_keys = ["error_" + k for k in self.errors]
         self._reward_plan = [
             ("reward_" + k, t.weight, _bind(t.func, t.params)) for k, t in cfg.rewards.items()
         ]
@@ -353,108 +363,179 @@ class MeshMimicEnv(gym.Env):
             else:
                 self._obs_noise[group] = None
             spaces_[group] = spaces.Box(-np.inf, np.inf, (start,), np.float32)
-        self._obs_plan = [
-            (group, members, self._obs_noise[group]) for group, members in self._obs_gather.items()
-        ]
+        self._plan_observation_groups()
         self.observation_space = spaces.Dict(spaces_)
 
-    # ---------------------------------------------------------------- physics accessors
-    def _update_state(self) -> None:
-        """Read the robot quantities the terms use (tracked bodies, joints, root velocities).
+    def _plan_observation_groups(self) -> None:
+        """A group whose terms all appear in a larger group (the policy's in the critic's) is one
+        ``take`` from that group's array instead of a concatenate of its own."""
+        gather, sizes = self._obs_gather, [n for _, n in self._obs_terms]
+        self._obs_concat, self._obs_take = [], []
+        for group, members in gather.items():
+            supersets = [
+                g for g, other in gather.items() if len(other) > len(members) >= 1
+                and set(members) <= set(other) and len(set(other)) == len(other)
+            ]
+            if not supersets:
+                self._obs_concat.append((group, members))
+                continue
+            source = max(supersets, key=lambda g: len(gather[g]))
+            starts = np.cumsum([0] + [sizes[k] for k in gather[source]])
+            at = {k: starts[i] for i, k in enumerate(gather[source])}
+            index = np.concatenate([np.arange(at[k], at[k] + sizes[k]) for k in members])
+            self._obs_take.append((group, source, index))
+        self._obs_noise_plan = [
+            (group, noise[0], noise[1], noise[2], np.zeros(len(noise[1]), np.float32))
+            for group, noise in self._obs_noise.items()
+            if noise is not None
+        ]
 
-        ``joint_pos``, ``joint_vel`` and the root velocity are views of ``qpos``/``qvel`` made once
-        (:meth:`_cache_views`); the body arrays are one ``take`` each per step."""
-        ids = self.body_ids
-        # ndarray.take, not fancy indexing: about 3x faster on these small arrays
-        self.body_pos_w = pos = self._xpos.take(ids, 0)  # (B, 3)
-        self.body_quat_w = self._xquat.take(ids, 0)  # (B, 4)
-        self.body_mat_w = mat = self._xmat.take(ids, 0).reshape(-1, 3, 3)  # (B, 3, 3)
-        self.anchor_pos_w, self.anchor_mat_w = pos[self.anchor], mat[self.anchor]
-        cvel = self._cvel.take(ids, 0)  # (B, 6) [angular, linear at the tree's CoM c], world axes
-        w = self.body_ang_vel_w = cvel[:, :3]
-        r = pos - self._root_com  # (B, 3) p - c
-        # v + w x (p - c): linear velocity at the body origin; both cross-product terms at once,
-        # w x r = w[:, I1] r[:, I2] - w[:, I2] r[:, I1] as one (B, 2, 3) product
-        wr = w.take(_CROSS_W, 1) * r.take(_CROSS_R, 1)
-        self.body_lin_vel_w = cvel[:, 3:] + (wr[:, 0] - wr[:, 1])
-        self.root_lin_vel_b = self._root_lin_vel @ self._root_mat()
-
-    def _cache_views(self) -> None:
-        """Views of the ``MjData`` arrays the step reads (MuJoCo never moves them): attribute access
-        on ``MjData`` and slicing cost more than the reads themselves."""
-        d = self.data
-        self._xpos, self._xquat, self._xmat, self._cvel = d.xpos, d.xquat, d.xmat, d.cvel
-        self._root_com = d.subtree_com[self.root_body]  # (3,) view
-        self._xmat_flat = d.xmat.reshape(-1)  # (nbody*9,) view
-        # flat xmat indices of columns 0 and 1 of each tracked body's rotation: (B, 2, 3)
-        j, k = np.arange(2)[:, None], np.arange(3)[None, :]
-        self._mat_col_index = (9 * self.body_ids[:, None, None] + 3 * k + j).ravel()
-        # columns 0 and 1 of the reference torso rotation as rows, per frame: (T, 2, 3)
-        ref_cols = self.ref.anchor_mat[:, :, :2].transpose(0, 2, 1)
-        self._ref_anchor_cols = np.ascontiguousarray(ref_cols)
+    # ---------------------------------------------------------------- per-step quantities
+    def _build_step_tables(self) -> None:
+        """Views of the readout and of the ``MjData`` arrays the step reads (MuJoCo never moves
+        them), work buffers, and the reference's per-frame Python floats."""
+        d, ref, a, nb = self.data, self.ref, self.anchor, len(self.body_ids)
+        r = self.readout = Readout(self.model, d, self._readout_spec)
+        v, at = r.views, r.offsets
+        # world poses and velocities of the tracked bodies: views, always the last readout
+        self.body_pos_w = v["body_pos_w"]  # (B, 3)
+        self._body_quat_w2 = v["body_quat_w2"].reshape(-1)  # (B*8,) each quaternion twice
+        self.body_quat_w = v["body_quat_w2"][:, 0]  # (B, 4)
+        self.body_lin_vel_w, self.body_ang_vel_w = v["body_lin_vel_w"], v["body_ang_vel_w"]
+        self.body_pos_b = v["body_pos_b"]  # (B, 3) R_a^T (p_b - p_a)
+        self._body_axes_b = v["body_axes_b"].reshape(-1)  # (B*6,) columns x, y of R_a^T R_b
+        self._ori_6d_index = (6 * np.arange(nb)[:, None] + _ORI_6D).ravel()
+        self.anchor_pos_w = v["anchor_pos_w"]  # (3,)
+        self.anchor_mat_w = d.xmat[self.body_ids[a]].reshape(3, 3)  # (3, 3) view
         self.joint_pos = d.qpos[self.joint_qpos]  # (29,) views: always the current state
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
         self._root_lin_vel, self.root_ang_vel_b = root_v[:3], root_v[3:]
+        self._ctrl = d.ctrl if self.ctrl_index == slice(0, self.model.nu) else None
+        # Python-float slices of the readout's scalars (see readout.SCALAR_BLOCKS)
+        self._root_axes_at = slice(at["root_axes_w"], at["root_axes_w"] + 9)
+        self._ee_z_at = slice(at["ee_pos_w"] + 2, at["ee_pos_w"] + 3 * len(self.ee_list), 3)
+        # one buffer of differences, squares and products, summed by one reduceat: the
+        # differences ``ref - robot`` (readout.DIFFERENCE_BLOCKS: soft-limit middle - q, then the
+        # tracking errors), the action change, then the quaternion products
+        nd, nj = r.differences.size, len(g1.JOINT_NAMES)
+        self._sq = np.zeros(nd + nj + 8 * nb)
+        self._diff_part, self._action_part = self._sq[:nd], self._sq[nd : nd + nj]
+        self._limit_part = self._sq[:nj]  # m - q, then max(|m - q| - h, 0) in place
+        self._square_part, self._quat_part = self._sq[nj : nd + nj], self._sq[nd + nj :]
+        p0 = r.difference_offsets["body_pos_w"]
+        self._error_pos = self._diff_part[p0 : p0 + 3 * nb].reshape(nb, 3)
+        self._sum_starts = np.concatenate(
+            [list(r.difference_offsets.values()), [nd], nd + nj + 4 * np.arange(2 * nb)]
+        )
+        mid = np.broadcast_to(self.soft_joint_mid, (ref.num_frames, nj))
+        self._diff_ref = np.concatenate([mid, ref.error_ref], axis=1)  # (T, nd)
+        self._yaw_h = np.zeros((4, 3))  # rows: Rz(dyaw)^T, then the offset (x_a, y_a, z^ref_a)
+        self._yaw_h[2, 2] = 1.0
+        self.ref_rel_body_pos_w = np.zeros((nb, 3))
+        # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer, filled from
+        # Python floats each step
+        self._torso_frame = np.zeros(12)
+        self.ref_anchor_pos_b = self._torso_frame[0:3]
+        self.ref_anchor_ori_b = self._torso_frame[3:9]
+        self.root_lin_vel_b = self._torso_frame[9:12]
+        # per frame: reference torso position, quaternion, row 0 and columns 0, 1 of its
+        # rotation, and the end-effector heights, as Python floats
+        m = ref.anchor_mat
+        self._ref_anchor_floats = np.concatenate(
+            [ref.body_pos_w[:, a], ref.body_quat_w[:, a], m[:, 0], m[:, :, 0], m[:, :, 1]], axis=1
+        ).tolist()
+        self._ref_ee_z = ref.body_pos_w[:, self.ee_list, 2].tolist()
 
-    def _root_mat(self) -> np.ndarray:
-        if self._root_in_tracked is not None:
-            return self.body_mat_w[self._root_in_tracked]
-        return self._xmat[self.root_body].reshape(3, 3)
+    @property
+    def body_mat_w(self) -> np.ndarray:
+        """Rotation matrices of the tracked bodies ``(B, 3, 3)`` (a copy, made on each access)."""
+        return self.data.xmat.take(self.body_ids, 0).reshape(-1, 3, 3)
 
-    def _update_reference(self) -> None:
-        """The reference at ``frame``, and its re-anchoring to the robot torso's xy and yaw.
+    def _advance(self) -> None:
+        """One control step of physics (``decimation`` substeps), then the readout.
 
-        ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b - p^ref_a) + (x_a,
-        y_a, z^ref_a)`` and ``q^rel_b = qz(dyaw) q^ref_b`` (as the 4x4 matrix of left
-        multiplication)."""
-        f, a, ref = self.frame, self.anchor, self.ref
+        MuJoCo's step is a forward half (``mj_step1``: kinematics, collisions, velocities) and an
+        integrating half (``mj_step2``). The forward half of a control step's first substep ran
+        at the end of the previous step (or in :meth:`_forward`), at the state the step starts
+        from: so the step begins with ``mj_step2`` and ends with ``mj_step1`` at the new state,
+        which is also what the readout needs (its sensors run in that last forward half only).
+        The physics work is that of ``mj_step`` x ``decimation``. The contacts counted are those
+        of the last substep (before its integration)."""
+        m, d, opt, n = self.model, self.data, self._opt, self.cfg.decimation
+        if n > 1:
+            mujoco.mj_step2(m, d)
+            if n > 2:
+                mujoco.mj_step(m, d, n - 2)
+            mujoco.mj_step1(m, d)
+        self.undesired_contact_count = self.count_undesired_contacts()
+        mujoco.mj_step2(m, d)
+        opt.disableflags = self._flags_readout
+        mujoco.mj_step1(m, d)
+        opt.disableflags = self._flags_substep
+
+    def _forward(self) -> None:
+        """``mj_forward`` at the current state, readout sensors included (also the first forward
+        half of the next step, see :meth:`_advance`)."""
+        self._opt.disableflags = self._flags_readout
+        mujoco.mj_forward(self.model, self.data)
+        self._opt.disableflags = self._flags_substep
+        self.undesired_contact_count = self.count_undesired_contacts()
+
+    def _read_step(self) -> None:
+        """The quantities the terms share, from the readout and the reference at ``frame``.
+
+        Re-anchoring: ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b -
+        p^ref_a) + (x_a, y_a, z^ref_a)`` (one ``(B, 4) @ (4, 3)`` product of homogeneous rows) and
+        ``<qz(dyaw) q^ref_b, q_b> = cos(dyaw/2) <q^ref_b, q_b> + sin(dyaw/2) <k q^ref_b, q_b>``.
+        Torso frame, on Python floats: ``R_a^T (p^ref_a - p_a)``, ``6d(R_a^T R^ref_a)`` (entry
+        ``(i, j)`` is column ``i`` of ``R_a`` dot column ``j`` of ``R^ref_a``) and ``R_p^T v_p``.
+        Then the errors (:func:`~meshmimic_envs.envs.terms.rewards.step_errors`)."""
+        f, ref = self.frame, self.ref
         self.ref_body_pos_w = ref.body_pos_w[f]
         self.ref_body_quat_w = ref.body_quat_w[f]
         self.ref_body_lin_vel_w = ref.body_lin_vel_w[f]
         self.ref_body_ang_vel_w = ref.body_ang_vel_w[f]
-        # cos and sin of dyaw (unnormalised): entries (0, 0) and (1, 0) of R_a R^ref_a^T, in
-        # Python floats (cheaper than NumPy calls on 3-vectors)
-        m0, m1, m2, m3, m4, m5 = self.anchor_mat_w[:2].ravel().tolist()
-        r0, r1, r2 = ref.anchor_mat[f, 0].tolist()
-        c, s = m0 * r0 + m1 * r1 + m2 * r2, m3 * r0 + m4 * r1 + m5 * r2
-        norm = math.hypot(c, s)
-        c, s = (c / norm, s / norm) if norm > 1e-9 else (1.0, 0.0)
-        rzt = self._yaw_mat_t  # Rz(dyaw)^T
-        rzt[0, 0] = rzt[1, 1] = c
-        rzt[0, 1], rzt[1, 0] = s, -s
-        offset = self._anchor_offset
-        offset[:2] = self.anchor_pos_w[:2]
-        offset[2] = self.ref_body_pos_w[a, 2]
-        self.ref_rel_body_pos_w = ref.body_offset_w[f] @ rzt + offset
+        s = self._floats = self.readout.scalars.tolist()
+        # torso position, then columns x, y, z of R_a: R_a[0, :] = (x0, y0, z0), ...
+        px, py, pz = s[0:3]
+        x0, x1, x2, y0, y1, y2, z0, z1, z2 = s[7:16]
+        rf = self.ref_anchor_floats = self._ref_anchor_floats[f]
+        r0, r1, r2 = rf[7:10]  # R^ref_a[0, :]
+        self.ee_pos_z = s[self._ee_z_at]
+        self.ref_ee_pos_z = self._ref_ee_z[f]
+        # cos and sin of dyaw (unnormalised): entries (0, 0) and (1, 0) of R_a R^ref_a^T
+        c, sn = x0 * r0 + y0 * r1 + z0 * r2, x1 * r0 + y1 * r1 + z1 * r2
+        norm = math.hypot(c, sn)
+        c, sn = (c / norm, sn / norm) if norm > 1e-9 else (1.0, 0.0)
+        h = self._yaw_h
+        h[0, 0] = h[1, 1] = c
+        h[0, 1], h[1, 0] = sn, -sn
+        h[3, 0], h[3, 1], h[3, 2] = px, py, rf[2]
+        np.matmul(ref.body_offset_h[f], h, out=self.ref_rel_body_pos_w)
         ch = math.sqrt(max(0.0, 0.5 * (1.0 + c)))  # cos(dyaw / 2)
-        sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s)  # sin(dyaw / 2)
-        qmt = self._yaw_quat_mat_t  # transpose of the left multiplication by qz(dyaw)
-        qmt[0, 0] = qmt[1, 1] = qmt[2, 2] = qmt[3, 3] = ch
-        qmt[3, 0] = qmt[2, 1] = -sh
-        qmt[1, 2] = qmt[0, 3] = sh
-        self.ref_rel_body_quat_w = self.ref_body_quat_w @ qmt
-        self._update_body_frame()
-
-    def _update_body_frame(self) -> None:
-        """The torso-frame quantities of the observation terms, as one ``(3B+3, 3) @ (3, 3)``
-        product ``V R_a`` (a row ``v`` gives ``R_a^T v``). Rows of ``V``: ``p_b - p_a`` (B),
-        ``p^ref_a - p_a`` (1), the first two columns of each ``R_b`` (2B) and of ``R^ref_a`` (2).
-
-        Sets ``body_pos_b (B, 3)``, ``ref_anchor_pos_b (3,)``, ``body_ori_b`` (``6d(R_a^T R_b)``
-        flattened, ``(B*6,)``) and ``ref_anchor_ori_b`` (``6d(R_a^T R^ref_a)``, ``(6,)``); the
-        same floating-point operations as the per-term formulas."""
-        nb, a = len(self.body_ids), self.anchor
-        cols = self._xmat_flat.take(self._mat_col_index).reshape(2 * nb, 3)  # rows R_b[:, j]
-        ref_pos_a, ref_cols = self.ref_body_pos_w[a : a + 1], self._ref_anchor_cols[self.frame]
-        v = np.concatenate((self.body_pos_w, ref_pos_a, cols, ref_cols))
-        v[: nb + 1] -= self.anchor_pos_w
-        y = v @ self.anchor_mat_w
-        self.body_pos_b = y[:nb]
-        self.ref_anchor_pos_b = y[nb]
-        # rows (b, j) hold column j of R_a^T R_b; 6d is row-major over (i, j)
-        self.body_ori_b = y[nb + 1 : 3 * nb + 1].reshape(nb, 2, 3).transpose(0, 2, 1).ravel()
-        self.ref_anchor_ori_b = y[3 * nb + 1 :].T.ravel()
+        sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), sn)  # sin(dyaw / 2)
+        self.yaw_half_cos_sin = (ch, sh)
+        dx, dy, dz = rf[0] - px, rf[1] - py, rf[2] - pz
+        a0, a1, a2, b0, b1, b2 = rf[10:16]  # columns 0 and 1 of R^ref_a
+        u0, u1, u2, v0, v1, v2, w0, w1, w2 = s[self._root_axes_at]  # columns of R_p
+        vx, vy, vz = self._root_lin_vel.tolist()
+        self._torso_frame[:] = (
+            x0 * dx + x1 * dy + x2 * dz,
+            y0 * dx + y1 * dy + y2 * dz,
+            z0 * dx + z1 * dy + z2 * dz,
+            x0 * a0 + x1 * a1 + x2 * a2,
+            x0 * b0 + x1 * b1 + x2 * b2,
+            y0 * a0 + y1 * a1 + y2 * a2,
+            y0 * b0 + y1 * b1 + y2 * b2,
+            z0 * a0 + z1 * a1 + z2 * a2,
+            z0 * b0 + z1 * b1 + z2 * b2,
+            vx * u0 + vy * u1 + vz * u2,
+            vx * v0 + vy * v1 + vz * v2,
+            vx * w0 + vy * w1 + vz * w2,
+        )
+        self.body_ori_b = self._body_axes_b.take(self._ori_6d_index)  # (B*6,) 6d(R_a^T R_b)
+        self.errors, self.action_rate_sq, self.joint_limit_excess = step_errors(self)
 
     def terrain_heights(self, points_xy: np.ndarray) -> np.ndarray:
         """Terrain surface height (m) at ``points_xy (N, 2)``: nearest cell of the height raster."""
@@ -465,20 +546,19 @@ class MeshMimicEnv(gym.Env):
 
     def scan_points_xy(self) -> np.ndarray:
         """The critic's height-scan points (N, 2), world xy: the grid turned by the torso's yaw."""
-        c, s = self.body_mat_w[self.anchor, :2, 0].tolist()
+        c, s = self.anchor_mat_w[:2, 0].tolist()
         norm = math.hypot(c, s) or 1.0
         rot = np.array([[c / norm, s / norm], [-s / norm, c / norm]])  # row vectors: p @ rot = Rz p
-        return self._scan_offsets @ rot + self.body_pos_w[self.anchor, :2]
+        return self._scan_offsets @ rot + self.anchor_pos_w[:2]
 
     def scan_heights(self) -> np.ndarray:
         """Terrain heights (m) near :meth:`scan_points_xy`, fast: the grid's raster cells are
         precomputed for :data:`SCAN_YAW_BINS` torso yaws; a point lands within one cell plus
         ``0.7 m * pi / bins`` of its exact place (under 3 cm per axis). The result is read-only and
         reused while the torso stays in the same raster cell and yaw bin."""
-        a, mat = self.anchor, self.anchor_mat_w
-        x, y = self.body_pos_w.item(a, 0), self.body_pos_w.item(a, 1)
-        c, s = mat.item(0, 0), mat.item(1, 0)
-        k = int(round(math.atan2(s, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
+        s = self._floats  # torso x, y and R_a[0, 0], R_a[1, 0] of the last readout
+        x, y, c, sn = s[0], s[1], s[7], s[8]
+        k = int(round(math.atan2(sn, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
         # Python floats and ints throughout: NumPy scalars cost several times more
         x0, y0, res, m, nx, ny = self._scan_grid
         i = min(max(int((x - x0) / res), m), nx - 1 - m)
@@ -492,12 +572,12 @@ class MeshMimicEnv(gym.Env):
 
     def count_undesired_contacts(self) -> int:
         """Robot bodies other than the allowed ones (feet, hands) in at least one active contact."""
-        n = self.data.ncon
-        if n == 0:
+        d = self.data
+        if d.ncon == 0:
             return 0
-        g = self.data.contact.geom  # (ncon, 2) geom ids
+        g = d.contact.geom  # (ncon, 2) geom ids
         hit = self._undesired_geom.take(g)
-        if not hit.any():  # the common case: only feet and hands touch
+        if not np.count_nonzero(hit):  # the common case: only feet and hands touch
             return 0
         return len(set(self._geom_bodyid.take(g[hit]).tolist()))
 
@@ -526,10 +606,9 @@ class MeshMimicEnv(gym.Env):
         d.qpos[self.qpos_slice] = qpos
         d.qvel[self.qvel_slice] = qvel
         d.ctrl[self.ctrl_index] = self.default_joint_pos
-        mujoco.mj_forward(m, d)
+        self._forward()
         self.frame = int(frame)
-        self._update_state()
-        self._update_reference()
+        self._read_step()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -550,34 +629,33 @@ class MeshMimicEnv(gym.Env):
         self.action[:] = 0.0
         self.prev_action[:] = 0.0
         self._reset_physics(frame, noise=not self.cfg.play and options.get("noise", True))
-        self.errors = tracking_errors(self)
         return self._observe(), {"frame": self.frame, "start_frame": frame}
 
     def step(self, action):
-        m, d, cfg = self.model, self.data, self.cfg
         self.prev_action, self.action = self.action, np.array(action, dtype=np.float64)
-        d.ctrl[self.ctrl_index] = self.default_joint_pos + self.action_scale * self.action
-        if self.randomizer.cfg.enabled:
-            self.randomizer.maybe_push(d, self.np_random, self.root_qvel)
-        mujoco.mj_step(m, d, cfg.decimation)
-        # mj_step leaves positions one substep behind qpos: refresh kinematics and velocities only
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_comVel(m, d)
+        if self._ctrl is not None:  # ctrl = q0 + scale * a, written in place
+            np.multiply(self.action_scale, self.action, out=self._ctrl)
+            self._ctrl += self.default_joint_pos
+        else:
+            ctrl = self.default_joint_pos + self.action_scale * self.action
+            self.data.ctrl[self.ctrl_index] = ctrl
+        if self.randomizer.cfg.enabled and self.randomizer.maybe_push(
+            self.data, self.np_random, self.root_qvel
+        ):  # the velocity changed: redo the forward half of the first substep
+            mujoco.mj_step1(self.model, self.data)
+        self._advance()
         self.frame = min(self.frame + 1, self.ref.num_frames - 1)
-        self._update_state()
-        self._update_reference()
+        self._read_step()
         return self._evaluate()
 
     def _evaluate(self):
-        self.errors = errors = tracking_errors(self)
         info: dict[str, Any] = {"frame": self.frame}
         reward = 0.0
         for key, weight, term in self._reward_plan:
             value = weight * term(self)
             info[key] = value
             reward += value
-        info.update(zip(self._error_keys, errors.values(), strict=True))
+        info.update(zip(self._error_keys, self.errors.values(), strict=True))
         terminated = truncated = False
         for key, time_out, term in self._termination_plan:
             hit = bool(term(self))
@@ -593,7 +671,6 @@ class MeshMimicEnv(gym.Env):
 
     def reward_terms(self) -> dict[str, float]:
         """The unweighted reward terms at the current state (for analysis and tests)."""
-        self.errors = tracking_errors(self)
         return {name: float(t.func(self, **t.params)) for name, t in self.cfg.rewards.items()}
 
     def termination_terms(self) -> dict[str, bool]:
@@ -609,18 +686,17 @@ class MeshMimicEnv(gym.Env):
     ) -> None:
         """Put the robot in ``qpos (36,)`` (root xyz, quat wxyz, joints) and ``qvel (35,)`` (zero if
         None) against reference ``frame`` (default: the current one); no physics step
-        (``mj_forward`` only)."""
-        m, d = self.model, self.data
+        (``mj_forward`` only). Write the state through this method: a step starts from MuJoCo's
+        state as it is, and the terms read the readout of the last step or ``set_state``."""
+        d = self.data
         d.qpos[self.qpos_slice] = qpos
         d.qvel[self.qvel_slice] = 0.0 if qvel is None else qvel
         if frame is not None:
             if not 0 <= int(frame) < self.ref.num_frames:
                 raise InvalidConfig(f"frame {frame} is outside [0, {self.ref.num_frames - 1}]")
             self.frame = int(frame)
-        mujoco.mj_forward(m, d)
-        self._update_state()
-        self._update_reference()
-        self.errors = tracking_errors(self)
+        self._forward()
+        self._read_step()
 
     def set_reference_state(self, frame: int) -> None:
         """Put the robot exactly in the reference state of ``frame`` (kinematic replay; no physics
@@ -630,17 +706,22 @@ class MeshMimicEnv(gym.Env):
     def _observe(self) -> dict[str, np.ndarray]:
         values = [term(self) for term, _ in self._obs_terms]
         out = {}
-        for group, members, noise in self._obs_plan:
+        for group, members in self._obs_concat:
             # one concatenate per group, cast to float32 as it copies: a new array
-            obs = out[group] = (
+            out[group] = (
                 np.concatenate([values[k] for k in members], dtype=np.float32, casting="same_kind")
                 if members
                 else np.zeros(0, np.float32)
             )
-            if noise is not None:  # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
-                span, twice, half = noise
-                obs[span] += twice * self.np_random.random(len(twice), dtype=np.float32) - half
-        return out
+        for group, source, index in self._obs_take:  # a group of another group's terms
+            out[group] = out[source].take(index)
+        for group, span, twice, half, draw in self._obs_noise_plan:
+            # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
+            self.np_random.random(len(draw), dtype=np.float32, out=draw)
+            np.multiply(twice, draw, out=draw)
+            draw -= half
+            out[group][span] += draw
+        return {group: out[group] for group in self._obs_gather}
 
     # ---------------------------------------------------------------- rendering
     def render(self):

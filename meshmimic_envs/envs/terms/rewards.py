@@ -17,8 +17,10 @@ import math
 import numpy as np
 
 
-def tracking_errors(env) -> dict[str, float]:
-    """The tracking errors of the current step (squared norms, means over the tracked bodies).
+def step_errors(env) -> tuple[dict[str, float], float, float]:
+    """The tracking errors of the current step (squared norms, means over the tracked bodies), the
+    squared action change ``||a_t - a_{t-1}||^2`` and the soft joint-limit excess (rad, see
+    :func:`joint_pos_limits`).
 
     - ``anchor_pos``: ``||p^ref_a - p_a||^2`` (m^2)
     - ``anchor_ori``: ``angle(q^ref_a, q_a)^2`` (rad^2)
@@ -27,35 +29,47 @@ def tracking_errors(env) -> dict[str, float]:
     - ``body_lin_vel``: ``mean_b ||v^ref_b - v_b||^2`` ((m/s)^2, body origins, world frame)
     - ``body_ang_vel``: ``mean_b ||w^ref_b - w_b||^2`` ((rad/s)^2, world frame)
     - ``joint_pos``: ``mean_j (q^ref_j - q_j)^2``; ``joint_vel``: ``mean_j (dq^ref_j - dq_j)^2``
-    """
-    a, f, ref = env.anchor, env.frame, env.ref
-    nb, nj = len(env.body_pos_w), len(env.joint_pos)
-    # the torso terms on 3- and 4-vectors in Python floats: cheaper than NumPy calls
-    px, py, pz = env.body_pos_w[a].tolist()
-    rx, ry, rz = env.ref_body_pos_w[a].tolist()
-    qw, qx, qy, qz = env.body_quat_w[a].tolist()
-    sw, sx, sy, sz = env.ref_body_quat_w[a].tolist()
+
+    Reads the env's per-step quantities (``MeshMimicEnv._read_step``). One buffer holds the
+    soft-limit middle minus ``q`` (turned into ``max(|m - q| - h, 0)``), the vector ``ref -
+    robot`` over the readout's :data:`~meshmimic_envs.envs.readout.ERROR_BLOCKS` and ``a_t -
+    a_{t-1}`` (squared in place), then the products of each body's quaternion with the
+    reference's ``q^ref_b`` and ``k q^ref_b``; one ``reduceat`` sums every block. The torso terms
+    run on Python floats."""
+    f, ref = env.frame, env.ref
+    nb, nj = len(env.body_ids), len(env.joint_pos)
+    px, py, pz, qw, qx, qy, qz = env._floats[:7]  # robot torso position, quaternion (wxyz)
+    rx, ry, rz, sw, sx, sy, sz = env.ref_anchor_floats[:7]
     anchor_dot = min(abs(sw * qw + sx * qx + sy * qy + sz * qz), 1.0)
-    d_pos = env.ref_rel_body_pos_w - env.body_pos_w
-    d_lin = env.ref_body_lin_vel_w - env.body_lin_vel_w
-    d_ang = env.ref_body_ang_vel_w - env.body_ang_vel_w
-    # angle(q^rel_b, q_b)^2 summed in Python floats over the B dot products (one NumPy product
-    # and one reduction instead of five calls)
+    np.subtract(env._diff_ref[f], env.readout.differences, out=env._diff_part)  # body pos: -p_b
+    env._error_pos += env.ref_rel_body_pos_w  # p^rel_b - p_b
+    np.subtract(env.action, env.prev_action, out=env._action_part)
+    sq = env._square_part
+    np.multiply(sq, sq, out=sq)
+    limit = env._limit_part
+    np.abs(limit, out=limit)
+    limit -= env.soft_joint_half
+    np.maximum(limit, 0.0, out=limit)
+    np.multiply(ref.body_quat_yaw_basis[f], env._body_quat_w2, out=env._quat_part)
+    sums = np.add.reduceat(env._sq, env._sum_starts).tolist()
+    limit_excess, joint_pos, joint_vel, body_pos, lin_vel, ang_vel, action_rate = sums[:7]
+    # <q^rel_b, q_b> = cos(dyaw/2) <q^ref_b, q_b> + sin(dyaw/2) <k q^ref_b, q_b>
+    ch, sh = env.yaw_half_cos_sin
     ori_sq = 0.0
-    for dot in np.add.reduce(env.ref_rel_body_quat_w * env.body_quat_w, 1).tolist():
-        angle = 2.0 * math.acos(min(abs(dot), 1.0))
+    for a, b in zip(sums[7::2], sums[8::2], strict=True):
+        angle = 2.0 * math.acos(min(abs(ch * a + sh * b), 1.0))
         ori_sq += angle * angle
-    d_q, d_dq = ref.joint_pos[f] - env.joint_pos, ref.joint_vel[f] - env.joint_vel
-    return {
+    errors = {
         "anchor_pos": (rx - px) ** 2 + (ry - py) ** 2 + (rz - pz) ** 2,
         "anchor_ori": (2.0 * math.acos(anchor_dot)) ** 2,
-        "body_pos": float(np.vdot(d_pos, d_pos)) / nb,
+        "body_pos": body_pos / nb,
         "body_ori": ori_sq / nb,
-        "body_lin_vel": float(np.vdot(d_lin, d_lin)) / nb,
-        "body_ang_vel": float(np.vdot(d_ang, d_ang)) / nb,
-        "joint_pos": float(d_q @ d_q) / nj,
-        "joint_vel": float(d_dq @ d_dq) / nj,
+        "body_lin_vel": lin_vel / nb,
+        "body_ang_vel": ang_vel / nb,
+        "joint_pos": joint_pos / nj,
+        "joint_vel": joint_vel / nj,
     }
+    return errors, action_rate, limit_excess
 
 
 def anchor_pos_error_exp(env, std: float) -> float:
@@ -89,23 +103,18 @@ def body_ang_vel_error_exp(env, std: float) -> float:
 
 
 def action_rate_l2(env) -> float:
-    """``||a_t - a_{t-1}||^2``."""
-    d = env.action - env.prev_action
-    return float(d @ d)
+    """``||a_t - a_{t-1}||^2`` (computed with the step's other squared norms)."""
+    return env.action_rate_sq
 
 
 def joint_pos_limits(env) -> float:
     """``sum_j max(q_j - u_j, 0) + max(l_j - q_j, 0)`` (rad) against the soft limits ``[l, u]``,
     as ``sum_j max(|q_j - m_j| - h_j, 0)`` with the soft range's middle ``m`` and half-width
-    ``h`` (a Python loop over 29 floats: cheaper than NumPy calls)."""
-    total = 0.0
-    for q, (mid, half) in zip(env.joint_pos.tolist(), env._soft_joint_mid_half, strict=True):
-        excess = abs(q - mid) - half  # rad, > 0 outside
-        if excess > 0.0:
-            total += excess
-    return total
+    ``h`` (computed with the step's other sums)."""
+    return env.joint_limit_excess
 
 
 def undesired_contacts(env) -> float:
-    """Number of robot bodies other than the feet and hands that touch anything (count)."""
-    return float(env.count_undesired_contacts())
+    """Number of robot bodies other than the feet and hands that touch anything (count), in the
+    contacts of the step's last substep (``env.undesired_contact_count``)."""
+    return float(env.undesired_contact_count)

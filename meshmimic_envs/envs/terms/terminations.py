@@ -16,14 +16,15 @@ def bad_anchor_pos_z(env, threshold: float) -> bool:
 def bad_anchor_ori(env, threshold: float) -> bool:
     """``|g^ref_z - g_z| > threshold`` with ``g = R_a^T (0, 0, -1)`` the gravity direction in the
     torso frame."""
-    a = env.anchor
-    return abs(env.ref.anchor_mat.item(env.frame, 2, 2) - env.body_mat_w.item(a, 2, 2)) > threshold
+    return abs(env.ref.anchor_mat.item(env.frame, 2, 2) - env.anchor_mat_w.item(2, 2)) > threshold
 
 
 def bad_ee_pos_z(env, threshold: float) -> bool:
     """``max_e |z^ref_e - z_e| > threshold`` over the end effectors (feet, hands), m."""
-    ref_z, z = env.ref_body_pos_w[:, 2].tolist(), env.body_pos_w[:, 2].tolist()
-    return max(abs(ref_z[e] - z[e]) for e in env.ee_list) > threshold
+    for ref_z, z in zip(env.ref_ee_pos_z, env.ee_pos_z, strict=True):  # Python floats
+        if abs(ref_z - z) > threshold:
+            return True
+    return False
 
 
 def time_out(env) -> bool:
