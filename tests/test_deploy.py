@@ -583,3 +583,51 @@ def test_cli_deploy_without_a_robot_fails_with_a_message(replay_bundle):
     )
     assert proc.returncode == 2
     assert "no rt/lowstate message within 0.5 s on DDS domain 7" in proc.stderr
+
+
+class _CommandLog:
+    """Passes everything to a real backend and keeps each command's mode and gains."""
+
+    def __init__(self, inner):
+        self.inner, self.commands, self.ctl = inner, [], None
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def send(self, cmd):
+        self.commands.append((self.ctl.mode.value, cmd.kp.copy(), cmd.kd.copy()))
+        self.inner.send(cmd)
+
+
+@pytest.mark.parametrize("kp_scale, stands", [(8.0, True), (1.0, False)])
+def test_stand_up_holds_the_stance_with_its_own_gains(replay_bundle, clip, kp_scale, stands):
+    """With the bundle's (BeyondMimic) gains a PD hold of the stance tips over within 3 s in
+    sim2sim; the stand-up's default gains (kp x 8, kd x 2) hold it; run uses the bundle's."""
+    sim = MujocoSim(SimCfg())  # the bundle's gains, not the stiff test gains
+    sim.reset(qpos_from_clip(clip)[0])
+    log = _CommandLog(LockstepBackend(sim))
+    cfg = ControllerCfg(stand_up_s=3.0, stand_up_kp_scale=kp_scale, auto_run=False)
+    ctl = G1Controller(replay_bundle, log, cfg=cfg)
+    log.ctl = ctl
+    ctl.run(3.0)
+    assert sim.fallen is not stands
+    kp, kd = replay_bundle.metadata.array("kp"), replay_bundle.metadata.array("kd")
+    stand = [c for c in log.commands if c[0] == "stand_up"]
+    assert stand and all(
+        np.allclose(c[1], kp_scale * kp) and np.allclose(c[2], 2 * kd) for c in stand
+    )
+    ctl2, sim2, backend = make_controller(replay_bundle, clip)
+    log2 = _CommandLog(backend)
+    ctl2.backend, log2.ctl = log2, ctl2
+    ctl2.run(0.5)
+    run = [c for c in log2.commands if c[0] == "run"]
+    assert run and all(np.allclose(c[1], kp) and np.allclose(c[2], kd) for c in run)
+
+
+def test_qvel_from_clip_is_the_env_reference_state(flat_scene):
+    from meshmimic_envs.clips.kinematics import qvel_from_clip
+    from meshmimic_envs.envs.tracking import MeshMimicEnv
+
+    env = MeshMimicEnv(scene_dir=flat_scene, play=True)
+    np.testing.assert_allclose(qvel_from_clip(env.scene.clip), env.ref.qvel, atol=1e-9)
+    env.close()

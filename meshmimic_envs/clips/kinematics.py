@@ -186,3 +186,16 @@ def qpos_from_clip(clip: Clip) -> np.ndarray:
         raise InvalidClip(f"clip joint_names differ from the G1 order {list(g1.JOINT_NAMES)}")
     i = clip.body_index(g1.ROOT_BODY)
     return np.concatenate([clip.body_pos_w[:, i], clip.body_quat_w[:, i], clip.joint_pos], axis=1)
+
+
+def qvel_from_clip(clip: Clip) -> np.ndarray:
+    """``(T, 35)`` MuJoCo qvel of a G1 clip: the ``pelvis`` linear velocity (world), its angular
+    velocity (pelvis frame, MuJoCo's free-joint convention), then the joint velocities; m/s, rad/s.
+
+    The same state the env's reference-state initialisation starts from."""
+    qpos = qpos_from_clip(clip)
+    i = clip.body_index(g1.ROOT_BODY)
+    quat = clip.body_quat_w[:, i]
+    ang_w = clip.body_ang_vel_w[:, i]
+    ang_b = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).inv().apply(ang_w)
+    return np.concatenate([clip.body_lin_vel_w[:, i], ang_b, clip.joint_vel], axis=1)[: len(qpos)]

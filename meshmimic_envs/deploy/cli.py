@@ -67,10 +67,17 @@ def _deploy(args) -> int:
     bundle = load_bundle(args.bundle)
     clip = _load_clip(args.clip)[0] if args.clip else None
     safety = SafetyCfg(stale_timeout_s=args.stale_timeout, max_tilt_rad=args.max_tilt)
-    cfg = ControllerCfg(stand_up_s=args.stand_up, command_hz=args.command_hz, safety=safety)
+    cfg = ControllerCfg(
+        stand_up_s=args.stand_up,
+        stand_up_kp_scale=args.stand_up_kp_scale,
+        stand_up_kd_scale=args.stand_up_kd_scale,
+        command_hz=args.command_hz,
+        safety=safety,
+    )
     sim_proc = None
     if args.backend == "sim2sim":
         from meshmimic_envs.clips import qpos_from_clip
+        from meshmimic_envs.clips.kinematics import qvel_from_clip
         from meshmimic_envs.deploy.backends.dds_sim import DdsSimCfg, start_simulator
         from meshmimic_envs.deploy.backends.mujoco_sim import SimCfg
 
@@ -91,7 +98,8 @@ def _deploy(args) -> int:
             sync=args.sync,
             lockstep_command_hz=args.command_hz,
         )
-        sim_proc = start_simulator(sim_cfg, qpos_from_clip(ref)[0], scene=args.scene)
+        qvel0 = qvel_from_clip(ref)[0] if args.sim_start == "reference" else None
+        sim_proc = start_simulator(sim_cfg, qpos_from_clip(ref)[0], scene=args.scene, qvel0=qvel0)
         domain = sim_cfg.domain_id
     else:
         domain = args.domain if args.domain is not None else 0
@@ -179,6 +187,18 @@ def register(sub) -> None:
     )
     d.add_argument("--stand-up", type=float, default=2.0, help="stand-up ramp, s (default 2)")
     d.add_argument(
+        "--stand-up-kp-scale",
+        type=float,
+        default=8.0,
+        help="stand-up stiffness x the bundle's kp (default 8; run uses the bundle's)",
+    )
+    d.add_argument(
+        "--stand-up-kd-scale",
+        type=float,
+        default=2.0,
+        help="stand-up damping x the bundle's kd (default 2)",
+    )
+    d.add_argument(
         "--command-hz", type=float, default=500.0, help="motor command rate, Hz (default 500)"
     )
     d.add_argument(
@@ -204,6 +224,14 @@ def register(sub) -> None:
     )
     d.add_argument(
         "--sim-delay", type=float, default=0.004, help="sim2sim: motor delay, s (default 0.004)"
+    )
+    d.add_argument(
+        "--sim-start",
+        choices=("rest", "reference"),
+        default="rest",
+        help="sim2sim: the robot starts in the clip's first pose at rest (default), or moving "
+        "with the clip's first-frame velocities like the env's reference-state initialisation "
+        "(a clip that starts mid-stride; use with --stand-up 0)",
     )
     d.add_argument(
         "--wait", type=float, default=10.0, help="seconds to wait for the first LowState"

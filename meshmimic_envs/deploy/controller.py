@@ -10,7 +10,8 @@ States and transitions (each logged on ``meshmimic.deploy`` and kept in
 
 - ``idle``: no commands are sent (the motors keep whatever mode they are in).
 - ``stand_up``: PD targets move linearly from the measured pose to the reference's first frame over
-  ``stand_up_s``, with the bundle's gains.
+  ``stand_up_s``, with the bundle's gains times ``stand_up_kp_scale`` / ``stand_up_kd_scale``
+  (``run`` uses the bundle's gains).
 - ``run``: every ``500 / control_hz`` command ticks the observation is built, the ONNX policy runs
   and the PD target becomes ``q0 + action_scale * clip(action)``; between policy steps the same
   target is re-sent, so the motors get a command every 2 ms. The reference frame advances by one per
@@ -56,6 +57,13 @@ class ControllerCfg:
 
     stand_up_s: float = 2.0
     """Duration of the ramp to the reference's first frame, s (0: straight to run)."""
+    stand_up_kp_scale: float = 8.0
+    """Stand-up stiffness relative to the bundle's kp (unitless). The BeyondMimic gains are made
+    for a policy that compensates gravity and balances: in sim2sim a PD hold of the stance with
+    them tips over after 1.4 s (x 4: 1.8 s; x 8 holds), so the ramp, which has no policy yet,
+    holds the robot stiffer."""
+    stand_up_kd_scale: float = 2.0
+    """Stand-up damping relative to the bundle's kd (unitless)."""
     auto_run: bool = True
     """Enter ``run`` when the stand-up ramp ends (else stay in ``stand_up`` until
     :meth:`G1Controller.run_policy`)."""
@@ -226,12 +234,15 @@ class G1Controller:
         self.backend.send(MotorCommand.damping(q, self.cfg.safety.damping_kd_factor * self.kd))
 
     def _send_target(self, state: RobotState) -> None:
+        kp, kd = self.kp, self.kd
+        if self.mode == Mode.STAND_UP:
+            kp, kd = self.cfg.stand_up_kp_scale * kp, self.cfg.stand_up_kd_scale * kd
         q_cmd = self.safety.clamp_target(
-            self.target, self.prev_command, state, self.kp, self.kd, self.command_dt
+            self.target, self.prev_command, state, kp, kd, self.command_dt
         )
         self.prev_command = q_cmd
         z = np.zeros_like(q_cmd)
-        self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=self.kp, kd=self.kd, tau=z))
+        self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=kp, kd=kd, tau=z))
 
     def _policy_step(self, state: RobotState, now: float) -> bool:
         """One policy step; False if it faulted."""

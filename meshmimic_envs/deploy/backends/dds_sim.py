@@ -63,11 +63,14 @@ class DdsSimulator:
     """A :class:`MujocoSim` behind DDS (see the module docstring). Call :meth:`serve` in its own
     process."""
 
-    def __init__(self, cfg: DdsSimCfg, qpos0: np.ndarray, terrain=None):
+    def __init__(self, cfg: DdsSimCfg, qpos0: np.ndarray, terrain=None, qvel0=None):
         self.cfg = cfg
         self.s = sdk2.init_dds(cfg.domain_id, cfg.interface)
         self.sim = MujocoSim(cfg.sim, terrain=terrain)
-        self.sim.reset(np.asarray(qpos0, dtype=np.float64))
+        self.sim.reset(
+            np.asarray(qpos0, dtype=np.float64),
+            None if qvel0 is None else np.asarray(qvel0, dtype=np.float64),
+        )
         self._closed = False
         self._inbox: list = []
         self._lock = threading.Lock()
@@ -204,7 +207,7 @@ class DdsSimulator:
         sdk2.retire(self._cmd_sub, self._state_pub, self._odom_pub)
 
 
-def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results) -> None:
+def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results, qvel0=None) -> None:
     import sys
 
     sys.stdout = sys.stderr  # the SDK prints reader errors; the parent's stdout may carry JSON
@@ -214,7 +217,7 @@ def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results) -> None:
             from meshmimic_envs.scenes import load_scene
 
             terrain = load_scene(scene).terrain
-        sim = DdsSimulator(cfg, qpos0, terrain=terrain)
+        sim = DdsSimulator(cfg, qpos0, terrain=terrain, qvel0=qvel0)
         ready.set()
         results.put(sim.serve(stop))
     except BaseException as exc:  # report, so the parent does not wait forever
@@ -231,6 +234,7 @@ class SimulatorProcess:
         qpos0: np.ndarray,
         scene: str | None = None,
         *,
+        qvel0: np.ndarray | None = None,
         ready_timeout_s: float = 60.0,
     ):
         ctx = mp.get_context("spawn")
@@ -239,7 +243,7 @@ class SimulatorProcess:
             target=_serve_process,
             name="meshmimic-sim2sim",
             daemon=True,
-            args=(cfg, np.asarray(qpos0), scene, self._ready, self._stop, self._results),
+            args=(cfg, np.asarray(qpos0), scene, self._ready, self._stop, self._results, qvel0),
         )
         self.process.start()
         if not self._ready.wait(ready_timeout_s):
@@ -264,11 +268,15 @@ class SimulatorProcess:
 
 
 def start_simulator(
-    cfg: DdsSimCfg | None = None, qpos0: np.ndarray | None = None, scene: str | None = None
+    cfg: DdsSimCfg | None = None,
+    qpos0: np.ndarray | None = None,
+    scene: str | None = None,
+    qvel0: np.ndarray | None = None,
 ) -> SimulatorProcess:
-    """Start the DDS simulator in a child process (robot at ``qpos0``, default: G1 stance)."""
+    """Start the DDS simulator in a child process (robot at ``qpos0``, default: G1 stance; moving
+    with ``qvel0``, default: at rest)."""
     from meshmimic_envs.robots import g1
 
     return SimulatorProcess(
-        cfg or DdsSimCfg(), g1.default_qpos() if qpos0 is None else qpos0, scene
+        cfg or DdsSimCfg(), g1.default_qpos() if qpos0 is None else qpos0, scene, qvel0=qvel0
     )
