@@ -215,6 +215,7 @@ class MeshMimicEnv(gym.Env):
         self.action = np.zeros(len(g1.JOINT_NAMES))
         self.prev_action = np.zeros(len(g1.JOINT_NAMES))
         self.frame = 0
+        self._last_frame = self.ref.num_frames - 1
         self._reset_physics(0, noise=False)
         self._build_observation_layout()
         self._error_keys = ["error_" + k for k in self.errors]
@@ -376,14 +377,16 @@ class MeshMimicEnv(gym.Env):
                 g for g, other in gather.items() if len(other) > len(members) >= 1
                 and set(members) <= set(other) and len(set(other)) == len(other)
             ]
-            if not supersets:
-                self._obs_concat.append((group, members))
+            if not supersets:  # None: all the terms, in order (the list of values as it is)
+                every = members == list(range(len(sizes)))
+                self._obs_concat.append((group, None if every else members))
                 continue
             source = max(supersets, key=lambda g: len(gather[g]))
             starts = np.cumsum([0] + [sizes[k] for k in gather[source]])
             at = {k: starts[i] for i, k in enumerate(gather[source])}
             index = np.concatenate([np.arange(at[k], at[k] + sizes[k]) for k in members])
             self._obs_take.append((group, source, index))
+        self._obs_calls = [term for term, _ in self._obs_terms]
         self._obs_noise_plan = [
             (group, noise[0], noise[1], noise[2], np.zeros(len(noise[1]), np.float32))
             for group, noise in self._obs_noise.items()
@@ -448,6 +451,26 @@ class MeshMimicEnv(gym.Env):
         self._ref_ee_z = ref.body_pos_w[:, self.ee_list, 2].tolist()
 
     @property
+    def ref_body_pos_w(self) -> np.ndarray:
+        """Reference positions of the tracked bodies at ``frame`` ``(B, 3)`` m (a view)."""
+        return self.ref.body_pos_w[self.frame]
+
+    @property
+    def ref_body_quat_w(self) -> np.ndarray:
+        """Reference orientations at ``frame`` ``(B, 4)`` wxyz (a view)."""
+        return self.ref.body_quat_w[self.frame]
+
+    @property
+    def ref_body_lin_vel_w(self) -> np.ndarray:
+        """Reference linear velocities at ``frame`` ``(B, 3)`` m/s (a view)."""
+        return self.ref.body_lin_vel_w[self.frame]
+
+    @property
+    def ref_body_ang_vel_w(self) -> np.ndarray:
+        """Reference angular velocities at ``frame`` ``(B, 3)`` rad/s (a view)."""
+        return self.ref.body_ang_vel_w[self.frame]
+
+    @property
     def body_mat_w(self) -> np.ndarray:
         """Rotation matrices of the tracked bodies ``(B, 3, 3)`` (a copy, made on each access)."""
         return self.data.xmat.take(self.body_ids, 0).reshape(-1, 3, 3)
@@ -492,10 +515,6 @@ class MeshMimicEnv(gym.Env):
         ``(i, j)`` is column ``i`` of ``R_a`` dot column ``j`` of ``R^ref_a``) and ``R_p^T v_p``.
         Then the errors (:func:`~meshmimic_envs.envs.terms.rewards.step_errors`)."""
         f, ref = self.frame, self.ref
-        self.ref_body_pos_w = ref.body_pos_w[f]
-        self.ref_body_quat_w = ref.body_quat_w[f]
-        self.ref_body_lin_vel_w = ref.body_lin_vel_w[f]
-        self.ref_body_ang_vel_w = ref.body_ang_vel_w[f]
         s = self._floats = self.readout.scalars.tolist()
         # torso position, then columns x, y, z of R_a: R_a[0, :] = (x0, y0, z0), ...
         px, py, pz = s[0:3]
@@ -577,7 +596,7 @@ class MeshMimicEnv(gym.Env):
             return 0
         g = d.contact.geom  # (ncon, 2) geom ids
         hit = self._undesired_geom.take(g)
-        if not np.count_nonzero(hit):  # the common case: only feet and hands touch
+        if not np.logical_or.reduce(hit, axis=None):  # the common case: only feet and hands touch
             return 0
         return len(set(self._geom_bodyid.take(g[hit]).tolist()))
 
@@ -639,12 +658,13 @@ class MeshMimicEnv(gym.Env):
         else:
             ctrl = self.default_joint_pos + self.action_scale * self.action
             self.data.ctrl[self.ctrl_index] = ctrl
-        if self.randomizer.cfg.enabled and self.randomizer.maybe_push(
+        # next_push_time is inf without randomisation
+        if self.data.time >= self.randomizer.next_push_time and self.randomizer.maybe_push(
             self.data, self.np_random, self.root_qvel
         ):  # the velocity changed: redo the forward half of the first substep
             mujoco.mj_step1(self.model, self.data)
         self._advance()
-        self.frame = min(self.frame + 1, self.ref.num_frames - 1)
+        self.frame = min(self.frame + 1, self._last_frame)
         self._read_step()
         return self._evaluate()
 
@@ -704,13 +724,17 @@ class MeshMimicEnv(gym.Env):
         self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
-        values = [term(self) for term, _ in self._obs_terms]
-        out = {}
+        values = [term(self) for term in self._obs_calls]
+        out = dict.fromkeys(self._obs_gather)  # the groups in their configured order
         for group, members in self._obs_concat:
             # one concatenate per group, cast to float32 as it copies: a new array
             out[group] = (
-                np.concatenate([values[k] for k in members], dtype=np.float32, casting="same_kind")
-                if members
+                np.concatenate(
+                    values if members is None else [values[k] for k in members],
+                    dtype=np.float32,
+                    casting="same_kind",
+                )
+                if members != []
                 else np.zeros(0, np.float32)
             )
         for group, source, index in self._obs_take:  # a group of another group's terms
@@ -721,7 +745,7 @@ class MeshMimicEnv(gym.Env):
             np.multiply(twice, draw, out=draw)
             draw -= half
             out[group][span] += draw
-        return {group: out[group] for group in self._obs_gather}
+        return out
 
     # ---------------------------------------------------------------- rendering
     def render(self):

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 def bad_anchor_pos_z(env, threshold: float) -> bool:
     """``|z^ref_a - z_a| > threshold``: torso height error, m."""
-    a = env.anchor
-    return abs(env.ref_body_pos_w.item(a, 2) - env.body_pos_w.item(a, 2)) > threshold
+    ref_z = env.ref.body_pos_w.item(env.frame, env.anchor, 2)
+    return abs(ref_z - env.anchor_pos_w.item(2)) > threshold
 
 
 def bad_anchor_ori(env, threshold: float) -> bool:
