@@ -103,7 +103,10 @@ class ReconstructCfg:
     """Pixel stride of the background cloud, pixels."""
     cloud_frame_stride: int = 4
     """Every this many valid frames give background points (the scene is static), frames."""
-    fit_points: int | None = 60000
+    complete_scene: bool = True
+    """Complete the fitted terrain with the capture's ground z = 0 (floor slabs dropped, boxes
+    extruded to the ground, sides out to their top points; ``reconstruct.scene``)."""
+    fit_points: int | None = 20000
     """Most background points the terrain fit sees (an even random subsample; None: all)."""
     sdf_margin: float | None = 0.3
     """The penetration TSDF covers the body's surface points grown by this margin (None: the whole

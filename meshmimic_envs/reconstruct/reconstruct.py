@@ -47,6 +47,7 @@ from meshmimic_envs.reconstruct.config import ReconstructCfg
 from meshmimic_envs.reconstruct.contact import contact_pixels
 from meshmimic_envs.reconstruct.losses import GridSdf, Problem
 from meshmimic_envs.reconstruct.optimize import evaluate, minimize
+from meshmimic_envs.reconstruct.scene import complete_terrain
 
 Mode = Literal["raw", "align", "full"]
 FOOT_PARTS = ("left_foot", "right_foot")
@@ -122,6 +123,8 @@ def build_scene(
     name: str,
     *,
     sdf_bounds: np.ndarray | None = None,
+    viewpoint: np.ndarray | None = None,
+    pixel_angle: float = 0.0,
 ):
     """Terrain primitives and TSDF of the metric background cloud inside ``bounds`` (2, 3).
 
@@ -145,6 +148,15 @@ def build_scene(
         fit_p, fit_n = points_w[pick], normals_w[pick]
     try:
         terrain = fit_terrain(fit_p, fit_n)
+        if cfg.complete_scene:
+            terrain = complete_terrain(
+                terrain,
+                fit_p,
+                fit_n,
+                viewpoint=viewpoint,
+                pixel_angle=pixel_angle,
+                lost_px=1.0,  # the pixel next to the depth edge
+            )
     except InvalidTerrain as exc:  # keep the motion: fall back to the ground plane and say why
         terrain = Terrain(name="ground (fit failed)", ground=True, metadata={"fit_error": str(exc)})
     grid = bounds if sdf_bounds is None else sdf_bounds
@@ -375,7 +387,16 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     sdf_bounds = None
     if cfg.sdf_margin is not None:
         sdf_bounds = body_bounds(world_of(surf, tau, s, c2w_valid), cfg.sdf_margin + cfg.tsdf_voxel)
-    terrain, tsdf = build_scene(s * bg_w, bg_n, bounds, cfg, "reconstruct", sdf_bounds=sdf_bounds)
+    terrain, tsdf = build_scene(
+        s * bg_w,
+        bg_n,
+        bounds,
+        cfg,
+        "reconstruct",
+        sdf_bounds=sdf_bounds,
+        viewpoint=s * c2w_valid[:, :3, 3].mean(axis=0),
+        pixel_angle=1.0 / float(np.mean(np.diag(bundle.intrinsics)[:2])),
+    )
     timings["terrain_s"] = time.perf_counter() - t2
     pb.sdf, pb.sdf_scale = (terrain.sdf if tsdf is None else tsdf.query), s
     pb.sdf_grid = None if tsdf is None else GridSdf(tsdf)
