@@ -13,14 +13,15 @@ so a box comes out shallower than it is. The capture's world frame has its groun
 3. **duplicates**: two boxes whose footprints overlap by more than half of the smaller one's and
    whose tops differ by less than ``merge_dz`` are one box split into two layers by the noise; the
    taller is kept;
-4. **extent**: each side of a box that faces away from the camera moves outwards to the ``extent_quantile`` quantile of its top
-   points (within ``top_tol`` of its top height, normal within 30 deg of vertical, inside its
-   footprint grown by ``search``) along that axis, when the fit's edge lies inside it, and then
-   by the length that the pixel rows lost at its depth edge span on the top. The fit's
-   half-density edge assumes a uniform point density over the top; a grazing view thins it
-   towards the far edge, and at ten degrees one pixel row covers ten centimetres of the top, so
-   the rows dropped with the depth edge (the far edge's flying pixels) cut the box short. Sides
-   never move inwards.
+4. **extent**: each side of a box that faces away from the camera moves outwards to the
+   ``extent_quantile`` quantile of its top points (within ``top_tol`` of its top height, normal
+   within 30 deg of vertical, inside its footprint grown by ``search``) along that axis, when the
+   fit's edge lies inside it, and then by the length that the pixel rows lost at its depth edge
+   span on the top. The fit's half-density edge assumes a uniform point density over the top; a
+   grazing view thins it towards the far edge, and at ten degrees one pixel row covers ten
+   centimetres of the top, so the rows dropped with the depth edge (the far edge's flying pixels)
+   cut the box short. Sides never move inwards; sides facing the camera keep the fit's (wall)
+   edge.
 """
 
 from __future__ import annotations
