@@ -47,10 +47,10 @@ def _cached_scene():
     cache = {}
 
     @functools.wraps(original)
-    def build(points_w, normals_w, bounds, cfg, name):
+    def build(points_w, normals_w, bounds, cfg, name, **kw):
         key = (points_w.shape, float(points_w.sum()), bounds.tobytes(), cfg.pen_sdf, cfg.tsdf_voxel)
         if key not in cache:
-            cache[key] = original(points_w, normals_w, bounds, cfg, name)
+            cache[key] = original(points_w, normals_w, bounds, cfg, name, **kw)
         return cache[key]
 
     rec.build_scene = build
@@ -70,8 +70,11 @@ def main() -> None:
     ap.add_argument("--frames", default="400:1360", help="mocap frames A:B (120 Hz)")
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--noise", default="medium")
-    ap.add_argument("--width", type=int, default=160)
-    ap.add_argument("--height", type=int, default=120)
+    ap.add_argument("--width", type=int, default=320)
+    ap.add_argument("--height", type=int, default=240)
+    ap.add_argument(
+        "--plots", type=Path, default=None, help="folder of the trajectory plots (default OUT/plots)"
+    )
     ap.add_argument("--out", type=Path, default=Path("/tmp/reconstruct_ablation"))
     args = ap.parse_args()
     a, b = (int(x) for x in args.frames.split(":"))
@@ -88,7 +91,6 @@ def main() -> None:
             noise=args.noise,
             seed=seq,
             cam=CameraCfg(width=args.width, height=args.height),
-            points_per_bone=48,
         )
         from meshmimic_envs.capture import save_truth
 
@@ -101,6 +103,7 @@ def main() -> None:
             scale=truth["scale"],
             cam_to_world=truth["cam_to_world"],
             ray_error=truth["ray_error"],
+            terrain=terrain,
         )
         from meshmimic_envs.capture import CaptureBundle
 
@@ -127,7 +130,8 @@ def main() -> None:
                 f"  scale err {1e2 * m['scale_error']:.2f} %",
                 flush=True,
             )
-        _plot(trajectories, motion.fps, args.out / "plots" / f"climb_{seq}.png", f"climb/{seq}")
+        plots = args.plots or args.out / "plots"
+        _plot(trajectories, motion.fps, plots / f"reconstruct_climb_{seq}.png", f"climb/{seq}")
     header = "| variant | " + " | ".join(c[1] for c in COLUMNS) + " |"
     lines = [header, "|" + "---|" * (len(COLUMNS) + 1)]
     for v in VARIANTS:
