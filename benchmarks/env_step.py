@@ -10,7 +10,11 @@
    compiled model and only ``mj_step(model, data, 4)`` is timed (4 substeps = one control step).
    Times are the thread's CPU time (``time.thread_time``), so that waiting for a core that other
    jobs hold is not counted. This runs ``--rounds`` times; medians are printed with the ratio
-   raw_time / env_time (1.0: the env adds nothing; the goal is >= 0.8).
+   raw_time / env_time (1.0: the env adds nothing; the goal is >= 0.8). The raw steps run with the
+   env model's substep options (MuJoCo's sensor stage off, as in the env's substeps: the env
+   evaluates its sensors once per control step, inside its own time). A last pass times the
+   phases of ``env.step`` apart (thread CPU time around ``MeshMimicEnv._advance``, its contact
+   count, ``_read_step`` and ``_observe``; the clocks add about 2 us a step to that pass).
 3. Wall-clock throughput of gymnasium ``AsyncVectorEnv`` with 1 and 2 worker processes next to the
    single in-process env.
 
@@ -54,10 +58,60 @@ def record(env, acts):
     return states
 
 
-def time_interleaved(env, acts, states, block: int = 25) -> tuple[float, float, float, int]:
-    """Seconds in ``env.step``, in raw ``mj_step`` (same states, a second MjData of the same model)
-    and in resets, alternating blocks of ``block`` steps so that load changes on a shared machine
-    hit both."""
+class _Clock:
+    """Wraps the method ``name`` of ``env`` and adds up its thread CPU time (``seconds``)."""
+
+    def __init__(self, env, name: str):
+        self.env, self.name, self.method, self.seconds = env, name, getattr(env, name), 0.0
+        setattr(env, name, self)
+
+    def __call__(self):
+        t0 = time.thread_time()
+        out = self.method()
+        self.seconds += time.thread_time() - t0
+        return out
+
+    def remove(self):
+        delattr(self.env, self.name)  # the class's method again
+
+
+def time_phases(env, acts) -> dict[str, float]:
+    """Seconds per step in each phase of ``env.step`` (one pass over ``acts``, resets apart)."""
+    names = ("_advance", "count_undesired_contacts", "_read_step", "_observe")
+    clocks = {n: _Clock(env, n) for n in names}
+    env.reset(seed=0)
+    total = 0.0
+    pc = time.thread_time
+    for a in acts:
+        t0 = pc()
+        _, _, term, trunc, _ = env.step(a)
+        total += pc() - t0
+        if term or trunc:
+            kept = {n: c.seconds for n, c in clocks.items()}
+            env.reset()  # its forward, _read_step and _observe do not count
+            for n, c in clocks.items():
+                c.seconds = kept[n]
+    for c in clocks.values():
+        c.remove()
+    sec = {n: c.seconds / len(acts) for n, c in clocks.items()}
+    contacts = sec["count_undesired_contacts"]
+    return {
+        "MuJoCo (mj_step2, mj_step, mj_step1, readout sensors)": sec["_advance"] - contacts,
+        "contact scan (between the last substep's halves)": contacts,
+        "_read_step (readout floats, re-anchoring, torso frame, errors)": sec["_read_step"],
+        "rewards, terminations, info": total / len(acts)
+        - sec["_advance"]
+        - sec["_read_step"]
+        - sec["_observe"],
+        "_observe (13 terms, concatenate, policy gather, noise)": sec["_observe"],
+        "step total": total / len(acts),
+    }
+
+
+def time_interleaved(env, acts, states, block: int = 25):
+    """Seconds in ``env.step``, in its physics part, in raw ``mj_step`` (same states, a second
+    MjData of the same model) and in resets, alternating blocks of ``block`` steps so that load
+    changes on a shared machine hit both."""
     m, n = env.model, env.cfg.decimation
     raw = mujoco.MjData(m)
     env.reset(seed=0)
@@ -153,6 +207,9 @@ def main(argv=None) -> int:
         f"{(env_t - raw_t) / n * 1e6:.1f} us/step; {resets} resets per run, "
         f"{statistics.median(reset_s) / max(resets, 1) * 1e3:.2f} ms each"
     )
+    print("phases of env.step (us/step, one more pass with clocks):")
+    for name, sec in time_phases(env, acts).items():
+        print(f"  {name:66s}{sec * 1e6:8.1f}")
     if not args.no_vector:
         fn = functools.partial(make_env, args.scene, args.scene_dir)
         single = single_throughput(env, args.vec_steps)
