@@ -318,3 +318,58 @@ def test_infeasible_qp_falls_back_to_soft_anchors_and_no_deeper_penetration(stan
     after = np.asarray(terrain.sdf(kin.collision_points())[0]) - kin.point_radius
     inside = before < 0
     assert inside.any() and np.all(after[inside] >= before[inside] - 1e-3)
+
+
+@pytest.fixture(scope="module")
+def vault():
+    """SV1's authored one-handed vault (the left hand planted on the 55 cm box for 0.26 s) and its
+    box, solved at 50 Hz with and without hand anchoring."""
+    from meshmimic_envs.scenes.build import source_motion_and_terrain
+    from meshmimic_envs.scenes.recipes import scene_recipe
+
+    motion, terrain, _ = source_motion_and_terrain(scene_recipe("SV1"))
+    runs = {
+        anchor: retarget_detailed(motion, terrain, RetargetCfg(solve_fps=50.0, anchor_hands=anchor))
+        for anchor in (True, False)
+    }
+    return terrain, runs
+
+
+def _wrist_positions(qpos: np.ndarray, h: int) -> np.ndarray:
+    kin = G1Kinematics()
+    out = []
+    for q in qpos:
+        kin.set(q)
+        out.append(kin.body_pose(kin.hand_bodies[h])[0])
+    return np.array(out)
+
+
+def test_supporting_hand_is_held_while_the_human_hand_is_planted(vault):
+    """Known answer: from the frame after the robot's left hand touches the box top (clearance <
+    anchor_touch_distance) to the end of the human's hand contact, its wrist yaw link stays where
+    it touched down, to < 1 mm; without hand anchoring the same wrist slides over 1 cm there."""
+    terrain, runs = vault
+    res = runs[True]
+    human = np.flatnonzero(res.human_contacts[:, 2])
+    assert len(human) >= 10 and np.all(np.diff(human) == 1)  # one plant, >= 0.2 s at 50 Hz
+    assert not res.human_contacts[:, 3].any()  # the right hand never supports
+    clear = end_effector_clearance(res.qpos, terrain)[:, 2]
+    touch = next(t for t in human if clear[t - 1] < RetargetCfg().anchor_touch_distance)
+    held = np.arange(touch, human[-1] + 1)
+    assert len(held) >= 10
+    wrist = _wrist_positions(res.qpos, 0)
+    assert np.linalg.norm(wrist[held] - wrist[touch - 1], axis=1).max() < 1e-3
+    assert np.all(clear[held] < 0.02)  # the palm stays on the top while the wrist turns
+    assert res.robot_contacts[:, 2].sum() >= 10 and not res.robot_contacts[:, 3].any()
+    assert res.metrics(terrain)["penetration_max_m"] <= 0.01
+    free = _wrist_positions(runs[False].qpos, 0)
+    assert np.linalg.norm(free[held] - free[touch - 1], axis=1).max() > 0.01
+
+
+def test_unreproduced_hand_contact_lowers_hand_preservation(vault):
+    """The vault's planted hand: kept (near and still) with hand anchoring; without it the wrist
+    slides over the top and the hand contact preservation drops."""
+    terrain, runs = vault
+    kept = runs[True].metrics(terrain)["contact_preservation_hands"]
+    slid = runs[False].metrics(terrain)["contact_preservation_hands"]
+    assert kept >= 0.9 and slid < kept - 0.2

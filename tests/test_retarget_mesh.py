@@ -211,3 +211,28 @@ def test_penetration_correction_through_a_tsdf_matches_the_exact_sdf():
     _, off_exact = correct_penetration(q, box.sdf, tolerance=0.005, sigma=0.0, kin=kin)
     np.testing.assert_allclose(off_exact[:, 2], 0.03 - DEFAULT_CLEARANCE - 0.005, atol=1e-4)
     np.testing.assert_allclose(off_tsdf, off_exact, atol=3e-3)
+
+
+def test_hand_contact_preservation_needs_the_hand_near_and_still():
+    """A box top 5 mm under the default pose's left hand: a human left-hand contact is kept while
+    the robot's hand rests on it, and lost when the hand slides along it at 0.5 m/s (> 0.3 m/s),
+    though it stays 5 mm above the top (OmniRetarget's distance-only test would keep it)."""
+    kin = G1Kinematics()
+    kin.set(g1.default_qpos())
+    idx = kin.hand_points[0]
+    low = float((kin.collision_points()[idx, 2] - kin.point_radius[idx]).min())
+    top = low - 0.005
+    box = Box(center=(0.8, 0.22, top / 2), half_extents=(0.7, 0.05, top / 2))  # x 0.1..1.5 m
+    terrain = Terrain.from_boxes([box], name="hand_rest")
+    contacts = np.zeros((10, 4), dtype=bool)
+    contacts[:, 2] = True
+    still = retarget_metrics(_still(10), 30.0, terrain, contacts)
+    assert still["contact_preservation_hands"] == 1.0 and still["contact_preservation"] == 1.0
+    slow = retarget_metrics(_still(10, vx=0.2), 30.0, terrain, contacts)
+    assert slow["contact_preservation_hands"] == 1.0  # 0.2 m/s: slow enough to count as resting
+    sliding = retarget_metrics(_still(10, vx=0.5), 30.0, terrain, contacts)
+    assert sliding["contact_preservation_hands"] == 0.0 and sliding["contact_preservation"] == 0.0
+    # the feet keep OmniRetarget's distance-only test (their sliding has its own metric)
+    contacts[:, :2] = True
+    sliding = retarget_metrics(_still(10, vx=0.5), 30.0, Terrain.flat(), contacts)
+    assert sliding["contact_preservation_feet"] == 1.0 and sliding["foot_sliding_fraction"] == 1.0

@@ -73,10 +73,14 @@ class RetargetCfg:
     anchor_stance: bool = True
     """Hard-fix the pose of a foot the human keeps in contact (once the robot foot is on the
     surface)."""
+    anchor_hands: bool = True
+    """Hard-fix the position (not the orientation: the wrist may turn about the planted hand) of a
+    supporting hand while the human hand is in contact, once the robot hand is on the surface."""
     anchor_touch_distance: float = 0.02
-    """A robot foot is on the surface when its lowest collision point is this close, m."""
+    """A robot foot or hand is on the surface when its lowest collision point was this close on
+    the previous frame, m."""
     soften_on_infeasible: bool = True
-    """If a QP is infeasible, retry it with stance anchoring as a penalty, then also with
+    """If a QP is infeasible, retry it with foot and hand anchoring as a penalty, then also with
     penetrating spheres only kept from going deeper, before raising."""
     solver: str = "clarabel"
     """QP solver name for ``qpsolvers.solve_qp`` (clarabel, osqp, proxsuite, daqp, quadprog...)."""

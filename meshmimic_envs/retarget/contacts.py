@@ -45,12 +45,22 @@ def _height(terrain, points: np.ndarray) -> np.ndarray:
 
 
 def human_contact_labels(
-    keypoints: np.ndarray, fps: float, terrain, cfg: RetargetCfg
+    keypoints: np.ndarray,
+    fps: float,
+    terrain,
+    cfg: RetargetCfg,
+    *,
+    hand_speed: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(T, 4)`` bool contacts of the (scaled) human keypoints (T, K, 3) on ``terrain``.
 
     Foot: (toe height < ``foot_contact_height`` and toe slow) or (ankle height <
-    ``ankle_contact_height`` and ankle slow). Hand: wrist height < ``hand_contact_height`` and slow.
+    ``ankle_contact_height`` and ankle slow). Hand: wrist height < ``hand_contact_height`` and slow,
+    the speed taken from ``hand_speed`` ((T, 2) m/s, left and right) when given, else from the
+    keypoints. The retargeter passes the unscaled wrist speed times the scale: the scaling centre
+    moves from the feet to a supporting hand and back (:func:`mapping.foot_anchor`), which makes a
+    planted hand move in the scaled motion (0.2-0.4 m/s in the vaults, where the authored wrist is
+    still for 0.25 s).
     """
     cols = []
     for ankle, toe in FOOT_PARTS:
@@ -62,12 +72,10 @@ def human_contact_labels(
             horizontal_speed(pa, fps) < cfg.contact_speed
         )
         cols.append(toe_c | ank_c)
-    for hand in HAND_PARTS:
+    for h, hand in enumerate(HAND_PARTS):
         ph = keypoints[:, KEYPOINT_PARTS.index(hand)]
-        cols.append(
-            (_height(terrain, ph) < cfg.hand_contact_height)
-            & (horizontal_speed(ph, fps) < cfg.contact_speed)
-        )
+        speed = horizontal_speed(ph, fps) if hand_speed is None else hand_speed[:, h]
+        cols.append((_height(terrain, ph) < cfg.hand_contact_height) & (speed < cfg.contact_speed))
     return clean_labels(np.stack(cols, axis=1))
 
 

@@ -10,8 +10,11 @@ contacts.
 - foot sliding: over steps ``t-1 -> t`` where the human foot is in contact at both frames, the
   robot toe's horizontal speed ``||(p_t - p_{t-1})_xy|| fps``; the fraction of those steps faster
   than 1 cm/s and the mean speed (m/s);
-- contact preservation: fraction of the human's (frame, end effector) contacts where the robot's end
-  effector collision surface is within 2 cm of the terrain;
+- contact preservation: fraction of the human's (frame, end effector) contacts that the robot
+  reproduces: its end effector's collision surface within 2 cm of the terrain (OmniRetarget's test),
+  and for a hand also its wrist's horizontal speed below 0.3 m/s (the robot contact labels' speed),
+  so that a hand sliding over the surface it should rest on is not counted as kept (feet have
+  the sliding metric for that);
 - joint-limit violations: fraction of frames with a joint outside its range, and the largest excess
   (rad);
 - velocity-limit violations: fraction of frame transitions with ``|dq/dt| > v_max``, and the largest
@@ -23,7 +26,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshmimic_envs.retarget.contacts import end_effector_clearance
+from meshmimic_envs.retarget.contacts import (
+    end_effector_clearance,
+    end_effector_positions,
+    horizontal_speed,
+)
 from meshmimic_envs.retarget.kinematics import G1Kinematics
 from meshmimic_envs.retarget.mapping import KEYPOINT_PARTS
 
@@ -33,6 +40,9 @@ SLIDING_SPEED = 0.01
 """A contact foot faster than this slides, m/s."""
 CONTACT_DISTANCE = 0.02
 """A human contact is preserved when the robot's end effector is this close to the terrain, m."""
+HAND_CONTACT_SPEED = 0.3
+"""... and, for a hand, when its wrist's horizontal speed is below this, m/s
+(``RetargetCfg.contact_speed``)."""
 
 
 def penetration_depth(qpos: np.ndarray, terrain, kin: G1Kinematics | None = None) -> np.ndarray:
@@ -76,7 +86,10 @@ def retarget_metrics(
     foot_c = hc[1:, :2] & hc[:-1, :2]
     speeds = toe_speed[foot_c]
     clear = end_effector_clearance(qpos, terrain, kin)  # (T, 4)
-    kept = clear[hc] < CONTACT_DISTANCE
+    reproduced = clear < CONTACT_DISTANCE  # (T, 4)
+    hand_speed = horizontal_speed(end_effector_positions(qpos, kin)[:, 2:], fps)  # (T, 2)
+    reproduced[:, 2:] &= hand_speed < HAND_CONTACT_SPEED
+    kept = reproduced[hc]
     lim = kin.joint_limits
     qj = qpos[:, 7:]
     excess = np.maximum(lim[:, 0] - qj, qj - lim[:, 1]).max(axis=1)
@@ -93,10 +106,10 @@ def retarget_metrics(
         "foot_sliding_mean_speed_mps": float(speeds.mean()) if len(speeds) else 0.0,
         "human_contacts": int(hc.sum()),
         "contact_preservation": float(kept.mean()) if len(kept) else 1.0,
-        "contact_preservation_feet": float(np.mean(clear[:, :2][hc[:, :2]] < CONTACT_DISTANCE))
+        "contact_preservation_feet": float(np.mean(reproduced[:, :2][hc[:, :2]]))
         if hc[:, :2].any()
         else 1.0,
-        "contact_preservation_hands": float(np.mean(clear[:, 2:][hc[:, 2:]] < CONTACT_DISTANCE))
+        "contact_preservation_hands": float(np.mean(reproduced[:, 2:][hc[:, 2:]]))
         if hc[:, 2:].any()
         else 1.0,
         "joint_limit_violation_frames": float(np.mean(excess > 1e-6)),

@@ -3,10 +3,12 @@
 Method (MeshMimic, after OmniRetarget):
 
 1. resample the human to ``cfg.solve_fps`` and scale it by the height ratio (:mod:`mapping`);
-2. label the human's foot and hand contacts with the terrain (:mod:`contacts`);
+2. label the human's foot and hand contacts with the terrain (:mod:`contacts`; hand speeds from the
+   unscaled motion);
 3. per frame, build the interaction mesh of the scaled keypoints and nearby + far terrain samples
    (:mod:`interaction_mesh`) and run the SQP of :mod:`sqp` (Laplacian energy, hard joint-position,
-   joint-velocity, non-penetration and stance-anchoring constraints, trust region), warm-started
+   joint-velocity, non-penetration, stance-foot and supporting-hand anchoring constraints, trust
+   region), warm-started
    from the previous frame: ``cfg.first_frame_iters`` iterations on the first frame,
    ``cfg.iters_per_frame`` after;
 4. correct residual terrain penetration along the SDF gradient (:mod:`penetration`);
@@ -28,10 +30,15 @@ from meshmimic_envs.clips.clip import Clip
 from meshmimic_envs.errors import InvalidMotion, InvalidTerrain
 from meshmimic_envs.human import HumanMotion
 from meshmimic_envs.retarget.config import RetargetCfg
-from meshmimic_envs.retarget.contacts import human_contact_labels, robot_contact_labels
+from meshmimic_envs.retarget.contacts import (
+    horizontal_speed,
+    human_contact_labels,
+    robot_contact_labels,
+)
 from meshmimic_envs.retarget.interaction_mesh import build_interaction_mesh, select_terrain_vertices
 from meshmimic_envs.retarget.kinematics import G1Kinematics
 from meshmimic_envs.retarget.mapping import (
+    HAND_PARTS,
     KEYPOINT_PARTS,
     height_ratio,
     human_keypoints,
@@ -75,8 +82,11 @@ class RetargetResult:
         nearest solved frame: what a scene card reports."""
         from meshmimic_envs.clips.kinematics import qpos_from_clip
 
-        nearest = np.clip(np.round(np.arange(self.clip.num_frames) * self.fps / self.clip.fps), 0,
-                          len(self.qpos) - 1).astype(int)
+        nearest = np.clip(
+            np.round(np.arange(self.clip.num_frames) * self.fps / self.clip.fps),
+            0,
+            len(self.qpos) - 1,
+        ).astype(int)
         return retarget_metrics(
             qpos_from_clip(self.clip),
             self.clip.fps,
@@ -186,7 +196,8 @@ def solve_trajectory(
     num = len(keypoints)
     qpos = np.empty((num, kin.nq))
     anchors: list[tuple[np.ndarray, np.ndarray] | None] = [None, None]
-    foot_clear_prev = np.full(2, np.inf)
+    hand_anchors: list[np.ndarray | None] = [None, None]
+    clear_prev = np.full(4, np.inf)  # feet, hands: lowest collision clearance on the last frame
     frames = range(num)
     if cfg.progress:
         from tqdm import tqdm
@@ -204,7 +215,7 @@ def solve_trajectory(
         goals = FrameGoals()
         for e in range(2):
             if human_contacts[t, e] and cfg.anchor_stance:
-                if anchors[e] is None and t > 0 and foot_clear_prev[e] < cfg.anchor_touch_distance:
+                if anchors[e] is None and t > 0 and clear_prev[e] < cfg.anchor_touch_distance:
                     kin.set(qpos[t - 1])
                     anchors[e] = kin.body_pose(kin.foot_bodies[e])
                 if anchors[e] is None:
@@ -215,7 +226,20 @@ def solve_trajectory(
                 anchors[e] = None
                 if human_contacts[t, e]:
                     goals.landing.append(e)
-        goals.landing += [2 + h for h in range(2) if human_contacts[t, 2 + h]]
+        for h in range(2):
+            # A planted hand: its wrist position only, so the wrist can turn about it in a vault or
+            # a climb; the landing pull stays on, else that turn lifts the palm off the surface.
+            e = 2 + h
+            if human_contacts[t, e]:
+                goals.landing.append(e)
+            if human_contacts[t, e] and cfg.anchor_hands:
+                if hand_anchors[h] is None and t > 0 and clear_prev[e] < cfg.anchor_touch_distance:
+                    kin.set(qpos[t - 1])
+                    hand_anchors[h] = kin.body_pose(kin.hand_bodies[h])[0]
+                if hand_anchors[h] is not None:
+                    goals.position_anchors[kin.hand_bodies[h]] = hand_anchors[h]
+            else:
+                hand_anchors[h] = None
         if t == 0:
             q = solve_frame(
                 kin,
@@ -248,7 +272,7 @@ def solve_trajectory(
         kin.set(q)
         dist, _ = terrain.sdf(kin.collision_points())
         clear = np.asarray(dist) - kin.point_radius
-        foot_clear_prev = np.array([clear[idx].min() for idx in kin.foot_points])
+        clear_prev = np.array([clear[idx].min() for idx in kin.foot_points + kin.hand_points])
     offsets = np.zeros((num, 3))
     if cfg.penetration_correction:
         sdf = correction_sdf(terrain, qpos, cfg, kin)
@@ -291,8 +315,16 @@ def retarget_detailed(
         raw, scale, cfg.scale_about, human_terrain if human_terrain is not None else terrain
     )
     fps = motion.fps
+    # a planted hand is still in the human's own motion, not always in the scaled one (the scaling
+    # centre moves to the hand and back): the hand labels take the unscaled speed times the scale
+    hands = [KEYPOINT_PARTS.index(p) for p in HAND_PARTS]
+    hand_speed = scale * horizontal_speed(raw[:, hands], fps)  # (T, 2) m/s
     contacts_h = human_contact_labels(
-        keypoints, fps, human_terrain if human_terrain is not None else terrain, cfg
+        keypoints,
+        fps,
+        human_terrain if human_terrain is not None else terrain,
+        cfg,
+        hand_speed=hand_speed,
     )
     kin = G1Kinematics()
     start = time.perf_counter()

@@ -12,6 +12,7 @@ Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves,
           |q_j + dq_j - q_prev_j| <= s v_max dt     joint velocity limits w.r.t. the previous frame
           sdf(p) - r + grad^T J_p dq >= margin      non-penetration, collision spheres near terrain
           J_foot dq = (p*, log(R* R^T)) - (p, 0)    stance-foot anchoring (position, orientation)
+          J_hand dq = p* - p                        supporting-hand anchoring (position only)
           |dq_i| <= trust_region                    trust region
 
 ``J_R = kron(L_K, I_3) J_X``. The QP goes to a maintained solver: Clarabel, called directly
@@ -44,6 +45,9 @@ class FrameGoals:
 
     anchors: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     """Foot body id -> (world position (3,), rotation (3, 3)) held fixed (hard equality)."""
+    position_anchors: dict[int, np.ndarray] = field(default_factory=dict)
+    """Hand body id -> world position (3,) of its origin held fixed (hard equality); the body may
+    rotate about it."""
     landing: list[int] = field(default_factory=list)
     """End-effector indices (0, 1 feet; 2, 3 hands) to pull onto the surface (soft)."""
 
@@ -173,6 +177,16 @@ def build_frame_qp(
             a_rows += [jpos, jrot]
             b_rows += [pos_star - pos, rot_err]
             a_names += [f"stance anchor {name} {k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
+    for body, pos_star in goals.position_anchors.items():
+        pos, _ = kin.body_pose(body)
+        jpos, _ = kin.body_pose_jacobian(body)
+        name = kin.model.body(body).name
+        if soft_anchors:
+            add_ls(jpos, -(pos_star - pos), 1e3)
+        else:
+            a_rows.append(jpos)
+            b_rows.append(pos_star - pos)
+            a_names += [f"hand anchor {name} {k}" for k in ("x", "y", "z")]
 
     # bounds: trust region, joint limits, velocity limits
     lb = np.full(nv, -trust_region)
@@ -289,9 +303,9 @@ def solve_frame(
     QP solver's tolerance-level overshoot).
 
     Raises:
-        RetargetFailed: a QP is infeasible (after retries with soft anchors, then also with
-            penetrating spheres only kept from going deeper, if ``cfg.soften_on_infeasible``);
-            the message names the frame and the active constraints.
+        RetargetFailed: a QP is infeasible (after retries with soft foot and hand anchors, then
+            also with penetrating spheres only kept from going deeper, if
+            ``cfg.soften_on_infeasible``); the message names the frame and the active constraints.
     """
     q = np.array(qpos_init, dtype=float, copy=True)
     lim = kin.joint_limits
@@ -313,8 +327,9 @@ def solve_frame(
     for _ in range(iters):
         qp = build(q)
         dq = solve_frame_qp(qp, cfg.solver)
-        # fallbacks, weakest relaxation first: soft stance anchors, then also no-deeper penetration
-        fallbacks = [{"soft_anchors": True}] if goals.anchors else []
+        # fallbacks, weakest relaxation first: soft foot and hand anchors, then also no-deeper
+        # penetration
+        fallbacks = [{"soft_anchors": True}] if goals.anchors or goals.position_anchors else []
         fallbacks.append({"soft_anchors": True, "relax_penetration": True})
         for relax in fallbacks if cfg.soften_on_infeasible else ():
             if dq is not None:
