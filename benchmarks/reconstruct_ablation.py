@@ -1,7 +1,7 @@
 """Ablation of the reconstruction on synthetic captures of climbing sequences.
 
-Rows: raw input (depth-ratio scale, no optimisation), alignment only, full, and full with each loss
-removed.
+Rows: raw input (depth-ratio scale, no optimisation), alignment only, full, full with each loss
+removed, and alignment plus each loss alone.
 Columns are means over the sequences of the metrics of :mod:`meshmimic_envs.reconstruct.metrics`.
 Also writes
 plots of the pelvis trajectory (truth, raw, alignment only, full) per sequence.
@@ -26,7 +26,14 @@ from meshmimic_envs.reconstruct import ReconstructCfg
 
 rec = importlib.import_module("meshmimic_envs.reconstruct.reconstruct")
 
-VARIANTS = ("raw", "align", "full", "-align", "-contact", "-pen", "-smooth", "-foot")
+TERMS = ("align", "contact", "pen", "smooth", "foot")
+VARIANTS = (
+    ("raw", "align", "full")
+    + tuple(f"-{t}" for t in TERMS)
+    + tuple(f"+{t}" for t in TERMS if t != "align")
+)
+"""``-term``: full without that loss; ``+term``: alignment, then refinement with L_align and that
+loss alone (its effect on the metric it targets, without smoothness doing the same work)."""
 COLUMNS = (
     ("w_mpjpe_m", "W-MPJPE mm", 1e3),
     ("wa_mpjpe_m", "WA-MPJPE mm", 1e3),
@@ -61,6 +68,8 @@ def run_variant(bundle, variant: str):
     mode = variant if variant in ("raw", "align", "full") else "full"
     if variant.startswith("-"):
         cfg = cfg.without(variant[1:])
+    elif variant.startswith("+"):
+        cfg = cfg.without(*(t for t in TERMS if t not in ("align", variant[1:])))
     return rec.reconstruct(bundle, cfg, mode=mode)
 
 
@@ -73,7 +82,10 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument(
-        "--plots", type=Path, default=None, help="folder of the trajectory plots (default OUT/plots)"
+        "--plots",
+        type=Path,
+        default=None,
+        help="folder of the trajectory plots (default: OUT/plots)",
     )
     ap.add_argument("--out", type=Path, default=Path("/tmp/reconstruct_ablation"))
     args = ap.parse_args()

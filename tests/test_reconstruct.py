@@ -109,6 +109,8 @@ def _small_problem(seed=0):
     pb.pen_body = t(q_pen.reshape(-1, 3))
     pb.ft_frame = t(np.arange(v), torch.long)
     pb.ft_body = t(q_pen[:, 0])
+    pb.fs_frame_a, pb.fs_frame_b = t([0, 1, 2], torch.long), t([1, 2, 3], torch.long)
+    pb.fs_body_a, pb.fs_body_b = t(q_pen[:3, 1]), t(q_pen[1:, 1])
     pb.sdf, pb.sdf_scale = terrain.sdf, 1.05
     return pb
 

@@ -95,6 +95,11 @@ class ReconstructCfg:
     """A foot is snapped only where its lowest point is within this distance of the surface, m."""
     foot_sigma: float = 0.02
     """Scale of the foot snapping residual, m."""
+    foot_stick_weight: float = 1.0
+    """Weight of the holding part of L_foot (horizontal speed of a snapped foot point between
+    consecutive snapped frames) relative to its snapping part, dimensionless."""
+    foot_stick_sigma: float = 0.1
+    """Scale of the held foot's horizontal speed, m/s."""
 
     chamfer_points: int | None = 300
     """Most person depth points and most camera-facing body points per frame in the Chamfer terms
@@ -136,6 +141,7 @@ class ReconstructCfg:
             "pen_sigma",
             "smooth_sigma",
             "foot_sigma",
+            "foot_stick_sigma",
             "tsdf_voxel",
             "tsdf_truncation",
             "cloud_voxel",

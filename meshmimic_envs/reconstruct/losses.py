@@ -15,13 +15,16 @@ Sec. 3):
   nearest neighbour pairs between camera-facing body points and the person's depth points;
 * ``L_contact = mean rho(max(0, |p - s x_contact| - g) / sigma_c)`` over contact pixel pairs, with
   a dead zone ``g`` of ``contact_gap_px`` pixel footprints (a contact pixel lies next to the body);
-* ``L_pen = mean_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's (T)SDF,
-  over the body surface points within ``pen_active`` of the surface (the others have no gradient);
+* ``L_pen = (1/V) sum_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's
+  (T)SDF, over the body surface points within ``pen_active`` of the surface (the others have no
+  gradient), per frame (``V`` frames);
 * ``L_smooth = mean |a_t|^2 / sigma_a^2``, ``a_t`` the second divided difference of world joints
   (m/s^2, i.e. second differences times fps^2 at a constant rate; the true time steps across dropped
   frames);
-* ``L_foot = mean rho(phi(p_foot) / sigma_f)`` over the lowest foot points of frames where that foot
-  was within ``foot_snap_dist`` of the surface when the term was activated.
+* ``L_foot = mean rho(phi(p_foot) / sigma_f) + w_st mean rho(|v_xy| / sigma_v)`` over the lowest
+  foot points of frames where that foot was within ``foot_snap_dist`` of the surface when the term
+  was activated: snapped onto the surface, and (``v_xy`` the horizontal velocity of that same body
+  point between two consecutive such frames, m/s) held in place while it stays there.
 """
 
 from __future__ import annotations
@@ -136,6 +139,11 @@ class Problem:
     # active foot snapping points: frame index, body point (m, camera frame)
     ft_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
     ft_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    # held feet: the same foot surface point in consecutive frames a and b (m, camera frames)
+    fs_frame_a: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    fs_frame_b: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    fs_body_a: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
+    fs_body_b: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     sdf: SdfFn | None = None
     sdf_grid: GridSdf | None = None  # the same SDF in torch when it is a TSDF (faster)
     sdf_scale: float = 1.0
@@ -186,14 +194,19 @@ def loss_contact(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.
 
 
 def loss_pen(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
-    """TSDF penetration beyond the slack, Huber."""
+    """TSDF penetration beyond the slack, Huber, summed over the points and averaged over the
+    frames.
+
+    Per frame rather than per point: only the few points that penetrate have a residual, and a
+    mean over all the tested points (thousands near the surface) would dilute them to nothing.
+    """
     if pb.sdf is None or not len(pb.pen_frame):
         return tau.sum() * 0.0
     f = pb.pen_frame
     p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.pen_body + tau[f])
     phi = scaled_sdf(p, pb.sdf_grid or pb.sdf, s, pb.sdf_scale)
     depth = torch.relu(-(phi + cfg.pen_slack)) / cfg.pen_sigma
-    return huber(depth, cfg.pen_huber / cfg.pen_sigma).mean()
+    return huber(depth, cfg.pen_huber / cfg.pen_sigma).sum() / tau.shape[0]
 
 
 def loss_smooth(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
@@ -208,13 +221,21 @@ def loss_smooth(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.T
 
 
 def loss_foot(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
-    """Active feet snapped onto the surface: ``mean rho(phi(p_foot) / sigma_f)``."""
-    if pb.sdf is None or not len(pb.ft_frame):
-        return tau.sum() * 0.0
-    f = pb.ft_frame
-    p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ft_body + tau[f])
-    phi = scaled_sdf(p, pb.sdf_grid or pb.sdf, s, pb.sdf_scale)
-    return huber(phi / cfg.foot_sigma, 3.0).mean()
+    """Active feet snapped onto the surface and held in place: ``mean rho(phi(p_foot) / sigma_f) +
+    w_st mean rho(|v_xy| / sigma_v)`` (see the module docstring)."""
+    total = tau.sum() * 0.0
+    if pb.sdf is not None and len(pb.ft_frame):
+        f = pb.ft_frame
+        p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ft_body + tau[f])
+        phi = scaled_sdf(p, pb.sdf_grid or pb.sdf, s, pb.sdf_scale)
+        total = total + huber(phi / cfg.foot_sigma, 3.0).mean()
+    if len(pb.fs_frame_a) and cfg.foot_stick_weight > 0:
+        a, b = pb.fs_frame_a, pb.fs_frame_b
+        pa = s * pb.cam_pos[a] + torch.einsum("nij,nj->ni", pb.cam_rot[a], pb.fs_body_a + tau[a])
+        pb_ = s * pb.cam_pos[b] + torch.einsum("nij,nj->ni", pb.cam_rot[b], pb.fs_body_b + tau[b])
+        speed = _robust_norm((pb_ - pa)[:, :2]) / (pb.times[b] - pb.times[a])
+        total = total + cfg.foot_stick_weight * huber(speed / cfg.foot_stick_sigma, 3.0).mean()
+    return total
 
 
 LOSSES = {

@@ -295,11 +295,14 @@ def set_pen(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
 
 def set_feet(pb: Problem, bundle, valid_idx, tau, s, cfg, feet: dict) -> int:
     """Activate foot snapping where a foot's lowest point lies within ``foot_snap_dist`` of the
-    surface."""
+    surface, and holding between consecutive valid frames that both snap that foot (the lowest
+    point of the first frame, the same surface point in both)."""
     if pb.sdf is None:
         return 0
     c2w = bundle.cam_to_world[valid_idx]
     frames, bodies = [], []
+    pairs_a, pairs_b, body_a, body_b = [], [], [], []
+    consecutive = np.diff(valid_idx) == 1
     for idx in feet.values():
         if len(idx) == 0:
             continue
@@ -312,9 +315,17 @@ def set_feet(pb: Problem, bundle, valid_idx, tau, s, cfg, feet: dict) -> int:
         near = np.abs(phi[np.arange(len(low)), low]) < cfg.foot_snap_dist
         frames.append(np.flatnonzero(near))
         bodies.append(q[near, low[near]])
+        held = np.flatnonzero(near[:-1] & near[1:] & consecutive)
+        pairs_a.append(held)
+        pairs_b.append(held + 1)
+        body_a.append(q[held, low[held]])
+        body_b.append(q[held + 1, low[held]])
     if frames:
         pb.ft_frame = _t(np.concatenate(frames), torch.long)
         pb.ft_body = _t(np.concatenate(bodies))
+        pb.fs_frame_a = _t(np.concatenate(pairs_a), torch.long)
+        pb.fs_frame_b = _t(np.concatenate(pairs_b), torch.long)
+        pb.fs_body_a, pb.fs_body_b = _t(np.concatenate(body_a)), _t(np.concatenate(body_b))
     return len(pb.ft_frame)
 
 
