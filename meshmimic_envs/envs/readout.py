@@ -1,10 +1,11 @@
 """The robot readout of the tracking env: MuJoCo frame and joint sensors that evaluate every robot
 quantity the MDP terms read, once at the end of a control step, into one block of ``sensordata``.
 
-Why sensors: MuJoCo's sensor loop fills the ~530 numbers below in about 1 us of C, where NumPy needs
-some twenty small calls (gathers of the tracked bodies, the velocity shift to the body origins, the
-torso-frame products) of 1-3 us each. The block's order is chosen so that the error terms read
-one contiguous slice (``error_block``) and the Python-float maths one ``tolist`` (``scalar_block``).
+Why sensors: MuJoCo's sensor loop fills the ~490 numbers below in about 2.5 us of C, where NumPy
+needs some twenty small calls (gathers of the tracked bodies, the velocity shift to the body
+origins, the torso-frame products) of 1-3 us each right after a step. The block's order lets the
+env subtract one contiguous slice from a per-frame reference row (:data:`DIFFERENCE_BLOCKS`) and
+read the floats of its 3- and 4-vector maths with one ``tolist`` (:data:`SCALAR_BLOCKS`).
 
 Layout of the block (``READOUT_BLOCKS``, in order; ``B`` tracked bodies, ``E`` end effectors, ``J``
 joints; world frame ``_w``, robot torso frame ``_b``; quaternions wxyz):
