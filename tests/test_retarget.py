@@ -373,3 +373,24 @@ def test_unreproduced_hand_contact_lowers_hand_preservation(vault):
     kept = runs[True].metrics(terrain)["contact_preservation_hands"]
     slid = runs[False].metrics(terrain)["contact_preservation_hands"]
     assert kept >= 0.9 and slid < kept - 0.2
+
+
+def test_unreachable_hand_anchor_is_named_or_softened(standing_on_box):
+    """A hand anchor 50 cm away with a 1 cm trust region: RetargetFailed names it without the
+    fallbacks; with them, the soft anchor pulls the wrist towards it."""
+    motion, terrain = standing_on_box
+    kin = G1Kinematics()
+    kp = scale_keypoints(human_keypoints(motion), 0.83)[0]
+    mesh = build_interaction_mesh(kp, terrain.surface_points(60, np.random.default_rng(0)))
+    q = g1.default_qpos()
+    q[2] += BOX_TOP
+    kin.set(q)
+    start = kin.body_pose(kin.hand_bodies[0])[0]
+    target = start + np.array([0.5, 0.0, 0.0])
+    goals = FrameGoals(position_anchors={kin.hand_bodies[0]: target})
+    kwargs = dict(goals=goals, iters=2, trust_region=0.01, dt=1 / 30, frame=3)
+    with pytest.raises(RetargetFailed, match=r"frame 3: .*hand anchor left_wrist_yaw_link x"):
+        solve_frame(kin, q, q, mesh, terrain, RetargetCfg(soften_on_infeasible=False), **kwargs)
+    out = solve_frame(kin, q, q, mesh, terrain, RetargetCfg(), **kwargs)
+    kin.set(out)
+    assert kin.body_pose(kin.hand_bodies[0])[0][0] > start[0] + 0.005
