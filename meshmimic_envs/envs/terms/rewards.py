@@ -55,10 +55,15 @@ def step_errors(env) -> tuple[dict[str, float], float, float]:
     limit_excess, joint_pos, joint_vel, body_pos, lin_vel, ang_vel, action_rate = sums[:7]
     # <q^rel_b, q_b> = cos(dyaw/2) <q^ref_b, q_b> + sin(dyaw/2) <k q^ref_b, q_b>
     ch, sh = env.yaw_half_cos_sin
-    ori_sq = 0.0
-    for a, b in zip(sums[7::2], sums[8::2], strict=True):
-        angle = 2.0 * math.acos(min(abs(ch * a + sh * b), 1.0))
-        ori_sq += angle * angle
+    acos, half_angles_sq = math.acos, 0.0
+    dots = iter(sums[7:])
+    for a, b in zip(dots, dots, strict=True):  # angle = 2 acos(min(|dot|, 1))
+        dot = ch * a + sh * b
+        if dot < 0.0:
+            dot = -dot
+        half = acos(dot) if dot < 1.0 else 0.0
+        half_angles_sq += half * half
+    ori_sq = 4.0 * half_angles_sq  # scaling by 4 is exact
     errors = {
         "anchor_pos": (rx - px) ** 2 + (ry - py) ** 2 + (rz - pz) ** 2,
         "anchor_ori": (2.0 * math.acos(anchor_dot)) ** 2,
