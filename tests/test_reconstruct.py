@@ -105,6 +105,9 @@ def _small_problem(seed=0):
     pb.ct_body = t(rng.normal(0, 0.3, (7, 3)) + [0, 0, 3])
     pb.ct_scene_w = t(rng.normal(0, 1, (7, 3)))
     pb.ct_gap = t(np.full(7, 0.01))
+    normals = rng.normal(0, 1, (7, 3))
+    normals[4:] = 0.0  # pairs without a scene normal fall back to the point distance
+    pb.ct_normal = t(normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12))
     pb.pen_frame = t(np.repeat(np.arange(v), 5), torch.long)
     pb.pen_body = t(q_pen.reshape(-1, 3))
     pb.ft_frame = t(np.arange(v), torch.long)

@@ -63,6 +63,9 @@ class ReconstructCfg:
     contact_gap_px: float = 1.0
     """Dead zone of the contact residual in pixel footprints at the pair's depth (a contact pixel
     lies about one footprint off the body even at the truth), pixels."""
+    contact_plane: bool = True
+    """L_contact measures the body point's height above the scene's tangent plane at the contact
+    point (the fitted scene's normal there) instead of the distance to the point."""
     contact_sigma: float = 0.02
     """Scale of the contact residual, m."""
     contact_per_frame: int = 20

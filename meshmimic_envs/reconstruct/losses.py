@@ -13,8 +13,9 @@ Sec. 3):
 * ``L_align = mean_k c_k rho(|pi(K (J_k + tau)) - u_k| / sigma_px) + w_ch [Chamfer(body -> person) +
   Chamfer(person -> body)]``, the Chamfer parts ``mean rho(|q + tau - s x| / sigma_ch)`` over fixed
   nearest neighbour pairs between camera-facing body points and the person's depth points;
-* ``L_contact = mean rho(max(0, |p - s x_contact| - g) / sigma_c)`` over contact pixel pairs, with
-  a dead zone ``g`` of ``contact_gap_px`` pixel footprints (a contact pixel lies next to the body);
+* ``L_contact = mean rho(max(0, n . (p - s x_contact) - g) / sigma_c)`` over contact pixel pairs
+  (``n`` the scene's normal at the contact point; ``|p - s x_contact|`` where there is none), with a
+  dead zone ``g`` of ``contact_gap_px`` pixel footprints (a contact pixel lies next to the body);
 * ``L_pen = (1/V) sum_i rho(max(0, -(phi(p_i) + slack)) / sigma_p)`` with ``phi`` the scene's
   (T)SDF, over the body surface points within ``pen_active`` of the surface (the others have no
   gradient), per frame (``V`` frames);
@@ -132,6 +133,9 @@ class Problem:
     ct_body: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     ct_scene_w: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64))
     ct_gap: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.float64))
+    ct_normal: torch.Tensor = field(  # scene's unit normal at the contact point, zero: none
+        default_factory=lambda: torch.zeros(0, 3, dtype=torch.float64)
+    )
     # body points tested for penetration (those near the surface): frame index, body point (m,
     # camera frame)
     pen_frame: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
@@ -183,13 +187,26 @@ def loss_align(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Te
 
 
 def loss_contact(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:
-    """Contact pairs pulled together: ``mean rho(max(0, |s c + R (q + tau) - s x| - g) / sigma_c)``,
-    ``g`` the pair's dead zone (``contact_gap_px`` pixel footprints at its depth)."""
+    """Contact pairs pulled together: ``mean rho(max(0, e - g) / sigma_c)`` with ``e = n . (p - s
+    x)`` (the body point's height above the scene's tangent plane at the contact point, ``n`` the
+    scene's normal there) where the pair has a normal, else ``e = |p - s x|``; ``p = s c + R (q +
+    tau)``, ``g`` the pair's dead zone (``contact_gap_px`` pixel footprints at its depth).
+
+    The contact pixel lies beside the body, on the surface behind or below it: pulling the body
+    point onto it (point to point) drags the body into the scene, while the height above the
+    tangent plane only removes floating.
+    """
     if not len(pb.ct_frame):
         return tau.sum() * 0.0
     f = pb.ct_frame
     p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.ct_body + tau[f])
-    gap = torch.relu(_robust_norm(p - s * pb.ct_scene_w) - pb.ct_gap)
+    r = p - s * pb.ct_scene_w
+    if len(pb.ct_normal) == len(f):
+        has = (pb.ct_normal * pb.ct_normal).sum(-1) > 0.5
+        e = torch.where(has, (r * pb.ct_normal).sum(-1), _robust_norm(r))
+    else:
+        e = _robust_norm(r)
+    gap = torch.relu(e - pb.ct_gap)
     return huber(gap / cfg.contact_sigma, 3.0).mean()
 
 

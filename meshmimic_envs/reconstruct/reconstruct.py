@@ -273,6 +273,13 @@ def set_contacts(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
         pb.ct_frame = _t(np.concatenate(frames), torch.long)
         pb.ct_body, pb.ct_scene_w = _t(np.concatenate(bodies)), _t(np.concatenate(scenes))
         pb.ct_gap = _t(np.concatenate(gaps))
+        if cfg.contact_plane and pb.sdf is not None:
+            # the fitted scene's normal at each contact point (unit SDF gradient near its surface)
+            x_m = s * pb.ct_scene_w.numpy()
+            dist, grad = pb.sdf(x_m * (pb.sdf_scale / s))
+            norm = np.linalg.norm(grad, axis=1, keepdims=True)
+            ok = (np.abs(dist) * (s / pb.sdf_scale) < cfg.contact_max_dist) & (norm[:, 0] > 0.5)
+            pb.ct_normal = _t(np.where(ok[:, None], grad / np.maximum(norm, 1e-12), 0.0))
     return len(pb.ct_frame)
 
 
