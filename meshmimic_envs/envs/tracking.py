@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 import os
 from typing import Any
 
@@ -386,7 +387,13 @@ class MeshMimicEnv(gym.Env):
             at = {k: starts[i] for i, k in enumerate(gather[source])}
             index = np.concatenate([np.arange(at[k], at[k] + sizes[k]) for k in members])
             self._obs_take.append((group, source, index))
-        self._obs_calls = [term for term, _ in self._obs_terms]
+        # terms that return an env attribute as it is are read with one attrgetter (a called
+        # term's slot holds a placeholder attribute, then its value)
+        calls = [term for term, _ in self._obs_terms]
+        self._obs_called = [(i, c) for i, c in enumerate(calls) if not hasattr(c, "reads")]
+        names = [getattr(c, "reads", "action") for c in calls]
+        self._obs_read = operator.attrgetter(*names) if len(names) > 1 else None
+        self._obs_calls = calls
         self._obs_noise_plan = [
             (group, noise[0], noise[1], noise[2], np.zeros(len(noise[1]), np.float32))
             for group, noise in self._obs_noise.items()
@@ -406,6 +413,7 @@ class MeshMimicEnv(gym.Env):
         self.body_quat_w = v["body_quat_w2"][:, 0]  # (B, 4)
         self.body_lin_vel_w, self.body_ang_vel_w = v["body_lin_vel_w"], v["body_ang_vel_w"]
         self.body_pos_b = v["body_pos_b"]  # (B, 3) R_a^T (p_b - p_a)
+        self.body_pos_b_flat = self.body_pos_b.reshape(-1)  # (B*3,) view
         self._body_axes_b = v["body_axes_b"].reshape(-1)  # (B*6,) columns x, y of R_a^T R_b
         self._ori_6d_index = (6 * np.arange(nb)[:, None] + _ORI_6D).ravel()
         self.anchor_pos_w = v["anchor_pos_w"]  # (3,)
@@ -515,6 +523,8 @@ class MeshMimicEnv(gym.Env):
         ``(i, j)`` is column ``i`` of ``R_a`` dot column ``j`` of ``R^ref_a``) and ``R_p^T v_p``.
         Then the errors (:func:`~meshmimic_envs.envs.terms.rewards.step_errors`)."""
         f, ref = self.frame, self.ref
+        self.ref_joint_pos_window = ref.joint_pos_horizon[f]  # (H*29,) float32 rows
+        self.ref_joint_vel_window = ref.joint_vel_horizon[f]
         s = self._floats = self.readout.scalars.tolist()
         # torso position, then columns x, y, z of R_a: R_a[0, :] = (x0, y0, z0), ...
         px, py, pz = s[0:3]
@@ -724,7 +734,12 @@ class MeshMimicEnv(gym.Env):
         self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
-        values = [term(self) for term in self._obs_calls]
+        if self._obs_read is None:
+            values = [term(self) for term in self._obs_calls]
+        else:
+            values = list(self._obs_read(self))
+            for i, term in self._obs_called:
+                values[i] = term(self)
         out = dict.fromkeys(self._obs_gather)  # the groups in their configured order
         for group, members in self._obs_concat:
             # one concatenate per group, cast to float32 as it copies: a new array
