@@ -13,8 +13,8 @@
    raw_time / env_time (1.0: the env adds nothing; the goal is >= 0.8). The raw steps run with the
    env model's substep options (MuJoCo's sensor stage off, as in the env's substeps: the env
    evaluates its sensors once per control step, inside its own time). A last pass times the
-   phases of ``env.step`` apart (thread CPU time around ``MeshMimicEnv._advance``, its contact
-   count, ``_read_step`` and ``_observe``; the clocks add about 2 us a step to that pass).
+   phases of ``env.step`` apart (thread CPU time around ``MeshMimicEnv._advance``,
+   ``_read_step`` and ``_observe``; the clocks add about 2 us a step to that pass).
 3. Wall-clock throughput of gymnasium ``AsyncVectorEnv`` with 1 and 2 worker processes next to the
    single in-process env.
 
@@ -77,7 +77,7 @@ class _Clock:
 
 def time_phases(env, acts) -> dict[str, float]:
     """Seconds per step in each phase of ``env.step`` (one pass over ``acts``, resets apart)."""
-    names = ("_advance", "count_undesired_contacts", "_read_step", "_observe")
+    names = ("_advance", "_read_step", "_observe")
     clocks = {n: _Clock(env, n) for n in names}
     env.reset(seed=0)
     total = 0.0
@@ -94,10 +94,8 @@ def time_phases(env, acts) -> dict[str, float]:
     for c in clocks.values():
         c.remove()
     sec = {n: c.seconds / len(acts) for n, c in clocks.items()}
-    contacts = sec["count_undesired_contacts"]
     return {
-        "MuJoCo (mj_step2, mj_step, mj_step1, readout sensors)": sec["_advance"] - contacts,
-        "contact scan (between the last substep's halves)": contacts,
+        "MuJoCo (mj_step2, mj_step, mj_step1, readout and contact sensors)": sec["_advance"],
         "_read_step (readout floats, re-anchoring, torso frame, errors)": sec["_read_step"],
         "rewards, terminations, info": total / len(acts)
         - sec["_advance"]

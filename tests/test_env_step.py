@@ -147,12 +147,88 @@ def test_readout_sensors_name_the_missing_body():
         add_readout_sensors(spec, bad)
     good = ReadoutSpec(
         anchor_body="torso", root_body="torso", tracked_bodies=("torso",), end_effectors=(),
-        joints=("j",),
+        joints=("j",), contact_bodies=("torso",),
     )
     add_readout_sensors(spec, good)
     model = spec.compile()
     # per block: anchor pos, quat (1 each), anchor and root axes (3 each), no end effector, the
-    # joint three times (1 each), body pos, lin vel, ang vel (1 each), quat twice, pos_b, 2 axes
-    assert model.nsensor == 1 + 1 + 3 + 3 + 0 + 3 + 3 + 2 + 1 + 2
-    assert model.nsensordata == 3 + 4 + 9 + 9 + 0 + 3 + 9 + 8 + 3 + 6
-    assert len(READOUT_BLOCKS) == 14
+    # joint three times (1 each), body pos, lin vel, ang vel (1 each), quat twice, pos_b, 2 axes,
+    # one contact sensor (found + force: 4 numbers, acceleration stage)
+    assert model.nsensor == 1 + 1 + 3 + 3 + 0 + 3 + 3 + 2 + 1 + 2 + 1
+    assert model.nsensordata == 3 + 4 + 9 + 9 + 0 + 3 + 9 + 8 + 3 + 6 + 4
+    assert model.sensor_needstage[-1] == mujoco.mjtStage.mjSTAGE_ACC
+    assert len(READOUT_BLOCKS) == 15
+
+
+def _undesired_bodies_in_contact(env, data) -> int:
+    """The definition: robot bodies (the pelvis's tree) other than feet and hands that have a geom
+    in at least one contact of ``data``."""
+    m = env.model
+    robot = set(np.flatnonzero(m.body_rootid == env.root_body).tolist())
+    allowed = {m.body(env.prefix + b).id for b in env.cfg.allowed_contact_bodies}
+    bodies = {int(m.geom_bodyid[g]) for g in data.contact.geom.ravel()}
+    return len((bodies & robot) - allowed)
+
+
+def test_contact_sensors_count_the_last_substeps_contacts(env_squat):
+    """``undesired_contact_count`` (contact sensors, acceleration stage of the last substep)
+    equals the count over the contacts of the last substep before its integration, taken on a
+    twin stepped with plain MuJoCo; after ``set_state`` it equals the scan of the current
+    contacts."""
+    env, rng = env_squat, np.random.default_rng(3)
+    env.reset(seed=4)
+    env.randomizer.next_push_time = np.inf
+    qpos = env.ref.qpos[0].copy()
+    qpos[2] -= 0.3  # pelvis low: knees, hips and hands on the floor
+    env.set_state(qpos, frame=0)
+    assert env.undesired_contact_count == env.count_undesired_contacts() > 0
+    counts = []
+    for _ in range(30):
+        raw = _raw_twin(env)
+        a = rng.uniform(-1.0, 1.0, 29).astype(np.float32)
+        env.step(a)
+        raw.ctrl[:] = env.data.ctrl
+        mujoco.mj_step(env.model, raw, env.cfg.decimation - 1)
+        mujoco.mj_step1(env.model, raw)  # the last substep's contacts, before its integration
+        counts.append(_undesired_bodies_in_contact(env, raw))
+        assert env.undesired_contact_count == counts[-1]
+        assert env.reward_terms()["undesired_contacts"] == counts[-1]
+    assert max(counts) > 0
+
+
+def test_fused_default_terms_equal_the_term_functions(env_scene_dir):
+    """The fast path (terms/fused.py, the default term functions in one call per group) gives the
+    rewards, info and terminations of the term-by-term loop, bit for bit, with changed weights,
+    stds and thresholds too; a config with other functions takes the loop."""
+    import functools
+
+    from meshmimic_envs.envs.config import tracking_cfg
+    from meshmimic_envs.envs.tracking import MeshMimicEnv
+
+    def cfg(generic: bool):
+        c = tracking_cfg(scene_dir=env_scene_dir)
+        c.rewards["body_pos_error_exp"].weight = 0.7
+        c.rewards["anchor_ori_error_exp"].params["std"] = 0.5
+        c.terminations["bad_anchor_pos_z"].params["threshold"] = 0.1  # some terminations
+        if generic:  # the same functions behind partial(): not the defaults' objects
+            for t in (*c.rewards.values(), *c.terminations.values()):
+                t.func = functools.partial(t.func)
+        return c
+
+    fast, loop = MeshMimicEnv(cfg=cfg(False)), MeshMimicEnv(cfg=cfg(True))
+    assert fast._reward_constants is not None and loop._reward_constants is None
+    rng = np.random.default_rng(0)
+    fast.reset(seed=1), loop.reset(seed=1)
+    ends = 0
+    for _ in range(120):
+        a = rng.uniform(-1.0, 1.0, 29).astype(np.float32)
+        obs_f, r_f, term_f, trunc_f, info_f = fast.step(a)
+        obs_l, r_l, term_l, trunc_l, info_l = loop.step(a)
+        assert (r_f, term_f, trunc_f) == (r_l, term_l, trunc_l)
+        assert list(info_f) == list(info_l) and info_f == info_l
+        for k in obs_f:
+            np.testing.assert_array_equal(obs_f[k], obs_l[k])
+        if term_f or trunc_f:
+            ends += 1
+            fast.reset(), loop.reset()
+    assert ends > 0

@@ -30,7 +30,14 @@ block               size      sensor
 ``body_pos_b``      B x 3     ``framepos`` relative to the torso: ``R_a^T (p_b - p_a)``
 ``body_axes_b``     B x 6     ``framexaxis``, ``frameyaxis`` relative to the torso: columns 0 and 1
                               of ``R_a^T R_b`` (per body: x then y)
+``contact_found``   C x 4     ``contact`` sensor of each counted body (its own geoms against
+                              anything): the number of contacts found, then the net force (3)
 ==================  ========  ============================================================
+
+The contact sensors ask for the force only so that MuJoCo evaluates them in the acceleration stage
+(``mj_sensorAcc``, inside ``mj_step2``), i.e. on the contacts of the physics step *before* its
+integration; with ``found`` alone they would run in the position stage of the next forward half.
+``Readout.views["contact_found"]`` holds the ``found`` entries only (a strided view).
 
 The sensors are pure readouts (no effect on the dynamics). The env keeps MuJoCo's sensor stage off
 during the physics substeps (``mjDSBL_SENSOR``) and evaluates all sensors once after the control
@@ -65,6 +72,7 @@ READOUT_BLOCKS = (
     "body_quat_w2",
     "body_pos_b",
     "body_axes_b",
+    "contact_found",
 )
 """The blocks of the readout, in ``sensordata`` order."""
 
@@ -92,6 +100,8 @@ class ReadoutSpec:
     """Bodies of ``ee_pos_w``, in order."""
     joints: tuple[str, ...]
     """Joints of ``joint_pos`` and ``joint_vel``, in order."""
+    contact_bodies: tuple[str, ...] = ()
+    """Bodies of ``contact_found`` (the env's undesired-contact bodies), in order."""
 
 
 def _sensors(spec: ReadoutSpec) -> list[tuple[str, int, str, int, str | None]]:
@@ -122,7 +132,14 @@ def _sensors(spec: ReadoutSpec) -> list[tuple[str, int, str, int, str | None]]:
         for b in spec.tracked_bodies
         for t in (_S.mjSENS_FRAMEXAXIS, _S.mjSENS_FRAMEYAXIS)
     ]
+    rows["contact_found"] = [(_S.mjSENS_CONTACT, b, 4, None) for b in spec.contact_bodies]
     return [(block, *row) for block in READOUT_BLOCKS for row in rows[block]]
+
+
+_CONTACT_DATA = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (
+    1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
+)
+"""``intprm[0]`` of the contact sensors: found and force (force: the acceleration stage)."""
 
 
 def add_readout_sensors(mj_spec: mujoco.MjSpec, spec: ReadoutSpec) -> None:
@@ -133,7 +150,13 @@ def add_readout_sensors(mj_spec: mujoco.MjSpec, spec: ReadoutSpec) -> None:
         NameNotFound: a body or joint of ``spec`` is not in ``mj_spec``."""
     bodies = [b.name for b in mj_spec.bodies]
     joints = [j.name for j in mj_spec.joints]
-    for name in (spec.anchor_body, spec.root_body, *spec.tracked_bodies, *spec.end_effectors):
+    for name in (
+        spec.anchor_body,
+        spec.root_body,
+        *spec.tracked_bodies,
+        *spec.end_effectors,
+        *spec.contact_bodies,
+    ):
         if name not in bodies:
             raise NameNotFound("body", name, bodies, where="the env's model")
     for name in spec.joints:
@@ -142,13 +165,15 @@ def add_readout_sensors(mj_spec: mujoco.MjSpec, spec: ReadoutSpec) -> None:
     for i, (block, kind, obj, _, ref) in enumerate(_sensors(spec)):
         joint = kind in (_S.mjSENS_JOINTPOS, _S.mjSENS_JOINTVEL)
         kw = {} if ref is None else {"reftype": _XBODY, "refname": ref}
-        mj_spec.add_sensor(
-            name=f"{SENSOR_PREFIX}{block}/{i}",
-            type=kind,
-            objtype=_JOINT if joint else _XBODY,
-            objname=obj,
-            **kw,
+        if kind == _S.mjSENS_CONTACT:  # a body's own geoms (mjOBJ_XBODY would be its subtree)
+            objtype = mujoco.mjtObj.mjOBJ_BODY
+        else:
+            objtype = _JOINT if joint else _XBODY
+        sensor = mj_spec.add_sensor(
+            name=f"{SENSOR_PREFIX}{block}/{i}", type=kind, objtype=objtype, objname=obj, **kw
         )
+        if kind == _S.mjSENS_CONTACT:  # one slot, no reduction: found = number of contacts
+            sensor.intprm[0], sensor.intprm[1], sensor.intprm[2] = _CONTACT_DATA, 0, 1
 
 
 class Readout:
@@ -187,6 +212,8 @@ class Readout:
                 self.views[b] = v.reshape(-1, 6)
             elif b == "body_quat_w2":
                 self.views[b] = v.reshape(-1, 2, 4)
+            elif b == "contact_found":
+                self.views[b] = v[::4]  # found of each body (then its force, 3)
             else:
                 self.views[b] = v.reshape(-1, 3)
             self.offsets[b] = at

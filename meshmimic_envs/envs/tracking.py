@@ -18,6 +18,7 @@ from meshmimic_envs.envs.randomization import Randomizer
 from meshmimic_envs.envs.readout import Readout, ReadoutSpec, add_readout_sensors
 from meshmimic_envs.envs.reference import build_reference
 from meshmimic_envs.envs.sampling import StartFrameSampler, perturb_start_state
+from meshmimic_envs.envs.terms import fused
 from meshmimic_envs.envs.terms.rewards import step_errors
 from meshmimic_envs.errors import InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
@@ -160,12 +161,16 @@ class MeshMimicEnv(gym.Env):
                 f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}"
             )
         p = ROBOT_PREFIX if spec.body(ROBOT_PREFIX + g1.ROOT_BODY) is not None else ""
+        root = spec.body(p + g1.ROOT_BODY)
+        allowed = {p + b for b in cfg.allowed_contact_bodies}
+        robot_bodies = [root.name] + [b.name for b in root.find_all(mujoco.mjtObj.mjOBJ_BODY)]
         self._readout_spec = ReadoutSpec(
             anchor_body=p + cfg.anchor_body,
             root_body=p + g1.ROOT_BODY,
             tracked_bodies=tuple(p + b for b in cfg.tracked_bodies),
             end_effectors=tuple(p + b for b in cfg.end_effectors),
             joints=tuple(p + j for j in g1.JOINT_NAMES),
+            contact_bodies=tuple(b for b in robot_bodies if b not in allowed),
         )
         add_readout_sensors(spec, self._readout_spec)
         self.model = spec.compile()
@@ -227,6 +232,15 @@ class MeshMimicEnv(gym.Env):
             ("termination_" + k, t.time_out, _bind(t.func, t.params))
             for k, t in cfg.terminations.items()
         ]
+        # the default terms' fast path (terms/fused.py), None for other configs
+        self._reward_constants = fused.reward_constants(cfg.rewards)
+        self._termination_constants = fused.termination_constants(cfg.terminations)
+        self._info_keys = (
+            "frame",
+            *(key for key, _, _ in self._reward_plan),
+            *self._error_keys,
+            *(key for key, _, _ in self._termination_plan),
+        )
         lim = np.float32(cfg.action_limit)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
         self._renderer = None
@@ -457,6 +471,11 @@ class MeshMimicEnv(gym.Env):
             [ref.body_pos_w[:, a], ref.body_quat_w[:, a], m[:, 0], m[:, :, 0], m[:, :, 1]], axis=1
         ).tolist()
         self._ref_ee_z = ref.body_pos_w[:, self.ee_list, 2].tolist()
+        # per frame: reference torso height and R^ref_a[2, 2] (the fused terminations)
+        self._ref_termination_floats = np.stack(
+            [ref.body_pos_w[:, a, 2], m[:, 2, 2]], axis=1
+        ).tolist()
+        self._contact_found = v["contact_found"]  # (C,) contacts of each undesired body
 
     @property
     def ref_body_pos_w(self) -> np.ndarray:
@@ -490,18 +509,19 @@ class MeshMimicEnv(gym.Env):
         integrating half (``mj_step2``). The forward half of a control step's first substep ran
         at the end of the previous step (or in :meth:`_forward`), at the state the step starts
         from: so the step begins with ``mj_step2`` and ends with ``mj_step1`` at the new state,
-        which is also what the readout needs (its sensors run in that last forward half only).
-        The physics work is that of ``mj_step`` x ``decimation``. The contacts counted are those
-        of the last substep (before its integration)."""
+        which is also what the readout needs. The physics work is that of ``mj_step`` x
+        ``decimation``. The sensors are on from the last substep's integrating half: its
+        acceleration stage evaluates the readout's contact sensors (the contacts of the last
+        substep, before its integration) and the G1's accelerometer; the last forward half the
+        rest of the readout."""
         m, d, opt, n = self.model, self.data, self._opt, self.cfg.decimation
         if n > 1:
             mujoco.mj_step2(m, d)
             if n > 2:
                 mujoco.mj_step(m, d, n - 2)
             mujoco.mj_step1(m, d)
-        self.undesired_contact_count = self.count_undesired_contacts()
-        mujoco.mj_step2(m, d)
         opt.disableflags = self._flags_readout
+        mujoco.mj_step2(m, d)
         mujoco.mj_step1(m, d)
         opt.disableflags = self._flags_substep
 
@@ -509,9 +529,8 @@ class MeshMimicEnv(gym.Env):
         """``mj_forward`` at the current state, readout sensors included (also the first forward
         half of the next step, see :meth:`_advance`)."""
         self._opt.disableflags = self._flags_readout
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)  # contact sensors: the contacts of this state
         self._opt.disableflags = self._flags_substep
-        self.undesired_contact_count = self.count_undesired_contacts()
 
     def _read_step(self) -> None:
         """The quantities the terms share, from the readout and the reference at ``frame``.
@@ -564,6 +583,7 @@ class MeshMimicEnv(gym.Env):
             vx * w0 + vy * w1 + vz * w2,
         )
         self.body_ori_b = self._body_axes_b.take(self._ori_6d_index)  # (B*6,) 6d(R_a^T R_b)
+        self.undesired_contact_count = int(np.count_nonzero(self._contact_found))
         self.errors, self.action_rate_sq, self.joint_limit_excess = step_errors(self)
 
     def terrain_heights(self, points_xy: np.ndarray) -> np.ndarray:
@@ -600,7 +620,9 @@ class MeshMimicEnv(gym.Env):
         return self._scan_last
 
     def count_undesired_contacts(self) -> int:
-        """Robot bodies other than the allowed ones (feet, hands) in at least one active contact."""
+        """Robot bodies other than the allowed ones (feet, hands) in at least one contact of
+        ``data.contact`` as it is now (after a step: the contacts of the next step's first
+        substep; the step's own count, of its last substep, is ``undesired_contact_count``)."""
         d = self.data
         if d.ncon == 0:
             return 0
@@ -679,6 +701,26 @@ class MeshMimicEnv(gym.Env):
         return self._evaluate()
 
     def _evaluate(self):
+        rc, tc = self._reward_constants, self._termination_constants
+        if rc is None or tc is None:
+            return self._evaluate_terms()
+        # the default terms in one call each (terms/fused.py; equal to _evaluate_terms)
+        values = fused.default_rewards(self, rc)
+        reward = 0.0
+        for value in values:  # in config order, as _evaluate_terms adds them
+            reward += value
+        hits = fused.default_terminations(self, tc)
+        terminated = hits[0] or hits[1] or hits[2]
+        truncated = hits[3] and not terminated
+        if terminated or truncated:
+            self.sampler.record(self.frame, failed=terminated)
+        info = dict(
+            zip(self._info_keys, [self.frame, *values, *self.errors.values(), *hits], strict=True)
+        )
+        return self._observe(), reward, terminated, truncated, info
+
+    def _evaluate_terms(self):
+        """:meth:`_evaluate` for any config: each term called in turn."""
         info: dict[str, Any] = {"frame": self.frame}
         reward = 0.0
         for key, weight, term in self._reward_plan:
