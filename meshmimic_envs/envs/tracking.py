@@ -379,14 +379,27 @@ class MeshMimicEnv(gym.Env):
             else:
                 self._obs_noise[group] = None
             spaces_[group] = spaces.Box(-np.inf, np.inf, (start,), np.float32)
-        self._plan_observation_groups()
         self.observation_space = spaces.Dict(spaces_)
+        self._plan_observation_groups()
 
     def _plan_observation_groups(self) -> None:
         """A group whose terms all appear in a larger group (the policy's in the critic's) is one
-        ``take`` from that group's array instead of a concatenate of its own."""
+        ``take`` from that group's array instead of a concatenate of its own (a slice copy when
+        its terms are a contiguous run of that group, as the default policy is of the critic).
+
+        Noise: each noisy group has a float32 vector of its size holding ``-0.0`` outside its
+        noisy span and the step's draw inside; the group is its gathered values plus that vector
+        (adding ``-0.0`` leaves every float, zeros' signs included, as it is)."""
         gather, sizes = self._obs_gather, [n for _, n in self._obs_terms]
         self._obs_concat, self._obs_take = [], []
+        self._obs_noise_draws, pads = [], {}
+        for group, noise in self._obs_noise.items():
+            if noise is None:
+                continue
+            span, twice, half = noise
+            pad = np.full(self.observation_space[group].shape[0], -0.0, np.float32)
+            self._obs_noise_draws.append((twice, half, pad[span]))  # draw: a view of the pad
+            pads[group] = pad
         for group, members in gather.items():
             supersets = [
                 g for g, other in gather.items() if len(other) > len(members) >= 1
@@ -394,13 +407,15 @@ class MeshMimicEnv(gym.Env):
             ]
             if not supersets:  # None: all the terms, in order (the list of values as it is)
                 every = members == list(range(len(sizes)))
-                self._obs_concat.append((group, None if every else members))
+                self._obs_concat.append((group, None if every else members, pads.get(group)))
                 continue
             source = max(supersets, key=lambda g: len(gather[g]))
             starts = np.cumsum([0] + [sizes[k] for k in gather[source]])
             at = {k: starts[i] for i, k in enumerate(gather[source])}
             index = np.concatenate([np.arange(at[k], at[k] + sizes[k]) for k in members])
-            self._obs_take.append((group, source, index))
+            if np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+                index = slice(int(index[0]), int(index[0]) + len(index))  # a contiguous run
+            self._obs_take.append((group, source, index, pads.get(group)))
         # terms that return an env attribute as it is are read with one attrgetter (a called
         # term's slot holds a placeholder attribute, then its value)
         calls = [term for term, _ in self._obs_terms]
@@ -408,11 +423,6 @@ class MeshMimicEnv(gym.Env):
         names = [getattr(c, "reads", "action") for c in calls]
         self._obs_read = operator.attrgetter(*names) if len(names) > 1 else None
         self._obs_calls = calls
-        self._obs_noise_plan = [
-            (group, noise[0], noise[1], noise[2], np.zeros(len(noise[1]), np.float32))
-            for group, noise in self._obs_noise.items()
-            if noise is not None
-        ]
 
     # ---------------------------------------------------------------- per-step quantities
     def _build_step_tables(self) -> None:
@@ -782,10 +792,15 @@ class MeshMimicEnv(gym.Env):
             values = list(self._obs_read(self))
             for i, term in self._obs_called:
                 values[i] = term(self)
+        for twice, half, draw in self._obs_noise_draws:  # noisy groups in their configured order
+            # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms (a view of the group's pad)
+            self.np_random.random(len(draw), dtype=np.float32, out=draw)
+            np.multiply(twice, draw, out=draw)
+            draw -= half
         out = dict.fromkeys(self._obs_gather)  # the groups in their configured order
-        for group, members in self._obs_concat:
+        for group, members, pad in self._obs_concat:
             # one concatenate per group, cast to float32 as it copies: a new array
-            out[group] = (
+            arr = (
                 np.concatenate(
                     values if members is None else [values[k] for k in members],
                     dtype=np.float32,
@@ -794,14 +809,17 @@ class MeshMimicEnv(gym.Env):
                 if members != []
                 else np.zeros(0, np.float32)
             )
-        for group, source, index in self._obs_take:  # a group of another group's terms
-            out[group] = out[source].take(index)
-        for group, span, twice, half, draw in self._obs_noise_plan:
-            # U(-n, n) = 2 n U(0, 1) - n over the span of noisy terms
-            self.np_random.random(len(draw), dtype=np.float32, out=draw)
-            np.multiply(twice, draw, out=draw)
-            draw -= half
-            out[group][span] += draw
+            if pad is not None:
+                np.add(arr, pad, out=arr)
+            out[group] = arr
+        for group, source, index, pad in self._obs_take:  # a group of another group's terms
+            src = out[source]
+            if type(index) is slice:  # a contiguous run: a copy, or its sum with the noise
+                out[group] = src[index].copy() if pad is None else np.add(src[index], pad)
+            else:
+                arr = out[group] = src.take(index)
+                if pad is not None:
+                    np.add(arr, pad, out=arr)
         return out
 
     # ---------------------------------------------------------------- rendering
