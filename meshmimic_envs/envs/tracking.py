@@ -187,6 +187,7 @@ class MeshMimicEnv(gym.Env):
         tracked = list(cfg.tracked_bodies)
         self.anchor = tracked.index(cfg.anchor_body)
         self._root_in_tracked = tracked.index(g1.ROOT_BODY) if g1.ROOT_BODY in tracked else None
+        self.num_tracked_bodies, self.num_joints = len(tracked), len(g1.JOINT_NAMES)
         self.ee_index = np.array([tracked.index(b) for b in cfg.end_effectors])
         self.ee_list = self.ee_index.tolist()
         self.nominal_joint_pos = g1.DEFAULT_JOINT_POS.copy()
@@ -481,6 +482,17 @@ class MeshMimicEnv(gym.Env):
             [ref.body_pos_w[:, a], ref.body_quat_w[:, a], m[:, 0], m[:, :, 0], m[:, :, 1]], axis=1
         ).tolist()
         self._ref_ee_z = ref.body_pos_w[:, self.ee_list, 2].tolist()
+        # per frame, the row views the step reads (a list index instead of five NumPy indexings)
+        self._frame_rows = list(
+            zip(
+                ref.joint_pos_horizon,
+                ref.joint_vel_horizon,
+                ref.body_offset_h,
+                self._diff_ref,
+                ref.body_quat_yaw_basis,
+                strict=True,
+            )
+        )
         # per frame: reference torso height and R^ref_a[2, 2] (the fused terminations)
         self._ref_termination_floats = np.stack(
             [ref.body_pos_w[:, a, 2], m[:, 2, 2]], axis=1
@@ -551,9 +563,9 @@ class MeshMimicEnv(gym.Env):
         Torso frame, on Python floats: ``R_a^T (p^ref_a - p_a)``, ``6d(R_a^T R^ref_a)`` (entry
         ``(i, j)`` is column ``i`` of ``R_a`` dot column ``j`` of ``R^ref_a``) and ``R_p^T v_p``.
         Then the errors (:func:`~meshmimic_envs.envs.terms.rewards.step_errors`)."""
-        f, ref = self.frame, self.ref
-        self.ref_joint_pos_window = ref.joint_pos_horizon[f]  # (H*29,) float32 rows
-        self.ref_joint_vel_window = ref.joint_vel_horizon[f]
+        f = self.frame
+        rows = self._frame_rows[f]
+        self.ref_joint_pos_window, self.ref_joint_vel_window = rows[0], rows[1]  # float32
         s = self._floats = self.readout.scalars.tolist()
         # torso position, then columns x, y, z of R_a: R_a[0, :] = (x0, y0, z0), ...
         px, py, pz = s[0:3]
@@ -570,7 +582,7 @@ class MeshMimicEnv(gym.Env):
         h[0, 0] = h[1, 1] = c
         h[0, 1], h[1, 0] = sn, -sn
         h[3, 0], h[3, 1], h[3, 2] = px, py, rf[2]
-        np.matmul(ref.body_offset_h[f], h, out=self.ref_rel_body_pos_w)
+        np.matmul(rows[2], h, out=self.ref_rel_body_pos_w)
         ch = math.sqrt(max(0.0, 0.5 * (1.0 + c)))  # cos(dyaw / 2)
         sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), sn)  # sin(dyaw / 2)
         self.yaw_half_cos_sin = (ch, sh)
@@ -593,6 +605,7 @@ class MeshMimicEnv(gym.Env):
             vx * w0 + vy * w1 + vz * w2,
         )
         self.body_ori_b = self._body_axes_b.take(self._ori_6d_index)  # (B*6,) 6d(R_a^T R_b)
+        self.anchor_z = s[2]  # torso height, m (a Python float)
         self.undesired_contact_count = int(np.count_nonzero(self._contact_found))
         self.errors, self.action_rate_sq, self.joint_limit_excess = step_errors(self)
 

@@ -91,7 +91,7 @@ def body_ori_b(env) -> np.ndarray:
 def height_scan(env) -> np.ndarray:
     """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid
     ``g_i`` around the torso (m), row-major over the grid; ``(n*n,)``."""
-    return env.anchor_pos_w.item(2) - env.scan_heights()
+    return env.anchor_z - env.scan_heights()
 
 
 @reads("anchor_pos_w")

@@ -36,12 +36,13 @@ def step_errors(env) -> tuple[dict[str, float], float, float]:
     a_{t-1}`` (squared in place), then the products of each body's quaternion with the
     reference's ``q^ref_b`` and ``k q^ref_b``; one ``reduceat`` sums every block. The torso terms
     run on Python floats."""
-    f, ref = env.frame, env.ref
-    nb, nj = len(env.body_ids), len(env.joint_pos)
+    nb, nj = env.num_tracked_bodies, env.num_joints
     px, py, pz, qw, qx, qy, qz = env._floats[:7]  # robot torso position, quaternion (wxyz)
     rx, ry, rz, sw, sx, sy, sz = env.ref_anchor_floats[:7]
     anchor_dot = min(abs(sw * qw + sx * qx + sy * qy + sz * qz), 1.0)
-    np.subtract(env._diff_ref[f], env.readout.differences, out=env._diff_part)  # body pos: -p_b
+    # the frame's rows of env._diff_ref and ref.body_quat_yaw_basis
+    _, _, _, diff_ref, quat_basis = env._frame_rows[env.frame]
+    np.subtract(diff_ref, env.readout.differences, out=env._diff_part)  # body pos: -p_b
     env._error_pos += env.ref_rel_body_pos_w  # p^rel_b - p_b
     np.subtract(env.action, env.prev_action, out=env._action_part)
     sq = env._square_part
@@ -50,19 +51,17 @@ def step_errors(env) -> tuple[dict[str, float], float, float]:
     np.abs(limit, out=limit)
     limit -= env.soft_joint_half
     np.maximum(limit, 0.0, out=limit)
-    np.multiply(ref.body_quat_yaw_basis[f], env._body_quat_w2, out=env._quat_part)
+    np.multiply(quat_basis, env._body_quat_w2, out=env._quat_part)
     sums = np.add.reduceat(env._sq, env._sum_starts).tolist()
     limit_excess, joint_pos, joint_vel, body_pos, lin_vel, ang_vel, action_rate = sums[:7]
     # <q^rel_b, q_b> = cos(dyaw/2) <q^ref_b, q_b> + sin(dyaw/2) <k q^ref_b, q_b>
     ch, sh = env.yaw_half_cos_sin
     acos, half_angles_sq = math.acos, 0.0
-    dots = iter(sums[7:])
-    for a, b in zip(dots, dots, strict=True):  # angle = 2 acos(min(|dot|, 1))
-        dot = ch * a + sh * b
-        if dot < 0.0:
-            dot = -dot
-        half = acos(dot) if dot < 1.0 else 0.0
-        half_angles_sq += half * half
+    for a, b in zip(sums[7::2], sums[8::2], strict=True):  # angle = 2 acos(min(|dot|, 1))
+        dot = abs(ch * a + sh * b)
+        if dot < 1.0:  # else the half-angle is 0
+            half = acos(dot)
+            half_angles_sq += half * half
     ori_sq = 4.0 * half_angles_sq  # scaling by 4 is exact
     errors = {
         "anchor_pos": (rx - px) ** 2 + (ry - py) ** 2 + (rz - pz) ** 2,
