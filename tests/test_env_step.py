@@ -103,6 +103,7 @@ def test_step_errors_equal_their_definitions(env_squat):
     rel_pos = (ref_pos - ref_pos[a]) @ rz.T + [p[a, 0], p[a, 1], ref_pos[a, 2]]
     qz = np.array([np.cos(dyaw / 2), 0, 0, np.sin(dyaw / 2)])
     rel_quat = quat_mul(np.broadcast_to(qz, ref.body_quat_w[f].shape), ref.body_quat_w[f])
+    np.testing.assert_allclose(env.ref_rel_body_pos_w, rel_pos, atol=1e-12)
     e = env.errors
     assert e["anchor_pos"] == pytest.approx(np.sum((ref_pos[a] - p[a]) ** 2), abs=1e-12)
     anchor_angle = quat_angle(ref.body_quat_w[f, a][None], q[a][None])[0]

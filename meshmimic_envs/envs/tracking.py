@@ -460,15 +460,18 @@ class MeshMimicEnv(gym.Env):
         self._limit_part = self._sq[:nj]  # m - q, then max(|m - q| - h, 0) in place
         self._square_part, self._quat_part = self._sq[nj : nd + nj], self._sq[nd + nj :]
         p0 = r.difference_offsets["body_pos_w"]
-        self._error_pos = self._diff_part[p0 : p0 + 3 * nb].reshape(nb, 3)
         self._sum_starts = np.concatenate(
             [list(r.difference_offsets.values()), [nd], nd + nj + 4 * np.arange(2 * nb)]
         )
         mid = np.broadcast_to(self.soft_joint_mid, (ref.num_frames, nj))
-        self._diff_ref = np.concatenate([mid, ref.error_ref], axis=1)  # (T, nd)
+        self._diff_ref = np.concatenate([mid, ref.error_ref], axis=1)  # (T, nd), the env's copy
+        # the body-position part of each frame's row (zeros in ref.error_ref): _read_step writes
+        # the re-anchored reference positions p^rel_b there, so that the one subtract of
+        # step_errors gives p^rel_b - p_b
+        self._rel_pos_rows = self._diff_ref[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)  # views
         self._yaw_h = np.zeros((4, 3))  # rows: Rz(dyaw)^T, then the offset (x_a, y_a, z^ref_a)
         self._yaw_h[2, 2] = 1.0
-        self.ref_rel_body_pos_w = np.zeros((nb, 3))
+        self.ref_rel_body_pos_w = self._rel_pos_rows[0]
         # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer, filled from
         # Python floats each step
         self._torso_frame = np.zeros(12)
@@ -490,6 +493,7 @@ class MeshMimicEnv(gym.Env):
                 ref.body_offset_h,
                 self._diff_ref,
                 ref.body_quat_yaw_basis,
+                self._rel_pos_rows,
                 strict=True,
             )
         )
@@ -582,7 +586,8 @@ class MeshMimicEnv(gym.Env):
         h[0, 0] = h[1, 1] = c
         h[0, 1], h[1, 0] = sn, -sn
         h[3, 0], h[3, 1], h[3, 2] = px, py, rf[2]
-        np.matmul(rows[2], h, out=self.ref_rel_body_pos_w)
+        # p^rel_b (B, 3), written into this frame's error row (see _build_step_tables)
+        self.ref_rel_body_pos_w = np.matmul(rows[2], h, out=rows[5])
         ch = math.sqrt(max(0.0, 0.5 * (1.0 + c)))  # cos(dyaw / 2)
         sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), sn)  # sin(dyaw / 2)
         self.yaw_half_cos_sin = (ch, sh)

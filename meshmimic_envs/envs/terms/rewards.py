@@ -30,9 +30,10 @@ def step_errors(env) -> tuple[dict[str, float], float, float]:
     - ``body_ang_vel``: ``mean_b ||w^ref_b - w_b||^2`` ((rad/s)^2, world frame)
     - ``joint_pos``: ``mean_j (q^ref_j - q_j)^2``; ``joint_vel``: ``mean_j (dq^ref_j - dq_j)^2``
 
-    Reads the env's per-step quantities (``MeshMimicEnv._read_step``). One buffer holds the
-    soft-limit middle minus ``q`` (turned into ``max(|m - q| - h, 0)``), the vector ``ref -
-    robot`` over the readout's :data:`~meshmimic_envs.envs.readout.ERROR_BLOCKS` and ``a_t -
+    Reads the env's per-step quantities (``MeshMimicEnv._read_step``, which also writes the
+    re-anchored ``p^rel_b`` into the frame's reference row). One buffer holds the soft-limit
+    middle minus ``q`` (turned into ``max(|m - q| - h, 0)``), the vector ``ref - robot`` over the
+    readout's :data:`~meshmimic_envs.envs.readout.ERROR_BLOCKS` and ``a_t -
     a_{t-1}`` (squared in place), then the products of each body's quaternion with the
     reference's ``q^ref_b`` and ``k q^ref_b``; one ``reduceat`` sums every block. The torso terms
     run on Python floats."""
@@ -41,9 +42,9 @@ def step_errors(env) -> tuple[dict[str, float], float, float]:
     rx, ry, rz, sw, sx, sy, sz = env.ref_anchor_floats[:7]
     anchor_dot = min(abs(sw * qw + sx * qx + sy * qy + sz * qz), 1.0)
     # the frame's rows of env._diff_ref and ref.body_quat_yaw_basis
-    _, _, _, diff_ref, quat_basis = env._frame_rows[env.frame]
-    np.subtract(diff_ref, env.readout.differences, out=env._diff_part)  # body pos: -p_b
-    env._error_pos += env.ref_rel_body_pos_w  # p^rel_b - p_b
+    _, _, _, diff_ref, quat_basis, _ = env._frame_rows[env.frame]
+    # the frame's error row holds p^rel_b (written by _read_step): body pos p^rel_b - p_b
+    np.subtract(diff_ref, env.readout.differences, out=env._diff_part)
     np.subtract(env.action, env.prev_action, out=env._action_part)
     sq = env._square_part
     np.multiply(sq, sq, out=sq)
