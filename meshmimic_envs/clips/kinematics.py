@@ -180,10 +180,14 @@ def clip_from_qpos(
     return clip.validate()
 
 
-def qpos_from_clip(clip: Clip) -> np.ndarray:
-    """``(T, 36)`` qpos of a G1 clip: the ``pelvis`` pose as the root, then the joint angles."""
+def _check_g1_order(clip: Clip) -> None:
     if tuple(clip.joint_names) != g1.JOINT_NAMES:
         raise InvalidClip(f"clip joint_names differ from the G1 order {list(g1.JOINT_NAMES)}")
+
+
+def qpos_from_clip(clip: Clip) -> np.ndarray:
+    """``(T, 36)`` qpos of a G1 clip: the ``pelvis`` pose as the root, then the joint angles."""
+    _check_g1_order(clip)
     i = clip.body_index(g1.ROOT_BODY)
     return np.concatenate([clip.body_pos_w[:, i], clip.body_quat_w[:, i], clip.joint_pos], axis=1)
 
@@ -193,9 +197,8 @@ def qvel_from_clip(clip: Clip) -> np.ndarray:
     velocity (pelvis frame, MuJoCo's free-joint convention), then the joint velocities; m/s, rad/s.
 
     The same state the env's reference-state initialisation starts from."""
-    qpos = qpos_from_clip(clip)
+    _check_g1_order(clip)
     i = clip.body_index(g1.ROOT_BODY)
     quat = clip.body_quat_w[:, i]
-    ang_w = clip.body_ang_vel_w[:, i]
-    ang_b = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).inv().apply(ang_w)
-    return np.concatenate([clip.body_lin_vel_w[:, i], ang_b, clip.joint_vel], axis=1)[: len(qpos)]
+    ang_b = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).inv().apply(clip.body_ang_vel_w[:, i])
+    return np.concatenate([clip.body_lin_vel_w[:, i], ang_b, clip.joint_vel], axis=1)

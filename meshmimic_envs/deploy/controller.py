@@ -135,6 +135,8 @@ class G1Controller:
         self.builder = ObservationBuilder(meta, clip)
         self.safety = SafetyMonitor(cfg.safety)
         self.kp, self.kd = meta.array("kp"), meta.array("kd")
+        self.stand_up_kp = cfg.stand_up_kp_scale * self.kp
+        self.stand_up_kd = cfg.stand_up_kd_scale * self.kd
         self.default_joint_pos, self.action_scale = (
             meta.array("default_joint_pos"),
             meta.array("action_scale"),
@@ -234,9 +236,10 @@ class G1Controller:
         self.backend.send(MotorCommand.damping(q, self.cfg.safety.damping_kd_factor * self.kd))
 
     def _send_target(self, state: RobotState) -> None:
-        kp, kd = self.kp, self.kd
         if self.mode == Mode.STAND_UP:
-            kp, kd = self.cfg.stand_up_kp_scale * kp, self.cfg.stand_up_kd_scale * kd
+            kp, kd = self.stand_up_kp, self.stand_up_kd
+        else:
+            kp, kd = self.kp, self.kd
         q_cmd = self.safety.clamp_target(
             self.target, self.prev_command, state, kp, kd, self.command_dt
         )
