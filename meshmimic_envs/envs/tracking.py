@@ -13,13 +13,13 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from meshmimic_envs.envs import kernel
 from meshmimic_envs.envs.config import TrackingCfg, tracking_cfg
 from meshmimic_envs.envs.randomization import Randomizer
 from meshmimic_envs.envs.readout import Readout, ReadoutSpec, add_readout_sensors
 from meshmimic_envs.envs.reference import build_reference
 from meshmimic_envs.envs.sampling import StartFrameSampler, perturb_start_state
 from meshmimic_envs.envs.terms import fused
-from meshmimic_envs.envs.terms.rewards import step_errors
 from meshmimic_envs.errors import InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
 
@@ -193,6 +193,17 @@ class MeshMimicEnv(gym.Env):
         self.nominal_joint_pos = g1.DEFAULT_JOINT_POS.copy()
         self.default_joint_pos = self.nominal_joint_pos.copy()
         self.action_scale = g1.ACTION_SCALE.copy()
+        if cfg.action_offset not in ("default", "reference"):
+            raise InvalidConfig(
+                f"TrackingCfg.action_offset must be 'default' or 'reference', got "
+                f"{cfg.action_offset!r}"
+            )
+        # residual actions: (F, 29) offset (q^ref_t - q0_nominal) / scale of each frame
+        self._action_offset = (
+            (self.ref.joint_pos - self.nominal_joint_pos) / self.action_scale
+            if cfg.action_offset == "reference"
+            else None
+        )
         limits = g1.joint_limits()
         mid, half = limits.mean(axis=1), 0.5 * (limits[:, 1] - limits[:, 0])
         self.joint_limits = limits
@@ -439,8 +450,6 @@ class MeshMimicEnv(gym.Env):
         self.body_lin_vel_w, self.body_ang_vel_w = v["body_lin_vel_w"], v["body_ang_vel_w"]
         self.body_pos_b = v["body_pos_b"]  # (B, 3) R_a^T (p_b - p_a)
         self.body_pos_b_flat = self.body_pos_b.reshape(-1)  # (B*3,) view
-        self._body_axes_b = v["body_axes_b"].reshape(-1)  # (B*6,) columns x, y of R_a^T R_b
-        self._ori_6d_index = (6 * np.arange(nb)[:, None] + _ORI_6D).ravel()
         self.anchor_pos_w = v["anchor_pos_w"]  # (3,)
         self.anchor_mat_w = d.xmat[self.body_ids[a]].reshape(3, 3)  # (3, 3) view
         self.joint_pos = d.qpos[self.joint_qpos]  # (29,) views: always the current state
@@ -448,59 +457,83 @@ class MeshMimicEnv(gym.Env):
         root_v = d.qvel[self.root_qvel]
         self._root_lin_vel, self.root_ang_vel_b = root_v[:3], root_v[3:]
         self._ctrl = d.ctrl if self.ctrl_index == slice(0, self.model.nu) else None
-        # Python-float slices of the readout's scalars (see readout.SCALAR_BLOCKS)
-        self._root_axes_at = slice(at["root_axes_w"], at["root_axes_w"] + 9)
+        self._root_vel = root_v
+        self._block = r.block
         self._ee_z_at = slice(at["ee_pos_w"] + 2, at["ee_pos_w"] + 3 * len(self.ee_list), 3)
-        # one buffer of differences, squares and products, summed by one reduceat: the
-        # differences ``ref - robot`` (readout.DIFFERENCE_BLOCKS: soft-limit middle - q, then the
-        # tracking errors), the action change, then the quaternion products
-        nd, nj = r.differences.size, len(g1.JOINT_NAMES)
-        self._sq = np.zeros(nd + nj + 8 * nb)
-        self._diff_part, self._action_part = self._sq[:nd], self._sq[nd : nd + nj]
-        self._limit_part = self._sq[:nj]  # m - q, then max(|m - q| - h, 0) in place
-        self._square_part, self._quat_part = self._sq[nj : nd + nj], self._sq[nd + nj :]
+        # the compiled step (envs/kernel.py) reads the readout block and one row per frame of the
+        # reference table (kernel.ROW_BLOCKS)
+        nj, ne = len(g1.JOINT_NAMES), len(self.ee_list)
         p0 = r.difference_offsets["body_pos_w"]
-        self._sum_starts = np.concatenate(
-            [list(r.difference_offsets.values()), [nd], nd + nj + 4 * np.arange(2 * nb)]
-        )
+        m = ref.anchor_mat
         mid = np.broadcast_to(self.soft_joint_mid, (ref.num_frames, nj))
-        self._diff_ref = np.concatenate([mid, ref.error_ref], axis=1)  # (T, nd), the env's copy
-        # the body-position part of each frame's row (zeros in ref.error_ref): _read_step writes
-        # the re-anchored reference positions p^rel_b there, so that the one subtract of
-        # step_errors gives p^rel_b - p_b
-        self._rel_pos_rows = self._diff_ref[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)  # views
-        self._yaw_h = np.zeros((4, 3))  # rows: Rz(dyaw)^T, then the offset (x_a, y_a, z^ref_a)
-        self._yaw_h[2, 2] = 1.0
-        self.ref_rel_body_pos_w = self._rel_pos_rows[0]
-        # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer, filled from
-        # Python floats each step
+        blocks = {
+            "ref_anchor": np.concatenate(
+                [ref.body_pos_w[:, a], ref.body_quat_w[:, a], m[:, 0], m[:, :, 0], m[:, :, 1]],
+                axis=1,
+            ),
+            "body_offset": ref.body_offset_w.reshape(ref.num_frames, -1),
+            "quat_basis": ref.body_quat_yaw_basis,
+            "ref_ee_z": ref.body_pos_w[:, self.ee_list, 2],
+            "ref_termination": np.stack([ref.body_pos_w[:, a, 2], m[:, 2, 2]], axis=1),
+            "diff_ref": np.concatenate([mid, ref.error_ref], axis=1),
+        }
+        row_at, at_ = {}, 0
+        for name in kernel.ROW_BLOCKS:
+            row_at[name] = at_
+            at_ += blocks[name].shape[1]
+        table = self._frame_table = np.ascontiguousarray(
+            np.concatenate([blocks[b] for b in kernel.ROW_BLOCKS], axis=1), dtype=np.float64
+        )
+        self._diff_ref = table[:, row_at["diff_ref"] :]  # (T, nd) views
+        # the body-position part of each frame's row (zeros in ref.error_ref): the kernel writes
+        # the re-anchored reference positions p^rel_b there
+        self._rel_pos_rows = self._diff_ref[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)
+        self._ref_ee_z = blocks["ref_ee_z"]
+        x0, y0 = self._raster_corner.tolist()
+        nx, ny = self._raster_shape
+        layout = {
+            "bodies": nb,
+            "joints": nj,
+            "end_effectors": ne,
+            "contact_bodies": v["contact_found"].size,
+            "root_axes_at": at["root_axes_w"],
+            "ee_pos_at": at["ee_pos_w"],
+            "differences_at": at["joint_pos_limit"],
+            "contact_at": at["contact_found"],
+            "body_quat_at": at["body_quat_w2"],
+            "row_body_offset_at": row_at["body_offset"],
+            "row_quat_basis_at": row_at["quat_basis"],
+            "row_ee_z_at": row_at["ref_ee_z"],
+            "row_termination_at": row_at["ref_termination"],
+            "row_diff_at": row_at["diff_ref"],
+            "scan_margin": self._scan_margin,
+            "raster_nx": nx,
+            "raster_ny": ny,
+            "yaw_bins": SCAN_YAW_BINS,
+        }
+        self._kernel_layout = np.array([layout[k] for k in kernel.LAYOUT], dtype=np.int64)
+        self._kernel_grid = np.array([x0, y0, self._raster_res])
+        self._ori_index = (
+            at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D
+        ).ravel().astype(np.int64)
+        self._scan_cells64 = np.ascontiguousarray(self._scan_cells, dtype=np.int64)
+        # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer
         self._torso_frame = np.zeros(12)
         self.ref_anchor_pos_b = self._torso_frame[0:3]
         self.ref_anchor_ori_b = self._torso_frame[3:9]
         self.root_lin_vel_b = self._torso_frame[9:12]
-        # per frame: reference torso position, quaternion, row 0 and columns 0, 1 of its
-        # rotation, and the end-effector heights, as Python floats
-        m = ref.anchor_mat
-        self._ref_anchor_floats = np.concatenate(
-            [ref.body_pos_w[:, a], ref.body_quat_w[:, a], m[:, 0], m[:, :, 0], m[:, :, 1]], axis=1
-        ).tolist()
-        self._ref_ee_z = ref.body_pos_w[:, self.ee_list, 2].tolist()
-        # per frame, the row views the step reads (a list index instead of five NumPy indexings)
+        self.body_ori_b = np.zeros(6 * nb)  # 6d(R_a^T R_b), filled each step
+        self.height_scan_values = np.zeros(len(self._scan_offsets))  # z_a - h, each step
+        # per frame, the rows the step reads (a list index instead of four NumPy indexings)
         self._frame_rows = list(
             zip(
                 ref.joint_pos_horizon,
                 ref.joint_vel_horizon,
-                ref.body_offset_h,
-                self._diff_ref,
-                ref.body_quat_yaw_basis,
+                table,
                 self._rel_pos_rows,
                 strict=True,
             )
         )
-        # per frame: reference torso height and R^ref_a[2, 2] (the fused terminations)
-        self._ref_termination_floats = np.stack(
-            [ref.body_pos_w[:, a, 2], m[:, 2, 2]], axis=1
-        ).tolist()
         self._contact_found = v["contact_found"]  # (C,) contacts of each undesired body
 
     @property
@@ -559,60 +592,76 @@ class MeshMimicEnv(gym.Env):
         self._opt.disableflags = self._flags_substep
 
     def _read_step(self) -> None:
-        """The quantities the terms share, from the readout and the reference at ``frame``.
-
-        Re-anchoring: ``dyaw`` is the yaw of ``R_a R^ref_a^T``; ``p^rel_b = Rz(dyaw) (p^ref_b -
-        p^ref_a) + (x_a, y_a, z^ref_a)`` (one ``(B, 4) @ (4, 3)`` product of homogeneous rows) and
-        ``<qz(dyaw) q^ref_b, q_b> = cos(dyaw/2) <q^ref_b, q_b> + sin(dyaw/2) <k q^ref_b, q_b>``.
-        Torso frame, on Python floats: ``R_a^T (p^ref_a - p_a)``, ``6d(R_a^T R^ref_a)`` (entry
-        ``(i, j)`` is column ``i`` of ``R_a`` dot column ``j`` of ``R^ref_a``) and ``R_p^T v_p``.
-        Then the errors (:func:`~meshmimic_envs.envs.terms.rewards.step_errors`)."""
+        """The quantities the terms share, from the readout and the reference at ``frame``: one
+        call of the compiled :func:`~meshmimic_envs.envs.kernel.read_step` (re-anchoring, the
+        torso-frame terms, the tracking errors, the termination heights and the height scan; see
+        its module for the formulas)."""
         f = self.frame
         rows = self._frame_rows[f]
-        self.ref_joint_pos_window, self.ref_joint_vel_window = rows[0], rows[1]  # float32
-        s = self._floats = self.readout.scalars.tolist()
-        # torso position, then columns x, y, z of R_a: R_a[0, :] = (x0, y0, z0), ...
-        px, py, pz = s[0:3]
-        x0, x1, x2, y0, y1, y2, z0, z1, z2 = s[7:16]
-        rf = self.ref_anchor_floats = self._ref_anchor_floats[f]
-        r0, r1, r2 = rf[7:10]  # R^ref_a[0, :]
-        self.ee_pos_z = s[self._ee_z_at]
-        self.ref_ee_pos_z = self._ref_ee_z[f]
-        # cos and sin of dyaw (unnormalised): entries (0, 0) and (1, 0) of R_a R^ref_a^T
-        c, sn = x0 * r0 + y0 * r1 + z0 * r2, x1 * r0 + y1 * r1 + z1 * r2
-        norm = math.hypot(c, sn)
-        c, sn = (c / norm, sn / norm) if norm > 1e-9 else (1.0, 0.0)
-        h = self._yaw_h
-        h[0, 0] = h[1, 1] = c
-        h[0, 1], h[1, 0] = sn, -sn
-        h[3, 0], h[3, 1], h[3, 2] = px, py, rf[2]
-        # p^rel_b (B, 3), written into this frame's error row (see _build_step_tables)
-        self.ref_rel_body_pos_w = np.matmul(rows[2], h, out=rows[5])
-        ch = math.sqrt(max(0.0, 0.5 * (1.0 + c)))  # cos(dyaw / 2)
-        sh = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), sn)  # sin(dyaw / 2)
-        self.yaw_half_cos_sin = (ch, sh)
-        dx, dy, dz = rf[0] - px, rf[1] - py, rf[2] - pz
-        a0, a1, a2, b0, b1, b2 = rf[10:16]  # columns 0 and 1 of R^ref_a
-        u0, u1, u2, v0, v1, v2, w0, w1, w2 = s[self._root_axes_at]  # columns of R_p
-        vx, vy, vz = self._root_lin_vel.tolist()
-        self._torso_frame[:] = (
-            x0 * dx + x1 * dy + x2 * dz,
-            y0 * dx + y1 * dy + y2 * dz,
-            z0 * dx + z1 * dy + z2 * dz,
-            x0 * a0 + x1 * a1 + x2 * a2,
-            x0 * b0 + x1 * b1 + x2 * b2,
-            y0 * a0 + y1 * a1 + y2 * a2,
-            y0 * b0 + y1 * b1 + y2 * b2,
-            z0 * a0 + z1 * a1 + z2 * a2,
-            z0 * b0 + z1 * b1 + z2 * b2,
-            vx * u0 + vy * u1 + vz * u2,
-            vx * v0 + vy * v1 + vz * v2,
-            vx * w0 + vy * w1 + vz * w2,
+        self.ref_joint_pos_window, self.ref_joint_vel_window, row, self.ref_rel_body_pos_w = rows
+        (
+            c,
+            sn,
+            ch,
+            sh,
+            anchor_pos,
+            anchor_ori,
+            body_pos,
+            body_ori,
+            lin_vel,
+            ang_vel,
+            joint_pos,
+            joint_vel,
+            self.action_rate_sq,
+            self.joint_limit_excess,
+            contacts,
+            self._ee_z_error,
+            self._anchor_z_error,
+            self._gravity_z_error,
+        ) = kernel.read_step(
+            self._block,
+            self._root_vel,
+            row,
+            self._kernel_layout,
+            self.soft_joint_half,
+            self.action,
+            self.prev_action,
+            self._ori_index,
+            self._raster_flat,
+            self._scan_cells64,
+            self._kernel_grid,
+            self._torso_frame,
+            self.body_ori_b,
+            self.height_scan_values,
         )
-        self.body_ori_b = self._body_axes_b.take(self._ori_6d_index)  # (B*6,) 6d(R_a^T R_b)
-        self.anchor_z = s[2]  # torso height, m (a Python float)
-        self.undesired_contact_count = int(np.count_nonzero(self._contact_found))
-        self.errors, self.action_rate_sq, self.joint_limit_excess = step_errors(self)
+        self.yaw_cos_sin = (c, sn)
+        self.yaw_half_cos_sin = (ch, sh)
+        self.undesired_contact_count = int(contacts)
+        self.errors = {
+            "anchor_pos": anchor_pos,
+            "anchor_ori": anchor_ori,
+            "body_pos": body_pos,
+            "body_ori": body_ori,
+            "body_lin_vel": lin_vel,
+            "body_ang_vel": ang_vel,
+            "joint_pos": joint_pos,
+            "joint_vel": joint_vel,
+        }
+
+    @property
+    def anchor_z(self) -> float:
+        """Torso height of the last readout, m (a Python float)."""
+        return self._block.item(2)
+
+    @property
+    def ee_pos_z(self) -> list[float]:
+        """End-effector heights of the last readout, m (Python floats)."""
+        return self.readout.scalars[self._ee_z_at].tolist()
+
+    @property
+    def ref_ee_pos_z(self) -> list[float]:
+        """Reference end-effector heights at ``frame``, m (Python floats)."""
+        return self._ref_ee_z[self.frame].tolist()
 
     def terrain_heights(self, points_xy: np.ndarray) -> np.ndarray:
         """Terrain surface height (m) at ``points_xy (N, 2)``: nearest cell of the height raster."""
@@ -633,8 +682,8 @@ class MeshMimicEnv(gym.Env):
         precomputed for :data:`SCAN_YAW_BINS` torso yaws; a point lands within one cell plus
         ``0.7 m * pi / bins`` of its exact place (under 3 cm per axis). The result is read-only and
         reused while the torso stays in the same raster cell and yaw bin."""
-        s = self._floats  # torso x, y and R_a[0, 0], R_a[1, 0] of the last readout
-        x, y, c, sn = s[0], s[1], s[7], s[8]
+        # torso x, y and R_a[0, 0], R_a[1, 0] of the last readout
+        x, y, c, sn = self._block[[0, 1, 7, 8]].tolist()
         k = int(round(math.atan2(sn, c) * (SCAN_YAW_BINS / (2 * math.pi)))) % SCAN_YAW_BINS
         # Python floats and ints throughout: NumPy scalars cost several times more
         x0, y0, res, m, nx, ny = self._scan_grid
@@ -712,6 +761,8 @@ class MeshMimicEnv(gym.Env):
 
     def step(self, action):
         self.prev_action, self.action = self.action, np.array(action, dtype=np.float64)
+        if self._action_offset is not None:  # residual: the equivalent q0-relative action
+            self.action += self._action_offset[self.frame]
         if self._ctrl is not None:  # ctrl = q0 + scale * a, written in place
             np.multiply(self.action_scale, self.action, out=self._ctrl)
             self._ctrl += self.default_joint_pos

@@ -70,8 +70,9 @@ def termination_constants(terms) -> tuple[float, float, float] | None:
 
 def default_rewards(env, c: tuple[float, ...]) -> list[float]:
     """The nine weighted default reward terms, ``weight * term``, in config order; ``c`` from
-    :func:`reward_constants`. Reads ``env.errors`` (``step_errors``), ``env.action_rate_sq``,
-    ``env.joint_limit_excess`` and ``env.undesired_contact_count``."""
+    :func:`reward_constants`. Reads ``env.errors``, ``env.action_rate_sq``,
+    ``env.joint_limit_excess`` and ``env.undesired_contact_count`` (the step kernel's,
+    ``envs/kernel.py``)."""
     e, exp = env.errors, math.exp
     return [
         c[0] * exp(-e["anchor_pos"] / c[1]),
@@ -88,18 +89,11 @@ def default_rewards(env, c: tuple[float, ...]) -> list[float]:
 
 def default_terminations(env, c: tuple[float, float, float]) -> list[bool]:
     """``[bad_anchor_pos_z, bad_anchor_ori, bad_ee_pos_z, time_out]`` with the thresholds ``c``
-    (:func:`termination_constants`), from the step's Python floats: the torso height and
-    ``R_a[2, 2]`` of the readout, the reference's at ``frame``, the end-effector heights."""
-    f, s = env.frame, env._floats
-    ref_z, ref_gz = env._ref_termination_floats[f]
-    ee = False
-    for ref_e, z in zip(env.ref_ee_pos_z, env.ee_pos_z, strict=True):
-        if abs(ref_e - z) > c[2]:
-            ee = True
-            break
+    (:func:`termination_constants`), from the step kernel's ``|z^ref_a - z_a|``, ``|R^ref_a[2, 2]
+    - R_a[2, 2]|`` and ``max_e |z^ref_e - z_e|`` (``envs/kernel.py``)."""
     return [
-        abs(ref_z - s[2]) > c[0],
-        abs(ref_gz - s[15]) > c[1],  # readout s[7:16] = columns x, y, z of R_a: s[15] = R_a[2, 2]
-        ee,
-        f >= env._last_frame,
+        env._anchor_z_error > c[0],
+        env._gravity_z_error > c[1],
+        env._ee_z_error > c[2],
+        env.frame >= env._last_frame,
     ]

@@ -88,10 +88,12 @@ def body_ori_b(env) -> np.ndarray:
     return env.body_ori_b
 
 
+@reads("height_scan_values")
 def height_scan(env) -> np.ndarray:
     """``z_a - h(x_a + Rz(yaw_a) g_i)``: torso height above the terrain at a yaw-aligned grid
-    ``g_i`` around the torso (m), row-major over the grid; ``(n*n,)``."""
-    return env.anchor_z - env.scan_heights()
+    ``g_i`` around the torso (m), row-major over the grid; ``(n*n,)``. Computed with the step's
+    other quantities (``envs/kernel.py``); equal to ``env.anchor_z - env.scan_heights()``."""
+    return env.height_scan_values
 
 
 @reads("anchor_pos_w")
