@@ -85,6 +85,46 @@ class ReferenceReplayActor(nn.Module):
         return (q_ref - self.default) * self.inv_scale
 
 
+class ResidualActor(nn.Module):
+    """A residual actor made default-relative: ``a = actor(obs) + (q^ref_t - q0) / scale``.
+
+    For policies trained with ``TrackingCfg.action_offset = "reference"`` (PD target ``q^ref_t +
+    scale * a``, :mod:`meshmimic_envs.train.residual`): the offset is read from the observation as
+    :class:`ReferenceReplayActor` does, so the bundle keeps the usual ``q0 + scale * a`` contract.
+    """
+
+    def __init__(self, actor: nn.Module, metadata: BundleMetadata):
+        super().__init__()
+        self.actor = actor
+        self.offset = ReferenceReplayActor(metadata)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(obs) + self.offset(obs)
+
+
+def run_action_offset(config: dict) -> str:
+    """``"default"`` or ``"reference"``: how the actions of a run (its ``config.json`` train
+    section) are meant, from its env id's registered kwargs (after importing the run's
+    ``imports``)."""
+    import importlib
+
+    import gymnasium as gym
+
+    env_id = config.get("env_id")
+    if not env_id:
+        return "default"
+    for name in config.get("imports") or ():
+        importlib.import_module(name)
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error as exc:
+        raise InvalidBundle(
+            f"run config: env_id {env_id!r} is not registered (imports: "
+            f"{config.get('imports') or []}): {exc}"
+        ) from exc
+    return str(spec.kwargs.get("action_offset", "default"))
+
+
 class Sb3Actor(nn.Module):
     """The deterministic action of an SB3 ``ActorCriticPolicy``:
     ``action_net(mlp_extractor.forward_actor(f))``.
@@ -221,6 +261,7 @@ def export_policy(
     clip=None,
     check_samples: int = 256,
     seed: int = 0,
+    action_offset: str | None = None,
 ) -> Path:
     """Write a policy bundle (``policy.onnx`` + ``metadata.json`` [+ ``clip.npz``]) into
     ``out_dir``.
@@ -237,6 +278,8 @@ def export_policy(
         folder).
         check_samples: random observations for the onnxruntime-vs-torch check (normal, scale 1
             around the normaliser's mean and std when there is one).
+        action_offset: ``"reference"`` for a residual actor (its offset is baked in, see
+            :class:`ResidualActor`); None: from the checkpoint's run config, else ``"default"``.
 
     Raises:
         InvalidBundle: bad metadata, a checkpoint that does not load, or an ONNX graph that
@@ -246,6 +289,8 @@ def export_policy(
     if not isinstance(actor, nn.Module):
         source = str(actor)
         actor, ckpt_norm, config = load_sb3_checkpoint(actor)
+        if action_offset is None:
+            action_offset = run_action_offset(config)
         obs_normalizer = obs_normalizer if obs_normalizer is not None else ckpt_norm
         if metadata is None:
             scenes = config.get("scenes") or ([config["scene"]] if config.get("scene") else [])
@@ -271,6 +316,15 @@ def export_policy(
                 f"({metadata.observation_dim},) (metadata observation_dim)"
             )
     module = NormalizedActor(actor, mean, var, norm_clip, eps).eval()
+    action_offset = action_offset or "default"
+    if action_offset == "reference":
+        module = ResidualActor(module, metadata).eval()
+        source = f"{source or metadata.source} (residual actor, reference offset baked in)"
+        metadata.source = ""
+    elif action_offset != "default":
+        raise InvalidBundle(
+            f"export_policy: action_offset must be 'default' or 'reference', got {action_offset!r}"
+        )
     onnx_bytes = _export_onnx(
         module, metadata.observation_dim, metadata.onnx_input, metadata.onnx_output
     )

@@ -10,6 +10,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -132,6 +133,12 @@ class TrackingCfg:
     """Bodies whose contacts are not penalised."""
     action_limit: float = 5.0
     """Bound of the action space, in units of the action scale."""
+    action_offset: Literal["default", "reference"] = "default"
+    """What an action is relative to. ``"default"``: PD target ``q0 + scale * a`` (BeyondMimic).
+    ``"reference"`` (residual): PD target ``q^ref_t + (q0 - q0_nominal) + scale * a``, so the zero
+    action replays the clip; the env then records and observes the equivalent ``"default"`` action
+    ``a + (q^ref_t - q0_nominal) / scale``, and the rewards, terminations and observations are the
+    ``"default"`` MDP's."""
     soft_joint_limit_factor: float = 0.9
     """Fraction of each joint's range (about its middle) inside which no limit penalty applies."""
     height_scan_size: int = 11

@@ -26,11 +26,20 @@ GENTLE_FRICTION = (0.6, 1.2)
 """Friction coefficient range of the gentle variant (unitless)."""
 
 
-def gentle_env(*, scene: str, state_estimation: bool = True, play: bool = False, **kwargs):
-    """A ``MeshMimicEnv`` on ``scene`` with the gentle distribution (usual when ``play``)."""
+def gentle_env(
+    *,
+    scene: str,
+    state_estimation: bool = True,
+    play: bool = False,
+    action_offset: str = "default",
+    **kwargs,
+):
+    """A ``MeshMimicEnv`` on ``scene`` with the gentle distribution (usual when ``play``);
+    ``action_offset`` as :attr:`TrackingCfg.action_offset`."""
     from meshmimic_envs.envs.tracking import MeshMimicEnv
 
     cfg = tracking_cfg(scene=scene, state_estimation=state_estimation, play=play)
+    cfg.action_offset = action_offset
     if not play:
         r, s = cfg.randomization, cfg.sampling
         cfg.randomization = dataclasses.replace(
