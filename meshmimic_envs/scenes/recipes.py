@@ -102,17 +102,21 @@ _VAULT_SOURCE = (
 SCENES: dict[str, SceneRecipe] = {
     "Walk1": SceneRecipe(
         name="Walk1",
-        description="Flat walking: a straight level walk at about 1.35 m/s for 12 s (the real "
+        description="Flat walking: a straight level walk at about 1.25 m/s for 12 s (the real "
         "capture's gait cycle, looped).",
         motion=MotionSource(kind="bvh", file="cmu_07_01_walk_30fps.bvh", loop_seconds=12.0),
         terrain=TerrainSource(kind="flat"),
+        retarget={"scale_about": "origin"},
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="07_01 walk"),
         notes="The capture holds 1.5 s (a little more than one gait cycle). Its best-matching "
         "1.08 s cycle is repeated to 12 s at 120 Hz, each repetition shifted by the cycle's "
         "displacement and the 3 cm seam mismatch spread over the cycle "
-        "(meshmimic_envs.human.loop).",
+        "(meshmimic_envs.human.loop). On flat ground the whole walk is scaled to the robot "
+        "(about the origin), so the G1 walks at about 1.25 m/s with the human's gait "
+        "proportions; scaling about the stance foot kept the human's 1.36 m/s and turned the "
+        "shorter legs' walk into one with flight phases.",
     ),
     "JB1": SceneRecipe(
         name="JB1",
