@@ -508,6 +508,9 @@ def test_fast_height_scan_matches_exact_heights_away_from_edges(env_squat):
         shifts = [(dx, dy) for dx in (-0.03, 0, 0.03) for dy in (-0.03, 0, 0.03)]
         flat = np.all([np.isclose(sample_heights(terrain, pts + d), exact) for d in shifts], axis=0)
         np.testing.assert_allclose(env.scan_heights()[flat], exact[flat], atol=1e-9)
+        # the critic's term (the step kernel's) is the torso height above those same cells
+        scan = env.observe()["critic"][env.observation_structure["critic"]["height_scan"]]
+        np.testing.assert_allclose(scan, env.anchor_z - env.scan_heights(), atol=1e-6)
         checked += flat.sum()
     assert checked > 2000
 
