@@ -60,19 +60,25 @@ def gentle_env(
     return MeshMimicEnv(cfg=cfg, **kwargs)
 
 
-def register_gentle(scene: str) -> list[str]:
-    """Register ``MeshMimic-<scene>-Gentle-v0`` and its ``-NoStateEst`` variant; returns the ids."""
+def register_variant(scene: str, kind: str, entry_point, **kwargs) -> list[str]:
+    """Register ``MeshMimic-<scene>-<kind>-v0`` and ``MeshMimic-<scene>-<kind>-NoStateEst-v0``
+    with ``entry_point(scene=, state_estimation=, **kwargs)``; returns the two ids."""
     ids = []
     for state_estimation, suffix in ((True, ""), (False, "-NoStateEst")):
-        env_id = f"MeshMimic-{scene}-Gentle{suffix}-v0"
+        env_id = f"MeshMimic-{scene}-{kind}{suffix}-v0"
         gym.register(
             id=env_id,
-            entry_point=gentle_env,
-            kwargs={"scene": scene, "state_estimation": state_estimation},
+            entry_point=entry_point,
+            kwargs={"scene": scene, "state_estimation": state_estimation, **kwargs},
             disable_env_checker=True,
         )
         ids.append(env_id)
     return ids
+
+
+def register_gentle(scene: str) -> list[str]:
+    """Register ``MeshMimic-<scene>-Gentle-v0`` and its ``-NoStateEst`` variant; returns the ids."""
+    return register_variant(scene, "Gentle", gentle_env)
 
 
 def _register_all() -> None:

@@ -17,9 +17,7 @@ meshmimic_envs.train.residual``.
 
 from __future__ import annotations
 
-import gymnasium as gym
-
-from meshmimic_envs.train.gentle import gentle_env
+from meshmimic_envs.train.gentle import gentle_env, register_variant
 
 
 def residual_env(
@@ -53,22 +51,10 @@ def residual_env(
 
 def register_residual(scene: str) -> list[str]:
     """Register the four residual ids of ``scene``; returns them."""
-    ids = []
-    for gentle, kind in ((False, "Residual"), (True, "GentleResidual")):
-        for state_estimation, suffix in ((True, ""), (False, "-NoStateEst")):
-            env_id = f"MeshMimic-{scene}-{kind}{suffix}-v0"
-            gym.register(
-                id=env_id,
-                entry_point=residual_env,
-                kwargs={
-                    "scene": scene,
-                    "state_estimation": state_estimation,
-                    "gentle": gentle,
-                    "action_offset": "reference",
-                },
-                disable_env_checker=True,
-            )
-            ids.append(env_id)
+    ids = register_variant(scene, "Residual", residual_env, gentle=False, action_offset="reference")
+    ids += register_variant(
+        scene, "GentleResidual", residual_env, gentle=True, action_offset="reference"
+    )
     return ids
 
 
