@@ -319,8 +319,7 @@ def export_policy(
     action_offset = action_offset or "default"
     if action_offset == "reference":
         module = ResidualActor(module, metadata).eval()
-        source = f"{source or metadata.source} (residual actor, reference offset baked in)"
-        metadata.source = ""
+        metadata.source = f"{metadata.source or source} (residual actor, reference offset baked in)"
     elif action_offset != "default":
         raise InvalidBundle(
             f"export_policy: action_offset must be 'default' or 'reference', got {action_offset!r}"

@@ -66,10 +66,6 @@ LAYOUT = (
 readout block and in a reference row, then the height-scan grid's."""
 
 OUTPUTS = (
-    "cos_dyaw",
-    "sin_dyaw",
-    "cos_half_dyaw",
-    "sin_half_dyaw",
     "anchor_pos",
     "anchor_ori",
     "body_pos",
@@ -225,10 +221,6 @@ def read_step(
         scan_out[i] = pz - raster[scan_cells[k, i] + cell]
 
     return (
-        c,
-        sn,
-        ch,
-        sh,
         dx * dx + dy * dy + dz * dz,
         anchor_angle * anchor_angle,
         bp / nb,

@@ -344,7 +344,7 @@ class MeshMimicEnv(gym.Env):
         ox, oy = self._scan_offsets[:, 0], self._scan_offsets[:, 1]
         di = np.rint((c * ox - s * oy) / res).astype(np.intp)  # (bins, N)
         dj = np.rint((s * ox + c * oy) / res).astype(np.intp)
-        self._scan_cells = dj * self._raster_shape[0] + di
+        self._scan_cells = np.ascontiguousarray(dj * self._raster_shape[0] + di, dtype=np.int64)
         self._scan_margin = int(max(np.abs(di).max(), np.abs(dj).max())) + 1
         self._scan_key, self._scan_last = None, None  # the last gather (yaw bin, cell)
         (x0, y0), (nx, ny) = self._raster_corner.tolist(), self._raster_shape
@@ -455,7 +455,7 @@ class MeshMimicEnv(gym.Env):
         self.joint_pos = d.qpos[self.joint_qpos]  # (29,) views: always the current state
         self.joint_vel = d.qvel[self.joint_qvel]
         root_v = d.qvel[self.root_qvel]
-        self._root_lin_vel, self.root_ang_vel_b = root_v[:3], root_v[3:]
+        self.root_ang_vel_b = root_v[3:]
         self._ctrl = d.ctrl if self.ctrl_index == slice(0, self.model.nu) else None
         self._root_vel = root_v
         self._block = r.block
@@ -481,13 +481,13 @@ class MeshMimicEnv(gym.Env):
         for name in kernel.ROW_BLOCKS:
             row_at[name] = at_
             at_ += blocks[name].shape[1]
-        table = self._frame_table = np.ascontiguousarray(
+        table = np.ascontiguousarray(
             np.concatenate([blocks[b] for b in kernel.ROW_BLOCKS], axis=1), dtype=np.float64
         )
-        self._diff_ref = table[:, row_at["diff_ref"] :]  # (T, nd) views
         # the body-position part of each frame's row (zeros in ref.error_ref): the kernel writes
         # the re-anchored reference positions p^rel_b there
-        self._rel_pos_rows = self._diff_ref[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)
+        p0 += row_at["diff_ref"]
+        rel_pos_rows = table[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)  # (T, B, 3) views
         self._ref_ee_z = blocks["ref_ee_z"]
         x0, y0 = self._raster_corner.tolist()
         nx, ny = self._raster_shape
@@ -516,7 +516,6 @@ class MeshMimicEnv(gym.Env):
         self._ori_index = (
             at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D
         ).ravel().astype(np.int64)
-        self._scan_cells64 = np.ascontiguousarray(self._scan_cells, dtype=np.int64)
         # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer
         self._torso_frame = np.zeros(12)
         self.ref_anchor_pos_b = self._torso_frame[0:3]
@@ -530,11 +529,10 @@ class MeshMimicEnv(gym.Env):
                 ref.joint_pos_horizon,
                 ref.joint_vel_horizon,
                 table,
-                self._rel_pos_rows,
+                rel_pos_rows,
                 strict=True,
             )
         )
-        self._contact_found = v["contact_found"]  # (C,) contacts of each undesired body
 
     @property
     def ref_body_pos_w(self) -> np.ndarray:
@@ -600,10 +598,6 @@ class MeshMimicEnv(gym.Env):
         rows = self._frame_rows[f]
         self.ref_joint_pos_window, self.ref_joint_vel_window, row, self.ref_rel_body_pos_w = rows
         (
-            c,
-            sn,
-            ch,
-            sh,
             anchor_pos,
             anchor_ori,
             body_pos,
@@ -628,14 +622,12 @@ class MeshMimicEnv(gym.Env):
             self.prev_action,
             self._ori_index,
             self._raster_flat,
-            self._scan_cells64,
+            self._scan_cells,
             self._kernel_grid,
             self._torso_frame,
             self.body_ori_b,
             self.height_scan_values,
         )
-        self.yaw_cos_sin = (c, sn)
-        self.yaw_half_cos_sin = (ch, sh)
         self.undesired_contact_count = int(contacts)
         self.errors = {
             "anchor_pos": anchor_pos,
