@@ -30,7 +30,7 @@ from meshmimic_envs.deploy.export import (
 from meshmimic_envs.deploy.observation import ObservationBuilder, RobotState
 from meshmimic_envs.deploy.safety import SafetyCfg, SafetyMonitor, tilt_angle
 from meshmimic_envs.envs.frames import quat_mul
-from meshmimic_envs.errors import InvalidBundle, MeshMimicError
+from meshmimic_envs.errors import InvalidBundle, InvalidConfig, MeshMimicError
 from meshmimic_envs.robots import g1
 
 STIFF = SimCfg(kp_scale=8.0, kd_scale=2.0)
@@ -586,7 +586,7 @@ def test_cli_deploy_without_a_robot_fails_with_a_message(replay_bundle):
 
 
 class _CommandLog:
-    """Passes everything to a real backend and keeps each command's mode and gains."""
+    """Passes everything to a real backend and keeps each command's mode, gains and target."""
 
     def __init__(self, inner):
         self.inner, self.commands, self.ctl = inner, [], None
@@ -595,7 +595,7 @@ class _CommandLog:
         return getattr(self.inner, name)
 
     def send(self, cmd):
-        self.commands.append((self.ctl.mode.value, cmd.kp.copy(), cmd.kd.copy()))
+        self.commands.append((self.ctl.mode.value, cmd.kp.copy(), cmd.kd.copy(), cmd.q.copy()))
         self.inner.send(cmd)
 
 
@@ -631,3 +631,23 @@ def test_qvel_from_clip_is_the_env_reference_state(flat_scene):
     env = MeshMimicEnv(scene_dir=flat_scene, play=True)
     np.testing.assert_allclose(qvel_from_clip(env.scene.clip), env.ref.qvel, atol=1e-9)
     env.close()
+
+
+def test_start_frame_stands_up_to_and_runs_from_that_frame(replay_bundle, clip):
+    frame0 = 137
+    sim = MujocoSim(STIFF)
+    sim.reset(qpos_from_clip(clip)[0])
+    log = _CommandLog(LockstepBackend(sim))
+    ctl = G1Controller(replay_bundle, log, cfg=ControllerCfg(stand_up_s=0.2, start_frame=frame0))
+    log.ctl = ctl
+    ctl.run(0.3)
+    assert ctl.mode == Mode.RUN
+    stand = [c[3] for c in log.commands if c[0] == "stand_up"]
+    run = [c[3] for c in log.commands if c[0] == "run"]
+    # the ramp ends on the start frame's pose (up to the last 2 ms step), and the replay's first
+    # target is that frame's pose
+    np.testing.assert_allclose(stand[-1], clip.joint_pos[frame0], atol=0.01)
+    np.testing.assert_allclose(run[0], clip.joint_pos[frame0], atol=1e-5)
+    assert ctl.frame == frame0 + ctl.policy_steps  # one frame per policy step from frame0
+    with pytest.raises(InvalidConfig, match="start_frame 601 is outside"):
+        G1Controller(replay_bundle, log, cfg=ControllerCfg(start_frame=clip.num_frames + 1))

@@ -49,14 +49,19 @@ def test_zero_residual_targets_the_reference_pose():
     env.close()
 
 
-def test_exported_residual_policy_acts_as_in_training(tmp_path):
+RESIDUAL_ID = "MeshMimic-Walk1-GentleResidual-v0"
+
+
+@pytest.fixture(scope="module")
+def residual_run(tmp_path_factory):
+    """A small (untrained) PPO on the residual env, saved as a run folder and exported."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from meshmimic_envs.train.policy import AsymmetricActorCriticPolicy
 
-    env_id = "MeshMimic-Walk1-GentleResidual-v0"
-    venv = DummyVecEnv([lambda: gym.make(env_id, play=True)])
+    tmp_path = tmp_path_factory.mktemp("residual")
+    venv = DummyVecEnv([lambda: gym.make(RESIDUAL_ID, play=True)])
     model = PPO(
         AsymmetricActorCriticPolicy,
         venv,
@@ -69,19 +74,72 @@ def test_exported_residual_policy_acts_as_in_training(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     model.save(run / "model.zip")
-    config = {"scenes": ["Walk1"], "env_id": env_id, "imports": ["meshmimic_envs.train.residual"]}
+    config = {
+        "scenes": ["Walk1"],
+        "env_id": RESIDUAL_ID,
+        "imports": ["meshmimic_envs.train.residual"],
+    }
     (run / "config.json").write_text(json.dumps({"train": config}))
     assert run_action_offset(config) == "reference"
-
     bundle = load_bundle(export_policy(run, None, None, tmp_path / "bundle"))
+    return model, bundle
+
+
+def test_exported_residual_policy_acts_as_in_training(residual_run):
+    model, bundle = residual_run
     assert "residual" in bundle.metadata.source
-    env = gym.make(env_id, play=True).unwrapped
+    env = gym.make(RESIDUAL_ID, play=True).unwrapped
     obs, _ = env.reset(options={"frame": 100})
     for _ in range(3):
         a_res, _ = model.predict(obs, deterministic=True)
         expected = a_res + offset(env)  # what the controller must send: q0 + scale * this
         np.testing.assert_allclose(bundle.act(obs["policy"]), expected, atol=1e-5)
         obs, *_ = env.step(a_res)
+    env.close()
+
+
+@pytest.mark.parametrize("start_frame", [0, 120])
+def test_controller_on_the_env_physics_retraces_the_env(residual_run, start_frame):
+    """The whole deploy path (observation builder, ONNX bundle with the baked offset, controller
+    timing, heading alignment, start frame) on the sim2sim simulator with the env's physics
+    (position servos, 5 ms step, no delay, friction 0.6) follows the env's play-mode trajectory
+    step for step (the env acts with the same ONNX policy, as a residual; the previous test ties
+    it to the SB3 model)."""
+    from meshmimic_envs.clips import qpos_from_clip
+    from meshmimic_envs.clips.kinematics import qvel_from_clip
+    from meshmimic_envs.deploy.backends.mujoco_sim import LockstepBackend, MujocoSim, SimCfg
+    from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller
+    from meshmimic_envs.deploy.safety import SafetyCfg
+    from meshmimic_envs.scenes import load_scene
+
+    _, bundle = residual_run
+    env = gym.make(RESIDUAL_ID, play=True).unwrapped
+    obs, _ = env.reset(options={"frame": start_frame})
+    scene = load_scene("Walk1")
+    sim_cfg = SimCfg(timestep=0.005, motor_delay_s=0.0, foot_friction=0.6, actuation="position")
+    sim = MujocoSim(sim_cfg, scene.terrain)
+    sim.reset(qpos_from_clip(scene.clip)[start_frame], qvel_from_clip(scene.clip)[start_frame])
+    # the env clamps no target: off here the range and rate clamps (the first target may jump
+    # further than 20 ms at the speed limit, an untrained policy may aim past a joint's range)
+    ctl_cfg = ControllerCfg(
+        stand_up_s=0.0,
+        command_hz=50.0,
+        start_frame=start_frame,
+        safety=SafetyCfg(velocity_limit_factor=1e6, target_margin=-10.0),
+    )
+    ctl = G1Controller(bundle, LockstepBackend(sim), cfg=ctl_cfg)
+    ctl.start()
+    for step in range(25):
+        obs, _, terminated, _, _ = env.step(bundle.act(obs["policy"]) - offset(env))
+        ctl.tick()  # one policy step and its command (50 Hz commands), then 20 ms of physics
+        ctl.backend.sleep_until(ctl.backend.now() + 0.02)
+        assert ctl.frame == env.frame
+        np.testing.assert_allclose(
+            sim.data.qpos, env.data.qpos, rtol=0, atol=1e-8, err_msg=f"{step} {ctl.safety.clamp_counts}"
+        )
+        if terminated:
+            break
+    assert ctl.safety.clamp_counts["torque"] == 0
     env.close()
 
 

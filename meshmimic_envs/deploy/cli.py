@@ -73,6 +73,7 @@ def _deploy(args) -> int:
         stand_up_kd_scale=args.stand_up_kd_scale,
         command_hz=args.command_hz,
         safety=safety,
+        start_frame=args.start_frame,
     )
     sim_proc = None
     if args.backend == "sim2sim":
@@ -98,8 +99,17 @@ def _deploy(args) -> int:
             sync=args.sync,
             lockstep_command_hz=args.command_hz,
         )
-        qvel0 = qvel_from_clip(ref)[0] if args.sim_start == "reference" else None
-        sim_proc = start_simulator(sim_cfg, qpos_from_clip(ref)[0], scene=args.scene, qvel0=qvel0)
+        from meshmimic_envs.deploy.observation import clip_at_rate
+        from meshmimic_envs.errors import InvalidConfig
+
+        ref = clip_at_rate(ref, bundle.metadata.control_hz)  # frames as the controller counts
+        f = args.start_frame
+        if not 0 <= f < ref.num_frames:
+            raise InvalidConfig(
+                f"--start-frame {f} is outside the clip's frames [0, {ref.num_frames - 1}]"
+            )
+        qvel0 = qvel_from_clip(ref)[f] if args.sim_start == "reference" else None
+        sim_proc = start_simulator(sim_cfg, qpos_from_clip(ref)[f], scene=args.scene, qvel0=qvel0)
         domain = sim_cfg.domain_id
     else:
         domain = args.domain if args.domain is not None else 0
@@ -187,6 +197,13 @@ def register(sub) -> None:
     )
     d.add_argument("--stand-up", type=float, default=2.0, help="stand-up ramp, s (default 2)")
     d.add_argument(
+        "--start-frame",
+        type=int,
+        default=0,
+        help="reference frame (policy rate) to stand up to and run from (default 0); the "
+        "sim2sim robot starts in that frame's pose",
+    )
+    d.add_argument(
         "--stand-up-kp-scale",
         type=float,
         default=8.0,
@@ -229,8 +246,8 @@ def register(sub) -> None:
         "--sim-start",
         choices=("rest", "reference"),
         default="rest",
-        help="sim2sim: the robot starts in the clip's first pose at rest (default), or moving "
-        "with the clip's first-frame velocities like the env's reference-state initialisation "
+        help="sim2sim: the robot starts in the clip's pose (at --start-frame) at rest (default), "
+        "or moving with that frame's velocities like the env's reference-state initialisation "
         "(a clip that starts mid-stride; use with --stand-up 0)",
     )
     d.add_argument(

@@ -9,13 +9,14 @@ States and transitions (each logged on ``meshmimic.deploy`` and kept in
     any --estop()--> estop            damping | estop --reset()--> idle
 
 - ``idle``: no commands are sent (the motors keep whatever mode they are in).
-- ``stand_up``: PD targets move linearly from the measured pose to the reference's first frame over
+- ``stand_up``: PD targets move linearly from the measured pose to the reference's start frame
+  (``ControllerCfg.start_frame``, default the first) over
   ``stand_up_s``, with the bundle's gains times ``stand_up_kp_scale`` / ``stand_up_kd_scale``
   (``run`` uses the bundle's gains).
 - ``run``: every ``500 / control_hz`` command ticks the observation is built, the ONNX policy runs
   and the PD target becomes ``q0 + action_scale * clip(action)``; between policy steps the same
-  target is re-sent, so the motors get a command every 2 ms. The reference frame advances by one per
-  policy step (held at the end).
+  target is re-sent, so the motors get a command every 2 ms. The reference frame starts at
+  ``start_frame`` and advances by one per policy step (held at the end).
 - ``damping`` / ``estop``: ``kp = 0``, ``kd = damping_kd_factor * kd`` (``tau = -kd dq``); latched
   until :meth:`reset`.
 
@@ -75,8 +76,11 @@ class ControllerCfg:
     """Rate of motor commands and safety checks, Hz (the G1: 500; a multiple of the policy rate).
     """
     align_yaw: bool = True
-    """On entering ``run``, turn the IMU's heading onto the reference torso's first-frame heading
-    (the robot is placed where the clip starts; a real IMU's yaw is arbitrary)."""
+    """On entering ``run``, turn the IMU's heading onto the reference torso's heading at
+    ``start_frame`` (the robot is placed where the clip starts; a real IMU's yaw is arbitrary)."""
+    start_frame: int = 0
+    """Reference frame (at the policy rate) that ``stand_up`` goes to and ``run`` starts from;
+    frames before it are skipped (a clip's lead-in, or a start inside a gait cycle)."""
     max_late_s: float = 0.1
     """A loop that falls this far behind its schedule skips ahead instead of catching up, s."""
     safety: SafetyCfg = field(default_factory=SafetyCfg)
@@ -148,6 +152,11 @@ class G1Controller:
                 f"{meta.control_hz} Hz"
             )
         self.decimation = int(round(ratio))
+        if not 0 <= cfg.start_frame < self.builder.num_frames:
+            raise InvalidConfig(
+                f"ControllerCfg.start_frame {cfg.start_frame} is outside the clip's frames [0, "
+                f"{self.builder.num_frames - 1}] at {meta.control_hz} Hz"
+            )
         self.command_dt = 1.0 / cfg.command_hz
         self.mode = Mode.IDLE
         self.transitions: list[Transition] = []
@@ -187,11 +196,11 @@ class G1Controller:
         if mode == Mode.RUN:
             self._run_start = now
             self._run_tick0 = self.ticks
-            self.frame = 0
+            self.frame = self.cfg.start_frame
             self.builder.reset()
             state = self.backend.latest_state()
             if self.cfg.align_yaw and state is not None and np.all(np.isfinite(state.imu_quat)):
-                dyaw = self.builder.align_yaw(state, 0)
+                dyaw = self.builder.align_yaw(state, self.cfg.start_frame)
                 log.info("heading aligned to the reference: yaw offset %.3f rad", dyaw)
             self.last_action[:] = 0.0
 
@@ -308,7 +317,8 @@ class G1Controller:
             return self.mode
         if self.mode == Mode.STAND_UP:
             if self._stand is None:
-                self._stand = (now, state.joint_pos.copy(), self.builder.joint_pos_ref[0].copy())
+                goal = self.builder.joint_pos_ref[self.cfg.start_frame].copy()
+                self._stand = (now, state.joint_pos.copy(), goal)
                 self.prev_command = state.joint_pos.copy()
             t0, q_start, q_goal = self._stand
             s = 1.0 if self.cfg.stand_up_s <= 0 else min(1.0, (now - t0) / self.cfg.stand_up_s)

@@ -102,17 +102,16 @@ class ResidualActor(nn.Module):
         return self.actor(obs) + self.offset(obs)
 
 
-def run_action_offset(config: dict) -> str:
-    """``"default"`` or ``"reference"``: how the actions of a run (its ``config.json`` train
-    section) are meant, from its env id's registered kwargs (after importing the run's
-    ``imports``)."""
+def run_env_kwargs(config: dict) -> dict:
+    """The registered kwargs of a run's env id (its ``config.json`` train section; the run's
+    ``imports`` are imported first), or ``{}`` for a run without one (a scene run)."""
     import importlib
 
     import gymnasium as gym
 
     env_id = config.get("env_id")
     if not env_id:
-        return "default"
+        return {}
     for name in config.get("imports") or ():
         importlib.import_module(name)
     try:
@@ -122,7 +121,20 @@ def run_action_offset(config: dict) -> str:
             f"run config: env_id {env_id!r} is not registered (imports: "
             f"{config.get('imports') or []}): {exc}"
         ) from exc
-    return str(spec.kwargs.get("action_offset", "default"))
+    return dict(spec.kwargs)
+
+
+def run_action_offset(config: dict) -> str:
+    """``"default"`` or ``"reference"``: how the actions of a run (its ``config.json`` train
+    section) are meant, from its env id's registered kwargs."""
+    return str(run_env_kwargs(config).get("action_offset", "default"))
+
+
+def run_state_estimation(config: dict) -> bool:
+    """Whether a run's policy reads the state-estimation terms: its env id's registered
+    ``state_estimation`` (a ``-NoStateEst`` id: False), else the config's ``state_estimation``."""
+    kwargs = run_env_kwargs(config)
+    return bool(kwargs.get("state_estimation", config.get("state_estimation", True)))
 
 
 class Sb3Actor(nn.Module):
@@ -295,7 +307,7 @@ def export_policy(
         if metadata is None:
             scenes = config.get("scenes") or ([config["scene"]] if config.get("scene") else [])
             metadata = g1_metadata(
-                state_estimation=bool(config.get("state_estimation", True)),
+                state_estimation=run_state_estimation(config),
                 clip_id=str(scenes[0]) if len(scenes) == 1 else "",
                 source=source,
             )

@@ -170,6 +170,16 @@ def _eval(args) -> int:
     return 0
 
 
+def _drop_state_est(args) -> int:
+    from meshmimic_envs.train.warmstart import drop_state_estimation
+
+    out = drop_state_estimation(args.run, args.out)
+    env_id = json.loads((out / "config.json").read_text())["train"].get("env_id")
+    target = env_id or "a -NoStateEst env"
+    print(f"{out}: fine-tune with `meshmimic train --init {out}` on {target}")
+    return 0
+
+
 def _bench(args) -> int:
     from meshmimic_envs.train.bench import bench, results_table
     from meshmimic_envs.train.config import BenchCfg
@@ -238,6 +248,14 @@ def register(sub) -> None:
     p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     p.add_argument("--out", default=None, help="output folder (default: the run directory)")
     p.set_defaults(func=_eval)
+
+    p = sub.add_parser(
+        "drop-state-est",
+        help="an --init folder for a -NoStateEst fine-tune of a state-estimation PPO run",
+    )
+    p.add_argument("run", help="run directory of `meshmimic train` (with state estimation)")
+    p.add_argument("--out", required=True, help="folder to write (model.zip, config.json, ...)")
+    p.set_defaults(func=_drop_state_est)
 
     p = sub.add_parser("bench", help="RL benchmark: algorithms x scenes x seeds, one job per trial")
     p.add_argument("--scenes", type=_csv(), required=True, help="comma-separated scene names")

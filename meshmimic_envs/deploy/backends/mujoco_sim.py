@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.deploy.observation import RobotState
+from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.robots import g1
 
 ROBOT_PREFIX = "robot/"
@@ -73,6 +74,12 @@ class SimCfg:
     """Torso height below which the robot counts as fallen, m."""
     seed: int = 0
     """Noise seed."""
+    actuation: str = "torque"
+    """``"torque"``: motors take the PD torque computed here each physics step (the robot's
+    motors); ``"position"``: the training env's MuJoCo position servos, with each command's kp and
+    kd as their gains (the damping term integrated implicitly, as in the env). With ``timestep =
+    0.005``, no delay and the env's friction (0.6), ``"position"`` is the env's physics: a check
+    of the deploy path against the env, not a sim2sim."""
 
 
 class MujocoSim:
@@ -82,14 +89,23 @@ class MujocoSim:
         from meshmimic_envs.terrain import Terrain, compose_scene
 
         self.cfg = cfg = cfg or SimCfg()
-        robot = g1.g1_spec(actuators=False)
-        for i, name in enumerate(g1.JOINT_NAMES):
-            act = robot.add_actuator(
-                name=name.removesuffix("_joint"), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+        if cfg.actuation not in ("torque", "position"):
+            raise InvalidConfig(
+                f"SimCfg.actuation must be 'torque' or 'position', got {cfg.actuation!r}"
             )
-            act.gear = [1, 0, 0, 0, 0, 0]
-            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            act.ctrlrange = [-g1.EFFORT_LIMIT[i], g1.EFFORT_LIMIT[i]]
+        if cfg.actuation == "position":
+            robot = g1.g1_spec(actuators=True)  # the env's servos (gains set per command)
+        else:
+            robot = g1.g1_spec(actuators=False)
+            for i, name in enumerate(g1.JOINT_NAMES):
+                act = robot.add_actuator(
+                    name=name.removesuffix("_joint"),
+                    target=name,
+                    trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                )
+                act.gear = [1, 0, 0, 0, 0, 0]
+                act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+                act.ctrlrange = [-g1.EFFORT_LIMIT[i], g1.EFFORT_LIMIT[i]]
         spec = compose_scene(terrain if terrain is not None else Terrain.flat(), robot_spec=robot)
         spec.option.timestep = cfg.timestep
         self.model = m = spec.compile()
@@ -103,8 +119,12 @@ class MujocoSim:
         self.vadr = np.array([j.dofadr[0] for j in jnt])
         root = m.joint(m.body(ROBOT_PREFIX + g1.ROOT_BODY).jntadr[0])
         self.root_q, self.root_v = int(root.qposadr[0]), int(root.dofadr[0])
+        act_names = [m.actuator(i).name for i in range(m.nu)]
         self.act = np.array(
-            [m.actuator(ROBOT_PREFIX + j.removesuffix("_joint")).id for j in g1.JOINT_NAMES]
+            [
+                act_names.index(n) if n in act_names else act_names.index(n.removesuffix("_joint"))
+                for n in (ROBOT_PREFIX + j.removesuffix("_joint") for j in g1.JOINT_NAMES)
+            ]
         )
         self.torso = m.body(ROBOT_PREFIX + g1.ANCHOR_BODY).id
         self.pelvis = m.body(ROBOT_PREFIX + g1.ROOT_BODY).id
@@ -154,12 +174,31 @@ class MujocoSim:
         for _ in range(n):
             while self._pending and self._pending[0][0] <= d.time + 1e-12:
                 self._active = self._pending.popleft()[1]
-            d.ctrl[self.act] = self.torques()
+                if self.cfg.actuation == "position":
+                    self._set_servos(self._active)
+            if self.cfg.actuation == "torque":
+                d.ctrl[self.act] = self.torques()
             mujoco.mj_step(self.model, d)
             h = float(d.xpos[self.torso, 2])
             self.min_torso_height = min(self.min_torso_height, h)
             if h < self.cfg.fall_height and not self.fallen:
                 self.fallen, self.fell_at = True, float(d.time)
+
+    def _set_servos(self, cmd: MotorCommand) -> None:
+        """Position-servo mode: gains ``kp, kd`` of ``cmd`` on the servos, target ``q``; the
+        ``kd dq* + tau`` part of the PD law as an applied joint force."""
+        m, d = self.model, self.data
+        if not cmd.enable:
+            kp = kd = np.zeros(len(g1.JOINT_NAMES))
+            q, ff = d.qpos[self.qadr], np.zeros(len(g1.JOINT_NAMES))
+        else:
+            kp, kd = cmd.kp * self.cfg.kp_scale, cmd.kd * self.cfg.kd_scale
+            q, ff = cmd.q, kd * cmd.dq + cmd.tau
+        m.actuator_gainprm[self.act, 0] = kp
+        m.actuator_biasprm[self.act, 1] = -kp
+        m.actuator_biasprm[self.act, 2] = -kd
+        d.ctrl[self.act] = q
+        d.qfrc_applied[self.vadr] = ff
 
     def torso_height(self) -> float:
         return float(self.data.xpos[self.torso, 2])
@@ -168,6 +207,8 @@ class MujocoSim:
         """The sensors: encoders, pelvis IMU (quaternion wxyz, gyro), motion-capture torso position,
         and the true pelvis velocity (what a state estimator would give)."""
         d, cfg = self.data, self.cfg
+        # after mj_step, xpos/xmat still hold the poses the step started from: bring them to qpos
+        mujoco.mj_kinematics(self.model, d)
         q = d.qpos[self.qadr].copy()
         gyro = d.qvel[
             self.root_v + 3 : self.root_v + 6

@@ -1,0 +1,184 @@
+"""Warm-start a ``-NoStateEst`` policy from a run trained with state estimation.
+
+A ``-NoStateEst`` policy reads the same ``policy`` terms minus ``ref_anchor_pos_b`` and
+``base_lin_vel_b`` (the torso position and base velocity a real G1 only has from motion capture; see
+``meshmimic_envs.envs.config.policy_terms``). Training one from scratch repeats all the samples the
+state-estimation run needed. :func:`drop_state_estimation` instead writes an ``--init`` folder for
+``meshmimic train``: the same networks with those input columns removed, so the new actor computes
+exactly what the old one computed when the two terms sit at their running mean (their normalised
+value 0). The critic reads ``policy`` then ``critic`` (``train.policy.CRITIC_KEYS``): its first
+layer loses the same columns of its ``policy`` part and keeps the privileged ones.
+
+What is changed, per file of the run folder:
+
+- ``model.zip``: the first-layer weights of the actor (``mlp_extractor.policy_net.0.weight``) and of
+  the critic (``mlp_extractor.value_net.0.weight``), and their Adam moments;
+- ``vecnormalize.pkl``: the ``policy`` running mean and variance;
+- ``config.json``: ``env_id`` gets ``-NoStateEst`` and ``state_estimation`` becomes false.
+
+Then fine-tune: ``meshmimic train --env-id <the new env_id> --init OUT ...``. The fine-tune learns
+to do without the two terms; on Walk1 the warm start walked about as far as its source in play mode
+(docs/training.md).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pickle
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from meshmimic_envs.atomic import atomic_dir
+from meshmimic_envs.errors import InvalidConfig
+
+ACTOR_FIRST_LAYER = "mlp_extractor.policy_net.0.weight"
+CRITIC_FIRST_LAYER = "mlp_extractor.value_net.0.weight"
+
+
+def no_state_est_env_id(env_id: str) -> str:
+    """``MeshMimic-Walk1-GentleResidual-v0`` -> ``MeshMimic-Walk1-GentleResidual-NoStateEst-v0``.
+
+    Raises:
+        InvalidConfig: the id does not end in ``-v0`` or already names a ``-NoStateEst`` env.
+    """
+    if not env_id.endswith("-v0") or "-NoStateEst" in env_id:
+        raise InvalidConfig(
+            f"env_id {env_id!r}: expected a state-estimation id ending in '-v0' (not -NoStateEst)"
+        )
+    return env_id[: -len("-v0")] + "-NoStateEst-v0"
+
+
+def state_estimation_columns(state_estimation_terms=None) -> tuple[np.ndarray, int]:
+    """``(keep, obs_dim)``: the indices of the ``policy`` observation kept by a ``-NoStateEst``
+    policy, and the state-estimation observation width (the env's default layout)."""
+    from meshmimic_envs.deploy.bundle import STATE_ESTIMATION_TERMS, g1_metadata
+
+    drop_terms = tuple(state_estimation_terms or STATE_ESTIMATION_TERMS)
+    meta = g1_metadata(state_estimation=True)
+    drop = np.zeros(meta.observation_dim, dtype=bool)
+    for name in drop_terms:
+        drop[slice(*meta.observation_terms[name])] = True
+    return np.flatnonzero(~drop), meta.observation_dim
+
+
+def _torch_bytes(obj) -> bytes:
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
+
+
+def _slice_model_zip(src: Path, dst: Path, keep: np.ndarray, obs_dim: int) -> None:
+    import torch
+
+    with zipfile.ZipFile(src) as zin:
+        names = zin.namelist()
+        for needed in ("policy.pth", "policy.optimizer.pth"):
+            if needed not in names:
+                raise InvalidConfig(f"{src}: not an SB3 PPO checkpoint (no {needed}; has {names})")
+        params = torch.load(io.BytesIO(zin.read("policy.pth")), map_location="cpu")
+        for key in (ACTOR_FIRST_LAYER, CRITIC_FIRST_LAYER):
+            if key not in params:
+                raise InvalidConfig(
+                    f"{src}: policy.pth has no {key} (an AsymmetricActorCriticPolicy with an MLP "
+                    f"is needed; it has {sorted(params)[:8]}...)"
+                )
+        actor_w, critic_w = params[ACTOR_FIRST_LAYER], params[CRITIC_FIRST_LAYER]
+        if actor_w.shape[1] != obs_dim or critic_w.shape[1] < obs_dim:
+            raise InvalidConfig(
+                f"{src}: the actor reads {actor_w.shape[1]} inputs and the critic "
+                f"{critic_w.shape[1]}; a state-estimation policy reads {obs_dim} (the env's "
+                "default layout)"
+            )
+        if actor_w.shape == critic_w.shape:
+            raise InvalidConfig(f"{src}: actor and critic first layers have the same shape")
+        critic_keep = np.concatenate([keep, np.arange(obs_dim, critic_w.shape[1])])
+        columns = {tuple(actor_w.shape): keep, tuple(critic_w.shape): critic_keep}
+        params[ACTOR_FIRST_LAYER] = actor_w[:, keep].clone()
+        params[CRITIC_FIRST_LAYER] = critic_w[:, critic_keep].clone()
+        optim = torch.load(io.BytesIO(zin.read("policy.optimizer.pth")), map_location="cpu")
+        for state in optim.get("state", {}).values():  # Adam moments of those two weights
+            for k, v in list(state.items()):
+                cols = columns.get(tuple(v.shape)) if torch.is_tensor(v) else None
+                if cols is not None:
+                    state[k] = v[:, cols].clone()
+        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+            for name in names:
+                if name == "policy.pth":
+                    zout.writestr(name, _torch_bytes(params))
+                elif name == "policy.optimizer.pth":
+                    zout.writestr(name, _torch_bytes(optim))
+                else:
+                    zout.writestr(name, zin.read(name))
+
+
+def _slice_vecnormalize(src: Path, dst: Path, keep: np.ndarray, obs_dim: int) -> None:
+    with open(src, "rb") as f:
+        vn = pickle.load(f)
+    rms = getattr(vn, "obs_rms", None)
+    if not isinstance(rms, dict) or "policy" not in rms:
+        raise InvalidConfig(f"{src}: no 'policy' observation statistics (a Dict VecNormalize)")
+    policy = rms["policy"]
+    if policy.mean.shape != (obs_dim,):
+        raise InvalidConfig(
+            f"{src}: 'policy' statistics have shape {policy.mean.shape}, expected ({obs_dim},)"
+        )
+    policy.mean, policy.var = policy.mean[keep].copy(), policy.var[keep].copy()
+    space = getattr(vn, "observation_space", None)
+    if isinstance(space, gym.spaces.Dict) and "policy" in space.spaces:
+        box = space["policy"]
+        spaces = dict(space.spaces)
+        spaces["policy"] = gym.spaces.Box(box.low[keep], box.high[keep], dtype=box.dtype)
+        vn.observation_space = gym.spaces.Dict(spaces)
+    # SB3 pickles a VecNormalize without its venv; __getstate__ expects these attributes
+    for name, default in (("venv", None), ("class_attributes", {}), ("returns", None)):
+        vn.__dict__.setdefault(name, default)
+    with open(dst, "wb") as f:
+        pickle.dump(vn, f)
+
+
+def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write into ``out`` (atomically) an ``--init`` folder for a ``-NoStateEst`` fine-tune of the
+    state-estimation run folder ``run`` (``model.zip``, ``config.json``, optional
+    ``vecnormalize.pkl``); returns ``out``. See the module docstring.
+
+    Raises:
+        InvalidConfig: ``run`` is not a state-estimation PPO run with the env's default layout.
+    """
+    run, out = Path(run), Path(out)
+    if not (run / "model.zip").is_file():
+        raise InvalidConfig(f"{run}: no model.zip (expected a `meshmimic train` run folder)")
+    config_path = run / "config.json"
+    if not config_path.is_file():
+        raise InvalidConfig(f"{config_path}: missing (expected a `meshmimic train` run folder)")
+    config = json.loads(config_path.read_text())
+    train = config.get("train")
+    if not isinstance(train, dict):
+        raise InvalidConfig(f"{config_path}: no 'train' section")
+    if train.get("algo", "ppo") != "ppo":
+        raise InvalidConfig(f"{config_path}: algo {train.get('algo')!r}; only 'ppo' runs")
+    if train.get("state_estimation") is False:
+        raise InvalidConfig(f"{config_path}: already a -NoStateEst run (state_estimation false)")
+    if train.get("env_id"):
+        train["env_id"] = no_state_est_env_id(str(train["env_id"]))
+    train["state_estimation"] = False
+    config["warm_start"] = {
+        "from": str(run),
+        "dropped_policy_terms": ["ref_anchor_pos_b", "base_lin_vel_b"],
+    }
+    keep, obs_dim = state_estimation_columns()
+    with atomic_dir(out) as tmp:
+        _slice_model_zip(run / "model.zip", tmp / "model.zip", keep, obs_dim)
+        if (run / "vecnormalize.pkl").is_file():
+            _slice_vecnormalize(run / "vecnormalize.pkl", tmp / "vecnormalize.pkl", keep, obs_dim)
+        (tmp / "config.json").write_text(json.dumps(config, indent=2))
+    return out
+
+
+__all__ = ["drop_state_estimation", "no_state_est_env_id", "state_estimation_columns"]
