@@ -134,9 +134,7 @@ def test_controller_on_the_env_physics_retraces_the_env(residual_run, start_fram
         ctl.tick()  # one policy step and its command (50 Hz commands), then 20 ms of physics
         ctl.backend.sleep_until(ctl.backend.now() + 0.02)
         assert ctl.frame == env.frame
-        np.testing.assert_allclose(
-            sim.data.qpos, env.data.qpos, rtol=0, atol=1e-8, err_msg=f"{step} {ctl.safety.clamp_counts}"
-        )
+        np.testing.assert_allclose(sim.data.qpos, env.data.qpos, rtol=0, atol=1e-8, err_msg=step)
         if terminated:
             break
     assert ctl.safety.clamp_counts["torque"] == 0
