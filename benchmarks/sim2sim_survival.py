@@ -31,15 +31,17 @@ from meshmimic_envs.deploy.observation import clip_at_rate
 from meshmimic_envs.scenes import load_scene
 
 
-def survival(bundle, scene, frame: int, duration_s: float, sim_cfg: SimCfg) -> dict:
-    """One run from the reference state at ``frame``: the controller's summary, plus the
-    simulator's fall time."""
+def survival(bundle, scene, frame: int, duration_s: float, sim_cfg: SimCfg, loop=None) -> dict:
+    """One run from the reference state at ``frame`` (``loop``: ``ControllerCfg.loop``): the
+    controller's summary, plus the simulator's fall time."""
     clip = clip_at_rate(
         bundle.clip if bundle.clip is not None else scene.clip, bundle.metadata.control_hz
     )
     sim = MujocoSim(sim_cfg, scene.terrain)
     sim.reset(qpos_from_clip(clip)[frame], qvel_from_clip(clip)[frame])
-    cfg = ControllerCfg(stand_up_s=0.0, command_hz=bundle.metadata.control_hz, start_frame=frame)
+    cfg = ControllerCfg(
+        stand_up_s=0.0, command_hz=bundle.metadata.control_hz, start_frame=frame, loop=loop
+    )
     ctl = G1Controller(bundle, LockstepBackend(sim), clip=clip, cfg=cfg)
     summary = ctl.run(duration_s)
     summary["fell_at_s"] = sim.fell_at
@@ -54,6 +56,14 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=10.0, help="seconds per run (default 10)")
     p.add_argument("--friction", type=float, default=SimCfg.foot_friction, help="foot friction")
     p.add_argument("--delay", type=float, default=SimCfg.motor_delay_s, help="motor delay, s")
+    p.add_argument(
+        "--loop",
+        type=int,
+        nargs=2,
+        metavar=("END", "PERIOD"),
+        default=None,
+        help="loop the reference (ControllerCfg.loop): at frame END go back PERIOD frames",
+    )
     args = p.parse_args(argv)
     logging.disable(logging.WARNING)  # the controller logs each transition
     bundle = load_bundle(args.bundle)
@@ -61,28 +71,32 @@ def main(argv=None) -> int:
     sim_cfg = SimCfg(foot_friction=args.friction, motor_delay_s=args.delay)
     rows = []
     for frame in tqdm([int(f) for f in args.frames.split(",")], desc="start frames"):
-        s = survival(bundle, scene, frame, args.duration, sim_cfg)
+        s = survival(bundle, scene, frame, args.duration, sim_cfg, loop=args.loop)
         event = s["safety_events"][0] if s["safety_events"] else None
         row = {
             "start_frame": frame,
             "time_up_s": s["time_up_s"],
             "reference_frame": s["reference_frame"],
+            "loops": s["reference_loops"],
             "final_state": s["final_state"],
             "first_event": f"{event['kind']}: {event['detail']}" if event else "",
         }
         rows.append(row)
         tqdm.write(json.dumps(row))
-    print(f"\n{args.bundle} on {scene.name}, friction {args.friction}, delay {args.delay} s")
-    print("| start frame | time up (s) | frame reached | state | first safety event |")
-    print("|---|---|---|---|---|")
+    loop = f", loop {tuple(args.loop)}" if args.loop else ""
+    print(f"\n{args.bundle} on {scene.name}, friction {args.friction}, delay {args.delay} s{loop}")
+    print("| start frame | time up (s) | frame reached | loops | state | first safety event |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['start_frame']} | {r['time_up_s']:.2f} | {r['reference_frame']} | "
-            f"{r['final_state']} | {r['first_event']} |"
+            f"| {r['start_frame']} | {r['time_up_s']:.2f} | {r['reference_frame']} | {r['loops']} "
+            f"| {r['final_state']} | {r['first_event']} |"
         )
     up = np.array([r["time_up_s"] for r in rows])
-    print(f"median {np.median(up):.2f} s; {int(np.sum(up >= args.duration - 1e-6))} of {len(up)} "
-          f"runs up for {args.duration:g} s")
+    print(
+        f"median {np.median(up):.2f} s; {int(np.sum(up >= args.duration - 1e-6))} of {len(up)} "
+        f"runs up for {args.duration:g} s"
+    )
     return 0
 
 

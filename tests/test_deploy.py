@@ -30,7 +30,7 @@ from meshmimic_envs.deploy.export import (
 from meshmimic_envs.deploy.observation import ObservationBuilder, RobotState
 from meshmimic_envs.deploy.safety import SafetyCfg, SafetyMonitor, tilt_angle
 from meshmimic_envs.envs.frames import quat_mul
-from meshmimic_envs.errors import InvalidBundle, InvalidConfig, MeshMimicError
+from meshmimic_envs.errors import InvalidBundle, InvalidClip, InvalidConfig, MeshMimicError
 from meshmimic_envs.robots import g1
 
 STIFF = SimCfg(kp_scale=8.0, kd_scale=2.0)
@@ -651,3 +651,47 @@ def test_start_frame_stands_up_to_and_runs_from_that_frame(replay_bundle, clip):
     assert ctl.frame == frame0 + ctl.policy_steps  # one frame per policy step from frame0
     with pytest.raises(InvalidConfig, match="start_frame 601 is outside"):
         G1Controller(replay_bundle, log, cfg=ControllerCfg(start_frame=clip.num_frames + 1))
+
+
+def walking_sway_clip(seconds: float = 12.0, speed: float = 0.5):
+    """``sway_clip`` with the root moving forward at ``speed`` m/s: a 2 s period, 1 m a period."""
+    t = np.arange(int(seconds * 50)) / 50.0
+    q = qpos_from_clip(sway_clip(seconds))
+    q[:, 0] += speed * t
+    return clip_from_qpos(q, 50.0, terrain_id="flat", source="deploy test: sway walking forward")
+
+
+def test_loop_back_continues_a_periodic_reference(replay_bundle):
+    clip = walking_sway_clip()
+    builder = ObservationBuilder(replay_bundle.metadata, clip)
+    period, end = 100, 400  # the sway's 2 s at 50 Hz; the root moves 1 m a period
+    state = RobotState(
+        joint_pos=clip.joint_pos[end].copy(),
+        joint_vel=np.zeros(29),
+        imu_quat=qpos_from_clip(clip)[end, 3:7],
+        imu_gyro=np.zeros(3),
+        stamp=0.0,
+        torso_pos_w=clip.body_pos_w[end, clip.body_index("torso_link")] + [0.05, 0.0, 0.0],
+    )
+    before = builder.build(state, end, np.zeros(29))
+    assert builder.loop_back(end, period) == end - period
+    np.testing.assert_allclose(builder.anchor_shift, [1.0, 0.0, 0.0], atol=1e-9)
+    after = builder.build(state, end - period, np.zeros(29))
+    np.testing.assert_allclose(after, before, atol=1e-6)  # the same observation, a period back
+    builder.reset()
+    assert not np.any(builder.anchor_shift)
+    with pytest.raises(InvalidClip, match="need 0 < period"):
+        builder.loop_back(50, 100)
+
+
+def test_controller_loops_the_reference_and_refuses_a_bad_loop(replay_bundle, clip):
+    sim = MujocoSim(STIFF)
+    sim.reset(qpos_from_clip(clip)[450])
+    cfg = ControllerCfg(stand_up_s=0.0, start_frame=450, loop=(500, 100))
+    ctl = G1Controller(replay_bundle, LockstepBackend(sim), cfg=cfg)
+    summary = ctl.run(4.0)  # 200 policy steps from frame 450: past frame 500 twice
+    assert summary["final_state"] == "run" and not sim.fallen
+    assert summary["reference_loops"] == 2 and 400 <= ctl.frame < 500
+    for loop in ((600, 50), (300, 0), (100, 200)):
+        with pytest.raises(InvalidConfig, match="ControllerCfg.loop"):
+            G1Controller(replay_bundle, ctl.backend, cfg=ControllerCfg(loop=loop))

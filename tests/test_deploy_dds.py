@@ -9,6 +9,7 @@ a message, so on these shared 2-core machines 500 Hz real time cannot be held (s
 """
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -217,3 +218,60 @@ def test_cli_deploy_sim2sim_prints_summary(tmp_path):
     assert summary["time_up_s"] > 1.5 and not summary["sim"]["fallen"]
     assert summary["dds"]["domain"] == 1 and summary["sim"]["bad_crc"] == 0
     assert "state idle -> stand_up" in proc.stderr and "state stand_up -> run" in proc.stderr
+
+
+WALK1_BUNDLE = Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest"
+WALK1_START, WALK1_LOOP = 150, (560, 54)
+"""Where the Walk1 run starts and its loop over the clip's gait cycle (see the bundle's README)."""
+
+
+def test_trained_walk1_policy_walks_10s_over_dds():
+    """The committed Walk1 policy (residual actions, no state estimation) on the sim2sim simulator
+    in its own process, over DDS, with the simulator's own physics (torque PD at 500 Hz, 4 ms motor
+    delay, foot friction 0.8): up for 10 s of walking, no fall, no safety event."""
+    from meshmimic_envs.clips.kinematics import qvel_from_clip
+    from meshmimic_envs.deploy.observation import clip_at_rate
+    from meshmimic_envs.scenes import load_scene
+
+    bundle = load_bundle(WALK1_BUNDLE)
+    assert bundle.metadata.clip_id == "Walk1" and not bundle.metadata.state_estimation
+    clip = clip_at_rate(load_scene("Walk1").clip, bundle.metadata.control_hz)
+    sim_cfg = DdsSimCfg(sim=SimCfg(), sync="lockstep", lockstep_command_hz=COMMAND_HZ)
+    assert (sim_cfg.sim.motor_delay_s, sim_cfg.sim.foot_friction) == (0.004, 0.8)
+    proc = start_simulator(
+        sim_cfg,
+        qpos_from_clip(clip)[WALK1_START],
+        scene="Walk1",
+        qvel0=qvel_from_clip(clip)[WALK1_START],
+    )
+    backend = sdk2.UnitreeSdk2Backend("lo", sim_cfg.domain_id, mocap=False)
+    try:
+        backend.wait_for_state(30.0)
+        ctl = G1Controller(
+            bundle,
+            backend,
+            cfg=ControllerCfg(
+                stand_up_s=0.0,
+                command_hz=COMMAND_HZ,
+                start_frame=WALK1_START,
+                loop=WALK1_LOOP,
+                safety=SafetyCfg(stale_timeout_s=STALE_S),
+            ),
+        )
+        ctl.start()
+        summary, give_up = None, time.monotonic() + 120.0
+        while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
+            ctl.run(0.25, start=False)
+            if backend.latest_state().tick * SimCfg().timestep >= UP_S:
+                summary = ctl.summary()
+                break
+    finally:
+        backend.close()
+        record = proc.stop()
+    assert "error" not in record, record
+    assert summary is not None, f"down before 10 s: {ctl.summary()}"
+    assert summary["final_state"] == "run" and summary["falls"] == 0
+    assert summary["safety_events"] == [] and summary["reference_loops"] >= 1
+    assert record["fell_at_s"] is None and record["sim_time_s"] >= UP_S
+    assert record["min_torso_height"] > 0.6
+    assert record["bad_crc"] == 0 and record["bad_mode_machine"] == 0

@@ -74,6 +74,7 @@ def _deploy(args) -> int:
         command_hz=args.command_hz,
         safety=safety,
         start_frame=args.start_frame,
+        loop=tuple(args.loop) if args.loop else None,
     )
     sim_proc = None
     if args.backend == "sim2sim":
@@ -202,6 +203,15 @@ def register(sub) -> None:
         default=0,
         help="reference frame (policy rate) to stand up to and run from (default 0); the "
         "sim2sim robot starts in that frame's pose",
+    )
+    d.add_argument(
+        "--loop",
+        type=int,
+        nargs=2,
+        metavar=("END", "PERIOD"),
+        default=None,
+        help="a clip of repeated gait cycles: at frame END go back PERIOD frames (one or more "
+        "cycles) instead of holding the last frame",
     )
     d.add_argument(
         "--stand-up-kp-scale",

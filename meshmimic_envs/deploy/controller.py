@@ -16,7 +16,8 @@ States and transitions (each logged on ``meshmimic.deploy`` and kept in
 - ``run``: every ``500 / control_hz`` command ticks the observation is built, the ONNX policy runs
   and the PD target becomes ``q0 + action_scale * clip(action)``; between policy steps the same
   target is re-sent, so the motors get a command every 2 ms. The reference frame starts at
-  ``start_frame`` and advances by one per policy step (held at the end).
+  ``start_frame`` and advances by one per policy step (held at the end, or looped back one gait
+  cycle at ``loop``'s end frame).
 - ``damping`` / ``estop``: ``kp = 0``, ``kd = damping_kd_factor * kd`` (``tau = -kd dq``); latched
   until :meth:`reset`.
 
@@ -81,6 +82,10 @@ class ControllerCfg:
     start_frame: int = 0
     """Reference frame (at the policy rate) that ``stand_up`` goes to and ``run`` starts from;
     frames before it are skipped (a clip's lead-in, or a start inside a gait cycle)."""
+    loop: tuple[int, int] | None = None
+    """``(end, period)``, frames: a reference made of repeated gait cycles goes on at ``end -
+    period`` each time it reaches ``end``, its torso position shifted by one cycle's displacement,
+    so it never ends (None: the last frame is held)."""
     max_late_s: float = 0.1
     """A loop that falls this far behind its schedule skips ahead instead of catching up, s."""
     safety: SafetyCfg = field(default_factory=SafetyCfg)
@@ -152,6 +157,13 @@ class G1Controller:
                 f"{meta.control_hz} Hz"
             )
         self.decimation = int(round(ratio))
+        if cfg.loop is not None:
+            end, period = (int(x) for x in cfg.loop)
+            if not 0 < period <= end < self.builder.num_frames:
+                raise InvalidConfig(
+                    f"ControllerCfg.loop (end {end}, period {period}) needs 0 < period <= end < "
+                    f"{self.builder.num_frames} (the clip's frames at {meta.control_hz} Hz)"
+                )
         if not 0 <= cfg.start_frame < self.builder.num_frames:
             raise InvalidConfig(
                 f"ControllerCfg.start_frame {cfg.start_frame} is outside the clip's frames [0, "
@@ -165,6 +177,8 @@ class G1Controller:
         self.target: np.ndarray | None = None
         self.prev_command: np.ndarray | None = None
         self.frame = 0
+        self.loops = 0
+        """Times a looped reference went back one period."""
         self.ticks = 0
         self.policy_steps = 0
         self.late_ticks = 0
@@ -276,6 +290,10 @@ class G1Controller:
         self.last_action = action
         self.target = self.default_joint_pos + self.action_scale * action
         self.frame = min(self.frame + 1, self.builder.num_frames - 1)
+        loop = self.cfg.loop
+        if loop is not None and self.frame >= loop[0]:
+            self.frame = self.builder.loop_back(self.frame, loop[1])
+            self.loops += 1
         self.policy_steps += 1
         self.policy_time_s.append(time.perf_counter() - t0)
         return True
@@ -374,6 +392,7 @@ class G1Controller:
             "policy_steps": self.policy_steps,
             "reference_frame": self.frame,
             "reference_frames": self.builder.num_frames,
+            "reference_loops": self.loops,
             "late_ticks": self.late_ticks,
             "max_tick_lateness_ms": round(self.max_lateness_s * 1e3, 3),
             "max_tick_gap_ms": round(self.max_tick_gap_s * 1e3, 3),

@@ -103,12 +103,30 @@ class ObservationBuilder:
         self.layout = {k: slice(*v) for k, v in metadata.observation_terms.items()}
         self.yaw_offset = 0.0
         """Yaw (rad) added to the IMU orientation: the IMU's heading -> the clip's world frame."""
+        self.anchor_shift = np.zeros(3)
+        """Added to the reference torso position (m, world): the displacement of the gait cycles
+        a looped reference has gone back over (:meth:`loop_back`)."""
         self.reset()
 
     def reset(self) -> None:
-        """Forget the previous pelvis position (used to difference the base velocity)."""
+        """Forget the previous pelvis position (used to difference the base velocity) and the loop
+        shift."""
         self._prev_pelvis_pos: np.ndarray | None = None
         self._prev_stamp: float | None = None
+        self.anchor_shift = np.zeros(3)
+
+    def loop_back(self, frame: int, period: int) -> int:
+        """The reference goes on at ``frame - period`` instead of ``frame`` (a clip made of repeated
+        gait cycles): the torso reference is shifted by the cycle's displacement
+        ``p^ref_a[frame] - p^ref_a[frame - period]`` so that it stays continuous. Returns the new
+        frame. The cycle's heading change is not undone (Walk1: 0.006 rad a cycle)."""
+        frame, period = int(frame), int(period)
+        if not 0 < period <= frame < self.num_frames:
+            raise InvalidClip(
+                f"loop_back: need 0 < period {period} <= frame {frame} < {self.num_frames} frames"
+            )
+        self.anchor_shift += self.anchor_pos_ref[frame] - self.anchor_pos_ref[frame - period]
+        return frame - period
 
     def align_yaw(self, state: RobotState, frame: int = 0) -> float:
         """Set :attr:`yaw_offset` so that the robot torso's heading equals the reference torso's at
@@ -172,7 +190,8 @@ class ObservationBuilder:
                 "torso_pos_w (motion capture); use a -NoStateEst policy or give a mocap source"
             )
         if "ref_anchor_pos_b" in lay:
-            terms["ref_anchor_pos_b"] = (self.anchor_pos_ref[frame] - torso_pos) @ torso_mat
+            ref_pos = self.anchor_pos_ref[frame] + self.anchor_shift
+            terms["ref_anchor_pos_b"] = (ref_pos - torso_pos) @ torso_mat
         terms["ref_anchor_ori_b"] = (torso_mat.T @ self.anchor_mat_ref[frame])[:, :2].reshape(6)
         if "base_lin_vel_b" in lay:
             terms["base_lin_vel_b"] = self._base_lin_vel_b(state, pelvis_pos, pelvis_mat)
