@@ -10,7 +10,7 @@ deploy --backend sim2sim --sync lockstep``.
     python benchmarks/sim2sim_survival.py BUNDLE --scene Walk1 --frames 0,50,100 --duration 10
 
 Prints one line per start frame and a Markdown table (time up, the reference frame reached, the
-first safety event).
+first safety event); ``--plot FILE.png`` also draws the time up per start frame.
 """
 
 from __future__ import annotations
@@ -48,6 +48,30 @@ def survival(bundle, scene, frame: int, duration_s: float, sim_cfg: SimCfg, loop
     return summary
 
 
+def plot(rows: list[dict], duration_s: float, path: str, title: str) -> None:
+    """Bar chart of the time up (s) per start frame, the run's length dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from meshmimic_envs.atomic import atomic_path
+
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.5 * len(rows) + 2), 3.0))
+    x = np.arange(len(rows))
+    up = [r["time_up_s"] for r in rows]
+    ax.bar(x, up, color=["tab:green" if u >= duration_s - 1e-6 else "tab:red" for u in up])
+    ax.axhline(duration_s, color="k", ls="--", lw=0.8)
+    ax.set_xticks(x, [str(r["start_frame"]) for r in rows])
+    ax.set_xlabel("start frame (50 Hz)")
+    ax.set_ylabel("time up in the sim2sim (s)")
+    ax.set_title(title, fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("bundle", help="policy bundle folder")
@@ -64,6 +88,7 @@ def main(argv=None) -> int:
         default=None,
         help="loop the reference (ControllerCfg.loop): at frame END go back PERIOD frames",
     )
+    p.add_argument("--plot", default=None, help="also write a bar chart of the time up (PNG)")
     args = p.parse_args(argv)
     logging.disable(logging.WARNING)  # the controller logs each transition
     bundle = load_bundle(args.bundle)
@@ -93,6 +118,8 @@ def main(argv=None) -> int:
             f"| {r['final_state']} | {r['first_event']} |"
         )
     up = np.array([r["time_up_s"] for r in rows])
+    if args.plot:
+        plot(rows, args.duration, args.plot, title=f"{args.bundle} on {scene.name}{loop}")
     print(
         f"median {np.median(up):.2f} s; {int(np.sum(up >= args.duration - 1e-6))} of {len(up)} "
         f"runs up for {args.duration:g} s"
