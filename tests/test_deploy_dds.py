@@ -221,8 +221,9 @@ def test_cli_deploy_sim2sim_prints_summary(tmp_path):
 
 
 WALK1_BUNDLE = Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest"
-WALK1_START, WALK1_LOOP = 150, (560, 54)
-"""Where the Walk1 run starts and its loop over the clip's gait cycle (see the bundle's README)."""
+WALK1_START = 50
+"""Where the Walk1 run starts, 1 s into the clip (see the bundle's README); 10 s later it is at
+frame 550, short of the clip's end (600)."""
 
 
 def test_trained_walk1_policy_walks_10s_over_dds():
@@ -254,7 +255,6 @@ def test_trained_walk1_policy_walks_10s_over_dds():
                 stand_up_s=0.0,
                 command_hz=COMMAND_HZ,
                 start_frame=WALK1_START,
-                loop=WALK1_LOOP,
                 safety=SafetyCfg(stale_timeout_s=STALE_S),
             ),
         )
@@ -271,7 +271,7 @@ def test_trained_walk1_policy_walks_10s_over_dds():
     assert "error" not in record, record
     assert summary is not None, f"down before 10 s: {ctl.summary()}"
     assert summary["final_state"] == "run" and summary["falls"] == 0
-    assert summary["safety_events"] == [] and summary["reference_loops"] >= 1
+    assert summary["safety_events"] == [] and summary["reference_frame"] >= WALK1_START + 490
     assert record["fell_at_s"] is None and record["sim_time_s"] >= UP_S
     assert record["min_torso_height"] > 0.6
     assert record["bad_crc"] == 0 and record["bad_mode_machine"] == 0
