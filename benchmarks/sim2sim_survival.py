@@ -22,12 +22,10 @@ import logging
 import numpy as np
 from tqdm import tqdm
 
-from meshmimic_envs.clips import qpos_from_clip
-from meshmimic_envs.clips.kinematics import qvel_from_clip
 from meshmimic_envs.deploy.backends.mujoco_sim import LockstepBackend, MujocoSim, SimCfg
 from meshmimic_envs.deploy.bundle import load_bundle
 from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller
-from meshmimic_envs.deploy.observation import clip_at_rate
+from meshmimic_envs.deploy.observation import clip_at_rate, reference_state
 from meshmimic_envs.scenes import load_scene
 
 
@@ -38,7 +36,7 @@ def survival(bundle, scene, frame: int, duration_s: float, sim_cfg: SimCfg, loop
         bundle.clip if bundle.clip is not None else scene.clip, bundle.metadata.control_hz
     )
     sim = MujocoSim(sim_cfg, scene.terrain)
-    sim.reset(qpos_from_clip(clip)[frame], qvel_from_clip(clip)[frame])
+    sim.reset(*reference_state(clip, bundle.metadata.control_hz, frame))
     cfg = ControllerCfg(
         stand_up_s=0.0, command_hz=bundle.metadata.control_hz, start_frame=frame, loop=loop
     )

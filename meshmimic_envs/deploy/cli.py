@@ -78,8 +78,6 @@ def _deploy(args) -> int:
     )
     sim_proc = None
     if args.backend == "sim2sim":
-        from meshmimic_envs.clips import qpos_from_clip
-        from meshmimic_envs.clips.kinematics import qvel_from_clip
         from meshmimic_envs.deploy.backends.dds_sim import DdsSimCfg, start_simulator
         from meshmimic_envs.deploy.backends.mujoco_sim import SimCfg
 
@@ -100,17 +98,11 @@ def _deploy(args) -> int:
             sync=args.sync,
             lockstep_command_hz=args.command_hz,
         )
-        from meshmimic_envs.deploy.observation import clip_at_rate
-        from meshmimic_envs.errors import InvalidConfig
+        from meshmimic_envs.deploy.observation import reference_state
 
-        ref = clip_at_rate(ref, bundle.metadata.control_hz)  # frames as the controller counts
-        f = args.start_frame
-        if not 0 <= f < ref.num_frames:
-            raise InvalidConfig(
-                f"--start-frame {f} is outside the clip's frames [0, {ref.num_frames - 1}]"
-            )
-        qvel0 = qvel_from_clip(ref)[f] if args.sim_start == "reference" else None
-        sim_proc = start_simulator(sim_cfg, qpos_from_clip(ref)[f], scene=args.scene, qvel0=qvel0)
+        qpos0, qvel0 = reference_state(ref, bundle.metadata.control_hz, args.start_frame)
+        qvel0 = qvel0 if args.sim_start == "reference" else None
+        sim_proc = start_simulator(sim_cfg, qpos0, scene=args.scene, qvel0=qvel0)
         domain = sim_cfg.domain_id
     else:
         domain = args.domain if args.domain is not None else 0

@@ -30,7 +30,7 @@ import numpy as np
 
 from meshmimic_envs.deploy.bundle import BundleMetadata
 from meshmimic_envs.envs.frames import quat_mul, quat_to_mat
-from meshmimic_envs.errors import InvalidBundle, InvalidClip
+from meshmimic_envs.errors import InvalidBundle, InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
 
 
@@ -67,6 +67,25 @@ def clip_at_rate(clip, control_hz: float):
     from meshmimic_envs.clips import resample_clip
 
     return resample_clip(clip, control_hz)
+
+
+def reference_state(clip, control_hz: float, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(qpos (36,), qvel (35,))`` of the clip at ``frame`` of its ``control_hz`` resampling (the
+    frames a controller counts): where the sim2sim places the robot for a run from that frame.
+
+    Raises:
+        InvalidConfig: ``frame`` is outside the clip.
+    """
+    from meshmimic_envs.clips import qpos_from_clip
+    from meshmimic_envs.clips.kinematics import qvel_from_clip
+
+    clip = clip_at_rate(clip, control_hz)
+    if not 0 <= frame < clip.num_frames:
+        raise InvalidConfig(
+            f"start frame {frame} is outside the clip's frames [0, {clip.num_frames - 1}] at "
+            f"{control_hz} Hz"
+        )
+    return qpos_from_clip(clip)[frame], qvel_from_clip(clip)[frame]
 
 
 class ObservationBuilder:

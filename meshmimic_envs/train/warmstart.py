@@ -168,9 +168,11 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
     if train.get("env_id"):
         train["env_id"] = no_state_est_env_id(str(train["env_id"]))
     train["state_estimation"] = False
+    from meshmimic_envs.deploy.bundle import STATE_ESTIMATION_TERMS
+
     config["warm_start"] = {
         "from": str(run),
-        "dropped_policy_terms": ["ref_anchor_pos_b", "base_lin_vel_b"],
+        "dropped_policy_terms": list(STATE_ESTIMATION_TERMS),
     }
     keep, obs_dim = state_estimation_columns()
     with atomic_dir(out) as tmp:

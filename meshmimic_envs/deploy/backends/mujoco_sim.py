@@ -119,12 +119,8 @@ class MujocoSim:
         self.vadr = np.array([j.dofadr[0] for j in jnt])
         root = m.joint(m.body(ROBOT_PREFIX + g1.ROOT_BODY).jntadr[0])
         self.root_q, self.root_v = int(root.qposadr[0]), int(root.dofadr[0])
-        act_names = [m.actuator(i).name for i in range(m.nu)]
-        self.act = np.array(
-            [
-                act_names.index(n) if n in act_names else act_names.index(n.removesuffix("_joint"))
-                for n in (ROBOT_PREFIX + j.removesuffix("_joint") for j in g1.JOINT_NAMES)
-            ]
+        self.act = np.array(  # both actuator sets are named after their joint, less "_joint"
+            [m.actuator(ROBOT_PREFIX + j.removesuffix("_joint")).id for j in g1.JOINT_NAMES]
         )
         self.torso = m.body(ROBOT_PREFIX + g1.ANCHOR_BODY).id
         self.pelvis = m.body(ROBOT_PREFIX + g1.ROOT_BODY).id
