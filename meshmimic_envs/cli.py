@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "meshmimic_envs.deploy.cli",
     "meshmimic_envs.export.cli",
     "meshmimic_envs.demo",
+    "meshmimic_envs.view.cli",
 )
 
 

@@ -1,0 +1,204 @@
+"""``meshmimic view``: the playback data (clip, rollouts, contact labels, human motion) and the
+browser view itself, opened in a real headless Chromium (SwiftShader WebGL) and judged from the
+pixels of its screenshots."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.scenes import load_scene
+from meshmimic_envs.view.playback import scene_playback
+
+REPO = Path(__file__).resolve().parents[1]
+WALK1_BUNDLE = REPO / "assets" / "policies" / "walk1-nostateest"
+SHOTS = (
+    Path(os.environ.get("MESHMIMIC_VIEW_SHOTS", ""))
+    if os.environ.get("MESHMIMIC_VIEW_SHOTS")
+    else None
+)
+
+
+@pytest.fixture(scope="module")
+def cb2():
+    return load_scene("CB2")
+
+
+# -- the data the viewer draws ---------------------------------------------------------------
+
+
+def test_scene_playback_poses_the_clip_and_its_contacts(cb2):
+    from meshmimic_envs.clips import qpos_from_clip
+
+    pb = scene_playback(cb2, starts=[0, 100], spacing=1.5)
+    q = qpos_from_clip(cb2.clip)
+    assert pb.qpos.shape == (2, cb2.clip.num_frames, pb.model.nq)
+    np.testing.assert_array_equal(pb.qpos[1, 0], q[100])  # robot 1 starts at clip frame 100
+    np.testing.assert_array_equal(pb.qpos[1, -1], q[-1])  # and holds the clip's last frame
+    assert list(pb.length) == [cb2.clip.num_frames, cb2.clip.num_frames - 100]
+    np.testing.assert_allclose(pb.offsets[:, 1], [0.0, 1.5])
+    # contact labels follow each robot's clip frame
+    np.testing.assert_array_equal(pb.contact_state(7)[1], cb2.clip.contacts[107])
+    # the pelvis drawn is the clip's pelvis
+    xpos, _ = pb.body_poses()
+    pelvis = cb2.clip.body_index("pelvis")
+    np.testing.assert_allclose(xpos[0, 50, 1], cb2.clip.body_pos_w[50, pelvis], atol=1e-9)
+
+
+def test_bad_start_frames_name_the_valid_range(cb2):
+    with pytest.raises(InvalidConfig, match=r"outside the clip's frames 0\.\.225"):
+        scene_playback(cb2, starts=[0, 400])
+
+
+def test_human_motion_is_resampled_to_the_clip_frames(cb2):
+    from meshmimic_envs.view.playback import human_track
+
+    h = human_track(cb2, cb2.clip.num_frames, cb2.clip.fps)
+    assert h.positions.shape == (cb2.clip.num_frames, len(h.parts), 3)
+    assert {"pelvis", "head", "left_toe"} <= set(h.parts) and len(h.bones) >= 14
+    # the climber's pelvis rises onto the box (the human's own 47 cm box, before augmentation)
+    pelvis = h.parts.index("pelvis")
+    assert h.positions[-1, pelvis, 2] - h.positions[0, pelvis, 2] > 0.3
+
+
+def test_rollout_of_the_walk1_bundle_records_rewards_and_ghost():
+    from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
+
+    bundle = load_policy_source(WALK1_BUNDLE)
+    pb = rollout_playback(bundle, starts=[50, 150], seconds=0.4)
+    assert pb.num_robots == 2 and pb.num_frames == 21  # 20 steps at 50 Hz after the start state
+    assert list(pb.ref_frame[:, 0]) == [50, 150] and list(pb.ref_frame[:, -1]) == [70, 170]
+    assert pb.terminated == [None, None]  # the trained policy walks
+    # the ghost is the reference: the robot starts in it and stays within 20 cm of it
+    np.testing.assert_allclose(pb.ghost_qpos[0, 0], pb.qpos[0, 0], atol=1e-6)
+    assert np.abs(pb.qpos[:, :, :3] - pb.ghost_qpos[:, :, :3]).max() < 0.2
+    assert len(pb.rewards) >= 5, sorted(pb.rewards)
+    r = np.stack(list(pb.rewards.values()))
+    assert np.isnan(r[:, :, 0]).all() and np.isfinite(r[:, :, 1:]).all()
+
+
+def test_policy_that_is_neither_bundle_nor_run_is_refused(tmp_path):
+    from meshmimic_envs.view.rollout import load_policy_source
+
+    with pytest.raises(InvalidConfig, match="not a policy bundle"):
+        load_policy_source(tmp_path)
+
+
+# -- the browser view ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    """Debian's chromium, installed here when missing (the test's own setup)."""
+    pytest.importorskip("viser")
+    pytest.importorskip("mjviser")
+    from meshmimic_envs.view.browser import BrowserUnavailable, find_chromium
+
+    try:
+        return find_chromium()
+    except BrowserUnavailable:
+        if shutil.which("apt-get") is None or os.geteuid() != 0:
+            pytest.skip("no chromium and no apt-get to install it")
+        subprocess.run(["apt-get", "update", "-qq"], check=False, capture_output=True)
+        subprocess.run(
+            ["apt-get", "install", "-y", "-qq", "chromium"], check=False, capture_output=True
+        )
+        try:
+            return find_chromium()
+        except BrowserUnavailable as exc:
+            pytest.skip(str(exc))
+
+
+def _masks(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(robot, terrain) pixels of the 3D view: steel-blue robot, sand terrain, outside the
+    control panel (right), the software-WebGL notice (top left) and the axes gizmo."""
+    img = image.astype(int)
+    h, w, _ = img.shape
+    view = np.zeros((h, w), dtype=bool)
+    view[:, : w - 360] = True
+    view[:170, :330] = False
+    view[h - 90 :, :90] = False
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    robot = (b > r + 40) & (b > g + 10) & view
+    terrain = (r > b + 40) & (g > b + 15) & (r > 120) & view
+    return robot, terrain
+
+
+def _wait_for(browser, check, timeout: float, name: str):
+    end = time.monotonic() + timeout
+    while True:
+        image = browser.screenshot()
+        if check(image) or time.monotonic() > end:
+            if SHOTS is not None:
+                SHOTS.mkdir(parents=True, exist_ok=True)
+                from PIL import Image
+
+                Image.fromarray(image).save(SHOTS / f"{name}.png")
+            return image
+        time.sleep(0.5)
+
+
+def _drawn(image) -> bool:
+    robot, terrain = _masks(image)
+    return robot.sum() > 300 and terrain.sum() > 300
+
+
+def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
+    """The viewer in headless Chromium: the robot and the boxes are on screen (not a blank
+    canvas), and dragging the page's frame slider to another frame changes the picture."""
+    from meshmimic_envs.view.app import ViewApp
+    from meshmimic_envs.view.browser import HeadlessBrowser
+
+    app = ViewApp(scene_playback(cb2), port=0, playing=False)
+    try:
+        with HeadlessBrowser(app.url, width=900, height=600) as browser:
+            assert app.wait_for_client(90)
+            first = _wait_for(browser, _drawn, 150, "view_frame0")
+            robot, terrain = _masks(first)
+            assert robot.sum() > 300, f"robot not drawn: {robot.sum()} steel-blue pixels"
+            assert terrain.sum() > 300, f"terrain not drawn: {terrain.sum()} sand pixels"
+            assert browser.evaluate("document.querySelectorAll('canvas').length") >= 1
+
+            # scrub on the page: a click at 2/3 of the "Frame" slider's track
+            box = browser.evaluate(_SLIDER_BOX)
+            assert box, "no frame slider on the page"
+            x, y = box["x"] + box["width"] * 2 / 3, box["y"] + box["height"] / 2
+            for kind in ("mousePressed", "mouseReleased"):
+                browser.call(
+                    "Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1
+                )
+            end = time.monotonic() + 30
+            while app.frame == 0 and time.monotonic() < end:
+                time.sleep(0.1)
+            assert 100 < app.frame < 200, f"the slider click set frame {app.frame}"
+
+            def changed(image) -> float:  # fraction of pixels that changed clearly
+                return float((np.abs(image.astype(int) - first).max(-1) > 40).mean())
+
+            second = _wait_for(browser, lambda im: _drawn(im) and changed(im) > 0.01, 150, "view_2")
+            fraction = changed(second)
+            assert fraction > 0.01, f"scrubbing changed {fraction:.2%} of the pixels"
+            assert _drawn(second)
+    finally:
+        app.close()
+
+
+_SLIDER_BOX = """(() => {
+  const label = [...document.querySelectorAll('label, p, div')]
+      .find(e => e.childElementCount === 0 && e.textContent.trim() === 'Frame');
+  if (!label) return null;
+  let node = label;
+  for (let i = 0; i < 6 && node; i++, node = node.parentElement) {
+    const track = node.querySelector('.mantine-Slider-track');
+    if (track) { const r = track.getBoundingClientRect();
+      return {x: r.x, y: r.y, width: r.width, height: r.height}; }
+  }
+  return null;
+})()"""
