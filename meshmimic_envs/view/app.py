@@ -45,6 +45,30 @@ def recolour(model: mujoco.MjModel) -> None:
             model.geom_matid[g], model.geom_rgba[g] = -1, ROBOT_RGBA
 
 
+def _speed_up_mjviser() -> None:
+    """mjviser's ``_can_merge_vertices`` builds a Python set of every vertex colour of every body
+    mesh (60 % of building the G1 scene, about 5 s on a loaded 2-core machine). When all colours
+    are equal (every body here, after :func:`recolour`) its answer is True: say so without the set,
+    and leave any other mesh to the original."""
+    from mjviser import conversions
+
+    original = conversions._can_merge_vertices
+    if getattr(original, "_meshmimic_fast", False):
+        return
+
+    def can_merge_vertices(mesh) -> bool:
+        import trimesh
+
+        if isinstance(mesh.visual, trimesh.visual.ColorVisuals):
+            vc = mesh.visual.vertex_colors
+            if vc is not None and len(vc) and bool((vc == vc[0]).all()):
+                return True
+        return original(mesh)
+
+    can_merge_vertices._meshmimic_fast = True
+    conversions._can_merge_vertices = can_merge_vertices
+
+
 class ViewApp:
     """Serve ``playback`` on ``host:port`` (0: a free port) and keep its timeline.
 
@@ -74,6 +98,7 @@ class ViewApp:
         self._frame, self.playing, self.speed, self.loop = int(frame), playing, float(speed), loop
         self.human_offset = np.asarray(human_offset, dtype=float)
         recolour(pb.model)
+        _speed_up_mjviser()
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False)
         self.scene = ViserMujocoScene(self.server, pb.model, num_envs=pb.num_robots)

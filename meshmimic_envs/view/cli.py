@@ -44,17 +44,17 @@ def _view(args) -> int:
         from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
 
         bundle = load_policy_source(args.policy)
-        name = args.scene or bundle.metadata.clip_id
+        scene = load_scene(args.scene or bundle.metadata.clip_id)
         playback = rollout_playback(
-            bundle, scene=name, starts=starts, seconds=args.seconds, spacing=args.spacing
+            bundle, scene=scene.name, starts=starts, seconds=args.seconds, spacing=args.spacing
         )
     else:
         if not args.scene:
             from meshmimic_envs.errors import InvalidConfig
 
             raise InvalidConfig("view: name a scene (e.g. `meshmimic view CB2`) or give --policy")
-        name = args.scene
-        playback = scene_playback(load_scene(name), starts=starts, spacing=args.spacing)
+        scene = load_scene(args.scene)
+        playback = scene_playback(scene, starts=starts, spacing=args.spacing)
     app = ViewApp(
         playback,
         host=args.host,
@@ -64,7 +64,7 @@ def _view(args) -> int:
         human_offset=tuple(args.human_offset),
     )
     if not args.no_human:
-        load_human_async(playback, load_scene(name), on_ready=app.show_human).join(
+        load_human_async(playback, scene, on_ready=app.show_human).join(
             None if args.record else 0.0
         )
     if args.record:
