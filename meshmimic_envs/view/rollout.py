@@ -85,8 +85,13 @@ def rollout_playback(
 
     scene_obj = load_scene(scene or bundle.metadata.clip_id)
     clip = scene_obj.clip  # the reference's contact labels
+    from meshmimic_envs.view.playback import world_model
+
+    model = world_model(scene_obj)  # the env's world with light meshes: the same qpos layout
+    if model.nq != env.model.nq:
+        model = env.model
     return Playback(
-        model=env.model,
+        model=model,
         fps=float(clip.fps),
         qpos=qpos,
         length=np.array([len(r["qpos"]) for r in runs]),
