@@ -4,10 +4,10 @@ the MuJoCo offscreen path, measured side by side.
     OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/view.py [--scene CB2] [--frames 12]
 
 1. **First frame.** ``python -m meshmimic_envs.cli view SCENE --paused --port P`` starts as a
-   subprocess; the clock starts just before it. "server ready" is when the port answers HTTP; a
-   headless Chromium (SwiftShader WebGL) then opens the page and is screenshot until the robot and
-   the terrain are on screen (the test's pixel check): "first frame on screen". Repeated
-   ``--rounds`` times (medians).
+   subprocess; the clock starts just before it. "scene served" is when it prints its URL (the
+   world is built and its first frame sent to the server); a headless Chromium (SwiftShader
+   WebGL) then opens the page and is screenshot until the robot and the terrain are on screen
+   (the test's pixel check): "first frame on screen". Repeated ``--rounds`` times (medians).
 2. **Playback rate.** An in-process viewer at 1x with a Chromium client connected: timeline frames
    advanced per wall-clock second over 5 s, against the clip's rate.
 3. **Record.** The same clip frames, alternated: the viewer's browser render (viser
@@ -25,7 +25,6 @@ import statistics
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -54,18 +53,19 @@ def first_frame(scene: str, timeout: float = 180.0) -> dict:
     t0 = time.perf_counter()
     cmd = [sys.executable, "-m", "meshmimic_envs.cli", "view", scene, "--paused"]
     proc = subprocess.Popen(
-        [*cmd, "--port", str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [*cmd, "--port", str(port)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
     )
     try:
         url = f"http://127.0.0.1:{port}/"
-        while True:
-            try:
-                urllib.request.urlopen(url, timeout=1).read(1)
+        for line in proc.stdout:  # "meshmimic view: ... serving URL": the scene is sent
+            if "serving" in line:
                 break
-            except OSError:
-                if proc.poll() is not None or time.perf_counter() - t0 > timeout:
-                    raise RuntimeError("the viewer did not start") from None
-                time.sleep(0.05)
+        else:
+            raise RuntimeError("the viewer did not start")
         ready = time.perf_counter() - t0
         shown = float("nan")
         with HeadlessBrowser(url, width=900, height=600) as browser:
@@ -82,7 +82,7 @@ def first_frame(scene: str, timeout: float = 180.0) -> dict:
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    return {"server_ready_s": ready, "first_frame_s": shown}
+    return {"scene_served_s": ready, "first_frame_s": shown}
 
 
 def playback_rate(app, seconds: float = 5.0) -> float:
@@ -117,7 +117,7 @@ def main() -> int:
     for _ in range(args.rounds):
         rows.append(first_frame(args.scene))
         print({k: round(v, 2) for k, v in rows[-1].items()}, flush=True)
-    ready = statistics.median(r["server_ready_s"] for r in rows)
+    ready = statistics.median(r["scene_served_s"] for r in rows)
     shown = statistics.median(r["first_frame_s"] for r in rows)  # NaN: a page that never drew
 
     scene = load_scene(args.scene)
@@ -157,7 +157,7 @@ def main() -> int:
     print("| measure | value |")
     print("|---|---|")
     print(
-        f"| `meshmimic view {args.scene}`: server ready (median of {args.rounds}) | {ready:.1f} s |"
+        f"| `meshmimic view {args.scene}`: scene served (median of {args.rounds}) | {ready:.1f} s |"
     )
     print(f"| first frame on screen in headless Chromium | {shown:.1f} s |")
     print(f"| playback at 1x | {rate:.1f} frames/s (clip: {scene.clip.fps:g}) |")
