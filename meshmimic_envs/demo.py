@@ -145,11 +145,10 @@ def rollout_video(scene: str, out_dir: Path, *, stride: int = 2, max_seconds: fl
     import matplotlib.pyplot as plt
 
     import meshmimic_envs  # noqa: F401  (registers the envs)
+    from meshmimic_envs.envs.registration import env_id
     from meshmimic_envs.robots import g1
 
-    env = gym.make(
-        f"MeshMimic-{scene}-v0", render_mode="rgb_array", play=True, width=400, height=300
-    )
+    env = gym.make(env_id(scene), render_mode="rgb_array", play=True, width=400, height=300)
     base = env.unwrapped
     out_dir.mkdir(parents=True, exist_ok=True)
     env.reset(seed=0)
@@ -185,7 +184,7 @@ def rollout_video(scene: str, out_dir: Path, *, stride: int = 2, max_seconds: fl
         ax.plot(t, v, lw=0.8, label=k)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("reward per step")
-    ax.set_title(f"MeshMimic-{scene}-v0: PD on reference joints (no policy), play mode")
+    ax.set_title(f"{env_id(scene)}: PD on reference joints (no policy), play mode")
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     fig.savefig(out_dir / f"{scene}_reward.png", dpi=110)

@@ -7,7 +7,7 @@ import meshmimic_envs.train.gentle as gentle
 
 
 def test_gentle_env_keeps_the_mdp_and_scales_the_perturbations():
-    env = gym.make("MeshMimic-Walk1-Gentle-v0").unwrapped
+    env = gym.make("MeshMimic-Walk1-v0", gentle=True).unwrapped
     base = gym.make("MeshMimic-Walk1-v0").unwrapped
     assert env.observation_space == base.observation_space
     assert env.action_space == base.action_space
@@ -27,7 +27,7 @@ def test_gentle_env_keeps_the_mdp_and_scales_the_perturbations():
 
 
 def test_gentle_play_env_is_the_usual_play_env():
-    a = gym.make("MeshMimic-Walk1-Gentle-v0", play=True).unwrapped
+    a = gym.make("MeshMimic-Walk1-v0", gentle=True, play=True).unwrapped
     b = gym.make("MeshMimic-Walk1-v0", play=True).unwrapped
     oa, _ = a.reset(seed=3)
     ob, _ = b.reset(seed=3)

@@ -8,10 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import meshmimic_envs.train.residual  # noqa: F401  (registers the -Residual ids)
 from meshmimic_envs.deploy.bundle import load_bundle
 from meshmimic_envs.deploy.export import export_policy, run_action_offset
-from meshmimic_envs.errors import InvalidBundle
+from meshmimic_envs.errors import MeshMimicError
 
 
 def offset(env) -> np.ndarray:
@@ -19,7 +18,7 @@ def offset(env) -> np.ndarray:
 
 
 def test_residual_action_is_the_default_action_plus_the_reference_offset():
-    res = gym.make("MeshMimic-Walk1-Residual-v0", play=True).unwrapped
+    res = gym.make("MeshMimic-Walk1-v0", action_offset="reference", play=True).unwrapped
     base = gym.make("MeshMimic-Walk1-v0", play=True).unwrapped
     assert res.observation_space == base.observation_space
     assert res.action_space == base.action_space
@@ -40,7 +39,9 @@ def test_residual_action_is_the_default_action_plus_the_reference_offset():
 
 
 def test_zero_residual_targets_the_reference_pose():
-    env = gym.make("MeshMimic-Walk1-GentleResidual-v0", play=True).unwrapped
+    env = gym.make(
+        "MeshMimic-Walk1-v0", gentle=True, action_offset="reference", play=True
+    ).unwrapped
     env.reset(options={"frame": 40})
     for _ in range(3):
         frame = env.frame
@@ -49,7 +50,8 @@ def test_zero_residual_targets_the_reference_pose():
     env.close()
 
 
-RESIDUAL_ID = "MeshMimic-Walk1-GentleResidual-v0"
+RESIDUAL_ID = "MeshMimic-Walk1-v0"
+RESIDUAL = {"gentle": True, "action_offset": "reference"}
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +63,7 @@ def residual_run(tmp_path_factory):
     from meshmimic_envs.train.policy import AsymmetricActorCriticPolicy
 
     tmp_path = tmp_path_factory.mktemp("residual")
-    venv = DummyVecEnv([lambda: gym.make(RESIDUAL_ID, play=True)])
+    venv = DummyVecEnv([lambda: gym.make(RESIDUAL_ID, play=True, **RESIDUAL)])
     model = PPO(
         AsymmetricActorCriticPolicy,
         venv,
@@ -74,9 +76,11 @@ def residual_run(tmp_path_factory):
     run = tmp_path / "run"
     run.mkdir()
     model.save(run / "model.zip")
+    # the old form of a run record: a residual variant id (no longer registered), the import it
+    # needed, no recorded env config; the loader migrates it
     config = {
         "scenes": ["Walk1"],
-        "env_id": RESIDUAL_ID,
+        "env_id": "MeshMimic-Walk1-GentleResidual-v0",
         "imports": ["meshmimic_envs.train.residual"],
     }
     (run / "config.json").write_text(json.dumps({"train": config}))
@@ -88,7 +92,7 @@ def residual_run(tmp_path_factory):
 def test_exported_residual_policy_acts_as_in_training(residual_run):
     model, bundle = residual_run
     assert "residual" in bundle.metadata.source
-    env = gym.make(RESIDUAL_ID, play=True).unwrapped
+    env = gym.make(RESIDUAL_ID, play=True, **RESIDUAL).unwrapped
     obs, _ = env.reset(options={"frame": 100})
     for _ in range(3):
         a_res, _ = model.predict(obs, deterministic=True)
@@ -113,7 +117,7 @@ def test_controller_on_the_env_physics_retraces_the_env(residual_run, start_fram
     from meshmimic_envs.scenes import load_scene
 
     _, bundle = residual_run
-    env = gym.make(RESIDUAL_ID, play=True).unwrapped
+    env = gym.make(RESIDUAL_ID, play=True, **RESIDUAL).unwrapped
     obs, _ = env.reset(options={"frame": start_frame})
     scene = load_scene("Walk1")
     sim_cfg = SimCfg(timestep=0.005, motor_delay_s=0.0, foot_friction=0.6, actuation="position")
@@ -149,5 +153,16 @@ def test_run_action_offset_of_default_and_unknown_runs():
         )
         == "default"
     )
-    with pytest.raises(InvalidBundle, match="not registered"):
+    with pytest.raises(MeshMimicError, match="MeshMimic-Nope-v0"):
         run_action_offset({"env_id": "MeshMimic-Nope-Residual-v0"})
+
+
+def test_run_action_offset_of_a_recorded_env_config():
+    """A new run record carries its resolved env config: no id, no registry needed."""
+    from meshmimic_envs.envs.config import tracking_cfg
+
+    env = tracking_cfg(scene="Walk1", gentle=True, action_offset="reference").to_dict()
+    record = {"train": {"env_id": "not-a-registered-id"}, "env": [env]}
+    assert run_action_offset(record) == "reference"
+    env["action_offset"] = "default"
+    assert run_action_offset(record) == "default"

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-import meshmimic_envs.train.residual  # noqa: F401  (registers the -Residual ids)
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.train.warmstart import (
     drop_state_estimation,
@@ -16,7 +15,10 @@ from meshmimic_envs.train.warmstart import (
     state_estimation_columns,
 )
 
-ENV_ID = "MeshMimic-Walk1-GentleResidual-v0"
+ENV_ID = "MeshMimic-Walk1-v0"
+RESIDUAL = {"gentle": True, "action_offset": "reference"}
+LEGACY_ID = "MeshMimic-Walk1-GentleResidual-v0"
+"""The id the committed Walk1 bundle's source run was trained on (old form, not registered)."""
 
 
 def _policy(venv):
@@ -36,10 +38,12 @@ def _policy(venv):
     )
 
 
-def _venv(env_id):
+def _venv(env_id, **kwargs):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    return VecNormalize(DummyVecEnv([lambda: gym.make(env_id, play=True)]), norm_reward=False)
+    return VecNormalize(
+        DummyVecEnv([lambda: gym.make(env_id, play=True, **kwargs)]), norm_reward=False
+    )
 
 
 def _act_and_value(model, venv, obs):
@@ -55,7 +59,7 @@ def source_run(tmp_path_factory):
     """A small PPO run on the state-estimation env, trained one update so that its Adam moments
     and observation statistics are not trivial."""
     run = tmp_path_factory.mktemp("source")
-    venv = _venv(ENV_ID)
+    venv = _venv(ENV_ID, **RESIDUAL)
     model = _policy(venv)
     model.learn(total_timesteps=16)
     model.save(run / "model.zip")
@@ -63,7 +67,7 @@ def source_run(tmp_path_factory):
     config = {
         "algo": "ppo",
         "scenes": ["Walk1"],
-        "env_id": ENV_ID,
+        "env_id": LEGACY_ID,  # a run record of the old form: migrated on reading
         "state_estimation": True,
         "imports": ["meshmimic_envs.train.residual"],
     }
@@ -75,19 +79,22 @@ def test_warm_start_keeps_the_actor_and_critic_at_the_dropped_terms_mean(source_
     run, src_model, src_venv = source_run
     out = drop_state_estimation(run, tmp_path / "init")
     config = json.loads((out / "config.json").read_text())
-    new_id = config["train"]["env_id"]
-    assert new_id == "MeshMimic-Walk1-GentleResidual-NoStateEst-v0"
+    new_id, kwargs = config["train"]["env_id"], config["train"]["env_kwargs"]
+    assert new_id == "MeshMimic-Walk1-NoStateEst-v0" and kwargs == RESIDUAL
     assert config["train"]["state_estimation"] is False
+    (env,) = config["env"]  # the resolved env config, without the two terms
+    assert env["state_estimation"] is False and env["action_offset"] == "reference"
+    assert "ref_anchor_pos_b" not in env["observations"]["policy"]
 
     from stable_baselines3.common.vec_env import VecNormalize
 
-    new_venv = VecNormalize.load(str(out / "vecnormalize.pkl"), _venv(new_id).venv)
+    new_venv = VecNormalize.load(str(out / "vecnormalize.pkl"), _venv(new_id, **kwargs).venv)
     new_model = _policy(new_venv)
     new_model.set_parameters(str(out / "model.zip"), exact_match=True, device="cpu")
 
     keep, obs_dim = state_estimation_columns()
-    src_env = gym.make(ENV_ID, play=True).unwrapped
-    new_env = gym.make(new_id, play=True).unwrapped
+    src_env = gym.make(ENV_ID, play=True, **RESIDUAL).unwrapped
+    new_env = gym.make(new_id, play=True, **kwargs).unwrapped
     rms = src_venv.obs_rms["policy"]
     for frame in (0, 100, 250):
         obs, _ = src_env.reset(options={"frame": frame})
@@ -116,6 +123,6 @@ def test_warm_start_refuses_runs_it_cannot_convert(source_run, tmp_path):
         drop_state_estimation(out, tmp_path / "again")
     with pytest.raises(InvalidConfig, match="no model.zip"):
         drop_state_estimation(tmp_path / "missing", tmp_path / "x")
-    with pytest.raises(InvalidConfig, match="ending in '-v0'"):
+    with pytest.raises(InvalidConfig, match="not -NoStateEst"):
         no_state_est_env_id("MeshMimic-Walk1-NoStateEst-v0")
     assert not (tmp_path / "again").exists() and not (tmp_path / "x").exists()

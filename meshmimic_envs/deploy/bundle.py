@@ -19,10 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_dir
+from meshmimic_envs.envs import contract
 from meshmimic_envs.errors import InvalidBundle
 from meshmimic_envs.robots import g1
 
-BUNDLE_SCHEMA_VERSION = 1
+BUNDLE_SCHEMA_VERSION = 2
+"""Version of ``metadata.json`` this package writes (2: ``env_config``, ONNX ``metadata_props``)."""
+READABLE_SCHEMA_VERSIONS = (1, 2)
+"""Versions :func:`load_bundle` reads (1: migrated, see :func:`migrate_metadata`)."""
 ONNX_FILE = "policy.onnx"
 METADATA_FILE = "metadata.json"
 CLIP_FILE = "clip.npz"
@@ -30,67 +34,19 @@ ROBOT_ID = "unitree_g1_29dof"
 COMMAND_HZ = 500.0
 """Rate at which PD targets go to the motors (and the G1's LowState rate), Hz."""
 
-NUM_JOINTS = len(g1.JOINT_NAMES)
-FIXED_TERM_SIZES = {
-    "ref_anchor_pos_b": 3,
-    "ref_anchor_ori_b": 6,
-    "base_lin_vel_b": 3,
-    "base_ang_vel_b": 3,
-    "joint_pos_rel": NUM_JOINTS,
-    "joint_vel": NUM_JOINTS,
-    "last_action": NUM_JOINTS,
-}
-HORIZON_TERMS = ("ref_joint_pos", "ref_joint_vel")
-KNOWN_TERMS = HORIZON_TERMS + tuple(FIXED_TERM_SIZES)
+NUM_JOINTS = contract.NUM_JOINTS
+KNOWN_TERMS = contract.POLICY_TERMS
 """The env's ``policy`` terms the deploy observation builder can compute from robot state."""
-STATE_ESTIMATION_TERMS = ("ref_anchor_pos_b", "base_lin_vel_b")
+STATE_ESTIMATION_TERMS = contract.STATE_ESTIMATION_TERMS
 """Terms that need the global torso position (motion capture); ``-NoStateEst`` policies lack them.
 """
-
-
-def term_size(name: str, history_steps: int, future_steps: int) -> int:
-    """Length of policy term ``name``: horizon terms hold ``(history + 1 + future) * 29`` values."""
-    if name in HORIZON_TERMS:
-        return (history_steps + 1 + future_steps) * NUM_JOINTS
-    if name in FIXED_TERM_SIZES:
-        return FIXED_TERM_SIZES[name]
-    from meshmimic_envs.errors import NameNotFound
-
-    raise NameNotFound("policy observation term", name, KNOWN_TERMS, "deploy observation builder")
+term_size = contract.term_size
+policy_layout = contract.policy_layout
 
 
 def default_policy_terms(state_estimation: bool = True) -> tuple[str, ...]:
-    """The env's ``policy`` term order (from ``meshmimic_envs.envs.config`` when present, else the
-    contract)."""
-    try:
-        from meshmimic_envs.envs.config import policy_terms
-
-        return tuple(policy_terms(state_estimation=state_estimation))
-    except ImportError:  # the env is not installed beside the deploy code (on the robot)
-        names = (
-            "ref_joint_pos",
-            "ref_joint_vel",
-            "ref_anchor_pos_b",
-            "ref_anchor_ori_b",
-            "base_lin_vel_b",
-            "base_ang_vel_b",
-            "joint_pos_rel",
-            "joint_vel",
-            "last_action",
-        )
-        return tuple(n for n in names if state_estimation or n not in STATE_ESTIMATION_TERMS)
-
-
-def policy_layout(
-    terms: tuple[str, ...] | list[str], history_steps: int = 5, future_steps: int = 5
-) -> dict[str, list[int]]:
-    """``{term: [start, stop]}`` of the concatenated policy observation, in the given order."""
-    layout, start = {}, 0
-    for name in terms:
-        stop = start + term_size(name, history_steps, future_steps)
-        layout[name] = [start, stop]
-        start = stop
-    return layout
+    """The env's ``policy`` term order (:func:`meshmimic_envs.envs.contract.policy_term_names`)."""
+    return contract.policy_term_names(state_estimation=state_estimation)
 
 
 @dataclass(kw_only=True)
@@ -138,6 +94,11 @@ class BundleMetadata:
     export_check: dict = field(default_factory=dict)
     """onnxruntime vs torch on random inputs at export: ``{"max_abs_diff": ..., "samples": ...}``.
     """
+    env_config: dict | None = None
+    """The resolved env config the policy acts in (``TrackingCfg.to_dict()``; its
+    ``action_offset`` is ``"default"``, as a residual offset is baked into the ONNX graph):
+    ``MeshMimicEnv(cfg=meta.env_config, play=True)`` rebuilds the env without a registry lookup.
+    A schema-1 bundle gets the default MDP of its clip and terms (:func:`migrate_metadata`)."""
     schema_version: int = BUNDLE_SCHEMA_VERSION
     """Version of this format."""
 
@@ -176,7 +137,41 @@ class BundleMetadata:
         missing = [n for n in required if n not in data]
         if missing:
             raise InvalidBundle(f"{where}: metadata field(s) {missing} missing")
-        return cls(**data)
+        return migrate_metadata(cls(**data))
+
+
+def default_env_config(
+    *,
+    clip_id: str,
+    state_estimation: bool,
+    history_steps: int = contract.HISTORY_STEPS,
+    future_steps: int = contract.FUTURE_STEPS,
+) -> dict | None:
+    """The ``to_dict()`` of the default tracking config of a scene (None when the env code is not
+    installed, as on a robot)."""
+    try:
+        from meshmimic_envs.envs.config import tracking_cfg
+    except ImportError:  # pragma: no cover (deploy-only install)
+        return None
+    cfg = tracking_cfg(scene=clip_id or None, state_estimation=state_estimation)
+    cfg.history_steps, cfg.future_steps = history_steps, future_steps
+    return cfg.to_dict()
+
+
+def migrate_metadata(meta: BundleMetadata) -> BundleMetadata:
+    """A schema-1 bundle (no ``env_config``) read as schema 2, in place: its ``env_config`` is the
+    default MDP of its ``clip_id`` with its policy terms (whether it reads the state-estimation
+    terms) and reference window; its training distribution was not recorded. Returns ``meta``."""
+    if meta.schema_version == 1:
+        if meta.env_config is None:
+            meta.env_config = default_env_config(
+                clip_id=meta.clip_id,
+                state_estimation=meta.state_estimation,
+                history_steps=meta.history_steps,
+                future_steps=meta.future_steps,
+            )
+        meta.schema_version = BUNDLE_SCHEMA_VERSION
+    return meta
 
 
 def g1_metadata(
@@ -206,6 +201,15 @@ def g1_metadata(
         source=source,
     )
     kw.update(overrides)
+    if kw.get("env_config") is None:
+        kw["env_config"] = default_env_config(
+            clip_id=clip_id,
+            state_estimation=state_estimation
+            if terms is None
+            else any(t in terms for t in STATE_ESTIMATION_TERMS),
+            history_steps=history_steps,
+            future_steps=future_steps,
+        )
     return BundleMetadata(**kw)
 
 
@@ -227,11 +231,11 @@ def check_metadata(
     Raises:
         InvalidBundle: naming the first field that does not match and what was expected.
     """
-    if meta.schema_version != BUNDLE_SCHEMA_VERSION:
+    if meta.schema_version not in READABLE_SCHEMA_VERSIONS:
         raise _fail(
             where,
             "schema_version",
-            f"is {meta.schema_version}, this reader knows {BUNDLE_SCHEMA_VERSION}",
+            f"is {meta.schema_version}, this reader knows {list(READABLE_SCHEMA_VERSIONS)}",
         )
     if meta.robot != ROBOT_ID:
         raise _fail(where, "robot", f"is {meta.robot!r}, expected {ROBOT_ID!r}")
@@ -320,6 +324,41 @@ def check_metadata(
         )
     if meta.action_limit is not None and not meta.action_limit > 0:
         raise _fail(where, "action_limit", f"is {meta.action_limit}, must be > 0 or null")
+    if meta.env_config is not None:
+        _check_env_config(meta, where)
+
+
+def _check_env_config(meta: BundleMetadata, where: str) -> None:
+    """The recorded env config must describe this bundle's observation and actions (read as plain
+    data: the env code need not be installed)."""
+    env = meta.env_config
+    if not isinstance(env, dict):
+        raise _fail(where, "env_config", f"is a {type(env).__name__}, expected an object")
+    try:
+        policy = env["observations"]["policy"]
+        names = [t["term"] for t in policy.values()]
+    except (KeyError, TypeError, AttributeError):
+        raise _fail(where, "env_config", "has no observations.policy terms") from None
+    if names != list(meta.observation_terms):
+        raise _fail(
+            where,
+            "env_config",
+            f"has the policy terms {names}, observation_terms has {list(meta.observation_terms)}",
+        )
+    for name in ("history_steps", "future_steps", "anchor_body", "action_limit"):
+        if name in env and env[name] != getattr(meta, name):
+            raise _fail(
+                where,
+                "env_config",
+                f"has {name} {env[name]!r}, the metadata {getattr(meta, name)!r}",
+            )
+    if env.get("action_offset", "default") != "default":
+        raise _fail(
+            where,
+            "env_config",
+            f"has action_offset {env['action_offset']!r}; a bundle's actions are default-relative "
+            "(export bakes a residual offset into the graph)",
+        )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

@@ -102,39 +102,43 @@ class ResidualActor(nn.Module):
         return self.actor(obs) + self.offset(obs)
 
 
-def run_env_kwargs(config: dict) -> dict:
-    """The registered kwargs of a run's env id (its ``config.json`` train section; the run's
-    ``imports`` are imported first), or ``{}`` for a run without one (a scene run)."""
-    import importlib
+def run_env_cfg(config: dict):
+    """The env config a run's policy was trained on (a
+    :class:`~meshmimic_envs.envs.config.TrackingCfg`), from its ``config.json`` record (its
+    ``env``; an older run's ``train`` section, legacy ids migrated); None for a run on a
+    non-MeshMimic env. ``config`` is the whole record or its ``train`` section. No registry
+    lookup when the record has ``env``.
 
-    import gymnasium as gym
+    Raises:
+        InvalidBundle: a multi-clip run (a bundle tracks one clip).
+    """
+    from meshmimic_envs.train.config import run_env_cfgs
 
-    env_id = config.get("env_id")
-    if not env_id:
-        return {}
-    for name in config.get("imports") or ():
-        importlib.import_module(name)
-    try:
-        spec = gym.spec(env_id)
-    except gym.error.Error as exc:
+    cfgs = run_env_cfgs(config)
+    if cfgs is None:
+        return None
+    if len(cfgs) != 1:
         raise InvalidBundle(
-            f"run config: env_id {env_id!r} is not registered (imports: "
-            f"{config.get('imports') or []}): {exc}"
-        ) from exc
-    return dict(spec.kwargs)
+            f"run config: {len(cfgs)} env configs (a multi-clip run); a bundle tracks one clip, "
+            "export a per-scene fine-tune"
+        )
+    return cfgs[0]
 
 
 def run_action_offset(config: dict) -> str:
-    """``"default"`` or ``"reference"``: how the actions of a run (its ``config.json`` train
-    section) are meant, from its env id's registered kwargs."""
-    return str(run_env_kwargs(config).get("action_offset", "default"))
+    """``"default"`` or ``"reference"``: how the actions of a run are meant (its recorded env
+    config's ``action_offset``; ``"default"`` for a non-MeshMimic env)."""
+    cfg = run_env_cfg(config)
+    return "default" if cfg is None else cfg.action_offset
 
 
 def run_state_estimation(config: dict) -> bool:
-    """Whether a run's policy reads the state-estimation terms: its env id's registered
-    ``state_estimation`` (a ``-NoStateEst`` id: False), else the config's ``state_estimation``."""
-    kwargs = run_env_kwargs(config)
-    return bool(kwargs.get("state_estimation", config.get("state_estimation", True)))
+    """Whether a run's policy reads the state-estimation terms: its env config's
+    ``state_estimation``, else the train section's."""
+    cfg = run_env_cfg(config)
+    if cfg is not None:
+        return cfg.state_estimation
+    return bool(config.get("train", config).get("state_estimation", True))
 
 
 class Sb3Actor(nn.Module):
@@ -185,7 +189,8 @@ def _find_checkpoint(path: Path) -> tuple[Path, Path | None]:
 
 
 def load_sb3_checkpoint(path: str | os.PathLike) -> tuple[nn.Module, tuple | None, dict]:
-    """Load an SB3 PPO checkpoint: ``(actor module, (mean, var, clip) or None, run config dict)``.
+    """Load an SB3 PPO checkpoint: ``(actor module, (mean, var, clip) or None, run record)``; the
+    record is the run's ``config.json`` (``{"train": ..., "env": ...}``, ``{}`` without one).
 
     ``path`` is a run folder (``model.zip``, optional ``vecnormalize.pkl`` and ``config.json``) or a
     ``.zip``. The normaliser is read from the pickled ``VecNormalize`` (its ``obs_rms``; for a Dict
@@ -226,7 +231,8 @@ def load_sb3_checkpoint(path: str | os.PathLike) -> tuple[nn.Module, tuple | Non
     config = {}
     if (model_zip.parent / "config.json").is_file():
         config = json.loads((model_zip.parent / "config.json").read_text())
-        config = config.get("train", config) if isinstance(config, dict) else {}
+        config = config if isinstance(config, dict) else {}
+        config = config if "train" in config else {"train": config}
     actor = Sb3Actor(model.policy, obs_key=key)
     actor.eval()
     return actor, normalizer, config
@@ -298,23 +304,44 @@ def export_policy(
             disagrees with torch by more than :data:`EXPORT_TOLERANCE`.
     """
     source = ""
+    env_cfg = None
     if not isinstance(actor, nn.Module):
         source = str(actor)
         actor, ckpt_norm, config = load_sb3_checkpoint(actor)
+        env_cfg = run_env_cfg(config) if config else None
         if action_offset is None:
-            action_offset = run_action_offset(config)
+            action_offset = "default" if env_cfg is None else env_cfg.action_offset
         obs_normalizer = obs_normalizer if obs_normalizer is not None else ckpt_norm
         if metadata is None:
-            scenes = config.get("scenes") or ([config["scene"]] if config.get("scene") else [])
-            metadata = g1_metadata(
-                state_estimation=run_state_estimation(config),
-                clip_id=str(scenes[0]) if len(scenes) == 1 else "",
-                source=source,
-            )
+            train = config.get("train", {})
+            scenes = train.get("scenes") or ([train["scene"]] if train.get("scene") else [])
+            if env_cfg is not None:
+                metadata = g1_metadata(
+                    terms=tuple(t.term for t in env_cfg.observations["policy"].values()),
+                    history_steps=env_cfg.history_steps,
+                    future_steps=env_cfg.future_steps,
+                    clip_id=str(env_cfg.scene or ""),
+                    source=source,
+                    action_limit=env_cfg.action_limit,
+                    anchor_body=env_cfg.anchor_body,
+                )
+            else:
+                metadata = g1_metadata(
+                    state_estimation=bool(train.get("state_estimation", True)),
+                    clip_id=str(scenes[0]) if len(scenes) == 1 else "",
+                    source=source,
+                )
     if metadata is None:
         raise InvalidBundle("export_policy: metadata is required for a torch actor")
     if isinstance(metadata, dict):
         metadata = BundleMetadata.from_json(metadata, "metadata")
+    if env_cfg is not None:  # the run's own env config, as the bundle's actions mean it
+        bundle_env = env_cfg.copy()
+        bundle_env.action_offset = "default"  # a residual offset is baked in below
+        if [t.term for t in bundle_env.observations["policy"].values()] == list(
+            metadata.observation_terms
+        ):
+            metadata.env_config = bundle_env.to_dict()
     check_metadata(metadata, where="metadata")
     mean = var = norm_clip = None
     eps = 1e-8

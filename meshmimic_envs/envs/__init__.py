@@ -3,12 +3,20 @@
 ``MeshMimicEnv`` is imported lazily so that ``import meshmimic_envs`` (which registers the ids)
 stays cheap."""
 
-from meshmimic_envs.envs.registration import env_ids, register_envs, register_scene
+from meshmimic_envs.envs.registration import (
+    env_id,
+    env_ids,
+    parse_env_id,
+    register_envs,
+    register_scene,
+)
 
 __all__ = [
     "MeshMimicEnv",
     "TrackingCfg",
+    "env_id",
     "env_ids",
+    "parse_env_id",
     "register_envs",
     "register_scene",
     "tracking_cfg",

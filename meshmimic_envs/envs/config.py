@@ -2,30 +2,98 @@
 
 ``tracking_cfg(scene="CB2", state_estimation=False)`` returns a fresh config; a variant changes one
 entry by key (``cfg.rewards["action_rate_l2"].weight = -0.2``, ``del
-cfg.observations["policy"]["base_lin_vel_b"]``)."""
+cfg.observations["policy"]["base_lin_vel_b"]``).
+
+A config is plain data: each term names its function by a key of the term registry
+(:mod:`meshmimic_envs.envs.terms.registry`) with its params, so ``cfg.to_dict()`` is JSON and
+``TrackingCfg.from_dict(d)`` rebuilds an equal config (``schema_version`` :data:`SCHEMA_VERSION`).
+The presets of ``gym.make`` / ``MeshMimicEnv`` (``play``, ``gentle``, ``action_offset``,
+``state_estimation``) are functions of a config here (:func:`resolve_cfg`), not extra env ids."""
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
-import numpy as np
-
-from meshmimic_envs.envs.terms import observations as obs
-from meshmimic_envs.envs.terms import rewards as rew
-from meshmimic_envs.envs.terms import terminations as term
+from meshmimic_envs.envs import contract
+from meshmimic_envs.envs.terms import registry
+from meshmimic_envs.errors import InvalidConfig, NameNotFound
 from meshmimic_envs.robots import g1
+
+SCHEMA_VERSION = 1
+"""Version of the :meth:`TrackingCfg.to_dict` form."""
+GENTLE_SCALE = 0.3
+"""The gentle distribution's factor on the start-state noise half-widths and the torso CoM / joint
+offsets (unitless)."""
+GENTLE_FRICTION = (0.6, 1.2)
+"""The gentle distribution's friction coefficient range (unitless)."""
+ACTION_OFFSETS = ("default", "reference")
+
+
+class _TermCfg:
+    """Shared by the term configs: ``term`` (the registry key, what JSON records) and ``func`` (the
+    function it names) are kept in step; give either."""
+
+    KIND: ClassVar[str]
+    SERIALISED: ClassVar[tuple[str, ...]]
+
+    def __post_init__(self) -> None:
+        if self.term is None and self.func is None:
+            raise InvalidConfig(
+                f"{type(self).__name__} needs term=<a registry key>; valid keys: "
+                f"{', '.join(registry.names(self.KIND))}"
+            )
+        if self.term is not None:
+            func = registry.get(self.KIND, self.term)
+            if self.func is not None and self.func is not func:
+                raise InvalidConfig(
+                    f"{type(self).__name__}: term {self.term!r} names "
+                    f"{func.__qualname__}, func is {getattr(self.func, '__qualname__', self.func)}"
+                )
+            self.func = func
+        else:
+            self.term = registry.name_of(self.KIND, self.func)
+        self.params = dict(self.params)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+        if name == "term" and value is not None and "func" in self.__dict__:
+            object.__setattr__(self, "func", registry.get(self.KIND, value))
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"term": key, "params": {...}, ...}`` (JSON-ready)."""
+        return {name: _jsonable(getattr(self, name)) for name in self.SERIALISED}
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str):
+        if not isinstance(data, dict):
+            raise InvalidConfig(f"{where}: expected a term object, got {type(data).__name__}")
+        unknown = sorted(set(data) - set(cls.SERIALISED))
+        if unknown:
+            raise NameNotFound(f"{cls.__name__} field", unknown[0], cls.SERIALISED, where)
+        if "term" not in data:
+            raise InvalidConfig(f"{where}: the term has no 'term' (its registry key)")
+        try:
+            return cls(**data)
+        except NameNotFound as exc:  # name the config entry, not only the registry
+            raise NameNotFound(exc.kind, exc.name, exc.choices, where) from None
 
 
 @dataclass(kw_only=True)
-class ObsTermCfg:
+class ObsTermCfg(_TermCfg):
     """One observation term."""
 
-    func: Callable[..., np.ndarray]
-    """``(env, **params) -> (n,)`` array."""
+    KIND: ClassVar[str] = "observation"
+    SERIALISED: ClassVar[tuple[str, ...]] = ("term", "params", "noise")
+    term: str | None = None
+    """Registry key of the term function (:mod:`~meshmimic_envs.envs.terms.registry`)."""
+    func: Callable | None = field(default=None, compare=False, repr=False)
+    """``(env, **params) -> (n,)`` array: the function ``term`` names (or give it instead of
+    ``term`` when it is registered)."""
     params: dict = field(default_factory=dict)
     """Keyword arguments of ``func``."""
     noise: float = 0.0
@@ -33,11 +101,15 @@ class ObsTermCfg:
 
 
 @dataclass(kw_only=True)
-class RewardTermCfg:
+class RewardTermCfg(_TermCfg):
     """One reward term; the env adds ``weight * func(env, **params)``."""
 
-    func: Callable[..., float]
-    """``(env, **params) -> float``."""
+    KIND: ClassVar[str] = "reward"
+    SERIALISED: ClassVar[tuple[str, ...]] = ("term", "weight", "params")
+    term: str | None = None
+    """Registry key of the term function."""
+    func: Callable | None = field(default=None, compare=False, repr=False)
+    """``(env, **params) -> float``: the function ``term`` names."""
     weight: float
     """Multiplier (negative for penalties)."""
     params: dict = field(default_factory=dict)
@@ -45,11 +117,15 @@ class RewardTermCfg:
 
 
 @dataclass(kw_only=True)
-class TerminationTermCfg:
+class TerminationTermCfg(_TermCfg):
     """One termination term."""
 
-    func: Callable[..., bool]
-    """``(env, **params) -> bool``."""
+    KIND: ClassVar[str] = "termination"
+    SERIALISED: ClassVar[tuple[str, ...]] = ("term", "params", "time_out")
+    term: str | None = None
+    """Registry key of the term function."""
+    func: Callable | None = field(default=None, compare=False, repr=False)
+    """``(env, **params) -> bool``: the function ``term`` names."""
     params: dict = field(default_factory=dict)
     """Keyword arguments of ``func`` (thresholds in m or unitless)."""
     time_out: bool = False
@@ -114,7 +190,9 @@ class TrackingCfg:
     scene_dir: str | os.PathLike | None = None
     """Path of a scene folder; wins over ``scene``."""
     state_estimation: bool = True
-    """False drops the torso position and base linear velocity from the policy (``-NoStateEst``)."""
+    """False: the policy group has none of :data:`~meshmimic_envs.envs.contract.
+    STATE_ESTIMATION_TERMS` (torso position, base linear velocity; ``-NoStateEst``). The env drops
+    them from any config with this False (:func:`resolve_cfg`)."""
     play: bool = False
     """Evaluation: no observation noise, no randomisation, start at frame 0 without noise."""
     decimation: int = 4
@@ -162,75 +240,218 @@ class TrackingCfg:
     policy_noise: bool = True
     """Add each policy term's noise (off when ``play``)."""
 
+    def __post_init__(self) -> None:
+        if self.scene_dir is not None:
+            self.scene_dir = os.fspath(self.scene_dir)
+        if self.action_offset not in ACTION_OFFSETS:
+            raise InvalidConfig(
+                f"TrackingCfg.action_offset must be one of {', '.join(ACTION_OFFSETS)}, got "
+                f"{self.action_offset!r}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as JSON-ready data (terms by registry key, tuples as lists), with
+        ``schema_version``; :meth:`from_dict` is its inverse."""
+        out: dict[str, Any] = {"schema_version": SCHEMA_VERSION}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "observations":
+                value = {g: {k: t.to_dict() for k, t in ts.items()} for g, ts in value.items()}
+            elif f.name in ("rewards", "terminations"):
+                value = {k: t.to_dict() for k, t in value.items()}
+            out[f.name] = _jsonable(value)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, *, where: str = "env config") -> TrackingCfg:
+        """The config of :meth:`to_dict`'s output (``where`` names the source in errors).
+
+        Raises:
+            InvalidConfig: not a config object, another ``schema_version``, a missing field.
+            NameNotFound: an unknown field or term key (the message lists the valid ones).
+        """
+        if not isinstance(data, dict):
+            raise InvalidConfig(
+                f"{where}: expected an env config object, got {type(data).__name__}"
+            )
+        data = dict(data)
+        version = data.pop("schema_version", None)
+        if version != SCHEMA_VERSION:
+            raise InvalidConfig(
+                f"{where}: env config schema_version is {version!r}, this reader knows "
+                f"{SCHEMA_VERSION}"
+            )
+        kwargs = _fields_from_dict(
+            cls, data, where, skip=("observations", "rewards", "terminations")
+        )
+        missing = [k for k in ("observations", "rewards", "terminations") if k not in data]
+        if missing:
+            raise InvalidConfig(f"{where}: env config field {missing[0]!r} missing")
+        groups = data["observations"]
+        kwargs["observations"] = {
+            g: {
+                k: ObsTermCfg.from_dict(t, f"{where}: observations.{g}.{k}")
+                for k, t in _mapping(ts, f"{where}: observations.{g}").items()
+            }
+            for g, ts in _mapping(groups, f"{where}: observations").items()
+        }
+        kwargs["rewards"] = {
+            k: RewardTermCfg.from_dict(t, f"{where}: rewards.{k}")
+            for k, t in _mapping(data["rewards"], f"{where}: rewards").items()
+        }
+        kwargs["terminations"] = {
+            k: TerminationTermCfg.from_dict(t, f"{where}: terminations.{k}")
+            for k, t in _mapping(data["terminations"], f"{where}: terminations").items()
+        }
+        for name, sub in (("randomization", RandomizationCfg), ("sampling", SamplingCfg)):
+            if name in kwargs:
+                value = _mapping(kwargs[name], f"{where}: {name}")
+                kwargs[name] = sub(**_fields_from_dict(sub, value, f"{where}: {name}"))
+        return cls(**kwargs)
+
+    def copy(self) -> TrackingCfg:
+        """A deep copy (the env keeps its own)."""
+        return copy.deepcopy(self)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if hasattr(value, "item") and callable(value.item):  # NumPy scalars
+        return value.item()
+    return value
+
+
+def _mapping(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise InvalidConfig(f"{where}: expected an object, got {type(value).__name__}")
+    return value
+
+
+def _fields_from_dict(cls: type, data: dict, where: str, skip: tuple[str, ...] = ()) -> dict:
+    """The keyword arguments of ``cls`` in ``data`` (lists back to tuples where the field's
+    default is a tuple); an unknown key raises :class:`NameNotFound` listing the fields."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    out = {}
+    for name, value in data.items():
+        if name not in fields:
+            raise NameNotFound(f"{cls.__name__} field", name, list(fields), where)
+        if name in skip:
+            continue
+        f = fields[name]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if isinstance(default, tuple) and isinstance(value, list):
+            value = tuple(value)
+        out[name] = value
+    return out
+
 
 def policy_terms(*, state_estimation: bool = True) -> dict[str, ObsTermCfg]:
-    """The actor's terms, with BeyondMimic's noise levels (uniform half-widths)."""
-    terms = {
-        "ref_joint_pos": ObsTermCfg(func=obs.ref_joint_pos),
-        "ref_joint_vel": ObsTermCfg(func=obs.ref_joint_vel),
-        "ref_anchor_pos_b": ObsTermCfg(func=obs.ref_anchor_pos_b, noise=0.25),
-        "ref_anchor_ori_b": ObsTermCfg(func=obs.ref_anchor_ori_b, noise=0.05),
-        "base_lin_vel_b": ObsTermCfg(func=obs.base_lin_vel_b, noise=0.5),
-        "base_ang_vel_b": ObsTermCfg(func=obs.base_ang_vel_b, noise=0.2),
-        "joint_pos_rel": ObsTermCfg(func=obs.joint_pos_rel, noise=0.01),
-        "joint_vel": ObsTermCfg(func=obs.joint_vel, noise=0.5),
-        "last_action": ObsTermCfg(func=obs.last_action),
+    """The actor's terms in the contract's order (:mod:`~meshmimic_envs.envs.contract`), with
+    BeyondMimic's noise levels (uniform half-widths)."""
+    noise = {
+        "ref_anchor_pos_b": 0.25,
+        "ref_anchor_ori_b": 0.05,
+        "base_lin_vel_b": 0.5,
+        "base_ang_vel_b": 0.2,
+        "joint_pos_rel": 0.01,
+        "joint_vel": 0.5,
     }
-    if not state_estimation:
-        del terms["ref_anchor_pos_b"], terms["base_lin_vel_b"]
-    return terms
+    return {
+        name: ObsTermCfg(term=name, noise=noise.get(name, 0.0))
+        for name in contract.policy_term_names(state_estimation=state_estimation)
+    }
 
 
 def critic_terms() -> dict[str, ObsTermCfg]:
     """The critic's terms: the full policy terms without noise plus privileged state."""
-    terms = {k: ObsTermCfg(func=v.func, params=dict(v.params)) for k, v in policy_terms().items()}
-    terms.update(
-        body_pos_b=ObsTermCfg(func=obs.body_pos_b),
-        body_ori_b=ObsTermCfg(func=obs.body_ori_b),
-        height_scan=ObsTermCfg(func=obs.height_scan),
-        anchor_pos_w=ObsTermCfg(func=obs.anchor_pos_w),
-    )
+    terms = {k: ObsTermCfg(term=v.term, params=dict(v.params)) for k, v in policy_terms().items()}
+    terms.update({name: ObsTermCfg(term=name) for name in contract.CRITIC_PRIVILEGED_TERMS})
     return terms
 
 
 def reward_terms() -> dict[str, RewardTermCfg]:
     """BeyondMimic's reward: weights and stds (m, rad, m/s, rad/s)."""
-    return {
-        "anchor_pos_error_exp": RewardTermCfg(
-            func=rew.anchor_pos_error_exp, weight=0.5, params={"std": 0.3}
-        ),
-        "anchor_ori_error_exp": RewardTermCfg(
-            func=rew.anchor_ori_error_exp, weight=0.5, params={"std": 0.4}
-        ),
-        "body_pos_error_exp": RewardTermCfg(
-            func=rew.body_pos_error_exp, weight=1.0, params={"std": 0.3}
-        ),
-        "body_ori_error_exp": RewardTermCfg(
-            func=rew.body_ori_error_exp, weight=1.0, params={"std": 0.4}
-        ),
-        "body_lin_vel_error_exp": RewardTermCfg(
-            func=rew.body_lin_vel_error_exp, weight=1.0, params={"std": 1.0}
-        ),
-        "body_ang_vel_error_exp": RewardTermCfg(
-            func=rew.body_ang_vel_error_exp, weight=1.0, params={"std": 3.14}
-        ),
-        "action_rate_l2": RewardTermCfg(func=rew.action_rate_l2, weight=-0.1),
-        "joint_pos_limits": RewardTermCfg(func=rew.joint_pos_limits, weight=-10.0),
-        "undesired_contacts": RewardTermCfg(func=rew.undesired_contacts, weight=-0.1),
+    tracking = {  # name: (weight, std)
+        "anchor_pos_error_exp": (0.5, 0.3),
+        "anchor_ori_error_exp": (0.5, 0.4),
+        "body_pos_error_exp": (1.0, 0.3),
+        "body_ori_error_exp": (1.0, 0.4),
+        "body_lin_vel_error_exp": (1.0, 1.0),
+        "body_ang_vel_error_exp": (1.0, 3.14),
     }
+    terms = {
+        name: RewardTermCfg(term=name, weight=w, params={"std": std})
+        for name, (w, std) in tracking.items()
+    }
+    for name, w in (
+        ("action_rate_l2", -0.1),
+        ("joint_pos_limits", -10.0),
+        ("undesired_contacts", -0.1),
+    ):
+        terms[name] = RewardTermCfg(term=name, weight=w)
+    return terms
 
 
 def termination_terms() -> dict[str, TerminationTermCfg]:
     """BeyondMimic's failure terms (thresholds in m; unitless for the gravity direction) and the
     time-out."""
     return {
-        "bad_anchor_pos_z": TerminationTermCfg(
-            func=term.bad_anchor_pos_z, params={"threshold": 0.25}
-        ),
-        "bad_anchor_ori": TerminationTermCfg(func=term.bad_anchor_ori, params={"threshold": 0.8}),
-        "bad_ee_pos_z": TerminationTermCfg(func=term.bad_ee_pos_z, params={"threshold": 0.25}),
-        "time_out": TerminationTermCfg(func=term.time_out, time_out=True),
+        "bad_anchor_pos_z": TerminationTermCfg(term="bad_anchor_pos_z", params={"threshold": 0.25}),
+        "bad_anchor_ori": TerminationTermCfg(term="bad_anchor_ori", params={"threshold": 0.8}),
+        "bad_ee_pos_z": TerminationTermCfg(term="bad_ee_pos_z", params={"threshold": 0.25}),
+        "time_out": TerminationTermCfg(term="time_out", time_out=True),
     }
+
+
+def apply_play(cfg: TrackingCfg) -> TrackingCfg:
+    """Evaluation mode, in place: no observation noise, no randomisation, start at frame 0 without
+    noise (the MDP's terms unchanged). Returns ``cfg``."""
+    cfg.play = True
+    cfg.policy_noise = False
+    cfg.randomization.enabled = False
+    cfg.sampling.adaptive = False
+    return cfg
+
+
+def apply_gentle(cfg: TrackingCfg) -> TrackingCfg:
+    """The gentle training distribution, in place (see :mod:`meshmimic_envs.train.gentle`): no
+    pushes, start noise and calibration offsets times :data:`GENTLE_SCALE`, friction in
+    :data:`GENTLE_FRICTION`; the MDP's terms unchanged. Returns ``cfg``."""
+    r, s = cfg.randomization, cfg.sampling
+    cfg.randomization = dataclasses.replace(
+        r,
+        friction_range=GENTLE_FRICTION,
+        torso_com_offset=tuple(GENTLE_SCALE * x for x in r.torso_com_offset),
+        joint_offset=GENTLE_SCALE * r.joint_offset,
+        push_interval_s=(1e9, 1e9),  # never within an episode
+    )
+    cfg.sampling = dataclasses.replace(
+        s,
+        root_pos_noise=tuple(GENTLE_SCALE * x for x in s.root_pos_noise),
+        root_rot_noise=tuple(GENTLE_SCALE * x for x in s.root_rot_noise),
+        root_lin_vel_noise=tuple(GENTLE_SCALE * x for x in s.root_lin_vel_noise),
+        root_ang_vel_noise=tuple(GENTLE_SCALE * x for x in s.root_ang_vel_noise),
+        joint_pos_noise=GENTLE_SCALE * s.joint_pos_noise,
+    )
+    return cfg
+
+
+def apply_state_estimation(cfg: TrackingCfg) -> TrackingCfg:
+    """Make the policy group follow ``cfg.state_estimation``, in place: without state estimation
+    the :data:`~meshmimic_envs.envs.contract.STATE_ESTIMATION_TERMS` are dropped. Returns
+    ``cfg``."""
+    if not cfg.state_estimation and "policy" in cfg.observations:
+        policy = cfg.observations["policy"]
+        for name in [k for k, t in policy.items() if t.term in contract.STATE_ESTIMATION_TERMS]:
+            del policy[name]
+    return cfg
 
 
 def tracking_cfg(
@@ -239,13 +460,18 @@ def tracking_cfg(
     scene_dir: str | os.PathLike | None = None,
     state_estimation: bool = True,
     play: bool = False,
+    gentle: bool = False,
+    action_offset: Literal["default", "reference"] = "default",
 ) -> TrackingCfg:
-    """A fresh tracking config (``play=True``: no noise, no randomisation, start at frame 0)."""
+    """A fresh tracking config with the presets applied: ``play=True`` no noise, no
+    randomisation, start at frame 0 (wins over ``gentle``); ``gentle=True`` the gentle training
+    distribution; ``action_offset="reference"`` residual actions; ``state_estimation=False`` the
+    ``-NoStateEst`` policy group."""
     cfg = TrackingCfg(
         scene=scene,
-        scene_dir=Path(scene_dir) if scene_dir is not None else None,
+        scene_dir=scene_dir,
         state_estimation=state_estimation,
-        play=play,
+        action_offset=action_offset,
         observations={
             "policy": policy_terms(state_estimation=state_estimation),
             "critic": critic_terms(),
@@ -254,7 +480,57 @@ def tracking_cfg(
         terminations=termination_terms(),
     )
     if play:
-        cfg.policy_noise = False
-        cfg.randomization.enabled = False
-        cfg.sampling.adaptive = False
+        apply_play(cfg)
+    elif gentle:
+        apply_gentle(cfg)
     return cfg
+
+
+def resolve_cfg(
+    *,
+    cfg: TrackingCfg | dict | None = None,
+    scene: str | None = None,
+    scene_dir: str | os.PathLike | None = None,
+    state_estimation: bool = True,
+    play: bool = False,
+    gentle: bool | None = None,
+    action_offset: str | None = None,
+) -> TrackingCfg:
+    """The config an env of these ``gym.make`` / ``MeshMimicEnv`` arguments runs (a new object).
+
+    Without ``cfg``: :func:`tracking_cfg` of the other arguments. With ``cfg`` (a
+    :class:`TrackingCfg` or its :meth:`~TrackingCfg.to_dict` form, e.g. a run's recorded config):
+    a copy of it, which wins over ``scene``, ``scene_dir`` and ``state_estimation`` (the registered
+    id's own arguments); ``play=True`` is applied on top (evaluation of a recorded config);
+    ``gentle`` and ``action_offset`` must then be left out. Either way the policy group follows
+    ``state_estimation`` (:func:`apply_state_estimation`).
+
+    Raises:
+        InvalidConfig: ``cfg`` together with ``gentle``/``action_offset``, or a bad value.
+    """
+    if cfg is None:
+        out = tracking_cfg(
+            scene=scene,
+            scene_dir=scene_dir,
+            state_estimation=state_estimation,
+            play=play,
+            gentle=bool(gentle),
+            action_offset=action_offset or "default",
+        )
+    else:
+        if gentle is not None or action_offset is not None:
+            raise InvalidConfig(
+                "give either cfg= or the presets gentle=/action_offset=, not both (a recorded "
+                "config already holds its distribution and action offset)"
+            )
+        if isinstance(cfg, dict):
+            out = TrackingCfg.from_dict(cfg)
+        elif isinstance(cfg, TrackingCfg):
+            out = cfg.copy()
+        else:
+            raise InvalidConfig(
+                f"cfg must be a TrackingCfg or its to_dict() form, got {type(cfg).__name__}"
+            )
+        if play:
+            apply_play(out)
+    return apply_state_estimation(out)

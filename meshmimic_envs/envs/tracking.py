@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from meshmimic_envs.envs import kernel
-from meshmimic_envs.envs.config import TrackingCfg, tracking_cfg
+from meshmimic_envs.envs.config import TrackingCfg, resolve_cfg
 from meshmimic_envs.envs.randomization import Randomizer
 from meshmimic_envs.envs.readout import Readout, ReadoutSpec, add_readout_sensors
 from meshmimic_envs.envs.reference import build_reference
@@ -99,11 +99,15 @@ class MeshMimicEnv(gym.Env):
     ``truncated`` when the clip ends (``time_out``).
 
     ## Arguments
-    ``MeshMimicEnv(*, scene=None, scene_dir=None, state_estimation=True, play=False, cfg=None,
-    render_mode=None, width=640, height=480)``: ``scene`` a name under ``datasets_root()`` or
-    ``scene_dir`` a scene folder; ``cfg`` a full :class:`~meshmimic_envs.envs.config.TrackingCfg`
-    (from :func:`~meshmimic_envs.envs.config.tracking_cfg`) wins over the other task arguments;
-    ``play`` turns noise and randomisation (friction, torso CoM, joint offsets, pushes) off;
+    ``MeshMimicEnv(*, scene=None, scene_dir=None, state_estimation=True, play=False,
+    gentle=None, action_offset=None, cfg=None, render_mode=None, width=640, height=480)``, also
+    the keyword arguments of ``gym.make``: ``scene`` a name under ``datasets_root()`` or
+    ``scene_dir`` a scene folder; ``play`` turns noise and randomisation (friction, torso CoM,
+    joint offsets, pushes) off; ``gentle=True`` the gentle training distribution;
+    ``action_offset="reference"`` residual actions (PD target ``q^ref_t + scale * a``); ``cfg`` a
+    full :class:`~meshmimic_envs.envs.config.TrackingCfg` or its ``to_dict()`` form (a run's or a
+    bundle's recorded config) wins over ``scene``, ``scene_dir`` and ``state_estimation``, with
+    ``play`` applied on top (:func:`~meshmimic_envs.envs.config.resolve_cfg`);
     ``render_mode="rgb_array"`` renders the robot, the terrain and a translucent reference ghost
     (``MUJOCO_GL=egl`` headless).
 
@@ -120,7 +124,9 @@ class MeshMimicEnv(gym.Env):
         scene_dir: str | os.PathLike | None = None,
         state_estimation: bool = True,
         play: bool = False,
-        cfg: TrackingCfg | None = None,
+        gentle: bool | None = None,
+        action_offset: str | None = None,
+        cfg: TrackingCfg | dict | None = None,
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
@@ -128,10 +134,15 @@ class MeshMimicEnv(gym.Env):
         from meshmimic_envs.scenes import load_scene
         from meshmimic_envs.terrain import compose_scene, sample_heights
 
-        if cfg is None:
-            cfg = tracking_cfg(
-                scene=scene, scene_dir=scene_dir, state_estimation=state_estimation, play=play
-            )
+        cfg = resolve_cfg(  # the presets, or a copy of cfg (its to_dict() form too)
+            cfg=cfg,
+            scene=scene,
+            scene_dir=scene_dir,
+            state_estimation=state_estimation,
+            play=play,
+            gentle=gentle,
+            action_offset=action_offset,
+        )
         if cfg.scene is None and cfg.scene_dir is None:
             raise InvalidConfig(
                 "MeshMimicEnv needs scene=<name> (under datasets_root()) or scene_dir=<folder>"

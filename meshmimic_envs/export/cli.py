@@ -45,10 +45,11 @@ def scene_dir(name: str) -> Path:
 
 
 def _rollouts(args) -> int:
+    from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.export.clip_dataset import scene_card
     from meshmimic_envs.export.rollouts import export_rollouts
 
-    env_id = args.env or f"MeshMimic-{args.scene}-v0"
+    env_id = args.env or scene_env_id(args.scene)
     card, terrain = None, None
     if args.scene:
         try:

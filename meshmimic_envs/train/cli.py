@@ -49,7 +49,8 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
         dest="imports",
         action="append",
         default=[],
-        help="a module to import first in every env process (registers custom env ids)",
+        help="a module to import first in every env process (registers custom env ids; the "
+        "MeshMimic presets need none: --set env_kwargs.gentle=true)",
     )
     p.add_argument(
         "--set",
@@ -57,7 +58,8 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="any TrainCfg field (JSON value), e.g. --set ppo.n_steps=2048",
+        help="any TrainCfg field (JSON value), e.g. --set ppo.n_steps=2048; env presets as "
+        "--set env_kwargs.gentle=true --set env_kwargs.action_offset=reference",
     )
 
 
@@ -79,6 +81,9 @@ def _apply_overrides(cfg, overrides: list[str]):
         value = tuple(value) if isinstance(value, list) else value
         *parents, leaf = name.split(".")
         target = cfg
+        if parents == ["env_kwargs"]:  # a dict field: gym.make's keyword arguments
+            cfg.env_kwargs = {**cfg.env_kwargs, leaf: value}
+            continue
         for part in parents:
             if not hasattr(target, part):
                 raise NameNotFound(

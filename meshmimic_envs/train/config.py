@@ -26,9 +26,10 @@ ON_POLICY: tuple[str, ...] = ("ppo", "recurrentppo")
 
 
 def env_id_for(scene: str, *, state_estimation: bool = True) -> str:
-    """The registered Gymnasium id of a scene: ``MeshMimic-<Scene>-v0`` or
-    ``MeshMimic-<Scene>-NoStateEst-v0``."""
-    return f"MeshMimic-{scene}-v0" if state_estimation else f"MeshMimic-{scene}-NoStateEst-v0"
+    """The registered Gymnasium id of a scene (:func:`meshmimic_envs.envs.registration.env_id`)."""
+    from meshmimic_envs.envs.registration import env_id
+
+    return env_id(scene, state_estimation=state_estimation)
 
 
 @dataclass(kw_only=True)
@@ -106,7 +107,8 @@ class TrainCfg:
     imports: tuple[str, ...] = ()
     """Modules every env process imports first (they register custom env ids or scenes)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Extra keyword arguments of ``gymnasium.make`` (the env's own options)."""
+    """Extra keyword arguments of ``gymnasium.make`` (the env's own options and presets:
+    ``gentle``, ``action_offset``, ``cfg``; see ``MeshMimicEnv``)."""
     algo: Algo = "ppo"
     """The SB3 algorithm: ppo, sac, td3; with sb3-contrib also tqc and recurrentppo."""
     timesteps: int = 1_000_000
@@ -161,6 +163,7 @@ class TrainCfg:
     """Run directory (created; an existing ``model.zip`` there is overwritten)."""
 
     def __post_init__(self) -> None:
+        migrate_env_id(self)
         validate_train_cfg(self)
 
 
@@ -255,6 +258,108 @@ def validate_train_cfg(cfg: TrainCfg) -> None:
         )
     if cfg.checkpoint_every < 0 or cfg.eval_episodes < 0:
         raise InvalidConfig("TrainCfg.checkpoint_every and eval_episodes must be >= 0")
+
+
+def migrate_env_id(cfg: TrainCfg) -> None:
+    """A legacy variant id (``MeshMimic-Walk1-GentleResidual-NoStateEst-v0``, no longer registered)
+    becomes the current id plus its ``env_kwargs`` (``gentle``, ``action_offset``), in place, so
+    old runs and commands keep working."""
+    if not cfg.env_id or not str(cfg.env_id).removeprefix("meshmimic_envs:").startswith(
+        "MeshMimic-"
+    ):
+        return
+    from meshmimic_envs.envs.registration import parse_env_id
+
+    try:
+        parsed = parse_env_id(cfg.env_id)
+    except InvalidConfig:
+        return
+    if parsed.legacy:
+        cfg.env_id = parsed.env_id
+        cfg.env_kwargs = {**parsed.kwargs, **cfg.env_kwargs}
+
+
+_ENV_ONLY_KWARGS = ("render_mode", "width", "height")
+
+
+def resolved_env_cfgs(cfg: TrainCfg):
+    """The resolved :class:`~meshmimic_envs.envs.config.TrackingCfg` of each env of ``cfg`` (one
+    per scene; several for multi-clip), exactly as ``gymnasium.make`` of its id and ``env_kwargs``
+    builds it; None when ``env_id`` is not a MeshMimic env (a custom test env)."""
+    import importlib
+
+    import gymnasium as gym
+
+    import meshmimic_envs  # noqa: F401  (registers the ids)
+    from meshmimic_envs.envs.config import resolve_cfg
+    from meshmimic_envs.envs.registration import ENTRY_POINT
+
+    for module in cfg.imports:  # they may register the ids (as in make_single_env)
+        importlib.import_module(module)
+    ids = (
+        [cfg.env_id]
+        if cfg.env_id
+        else [env_id_for(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
+    )
+    out = []
+    for id_ in ids:
+        name = str(id_).removeprefix("meshmimic_envs:")
+        if name not in gym.registry:
+            if name.startswith("MeshMimic-"):
+                from meshmimic_envs.errors import NameNotFound
+
+                choices = [k for k in gym.registry if k.startswith("MeshMimic-")]
+                raise NameNotFound(
+                    "env id", name, choices, "gymnasium.registry (is the scene built?)"
+                )
+            return None
+        spec = gym.spec(name)
+        if spec.entry_point != ENTRY_POINT:
+            return None
+        kwargs = {**spec.kwargs, **cfg.env_kwargs}
+        for name in _ENV_ONLY_KWARGS:
+            kwargs.pop(name, None)
+        out.append(resolve_cfg(**kwargs))
+    return out
+
+
+def env_record(cfg: TrainCfg) -> list[dict[str, Any]] | None:
+    """What a run's ``config.json`` records as ``env``: the ``to_dict()`` of each of
+    :func:`resolved_env_cfgs` (None for a non-MeshMimic env)."""
+    cfgs = resolved_env_cfgs(cfg)
+    return None if cfgs is None else [c.to_dict() for c in cfgs]
+
+
+def run_env_cfgs(record: dict[str, Any], *, where: str = "config.json"):
+    """The env configs a run recorded (``config.json``'s ``env``: one
+    :meth:`~meshmimic_envs.envs.config.TrackingCfg.to_dict` per env), or, for a run of an older
+    release that recorded none, the configs its ``train`` section resolves to now (legacy ids
+    migrated); None for a run on a non-MeshMimic env.
+
+    Raises:
+        InvalidConfig: a malformed record.
+    """
+    from meshmimic_envs.envs.config import TrackingCfg
+
+    if not isinstance(record, dict):
+        raise InvalidConfig(f"{where}: expected a run record object")
+    envs = record.get("env")
+    if envs is not None:
+        if isinstance(envs, dict):
+            envs = [envs]
+        return [TrackingCfg.from_dict(e, where=f"{where}: env[{i}]") for i, e in enumerate(envs)]
+    train = record.get("train", record)
+    return resolved_env_cfgs(train_cfg_from_dict(_train_fields(train), where=where))
+
+
+def _train_fields(train: dict[str, Any]) -> dict[str, Any]:
+    """A ``train`` section reduced to :class:`TrainCfg` fields (old sections may lack some; a
+    partial dict from a test holds only a few)."""
+    names = {f.name for f in dataclasses.fields(TrainCfg)}
+    data = {k: v for k, v in train.items() if k in names}
+    if "scene" in train and "scenes" not in data:
+        data["scenes"] = [train["scene"]]
+    return data
 
 
 def cfg_to_dict(cfg: Any) -> dict[str, Any]:

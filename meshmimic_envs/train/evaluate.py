@@ -70,18 +70,50 @@ class TrackingErrorsWrapper(gym.Wrapper):
 
 
 class _PlayEnvFactory:
-    def __init__(self, cfg, render: bool, size: tuple[int, int] | None = None):
-        self.cfg, self.render, self.size = cfg, render, size
+    """The play env of a run: ``MeshMimicEnv(cfg=<recorded env config>, play=True)`` for each of
+    ``env_cfgs`` (a ``MultiClipEnv`` over several), with no registry lookup; ``make_single_env``
+    of the train config for a run on another env (``env_cfgs`` None)."""
+
+    def __init__(self, cfg, render: bool, size: tuple[int, int] | None = None, env_cfgs=None):
+        self.cfg, self.render, self.size, self.env_cfgs = cfg, render, size, env_cfgs
 
     def __call__(self) -> gym.Env:
-        from meshmimic_envs.train.train import make_single_env
-
         extra: dict[str, Any] = {"play": True}
         if self.render:
             extra["render_mode"] = "rgb_array"
             if self.size is not None:
                 extra["width"], extra["height"] = self.size
-        return TrackingErrorsWrapper(make_single_env(self.cfg, extra_kwargs=extra))
+        if self.env_cfgs is None:
+            from meshmimic_envs.train.train import make_single_env
+
+            return TrackingErrorsWrapper(make_single_env(self.cfg, extra_kwargs=extra))
+        from meshmimic_envs.envs.tracking import MeshMimicEnv
+
+        envs = [MeshMimicEnv(cfg=c, **extra) for c in self.env_cfgs]
+        if len(envs) == 1:
+            return TrackingErrorsWrapper(envs[0])
+        from meshmimic_envs.train.multiclip import MultiClipEnv
+
+        return TrackingErrorsWrapper(MultiClipEnv(envs, names=[c.scene for c in self.env_cfgs]))
+
+
+def run_play_env_cfgs(run_dir: str | os.PathLike, scene: str | None = None):
+    """The env configs :func:`evaluate` plays a run on: the run's recorded ``env`` (or an old run's,
+    migrated: :func:`~meshmimic_envs.train.config.run_env_cfgs`); with ``scene``, the first of them
+    on that scene. None for a run on a non-MeshMimic env."""
+    import json
+
+    from meshmimic_envs.train.config import run_env_cfgs
+
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise InvalidConfig(f"{path}: no config.json (is {run_dir} a `meshmimic train` run dir?)")
+    cfgs = run_env_cfgs(json.loads(path.read_text()), where=str(path))
+    if cfgs is None or scene is None:
+        return cfgs
+    first = cfgs[0].copy()
+    first.scene, first.scene_dir = scene, None
+    return [first]
 
 
 def load_policy(
@@ -110,7 +142,8 @@ def load_policy(
         cfg = dataclasses.replace(cfg, scenes=(scene,), env_id=None)
     if not (run / "model.zip").is_file():
         raise InvalidConfig(f"{run}: no model.zip (has the training finished?)")
-    venv = DummyVecEnv([_PlayEnvFactory(cfg, video, video_size or cfg.video_size)])
+    env_cfgs = run_play_env_cfgs(run, scene)
+    venv = DummyVecEnv([_PlayEnvFactory(cfg, video, video_size or cfg.video_size, env_cfgs)])
     if (run / "vecnormalize.pkl").is_file():
         venv = VecNormalize.load(str(run / "vecnormalize.pkl"), venv)
         venv.training, venv.norm_reward = False, False

@@ -26,7 +26,14 @@ import gymnasium as gym
 import numpy as np
 
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
-from meshmimic_envs.train.config import ON_POLICY, TrainCfg, cfg_to_dict, env_id_for, load_train_cfg
+from meshmimic_envs.train.config import (
+    ON_POLICY,
+    TrainCfg,
+    cfg_to_dict,
+    env_id_for,
+    env_record,
+    load_train_cfg,
+)
 
 LOGGED_INFO_PREFIXES = ("reward_", "error_")
 
@@ -373,7 +380,12 @@ def train(cfg: TrainCfg) -> Path:
     torch.distributions.Distribution.set_default_validate_args(False)
     run_dir = Path(cfg.out)
     run_dir.mkdir(parents=True, exist_ok=True)
-    record = {"train": cfg_to_dict(cfg), "status": "running", "started_unix": time.time()}
+    record = {
+        "train": cfg_to_dict(cfg),
+        "env": env_record(cfg),  # the resolved env config(s): eval and export rebuild from it
+        "status": "running",
+        "started_unix": time.time(),
+    }
     write_json(run_dir / "config.json", record)
     venv = make_vec_env(cfg, run_dir)
     try:

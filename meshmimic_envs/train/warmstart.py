@@ -14,7 +14,8 @@ What is changed, per file of the run folder:
 - ``model.zip``: the first-layer weights of the actor (``mlp_extractor.policy_net.0.weight``) and of
   the critic (``mlp_extractor.value_net.0.weight``), and their Adam moments;
 - ``vecnormalize.pkl``: the ``policy`` running mean and variance;
-- ``config.json``: ``env_id`` gets ``-NoStateEst`` and ``state_estimation`` becomes false.
+- ``config.json``: ``env_id`` gets ``-NoStateEst``, ``state_estimation`` becomes false and the
+  recorded env config (``env``) loses the two terms.
 
 Then fine-tune: ``meshmimic train --env-id <the new env_id> --init OUT ...``. The fine-tune learns
 to do without the two terms; on Walk1 the warm start walked about as far as its source in play mode
@@ -34,6 +35,8 @@ import gymnasium as gym
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_dir
+from meshmimic_envs.envs import contract
+from meshmimic_envs.envs.config import apply_state_estimation
 from meshmimic_envs.errors import InvalidConfig
 
 ACTOR_FIRST_LAYER = "mlp_extractor.policy_net.0.weight"
@@ -41,29 +44,32 @@ CRITIC_FIRST_LAYER = "mlp_extractor.value_net.0.weight"
 
 
 def no_state_est_env_id(env_id: str) -> str:
-    """``MeshMimic-Walk1-GentleResidual-v0`` -> ``MeshMimic-Walk1-GentleResidual-NoStateEst-v0``.
+    """``MeshMimic-Walk1-v0`` -> ``MeshMimic-Walk1-NoStateEst-v0`` (a legacy variant id, e.g.
+    ``MeshMimic-Walk1-GentleResidual-v0``, gives the current id of its scene; its presets are
+    ``env_kwargs``, see :func:`~meshmimic_envs.train.config.migrate_env_id`).
 
     Raises:
-        InvalidConfig: the id does not end in ``-v0`` or already names a ``-NoStateEst`` env.
+        InvalidConfig: the id is no MeshMimic id or already names a ``-NoStateEst`` env.
     """
-    if not env_id.endswith("-v0") or "-NoStateEst" in env_id:
-        raise InvalidConfig(
-            f"env_id {env_id!r}: expected a state-estimation id ending in '-v0' (not -NoStateEst)"
-        )
-    return env_id[: -len("-v0")] + "-NoStateEst-v0"
+    from meshmimic_envs.envs.registration import env_id as make_id
+    from meshmimic_envs.envs.registration import parse_env_id
+
+    parsed = parse_env_id(env_id)
+    if not parsed.state_estimation:
+        raise InvalidConfig(f"env_id {env_id!r}: expected a state-estimation id (not -NoStateEst)")
+    return make_id(parsed.scene, state_estimation=False)
 
 
 def state_estimation_columns(state_estimation_terms=None) -> tuple[np.ndarray, int]:
     """``(keep, obs_dim)``: the indices of the ``policy`` observation kept by a ``-NoStateEst``
-    policy, and the state-estimation observation width (the env's default layout)."""
-    from meshmimic_envs.deploy.bundle import STATE_ESTIMATION_TERMS, g1_metadata
-
-    drop_terms = tuple(state_estimation_terms or STATE_ESTIMATION_TERMS)
-    meta = g1_metadata(state_estimation=True)
-    drop = np.zeros(meta.observation_dim, dtype=bool)
+    policy, and the state-estimation observation width (the contract's default layout)."""
+    drop_terms = tuple(state_estimation_terms or contract.STATE_ESTIMATION_TERMS)
+    layout = contract.policy_layout()
+    obs_dim = contract.observation_dim()
+    drop = np.zeros(obs_dim, dtype=bool)
     for name in drop_terms:
-        drop[slice(*meta.observation_terms[name])] = True
-    return np.flatnonzero(~drop), meta.observation_dim
+        drop[slice(*layout[name])] = True
+    return np.flatnonzero(~drop), obs_dim
 
 
 def _torch_bytes(obj) -> bytes:
@@ -165,14 +171,23 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
         raise InvalidConfig(f"{config_path}: algo {train.get('algo')!r}; only 'ppo' runs")
     if train.get("state_estimation") is False:
         raise InvalidConfig(f"{config_path}: already a -NoStateEst run (state_estimation false)")
-    if train.get("env_id"):
-        train["env_id"] = no_state_est_env_id(str(train["env_id"]))
-    train["state_estimation"] = False
-    from meshmimic_envs.deploy.bundle import STATE_ESTIMATION_TERMS
+    from meshmimic_envs.envs.registration import parse_env_id
+    from meshmimic_envs.train.config import run_env_cfgs
 
+    envs = run_env_cfgs(config, where=str(config_path))  # before the train section changes
+    if train.get("env_id"):
+        parsed = parse_env_id(str(train["env_id"]))  # a legacy id: its presets to env_kwargs
+        train["env_kwargs"] = {**parsed.kwargs, **(train.get("env_kwargs") or {})}
+        train["env_id"] = no_state_est_env_id(parsed.env_id)
+    train["state_estimation"] = False
+    if envs is not None:
+        for env in envs:
+            env.state_estimation = False
+            apply_state_estimation(env)
+        config["env"] = [env.to_dict() for env in envs]
     config["warm_start"] = {
         "from": str(run),
-        "dropped_policy_terms": list(STATE_ESTIMATION_TERMS),
+        "dropped_policy_terms": list(contract.STATE_ESTIMATION_TERMS),
     }
     keep, obs_dim = state_estimation_columns()
     with atomic_dir(out) as tmp:
