@@ -22,12 +22,18 @@ States and transitions (each logged on ``meshmimic.deploy`` and kept in
   until :meth:`reset`.
 
 The safety checks run on every command tick (2 ms), so a fault found in the state moves the
-controller to damping at that tick, well within one control period (20 ms).
+controller to damping at that tick, well within one control period (20 ms). Every failure ends in
+damping: an exception in the policy or the observation is a ``policy``/``exception`` fault
+(damping sent in the same tick, the loop goes on damping and the summary reports it); an
+exception in the backend sends damping (best effort) and is re-raised; an interrupt e-stops and
+is re-raised. A watchdog thread (``ControllerCfg.watchdog_s``) sends damping when the loop itself
+stalls.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -88,6 +94,14 @@ class ControllerCfg:
     so it never ends (None: the last frame is held)."""
     max_late_s: float = 0.1
     """A loop that falls this far behind its schedule skips ahead instead of catching up, s."""
+    watchdog_s: float | None = 0.1
+    """Wall time without a new tick after which a watchdog thread sends damping, and keeps sending
+    it every control period until the loop comes back (which then latches damping), s; None: no
+    watchdog. Only on backends whose clock is the wall clock (``backend.clock == "wall"``, the
+    robot), unless ``watchdog_sim_clock``: a lockstep simulator's robot does not move while the
+    loop stalls."""
+    watchdog_sim_clock: bool = False
+    """Run the watchdog on a simulation-clock backend as well (tests of the watchdog)."""
     safety: SafetyCfg = field(default_factory=SafetyCfg)
     """The safety layer."""
 
@@ -194,12 +208,31 @@ class G1Controller:
         self._stand: tuple[float, np.ndarray, np.ndarray] | None = None
         self._run_tick0 = 0
         self.policy_time_s: list[float] = []
+        self._send_lock = threading.Lock()
+        self._last_q: np.ndarray | None = None
+        """Joint positions of the newest state that passed the checks (the damping command's q)."""
+        self._now = 0.0
+        """The backend clock at the newest tick (for events when the backend itself fails)."""
+        self._alive = time.monotonic()
+        """Wall time at which the newest tick started (the watchdog's heartbeat)."""
+        self._watchdog_event: SafetyEvent | None = None
+        self._damped_exc: BaseException | None = None
+        self.watchdog_trips = 0
+        self.watchdog_commands = 0
+        """Damping commands sent by the watchdog thread."""
 
     # ------------------------------------------------------------ states
-    def _enter(self, mode: Mode, reason: str) -> None:
+    def _clock(self) -> float:
+        try:
+            self._now = float(self.backend.now())
+        except Exception:  # a failing backend: events keep the last good time
+            pass
+        return self._now
+
+    def _enter(self, mode: Mode, reason: str, state: RobotState | None = None) -> None:
         if mode == self.mode:
             return
-        now = self.backend.now()
+        now = self._clock()
         if self.mode == Mode.RUN and self._run_start is not None:
             self.time_up_s += now - self._run_start
             self._run_start = None
@@ -212,8 +245,11 @@ class G1Controller:
             self._run_tick0 = self.ticks
             self.frame = self.cfg.start_frame
             self.builder.reset()
-            state = self.backend.latest_state()
-            if self.cfg.align_yaw and state is not None and np.all(np.isfinite(state.imu_quat)):
+            if state is None:
+                state = self.backend.latest_state()
+                if self.safety.check_state(state, now) is not None:
+                    state = None
+            if self.cfg.align_yaw and state is not None:
                 dyaw = self.builder.align_yaw(state, self.cfg.start_frame)
                 log.info("heading aligned to the reference: yaw offset %.3f rad", dyaw)
             self.last_action[:] = 0.0
@@ -225,6 +261,9 @@ class G1Controller:
                 f"start() needs the idle state, the controller is in {self.mode.value}"
             )
         self._stand = None
+        self.prev_command = None
+        self.safety.reset()
+        self._watchdog_event = None
         self._enter(Mode.STAND_UP, "start")
 
     def run_policy(self) -> None:
@@ -234,9 +273,9 @@ class G1Controller:
 
     def estop(self, reason: str = "operator") -> None:
         """Emergency stop: damping, latched until :meth:`reset`."""
-        self.events.append(SafetyEvent(time=self.backend.now(), kind="estop", detail=reason))
+        self.events.append(SafetyEvent(time=self._clock(), kind="estop", detail=reason))
         self._enter(Mode.ESTOP, f"e-stop: {reason}")
-        self._send_damping(self.backend.latest_state())
+        self._send_damping()
 
     def reset(self) -> None:
         """``damping | estop -> idle`` (the operator has made the robot safe)."""
@@ -247,16 +286,19 @@ class G1Controller:
     def _fault(self, event: SafetyEvent) -> None:
         self.events.append(event)
         log.warning("safety: %s: %s", event.kind, event.detail)
-        self._enter(Mode.DAMPING, f"{event.kind}: {event.detail}")
+        if self.mode != Mode.ESTOP:
+            self._enter(Mode.DAMPING, f"{event.kind}: {event.detail}")
 
     # ------------------------------------------------------------ commands
-    def _send_damping(self, state: RobotState | None) -> None:
-        q = (
-            state.joint_pos
-            if state is not None and np.all(np.isfinite(state.joint_pos))
-            else self.default_joint_pos
-        )
-        self.backend.send(MotorCommand.damping(q, self.cfg.safety.damping_kd_factor * self.kd))
+    def _damping_command(self) -> MotorCommand:
+        q = self._last_q if self._last_q is not None else self.default_joint_pos
+        return MotorCommand.damping(q, self.cfg.safety.damping_kd_factor * self.kd)
+
+    def _send_damping(self, state: RobotState | None = None) -> None:
+        """Damping (``kp = 0``); ``state`` is unused (kept for callers), the command's ``q`` is the
+        newest checked reading."""
+        with self._send_lock:
+            self.backend.send(self._damping_command())
 
     def _send_target(self, state: RobotState) -> None:
         if self.mode == Mode.STAND_UP:
@@ -266,19 +308,36 @@ class G1Controller:
         q_cmd = self.safety.clamp_target(
             self.target, self.prev_command, state, kp, kd, self.command_dt
         )
-        self.prev_command = q_cmd
         z = np.zeros_like(q_cmd)
-        self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=kp, kd=kd, tau=z))
+        with self._send_lock:
+            if self._watchdog_event is not None:  # the watchdog damped while this tick stalled
+                self.backend.send(self._damping_command())
+                return
+            self.prev_command = q_cmd
+            self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=kp, kd=kd, tau=z))
 
     def _policy_step(self, state: RobotState, now: float) -> bool:
         """One policy step; False if it faulted."""
         t0 = time.perf_counter()
+        self._stage = "observation"
         obs = self.builder.build(state, self.frame, self.last_action)
         event = self.safety.check_observation(obs, self.builder.layout, now)
         if event is not None:
             self._fault(event)
             return False
+        self._stage = "policy"
         action = self.bundle.act(obs)
+        self._stage = "controller"
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.kp.shape:
+            self._fault(
+                SafetyEvent(
+                    time=now,
+                    kind="policy",
+                    detail=f"policy action has shape {action.shape}, expected {self.kp.shape}",
+                )
+            )
+            return False
         if not np.all(np.isfinite(action)):
             self._fault(
                 SafetyEvent(time=now, kind="non_finite", detail="policy action is not finite")
@@ -304,73 +363,167 @@ class G1Controller:
         )
         if fallen and not self._fallen:
             self.falls += 1
-            log.warning("fall detected at %.3f s", self.backend.now())
+            log.warning("fall detected at %.3f s", self._now)
         self._fallen = fallen
 
     def tick(self) -> Mode:
-        """One command tick: read and check the state, step the policy when due, send a command."""
-        now = self.backend.now()
+        """One command tick: read and check the state, step the policy when due, send a command.
+
+        Never leaves the robot commanded after a failure: an exception in the observation or the
+        policy becomes a fault (damping sent in this tick); one in the backend sends damping (if
+        the backend still takes it) and is re-raised."""
+        self._stage = "backend"
+        try:
+            return self._tick()
+        except Exception as exc:
+            kind = {"backend": "backend", "policy": "policy"}.get(self._stage, "exception")
+            self._fail(exc, kind)
+            if kind == "backend":
+                raise
+            return self.mode
+
+    def _fail(self, exc: BaseException, kind: str) -> None:
+        """Fault ``kind`` from an exception, then damping (raises if even that cannot be sent)."""
+        where = {"backend": "the backend", "policy": "the policy"}.get(kind, "the controller")
+        detail = f"{where} raised {type(exc).__name__}: {exc}"
+        self._damped_exc = exc
+        try:
+            self._fault(SafetyEvent(time=self._now, kind=kind, detail=detail))
+        finally:
+            try:
+                self._send_damping()
+            except Exception as send_exc:
+                log.error("damping could not be sent: %s: %s", type(send_exc).__name__, send_exc)
+                self._damped_exc = send_exc  # as damped as it gets: run() must not retry
+                raise send_exc from exc
+
+    def _tick(self) -> Mode:
+        self._alive = time.monotonic()
+        now = self._clock()
         state = self.backend.latest_state()
+        self._stage = "controller"
         self.ticks += 1
         if self._last_tick_at is not None:
             self.max_tick_gap_s = max(self.max_tick_gap_s, now - self._last_tick_at)
         self._last_tick_at = now
-        if (
-            state is not None
-            and np.all(np.isfinite(state.imu_quat))
-            and np.all(np.isfinite(state.torso_pos_w if state.torso_pos_w is not None else 0.0))
-        ):
-            self._count_falls(state)
+        if self._watchdog_event is not None and self.mode in (Mode.STAND_UP, Mode.RUN):
+            self._fault(self._watchdog_event)
         if self.mode in (Mode.DAMPING, Mode.ESTOP):
-            self._send_damping(state)
+            if self.safety.check_state(state, now) is None:
+                self._last_q = state.joint_pos.astype(np.float64)
+                self._count_falls(state)
+            self._stage = "backend"
+            self._send_damping()
             return self.mode
         if self.mode == Mode.IDLE:
             return self.mode
         event = self.safety.check_state(
             state, now, need_torso=self.bundle.metadata.state_estimation
         )
+        if event is None:
+            self._last_q = state.joint_pos.astype(np.float64)
+            self._count_falls(state)
+            event = self.safety.check_encoders(state, self.prev_command, now)
         if event is not None:
             self._fault(event)
-            self._send_damping(state)
+            self._stage = "backend"
+            self._send_damping()
             return self.mode
         if self.mode == Mode.STAND_UP:
             if self._stand is None:
                 goal = self.builder.joint_pos_ref[self.cfg.start_frame].copy()
-                self._stand = (now, state.joint_pos.copy(), goal)
-                self.prev_command = state.joint_pos.copy()
+                self._stand = (now, state.joint_pos.astype(np.float64), goal)
+                self.prev_command = state.joint_pos.astype(np.float64)
             t0, q_start, q_goal = self._stand
             s = 1.0 if self.cfg.stand_up_s <= 0 else min(1.0, (now - t0) / self.cfg.stand_up_s)
             self.target = q_start + s * (q_goal - q_start)
             if s >= 1.0 and self.cfg.auto_run:
-                self._enter(Mode.RUN, "stand-up done")
+                self._enter(Mode.RUN, "stand-up done", state)
         if self.mode == Mode.RUN and (self.ticks - 1 - self._run_tick0) % self.decimation == 0:
             if not self._policy_step(state, now):
-                self._send_damping(state)
+                self._stage = "backend"
+                self._send_damping()
                 return self.mode
+        self._stage = "backend"
         self._send_target(state)
         return self.mode
 
+    # ------------------------------------------------------------ watchdog
+    def _watchdog_wanted(self) -> bool:
+        cfg = self.cfg
+        if cfg.watchdog_s is None or cfg.watchdog_s <= 0:
+            return False
+        return getattr(self.backend, "clock", "wall") == "wall" or cfg.watchdog_sim_clock
+
+    def _watch(self, stop: threading.Event) -> None:
+        """The watchdog thread: damping while no tick has started for ``watchdog_s`` (wall)."""
+        timeout = self.cfg.watchdog_s
+        period = min(timeout / 4, 1.0 / self.bundle.metadata.control_hz)
+        while not stop.wait(period):
+            stalled = time.monotonic() - self._alive
+            if stalled <= timeout or self.mode == Mode.IDLE:
+                continue
+            if self._watchdog_event is None:
+                self.watchdog_trips += 1
+                self._watchdog_event = SafetyEvent(
+                    time=self._clock(),
+                    kind="watchdog",
+                    detail=f"control loop stalled: no tick for {stalled * 1e3:.0f} ms (> "
+                    f"{timeout * 1e3:.0f} ms)",
+                )
+                log.warning("safety: watchdog: %s", self._watchdog_event.detail)
+            if self._send_lock.acquire(timeout=period):
+                try:
+                    self.backend.send(self._damping_command())
+                    self.watchdog_commands += 1
+                except Exception as exc:  # the loop will see the backend fail too
+                    log.error("watchdog: damping not sent: %s: %s", type(exc).__name__, exc)
+                finally:
+                    self._send_lock.release()
+
     # ------------------------------------------------------------ loop
     def run(self, duration_s: float, *, start: bool = True) -> dict:
-        """Tick at 500 Hz for ``duration_s`` (s, backend clock) and return :meth:`summary`."""
+        """Tick at 500 Hz for ``duration_s`` (s, backend clock) and return :meth:`summary`.
+
+        Raises what the backend raised (after sending damping); an interrupt (Ctrl-C) e-stops
+        first."""
         if start and self.mode == Mode.IDLE:
             self.start()
-        t_begin = self.backend.now()
-        t_next = t_begin
-        while True:
-            now = self.backend.now()
-            if now - t_begin >= duration_s:
-                break
-            self.max_lateness_s = max(self.max_lateness_s, now - t_next)
-            self.tick()
-            t_next += self.command_dt
-            now = self.backend.now()
-            if now - t_next > self.cfg.max_late_s:
-                self.late_ticks += 1
+        stop, watchdog = threading.Event(), None
+        self._alive = time.monotonic()
+        if self._watchdog_wanted():
+            watchdog = threading.Thread(
+                target=self._watch, args=(stop,), name="meshmimic-watchdog", daemon=True
+            )
+            watchdog.start()
+        try:
+            t_begin = self.backend.now()
+            t_next = t_begin
+            while True:
+                now = self.backend.now()
+                if now - t_begin >= duration_s:
+                    break
                 self.max_lateness_s = max(self.max_lateness_s, now - t_next)
-                t_next = now
-            self.backend.sleep_until(t_next)
-        self.wall_duration_s = self.backend.now() - t_begin
+                self.tick()
+                t_next += self.command_dt
+                now = self.backend.now()
+                if now - t_next > self.cfg.max_late_s:
+                    self.late_ticks += 1
+                    self.max_lateness_s = max(self.max_lateness_s, now - t_next)
+                    t_next = now
+                self.backend.sleep_until(t_next)
+            self.wall_duration_s = self.backend.now() - t_begin
+        except BaseException as exc:
+            if exc is not self._damped_exc:  # tick() has damped for the exceptions it re-raises
+                if isinstance(exc, Exception):
+                    self._fail(exc, "backend")
+                else:  # KeyboardInterrupt, SystemExit
+                    self.estop(f"{type(exc).__name__} {exc}".strip())
+            raise
+        finally:
+            stop.set()
+            if watchdog is not None:
+                watchdog.join(1.0)
         return self.summary()
 
     def summary(self) -> dict:
@@ -397,6 +550,8 @@ class G1Controller:
             "max_tick_lateness_ms": round(self.max_lateness_s * 1e3, 3),
             "max_tick_gap_ms": round(self.max_tick_gap_s * 1e3, 3),
             "clamps": dict(self.safety.clamp_counts),
+            "repeated_ticks": self.safety.repeated_ticks,
+            "watchdog_trips": self.watchdog_trips,
             "policy_ms": {
                 "median": round(float(np.median(pt)), 4),
                 "p99": round(float(np.percentile(pt, 99)), 4),

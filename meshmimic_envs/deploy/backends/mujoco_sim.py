@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.deploy.observation import RobotState
+from meshmimic_envs.deploy.safety import TICK_S
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.robots import g1
 
@@ -132,10 +133,16 @@ class MujocoSim:
     def time(self) -> float:
         return float(self.data.time)
 
-    def reset(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
-        """Put the robot at ``qpos`` (36,): root xyz, root quat wxyz, joints; motors off."""
+    def reset(
+        self, qpos: np.ndarray, qvel: np.ndarray | None = None, *, keep_time: bool = False
+    ) -> None:
+        """Put the robot at ``qpos`` (36,): root xyz, root quat wxyz, joints; motors off.
+        ``keep_time``: the clock goes on from where it is (a robot put back on the test stand)."""
         m, d = self.model, self.data
+        t = float(d.time)
         mujoco.mj_resetData(m, d)
+        if keep_time:
+            d.time = t
         d.qpos[self.root_q : self.root_q + 7] = qpos[:7]
         d.qpos[self.qadr] = qpos[7:]
         if qvel is not None:
@@ -231,15 +238,19 @@ class LockstepBackend:
     """The controller's backend over an in-process :class:`MujocoSim`: its clock is simulation time.
 
     ``sleep_until(t)`` steps physics up to ``t``; a state is read out after every physics step, as
-    the G1 publishes LowState at 500 Hz.
+    the G1 publishes LowState at 500 Hz, with the G1's millisecond ``tick``.
     """
 
     name = "sim2sim-lockstep"
+    clock = "sim"
+    """The controller's clock is simulation time (a stalled loop stalls the robot too)."""
 
     def __init__(self, sim: MujocoSim):
         self.sim = sim
-        self._state = sim.state(tick=0)
-        self._tick = 0
+        self._state = sim.state(tick=self._tick_now())
+
+    def _tick_now(self) -> int:
+        return int(round(self.sim.time / TICK_S))
 
     def now(self) -> float:
         return self.sim.time
@@ -254,8 +265,7 @@ class LockstepBackend:
         sim = self.sim
         while sim.time < t - 1e-9:
             sim.step()
-            self._tick += 1
-            self._state = sim.state(tick=self._tick)
+            self._state = sim.state(tick=self._tick_now())
 
     def close(self) -> None:
         pass
