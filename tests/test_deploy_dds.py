@@ -4,8 +4,11 @@ bundle keeps the robot up for 10 s of simulated time, then the simulator stops p
 (lost DDS messages) and the controller must damp.
 
 The simulator runs in lockstep (each command advances physics by one command period) and the
-controller sends commands at 50 Hz with a 0.3 s watchdog: Python's DDS serialisation costs 0.25-1 ms
-a message, so on these shared 2-core machines 500 Hz real time cannot be held (see docs/deploy.md).
+controller, through ``LockstepSdk2Backend``, runs on the simulator's clock and waits for the state
+of each command: the runs are the same on an idle and on a loaded machine (before, a controller on
+the wall clock read a state one or more periods old whenever the simulator process was delayed,
+and the trained Walk1 policy fell on a loaded machine). Commands go at 50 Hz: Python's DDS
+serialisation costs 0.25-1 ms a message (see docs/deploy.md).
 """
 
 import time
@@ -25,11 +28,11 @@ from meshmimic_envs.deploy.backends.mujoco_sim import MotorCommand, SimCfg  # no
 from meshmimic_envs.deploy.bundle import load_bundle  # noqa: E402
 from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode  # noqa: E402
 from meshmimic_envs.deploy.export import export_reference_replay  # noqa: E402
-from meshmimic_envs.deploy.safety import SafetyCfg  # noqa: E402
+from meshmimic_envs.deploy.safety import TICK_S, SafetyCfg  # noqa: E402
 from meshmimic_envs.robots import g1  # noqa: E402
 
 COMMAND_HZ = 50.0
-STALE_S = 0.3
+STALE_S = SafetyCfg().stale_timeout_s  # the default: the controller runs on simulated time
 UP_S = 10.0
 STAND_UP_S = 0.5
 DROP_AT = STAND_UP_S + UP_S + 0.3  # sim time at which LowState stops
@@ -48,7 +51,7 @@ def dds_run(tmp_path_factory):
         drop_state_after_s=DROP_AT,
     )
     proc = start_simulator(sim_cfg, qpos_from_clip(clip)[0])
-    backend = sdk2.UnitreeSdk2Backend("lo", sim_cfg.domain_id)
+    backend = sdk2.LockstepSdk2Backend("lo", sim_cfg.domain_id, command_hz=COMMAND_HZ)
     try:
         backend.wait_for_state(30.0)
         assert backend.mode_machine == SIM_MODE_MACHINE
@@ -68,7 +71,7 @@ def dds_run(tmp_path_factory):
         while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
             ctl.run(0.25, start=False)
             state = backend.latest_state()
-            if up_summary is None and state.tick * SimCfg().timestep >= STAND_UP_S + UP_S:
+            if up_summary is None and state.tick * TICK_S >= STAND_UP_S + UP_S:
                 up_summary, up_state = ctl.summary(), state
         last_state = backend.latest_state()
         ctl.run(0.2, start=False)
@@ -113,16 +116,16 @@ def test_sim2sim_over_dds_replay_keeps_robot_up_for_10s(dds_run):
 
 @pytest.mark.slow
 def test_lost_dds_messages_put_controller_in_damping(dds_run):
-    ctl, last = dds_run["ctl"], dds_run["last_state"]
+    ctl, last, record = dds_run["ctl"], dds_run["last_state"], dds_run["record"]
     assert ctl.mode == Mode.DAMPING
     event = ctl.events[0]
     assert event.kind == "stale_state"
     # the last LowState before the drop (lockstep publishes after each batch of received commands)
-    assert DROP_AT - 0.3 <= last.tick * SimCfg().timestep < DROP_AT
-    # damped at the first tick after the watchdog deadline: within one control period, or within the
-    # longest gap between ticks when this shared machine delays the loop
+    assert DROP_AT - 1.0 / COMMAND_HZ - 1e-9 <= last.tick * TICK_S < DROP_AT
+    # damped at the first tick after the stale deadline, on simulated time: within one period
     lag = event.time - (last.stamp + STALE_S)
-    assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
+    assert 0.0 < lag <= 1.0 / COMMAND_HZ + 1e-9
+    assert record["episodes"][0]["first_damping_s"] == pytest.approx(event.time, abs=1e-6)
     assert np.isfinite(ctl.summary()["time_up_s"])
 
 
@@ -144,7 +147,7 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
     stop, out = threading.Event(), {}
     thread = threading.Thread(target=lambda: out.update(sim.serve(stop)), daemon=True)
     thread.start()
-    backend = sdk2.UnitreeSdk2Backend("lo", cfg.domain_id)
+    backend = sdk2.LockstepSdk2Backend("lo", cfg.domain_id, command_hz=COMMAND_HZ)
     try:
         backend.wait_for_state(10.0)
         ctl = G1Controller(
@@ -165,9 +168,10 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
         thread.join(10.0)
     assert ctl.mode == Mode.DAMPING and ctl.events[0].kind == "stale_state"
     assert [t.target for t in ctl.transitions] == [Mode.STAND_UP, Mode.RUN, Mode.DAMPING]
-    assert 0.7 <= last.tick * SimCfg().timestep < 1.0
+    assert 0.7 <= last.tick * TICK_S < 1.0
     lag = ctl.events[0].time - (last.stamp + STALE_S)
-    assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
+    assert 0.0 < lag <= 1.0 / COMMAND_HZ + 1e-9
+    assert out["episodes"][0]["first_damping_s"] == pytest.approx(ctl.events[0].time, abs=1e-6)
     assert out["bad_crc"] == 0 and out["bad_mode_machine"] == 0 and out["commands"] > 0
 
 
@@ -245,7 +249,7 @@ def test_trained_walk1_policy_walks_10s_over_dds():
         scene="Walk1",
         qvel0=qvel_from_clip(clip)[WALK1_START],
     )
-    backend = sdk2.UnitreeSdk2Backend("lo", sim_cfg.domain_id, mocap=False)
+    backend = sdk2.LockstepSdk2Backend("lo", sim_cfg.domain_id, command_hz=COMMAND_HZ, mocap=False)
     try:
         backend.wait_for_state(30.0)
         ctl = G1Controller(
@@ -262,7 +266,7 @@ def test_trained_walk1_policy_walks_10s_over_dds():
         summary, give_up = None, time.monotonic() + 120.0
         while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
             ctl.run(0.25, start=False)
-            if backend.latest_state().tick * SimCfg().timestep >= UP_S:
+            if backend.latest_state().tick * TICK_S >= UP_S:
                 summary = ctl.summary()
                 break
     finally:

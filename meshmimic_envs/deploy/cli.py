@@ -54,9 +54,119 @@ def _export(args) -> int:
     return 0
 
 
+DEPLOY_DEFAULTS_FILE = "deploy.json"
+"""Optional file in a bundle: the ``meshmimic deploy`` flags that work for it, per backend
+(``{"sim2sim": {"start_frame": 50, ...}, "unitree": {...}}``); flags given on the command line win.
+"""
+BUILTIN_DEFAULTS = {
+    "stand_up": None,  # min(2 s, duration / 4): the policy always gets most of the run
+    "start_frame": 0,
+    "loop": None,
+    "sim_start": "rest",
+    "scene": None,
+    "stand_up_kp_scale": 8.0,
+    "stand_up_kd_scale": 2.0,
+    "command_hz": None,  # 50 Hz for a lockstep sim2sim, 500 Hz otherwise
+    "stale_timeout": 0.05,
+    "max_tilt": 1.0,
+    "sync": "lockstep",
+    "sim_kp_scale": 1.0,
+    "sim_kd_scale": 1.0,
+    "sim_friction": 0.8,
+    "sim_delay": 0.004,
+}
+SIM2SIM_ONLY = ("sim_start", "scene", "sync", "sim_kp_scale", "sim_kd_scale", "sim_friction",
+                "sim_delay")
+REALTIME_FACTOR_MIN = 0.9
+"""A realtime sim2sim below this real-time factor did not keep up."""
+
+
+def bundle_deploy_defaults(folder: str | Path, backend: str) -> dict:
+    """The flags a bundle's ``deploy.json`` gives for ``backend`` (``sim2sim``/``unitree``).
+
+    Raises:
+        InvalidBundle: unreadable JSON, an unknown flag or backend, a sim2sim-only flag for the
+            robot.
+    """
+    from meshmimic_envs.errors import InvalidBundle
+
+    path = Path(folder) / DEPLOY_DEFAULTS_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InvalidBundle(f"{path}: not readable JSON ({exc})") from exc
+    if not isinstance(data, dict) or not set(data) <= {"sim2sim", "unitree", "comment"}:
+        raise InvalidBundle(
+            f"{path}: needs an object with keys 'sim2sim' and/or 'unitree' (and 'comment')"
+        )
+    flags = data.get(backend, {})
+    if not isinstance(flags, dict):
+        raise InvalidBundle(f"{path}: {backend!r} must be an object of deploy flags")
+    allowed = set(BUILTIN_DEFAULTS) - (set(SIM2SIM_ONLY) if backend == "unitree" else set())
+    unknown = sorted(set(flags) - allowed)
+    if unknown:
+        raise InvalidBundle(
+            f"{path}: unknown {backend} deploy flags {unknown}; valid: {sorted(allowed)}"
+        )
+    return flags
+
+
+def resolve_deploy_flags(args) -> tuple[dict, dict]:
+    """``(flags, sources)``: each deploy flag from the command line, else the bundle's
+    ``deploy.json``, else the built-in default (auto values resolved); ``sources`` names where the
+    non-command-line ones came from."""
+    from meshmimic_envs.errors import InvalidConfig
+
+    bundle_flags = bundle_deploy_defaults(args.bundle, args.backend)
+    flags, sources = {}, {}
+    for name, default in BUILTIN_DEFAULTS.items():
+        given = getattr(args, name)
+        if given is not None:
+            flags[name] = given
+        elif name in bundle_flags:
+            flags[name], sources[name] = bundle_flags[name], DEPLOY_DEFAULTS_FILE
+        else:
+            flags[name] = default
+    if flags["stand_up"] is None:
+        flags["stand_up"] = min(2.0, args.duration / 4)
+        sources["stand_up"] = "min(2 s, duration / 4)"
+    if flags["command_hz"] is None:
+        lockstep = args.backend == "sim2sim" and flags["sync"] == "lockstep"
+        flags["command_hz"] = 50.0 if lockstep else 500.0
+        sources["command_hz"] = "lockstep sim2sim" if lockstep else "the G1's 500 Hz"
+    if not args.duration > 0:
+        raise InvalidConfig(f"--duration {args.duration} must be > 0 s")
+    if not 0 <= flags["stand_up"] < args.duration:
+        raise InvalidConfig(
+            f"--stand-up {flags['stand_up']} s must be >= 0 and shorter than --duration "
+            f"{args.duration} s, or the policy never runs"
+        )
+    if flags["loop"] is not None:
+        flags["loop"] = tuple(int(x) for x in flags["loop"])
+    return flags, sources
+
+
+def realtime_warnings(summary: dict, record: dict | None, flags: dict) -> list[str]:
+    """What says that a ``--sync realtime`` run did not keep up with the wall clock."""
+    out = []
+    if record is not None and record.get("sync") == "realtime":
+        rtf = record.get("real_time_factor", 1.0)
+        if rtf < REALTIME_FACTOR_MIN:
+            out.append(
+                f"realtime sim2sim could not keep up on this machine: the simulator ran at "
+                f"{rtf:.2f} x real time and controller ticks were up to "
+                f"{summary['max_tick_lateness_ms']:.0f} ms late, so the robot got late commands "
+                "and stale states; rerun with --sync lockstep (physics advances per command, "
+                "independent of the machine's load)"
+            )
+    return out
+
+
 def _deploy(args) -> int:
     from meshmimic_envs.deploy.bundle import load_bundle
-    from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller
+    from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode
     from meshmimic_envs.deploy.safety import SafetyCfg
 
     logging.basicConfig(
@@ -64,17 +174,24 @@ def _deploy(args) -> int:
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
         stream=sys.stderr,
     )
+    log = logging.getLogger("meshmimic.deploy")
     bundle = load_bundle(args.bundle)
+    f, sources = resolve_deploy_flags(args)
+    if sources:
+        log.info(
+            "deploy flags not given: %s",
+            ", ".join(f"{k}={f[k]} ({v})" for k, v in sorted(sources.items())),
+        )
     clip = _load_clip(args.clip)[0] if args.clip else None
-    safety = SafetyCfg(stale_timeout_s=args.stale_timeout, max_tilt_rad=args.max_tilt)
+    safety = SafetyCfg(stale_timeout_s=f["stale_timeout"], max_tilt_rad=f["max_tilt"])
     cfg = ControllerCfg(
-        stand_up_s=args.stand_up,
-        stand_up_kp_scale=args.stand_up_kp_scale,
-        stand_up_kd_scale=args.stand_up_kd_scale,
-        command_hz=args.command_hz,
+        stand_up_s=f["stand_up"],
+        stand_up_kp_scale=f["stand_up_kp_scale"],
+        stand_up_kd_scale=f["stand_up_kd_scale"],
+        command_hz=f["command_hz"],
         safety=safety,
-        start_frame=args.start_frame,
-        loop=tuple(args.loop) if args.loop else None,
+        start_frame=f["start_frame"],
+        loop=f["loop"],
     )
     sim_proc = None
     if args.backend == "sim2sim":
@@ -88,41 +205,48 @@ def _deploy(args) -> int:
             ref = load_scene(bundle.metadata.clip_id).clip
         sim_cfg = DdsSimCfg(
             sim=SimCfg(
-                kp_scale=args.sim_kp_scale,
-                kd_scale=args.sim_kd_scale,
-                foot_friction=args.sim_friction,
-                motor_delay_s=args.sim_delay,
+                kp_scale=f["sim_kp_scale"],
+                kd_scale=f["sim_kd_scale"],
+                foot_friction=f["sim_friction"],
+                motor_delay_s=f["sim_delay"],
             ),
             domain_id=args.domain if args.domain is not None else 1,
             interface=args.interface,
-            sync=args.sync,
-            lockstep_command_hz=args.command_hz,
+            sync=f["sync"],
+            lockstep_command_hz=f["command_hz"],
         )
         from meshmimic_envs.deploy.observation import reference_state
 
-        qpos0, qvel0 = reference_state(ref, bundle.metadata.control_hz, args.start_frame)
-        qvel0 = qvel0 if args.sim_start == "reference" else None
-        sim_proc = start_simulator(sim_cfg, qpos0, scene=args.scene, qvel0=qvel0)
+        qpos0, qvel0 = reference_state(ref, bundle.metadata.control_hz, f["start_frame"])
+        qvel0 = qvel0 if f["sim_start"] == "reference" else None
+        sim_proc = start_simulator(sim_cfg, qpos0, scene=f["scene"], qvel0=qvel0)
         domain = sim_cfg.domain_id
     else:
         domain = args.domain if args.domain is not None else 0
-    from meshmimic_envs.deploy.backends.unitree_sdk2 import UnitreeSdk2Backend
+    from meshmimic_envs.deploy.backends.unitree_sdk2 import LockstepSdk2Backend, UnitreeSdk2Backend
 
     # the SDK prints reader errors to stdout (from DDS threads): keep stdout for the JSON summary
-    record = None
+    record = error = None
+    mocap = bundle.metadata.state_estimation
     with contextlib.redirect_stdout(sys.stderr):
         try:
-            backend = UnitreeSdk2Backend(
-                args.interface, domain, mocap=bundle.metadata.state_estimation
-            )
+            if args.backend == "sim2sim" and f["sync"] == "lockstep":
+                backend = LockstepSdk2Backend(
+                    args.interface, domain, command_hz=f["command_hz"], mocap=mocap
+                )
+            else:
+                backend = UnitreeSdk2Backend(args.interface, domain, mocap=mocap)
             try:
                 backend.wait_for_state(args.wait)
                 controller = G1Controller(bundle, backend, clip=clip, cfg=cfg)
                 try:
                     summary = controller.run(args.duration)
                 except KeyboardInterrupt:
-                    controller.estop("keyboard interrupt")
+                    if controller.mode != Mode.ESTOP:
+                        controller.estop("keyboard interrupt")
                     summary = controller.summary()
+                except Exception as exc:  # the controller has sent damping
+                    summary, error = controller.summary(), f"{type(exc).__name__}: {exc}"
             finally:
                 backend.close()
         finally:
@@ -135,12 +259,29 @@ def _deploy(args) -> int:
         "states_received": backend.states_received,
         "bad_state_crc": backend.bad_state_crc,
     }
+    summary["flags"] = {k: list(v) if isinstance(v, tuple) else v for k, v in f.items()}
     if record is not None:
         summary["sim"] = record
+    warnings = realtime_warnings(summary, record, f)
+    if warnings:
+        summary["warnings"] = warnings
+    if error is not None:
+        summary["error"] = error
     text = json.dumps(summary, indent=2)
     if args.summary:
-        Path(args.summary).write_text(text + "\n")
+        from meshmimic_envs.atomic import write_text_atomic
+
+        write_text_atomic(args.summary, text + "\n")
     print(text)
+    for w in warnings:
+        print(f"meshmimic deploy: warning: {w}", file=sys.stderr)
+    if error is not None:
+        print(
+            f"meshmimic deploy: error: the backend failed ({error}); the controller sent damping "
+            f"and stopped in {summary['final_state']}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -186,15 +327,23 @@ def register(sub) -> None:
         "--clip", default=None, help="reference clip (.npz or scene) instead of the bundle's"
     )
     d.add_argument(
-        "--scene", default=None, help="sim2sim terrain from this scene (default flat ground)"
+        "--scene",
+        default=None,
+        help="sim2sim terrain from this scene (default: the bundle's deploy.json, else flat)",
     )
-    d.add_argument("--stand-up", type=float, default=2.0, help="stand-up ramp, s (default 2)")
+    d.add_argument(
+        "--stand-up",
+        type=float,
+        default=None,
+        help="stand-up ramp, s (default: the bundle's deploy.json, else min(2, duration / 4); "
+        "must be shorter than --duration)",
+    )
     d.add_argument(
         "--start-frame",
         type=int,
-        default=0,
-        help="reference frame (policy rate) to stand up to and run from (default 0); the "
-        "sim2sim robot starts in that frame's pose",
+        default=None,
+        help="reference frame (policy rate) to stand up to and run from (default: the bundle's "
+        "deploy.json, else 0); the sim2sim robot starts in that frame's pose",
     )
     d.add_argument(
         "--loop",
@@ -208,46 +357,54 @@ def register(sub) -> None:
     d.add_argument(
         "--stand-up-kp-scale",
         type=float,
-        default=8.0,
+        default=None,
         help="stand-up stiffness x the bundle's kp (default 8; run uses the bundle's)",
     )
     d.add_argument(
         "--stand-up-kd-scale",
         type=float,
-        default=2.0,
+        default=None,
         help="stand-up damping x the bundle's kd (default 2)",
     )
     d.add_argument(
-        "--command-hz", type=float, default=500.0, help="motor command rate, Hz (default 500)"
+        "--command-hz",
+        type=float,
+        default=None,
+        help="motor command rate, Hz (default 50 for a lockstep sim2sim, 500 otherwise)",
     )
     d.add_argument(
-        "--stale-timeout", type=float, default=0.05, help="stale-state watchdog, s (default 0.05)"
+        "--stale-timeout",
+        type=float,
+        default=None,
+        help="stale-state timeout, s, on the controller's clock (default 0.05)",
     )
     d.add_argument(
-        "--max-tilt", type=float, default=1.0, help="tilt that triggers damping, rad (default 1)"
+        "--max-tilt", type=float, default=None, help="tilt that triggers damping, rad (default 1)"
     )
     d.add_argument(
         "--sync",
         choices=("realtime", "lockstep"),
-        default="realtime",
-        help="sim2sim clock: realtime, or lockstep (physics advances per received command)",
+        default=None,
+        help="sim2sim clock: lockstep (default: physics advances one command period per "
+        "command, so the run does not depend on the machine's load) or realtime (the wall "
+        "clock; says so when it cannot keep up)",
     )
     d.add_argument(
-        "--sim-kp-scale", type=float, default=1.0, help="sim2sim: multiplier on commanded kp"
+        "--sim-kp-scale", type=float, default=None, help="sim2sim: multiplier on commanded kp"
     )
     d.add_argument(
-        "--sim-kd-scale", type=float, default=1.0, help="sim2sim: multiplier on commanded kd"
+        "--sim-kd-scale", type=float, default=None, help="sim2sim: multiplier on commanded kd"
     )
     d.add_argument(
-        "--sim-friction", type=float, default=0.8, help="sim2sim: foot friction (default 0.8)"
+        "--sim-friction", type=float, default=None, help="sim2sim: foot friction (default 0.8)"
     )
     d.add_argument(
-        "--sim-delay", type=float, default=0.004, help="sim2sim: motor delay, s (default 0.004)"
+        "--sim-delay", type=float, default=None, help="sim2sim: motor delay, s (default 0.004)"
     )
     d.add_argument(
         "--sim-start",
         choices=("rest", "reference"),
-        default="rest",
+        default=None,
         help="sim2sim: the robot starts in the clip's pose (at --start-frame) at rest (default), "
         "or moving with that frame's velocities like the env's reference-state initialisation "
         "(a clip that starts mid-stride; use with --stand-up 0)",

@@ -310,11 +310,19 @@ class G1Controller:
         )
         z = np.zeros_like(q_cmd)
         with self._send_lock:
-            if self._watchdog_event is not None:  # the watchdog damped while this tick stalled
+            tripped = self._watchdog_event is not None
+            if tripped:  # the watchdog damped while this tick stalled: this command is stale
                 self.backend.send(self._damping_command())
-                return
-            self.prev_command = q_cmd
-            self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=kp, kd=kd, tau=z))
+            else:
+                self.prev_command = q_cmd
+                self.backend.send(MotorCommand(q=q_cmd, dq=z, kp=kp, kd=kd, tau=z))
+        if tripped:
+            self._latch_watchdog()
+
+    def _latch_watchdog(self) -> None:
+        """Damping for a watchdog trip, in the loop's thread."""
+        if self._watchdog_event is not None and self.mode in (Mode.STAND_UP, Mode.RUN):
+            self._fault(self._watchdog_event)
 
     def _policy_step(self, state: RobotState, now: float) -> bool:
         """One policy step; False if it faulted."""
@@ -406,8 +414,7 @@ class G1Controller:
         if self._last_tick_at is not None:
             self.max_tick_gap_s = max(self.max_tick_gap_s, now - self._last_tick_at)
         self._last_tick_at = now
-        if self._watchdog_event is not None and self.mode in (Mode.STAND_UP, Mode.RUN):
-            self._fault(self._watchdog_event)
+        self._latch_watchdog()
         if self.mode in (Mode.DAMPING, Mode.ESTOP):
             if self.safety.check_state(state, now) is None:
                 self._last_q = state.joint_pos.astype(np.float64)
@@ -524,6 +531,9 @@ class G1Controller:
             stop.set()
             if watchdog is not None:
                 watchdog.join(1.0)
+        if self._watchdog_event is not None and self.mode in (Mode.STAND_UP, Mode.RUN):
+            self._latch_watchdog()
+            self._send_damping()
         return self.summary()
 
     def summary(self) -> dict:

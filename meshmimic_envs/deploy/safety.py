@@ -357,16 +357,17 @@ class SafetyMonitor:
         moved by more than ``stuck_encoder_rad``; else None. Call once per tick with a state that
         passed :meth:`check_state`."""
         cfg = self.cfg
+        q, t = state.joint_pos.astype(np.float64), int(state.tick) * cfg.tick_s
+        if self._enc is None:
+            self._enc = (q.copy(), np.full(NUM_JOINTS, t), np.full(NUM_JOINTS, np.nan),
+                         np.zeros(NUM_JOINTS))
         if command_q is None:
             return None
-        q, t = state.joint_pos.astype(np.float64), int(state.tick) * cfg.tick_s
         cmd = np.asarray(command_q, dtype=np.float64)
-        if self._enc is None:
-            self._enc = (q.copy(), np.full(NUM_JOINTS, t), cmd.copy(), np.zeros(NUM_JOINTS))
-            return None
         ref_q, since, ref_cmd, moved = self._enc
         changed = np.abs(q - ref_q) > cfg.stuck_encoder_tol_rad
-        ref_q[changed], since[changed], ref_cmd[changed] = q[changed], t, cmd[changed]
+        ref_q[changed], since[changed] = q[changed], t
+        ref_cmd[changed | np.isnan(ref_cmd)] = cmd[changed | np.isnan(ref_cmd)]
         moved[changed] = 0.0
         moved[:] = np.maximum(moved, np.abs(cmd - ref_cmd))
         stuck = (t - since >= cfg.stuck_encoder_s) & (moved > cfg.stuck_encoder_rad)

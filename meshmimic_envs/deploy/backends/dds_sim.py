@@ -5,8 +5,15 @@ In real time it steps :class:`~.mujoco_sim.MujocoSim` (2 ms), applies the newest
 CRC is right and whose ``mode_machine`` matches (others are counted and dropped), and publishes
 ``rt/lowstate`` (with CRC) after every step and the motion-capture torso odometry every
 ``mocap_every`` steps. It runs in its own process (:func:`start_simulator`), on DDS domain 1 and the
-loopback interface by default, apart from a real robot's domain 0. ``drop_state_after_s`` stops the
-LowState stream (lost DDS messages).
+loopback interface by default, apart from a real robot's domain 0. ``LowState.tick`` counts
+milliseconds of simulated time, as on the G1.
+
+Fault injection on the wire (a test bench): ``drop_state_after_s`` stops the LowState stream (lost
+DDS messages); :class:`StateFault` corrupts what LowState carries (a frozen state re-published, a
+tick that jumps, a bad quaternion, NaN, stuck encoders). With ``reset_on_motors_off`` a LowCmd with
+every motor off puts the robot back in its start pose (the simulator's clock goes on) and starts
+the next episode of ``faults``; the record says, per episode, when the first corrupted state went
+out and when the first damping command (``kp = 0`` everywhere) came in, in simulated time.
 """
 
 from __future__ import annotations
@@ -14,18 +21,42 @@ from __future__ import annotations
 import multiprocessing as mp
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
 from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2
 from meshmimic_envs.deploy.backends.mujoco_sim import MujocoSim, SimCfg
-from meshmimic_envs.errors import MeshMimicError
+from meshmimic_envs.deploy.safety import TICK_S
+from meshmimic_envs.errors import MeshMimicError, NameNotFound
+from meshmimic_envs.robots import g1
 
 SIM_DOMAIN_ID = 1
 SIM_MODE_MACHINE = 5
 """The ``mode_machine`` the simulated G1 reports (the controller must copy it back)."""
+
+
+STATE_FAULT_KINDS = ("freeze", "tick_jump", "value", "nan", "stuck")
+
+
+@dataclass(kw_only=True)
+class StateFault:
+    """A corruption of the published LowState from ``at_s`` after its episode's start on."""
+
+    kind: str
+    """``freeze``: tick and values stop changing, the message keeps going out; ``tick_jump``:
+    ``params["by"]`` added to the tick; ``value``: ``params["field"]`` (``imu_quat``,
+    ``imu_gyro``, ``joint_pos``, ``joint_vel``, ``joint_torque``) replaced by ``params["value"]``;
+    ``nan``: ``params["field"][params["index"]]`` NaN; ``stuck``: the encoders of
+    ``params["joints"]`` (None: all) keep their reading."""
+    at_s: float
+    """Simulated time after the episode's start, s."""
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.kind not in STATE_FAULT_KINDS:
+            raise NameNotFound("state fault", self.kind, STATE_FAULT_KINDS)
 
 
 @dataclass(kw_only=True)
@@ -57,6 +88,11 @@ class DdsSimCfg:
     """How long the LowState stream stays off, s."""
     max_duration_s: float = 600.0
     """The simulator stops by itself after this much wall time, s."""
+    faults: tuple[StateFault | None, ...] = ()
+    """Episode ``i``'s LowState corruption (None or beyond the tuple: none)."""
+    reset_on_motors_off: bool = False
+    """A LowCmd with every motor off (``mode = 0``) resets the robot to its start pose, held still
+    until the next command, and starts the next episode (lockstep only)."""
 
 
 class DdsSimulator:
@@ -67,10 +103,11 @@ class DdsSimulator:
         self.cfg = cfg
         self.s = sdk2.init_dds(cfg.domain_id, cfg.interface)
         self.sim = MujocoSim(cfg.sim, terrain=terrain)
-        self.sim.reset(
-            np.asarray(qpos0, dtype=np.float64),
-            None if qvel0 is None else np.asarray(qvel0, dtype=np.float64),
-        )
+        self.qpos0 = np.asarray(qpos0, dtype=np.float64)
+        self.qvel0 = None if qvel0 is None else np.asarray(qvel0, dtype=np.float64)
+        self.sim.reset(self.qpos0, self.qvel0)
+        self.episodes: list[dict] = []
+        self._new_episode()
         self._closed = False
         self._inbox: list = []
         self._lock = threading.Lock()
@@ -106,6 +143,60 @@ class DdsSimulator:
             self._arrived.notify()
         self.stats["commands"] += 1
 
+    def _new_episode(self) -> None:
+        i = len(self.episodes)
+        self._fault = self.cfg.faults[i] if i < len(self.cfg.faults) else None
+        self._frozen = None
+        self.episodes.append(
+            {
+                "start_s": round(self.sim.time, 6),
+                "fault": None if self._fault is None else self._fault.kind,
+                "fault_at_s": None,
+                "first_damping_s": None,
+                "fell_at_s": None,
+                "commands": 0,
+            }
+        )
+
+    def _received(self, cmd) -> None:
+        """Book-keeping of one command about to be applied at the current simulated time."""
+        ep = self.episodes[-1]
+        ep["commands"] += 1
+        if ep["first_damping_s"] is None and cmd.enable and not np.any(cmd.kp):
+            ep["first_damping_s"] = round(self.sim.time, 6)
+
+    def _corrupt(self, state, tick: int):
+        """The state and tick to publish under the episode's :class:`StateFault`."""
+        fault, ep = self._fault, self.episodes[-1]
+        if fault is None or self.sim.time < ep["start_s"] + fault.at_s - 1e-9:
+            return state, tick
+        if ep["fault_at_s"] is None:
+            ep["fault_at_s"] = round(self.sim.time, 6)
+        p = fault.params
+        if fault.kind == "freeze":
+            if self._frozen is None:
+                self._frozen = (state, tick)
+            return self._frozen
+        if fault.kind == "tick_jump":
+            return state, tick + int(p["by"])
+        if fault.kind == "value":
+            return replace(state, **{p["field"]: np.asarray(p["value"], dtype=np.float64)}), tick
+        if fault.kind == "nan":
+            value = np.array(getattr(state, p["field"]), dtype=np.float64)
+            value[p.get("index", 0)] = np.nan
+            return replace(state, **{p["field"]: value}), tick
+        if self._frozen is None:  # stuck
+            self._frozen = (state, tick)
+        joints = p.get("joints")
+        idx = (
+            np.arange(len(g1.JOINT_NAMES))
+            if joints is None
+            else np.array([g1.joint_index(j) for j in joints])
+        )
+        q = state.joint_pos.copy()
+        q[idx] = self._frozen[0].joint_pos[idx]
+        return replace(state, joint_pos=q), tick
+
     def _publish(self, tick: int, *, both: bool | None = None) -> None:
         cfg, sim = self.cfg, self.sim
         t = sim.time
@@ -119,10 +210,9 @@ class DdsSimulator:
             send_state = send_mocap = both
         if not (send_state or send_mocap):
             return
-        tick = int(
-            round(t / sim.cfg.timestep)
-        )  # physics steps so far: LowState.tick * dt is sim time
+        tick = int(round(t / TICK_S))  # milliseconds of simulated time, as on the G1
         state = sim.state(tick=tick)
+        state, tick = self._corrupt(state, tick)
         if dropped:
             self.stats["states_dropped"] += int(send_state)
         else:
@@ -154,9 +244,14 @@ class DdsSimulator:
                 if not inbox:  # no command for 50 ms: keep the (frozen) state flowing
                     self._publish(tick, both=True)
                     continue
-                for (
-                    cmd
-                ) in inbox:  # a backlog (a loaded machine) is stepped through, then published once
+                # a backlog (a loaded machine) is stepped through, then published once
+                for cmd in inbox:
+                    if self.cfg.reset_on_motors_off and not cmd.enable:
+                        self.episodes[-1]["fell_at_s"] = sim.fell_at
+                        sim.reset(self.qpos0, self.qvel0, keep_time=True)
+                        self._new_episode()
+                        continue
+                    self._received(cmd)
                     sim.command(cmd)
                     sim.step(steps)
                     tick += steps
@@ -168,6 +263,7 @@ class DdsSimulator:
             with self._lock:
                 inbox, self._inbox = self._inbox, []
             for cmd in inbox:
+                self._received(cmd)
                 sim.command(cmd)
             if self.stats["commands"] or not self.cfg.hold_until_first_command:
                 sim.step()
@@ -199,6 +295,7 @@ class DdsSimulator:
             "fell_at_s": sim.fell_at,
             "min_torso_height": round(sim.min_torso_height, 4),
             "torso_height": round(sim.torso_height(), 4),
+            "episodes": [*self.episodes[:-1], {**self.episodes[-1], "fell_at_s": sim.fell_at}],
         }
 
     def close(self) -> None:

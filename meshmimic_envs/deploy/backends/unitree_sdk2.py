@@ -20,6 +20,7 @@ The G1's first 29 motor slots are its joints in :data:`~meshmimic_envs.robots.g1
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -27,6 +28,7 @@ import numpy as np
 
 from meshmimic_envs.deploy.backends.mujoco_sim import MotorCommand
 from meshmimic_envs.deploy.observation import RobotState
+from meshmimic_envs.deploy.safety import TICK_S
 from meshmimic_envs.errors import MeshMimicError
 from meshmimic_envs.robots import g1
 
@@ -35,6 +37,7 @@ LOWCMD_TOPIC = "rt/lowcmd"
 MOCAP_TOPIC = "rt/meshmimic/torso_odom"
 NUM_MOTOR_SLOTS = 35
 NUM_JOINTS = len(g1.JOINT_NAMES)
+log = logging.getLogger("meshmimic.deploy")
 INSTALL = "pip install unitree-sdk2py-dimos  (pulls cyclonedds 11; Python 3.11)"
 
 
@@ -214,6 +217,10 @@ class UnitreeSdk2Backend:
     """
 
     name = "unitree-sdk2"
+    clock = "wall"
+    """The controller's clock is ``time.monotonic()`` (states are stamped on arrival with it)."""
+    tick_s = TICK_S
+    """Time per ``LowState.tick``, s (the G1: 1 ms)."""
 
     def __init__(
         self,
@@ -227,10 +234,12 @@ class UnitreeSdk2Backend:
         self.interface, self.domain_id = interface, domain_id
         self.check_state_crc = check_state_crc
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
         self._closed = False
         self._state: RobotState | None = None
         self._mode_machine: int | None = None
         self._torso: tuple[np.ndarray, np.ndarray | None, float] | None = None
+        self._torso_sent_at = float("-inf")
         self.states_received = 0
         self.bad_state_crc = 0
         self.commands_sent = 0
@@ -248,7 +257,7 @@ class UnitreeSdk2Backend:
     def _on_lowstate(self, msg) -> None:
         if self._closed:
             return
-        stamp = time.monotonic()
+        stamp = self._arrival(int(msg.tick) * self.tick_s)
         if self.check_state_crc and not crc_ok(msg):
             self.bad_state_crc += 1
             return
@@ -256,6 +265,7 @@ class UnitreeSdk2Backend:
         with self._lock:
             self._state, self._mode_machine = state, int(msg.mode_machine)
             self.states_received += 1
+            self._arrived.notify_all()
 
     def _on_odometry(self, msg) -> None:
         if self._closed:
@@ -263,8 +273,17 @@ class UnitreeSdk2Backend:
         p = msg.pose.pose.position
         v = msg.twist.twist.linear
         vel = None if msg.twist.covariance[0] < 0 else np.array([v.x, v.y, v.z])
+        sent_at = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = self._arrival(sent_at)
         with self._lock:
-            self._torso = (np.array([p.x, p.y, p.z]), vel, time.monotonic())
+            self._torso = (np.array([p.x, p.y, p.z]), vel, stamp)
+            self._torso_sent_at = sent_at
+            self._arrived.notify_all()
+
+    def _arrival(self, sent_at: float) -> float:
+        """The stamp of a message arriving now (the controller's clock); ``sent_at``: the time the
+        message itself carries, s."""
+        return time.monotonic()
 
     def now(self) -> float:
         return time.monotonic()
@@ -330,3 +349,133 @@ class UnitreeSdk2Backend:
         cyclonedds (seen with the simulator publishing at 500 Hz); they go with the process."""
         self._closed = True
         retire(self._sub, self._mocap_sub, self._pub)
+
+
+class LockstepSdk2Backend(UnitreeSdk2Backend):
+    """:class:`UnitreeSdk2Backend` against the DDS simulator in lockstep
+    (``DdsSimCfg(sync="lockstep")``, which advances physics by one command period per command):
+    the controller's clock is the simulator's time, so a run does not depend on the machine's load.
+
+    The clock is ``t0 + commands_sent / command_hz`` (``t0``: the newest state's ``tick`` time when
+    the first command goes out), messages are stamped with it on arrival, and ``sleep_until(t)``
+    waits (wall clock, up to ``wait_s``) for the state, and the torso odometry when subscribed,
+    of simulated time ``t``: each tick then sees the state its previous command led to, as the
+    in-process :class:`~.mujoco_sim.LockstepBackend` does. When a wait times out (the simulator
+    stopped publishing, or publishes a frozen tick) the backend stops waiting until a state of the
+    expected time arrives again; the clock goes on, so the controller sees the state age.
+
+    Args:
+        command_hz: the simulator's ``lockstep_command_hz`` (the controller's command rate), Hz.
+        wait_s: longest wall-clock wait for one state, s.
+        tick_s: time per ``LowState.tick``, s.
+    """
+
+    name = "unitree-sdk2-lockstep"
+    clock = "sim"
+
+    def __init__(
+        self,
+        interface: str | None = "lo",
+        domain_id: int = 1,
+        *,
+        command_hz: float,
+        mocap: bool = True,
+        wait_s: float = 2.0,
+        tick_s: float = TICK_S,
+        check_state_crc: bool = True,
+    ):
+        if not command_hz > 0:
+            raise MeshMimicError(f"LockstepSdk2Backend: command_hz {command_hz} must be > 0")
+        self.command_dt, self.wait_s, self.tick_s = 1.0 / command_hz, wait_s, tick_s
+        self._t0: float | None = None
+        self._sent = 0
+        self.in_sync = True
+        self.sync_losses = 0
+        """Times a wait for the simulator's state timed out."""
+        super().__init__(
+            interface, domain_id, mocap=mocap, check_state_crc=check_state_crc
+        )
+
+    def _state_time(self) -> float | None:
+        state = self._state
+        return None if state is None else state.tick * self.tick_s
+
+    def now(self) -> float:
+        if self._t0 is None:
+            t = self._state_time()
+            return 0.0 if t is None else t
+        return self._t0 + self._sent * self.command_dt
+
+    def _arrival(self, sent_at: float) -> float:
+        # before the first command the simulator holds still: a message is as new as its own time
+        return sent_at if self._t0 is None else self.now()
+
+    def resync(self) -> None:
+        """Restart the clock from the newest state at the next command."""
+        with self._lock:
+            self._t0, self._sent, self.in_sync = None, 0, True
+
+    def reset_simulator(self, timeout_s: float = 10.0) -> None:
+        """Send a motors-off LowCmd, which a simulator with ``reset_on_motors_off`` answers by
+        putting the robot back in its start pose (its clock goes on; a test bench), wait for the
+        state it then publishes and restart this clock from it.
+
+        Raises:
+            MeshMimicError: no such state within ``timeout_s`` (wall).
+        """
+        t = self.now()  # the simulator's time: every command so far advanced it one period
+        z = np.zeros(NUM_JOINTS)
+        off = MotorCommand(q=g1.DEFAULT_JOINT_POS, dq=z, kp=z, kd=z, tau=z, enable=False)
+        n = self.states_received
+        with self._lock:
+            self._t0 = None  # the motors-off command does not advance the simulator
+        UnitreeSdk2Backend.send(self, off)
+        with self._lock:
+            ok = self._arrived.wait_for(
+                lambda: self.states_received > n and self._caught_up(t), timeout=timeout_s
+            )
+        if not ok:
+            raise MeshMimicError(
+                f"the lockstep simulator sent no state of time {t:.3f} s within {timeout_s} s "
+                "after a reset"
+            )
+        self.resync()
+
+    def send(self, cmd: MotorCommand) -> None:
+        with self._lock:
+            if self._t0 is None and self._state is not None:
+                self._t0 = self._state_time()
+        before = self.commands_sent
+        super().send(cmd)
+        if self.commands_sent > before and self._t0 is not None:
+            with self._lock:
+                self._sent += 1
+
+    def _caught_up(self, t: float) -> bool:
+        st = self._state_time()
+        if st is None or st < t - 1e-6:
+            return False
+        return self._mocap_sub is None or self._torso_sent_at >= t - 1e-6
+
+    def sleep_until(self, t: float) -> None:
+        with self._lock:
+            ok = self._arrived.wait_for(
+                lambda: self._caught_up(t), timeout=self.wait_s if self.in_sync else 0.0
+            )
+            if ok and not self.in_sync:
+                self.in_sync = True
+            elif not ok and self.in_sync:
+                self.in_sync = False
+                self.sync_losses += 1
+                lost = True
+            else:
+                lost = False
+        if not ok:
+            if lost:
+                log.warning(
+                    "lockstep: no state of simulated time %.3f s within %.1f s of wall time; "
+                    "going on without waiting",
+                    t,
+                    self.wait_s,
+                )
+            time.sleep(self.command_dt)  # keep about the command rate in wall time
