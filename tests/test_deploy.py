@@ -5,6 +5,7 @@ in-process sim2sim."""
 import json
 import shutil
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -33,6 +34,7 @@ from meshmimic_envs.envs.frames import quat_mul
 from meshmimic_envs.errors import InvalidBundle, InvalidClip, InvalidConfig, MeshMimicError
 from meshmimic_envs.robots import g1
 
+WALK1_BUNDLE = Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest"
 STIFF = SimCfg(kp_scale=8.0, kd_scale=2.0)
 """Sim2sim gains of the replay tests: with the BeyondMimic gains a PD hold tips over in ~1.5 s.
 """
@@ -695,3 +697,80 @@ def test_controller_loops_the_reference_and_refuses_a_bad_loop(replay_bundle, cl
     for loop in ((600, 50), (300, 0), (100, 200)):
         with pytest.raises(InvalidConfig, match="ControllerCfg.loop"):
             G1Controller(replay_bundle, ctl.backend, cfg=ControllerCfg(loop=loop))
+
+
+def _deploy_args(*argv):
+    import argparse
+
+    from meshmimic_envs.deploy import cli as deploy_cli
+
+    parser = argparse.ArgumentParser()
+    deploy_cli.register(parser.add_subparsers())
+    return parser.parse_args(["deploy", *argv])
+
+
+def test_deploy_defaults_run_the_policy_and_come_from_the_bundle(replay_bundle, tmp_path):
+    """Issue 19.5: the stand-up leaves the policy most of the run; lockstep by default; the Walk1
+    bundle's deploy.json carries the flags of its README; flags on the command line win."""
+    from meshmimic_envs.deploy.cli import resolve_deploy_flags
+    from meshmimic_envs.errors import InvalidBundle
+
+    f, src = resolve_deploy_flags(
+        _deploy_args(
+            "--bundle", str(replay_bundle.folder), "--backend", "sim2sim", "--duration", "2"
+        )
+    )
+    assert f["stand_up"] == 0.5 and f["sync"] == "lockstep" and f["command_hz"] == 50.0
+    assert "stand_up" in src and "command_hz" in src
+    f, _ = resolve_deploy_flags(
+        _deploy_args("--bundle", str(replay_bundle.folder), "--backend", "unitree")
+    )
+    assert f["stand_up"] == 2.0 and f["command_hz"] == 500.0  # 10 s default duration
+    with pytest.raises(InvalidConfig, match="shorter than --duration 2.0 s, or the policy never"):
+        resolve_deploy_flags(
+            _deploy_args(
+                "--bundle",
+                str(replay_bundle.folder),
+                "--backend",
+                "sim2sim",
+                "--duration",
+                "2",
+                "--stand-up",
+                "2",
+            )
+        )
+    walk1 = str(WALK1_BUNDLE)
+    f, src = resolve_deploy_flags(_deploy_args("--bundle", walk1, "--backend", "sim2sim"))
+    assert (f["start_frame"], f["stand_up"], f["sim_start"], f["scene"], f["loop"]) == (
+        50,
+        0.0,
+        "reference",
+        "Walk1",
+        (560, 54),
+    )
+    assert src["start_frame"] == "deploy.json"
+    f, _ = resolve_deploy_flags(
+        _deploy_args("--bundle", walk1, "--backend", "sim2sim", "--start-frame", "100")
+    )
+    assert f["start_frame"] == 100
+    f, _ = resolve_deploy_flags(_deploy_args("--bundle", walk1, "--backend", "unitree"))
+    assert f["stand_up"] == 2.0 and f["start_frame"] == 0  # nothing sim2sim-only on the robot
+    bad = tmp_path / "bad"
+    shutil.copytree(replay_bundle.folder, bad)
+    (bad / "deploy.json").write_text('{"unitree": {"sim_start": "reference"}}')
+    with pytest.raises(InvalidBundle, match="unknown unitree deploy flags \\['sim_start'\\]"):
+        resolve_deploy_flags(_deploy_args("--bundle", str(bad), "--backend", "unitree"))
+    (bad / "deploy.json").write_text("{not json")
+    with pytest.raises(InvalidBundle, match="deploy.json: not readable JSON"):
+        resolve_deploy_flags(_deploy_args("--bundle", str(bad), "--backend", "unitree"))
+
+
+def test_realtime_that_cannot_keep_up_says_so():
+    from meshmimic_envs.deploy.cli import realtime_warnings
+
+    summary = {"max_tick_lateness_ms": 45.0}
+    slow = {"sync": "realtime", "real_time_factor": 0.31}
+    (w,) = realtime_warnings(summary, slow, {})
+    assert "0.31 x real time" in w and "45 ms late" in w and "--sync lockstep" in w
+    assert realtime_warnings(summary, {**slow, "real_time_factor": 0.97}, {}) == []
+    assert realtime_warnings(summary, {"sync": "lockstep", "real_time_factor": 0.2}, {}) == []

@@ -279,3 +279,25 @@ def test_trained_walk1_policy_walks_10s_over_dds():
     assert record["fell_at_s"] is None and record["sim_time_s"] >= UP_S
     assert record["min_torso_height"] > 0.6
     assert record["bad_crc"] == 0 and record["bad_mode_machine"] == 0
+
+
+@pytest.mark.slow
+def test_cli_deploy_walk1_bundle_runs_the_policy_with_its_defaults(tmp_path):
+    """The new user's command (issue 19.5): a 2 s run of the committed bundle with no other flag
+    walks (lockstep, the bundle's deploy.json) instead of spending the run standing up."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "meshmimic_envs.cli", "deploy", "--bundle", str(WALK1_BUNDLE)]
+    cmd += ["--backend", "sim2sim", "--duration", "2"]
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"}
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary["final_state"] == "run" and summary["safety_events"] == []
+    assert summary["policy_steps"] >= 99 and summary["time_up_s"] >= 1.98
+    assert summary["flags"]["sync"] == "lockstep" and summary["flags"]["start_frame"] == 50
+    assert "deploy flags not given" in proc.stderr and "deploy.json" in proc.stderr

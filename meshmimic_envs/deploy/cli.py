@@ -75,8 +75,15 @@ BUILTIN_DEFAULTS = {
     "sim_friction": 0.8,
     "sim_delay": 0.004,
 }
-SIM2SIM_ONLY = ("sim_start", "scene", "sync", "sim_kp_scale", "sim_kd_scale", "sim_friction",
-                "sim_delay")
+SIM2SIM_ONLY = (
+    "sim_start",
+    "scene",
+    "sync",
+    "sim_kp_scale",
+    "sim_kd_scale",
+    "sim_friction",
+    "sim_delay",
+)
 REALTIME_FACTOR_MIN = 0.9
 """A realtime sim2sim below this real-time factor did not keep up."""
 

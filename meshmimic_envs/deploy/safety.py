@@ -20,8 +20,9 @@ on every state as it reaches the controller:
 - ``tick_future``: the ``tick`` claims a time later than its arrival allows (``tick * tick_s`` ahead
   of the receive clock by more than ``tick_future_s`` beyond the least-delayed message);
 - ``non_finite``: a NaN or inf in the state, the observation or the action;
-- ``bad_quaternion``: the IMU quaternion's norm is off 1 by more than ``quat_norm_tolerance`` (a zero,
-  1e-300 or unnormalised quaternion would make the tilt NaN, and ``NaN > max_tilt`` is False);
+- ``bad_quaternion``: the IMU quaternion's norm is off 1 by more than ``quat_norm_tolerance`` (a
+  zero, 1e-300 or unnormalised quaternion would make the tilt NaN, and ``NaN > max_tilt`` is
+  False);
 - ``joint_limit``: a joint outside its range by more than ``joint_limit_margin`` rad;
 - ``joint_velocity``: a joint faster than ``VELOCITY_LIMIT * overspeed_factor``;
 - ``torque``: a measured joint torque over ``EFFORT_LIMIT * max_torque_factor`` (a motor or sensor
@@ -157,9 +158,9 @@ class SafetyEvent:
 
 
 def tilt_angle(quat_wxyz: np.ndarray) -> float:
-    """Angle (rad) between the body z axis and the world z axis: ``acos(1 - 2 (x^2 + y^2))`` of the
-    normalised quaternion; ``pi`` (the worst tilt) for a zero, subnormal or non-finite one, so that a
-    broken IMU never reads as upright."""
+    """Angle (rad) between the body z axis and the world z axis: ``acos(1 - 2 (x^2 + y^2))`` of
+    the normalised quaternion; ``pi`` (the worst tilt) for a zero, subnormal or non-finite one, so
+    that a broken IMU never reads as upright."""
     q = np.asarray(quat_wxyz, dtype=np.float64).reshape(-1)
     if q.shape != (4,) or not np.all(np.isfinite(q)):
         return float(np.pi)
@@ -359,8 +360,12 @@ class SafetyMonitor:
         cfg = self.cfg
         q, t = state.joint_pos.astype(np.float64), int(state.tick) * cfg.tick_s
         if self._enc is None:
-            self._enc = (q.copy(), np.full(NUM_JOINTS, t), np.full(NUM_JOINTS, np.nan),
-                         np.zeros(NUM_JOINTS))
+            self._enc = (
+                q.copy(),
+                np.full(NUM_JOINTS, t),
+                np.full(NUM_JOINTS, np.nan),
+                np.zeros(NUM_JOINTS),
+            )
         if command_q is None:
             return None
         cmd = np.asarray(command_q, dtype=np.float64)

@@ -12,8 +12,8 @@ Kinds (``inject(kind, at, **params)``):
   stamps (a frozen state re-published);
 - ``tick_jump``: ``by`` is added to every tick (negative: backwards; large: a future tick);
 - ``nan``: ``field[index]`` becomes NaN;
-- ``value``: ``field`` is replaced by ``value`` as given (wrong shapes, dtypes, quaternions, torques;
-  nothing is converted);
+- ``value``: ``field`` is replaced by ``value`` as given (wrong shapes, dtypes, quaternions,
+  torques; nothing is converted);
 - ``joint_offset``: ``offset`` rad added to the encoder of ``joint``;
 - ``stuck``: the encoders of ``joints`` (names; None: all) keep the reading they had at ``at``;
 - ``raise``: ``latest_state()`` raises ``error`` (default a ``RuntimeError``);

@@ -392,9 +392,7 @@ class LockstepSdk2Backend(UnitreeSdk2Backend):
         self.in_sync = True
         self.sync_losses = 0
         """Times a wait for the simulator's state timed out."""
-        super().__init__(
-            interface, domain_id, mocap=mocap, check_state_crc=check_state_crc
-        )
+        super().__init__(interface, domain_id, mocap=mocap, check_state_crc=check_state_crc)
 
     def _state_time(self) -> float | None:
         state = self._state
