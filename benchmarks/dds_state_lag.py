@@ -32,6 +32,7 @@ from meshmimic_envs.scenes import load_scene
 
 BUNDLE = "assets/policies/walk1-nostateest"
 HZ, FRAME, SECONDS = 50.0, 50, 10.0
+DOMAIN = 1
 
 
 class LagProbe:
@@ -60,7 +61,7 @@ class LagProbe:
 def run(mode: str) -> dict:
     bundle = load_bundle(BUNDLE)
     qpos0, qvel0 = reference_state(load_scene("Walk1").clip, HZ, FRAME)
-    cfg = DdsSimCfg(sim=SimCfg(), sync="lockstep", lockstep_command_hz=HZ)
+    cfg = DdsSimCfg(domain_id=DOMAIN, sim=SimCfg(), sync="lockstep", lockstep_command_hz=HZ)
     proc = start_simulator(cfg, qpos0, scene="Walk1", qvel0=qvel0)
     if mode == "wall":
         backend = sdk2.UnitreeSdk2Backend("lo", cfg.domain_id, mocap=False)
@@ -99,7 +100,11 @@ def run(mode: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--modes", default="wall,lockstep", help="comma-separated: wall, lockstep")
-    for mode in ap.parse_args().modes.split(","):
+    ap.add_argument("--domain", type=int, default=1, help="DDS domain (one per process: the SDK's)")
+    args = ap.parse_args()
+    global DOMAIN
+    DOMAIN = args.domain
+    for mode in args.modes.split(","):
         print(json.dumps(run(mode.strip())), flush=True)
 
 

@@ -3,6 +3,7 @@ builder against the env, the safety layer under injected faults, and the control
 in-process sim2sim."""
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -34,6 +35,10 @@ from meshmimic_envs.envs.frames import quat_mul
 from meshmimic_envs.errors import InvalidBundle, InvalidClip, InvalidConfig, MeshMimicError
 from meshmimic_envs.robots import g1
 
+DDS_DOMAIN = 10 + os.getpid() % 200
+"""The DDS domain of this test process's simulators: other test runs on the machine (the default
+domain 1) would otherwise cross-talk on the loopback interface (their LowStates reach our
+controller: a backwards tick)."""
 WALK1_BUNDLE = Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest"
 STIFF = SimCfg(kp_scale=8.0, kd_scale=2.0)
 """Sim2sim gains of the replay tests: with the BeyondMimic gains a PD hold tips over in ~1.5 s.

@@ -1,7 +1,7 @@
-"""Deploy over DDS: the real-robot code path (Unitree SDK2 LowCmd/LowState on loopback, domain 1)
-against the sim2sim simulator in its own process. One run serves all tests here: a reference-replay
-bundle keeps the robot up for 10 s of simulated time, then the simulator stops publishing LowState
-(lost DDS messages) and the controller must damp.
+"""Deploy over DDS: the real-robot code path (Unitree SDK2 LowCmd/LowState on loopback, on a DDS
+domain of this test process's own) against the sim2sim simulator in its own process. One run
+serves all tests here: a reference-replay bundle keeps the robot up for 10 s of simulated time,
+then the simulator stops publishing LowState (lost DDS messages) and the controller must damp.
 
 The simulator runs in lockstep (each command advances physics by one command period) and the
 controller, through ``LockstepSdk2Backend``, runs on the simulator's clock and waits for the state
@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("unitree_sdk2py")
 
-from test_deploy import STIFF, sway_clip  # noqa: E402
+from test_deploy import DDS_DOMAIN, STIFF, sway_clip  # noqa: E402
 
 from meshmimic_envs.clips import qpos_from_clip  # noqa: E402
 from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2  # noqa: E402
@@ -45,6 +45,7 @@ def dds_run(tmp_path_factory):
         export_reference_replay(clip, tmp_path_factory.mktemp("dds") / "replay", clip_id="sway")
     )
     sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
         sim=SimCfg(kp_scale=STIFF.kp_scale, kd_scale=STIFF.kd_scale),
         sync="lockstep",
         lockstep_command_hz=COMMAND_HZ,
@@ -138,6 +139,7 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
     clip = sway_clip(3.0)
     bundle = load_bundle(export_reference_replay(clip, tmp_path / "replay", clip_id="sway"))
     cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
         sim=SimCfg(kp_scale=STIFF.kp_scale, kd_scale=STIFF.kd_scale),
         sync="lockstep",
         lockstep_command_hz=COMMAND_HZ,
@@ -201,6 +203,8 @@ def test_cli_deploy_sim2sim_prints_summary(tmp_path):
         "50",
         "--stale-timeout",
         "0.3",
+        "--domain",
+        str(DDS_DOMAIN + 1),
         "--sim-kp-scale",
         "8",
         "--sim-kd-scale",
@@ -220,7 +224,7 @@ def test_cli_deploy_sim2sim_prints_summary(tmp_path):
         summary["final_state"] == "run" and summary["falls"] == 0 and summary["safety_events"] == []
     )
     assert summary["time_up_s"] > 1.5 and not summary["sim"]["fallen"]
-    assert summary["dds"]["domain"] == 1 and summary["sim"]["bad_crc"] == 0
+    assert summary["dds"]["domain"] == DDS_DOMAIN + 1 and summary["sim"]["bad_crc"] == 0
     assert "state idle -> stand_up" in proc.stderr and "state stand_up -> run" in proc.stderr
 
 
@@ -241,7 +245,9 @@ def test_trained_walk1_policy_walks_10s_over_dds():
     bundle = load_bundle(WALK1_BUNDLE)
     assert bundle.metadata.clip_id == "Walk1" and not bundle.metadata.state_estimation
     clip = clip_at_rate(load_scene("Walk1").clip, bundle.metadata.control_hz)
-    sim_cfg = DdsSimCfg(sim=SimCfg(), sync="lockstep", lockstep_command_hz=COMMAND_HZ)
+    sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN, sim=SimCfg(), sync="lockstep", lockstep_command_hz=COMMAND_HZ
+    )
     assert (sim_cfg.sim.motor_delay_s, sim_cfg.sim.foot_friction) == (0.004, 0.8)
     proc = start_simulator(
         sim_cfg,
@@ -291,7 +297,7 @@ def test_cli_deploy_walk1_bundle_runs_the_policy_with_its_defaults(tmp_path):
     import sys
 
     cmd = [sys.executable, "-m", "meshmimic_envs.cli", "deploy", "--bundle", str(WALK1_BUNDLE)]
-    cmd += ["--backend", "sim2sim", "--duration", "2"]
+    cmd += ["--backend", "sim2sim", "--duration", "2", "--domain", str(DDS_DOMAIN + 2)]
     proc = subprocess.run(
         cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"}
     )

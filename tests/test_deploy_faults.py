@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
-from test_deploy import STIFF, sway_clip
+from test_deploy import DDS_DOMAIN, STIFF, sway_clip
 
 from meshmimic_envs.clips import qpos_from_clip
 from meshmimic_envs.deploy.backends.faults import FaultInjector, InjectedFault
@@ -142,6 +142,7 @@ CASES = [
         ("value", {"field": "joint_pos", "value": g1.DEFAULT_JOINT_POS.astype(object)}),
         False,
     ),
+    Case("stamp_future", "future_stamp", ("stamp_ahead", {"by": 1.0}), False),
     Case("backend_raises", "backend", ("raise", {}), False, raises=InjectedFault),
     Case("send_raises", "backend", ("send_raise", {}), False, raises=InjectedFault),
     Case("onnx_raises", "policy", policy="raise"),
@@ -273,6 +274,7 @@ def dds_results(bundle, clip):
         for c in CASES
     )
     sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
         sim=STIFF,
         sync="lockstep",
         lockstep_command_hz=COMMAND_HZ,

@@ -13,6 +13,8 @@ on every state as it reaches the controller:
 - ``stale_state``: no state, a state older than ``stale_timeout_s`` by its receive stamp, or a state
   whose own ``tick`` has not advanced for ``stale_timeout_s`` while it keeps arriving (a frozen
   state re-published with fresh stamps);
+- ``future_stamp``: a receive stamp ahead of the controller's clock by more than
+  ``future_stamp_s`` (a backend stamping with another clock, a corrupted stamp);
 - ``bad_state``: a field of the wrong shape (28 joint values, a ``(1, 29)`` array: nothing is
   broadcast) or dtype (object, complex, bool, strings), or a stamp/tick that is not a number;
 - ``tick_backwards``: the state's ``tick`` is behind the previous one (a replayed or reordered
@@ -50,6 +52,7 @@ from meshmimic_envs.robots import g1
 
 FAULT_KINDS = (
     "stale_state",
+    "future_stamp",
     "bad_state",
     "tick_backwards",
     "tick_future",
@@ -93,6 +96,9 @@ class SafetyCfg:
     stale_timeout_s: float = 0.05
     """Age of the newest state beyond which the controller damps, s (25 LowState periods at 500 Hz);
     also the longest a state's ``tick`` may stay frozen while states keep arriving."""
+    future_stamp_s: float = 0.001
+    """How far a state's receive stamp may be ahead of the controller's clock, s (none should:
+    the backend stamps on arrival with that clock)."""
     tick_s: float = TICK_S
     """Time per ``RobotState.tick``, s (the G1's LowState: 1 ms)."""
     tick_future_s: float = 0.2
@@ -280,6 +286,12 @@ class SafetyMonitor:
         if why is not None:
             return SafetyEvent(time=now, kind="bad_state", detail=why)
         age = now - state.stamp
+        if age < -cfg.future_stamp_s:
+            return SafetyEvent(
+                time=now,
+                kind="future_stamp",
+                detail=f"state stamp is {-age * 1e3:.1f} ms ahead of the controller's clock",
+            )
         if age > cfg.stale_timeout_s:
             return SafetyEvent(
                 time=now,

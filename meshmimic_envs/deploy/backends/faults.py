@@ -11,6 +11,7 @@ Kinds (``inject(kind, at, **params)``):
 - ``freeze_tick``: the state's values and tick stop changing but it keeps arriving with fresh
   stamps (a frozen state re-published);
 - ``tick_jump``: ``by`` is added to every tick (negative: backwards; large: a future tick);
+- ``stamp_ahead``: ``by`` s added to every receive stamp (a stamp from the future);
 - ``nan``: ``field[index]`` becomes NaN;
 - ``value``: ``field`` is replaced by ``value`` as given (wrong shapes, dtypes, quaternions,
   torques; nothing is converted);
@@ -37,6 +38,7 @@ KINDS = (
     "drop",
     "freeze_tick",
     "tick_jump",
+    "stamp_ahead",
     "nan",
     "value",
     "joint_offset",
@@ -112,6 +114,8 @@ class FaultInjector:
             return replace(self._frozen, stamp=state.stamp, torso_stamp=state.torso_stamp)
         if kind == "tick_jump":
             return replace(state, tick=state.tick + int(p["by"]))
+        if kind == "stamp_ahead":
+            return replace(state, stamp=state.stamp + float(p["by"]))
         if kind == "nan":
             field = p.get("field", "joint_pos")
             value = np.array(getattr(state, field), dtype=np.float64)
