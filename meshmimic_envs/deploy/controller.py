@@ -294,9 +294,8 @@ class G1Controller:
         q = self._last_q if self._last_q is not None else self.default_joint_pos
         return MotorCommand.damping(q, self.cfg.safety.damping_kd_factor * self.kd)
 
-    def _send_damping(self, state: RobotState | None = None) -> None:
-        """Damping (``kp = 0``); ``state`` is unused (kept for callers), the command's ``q`` is the
-        newest checked reading."""
+    def _send_damping(self) -> None:
+        """Damping (``kp = 0``; the command's ``q`` is the newest checked reading)."""
         with self._send_lock:
             self.backend.send(self._damping_command())
 
