@@ -1,8 +1,8 @@
 """Policy rollouts for the viewer: a policy bundle (or a training run, exported to one first) run in
 the play env from N start frames, recorded as a :class:`~meshmimic_envs.view.playback.Playback`.
 
-The env is the bundle's own scene and observation variant (``MeshMimic-<clip_id>-v0`` or
-``-NoStateEst-v0``, ``play=True``); its action is the bundle's output as the deploy controller sends
+The env is the bundle's own (``MeshMimicEnv(cfg=metadata.env_config, play=True)``; on another
+scene, that scene's ``MeshMimic-<scene>-v0`` or ``-NoStateEst-v0``, ``play=True``); its action is the bundle's output as the deploy controller sends
 it (``target = default pose + action_scale * action``: a residual policy's offset is baked into its
 ONNX graph). ``N`` single envs run one after the other; at 50 Hz a 10 s rollout is 500 steps
 (about 0.3 s here).
@@ -40,10 +40,10 @@ def load_policy_source(path: str | Path):
 
 
 def policy_env_id(bundle, scene: str | None = None) -> str:
-    from meshmimic_envs.envs.registration import env_ids
+    from meshmimic_envs.envs.registration import env_id
 
-    full, no_state_est = env_ids(scene or bundle.metadata.clip_id)
-    return full if bundle.metadata.state_estimation else no_state_est
+    meta = bundle.metadata
+    return env_id(scene or meta.clip_id, state_estimation=meta.state_estimation)
 
 
 def rollout_playback(
@@ -60,8 +60,14 @@ def rollout_playback(
 
     import meshmimic_envs  # noqa: F401  (registers the env ids)
 
+    meta = bundle.metadata
     env_id = policy_env_id(bundle, scene)
-    env = gym.make(env_id, play=True).unwrapped
+    if meta.env_config and scene in (None, meta.clip_id):  # the bundle's own MDP, as exported
+        from meshmimic_envs.envs.tracking import MeshMimicEnv
+
+        env = MeshMimicEnv(cfg=meta.env_config, play=True)
+    else:
+        env = gym.make(env_id, play=True).unwrapped
     try:
         starts = check_starts(list(starts), env.ref.num_frames)
         max_steps = None if seconds is None else max(1, int(round(seconds * env.ref.fps)))
