@@ -4,8 +4,8 @@ the play env from N start frames, recorded as a :class:`~meshmimic_envs.view.pla
 The env is the bundle's own (``MeshMimicEnv(cfg=metadata.env_config, play=True)``; on another
 scene, that scene's ``MeshMimic-<scene>-v0`` or ``-NoStateEst-v0``, ``play=True``); its action is
 the bundle's output as the deploy controller sends it (``target = default pose + action_scale *
-action``: a residual policy's offset is baked into its ONNX graph). ``N`` single envs run one after the other; at 50 Hz a 10 s rollout is 500 steps
-(about 0.3 s here).
+action``: a residual policy's offset is baked into its ONNX graph). ``N`` single envs run one
+after the other; at 50 Hz a 10 s rollout is 500 steps (about 0.3 s here).
 """
 
 from __future__ import annotations
