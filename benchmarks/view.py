@@ -7,9 +7,11 @@ the MuJoCo offscreen path, measured side by side.
    subprocess; the clock starts just before it. "scene served" is when it prints its URL (the
    world is built and its first frame sent to the server); a headless Chromium (SwiftShader
    WebGL) then opens the page and is screenshot until the robot and the terrain are on screen
-   (the test's pixel check): "first frame on screen". Repeated ``--rounds`` times (medians).
+   (the test's pixel check): "first frame on screen". Repeated ``--rounds`` times (medians). The
+   CPU seconds the viewer (and Chromium's processes) used until then are read from ``/proc``: on
+   a loaded machine they say what a quiet one would need, where wall time does not.
 2. **Playback rate.** An in-process viewer at 1x with a Chromium client connected: timeline frames
-   advanced per wall-clock second over 5 s, against the clip's rate.
+   advanced per wall-clock second over 3 s (less than the clip), against the clip's rate.
 3. **Record.** The same clip frames, alternated: the viewer's browser render (viser
    ``get_render`` from the Chromium client) against today's offscreen path (``render_mode=
    "rgb_array"`` of the env: ``mujoco.Renderer``, shadows and reflections off, the ghost added),
@@ -37,6 +39,24 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _cpu_seconds(root: int) -> float:
+    """CPU seconds (user + system) used so far by process ``root`` and its live descendants."""
+    tick = os.sysconf("SC_CLK_TCK")
+    stats = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            stats[int(d.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+    tree, grew = {root}, True
+    while grew:
+        more = {pid for pid, (ppid, _) in stats.items() if ppid in tree} - tree
+        grew, tree = bool(more), tree | more
+    return sum(stats[p][1] for p in tree if p in stats)
 
 
 def _drawn(image) -> bool:
@@ -67,12 +87,14 @@ def first_frame(scene: str, timeout: float = 180.0) -> dict:
         else:
             raise RuntimeError("the viewer did not start")
         ready = time.perf_counter() - t0
-        shown = float("nan")
+        served_cpu = _cpu_seconds(proc.pid)
+        shown, shown_cpu = float("nan"), float("nan")
         with HeadlessBrowser(url, width=900, height=600) as browser:
             while time.perf_counter() - t0 < timeout:
                 image = browser.screenshot()
                 if _drawn(image):
                     shown = time.perf_counter() - t0
+                    shown_cpu = _cpu_seconds(proc.pid) + _cpu_seconds(browser.proc.pid)
                     break
                 time.sleep(0.1)
             else:  # keep the last picture of a page that never drew
@@ -82,10 +104,18 @@ def first_frame(scene: str, timeout: float = 180.0) -> dict:
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    return {"scene_served_s": ready, "first_frame_s": shown}
+    return {
+        "scene_served_s": ready,
+        "first_frame_s": shown,
+        "served_cpu_s": served_cpu,
+        "first_frame_cpu_s": shown_cpu,
+    }
 
 
-def playback_rate(app, seconds: float = 5.0) -> float:
+def playback_rate(app, seconds: float = 3.0) -> float:
+    """Timeline frames a wall second at 1x, over less than the clip (no wrap-around)."""
+    seconds = min(seconds, 0.8 * app.playback.num_frames / app.playback.fps)
+    app.loop = False
     app.set_frame(0)
     app.play(1.0)
     f0, t0 = app.frame, time.perf_counter()
@@ -100,6 +130,7 @@ def main() -> int:
     ap.add_argument("--scene", default="CB2")
     ap.add_argument("--frames", type=int, default=12, help="frames per record path")
     ap.add_argument("--rounds", type=int, default=3, help="first-frame rounds")
+    ap.add_argument("--first-frame-only", action="store_true", help="skip playback and record")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     args = ap.parse_args()
@@ -119,7 +150,15 @@ def main() -> int:
         print({k: round(v, 2) for k, v in rows[-1].items()}, flush=True)
     ready = statistics.median(r["scene_served_s"] for r in rows)
     shown = statistics.median(r["first_frame_s"] for r in rows)  # NaN: a page that never drew
+    served_cpu = statistics.median(r["served_cpu_s"] for r in rows)
+    shown_cpu = statistics.median(r["first_frame_cpu_s"] for r in rows)
 
+    if args.first_frame_only:
+        print(f"| scene served | {ready:.1f} s | first frame | {shown:.1f} s |")
+        print(
+            f"| CPU until served | {served_cpu:.1f} s | CPU until first frame | {shown_cpu:.1f} s |"
+        )
+        return 0
     scene = load_scene(args.scene)
     app = ViewApp(scene_playback(scene), port=0, playing=False)
     env = gym.make(
@@ -160,6 +199,8 @@ def main() -> int:
         f"| `meshmimic view {args.scene}`: scene served (median of {args.rounds}) | {ready:.1f} s |"
     )
     print(f"| first frame on screen in headless Chromium | {shown:.1f} s |")
+    print(f"| CPU time until served (viewer) | {served_cpu:.1f} s |")
+    print(f"| CPU time until the first frame (viewer + Chromium) | {shown_cpu:.1f} s |")
     print(f"| playback at 1x | {rate:.1f} frames/s (clip: {scene.clip.fps:g}) |")
     print(f"| record, browser render {args.width}x{args.height} | {b:.2f} s a frame |")
     print(f"| record, MuJoCo offscreen (env render) | {m:.2f} s a frame |")
