@@ -775,7 +775,10 @@ def test_realtime_that_cannot_keep_up_says_so():
 
     summary = {"max_tick_lateness_ms": 45.0}
     slow = {"sync": "realtime", "real_time_factor": 0.31}
-    (w,) = realtime_warnings(summary, slow, {})
+    flags = {"stale_timeout": 0.05}
+    (w,) = realtime_warnings(summary, slow, flags)
     assert "0.31 x real time" in w and "45 ms late" in w and "--sync lockstep" in w
-    assert realtime_warnings(summary, {**slow, "real_time_factor": 0.97}, {}) == []
-    assert realtime_warnings(summary, {"sync": "lockstep", "real_time_factor": 0.2}, {}) == []
+    assert realtime_warnings(summary, {**slow, "real_time_factor": 0.97}, flags) == []
+    late = {"max_tick_lateness_ms": 80.0}  # later than the 50 ms stale timeout
+    assert realtime_warnings(late, {**slow, "real_time_factor": 0.97}, flags) != []
+    assert realtime_warnings(summary, {"sync": "lockstep", "real_time_factor": 0.2}, flags) == []

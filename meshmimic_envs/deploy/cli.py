@@ -156,19 +156,21 @@ def resolve_deploy_flags(args) -> tuple[dict, dict]:
 
 
 def realtime_warnings(summary: dict, record: dict | None, flags: dict) -> list[str]:
-    """What says that a ``--sync realtime`` run did not keep up with the wall clock."""
-    out = []
-    if record is not None and record.get("sync") == "realtime":
-        rtf = record.get("real_time_factor", 1.0)
-        if rtf < REALTIME_FACTOR_MIN:
-            out.append(
-                f"realtime sim2sim could not keep up on this machine: the simulator ran at "
-                f"{rtf:.2f} x real time and controller ticks were up to "
-                f"{summary['max_tick_lateness_ms']:.0f} ms late, so the robot got late commands "
-                "and stale states; rerun with --sync lockstep (physics advances per command, "
-                "independent of the machine's load)"
-            )
-    return out
+    """What says that a ``--sync realtime`` sim2sim did not keep up with the wall clock: a
+    simulator under ``REALTIME_FACTOR_MIN`` x real time, or controller ticks later than the stale
+    timeout."""
+    if record is None or record.get("sync") != "realtime":
+        return []
+    rtf = record.get("real_time_factor", 1.0)
+    late_ms = summary.get("max_tick_lateness_ms", 0.0)
+    if rtf >= REALTIME_FACTOR_MIN and late_ms <= 1e3 * flags.get("stale_timeout", 0.05):
+        return []
+    return [
+        f"realtime sim2sim could not keep up on this machine: the simulator ran at {rtf:.2f} x "
+        f"real time and controller ticks were up to {late_ms:.0f} ms late, so the robot got late "
+        "commands and stale states; rerun with --sync lockstep (physics advances per command, "
+        "independent of the machine's load)"
+    ]
 
 
 def _deploy(args) -> int:

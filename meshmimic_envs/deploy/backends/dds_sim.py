@@ -109,6 +109,7 @@ class DdsSimulator:
         self.episodes: list[dict] = []
         self._new_episode()
         self._closed = False
+        self._first_command_at: tuple[float, float] | None = None  # (wall, sim time)
         self._inbox: list = []
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
@@ -142,6 +143,8 @@ class DdsSimulator:
             self._inbox.append(cmd)
             self._arrived.notify()
         self.stats["commands"] += 1
+        if self._first_command_at is None:
+            self._first_command_at = (time.monotonic(), self.sim.time)
 
     def _new_episode(self) -> None:
         i = len(self.episodes)
@@ -282,6 +285,14 @@ class DdsSimulator:
         self.close()
         return self._record(wall, late)
 
+    def _real_time_factor(self) -> float:
+        """Simulated over wall time since the first command (before it the robot is held)."""
+        if self._first_command_at is None:
+            return 0.0
+        wall0, sim0 = self._first_command_at
+        wall = time.monotonic() - wall0
+        return round((self.sim.time - sim0) / wall, 4) if wall > 0 else 0.0
+
     def _record(self, wall: float, late: int) -> dict:
         sim = self.sim
         return {
@@ -289,7 +300,7 @@ class DdsSimulator:
             "sync": self.cfg.sync,
             "sim_time_s": round(sim.time, 4),
             "wall_time_s": round(wall, 4),
-            "real_time_factor": round(sim.time / wall, 4) if wall > 0 else 0.0,
+            "real_time_factor": self._real_time_factor(),
             "late_resyncs": late,
             "fallen": bool(sim.fallen),
             "fell_at_s": sim.fell_at,
