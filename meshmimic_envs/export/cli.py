@@ -4,6 +4,7 @@ meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE] --out DIR
                           [--overwrite | --append] [--video] [--seed S] [--max-steps N]
 meshmimic export clip (CLIP.npz | --scene CB2 | --all-scenes) --out DIR [--overwrite | --append]
 meshmimic export info DIR
+meshmimic export mjlab --scene CB2 --out DIR [--overwrite]   (an mjlab scene folder, not LeRobot)
 """
 
 from __future__ import annotations
@@ -145,6 +146,29 @@ def _info(args) -> int:
     return _info_of(args.root)
 
 
+def _mjlab(args) -> int:
+    from meshmimic_envs.export.mjlab import export_mjlab_scene
+
+    root = export_mjlab_scene(
+        args.scene, args.out, overwrite=args.overwrite, command=_command_line(args)
+    )
+    doc = json.loads((root / "mjlab_scene.json").read_text())
+    print(
+        json.dumps(
+            {
+                "root": str(root),
+                "scene": doc["scene"],
+                "frames": doc["num_frames"],
+                "fps": doc["fps"],
+                "geoms": [g["name"] for g in doc["geoms"]],
+                "files": sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()),
+            },
+            indent=2,
+        )
+    )
+    return 0
+
+
 def _out_options(p, *, required: bool = True) -> None:
     p.add_argument("--out", required=required, type=Path, help="dataset folder to write")
     g = p.add_mutually_exclusive_group()
@@ -228,6 +252,19 @@ def register(sub) -> None:
     c.add_argument("--scene-name", help="scene name written into the task and card of a CLIP.npz")
     _out_options(c)
     c.set_defaults(func=_clip)
+
+    m = s.add_parser(
+        "mjlab",
+        help="a built scene as an mjlab scene folder (motion.npz, terrain geoms, card, start pose)",
+        description="Write the folder the mjlab task package (integrations/mjlab) reads: "
+        "motion.npz at 50 Hz, terrain.xml + meshes/, mjlab_scene.json, scene.json.",
+    )
+    m.add_argument("--scene", required=True, help="scene name (e.g. CB2) or a scene folder")
+    m.add_argument("--out", required=True, type=Path, help="folder to write")
+    m.add_argument(
+        "--overwrite", action="store_true", help="replace an existing mjlab scene folder at --out"
+    )
+    m.set_defaults(func=_mjlab)
 
     i = s.add_parser("info", help="check a LeRobot dataset and print its summary")
     i.add_argument("root", type=Path, help="dataset folder")
