@@ -163,8 +163,13 @@ def test_compare_contact_heights_known_answers():
     missing = {"frames": 3, "contacts": [[0, "a", 0.600, -0.001]]}
     r = compare_contact_heights(ours, missing)
     assert not r["ok"] and r["only_one_stack"] == 1  # a 2 mm penetration one stack misses
-    edge = {"frames": 3, "contacts": ours["contacts"] + [[2, "b", 0.0, -0.0001]]}
-    assert compare_contact_heights(ours, edge)["ok"]  # touching at 0.1 mm: within tolerance
+    edge = {
+        "frames": 3,
+        "contacts": ours["contacts"] + [[2, "b", 0.0, -0.0001], [2, "c", 0, 0.005]],
+    }
+    r = compare_contact_heights(ours, edge)
+    assert r["ok"] and r["only_one_stack"] == 2  # touching at 0.1 mm, 5 mm apart inside a margin
+    assert not compare_contact_heights(ours, {**ours, "margin": 0.01})["ok"]  # other margins
 
 
 @pytest.mark.slow

@@ -229,3 +229,43 @@ def bundle_from_mjlab(
         worst = max(worst, float(np.max(np.abs(a_full - a_cut))))
     meta.export_check = {**meta.export_check, "max_abs_diff": worst, "samples": samples}
     return write_bundle(out, data, meta, clip=clip)
+
+
+def check_pairs(bundle_dir: str | os.PathLike, pairs: str | os.PathLike) -> dict:
+    """The bundle's actions against the torch policy's on mjlab's own observations (``pairs.npz``
+    with ``obs (N, D)`` and ``actions (N, 29)`` from ``python -m meshmimic_mjlab.play``)."""
+    from meshmimic_envs.deploy.bundle import load_bundle
+
+    b = load_bundle(bundle_dir)
+    with np.load(pairs) as z:
+        obs, act = z["obs"], z["actions"]
+    got = np.stack([b.act(o) for o in obs])
+    return {"pairs": int(len(obs)), "max_abs_diff": float(np.max(np.abs(got - act)))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(
+        prog="python -m meshmimic_envs.deploy.mjlab_policy",
+        description="bundle an mjlab tracking ONNX for `meshmimic deploy`",
+    )
+    p.add_argument("onnx", help="the .onnx mjlab's tracking runner wrote")
+    p.add_argument("--out", required=True, help="bundle folder to write")
+    p.add_argument("--clip-id", default="", help="scene the policy tracks (e.g. CB2)")
+    p.add_argument("--pairs", default=None, help="pairs.npz to check the bundle against")
+    args = p.parse_args(argv)
+    out = bundle_from_mjlab(args.onnx, args.out, clip_id=args.clip_id)
+    meta = json.loads((Path(out) / "metadata.json").read_text())
+    result = {"bundle": str(out), "export_check": meta["export_check"]}
+    if args.pairs:
+        result["torch_vs_bundle"] = check_pairs(out, args.pairs)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

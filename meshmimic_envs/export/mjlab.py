@@ -294,12 +294,13 @@ def check_mjlab_scene(folder: str | os.PathLike) -> dict:
     return doc
 
 
-def reference_contact_heights(scene: str | os.PathLike = "CB2") -> dict:
+def reference_contact_heights(scene: str | os.PathLike = "CB2", *, margin: float = 0.0) -> dict:
     """Kinematic replay of a scene's reference (at :data:`MJLAB_FPS`) in ``MeshMimic-<Scene>-v0``'s
     MuJoCo model: per frame and robot collision geom, the lowest contact point's height and its
     distance (m) against the floor or a terrain geom. The same record as the mjlab side's
     ``python -m meshmimic_mjlab.replay`` (``{"stack", "scene", "frames", "contacts": [[frame,
-    geom, z, dist], ...], "max_contacts"}``), for :func:`compare_contact_heights`.
+    geom, z, dist], ...], "max_contacts", "margin"}``), for :func:`compare_contact_heights`.
+    ``margin`` (m) is set on the floor and terrain geoms: contacts up to that far apart count.
     """
     from meshmimic_envs.clips.kinematics import qpos_from_clip
     from meshmimic_envs.envs.tracking import MeshMimicEnv
@@ -319,6 +320,7 @@ def reference_contact_heights(scene: str | os.PathLike = "CB2") -> dict:
             if n.startswith(ROBOT_PREFIX)
         }
         terrain = {i for i, n in enumerate(names) if n == "floor" or n.startswith(TERRAIN_PREFIX)}
+        m.geom_margin[sorted(terrain)] = margin
         qpos = qpos_from_clip(_motion_clip(sc.clip, str(folder)))
         contacts, most = [], 0
         for t, q in enumerate(qpos):
@@ -346,32 +348,41 @@ def reference_contact_heights(scene: str | os.PathLike = "CB2") -> dict:
         "frames": int(len(qpos)),
         "contacts": contacts,
         "max_contacts": most,
+        "margin": margin,
     }
 
 
 def compare_contact_heights(ours: dict, theirs: dict, *, tol: float = 1e-3) -> dict:
     """Compare two contact records (see :func:`reference_contact_heights`): the (frame, geom)
-    contacts both stacks see, the largest height difference among them, and those only one sees
-    with their distance (contacts at the edge of touching, ``|dist|`` tiny, may appear in one stack
-    only). ``ok``: same frame count, every shared contact within ``tol`` and every unshared one
-    within ``tol`` of touching."""
+    contacts both stacks see, the largest height difference among them, and those only one stack
+    reports with how deep they are. Contacts at a positive distance (inside the margin, not
+    touching) are reported differently by the engines' collision routines and may be unshared; a
+    contact penetrating deeper than ``tol`` must be in both. ``ok``: same
+    frame count and margin, every shared contact's height within ``tol``, no unshared contact
+    penetrating deeper than ``tol``."""
     a = {(int(f), g): (z, dist) for f, g, z, dist in ours["contacts"]}
     b = {(int(f), g): (z, dist) for f, g, z, dist in theirs["contacts"]}
     shared = sorted(set(a) & set(b))
     dz = [abs(a[k][0] - b[k][0]) for k in shared]
+    margin = float(ours.get("margin", 0.0))
     only = [(k, a[k][1]) for k in set(a) - set(b)] + [(k, b[k][1]) for k in set(b) - set(a)]
-    worst_only = max((abs(dist) for _, dist in only), default=0.0)
+    worst_only = max((max(-dist, 0.0) for _, dist in only), default=0.0)
     max_dz = max(dz, default=0.0)
     frames_touching = len({k[0] for k in shared})
     return {
         "frames": [ours["frames"], theirs["frames"]],
+        "margin_m": margin,
         "shared_contacts": len(shared),
         "frames_with_contact": frames_touching,
         "max_height_diff_m": max_dz,
         "only_one_stack": len(only),
-        "only_one_stack_max_abs_dist_m": worst_only,
+        "only_one_stack_max_penetration_m": worst_only,
         "tol_m": tol,
         "ok": bool(
-            ours["frames"] == theirs["frames"] and shared and max_dz <= tol and worst_only <= tol
+            ours["frames"] == theirs["frames"]
+            and margin == float(theirs.get("margin", 0.0))
+            and shared
+            and max_dz <= tol
+            and worst_only <= tol
         ),
     }

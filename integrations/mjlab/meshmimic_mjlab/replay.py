@@ -20,10 +20,13 @@ from pathlib import Path
 import numpy as np
 
 
-def contact_heights(scene_dir: str | None = None, *, device: str = "cpu") -> dict:
+def contact_heights(
+    scene_dir: str | None = None, *, margin: float = 0.0, device: str = "cpu"
+) -> dict:
     """``{"stack", "scene", "frames", "contacts": [[frame, robot_geom, z, dist], ...],
     "max_contacts": ...}`` for the reference of ``scene_dir`` (default
-    ``$MESHMIMIC_MJLAB_SCENE``)."""
+    ``$MESHMIMIC_MJLAB_SCENE``). ``margin`` (m) is set on the terrain geoms so that contacts up to
+    that far apart count too (feet just above the floor)."""
     import torch
     from mjlab.envs import ManagerBasedRlEnv
 
@@ -42,6 +45,9 @@ def contact_heights(scene_dir: str | None = None, *, device: str = "cpu") -> dic
         }
         terrain_geom = {i for i, n in enumerate(names) if m.geom_bodyid[i] == 0 or n == "floor"}
         terrain_geom |= {i for i, n in enumerate(names) if n.startswith("meshmimic_")}
+        if margin:
+            ids_t = torch.tensor(sorted(terrain_geom), device=device)
+            env.sim.model.geom_margin[:, ids_t] = margin
         with np.load(cfg.commands["motion"].motion_file) as z:
             joint_pos = torch.tensor(z["joint_pos"], dtype=torch.float32, device=device)
             root_pos = torch.tensor(z["body_pos_w"][:, 0], dtype=torch.float32, device=device)
@@ -79,9 +85,7 @@ def contact_heights(scene_dir: str | None = None, *, device: str = "cpu") -> dic
             "frames": int(joint_pos.shape[0]),
             "contacts": contacts,
             "max_contacts": most,
-            "naconmax": int(
-                env.sim.wp_model.nconmax if hasattr(env.sim.wp_model, "nconmax") else -1
-            ),
+            "margin": margin,
         }
     finally:
         env.close()
@@ -93,9 +97,12 @@ def main(argv: list[str] | None = None) -> int:
         "--scene-dir", default=None, help="scene folder (default $MESHMIMIC_MJLAB_SCENE)"
     )
     p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument(
+        "--margin", type=float, default=0.0, help="contact margin on the terrain geoms, m (0)"
+    )
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    result = contact_heights(args.scene_dir)
+    result = contact_heights(args.scene_dir, margin=args.margin)
     result["seconds"] = round(time.perf_counter() - t0, 1)
     Path(args.out).write_text(json.dumps(result) + "\n")
     print(
