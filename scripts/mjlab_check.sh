@@ -16,7 +16,8 @@
 # 7. samples/s: mjlab's train (rsl_rl "Steps per second") beside `meshmimic train --scene CB2`.
 # It fails (non-zero) when a step fails or a check is off. The first mjlab build compiles MuJoCo
 # Warp's kernels (minutes on a loaded 2-core machine; cached in ~/.cache/warp afterwards).
-# Environment: ENVS (8), ITERS (3), OURS_STEPS (4096: `meshmimic train` timesteps), PYTHON (python).
+# Environment: ENVS (8), ITERS (3), OURS_STEPS (4096: `meshmimic train` timesteps), PYTHON (python),
+# VENV (.venv-mjlab).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -25,7 +26,7 @@ ENVS=${ENVS:-8}
 ITERS=${ITERS:-3}
 OURS_STEPS=${OURS_STEPS:-4096}
 PY=${PYTHON:-python}
-VENV="$ROOT/.venv-mjlab"
+VENV=${VENV:-$ROOT/.venv-mjlab}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MJLAB_WARP_QUIET=1 PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}"
 mkdir -p "$WORK"
 cd "$ROOT"
