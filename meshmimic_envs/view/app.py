@@ -361,9 +361,14 @@ class ViewApp:
                     viser.uplot.Series(label=n, stroke=_colour(j), width=1.5)
                     for j, n in enumerate(names)
                 ]
-                for k in range(min(pb.num_robots, 1)):
-                    data = (t, *[np.nan_to_num(pb.rewards[n][k], nan=0.0) for n in names])
-                    gui.add_uplot(data, tuple(series), aspect=1.3)
+                # robot 0's terms; NaN (before the first step, after the end) drawn as 0
+                data = (t, *[np.nan_to_num(pb.rewards[n][0], nan=0.0) for n in names])
+                gui.add_uplot(
+                    data,
+                    tuple(series),
+                    scales={"x": viser.uplot.Scale(time=False)},  # seconds, not dates
+                    aspect=1.3,
+                )
                 ends = [
                     f"robot {k}: terminated at {pb.terminal_frame(k) / pb.fps:.2f} s "
                     f"(frame {pb.terminal_frame(k)}): {pb.terminated[k]}"
