@@ -216,3 +216,23 @@ def test_env_layout_matches_the_contract_sizes():
     for name, sl in env.observation_structure["policy"].items():
         assert [sl.start, sl.stop] == layout[name], name
     env.close()
+
+
+@pytest.mark.parametrize("scene", ["Walk1", "CB2"])
+def test_max_episode_steps_is_the_clip_length_and_agrees_with_the_env(scene):
+    from meshmimic_envs.envs.registration import max_episode_steps
+    from meshmimic_envs.scenes.scene import datasets_root
+
+    env = gym.make(env_id(scene), play=True)
+    last = env.unwrapped.ref.num_frames - 1
+    assert env.spec.max_episode_steps == last == max_episode_steps(datasets_root() / scene)
+    assert gym.spec(env_id(scene, state_estimation=False)).max_episode_steps == last
+    # from 3 frames before the end, the env's own truncation ends the episode (TimeLimit agrees)
+    env.reset(seed=0, options={"frame": last - 3})
+    u = env.unwrapped
+    results = [env.step((u.ref.joint_pos[u.frame] - u.nominal_joint_pos) / u.action_scale)]
+    results += [env.step((u.ref.joint_pos[u.frame] - u.nominal_joint_pos) / u.action_scale)]
+    results += [env.step((u.ref.joint_pos[u.frame] - u.nominal_joint_pos) / u.action_scale)]
+    assert [r[3] for r in results] == [False, False, True] and not any(r[2] for r in results)
+    assert results[-1][4]["termination_time_out"]
+    env.close()

@@ -7,8 +7,9 @@ The torso orientation comes from the IMU through the waist joints (MuJoCo forwar
 G1); the base linear velocity is taken from the state when the source gives it, else differenced
 from the motion-capture torso position.
 
-Terms (``_b``: the robot torso frame ``R_a`` unless named otherwise; see
-``meshmimic_envs.envs.terms``)::
+The terms, their order, sizes and which need state estimation are the observation contract,
+:mod:`meshmimic_envs.envs.contract` (the env's config imports it too); here is how each is computed
+(``_b``: the robot torso frame ``R_a`` unless named otherwise; see ``meshmimic_envs.envs.terms``)::
 
     ref_joint_pos     q^ref[t+k], k = -history..future (clamped to the clip)       rad
     ref_joint_vel     dq^ref[t+k]                                                   rad/s
@@ -29,6 +30,7 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.deploy.bundle import BundleMetadata
+from meshmimic_envs.envs import contract
 from meshmimic_envs.envs.frames import quat_mul, quat_to_mat
 from meshmimic_envs.errors import InvalidBundle, InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
@@ -113,7 +115,9 @@ class ObservationBuilder:
         self.anchor_mat_ref = quat_to_mat(clip.body_quat_w[:, anchor])  # (T, 3, 3)
         self.num_frames = clip.num_frames
         self.clip = clip
-        self.offsets = np.arange(-metadata.history_steps, metadata.future_steps + 1)
+        self.offsets = np.array(
+            contract.reference_window(metadata.history_steps, metadata.future_steps)
+        )
         self.default_joint_pos = metadata.array("default_joint_pos")
         self.model = g1.g1_model(actuators=False)
         self.data = mujoco.MjData(self.model)
@@ -202,7 +206,7 @@ class ObservationBuilder:
             idx = self.frame_indices(frame)
             terms["ref_joint_pos"] = self.joint_pos_ref[idx].ravel()
             terms["ref_joint_vel"] = self.joint_vel_ref[idx].ravel()
-        needs_pos = "ref_anchor_pos_b" in lay or "base_lin_vel_b" in lay
+        needs_pos = any(t in lay for t in contract.STATE_ESTIMATION_TERMS)
         if needs_pos and state.torso_pos_w is None:
             raise InvalidBundle(
                 "the policy reads ref_anchor_pos_b/base_lin_vel_b but the robot state has no "

@@ -2,9 +2,16 @@
 the one function that names env ids.
 
 Called on ``import meshmimic_envs``. Cheap by design: it lists the scene folders under
-``datasets_root()`` (a directory listing, no file reads) and registers the eight canonical scenes
-whether built or not; making an env of an unbuilt scene raises
-:class:`~meshmimic_envs.scenes.SceneNotBuilt` with the build command.
+``datasets_root()`` and reads each one's ``scene.json`` for the clip's length (a few KB each; no
+clip or mesh is read), and registers the eight canonical scenes whether built or not; making an env
+of an unbuilt scene raises :class:`~meshmimic_envs.scenes.SceneNotBuilt` with the build command.
+
+``spec.max_episode_steps`` is the longest episode of the registered MDP: the control steps from the
+clip's first frame to its last at 50 Hz (``frames_50Hz - 1``; Walk1: 600). The env truncates there
+itself (``time_out``), so Gymnasium's ``TimeLimit`` wrapper, which ``gym.make`` adds, fires on the
+same step and never earlier (an episode started at frame ``k`` ends ``k`` steps sooner, by the env).
+It is None for an unbuilt scene; a config with another ``decimation`` changes the control rate and
+keeps only the env's own truncation meaningful (pass ``max_episode_steps=`` to ``gym.make``).
 
 These two ids per scene are the only ones (the two variants BeyondMimic registers). Everything else
 is a keyword argument of ``gym.make`` / ``gym.make_vec``: ``play=True``, ``gentle=True``,
@@ -90,6 +97,31 @@ def parse_env_id(value: str) -> ParsedEnvId:
     )
 
 
+CONTROL_HZ = 50.0
+"""The registered MDP's control rate (200 Hz physics, 4 substeps), Hz."""
+
+
+def max_episode_steps(folder) -> int | None:
+    """Control steps from the first to the last frame of a scene folder's clip at
+    :data:`CONTROL_HZ`, from its ``scene.json`` (``clip.frames``, ``clip.fps``); None when the card
+    is missing or lacks them. The frame count at 50 Hz is the resampler's
+    (``clips.resample``: ``floor((frames - 1) / fps * 50) + 1``)."""
+    import json
+    import math
+    from pathlib import Path
+
+    try:
+        card = json.loads((Path(folder) / "scene.json").read_text())
+        frames, fps = int(card["clip"]["frames"]), float(card["clip"]["fps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if frames < 2 or fps <= 0:
+        return None
+    if abs(fps - CONTROL_HZ) > 1e-6:
+        frames = int(math.floor((frames - 1) / fps * CONTROL_HZ + 1e-9)) + 1
+    return frames - 1
+
+
 def register_scene(
     scene: str | None = None, *, scene_dir=None, name: str | None = None
 ) -> tuple[str, str]:
@@ -102,6 +134,12 @@ def register_scene(
     if name is None:
         raise ValueError("register_scene needs a scene name or name= with scene_dir=")
     kwargs = {"scene": scene} if scene_dir is None else {"scene_dir": str(scene_dir)}
+    if scene_dir is not None:
+        steps = max_episode_steps(scene_dir)
+    else:
+        from meshmimic_envs.scenes.scene import datasets_root
+
+        steps = max_episode_steps(datasets_root() / scene)
     ids = env_ids(name)
     for id_, state_estimation in zip(ids, (True, False), strict=True):
         gym.registry.pop(id_, None)
@@ -109,6 +147,7 @@ def register_scene(
             id=id_,
             entry_point=ENTRY_POINT,
             kwargs={**kwargs, "state_estimation": state_estimation},
+            max_episode_steps=steps,
             disable_env_checker=False,
         )
     return ids
