@@ -1,15 +1,22 @@
-"""``meshmimic demo``: the main job a new user runs first.
+"""``meshmimic demo``: the main job a new user runs first (about a minute on 2 cores).
 
 1. fetches the third-party assets (G1 model, real climbing mocap) into the cache;
-2. loads a real climbing sequence with its boxes and the G1, and writes a picture of both;
-3. when the scene is built (``datasets/<Scene>/``), rolls out ``MeshMimic-<Scene>-v0`` and writes an
-   mp4 of the robot tracking its reference clip, plus a plot of the per-step tracking reward.
+2. writes a picture of a real climbing sequence over its boxes beside the G1 (``climb_and_g1.png``);
+3. rolls out the committed trained policy (``assets/policies/walk1-nostateest``, the Walk1 bundle)
+   in ``MeshMimic-Walk1-NoStateEst-v0`` from its reference state, and writes an mp4 of the robot
+   walking with its reference as a translucent ghost (``Walk1_policy.mp4``) and a plot of the
+   per-step tracking reward (``Walk1_reward.png``);
+4. replays a terrain scene's reference clip on its terrain (``CB2_reference.mp4``): the motion a
+   policy for that scene must learn (no scene but Walk1 has a committed policy yet).
+
+Each stage prints what it does; the long ones show a tqdm bar on a terminal (``--no-progress``).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -129,104 +136,333 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     }
 
 
-def rollout_video(scene: str, out_dir: Path, *, stride: int = 2, max_seconds: float = 8.0) -> dict:
-    """Two videos of ``MeshMimic-<scene>-v0`` and a reward plot.
+DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest"
+"""The committed Walk1 policy bundle (a checkout or an editable install)."""
+VIDEO_SIZE = (320, 240)
+"""Width, height of the demo's videos, pixels."""
+VIDEO_STRIDE = 3
+"""Render every 3rd control step (16.7 fps): software rendering (EGL on llvmpipe) costs about
+0.17 s of CPU a frame here, for the G1's 393 k visual triangles drawn twice (robot and ghost),
+whatever the size."""
 
-    ``<scene>_reference.mp4``: the reference clip replayed kinematically on its terrain (what the
-    policy must learn); ``<scene>_rollout.mp4``: a physics rollout (play mode) of a PD policy that
-    targets the reference joint angles, with the reference as a translucent ghost. Without a trained
-    policy that rollout falls within a second or two: tracking needs a policy (``meshmimic train``).
+
+def _ghost_at_robot(env) -> None:
+    """Draw the reference ghost at the robot's horizontal position (its height and orientation
+    stay the reference's), so that the video compares the poses: a ``-NoStateEst`` policy does not
+    observe its global position and drifts from the reference's path (``drift_m`` in the
+    summary), which would walk the ghost out of the picture."""
+    import mujoco
+
+    from meshmimic_envs.envs.render import GHOST_RGBA, TrackingRenderer
+
+    class _AlignedGhost(TrackingRenderer):
+        def render(self, base) -> np.ndarray:
+            m, scene = base.model, self.renderer.scene
+            ghost = np.array(base.ref.qpos[base.frame], dtype=float)
+            ghost[:2] = base.data.qpos[base.qpos_slice][:2]
+            self.ghost.qpos[base.qpos_slice] = ghost
+            mujoco.mj_kinematics(m, self.ghost)
+            self.renderer.update_scene(base.data, camera=self.camera)
+            first = scene.ngeom
+            mujoco.mjv_addGeoms(
+                m, self.ghost, self.option, self.perturb, mujoco.mjtCatBit.mjCAT_DYNAMIC, scene
+            )
+            for i in range(first, scene.ngeom):
+                g = scene.geoms[i]
+                robot = g.objtype == mujoco.mjtObj.mjOBJ_GEOM and base._geom_is_robot[g.objid]
+                g.rgba[:] = GHOST_RGBA if robot else 0.0
+            return self.renderer.render()
+
+    base = env.unwrapped
+    base._renderer = _AlignedGhost(base)
+
+
+def _fast_rendering(env) -> None:
+    """No multisampling in the offscreen buffer (4x by default): a third of the CPU per frame
+    with software rendering (0.48 -> 0.17 s here). Shadows and reflections are already off."""
+    env.unwrapped.model.vis.quality.offsamples = 0
+
+
+def _say(text: str) -> None:
+    print(f"[demo] {text}", flush=True)
+
+
+def _bar(total: int, desc: str, progress: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", disable=not progress, leave=False)
+
+
+def _write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    import imageio.v2 as imageio
+
+    from meshmimic_envs.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        imageio.mimsave(tmp, frames, fps=fps, format="FFMPEG", codec="libx264", macro_block_size=8)
+
+
+def policy_rollout(
+    bundle_dir: str | os.PathLike,
+    out_dir: Path,
+    *,
+    start_frame: int = 50,
+    seconds: float = 10.0,
+    stride: int = VIDEO_STRIDE,
+    size: tuple[int, int] = VIDEO_SIZE,
+    progress: bool = False,
+) -> dict:
+    """Roll out a policy bundle in its scene's env (play mode: no noise, no randomisation) from the
+    reference state of ``start_frame``, and write ``<scene>_policy.mp4`` (every ``stride``-th
+    control step, the reference as a ghost) and ``<scene>_reward.png``.
+
+    The env is ``MeshMimic-<clip_id>-NoStateEst-v0`` for a bundle without state estimation (the
+    Walk1 bundle), else ``-v0``; its ``policy`` observation is the bundle's input, checked by size.
+    Returns the steps run, whether the robot fell (``terminated``) and the mean reward.
+
+    Raises:
+        InvalidBundle: an unreadable bundle, or one whose input size is not the env's.
     """
     import gymnasium as gym
-    import imageio.v2 as imageio
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     import meshmimic_envs  # noqa: F401  (registers the envs)
-    from meshmimic_envs.robots import g1
+    from meshmimic_envs.deploy.bundle import load_bundle
+    from meshmimic_envs.errors import InvalidBundle
 
-    env = gym.make(
-        f"MeshMimic-{scene}-v0", render_mode="rgb_array", play=True, width=400, height=300
+    bundle = load_bundle(bundle_dir)
+    meta = bundle.metadata
+    scene = meta.clip_id
+    env_id = (
+        f"MeshMimic-{scene}-v0" if meta.state_estimation else f"MeshMimic-{scene}-NoStateEst-v0"
     )
+    width, height = size
+    env = gym.make(env_id, render_mode="rgb_array", play=True, width=width, height=height)
     base = env.unwrapped
-    out_dir.mkdir(parents=True, exist_ok=True)
-    env.reset(seed=0)
-    last = min(base.ref.num_frames, int(max_seconds * base.ref.fps))
-    frames = []
-    for frame in range(0, last, stride):
-        base.set_reference_state(frame)
-        frames.append(env.render())
-    reference = out_dir / f"{scene}_reference.mp4"
-    imageio.mimsave(reference, frames, fps=base.ref.fps / stride)
-
-    env.reset(seed=0, options={"frame": 0})
+    _fast_rendering(env)
+    _ghost_at_robot(env)
+    obs, _ = env.reset(seed=0, options={"frame": start_frame})
+    start_xy = np.array(base.data.qpos[base.qpos_slice][:2])
+    if obs["policy"].shape[-1] != meta.observation_dim:
+        raise InvalidBundle(
+            f"{bundle_dir}: the policy takes {meta.observation_dim} inputs, {env_id} observes "
+            f"{obs['policy'].shape[-1]}"
+        )
+    hz = meta.control_hz
+    steps = min(int(round(seconds * hz)), base.ref.num_frames - 1 - start_frame)
     frames, rewards, terms = [env.render()], [], {}
-    for step in range(last):
-        ref_joint_pos = base.ref.qpos[min(base.frame, base.ref.num_frames - 1), 7:]
-        action = (ref_joint_pos - g1.DEFAULT_JOINT_POS) / g1.ACTION_SCALE
-        _, reward, terminated, truncated, info = env.step(action.astype(np.float32))
-        rewards.append(reward)
-        for k, v in info.items():
-            if k.startswith("reward_"):
-                terms.setdefault(k[7:], []).append(v)
-        if step % stride == 0:
-            frames.append(env.render())
-        if terminated or truncated:
-            break
+    terminated = truncated = False
+    with _bar(steps, f"{scene} policy", progress) as bar:
+        for step in range(steps):
+            obs, reward, terminated, truncated, info = env.step(
+                bundle.act(obs["policy"]).astype(np.float32)
+            )
+            rewards.append(float(reward))
+            for k, v in info.items():
+                if k.startswith("reward_"):
+                    terms.setdefault(k[7:], []).append(v)
+            if step % stride == stride - 1:
+                frames.append(env.render())
+            bar.update()
+            if terminated or truncated:
+                break
+    end_frame = int(base.frame)
+    ref_xy = base.ref.qpos[min(end_frame, base.ref.num_frames - 1), :2]
+    end_xy = base.data.qpos[base.qpos_slice][:2]
+    drift = float(np.linalg.norm(end_xy - ref_xy))
+    walked = float(np.linalg.norm(end_xy - start_xy))
     env.close()
-    rollout = out_dir / f"{scene}_rollout.mp4"
-    imageio.mimsave(rollout, frames, fps=50 / stride)
+    video = out_dir / f"{scene}_policy.mp4"
+    _write_mp4(video, frames, fps=hz / stride)
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    t = np.arange(len(rewards)) / 50.0
+    t = start_frame / hz + np.arange(len(rewards)) / hz
     ax.plot(t, rewards, color="k", lw=2, label="total")
     for k, v in terms.items():
         ax.plot(t, v, lw=0.8, label=k)
-    ax.set_xlabel("time (s)")
+    ax.set_xlabel("reference time (s)")
     ax.set_ylabel("reward per step")
-    ax.set_title(f"MeshMimic-{scene}-v0: PD on reference joints (no policy), play mode")
+    ax.set_title(f"{env_id}: the {Path(bundle_dir).name} policy, play mode", fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    fig.savefig(out_dir / f"{scene}_reward.png", dpi=110)
+    from meshmimic_envs.atomic import atomic_path
+
+    plot = out_dir / f"{scene}_reward.png"
+    with atomic_path(plot) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return {
-        "reference_video": str(reference),
-        "rollout_video": str(rollout),
-        "rollout_steps": len(rewards),
-        "terminated": bool(terminated),
-        "mean_reward": float(np.mean(rewards)),
+        "policy": str(bundle_dir),
+        "env_id": env_id,
+        "policy_video": str(video),
+        "reward_plot": str(plot),
+        "start_frame": int(start_frame),
+        "end_frame": end_frame,
+        "steps": len(rewards),
+        "seconds": round(len(rewards) / hz, 2),
+        "fell": bool(terminated),
+        "walked_m": round(walked, 3),
+        "drift_m": round(drift, 3),
+        "mean_reward": float(np.mean(rewards)) if rewards else float("nan"),
     }
 
 
-def run(out: Path, sequence: int = 0, scene: str = "CB2") -> dict:
+def reference_video(
+    scene: str,
+    out_dir: Path,
+    *,
+    stride: int = VIDEO_STRIDE,
+    max_seconds: float = 8.0,
+    size: tuple[int, int] = VIDEO_SIZE,
+    progress: bool = False,
+) -> dict:
+    """``<scene>_reference.mp4``: the scene's reference clip replayed kinematically on its terrain
+    (every ``stride``-th frame, one renderer), the motion a policy for it must learn."""
+    import gymnasium as gym
+
+    import meshmimic_envs  # noqa: F401  (registers the envs)
+
+    width, height = size
+    env = gym.make(
+        f"MeshMimic-{scene}-v0", render_mode="rgb_array", play=True, width=width, height=height
+    )
+    base = env.unwrapped
+    _fast_rendering(env)
+    env.reset(seed=0)
+    last = min(base.ref.num_frames, int(max_seconds * base.ref.fps))
+    todo = range(0, last, stride)
+    frames = []
+    with _bar(len(todo), f"{scene} reference", progress) as bar:
+        for frame in todo:
+            base.set_reference_state(frame)
+            frames.append(env.render())
+            bar.update()
+    env.close()
+    video = out_dir / f"{scene}_reference.mp4"
+    _write_mp4(video, frames, fps=base.ref.fps / stride)
+    return {"reference_video": str(video), "frames": len(frames), "seconds": last / base.ref.fps}
+
+
+def run(
+    out: Path,
+    sequence: int = 0,
+    scene: str = "CB2",
+    *,
+    policy: str | os.PathLike | None = DEFAULT_POLICY,
+    start_frame: int = 50,
+    seconds: float = 10.0,
+    stride: int = VIDEO_STRIDE,
+    progress: bool = False,
+) -> dict:
+    """The four stages of the module docstring; writes ``demo.json`` and returns its contents."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from meshmimic_envs import assets
 
-    summary = {"assets": {k: str(v) for k, v in assets.fetch_all().items()}}
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0, c0 = time.perf_counter(), time.process_time()
+    stages: dict[str, dict] = {}
+
+    def lap(stage: str) -> None:
+        nonlocal t0, c0
+        t, c = time.perf_counter(), time.process_time()
+        stages[stage] = {"wall_s": round(t - t0, 1), "cpu_s": round(c - c0, 1)}
+        t0, c0 = t, c
+
+    _say("1/4 fetching the pinned assets (G1 model, climbing mocap; cached after the first run)")
+    summary: dict = {"assets": {k: str(v) for k, v in assets.fetch_all().items()}}
+    lap("assets")
+    _say(f"2/4 picturing real climbing sequence {sequence} and the G1 -> climb_and_g1.png")
     summary.update(picture_climb_and_g1(sequence, out / "climb_and_g1.png"))
+    lap("picture")
+    if policy is not None and Path(policy).is_dir():
+        _say(
+            f"3/4 rolling out the trained policy {Path(policy).name} from frame {start_frame} for "
+            f"{seconds:g} s, the reference as a ghost"
+        )
+        summary["policy_rollout"] = r = policy_rollout(
+            policy,
+            out,
+            start_frame=start_frame,
+            seconds=seconds,
+            stride=stride,
+            progress=progress,
+        )
+        state = f"fell at {r['seconds']} s" if r["fell"] else f"up for {r['seconds']} s"
+        _say(f"    {state} (frames {r['start_frame']}-{r['end_frame']}) -> {r['policy_video']}")
+    else:
+        summary["policy_rollout"] = f"skipped: no policy bundle at {policy}"
+        _say(f"3/4 skipped: no policy bundle at {policy}")
+    lap("policy_rollout")
     try:
         from meshmimic_envs.scenes import load_scene
 
         load_scene(scene)
     except Exception as exc:  # scene not built yet, or env package absent
-        summary["rollout"] = f"skipped: {type(exc).__name__}: {exc}"
+        summary["reference"] = f"skipped: {type(exc).__name__}: {exc}"
+        _say(f"4/4 skipped the {scene} reference video: {exc}")
     else:
-        summary["rollout"] = rollout_video(scene, out)
-    (out / "demo.json").write_text(json.dumps(summary, indent=2))
+        _say(f"4/4 replaying the {scene} reference clip on its terrain -> {scene}_reference.mp4")
+        summary["reference"] = reference_video(scene, out, stride=stride, progress=progress)
+    lap("reference")
+    summary["stages"] = stages
+    summary["seconds"] = round(sum(v["wall_s"] for v in stages.values()), 1)
+    summary["cpu_seconds"] = round(sum(v["cpu_s"] for v in stages.values()), 1)
+    from meshmimic_envs.atomic import write_json_atomic
+
+    write_json_atomic(out / "demo.json", summary)
+    _say(f"done in {summary['seconds']} s ({summary['cpu_seconds']} s of CPU): {out}/")
     return summary
 
 
 def _main(args) -> int:
-    print(json.dumps(run(Path(args.out), args.sequence, args.scene), indent=2))
+    from meshmimic_envs.progress import resolve
+
+    summary = run(
+        Path(args.out),
+        args.sequence,
+        args.scene,
+        policy=args.policy,
+        start_frame=args.start_frame,
+        seconds=args.seconds,
+        stride=args.stride,
+        progress=resolve(args.progress),
+    )
+    print(json.dumps(summary, indent=2))
     return 0
 
 
 def register(sub) -> None:
+    from meshmimic_envs.progress import add_progress_flag
+
     p = sub.add_parser(
-        "demo", help="fetch assets, picture real mocap + G1, roll out a scene's env to mp4"
+        "demo",
+        help="roll out the trained Walk1 policy with its reference ghost; picture a climb; mp4s",
     )
-    p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--sequence", type=int, default=0, help="climbing sequence to picture (0-4)")
-    p.add_argument("--scene", default="CB2", help="scene to roll out when built")
+    p.add_argument(
+        "--scene", default="CB2", help="terrain scene whose reference clip is replayed (CB2)"
+    )
+    p.add_argument(
+        "--policy",
+        default=str(DEFAULT_POLICY),
+        help="policy bundle to roll out (default: the committed Walk1 bundle)",
+    )
+    p.add_argument(
+        "--start-frame",
+        type=int,
+        default=50,
+        help="reference frame the rollout starts from (default 50; see the bundle's README)",
+    )
+    p.add_argument("--seconds", type=float, default=10.0, help="rollout length, s (default 10)")
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=VIDEO_STRIDE,
+        help=f"render every N-th step (default {VIDEO_STRIDE}: {50 / VIDEO_STRIDE:.3g} fps)",
+    )
+    add_progress_flag(p)
     p.set_defaults(func=_main)

@@ -1,7 +1,9 @@
-"""The README's main job (``meshmimic demo``): its picture and videos are written and readable."""
+"""The README's main job (``meshmimic demo``): its picture and videos are written and readable, and
+the committed Walk1 policy walks in the env."""
 
 import imageio.v2 as imageio
 import numpy as np
+import pytest
 
 from meshmimic_envs import demo
 
@@ -13,10 +15,19 @@ def test_picture_of_real_climb_and_g1(tmp_path):
     assert out["frames"] == 2423 and 1.4 < out["human_height_m"] < 1.9
 
 
-def test_reference_and_rollout_videos(tmp_path):
-    out = demo.rollout_video("Walk1", tmp_path, stride=10, max_seconds=1.0)
-    for key in ("reference_video", "rollout_video"):
-        frames = imageio.mimread(out[key])
-        assert len(frames) >= 2 and np.asarray(frames[0]).std() > 5
-    assert (tmp_path / "Walk1_reward.png").is_file()
-    assert 1 <= out["rollout_steps"] <= 50 and np.isfinite(out["mean_reward"])
+@pytest.mark.skipif(not demo.DEFAULT_POLICY.is_dir(), reason="no committed Walk1 bundle")
+def test_walk1_policy_rollout_walks(tmp_path):
+    out = demo.policy_rollout(demo.DEFAULT_POLICY, tmp_path, seconds=1.0, stride=10)
+    assert out["env_id"] == "MeshMimic-Walk1-NoStateEst-v0"
+    assert out["steps"] == 50 and not out["fell"] and out["end_frame"] == 100
+    assert 0.8 < out["walked_m"] < 2.0  # Walk1 walks at about 1.25 m/s
+    frames = imageio.mimread(out["policy_video"])
+    assert len(frames) == 6 and np.asarray(frames[0]).std() > 5
+    assert frames[0].shape == (demo.VIDEO_SIZE[1], demo.VIDEO_SIZE[0], 3)
+    assert (tmp_path / "Walk1_reward.png").is_file() and np.isfinite(out["mean_reward"])
+
+
+def test_reference_video(tmp_path):
+    out = demo.reference_video("Walk1", tmp_path, stride=10, max_seconds=1.0)
+    frames = imageio.mimread(out["reference_video"])
+    assert len(frames) == out["frames"] == 5 and np.asarray(frames[0]).std() > 5

@@ -37,8 +37,9 @@ from meshmimic_envs.scenes.scene import scene_folder
 
 
 def _built_ids() -> list[str]:
-    """Registered MeshMimic ids whose scene folder exists (built datasets), at collection time."""
-    built = set(list_scenes())
+    """Registered MeshMimic ids of the canonical scenes that are built, at collection time (a
+    user's own scenes under datasets/ are not the suite's)."""
+    built = set(list_scenes()) & set(CANONICAL_SCENES)
     return [i for i in gym.registry if i.startswith("MeshMimic-") and i.split("-")[1] in built]
 
 

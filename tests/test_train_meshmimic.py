@@ -17,12 +17,12 @@ import pytest
 import meshmimic_envs  # noqa: F401  (registers the ids)
 from meshmimic_envs.envs.registration import register_scene
 from meshmimic_envs.envs.testing import make_test_scene
-from meshmimic_envs.scenes import list_scenes
+from meshmimic_envs.scenes import CANONICAL_SCENES, list_scenes
 from meshmimic_envs.train.config import PPOCfg, TrainCfg
 from meshmimic_envs.train.train import build_model, make_vec_env, train
 
 SCENE = "TrainTestSquat"
-BUILT = list_scenes()
+BUILT = [s for s in list_scenes() if s in CANONICAL_SCENES]  # not a user's own scenes
 
 
 @pytest.fixture(scope="module")

@@ -195,8 +195,10 @@ class Clip:
             if k in data:
                 raise InvalidClip(f"{path}: extra {k!r} collides with a clip field")
             data[k] = np.asarray(v)
+        from meshmimic_envs.npz import savez_deterministic
+
         with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, **data)
+            savez_deterministic(tmp, data)  # same arrays, same bytes (no zip dates)
         return path
 
     @staticmethod

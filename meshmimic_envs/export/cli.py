@@ -47,6 +47,7 @@ def scene_dir(name: str) -> Path:
 def _rollouts(args) -> int:
     from meshmimic_envs.export.clip_dataset import scene_card
     from meshmimic_envs.export.rollouts import export_rollouts
+    from meshmimic_envs.progress import progress_default
 
     env_id = args.env or f"MeshMimic-{args.scene}-v0"
     card, terrain = None, None
@@ -77,7 +78,7 @@ def _rollouts(args) -> int:
         terrain_mesh=terrain,
         mode=_mode(args),
         render=args.video,
-        progress=True,
+        progress=progress_default(),
     )
     return _info_of(root)
 

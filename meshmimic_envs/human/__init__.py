@@ -9,6 +9,7 @@ from meshmimic_envs.human.authored import (  # noqa: F401
     authored_motion,
 )
 from meshmimic_envs.human.bvh import load_bvh, read_bvh  # noqa: F401
+from meshmimic_envs.human.files import MOTION_FORMATS, load_motion_file  # noqa: F401
 from meshmimic_envs.human.mocap import MOCAP53_JOINTS, load_climb, load_mocap_npy  # noqa: F401
 from meshmimic_envs.human.motion import BODY_PARTS, HumanMotion  # noqa: F401
 from meshmimic_envs.human.skeletons import SKELETON_CONVENTIONS, map_body_parts  # noqa: F401

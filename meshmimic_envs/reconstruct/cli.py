@@ -31,7 +31,9 @@ def _reconstruct(args) -> int:
         )
     cfg = ReconstructCfg(**overrides)
     bundle = CaptureBundle.load(args.bundle)
-    motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)
+    from meshmimic_envs.progress import progress_default
+
+    motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode, progress=progress_default())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     motion.save(out / "motion.npz")

@@ -336,7 +336,9 @@ def set_feet(pb: Problem, bundle, valid_idx, tau, s, cfg, feet: dict) -> int:
     return len(pb.ft_frame)
 
 
-def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full"):
+def reconstruct(
+    bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full", progress: bool = False
+):
     """Reconstruct the metric world motion and the terrain of a :class:`CaptureBundle`.
 
     Args:
@@ -344,6 +346,8 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         cfg: weights and settings (default :class:`ReconstructCfg`).
         mode: ``"raw"`` (initial scale from depth ratios, no optimisation), ``"align"`` (alignment
             only) or ``"full"`` (alignment then kinematic-consistency optimisation).
+        progress: show a tqdm bar over the stages (back-projection, alignment, terrain, each
+            refinement round).
 
     Returns:
         ``(motion, terrain, report)``: world joints of every frame (metres, z up), the fitted
@@ -354,6 +358,17 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         InvalidCapture: the bundle has too few valid points to reconstruct from.
     """
     cfg = cfg or ReconstructCfg()
+    from tqdm import tqdm
+
+    rounds = cfg.refine_outer_iters if mode == "full" else 0
+    bar = tqdm(
+        total=3 + rounds, desc="reconstruct", unit="stage", disable=not progress, leave=False
+    )
+
+    def stage_done(name: str) -> None:
+        bar.set_postfix_str(name, refresh=False)
+        bar.update()
+
     timings, t0 = {}, time.perf_counter()
     valid_idx = np.flatnonzero(bundle.frame_valid)
     pb = build_problem(bundle, valid_idx, cfg)
@@ -374,6 +389,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     )
     body_cam = [_every_kth(b, cfg.chamfer_points) for b in body_cam]
     timings["backproject_s"] = time.perf_counter() - t0
+    stage_done("back-projected")
 
     tau, s = np.zeros((len(valid_idx), 3)), s0
     report: dict = {
@@ -387,6 +403,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
     if mode != "raw":
         tau, s = align(pb, body_cam, person_cam, tau, s, cfg, body_visible=body_vis)
     timings["align_s"] = time.perf_counter() - t1
+    stage_done("aligned")
     report["scale_align"] = s
 
     t2 = time.perf_counter()
@@ -416,6 +433,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         pixel_angle=1.0 / float(np.mean(np.diag(bundle.intrinsics)[:2])),
     )
     timings["terrain_s"] = time.perf_counter() - t2
+    stage_done("terrain fitted")
     pb.sdf, pb.sdf_scale = (terrain.sdf if tsdf is None else tsdf.query), s
     pb.sdf_grid = None if tsdf is None else GridSdf(tsdf)
 
@@ -429,6 +447,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         s_align = s
         for k in range(cfg.refine_outer_iters):
             tau, s = minimize(tau, s, pb, cfg, iters=cfg.lbfgs_iters)
+            stage_done(f"refined {k + 1}/{cfg.refine_outer_iters}")
             if k + 1 < cfg.refine_outer_iters:
                 set_chamfer(
                     pb,
@@ -440,6 +459,7 @@ def reconstruct(bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full
         if abs(s / s_align - 1) > 1e-9:  # the scene follows the refined scale
             terrain = scaled_terrain(terrain, s / s_align)
     timings["refine_s"] = time.perf_counter() - t3
+    bar.close()
     report["scale"] = s
 
     joints_w = world_of(bundle.joints_cam[valid_idx], tau, s, bundle.cam_to_world[valid_idx])

@@ -4,7 +4,8 @@ JSON.
     meshmimic retarget --motion FILE --terrain FILE [FILE ...] --out clip.npz [--frames A:B] [--fps
     30]
 
-``--motion``: a HumanMotion ``.npz`` or a 53-joint mocap ``.npy`` (120 Hz); ``--terrain``: a terrain
+``--motion``: a BVH, a 53-joint mocap ``.npy`` (120 Hz) or a HumanMotion ``.npz`` (the formats of
+``build-scene --motion``); ``--terrain``: a terrain
 folder / ``primitives.json`` (``Terrain.save``) or one or more mesh files (the climbing sequences'
 box OBJs). Writes the clip, ``<name>.metrics.json`` and the resolved configuration
 ``<name>.config.json`` beside it.
@@ -13,6 +14,7 @@ box OBJs). Writes the clip, ``<name>.metrics.json`` and the resolved configurati
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from meshmimic_envs.atomic import write_json_atomic
@@ -37,9 +39,11 @@ def parse_frames(text: str | None) -> tuple[int, int | None] | None:
 
 
 def load_motion(path: str):
-    from meshmimic_envs.human import HumanMotion, load_mocap_npy
+    """Every format ``build-scene --motion`` reads: ``.bvh``, 53-joint mocap ``.npy``,
+    HumanMotion ``.npz`` (:func:`~meshmimic_envs.human.files.load_motion_file`)."""
+    from meshmimic_envs.human.files import load_motion_file
 
-    return load_mocap_npy(path) if str(path).endswith(".npy") else HumanMotion.load(path)
+    return load_motion_file(path)
 
 
 def load_terrain(paths: list[str]):
@@ -51,12 +55,16 @@ def load_terrain(paths: list[str]):
 
 
 def _run(args) -> int:
+    from meshmimic_envs.progress import resolve as resolve_progress
     from meshmimic_envs.retarget import RetargetCfg
     from meshmimic_envs.retarget.augment import retarget_augmented
     from meshmimic_envs.retarget.retarget import retarget_detailed
 
     cfg = RetargetCfg(
-        solve_fps=args.fps, clip_fps=args.clip_fps, solver=args.solver, progress=args.progress
+        solve_fps=args.fps,
+        clip_fps=args.clip_fps,
+        solver=args.solver,
+        progress=resolve_progress(args.progress),
     )
     motion = load_motion(args.motion)
     terrain = load_terrain(args.terrain)
@@ -89,15 +97,21 @@ def _run(args) -> int:
         {"command": "retarget", "args": vars(args) | {"func": None}, "cfg": cfg.to_dict()},
     )
     print(json.dumps(metrics, indent=2))
+    for name, why in metrics.get("not_measured", {}).items():
+        print(f"meshmimic retarget: warning: {name} not measured: {why}", file=sys.stderr)
     return 0
 
 
 def register(sub) -> None:
+    from meshmimic_envs.progress import add_progress_flag
+
     p = sub.add_parser(
         "retarget", help="retarget a human motion onto the G1 on a terrain (interaction mesh + SQP)"
     )
     p.add_argument(
-        "--motion", required=True, help="HumanMotion .npz or 53-joint mocap .npy (120 Hz)"
+        "--motion",
+        required=True,
+        help="human motion: .bvh, 53-joint mocap .npy (120 Hz) or HumanMotion .npz",
     )
     p.add_argument(
         "--terrain",
@@ -125,5 +139,5 @@ def register(sub) -> None:
     p.add_argument(
         "--augment-height", type=float, default=None, help="new top height of that box, m"
     )
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    add_progress_flag(p)
     p.set_defaults(func=_run)

@@ -20,6 +20,10 @@ contacts.
 - velocity-limit violations: fraction of frame transitions with ``|dq/dt| > v_max``, and the largest
   ratio;
 - seconds per frame of the solve (given by the caller).
+
+A metric with nothing to measure (contact preservation without human contacts, foot sliding without
+a foot contact step) is ``None``, and ``not_measured`` names it with the reason: a ratio over no
+cases is not a perfect score.
 """
 
 from __future__ import annotations
@@ -95,6 +99,16 @@ def retarget_metrics(
     excess = np.maximum(lim[:, 0] - qj, qj - lim[:, 1]).max(axis=1)
     vel = np.abs(np.diff(qj, axis=0)) * fps
     vel_ratio = (vel / kin.velocity_limits).max(axis=1) if len(vel) else np.zeros(0)
+    feet, hands = hc[:, :2], hc[:, 2:]
+    not_measured = {}
+    if not hc.any():
+        not_measured["contact_preservation"] = "the human motion has no contacts to preserve"
+    if not feet.any():
+        not_measured["contact_preservation_feet"] = "the human feet touch nothing"
+    if not hands.any():
+        not_measured["contact_preservation_hands"] = "the human hands touch nothing"
+    if not len(speeds):
+        not_measured["foot_sliding"] = "no step with a human foot in contact at both frames"
     return {
         "frames": int(len(qpos)),
         "fps": float(fps),
@@ -102,16 +116,16 @@ def retarget_metrics(
         "penetration_mean_m": float(depth.mean()),
         "penetration_frames_over_1cm": float(np.mean(depth > PENETRATION_DEPTH)),
         "foot_contact_steps": int(foot_c.sum()),
-        "foot_sliding_fraction": float(np.mean(speeds > SLIDING_SPEED)) if len(speeds) else 0.0,
-        "foot_sliding_mean_speed_mps": float(speeds.mean()) if len(speeds) else 0.0,
+        "foot_sliding_fraction": float(np.mean(speeds > SLIDING_SPEED)) if len(speeds) else None,
+        "foot_sliding_mean_speed_mps": float(speeds.mean()) if len(speeds) else None,
         "human_contacts": int(hc.sum()),
-        "contact_preservation": float(kept.mean()) if len(kept) else 1.0,
-        "contact_preservation_feet": float(np.mean(reproduced[:, :2][hc[:, :2]]))
-        if hc[:, :2].any()
-        else 1.0,
-        "contact_preservation_hands": float(np.mean(reproduced[:, 2:][hc[:, 2:]]))
-        if hc[:, 2:].any()
-        else 1.0,
+        "contact_preservation": float(kept.mean()) if len(kept) else None,
+        "contact_preservation_feet": float(np.mean(reproduced[:, :2][feet]))
+        if feet.any()
+        else None,
+        "contact_preservation_hands": float(np.mean(reproduced[:, 2:][hands]))
+        if hands.any()
+        else None,
         "joint_limit_violation_frames": float(np.mean(excess > 1e-6)),
         "joint_limit_violation_max_rad": float(max(excess.max(), 0.0)),
         "velocity_limit_violation_frames": float(np.mean(vel_ratio > 1.0))
@@ -119,4 +133,5 @@ def retarget_metrics(
         else 0.0,
         "velocity_limit_max_ratio": float(vel_ratio.max()) if len(vel_ratio) else 0.0,
         "seconds_per_frame": None if seconds_per_frame is None else float(seconds_per_frame),
+        "not_measured": not_measured,
     }

@@ -2,19 +2,23 @@
 ``datasets/<Scene>/``.
 
 Deterministic: every random choice is seeded by the recipe, so ``meshmimic build-scene <Scene>``
-rebuilds the committed scene exactly (same clip arrays, same terrain).
+rebuilds the committed scene byte for byte (with the same library versions): the clip is written
+with fixed zip dates (:func:`meshmimic_envs.npz.savez_deterministic`), the card holds no timings
+(they are printed) and no machine's paths (files under the asset cache or the CMU folder are
+written as ``$MESHMIMIC_CACHE/...`` and ``$MESHMIMIC_CMU_DIR/...``).
 """
 
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
-from meshmimic_envs.errors import InvalidConfig, InvalidMotion
+from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.scenes.recipes import MotionSource, SceneRecipe, TerrainSource, scene_recipe
 
 
@@ -26,20 +30,9 @@ def _window(motion, seconds):
 
 
 def _load_file_motion(path: str):
-    from meshmimic_envs.human import HumanMotion, load_mocap_npy
-    from meshmimic_envs.human.bvh import load_bvh
+    from meshmimic_envs.human.files import load_motion_file
 
-    suffix = Path(path).suffix.lower()
-    if suffix == ".bvh":
-        return load_bvh(path)
-    if suffix == ".npy":
-        return load_mocap_npy(path)
-    if suffix == ".npz":
-        return HumanMotion.load(path)
-    raise InvalidMotion(
-        f"{path}: unknown motion format {suffix!r}; valid: .bvh, .npy (53-joint mocap), "
-        ".npz (HumanMotion.save)"
-    )
+    return load_motion_file(path)
 
 
 def source_motion_and_terrain(recipe: SceneRecipe, work_dir: Path | None = None):
@@ -177,11 +170,12 @@ def retarget_recipe(recipe: SceneRecipe, motion, terrain):
 
     Returns the :class:`RetargetResult`, the terrain the robot moves on, and the resolved config.
     """
+    from meshmimic_envs.progress import progress_default
     from meshmimic_envs.retarget import RetargetCfg, retarget_detailed
 
     # Scenes solve at the 50 Hz control rate, so the shipped clip is the solved one (no interpolated
     # frames that cut a box edge); the 30 Hz solve rate is the peer benchmark's setting.
-    cfg = RetargetCfg(**{"progress": True, "solve_fps": 50.0, **recipe.retarget})
+    cfg = RetargetCfg(**{"progress": progress_default(), "solve_fps": 50.0, **recipe.retarget})
     if len(recipe.terrain.resize) == 1:
         from meshmimic_envs.retarget.augment import retarget_augmented
 
@@ -241,6 +235,8 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     result, terrain, cfg = retarget_recipe(recipe, motion, terrain)
     clip = replace(result.clip, terrain_id=recipe.name, source=recipe.source)
     metrics = result.clip_metrics(terrain)
+    seconds_per_frame = metrics.pop("seconds_per_frame", None)
+    terrain = replace(terrain, metadata=portable_paths(terrain.metadata))
     build_s = time.perf_counter() - t0
     command = (
         f"meshmimic build-scene {recipe.name}"
@@ -262,8 +258,7 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
             "command": command,
             "package_version": meshmimic_envs.__version__,
             "recipe": json.loads(json.dumps(asdict(recipe))),
-            "retarget_cfg": cfg.to_dict(),
-            "seconds": round(build_s, 2),
+            "retarget_cfg": {k: v for k, v in cfg.to_dict().items() if k != "progress"},
         },
         "clip": {
             "frames": clip.num_frames,
@@ -277,7 +272,7 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
             "bounds_m": np.round(terrain.bounds(), 3).tolist(),
         },
         "metrics": _jsonable(metrics),
-        "build_report": _jsonable(report),
+        "build_report": _without_timings(_jsonable(report)),
     }
     if "motion_edits" in report:  # which seconds of the clip are captured, authored or edited
         card["motion_parts"] = _jsonable(report["motion_edits"]["motion_parts"])
@@ -291,7 +286,52 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     compose_scene(terrain, robot=False, collision_dir=folder / "collision")
 
     register_scene(recipe.name, scene_dir=folder)  # gymnasium.make("MeshMimic-X-v0") works at once
+    spf = "" if seconds_per_frame is None else f", {seconds_per_frame:.3f} s per retarget frame"
+    print(f"built {recipe.name} in {build_s:.1f} s{spf}: {folder}", file=sys.stderr, flush=True)
     return folder
+
+
+TIMING_KEYS = frozenset({"timings", "seconds_per_frame"})
+"""Keys of a build report that hold wall-clock times: left out of the card (a rebuild would
+rewrite it)."""
+
+
+def _without_timings(obj):
+    if isinstance(obj, dict):
+        return {k: _without_timings(v) for k, v in obj.items() if k not in TIMING_KEYS}
+    if isinstance(obj, list):
+        return [_without_timings(v) for v in obj]
+    return obj
+
+
+def portable_paths(obj):
+    """``obj`` (JSON-like) with every string path under the asset cache written as
+    ``$MESHMIMIC_CACHE/<relative>`` and under the CMU folder as ``$MESHMIMIC_CMU_DIR/<relative>``
+    (a committed file names no machine's folders)."""
+    import os
+
+    from meshmimic_envs.assets import cache_dir, cmu_dir
+    from meshmimic_envs.errors import AssetUnavailable
+
+    named = [(cache_dir(), "$MESHMIMIC_CACHE")]
+    try:
+        named.append((cmu_dir(), "$MESHMIMIC_CMU_DIR"))
+    except AssetUnavailable:
+        pass
+    roots = [(str(p), n) for folder, n in named for p in dict.fromkeys((folder, folder.resolve()))]
+
+    def fix(value):
+        if isinstance(value, dict):
+            return {k: fix(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return type(value)(fix(v) for v in value)
+        if isinstance(value, str):
+            for root, name in roots:
+                if value.startswith(root + os.sep):
+                    return name + "/" + Path(value).relative_to(root).as_posix()
+        return value
+
+    return fix(obj)
 
 
 def _jsonable(obj):

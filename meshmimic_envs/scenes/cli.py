@@ -33,7 +33,26 @@ def _build(args) -> int:
                 {"scene": card["name"], "folder": str(folder), "metrics": card["metrics"]}, indent=2
             )
         )
+    _say_how_to_register(args.out)
     return 0
+
+
+def _say_how_to_register(out) -> None:
+    """A scene built outside the datasets folder is found by name only with $MESHMIMIC_DATASETS."""
+    import sys
+    from pathlib import Path
+
+    from meshmimic_envs.scenes.scene import DATASETS_ENV, datasets_root
+
+    if out is None or Path(out).resolve() == datasets_root().resolve():
+        return
+    root = Path(out).resolve()
+    print(
+        f"meshmimic build-scene: the scene is in {root}, outside the datasets folder "
+        f"({datasets_root()}): set {DATASETS_ENV}={root} for gymnasium.make('MeshMimic-<name>-v0') "
+        f"and the other commands to find it by name",
+        file=sys.stderr,
+    )
 
 
 def register(sub) -> None:

@@ -93,6 +93,18 @@ def _apply_overrides(cfg, overrides: list[str]):
     return cfg
 
 
+def _progress_bar_default() -> bool:
+    """SB3's progress bar on a terminal, off in CI or when piped
+    (:func:`meshmimic_envs.progress.progress_default`); it needs ``rich`` (the train extra)."""
+    from meshmimic_envs.progress import progress_default
+
+    if not progress_default():
+        return False
+    import importlib.util
+
+    return importlib.util.find_spec("rich") is not None
+
+
 def _train_cfg(args, **fixed):
     from meshmimic_envs.train.config import TrainCfg, validate_train_cfg
 
@@ -113,6 +125,7 @@ def _train_cfg(args, **fixed):
     )
     if args.no_video:
         kw["video"] = False
+    kw["progress_bar"] = _progress_bar_default()  # --set progress_bar=... still wins
     cfg = _apply_overrides(TrainCfg(**kw), args.overrides)
     validate_train_cfg(cfg)
     return cfg
