@@ -69,7 +69,9 @@ def test_wrong_flag_prints_the_subcommand_usage(capsys):
         cli.main(["clip", "info", "x.npz", "--bogus"])
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "usage: meshmimic clip info" in err and "unrecognized arguments: --bogus" in err
+    # the sub-command's own parser reports it (its usage, or its one-line error), not the top level
+    assert "meshmimic clip info" in err and "unrecognized arguments: --bogus" in err
+    assert "usage: meshmimic [-h]" not in err
 
 
 def test_unknown_command_lists_all(capsys):

@@ -135,6 +135,6 @@ def test_jb2_rebuild_is_byte_identical(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", ["CB2", "Walk1", "JB1", "SV1"])
+@pytest.mark.parametrize("scene", [s for s in CANONICAL_SCENES if s != "JB2"])
 def test_rebuild_is_byte_identical(scene, tmp_path):
     _rebuild_and_compare(scene, tmp_path)

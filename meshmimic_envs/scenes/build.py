@@ -161,7 +161,9 @@ def _reconstructed(recipe: SceneRecipe, work_dir: Path | None):
         noise=m.params.get("noise", "medium"),
         seed=int(m.params.get("seed", 0)),
     )
-    motion, terrain, report = reconstruct(bundle, ReconstructCfg())
+    from meshmimic_envs.progress import progress_default
+
+    motion, terrain, report = reconstruct(bundle, ReconstructCfg(), progress=progress_default())
     return motion, replace(terrain, name=recipe.name), {"reconstruction": report}
 
 
