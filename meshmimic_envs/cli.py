@@ -64,6 +64,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "meshmimic_envs.export.cli",
         "write LeRobot v3.0 datasets (rollouts, reference clips) without the hub",
     ),
+    "view": (
+        "meshmimic_envs.view.cli",
+        "see a scene, its clip and policy rollouts in the browser (needs the [view] extra)",
+    ),
     "demo": (
         "meshmimic_envs.demo",
         "roll out the trained Walk1 policy with its reference ghost; picture a climb; mp4s",
