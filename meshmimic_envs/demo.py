@@ -231,16 +231,15 @@ def policy_rollout(
 
     import meshmimic_envs  # noqa: F401  (registers the envs)
     from meshmimic_envs.deploy.bundle import load_bundle
+    from meshmimic_envs.envs.registration import env_id
     from meshmimic_envs.errors import InvalidBundle
 
     bundle = load_bundle(bundle_dir)
     meta = bundle.metadata
     scene = meta.clip_id
-    env_id = (
-        f"MeshMimic-{scene}-v0" if meta.state_estimation else f"MeshMimic-{scene}-NoStateEst-v0"
-    )
+    env_name = env_id(scene, state_estimation=meta.state_estimation)
     width, height = size
-    env = gym.make(env_id, render_mode="rgb_array", play=True, width=width, height=height)
+    env = gym.make(env_name, render_mode="rgb_array", play=True, width=width, height=height)
     base = env.unwrapped
     _fast_rendering(env)
     _ghost_at_robot(env)
@@ -248,7 +247,7 @@ def policy_rollout(
     start_xy = np.array(base.data.qpos[base.qpos_slice][:2])
     if obs["policy"].shape[-1] != meta.observation_dim:
         raise InvalidBundle(
-            f"{bundle_dir}: the policy takes {meta.observation_dim} inputs, {env_id} observes "
+            f"{bundle_dir}: the policy takes {meta.observation_dim} inputs, {env_name} observes "
             f"{obs['policy'].shape[-1]}"
         )
     hz = meta.control_hz
@@ -284,7 +283,7 @@ def policy_rollout(
         ax.plot(t, v, lw=0.8, label=k)
     ax.set_xlabel("reference time (s)")
     ax.set_ylabel("reward per step")
-    ax.set_title(f"{env_id}: the {Path(bundle_dir).name} policy, play mode", fontsize=9)
+    ax.set_title(f"{env_name}: the {Path(bundle_dir).name} policy, play mode", fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     from meshmimic_envs.atomic import atomic_path
@@ -295,7 +294,7 @@ def policy_rollout(
     plt.close(fig)
     return {
         "policy": str(bundle_dir),
-        "env_id": env_id,
+        "env_id": env_name,
         "policy_video": str(video),
         "reward_plot": str(plot),
         "start_frame": int(start_frame),
@@ -323,11 +322,10 @@ def reference_video(
     import gymnasium as gym
 
     import meshmimic_envs  # noqa: F401  (registers the envs)
+    from meshmimic_envs.envs.registration import env_id
 
     width, height = size
-    env = gym.make(
-        f"MeshMimic-{scene}-v0", render_mode="rgb_array", play=True, width=width, height=height
-    )
+    env = gym.make(env_id(scene), render_mode="rgb_array", play=True, width=width, height=height)
     base = env.unwrapped
     _fast_rendering(env)
     env.reset(seed=0)
