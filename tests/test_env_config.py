@@ -236,3 +236,29 @@ def test_max_episode_steps_is_the_clip_length_and_agrees_with_the_env(scene):
     assert [r[3] for r in results] == [False, False, True] and not any(r[2] for r in results)
     assert results[-1][4]["termination_time_out"]
     env.close()
+
+
+def test_train_cfg_records_and_migrates_the_env_config(tmp_path):
+    from meshmimic_envs.train.config import TrainCfg, env_record, run_env_cfgs
+    from meshmimic_envs.train.evaluate import run_play_env_cfgs
+
+    cfg = TrainCfg(scenes=("Walk1",), state_estimation=False, env_kwargs={"gentle": True})
+    (rec,) = env_record(cfg)
+    assert rec == resolve_cfg(scene="Walk1", state_estimation=False, gentle=True).to_dict()
+    # an old command line: the variant id becomes the current id plus its presets
+    old = TrainCfg(env_id="MeshMimic-Walk1-GentleResidual-NoStateEst-v0", scenes=("Walk1",))
+    assert old.env_id == "MeshMimic-Walk1-NoStateEst-v0"
+    assert old.env_kwargs == {"gentle": True, "action_offset": "reference"}
+    (migrated,) = run_env_cfgs(
+        {"train": {"env_id": "MeshMimic-Walk1-GentleResidual-NoStateEst-v0"}}
+    )
+    assert migrated.action_offset == "reference" and not migrated.state_estimation
+    # eval reads the recorded config, not the registry: an id nobody registered does not matter
+    run = tmp_path / "run"
+    run.mkdir()
+    record = {"train": {"env_id": "Nobody-Registered-This-v0"}, "env": [rec]}
+    (run / "config.json").write_text(json.dumps(record))
+    (back,) = run_play_env_cfgs(run)
+    assert back.to_dict() == rec
+    (other,) = run_play_env_cfgs(run, scene="CB2")
+    assert other.scene == "CB2" and other.sampling == back.sampling
