@@ -306,4 +306,5 @@ def test_cli_deploy_walk1_bundle_runs_the_policy_with_its_defaults(tmp_path):
     assert summary["final_state"] == "run" and summary["safety_events"] == []
     assert summary["policy_steps"] >= 99 and summary["time_up_s"] >= 1.98
     assert summary["flags"]["sync"] == "lockstep" and summary["flags"]["start_frame"] == 50
+    assert summary["dds"]["lockstep_sync_losses"] == 0
     assert "deploy flags not given" in proc.stderr and "deploy.json" in proc.stderr

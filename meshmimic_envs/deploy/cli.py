@@ -268,6 +268,8 @@ def _deploy(args) -> int:
         "states_received": backend.states_received,
         "bad_state_crc": backend.bad_state_crc,
     }
+    if hasattr(backend, "sync_losses"):  # lockstep: waits for the simulator that timed out
+        summary["dds"]["lockstep_sync_losses"] = backend.sync_losses
     summary["flags"] = {k: list(v) if isinstance(v, tuple) else v for k, v in f.items()}
     if record is not None:
         summary["sim"] = record
