@@ -49,6 +49,7 @@ def _rollouts(args) -> int:
     from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.export.clip_dataset import scene_card
     from meshmimic_envs.export.rollouts import export_rollouts
+    from meshmimic_envs.progress import progress_default
 
     env_id = args.env or scene_env_id(args.scene)
     card, terrain = None, None
@@ -79,7 +80,7 @@ def _rollouts(args) -> int:
         terrain_mesh=terrain,
         mode=_mode(args),
         render=args.video,
-        progress=True,
+        progress=progress_default(),
     )
     return _info_of(root)
 
