@@ -66,3 +66,8 @@ class InvalidDataset(MeshMimicError):
 
 class InvalidConfig(MeshMimicError):
     """A configuration value is out of range or of the wrong kind."""
+
+
+class InvalidOutput(MeshMimicError):
+    """An output path cannot be written as asked: a folder where a file is expected (or the
+    reverse), a parent that is a file, or no permission."""

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import json
 
+from meshmimic_envs.argtypes import SEED, number, out_path, positive_int
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
+
+MAX_IMAGE_SIDE = 4096
+"""Largest image width or height, pixels."""
 
 
 def parse_frames(text: str | None) -> tuple[int, int] | None:
@@ -20,22 +24,42 @@ def parse_frames(text: str | None) -> tuple[int, int] | None:
     return a, b
 
 
+CLIMB_SEQUENCES = 5
+"""The climbing sequences of holosoma-retargeting 0.1.0: climb/0 .. climb/4."""
+
+
 def parse_sequence(text: str) -> int:
-    """``"climb/N"`` -> ``N``."""
+    """``"climb/N"`` -> ``N`` (0 <= N < 5)."""
     kind, _, num = text.partition("/")
-    if kind != "climb" or not num.isdigit():
-        raise NameNotFound("sequence", text, [f"climb/{i}" for i in range(5)])
+    if kind != "climb" or not num.isdigit() or int(num) >= CLIMB_SEQUENCES:
+        raise NameNotFound(
+            "sequence", text, [f"climb/{i}" for i in range(CLIMB_SEQUENCES)], "--sequence"
+        )
     return int(num)
 
 
 def _synth(args) -> int:
+    from meshmimic_envs.atomic import atomic_dir, write_text_atomic
     from meshmimic_envs.capture.bundle import save_truth
     from meshmimic_envs.capture.synthetic import CameraCfg, climb_capture
+    from meshmimic_envs.human.mocap import load_climb
 
+    sequence, frames = parse_sequence(args.sequence), parse_frames(args.frames)
+    out = args.out
+    if out.is_dir() and any(out.iterdir()) and not (out / "bundle.json").is_file():
+        # the bundle replaces --out as a whole: never a folder that is not a capture bundle
+        raise InvalidConfig(f"--out {out}: exists and is not a capture bundle; give a new folder")
+    if frames is not None:
+        total = load_climb(sequence).num_frames
+        if frames[1] > total:
+            raise InvalidConfig(
+                f"--frames {args.frames}: climb/{sequence} has {total} mocap frames; B must be "
+                f"<= {total}"
+            )
     cam = CameraCfg(width=args.width, height=args.height)
     bundle, motion, terrain, truth = climb_capture(
-        parse_sequence(args.sequence),
-        frames=parse_frames(args.frames),
+        sequence,
+        frames=frames,
         fps=args.fps,
         noise=args.noise,
         scale=args.scale,
@@ -43,16 +67,11 @@ def _synth(args) -> int:
         cam=cam,
         rgb=args.rgb,
     )
-    bundle.save(args.out)
-    save_truth(
-        args.out,
-        motion=motion,
-        terrain_mesh=terrain.mesh(),
-        scale=truth["scale"],
-        cam_to_world=truth["cam_to_world"],
-        ray_error=truth["ray_error"],
-        terrain=terrain,
-    )
+    if bundle.num_frames < 2:
+        raise InvalidConfig(
+            f"--frames {args.frames} at --fps {args.fps:g}: {bundle.num_frames} video frame(s); "
+            "a capture needs at least 2"
+        )
     summary = {
         "out": str(args.out),
         "frames": bundle.num_frames,
@@ -60,13 +79,23 @@ def _synth(args) -> int:
         "scale_m_per_unit": truth["scale"],
         "command": vars(args) | {"func": None},
     }
-    (args.out / "synth_config.json").write_text(json.dumps(summary, indent=1, default=str))
+    with atomic_dir(args.out) as tmp:  # the bundle appears whole, truth included, or not at all
+        bundle.save(tmp)
+        save_truth(
+            tmp,
+            motion=motion,
+            terrain_mesh=terrain.mesh(),
+            scale=truth["scale"],
+            cam_to_world=truth["cam_to_world"],
+            ray_error=truth["ray_error"],
+            terrain=terrain,
+        )
+        write_text_atomic(tmp / "synth_config.json", json.dumps(summary, indent=1, default=str))
     print(json.dumps({k: v for k, v in summary.items() if k != "command"}))
     return 0
 
 
 def register(sub) -> None:
-    from pathlib import Path
 
     p = sub.add_parser("capture", help="capture bundles (synthetic monocular captures)")
     s = p.add_subparsers(dest="capture_command", metavar="ACTION", required=True)
@@ -74,17 +103,23 @@ def register(sub) -> None:
         "synth", help="render a synthetic capture bundle of a climbing sequence, with truth"
     )
     q.add_argument("--sequence", required=True, help="climb/N with N in 0..4")
-    q.add_argument("--out", required=True, type=Path, help="bundle folder to write")
+    q.add_argument("--out", required=True, type=out_path(file=False), help="bundle folder to write")
     q.add_argument("--frames", default=None, help="A:B mocap frames (120 Hz) to use (default: all)")
-    q.add_argument("--fps", type=float, default=30.0, help="video frame rate, Hz (default 30)")
     q.add_argument(
-        "--scale",
-        type=float,
-        default=None,
-        help="unknown depth scale k, scene units per metre (default: drawn from U(0.6, 1.6))",
+        "--fps",
+        type=number(float, low=0.0, low_open=True, high=120.0),
+        default=30.0,
+        help="video frame rate, Hz, in (0, 120] (the mocap's rate) (default 30)",
     )
     q.add_argument(
-        "--seed", type=int, default=0, help="seed of the camera path and the corruptions"
+        "--scale",
+        type=number(float, low=0.0, low_open=True, high=1e3),
+        default=None,
+        help="unknown depth scale k, scene units per metre, in (0, 1000] (default: drawn from "
+        "U(0.6, 1.6))",
+    )
+    q.add_argument(
+        "--seed", type=SEED, default=0, help="seed of the camera path and the corruptions"
     )
     q.add_argument(
         "--noise",
@@ -92,7 +127,8 @@ def register(sub) -> None:
         choices=("none", "low", "medium", "high"),
         help="corruption preset (default medium)",
     )
-    q.add_argument("--width", type=int, default=320, help="image width, pixels (default 320)")
-    q.add_argument("--height", type=int, default=240, help="image height, pixels (default 240)")
+    side = positive_int(MAX_IMAGE_SIDE)
+    q.add_argument("--width", type=side, default=320, help="image width, pixels (default 320)")
+    q.add_argument("--height", type=side, default=240, help="image height, pixels (default 240)")
     q.add_argument("--rgb", action="store_true", help="also render colour images")
     q.set_defaults(func=_synth)

@@ -6,6 +6,11 @@ import json
 
 import numpy as np
 
+from meshmimic_envs.argtypes import number, out_path
+
+FPS = number(float, low=0.0, low_open=True, high=1000.0)
+"""A clip frame rate, Hz: (0, 1000]."""
+
 
 def clip_summary(clip) -> dict:
     """A JSON-able summary of a clip: frames, duration, names, ranges and contact fractions."""
@@ -80,14 +85,14 @@ def register(sub) -> None:
     i.set_defaults(func=_info)
     r = s.add_parser("resample", help="resample a clip to another frame rate (slerp for rotations)")
     r.add_argument("file")
-    r.add_argument("--fps", type=float, default=50.0, help="target frame rate, Hz")
-    r.add_argument("--out", required=True)
+    r.add_argument("--fps", type=FPS, default=50.0, help="target frame rate, Hz, in (0, 1000]")
+    r.add_argument("--out", required=True, type=out_path(), help="clip .npz to write")
     r.set_defaults(func=_resample)
     t = s.add_parser("to-mjlab", help="export to an mjlab/BeyondMimic motion.npz")
     t.add_argument("file")
-    t.add_argument("--out", required=True)
+    t.add_argument("--out", required=True, type=out_path(), help="motion .npz to write")
     t.set_defaults(func=_to_mjlab)
     f = s.add_parser("from-mjlab", help="import an mjlab/BeyondMimic motion.npz of the G1")
     f.add_argument("file")
-    f.add_argument("--out", required=True)
+    f.add_argument("--out", required=True, type=out_path(), help="clip .npz to write")
     f.set_defaults(func=_from_mjlab)

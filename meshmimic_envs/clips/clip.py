@@ -21,6 +21,7 @@ Keys are the BeyondMimic/mjlab motion keys, so a clip trains in those stacks too
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -31,6 +32,14 @@ from meshmimic_envs.atomic import atomic_path
 from meshmimic_envs.errors import InvalidClip, MeshMimicError, NameNotFound
 
 SCHEMA_VERSION = 1
+
+MAX_FPS = 1000.0
+"""Highest clip frame rate accepted, Hz (the physics runs at 200 Hz; more is a unit mistake)."""
+CONTROL_HZ = 50.0
+"""The env's control rate, Hz: a clip must span at least one control step (two frames, 1/50 s)."""
+JOINT_LIMIT_MARGIN = 0.2
+"""rad beyond the G1's joint limits at which a clip is physically impossible, not just imprecise
+(retargeted clips stay within 1e-3 rad; the joint stops are hard)."""
 
 _ARRAYS = (
     "joint_pos",
@@ -100,9 +109,18 @@ class Clip:
         return np.array([self.body_index(n) for n in names], dtype=int)
 
     def validate(
-        self, *, joint_limits: np.ndarray | None = None, where: str = "clip", tol: float = 1e-3
+        self,
+        *,
+        joint_limits: np.ndarray | None = None,
+        where: str = "clip",
+        tol: float = 1e-3,
+        robot: bool = True,
     ) -> Clip:
         """Check shapes, finite values, unit quaternions, fps and (optionally) joint limits.
+
+        With ``robot`` (the default) the clip must also be a possible G1 motion: the G1's 29 joint
+        names in model order, every joint position within its limits plus
+        :data:`JOINT_LIMIT_MARGIN`, and at least one control step long (2 frames and 1/50 s).
 
         Args:
             joint_limits: ``(29, 2)`` rad; positions outside by more than ``tol`` rad are an error.
@@ -112,8 +130,8 @@ class Clip:
         Raises:
             InvalidClip: naming the field and the expected shape or range.
         """
-        if not (np.isfinite(self.fps) and self.fps > 0):
-            raise InvalidClip(f"{where}: fps must be > 0, got {self.fps}")
+        if not (np.isfinite(self.fps) and 0 < self.fps <= MAX_FPS):
+            raise InvalidClip(f"{where}: fps must be in (0, {MAX_FPS:g}] Hz, got {self.fps}")
         t, nj, nb, nc = (
             self.num_frames,
             len(self.joint_names),
@@ -122,6 +140,11 @@ class Clip:
         )
         if t < 1:
             raise InvalidClip(f"{where}: joint_pos has no frames")
+        for name in _ARRAYS:
+            if getattr(self, name).ndim < 2:
+                raise InvalidClip(
+                    f"{where}: {name} has shape {getattr(self, name).shape}, expected (T, ...)"
+                )
         expected = {
             "joint_pos": (t, nj),
             "joint_vel": (t, nj),
@@ -150,6 +173,8 @@ class Clip:
             )
         if len(set(self.joint_names)) != nj or len(set(self.body_names)) != nb:
             raise InvalidClip(f"{where}: joint_names or body_names has duplicates")
+        if robot:
+            self._validate_g1(where)
         if joint_limits is not None:
             lim = np.asarray(joint_limits)
             if lim.shape != (nj, 2):
@@ -166,6 +191,33 @@ class Clip:
                 )
         return self
 
+    def _validate_g1(self, where: str) -> None:
+        from meshmimic_envs.robots import g1
+
+        if tuple(self.joint_names) != tuple(g1.JOINT_NAMES):
+            raise InvalidClip(
+                f"{where}: joint_names are not the G1's 29 joints in model order (got "
+                f"{len(self.joint_names)} names, first {list(self.joint_names[:2])}); "
+                f"expected {list(g1.JOINT_NAMES[:2])}, ..."
+            )
+        if self.num_frames < 2 or self.duration < 1.0 / CONTROL_HZ - 1e-9:
+            raise InvalidClip(
+                f"{where}: {self.num_frames} frame(s) at {self.fps:g} Hz "
+                f"({self.duration:.4f} s) is shorter than one control step "
+                f"(needs >= 2 frames and >= {1.0 / CONTROL_HZ:g} s)"
+            )
+        lim = _g1_joint_limits()
+        low = self.joint_pos < lim[:, 0] - JOINT_LIMIT_MARGIN
+        high = self.joint_pos > lim[:, 1] + JOINT_LIMIT_MARGIN
+        if np.any(low | high):
+            frame, j = np.argwhere(low | high)[0]
+            raise InvalidClip(
+                f"{where}: joint_pos of {self.joint_names[j]!r} is "
+                f"{self.joint_pos[frame, j]:.4g} rad at frame {frame}, outside the G1's limits "
+                f"[{lim[j, 0]:.4f}, {lim[j, 1]:.4f}] by more than {JOINT_LIMIT_MARGIN} rad "
+                "(a physically impossible pose)"
+            )
+
     def slice(self, start: int, stop: int | None = None) -> Clip:
         """Frames ``start:stop`` (extras with a leading T axis are sliced too)."""
         kw = {n: getattr(self, n)[start:stop] for n in _ARRAYS}
@@ -180,7 +232,6 @@ class Clip:
         rename)."""
         path = Path(path)
         self.validate(where=str(path))
-        path.parent.mkdir(parents=True, exist_ok=True)
         data = {n: getattr(self, n) for n in _ARRAYS}
         data.update(
             fps=np.float64(self.fps),
@@ -206,9 +257,9 @@ class Clip:
         Raises:
             InvalidClip: the file is missing, corrupt, lacks a field or fails :meth:`validate`.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise InvalidClip(f"{path}: no such clip file")
+        from meshmimic_envs.npio import check_npz
+
+        path = check_npz(path, InvalidClip, "clip .npz")
         required = ("fps",) + _ARRAYS + ("joint_names", "body_names", "contact_names")
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -216,6 +267,17 @@ class Clip:
                 if missing:
                     raise InvalidClip(
                         f"{path}: field {missing[0]!r} is missing (has {sorted(z.files)})"
+                    )
+                for key in ("fps",) + _ARRAYS:
+                    dtype = z[key].dtype
+                    real = np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating)
+                    if not (real or (key == "contacts" and dtype.kind == "b")):
+                        raise InvalidClip(
+                            f"{path}: field {key!r} has dtype {dtype}, expected real numbers"
+                        )
+                if z["fps"].size != 1:
+                    raise InvalidClip(
+                        f"{path}: field 'fps' has shape {z['fps'].shape}, expected one number"
                     )
                 known = set(required) | {"terrain_id", "source", "schema_version"}
                 clip = Clip(
@@ -243,6 +305,13 @@ class Clip:
                 f"{SCHEMA_VERSION}; upgrade meshmimic-envs"
             )
         return clip.validate(where=str(path)) if validate else clip
+
+
+@functools.lru_cache(maxsize=1)
+def _g1_joint_limits() -> np.ndarray:
+    from meshmimic_envs.robots import g1
+
+    return g1.joint_limits()
 
 
 CLIP_FIELDS = tuple(f.name for f in fields(Clip))

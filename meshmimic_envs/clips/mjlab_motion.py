@@ -52,8 +52,9 @@ def import_mjlab_motion(path: str | os.PathLike, *, terrain_id: str = "", source
         InvalidClip: missing keys, a corrupt file, or joint/body counts that are not the G1's.
     """
     from meshmimic_envs.clips.kinematics import g1_body_names
+    from meshmimic_envs.npio import check_npz
 
-    path = Path(path)
+    path = check_npz(path, InvalidClip, "motion .npz")
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ("fps",) + MJLAB_KEYS if k not in z.files]

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import json
 import shlex
-import sys
 from pathlib import Path
 
-from meshmimic_envs.errors import InvalidDataset, NameNotFound
+from meshmimic_envs.argtypes import SEED, name, out_path, positive_int
+from meshmimic_envs.errors import InvalidConfig
+
+MAX_EPISODES = 100_000
+"""Most episodes one export writes."""
 
 
 def _mode(args) -> str:
@@ -27,10 +30,10 @@ def _command_line(args) -> str:
         words.append(str(args.clip))
     if getattr(args, "all_scenes", False):
         words.append("--all-scenes")
-    for name in ("scene", "env", "episodes", "policy", "seed", "max_steps", "terrain", "out"):
-        value = getattr(args, name, None)
+    for key in ("scene", "env", "episodes", "policy", "seed", "max_steps", "terrain", "out"):
+        value = getattr(args, key, None)
         if value is not None:
-            words += [f"--{name.replace('_', '-')}", str(value)]
+            words += [f"--{key.replace('_', '-')}", str(value)]
     flags = ("overwrite", "append", "video")
     words += [f"--{flag}" for flag in flags if getattr(args, flag, False)]
     return " ".join(shlex.quote(w) for w in words)
@@ -50,13 +53,9 @@ def _rollouts(args) -> int:
 
     env_id = args.env or f"MeshMimic-{args.scene}-v0"
     card, terrain = None, None
+    policy = _load_policy(args.policy) if args.policy else None
     if args.scene:
-        try:
-            folder = scene_dir(args.scene)
-        except (NameNotFound, InvalidDataset):
-            folder = (
-                None  # making the env raises the clear error (unknown scene, or how to build it)
-            )
+        folder = scene_dir(args.scene)  # unknown scene, or how to build it: one clear line
         if folder is not None:
             policy = f"policy {args.policy}" if args.policy else "zero action (default pose)"
             card = scene_card(
@@ -70,7 +69,7 @@ def _rollouts(args) -> int:
         env_id,
         args.episodes,
         args.out,
-        policy=args.policy,
+        policy=policy,
         seed=args.seed,
         max_steps=args.max_steps,
         card=card,
@@ -82,29 +81,48 @@ def _rollouts(args) -> int:
     return _info_of(root)
 
 
+def _load_policy(path: Path):
+    """The ``--policy`` file as a callable, read before anything is written; any failure to read
+    it is one line naming the file."""
+    from meshmimic_envs.errors import MeshMimicError
+    from meshmimic_envs.export.rollouts import load_policy
+
+    if not path.is_file():
+        raise InvalidConfig(f"--policy {path}: no such file (a .onnx or a stable-baselines3 .zip)")
+    if path.stat().st_size == 0:
+        raise InvalidConfig(f"--policy {path}: the file is empty")
+    try:
+        return load_policy(path)
+    except MeshMimicError:
+        raise
+    except Exception as exc:  # onnxruntime, zipfile, torch and pickle errors of a corrupt file
+        kind = {".onnx": "an ONNX model", ".zip": "a stable-baselines3 PPO .zip"}.get(
+            path.suffix, "a policy"
+        )
+        raise InvalidConfig(
+            f"--policy {path}: cannot be read as {kind}: {type(exc).__name__}: "
+            f"{str(exc).splitlines()[0][:200] if str(exc) else ''}"
+        ) from exc
+
+
 def _clip(args) -> int:
     from meshmimic_envs.clips.clip import Clip
     from meshmimic_envs.export.clip_dataset import export_clip, export_scene_clip
 
     given = [args.clip is not None, args.scene is not None, args.all_scenes]
     if sum(given) != 1:
-        print(
-            "meshmimic export clip: give one of CLIP.npz, --scene NAME, --all-scenes",
-            file=sys.stderr,
-        )
-        return 2
+        raise InvalidConfig("give exactly one of CLIP.npz, --scene NAME, --all-scenes")
     if args.all_scenes:
         from meshmimic_envs.scenes.scene import datasets_root, list_scenes
 
         names = list_scenes()
         if not names:
-            print(f"meshmimic export clip: no built scene under {datasets_root()}", file=sys.stderr)
-            return 2
-        for name in names:
+            raise InvalidConfig(f"--all-scenes: no built scene under {datasets_root()}")
+        for scene in names:
             export_scene_clip(
-                scene_dir(name), args.out / name, mode=_mode(args), command=_command_line(args)
+                scene_dir(scene), args.out / scene, mode=_mode(args), command=_command_line(args)
             )
-            _info_of(args.out / name)
+            _info_of(args.out / scene)
         return 0
     if args.scene:
         root = export_scene_clip(
@@ -146,7 +164,9 @@ def _info(args) -> int:
 
 
 def _out_options(p, *, required: bool = True) -> None:
-    p.add_argument("--out", required=required, type=Path, help="dataset folder to write")
+    p.add_argument(
+        "--out", required=required, type=out_path(file=False), help="dataset folder to write"
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     g.add_argument("--append", action="store_true", help="add the episodes to the dataset at --out")
@@ -158,15 +178,25 @@ def _rollout_options(r, *, required: bool) -> None:
         "--scene", help="scene name, e.g. CB2 (env MeshMimic-<SCENE>-v0, card from its scene.json)"
     )
     which.add_argument("--env", help="any registered Gymnasium env id instead of a scene")
-    r.add_argument("--episodes", type=int, required=required, help="number of episodes")
     r.add_argument(
-        "--policy", help="policy file: .onnx or a stable-baselines3 .zip (default: zero action)"
+        "--episodes",
+        type=positive_int(MAX_EPISODES),
+        required=required,
+        help=f"number of episodes, 1..{MAX_EPISODES}",
     )
     r.add_argument(
-        "--seed", type=int, default=0, help="seed of the first episode's reset (then +1 each)"
+        "--policy",
+        type=Path,
+        help="policy file: .onnx or a stable-baselines3 .zip (default: zero action)",
     )
     r.add_argument(
-        "--max-steps", type=int, default=None, help="cut episodes after this many control steps"
+        "--seed", type=SEED, default=0, help="seed of the first episode's reset (then +1 each)"
+    )
+    r.add_argument(
+        "--max-steps",
+        type=positive_int(),
+        default=None,
+        help="cut episodes after this many control steps (>= 1)",
     )
     r.add_argument(
         "--video", action="store_true", help="also record env.render() frames as an mp4 video"
@@ -180,18 +210,16 @@ def _export_without_action(args) -> int:
         flag
         for flag, ok in (
             ("--scene or --env", args.scene or args.env),
-            ("--episodes", args.episodes),
+            ("--episodes", args.episodes is not None),
             ("--out", args.out),
         )
         if not ok
     ]
     if missing:
-        print(
-            f"meshmimic export: give an ACTION (rollouts, clip, info) or the rollouts options; "
-            f"missing {', '.join(missing)}",
-            file=sys.stderr,
+        raise InvalidConfig(
+            "give an ACTION (rollouts, clip, info) or the rollouts options; "
+            f"missing {', '.join(missing)}"
         )
-        return 2
     args.export_command = "rollouts"
     return _rollouts(args)
 
@@ -225,7 +253,11 @@ def register(sub) -> None:
         help="export every built scene's clip, each into OUT/<SCENE>/",
     )
     c.add_argument("--terrain", type=Path, help="terrain .obj to ship with a CLIP.npz")
-    c.add_argument("--scene-name", help="scene name written into the task and card of a CLIP.npz")
+    c.add_argument(
+        "--scene-name",
+        type=name("--scene-name"),
+        help="scene name written into the task and card of a CLIP.npz",
+    )
     _out_options(c)
     c.set_defaults(func=_clip)
 

@@ -173,8 +173,10 @@ def load_lerobot(root: str | os.PathLike) -> LeRobotData:
         raise InvalidDataset(f"{root}: not a LeRobot dataset (no meta/info.json)")
     try:
         info = json.loads(info_path.read_text())
-    except json.JSONDecodeError as exc:
+    except ValueError as exc:  # JSON or UTF-8 decoding
         raise InvalidDataset(f"{info_path}: not valid JSON: {exc}") from exc
+    if not isinstance(info, dict) or not isinstance(info.get("features", {}), dict):
+        raise InvalidDataset(f"{info_path}: expected a JSON object with a 'features' object")
     version = info.get("codebase_version")
     if version not in SUPPORTED_VERSIONS:
         raise InvalidDataset(

@@ -15,10 +15,14 @@ Layout (the one the official ``LeRobotDataset(repo_id, root=path)`` of lerobot 0
     videos/<key>/chunk-CCC/file-FFF.mp4         optional, observation.images.* (h264, yuv420p)
     README.md                                   dataset card
 
-Safety: everything is written into a temporary sibling folder which then replaces ``root`` by
-rename, so an export that fails half-way (bad shape, non-finite value, full disk, Ctrl-C) leaves an
-existing dataset as it was. Appending hard-links the existing data and video files (they are never
-modified in place), writes the new episodes into new data files and rewrites the small ``meta/``
+Safety: everything is written into a temporary sibling folder (``.<name>.partial-*``) which is
+read back and checked (episode count, contiguous indices) and then replaces ``root`` by rename, so
+an export that fails half-way (bad shape, non-finite value, full disk, Ctrl-C) leaves an existing
+dataset as it was; the partial folder of a killed export is removed by the next write. Writers hold
+an inter-process lock on the folder (:func:`meshmimic_envs.atomic.folder_lock`) from reading the
+old dataset to publishing the new one, so concurrent appends are serialised and none loses another's
+episodes. Appending hard-links the existing data and video files (they are never modified in
+place), writes the new episodes into new data files and rewrites the small ``meta/``
 files. The official loader silently falls back to the hub when ``meta/tasks.parquet`` or the
 episodes file is missing, so the writer always writes both.
 """
@@ -39,7 +43,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from meshmimic_envs.atomic import atomic_dir
+from meshmimic_envs.atomic import atomic_dir, folder_lock
 from meshmimic_envs.errors import InvalidDataset
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
@@ -335,8 +339,6 @@ def export_lerobot(
             wrong shape or non-finite values; ``append`` onto an incompatible or broken dataset. The
             existing dataset is left untouched in every case.
     """
-    from meshmimic_envs.export.lerobot_reader import load_lerobot
-
     root = Path(root)
     if mode not in ("create", "overwrite", "append"):
         raise InvalidDataset(f"unknown mode {mode!r}; valid choices: create, overwrite, append")
@@ -346,44 +348,107 @@ def export_lerobot(
     clash = [k for k in features if k in DEFAULT_FEATURE_KEYS or "/" in k]
     if clash:
         raise InvalidDataset(f"feature names {clash} are reserved index columns or contain '/'")
-    if terrain_mesh is not None and not Path(terrain_mesh).is_file():
-        raise InvalidDataset(f"terrain mesh {terrain_mesh} does not exist")
+    if terrain_mesh is not None:
+        check_terrain_mesh(terrain_mesh)
+    if root.exists() and not root.is_dir():
+        raise DatasetExists(f"{root} is a file, not a dataset folder")
+    all_features = {**default_features(), **features}
+    video_keys = [k for k, f in features.items() if f.is_video]
+    # checked once before taking the lock (a bad --out fails without touching anything) and again
+    # under it (another writer may have changed the folder meanwhile)
+    _existing_dataset(root, mode, all_features, fps, robot_type)
+    with folder_lock(root):
+        existing = _existing_dataset(root, mode, all_features, fps, robot_type)
+        if existing is not None:
+            chunks_size = int(existing.info.get("chunks_size", chunks_size))
+        with atomic_dir(root) as tmp:
+            added = _write_all(
+                tmp,
+                root,
+                existing,
+                episodes,
+                all_features,
+                video_keys,
+                fps,
+                card,
+                terrain_mesh,
+                robot_type,
+                data_files_size_in_mb,
+                video_files_size_in_mb,
+                chunks_size,
+                progress,
+            )
+            _verify(tmp, root, (existing.num_episodes if existing else 0) + added)
+    return root
+
+
+def check_terrain_mesh(path: str | os.PathLike) -> Path:
+    """The terrain mesh a dataset ships as ``meta/terrain/terrain.obj``: an existing ``.obj`` that
+    reads as closed triangle solids with finite vertices (or holds only comments: no solids), else
+    :class:`InvalidDataset` naming it."""
+    from meshmimic_envs.errors import InvalidTerrain
+    from meshmimic_envs.terrain.readers import load_mesh_file, repaired_solid
+
+    path = Path(path)
+    if path.suffix.lower() != ".obj":
+        raise InvalidDataset(
+            f"terrain mesh {path}: must be an .obj file (it is shipped as {TERRAIN_PATH})"
+        )
+    if path.is_file() and path.stat().st_size and _comments_only(path):
+        return path  # the empty terrain of a flat-ground scene (Terrain.save writes it so)
+    try:
+        repaired_solid(load_mesh_file(path), str(path))  # closed solids, as Terrain.save writes
+    except InvalidTerrain as exc:
+        raise InvalidDataset(f"terrain mesh {exc}") from exc
+    return path
+
+
+def _comments_only(path: Path) -> bool:
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, ValueError):
+        return False
+    return all(not line.strip() or line.lstrip().startswith("#") for line in lines)
+
+
+def _existing_dataset(root: Path, mode: str, features, fps: int, robot_type: str):
+    """The dataset at ``root`` that ``mode`` extends (None for a new one), after the checks that
+    protect what is there."""
+    from meshmimic_envs.export.lerobot_reader import load_lerobot
+
     exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
     if exists and mode == "create":
         raise DatasetExists(
             f"{root} already exists; pass overwrite (--overwrite) to replace it or append "
             "(--append) to add episodes"
         )
-    if exists and mode == "overwrite" and not (root / "meta" / "info.json").is_file():
-        # --overwrite pointed at the wrong folder must not delete it
+    if exists and mode in ("overwrite", "append") and not (root / "meta" / "info.json").is_file():
+        # --overwrite / --append pointed at the wrong folder must not touch it
         raise DatasetExists(
-            f"refusing to overwrite {root}: it is not a LeRobot dataset (no meta/info.json)"
+            f"refusing to {mode} {root}: it is not a LeRobot dataset (no meta/info.json)"
         )
-    existing = load_lerobot(root) if exists and mode == "append" else None
-    if existing is not None:
-        _check_compatible(existing.info, {**default_features(), **features}, fps, robot_type, root)
-        chunks_size = int(existing.info.get("chunks_size", chunks_size))
+    if not (exists and mode == "append"):
+        return None
+    existing = load_lerobot(root)
+    _check_compatible(existing.info, features, fps, robot_type, root)
+    return existing
 
-    all_features = {**default_features(), **features}
-    video_keys = [k for k, f in features.items() if f.is_video]
-    with atomic_dir(root) as tmp:
-        _write_all(
-            tmp,
-            root,
-            existing,
-            episodes,
-            all_features,
-            video_keys,
-            fps,
-            card,
-            terrain_mesh,
-            robot_type,
-            data_files_size_in_mb,
-            video_files_size_in_mb,
-            chunks_size,
-            progress,
+
+def _verify(tmp: Path, root: Path, episodes: int) -> None:
+    """Read the written dataset back before it is published: the episode count and contiguous
+    episode and frame indices (:func:`load_lerobot`'s checks)."""
+    from meshmimic_envs.export.lerobot_reader import load_lerobot
+
+    try:
+        data = load_lerobot(tmp)
+    except InvalidDataset as exc:
+        raise InvalidDataset(
+            f"{root}: the written dataset fails its check, not published: {exc}"
+        ) from exc
+    if data.num_episodes != episodes:
+        raise InvalidDataset(
+            f"{root}: wrote {data.num_episodes} episodes, expected {episodes}; not published"
         )
-    return root
 
 
 def _write_all(
@@ -401,7 +466,7 @@ def _write_all(
     video_mb,
     chunks_size,
     progress,
-) -> None:
+) -> int:
     if existing is not None:
         for sub in ("data", "videos"):
             if (root / sub).is_dir():
@@ -585,6 +650,7 @@ def _write_all(
         from meshmimic_envs.export.card import dataset_card_markdown
 
         (tmp / "README.md").write_text(dataset_card_markdown(card, info, tmp))
+    return new_episodes
 
 
 def _mk(path: Path) -> Path:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from meshmimic_envs.argtypes import nonneg_int, number, out_path
 from meshmimic_envs.atomic import write_json_atomic
 from meshmimic_envs.errors import InvalidConfig
 
@@ -29,11 +30,14 @@ def parse_frames(text: str | None) -> tuple[int, int | None] | None:
         return None
     try:
         a, b = text.split(":")
-        return int(a or 0), (int(b) if b else None)
+        start, stop = int(a or 0), (int(b) if b else None)
     except ValueError:
         raise InvalidConfig(
             f"--frames must look like A:B (frames at the solve rate), got {text!r}"
         ) from None
+    if start < 0 or (stop is not None and stop <= start):
+        raise InvalidConfig(f"--frames A:B needs 0 <= A < B, got {text!r}")
+    return start, stop
 
 
 def load_motion(path: str):
@@ -50,11 +54,24 @@ def load_terrain(paths: list[str]):
     return Terrain.from_mesh_files(paths, name=Path(paths[0]).parent.parent.name or "terrain")
 
 
+def _check_solver(name: str) -> None:
+    import qpsolvers
+
+    valid = sorted({"clarabel", *qpsolvers.available_solvers})
+    if name not in valid:
+        from meshmimic_envs.errors import NameNotFound
+
+        raise NameNotFound("QP solver", name, valid, "--solver (installed)")
+
+
 def _run(args) -> int:
     from meshmimic_envs.retarget import RetargetCfg
     from meshmimic_envs.retarget.augment import retarget_augmented
     from meshmimic_envs.retarget.retarget import retarget_detailed
 
+    if (args.augment_box is None) != (args.augment_height is None):
+        raise InvalidConfig("--augment-box and --augment-height go together; give both or neither")
+    _check_solver(args.solver)
     cfg = RetargetCfg(
         solve_fps=args.fps, clip_fps=args.clip_fps, solver=args.solver, progress=args.progress
     )
@@ -105,12 +122,17 @@ def register(sub) -> None:
         nargs="+",
         help="terrain folder / primitives.json, or mesh files",
     )
-    p.add_argument("--out", required=True, help="output clip .npz")
+    p.add_argument("--out", required=True, type=out_path(), help="output clip .npz")
     p.add_argument(
         "--frames", default=None, help="frame range A:B at the solve rate (default: all)"
     )
-    p.add_argument("--fps", type=float, default=30.0, help="solve rate, Hz (default 30)")
-    p.add_argument("--clip-fps", type=float, default=50.0, help="output clip rate, Hz (default 50)")
+    rate = number(float, low=0.0, low_open=True, high=240.0)
+    p.add_argument(
+        "--fps", type=rate, default=30.0, help="solve rate, Hz, in (0, 240] (default 30)"
+    )
+    p.add_argument(
+        "--clip-fps", type=rate, default=50.0, help="output clip rate, Hz, in (0, 240] (default 50)"
+    )
     p.add_argument(
         "--solver",
         default="clarabel",
@@ -118,12 +140,15 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--augment-box",
-        type=int,
+        type=nonneg_int(),
         default=None,
         help="terrain augmentation: index of the box to resize",
     )
     p.add_argument(
-        "--augment-height", type=float, default=None, help="new top height of that box, m"
+        "--augment-height",
+        type=number(float, low=0.0, low_open=True, high=10.0),
+        default=None,
+        help="new top height of that box, m, in (0, 10]",
     )
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=_run)

@@ -285,11 +285,8 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
         Scene(name=recipe.name, terrain=terrain, clip=clip, card=card), root / recipe.name
     )
     from meshmimic_envs.envs.registration import register_scene
-    from meshmimic_envs.terrain import compose_scene
 
-    # the collision pieces (collision/) are part of the scene: write them now, not at env start
-    compose_scene(terrain, robot=False, collision_dir=folder / "collision")
-
+    # save_scene wrote the collision pieces (collision/) inside the folder it published
     register_scene(recipe.name, scene_dir=folder)  # gymnasium.make("MeshMimic-X-v0") works at once
     return folder
 

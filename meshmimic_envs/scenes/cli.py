@@ -5,21 +5,43 @@ from __future__ import annotations
 
 import json
 
+from meshmimic_envs.argtypes import out_path
+
 
 def _build(args) -> int:
+    from meshmimic_envs.argtypes import check_name
     from meshmimic_envs.errors import InvalidConfig
     from meshmimic_envs.scenes.build import build_scene, recipe_from_files
     from meshmimic_envs.scenes.recipes import SCENES
+    from meshmimic_envs.scenes.scene import CANONICAL_SCENES
 
+    if args.name is not None and not args.motion:
+        raise InvalidConfig("build-scene --name goes with --motion FILE (your own scene)")
+    if args.terrain is not None and not args.motion:
+        raise InvalidConfig("build-scene --terrain goes with --motion FILE (your own scene)")
     if args.motion:
         if not args.name:
             raise InvalidConfig(
                 "build-scene --motion needs --name X (the env becomes MeshMimic-X-v0)"
             )
+        check_name(args.name, "build-scene --name")
+        if args.name in CANONICAL_SCENES:
+            raise InvalidConfig(
+                f"build-scene --name {args.name!r} is a canonical scene's name; choose another "
+                f"(canonical: {', '.join(CANONICAL_SCENES)})"
+            )
+        if args.scenes or args.all:
+            raise InvalidConfig("build-scene: give scene names, --all, or --motion, not several")
+        _check_inputs(args.motion, args.terrain)
         targets = [recipe_from_files(motion=args.motion, terrain=args.terrain, name=args.name)]
     elif args.all:
         targets = list(SCENES)
     elif args.scenes:
+        unknown = [n for n in args.scenes if n not in SCENES]
+        if unknown:
+            from meshmimic_envs.errors import NameNotFound
+
+            raise NameNotFound("scene", unknown[0], list(SCENES), "build-scene")
         targets = args.scenes
     else:
         raise InvalidConfig(
@@ -36,6 +58,17 @@ def _build(args) -> int:
     return 0
 
 
+def _check_inputs(motion: str, terrain: str | None) -> None:
+    """Read the user's motion and terrain before any work (a bad file fails at once, with its one
+    line, not after the retargeting)."""
+    from meshmimic_envs.scenes.build import _load_file_motion
+    from meshmimic_envs.terrain import Terrain
+
+    _load_file_motion(motion)
+    if terrain is not None:
+        Terrain.from_mesh_files([terrain])
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "build-scene", help="build scenes (motion -> terrain -> retarget -> clip) into datasets/"
@@ -48,6 +81,9 @@ def register(sub) -> None:
     p.add_argument("--terrain", help="your own terrain mesh (.obj/.stl/.ply); default flat ground")
     p.add_argument("--name", help="scene name for --motion (env id MeshMimic-<name>-v0)")
     p.add_argument(
-        "--out", default=None, help="datasets folder (default: $MESHMIMIC_DATASETS or datasets/)"
+        "--out",
+        default=None,
+        type=out_path(file=False),
+        help="datasets folder (default: $MESHMIMIC_DATASETS or datasets/)",
     )
     p.set_defaults(func=_build)

@@ -156,14 +156,30 @@ def load_scene(name_or_path: str | os.PathLike) -> Scene:
 def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
     """Write ``scene`` into ``folder`` atomically (:func:`meshmimic_envs.atomic.atomic_dir`).
 
-    An existing folder is replaced as a whole, so a reader never sees a half-written scene. The card
-    is written with ``name`` set to ``scene.name``."""
+    Everything, the convex collision pieces (``collision/``) included, is written into a hidden
+    temporary folder beside ``folder`` that then replaces it in one rename: a reader (or a kill at
+    any point) sees the old scene or the complete new one, never a scene without its collision
+    meshes. The collision pieces are copied from the scene's own folder when it has them, else
+    computed from the terrain (:func:`~meshmimic_envs.terrain.compose_scene`). The card is written
+    with ``name`` set to ``scene.name``, which must be a valid scene name
+    (:func:`meshmimic_envs.argtypes.check_name`).
+
+    Raises:
+        InvalidConfig: ``scene.name`` is not a valid name."""
+    from meshmimic_envs.argtypes import check_name
+
+    check_name(scene.name, "scene name")
     folder = Path(folder)
     with atomic_dir(folder) as tmp:
         scene.terrain.save(tmp)
-        (tmp / COLLISION_DIR).mkdir(exist_ok=True)
+        collision = tmp / COLLISION_DIR
+        collision.mkdir(exist_ok=True)
         if scene.folder is not None and (scene.folder / COLLISION_DIR).is_dir():
-            shutil.copytree(scene.folder / COLLISION_DIR, tmp / COLLISION_DIR, dirs_exist_ok=True)
+            shutil.copytree(scene.folder / COLLISION_DIR, collision, dirs_exist_ok=True)
+        else:
+            from meshmimic_envs.terrain import compose_scene
+
+            compose_scene(scene.terrain, robot=False, collision_dir=collision)
         scene.clip.save(tmp / CLIP_FILE)
         card = {**scene.card, "name": scene.name}
         (tmp / CARD_FILE).write_text(json.dumps(card, indent=2, sort_keys=True, default=str) + "\n")

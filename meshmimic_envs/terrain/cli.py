@@ -8,6 +8,8 @@ import tempfile
 from dataclasses import asdict, fields
 from pathlib import Path
 
+from meshmimic_envs.argtypes import SEED, name, number, out_path, positive_int
+
 
 def _fit(args) -> int:
     from meshmimic_envs.terrain.fit import FitCfg, fit_terrain
@@ -71,17 +73,26 @@ def register(sub) -> None:
     )
     f.add_argument("points", help="point cloud: .npy (N, 3), .ply, or .xyz/.txt/.csv columns x y z")
     f.add_argument(
-        "--out", required=True, help="folder to write terrain.obj and primitives.json into"
+        "--out",
+        required=True,
+        type=out_path(file=False),
+        help="folder to write terrain.obj and primitives.json into",
     )
-    f.add_argument("--name", help="terrain name (default: the file stem)")
-    f.add_argument("--noise", type=float, help="expected noise std of the points, m (default 0.02)")
+    f.add_argument(
+        "--name", type=name("terrain name"), help="terrain name (default: the file stem)"
+    )
+    f.add_argument(
+        "--noise",
+        type=number(float, low=0.0, low_open=True, high=1.0),
+        help="expected noise std of the points, m, in (0, 1] (default 0.02)",
+    )
     f.add_argument(
         "--min-plane-points",
         dest="min_plane_points",
-        type=int,
-        help="smallest planar region kept, points (default 80)",
+        type=positive_int(),
+        help="smallest planar region kept, points, >= 3 (default 80)",
     )
-    f.add_argument("--seed", type=int, help="RANSAC seed (default 0)")
+    f.add_argument("--seed", type=SEED, help="RANSAC seed, 0 <= seed < 2**32 (default 0)")
     f.set_defaults(func=_fit)
     i = s.add_parser(
         "info", help="describe a terrain (folder, primitives.json, OBJ/STL/PLY) or a cloud"

@@ -26,6 +26,12 @@ def _existing(path: str | Path) -> Path:
     return path
 
 
+MIN_POINTS = 3
+"""Fewest points a point cloud may hold (a plane needs three)."""
+MAX_COORD_M = 1e5
+"""Largest coordinate magnitude accepted in a terrain input, m (beyond it the units are wrong)."""
+
+
 def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
     """Read a triangle mesh (all its geometry merged) from an OBJ/STL/PLY file, in metres, z up."""
     path = _existing(path)
@@ -35,13 +41,24 @@ def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
             + ", ".join(MESH_FORMATS)
         )
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        # unprocessed first: processing drops NaN vertices and their faces, which would hide them
+        mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds on corrupt files
         raise InvalidTerrain(f"{path}: could not be read as a mesh: {exc}") from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InvalidTerrain(f"{path}: holds no triangles")
     if not np.isfinite(mesh.vertices).all():
-        raise InvalidTerrain(f"{path}: vertices hold NaN or inf")
+        row = int(np.argwhere(~np.isfinite(mesh.vertices))[0][0])
+        raise InvalidTerrain(f"{path}: vertex {row} holds NaN or inf")
+    try:
+        mesh.process()
+    except Exception as exc:
+        raise InvalidTerrain(f"{path}: could not be read as a mesh: {exc}") from exc
+    if np.abs(mesh.vertices).max() > MAX_COORD_M:
+        raise InvalidTerrain(
+            f"{path}: vertex coordinates up to {np.abs(mesh.vertices).max():.3g} m; terrains are "
+            f"in metres, within {MAX_COORD_M:g} m of the origin"
+        )
     return mesh
 
 
@@ -78,7 +95,9 @@ def load_points_file(path: str | Path) -> np.ndarray:
     ext = path.suffix.lower()
     try:
         if ext == ".npy":
-            points = np.load(path, allow_pickle=False)
+            from meshmimic_envs.npio import load_npy
+
+            points = load_npy(path, InvalidTerrain, "point-cloud .npy")
         elif ext == ".ply":
             geom = trimesh.load(path, process=False)
             points = np.asarray(getattr(geom, "vertices", np.zeros((0, 3))))
@@ -96,4 +115,17 @@ def load_points_file(path: str | Path) -> np.ndarray:
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] < 3:
         raise InvalidTerrain(f"{path}: points must have shape (N, 3), got {points.shape}")
-    return np.asarray(points[:, :3], dtype=np.float64)
+    if not (np.issubdtype(points.dtype, np.integer) or np.issubdtype(points.dtype, np.floating)):
+        raise InvalidTerrain(f"{path}: points have dtype {points.dtype}, expected real numbers")
+    points = np.asarray(points[:, :3], dtype=np.float64)
+    if len(points) < MIN_POINTS:
+        raise InvalidTerrain(f"{path}: {len(points)} points; a cloud needs at least {MIN_POINTS}")
+    if not np.isfinite(points).all():
+        row = int(np.argwhere(~np.isfinite(points))[0][0])
+        raise InvalidTerrain(f"{path}: points hold NaN or inf (first at row {row})")
+    if np.abs(points).max() > MAX_COORD_M:
+        raise InvalidTerrain(
+            f"{path}: coordinates up to {np.abs(points).max():.3g} m; terrains are in metres, "
+            f"within {MAX_COORD_M:g} m of the origin"
+        )
+    return points

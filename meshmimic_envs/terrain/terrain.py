@@ -427,7 +427,7 @@ class Terrain:
             raise InvalidTerrain(f"{json_path}: no such file")
         try:
             data = json.loads(json_path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:  # ValueError: JSON and UTF-8 decoding
             raise InvalidTerrain(f"{json_path}: not valid JSON: {exc}") from exc
         return cls.from_dict(data, str(json_path))
 
