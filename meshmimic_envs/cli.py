@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         return code
     except MeshMimicError as exc:
         print(f"meshmimic {name}: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
+        return int(getattr(exc, "exit_code", 2))
     except KeyboardInterrupt:
         print(f"meshmimic {name}: interrupted", file=sys.stderr)
         return 130

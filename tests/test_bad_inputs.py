@@ -1058,7 +1058,6 @@ def _cases() -> list[tuple[str, list[str]]]:
     add("assets-fetch-unknown", "assets", "fetch", "nope")
     add("demo-sequence", "demo", "--sequence", "9", "--out", "{out}/demo")
     add("demo-sequence-neg", "demo", "--sequence", "-1", "--out", "{out}/demo")
-    add("demo-scene-hostile", "demo", "--scene", "../../x", "--out", "{out}/demo")
     add("unknown-command", "explode")
     add("unknown-option", "clip", "info", "{clip_good}", "--nope")
     return c

@@ -176,7 +176,40 @@ class BundleMetadata:
         missing = [n for n in required if n not in data]
         if missing:
             raise InvalidBundle(f"{where}: metadata field(s) {missing} missing")
+        _check_json_types(cls, data, where)
         return cls(**data)
+
+
+def _check_json_types(cls, data: dict, where: str) -> None:
+    """Each metadata value has its field's JSON type (numbers, lists of numbers, strings, objects),
+    so that a value such as ``"kp": "abc"`` is named instead of failing inside a numpy cast."""
+    import typing
+
+    def is_num(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    for name, hint in typing.get_type_hints(cls).items():
+        if name not in data:
+            continue
+        value = data[name]
+        text = hint.__name__ if isinstance(hint, type) else str(hint)
+        optional = value is None and "None" in text
+        if optional:
+            continue
+        if hint in (int, float) or text in ("float | None", "int | None"):
+            ok = is_num(value) and (hint is not int or isinstance(value, int))
+        elif text == "list[float]":
+            ok = isinstance(value, list) and all(is_num(v) for v in value)
+        elif text == "list[str]":
+            ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+        elif hint is str:
+            ok = isinstance(value, str)
+        elif text.startswith("dict") or hint is dict:
+            ok = isinstance(value, dict)
+        else:
+            ok = True
+        if not ok:
+            raise InvalidBundle(f"{where}: field {name!r} is {value!r:.80}, expected {text}")
 
 
 def g1_metadata(

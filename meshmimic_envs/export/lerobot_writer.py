@@ -356,7 +356,7 @@ def export_lerobot(
     video_keys = [k for k, f in features.items() if f.is_video]
     # checked once before taking the lock (a bad --out fails without touching anything) and again
     # under it (another writer may have changed the folder meanwhile)
-    _existing_dataset(root, mode, all_features, fps, robot_type)
+    _existing_dataset(root, mode, all_features, fps, robot_type, load=False)
     with folder_lock(root):
         existing = _existing_dataset(root, mode, all_features, fps, robot_type)
         if existing is not None:
@@ -411,9 +411,12 @@ def _comments_only(path: Path) -> bool:
     return all(not line.strip() or line.lstrip().startswith("#") for line in lines)
 
 
-def _existing_dataset(root: Path, mode: str, features, fps: int, robot_type: str):
+def _existing_dataset(
+    root: Path, mode: str, features, fps: int, robot_type: str, *, load: bool = True
+):
     """The dataset at ``root`` that ``mode`` extends (None for a new one), after the checks that
-    protect what is there."""
+    protect what is there; ``load=False``: only those checks (reading a dataset is consistent only
+    under :func:`folder_lock`, a writer may be swapping it in)."""
     from meshmimic_envs.export.lerobot_reader import load_lerobot
 
     exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
@@ -427,7 +430,7 @@ def _existing_dataset(root: Path, mode: str, features, fps: int, robot_type: str
         raise DatasetExists(
             f"refusing to {mode} {root}: it is not a LeRobot dataset (no meta/info.json)"
         )
-    if not (exists and mode == "append"):
+    if not (exists and mode == "append") or not load:
         return None
     existing = load_lerobot(root)
     _check_compatible(existing.info, features, fps, robot_type, root)

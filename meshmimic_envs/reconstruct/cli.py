@@ -12,6 +12,43 @@ def _write_json(path: Path, data: dict) -> None:
     write_text_atomic(path, json.dumps(data, indent=1, default=float))
 
 
+def _check_override_types(defaults, overrides: dict) -> None:
+    """Each ``--cfg`` value has the kind of its field's default (a finite number for a number, a
+    bool for a bool, a string for a string)."""
+    import math
+
+    from meshmimic_envs.errors import InvalidConfig
+
+    for key, value in overrides.items():
+        default = getattr(defaults, key)
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, (int, float)):
+            ok = (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and (isinstance(value, int) or not isinstance(default, int))
+            )
+        elif isinstance(default, str):
+            ok = isinstance(value, str)
+        elif default is None:
+            ok = value is None or (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+            )
+        else:
+            ok = isinstance(value, type(default)) or (
+                isinstance(default, tuple) and isinstance(value, list)
+            )
+        if not ok:
+            raise InvalidConfig(
+                f"--cfg: ReconstructCfg.{key} = {value!r} has the wrong kind; its default is "
+                f"{default!r}"
+            )
+
+
 def _reconstruct(args) -> int:
     import dataclasses
 
@@ -23,12 +60,17 @@ def _reconstruct(args) -> int:
         overrides = json.loads(args.cfg) if args.cfg else {}
     except ValueError as exc:
         raise InvalidConfig(f"--cfg is not valid JSON: {exc}") from None
+    if not isinstance(overrides, dict):
+        raise InvalidConfig(
+            f"--cfg must be a JSON object of ReconstructCfg fields, got {args.cfg!r}"
+        )
     fields = {f.name for f in dataclasses.fields(ReconstructCfg)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise InvalidConfig(
             f"--cfg: unknown ReconstructCfg fields {unknown}; valid: {sorted(fields)}"
         )
+    _check_override_types(ReconstructCfg(), overrides)
     cfg = ReconstructCfg(**overrides)
     bundle = CaptureBundle.load(args.bundle)
     motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)

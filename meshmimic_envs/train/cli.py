@@ -10,15 +10,22 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+from types import UnionType
 from typing import Any
 
+from meshmimic_envs.argtypes import SEED, nonneg_int, positive_int
 from meshmimic_envs.errors import InvalidConfig
 
 
 def _csv(kind=str):
     def parse(text: str):
-        return tuple(kind(x) for x in text.split(",") if x)
+        values = tuple(kind(x.strip()) for x in text.split(",") if x.strip())
+        if not values:
+            raise argparse.ArgumentTypeError(f"must be a comma-separated list, got {text!r}")
+        return values
 
+    parse.__name__ = "list"
     return parse
 
 
@@ -28,11 +35,17 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
             "--algo", default="ppo", help="ppo, sac, td3, tqc, recurrentppo (default: ppo)"
         )
         p.add_argument(
-            "--timesteps", type=int, default=1_000_000, help="control steps (default: 1e6)"
+            "--timesteps",
+            type=positive_int(),
+            default=1_000_000,
+            help="control steps (default: 1e6)",
         )
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--seed", type=SEED, default=0)
     p.add_argument(
-        "--num-envs", type=int, default=None, help="parallel envs (default: 2; bench: 1)"
+        "--num-envs",
+        type=positive_int(256),
+        default=None,
+        help="parallel envs (default: 2; bench: 1)",
     )
     p.add_argument("--no-state-est", action="store_true", help="the -NoStateEst env variant")
     p.add_argument(
@@ -41,7 +54,12 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
     p.add_argument(
         "--net-arch", type=_csv(int), default=None, help="hidden widths (default: 512,256,128)"
     )
-    p.add_argument("--eval-episodes", type=int, default=None, help="evaluation episodes at the end")
+    p.add_argument(
+        "--eval-episodes",
+        type=nonneg_int(10_000),
+        default=None,
+        help="evaluation episodes at the end",
+    )
     p.add_argument("--no-video", action="store_true", help="no evaluation video")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files")
     p.add_argument(
@@ -93,6 +111,134 @@ def _apply_overrides(cfg, overrides: list[str]):
     return cfg
 
 
+# (low, high, low_open) of the numeric fields, by dotted name: checked before any env is built
+_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
+    "timesteps": (1, None, False),
+    "num_envs": (1, 256, False),
+    "seed": (0, 2**32 - 1, False),
+    "clip_obs": (0, None, True),
+    "checkpoint_every": (0, None, False),
+    "eval_episodes": (0, 10_000, False),
+    "video_stride": (1, None, False),
+    "time_limit_min": (0, None, True),
+    "torch_threads": (1, 1024, False),
+    "ppo.learning_rate": (0, 1, True),
+    "ppo.n_steps": (1, None, False),
+    "ppo.batch_size": (1, None, False),
+    "ppo.n_epochs": (1, 10_000, False),
+    "ppo.gamma": (0, 1, False),
+    "ppo.gae_lambda": (0, 1, False),
+    "ppo.clip_range": (0, None, True),
+    "ppo.ent_coef": (0, None, False),
+    "ppo.vf_coef": (0, None, False),
+    "ppo.max_grad_norm": (0, None, True),
+    "ppo.target_kl": (0, None, True),
+    "ppo.desired_kl": (0, None, True),
+    "ppo.log_std_init": (-20, 5, False),
+    "off_policy.learning_rate": (0, 1, True),
+    "off_policy.buffer_size": (1, None, False),
+    "off_policy.learning_starts": (0, None, False),
+    "off_policy.batch_size": (1, None, False),
+    "off_policy.gamma": (0, 1, False),
+    "off_policy.tau": (0, 1, True),
+    "off_policy.train_freq": (1, None, False),
+    "off_policy.gradient_steps": (1, None, False),
+    "off_policy.action_noise_std": (0, None, False),
+}
+
+
+def check_cfg_values(cfg, prefix: str = "") -> None:
+    """Raise :class:`InvalidConfig` naming the field when a value of ``cfg`` (a TrainCfg or one of
+    its nested configs) has the wrong type or is outside its range (``_RANGES``); runs before any
+    env process starts, so a bad ``--set`` is one line, not a worker's traceback."""
+    import math
+    import typing
+
+    hints = typing.get_type_hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        key, value, hint = f"{prefix}{f.name}", getattr(cfg, f.name), hints[f.name]
+        if dataclasses.is_dataclass(value):
+            check_cfg_values(value, f"{key}.")
+            continue
+        if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            raise InvalidConfig(
+                f"TrainCfg.{key} is a group of settings; set its fields ({key}.FIELD=VALUE)"
+            )
+        union = typing.get_origin(hint) in (typing.Union, UnionType)
+        allowed = typing.get_args(hint) if union else (hint,)
+        optional = type(None) in allowed
+        if value is None:
+            if not optional:
+                raise InvalidConfig(f"TrainCfg.{key} must not be null")
+            continue
+        base = next((a for a in allowed if a is not type(None)), hint)
+        origin = typing.get_origin(base) or base
+        if origin is bool and not isinstance(value, bool):
+            raise InvalidConfig(f"TrainCfg.{key} must be true or false, got {value!r}")
+        if origin is int and (isinstance(value, bool) or not isinstance(value, int)):
+            raise InvalidConfig(f"TrainCfg.{key} must be an integer, got {value!r}")
+        if origin is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InvalidConfig(f"TrainCfg.{key} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise InvalidConfig(f"TrainCfg.{key} must be finite, got {value!r}")
+        if origin is str and not isinstance(value, str):
+            raise InvalidConfig(f"TrainCfg.{key} must be a string, got {value!r}")
+        if origin is tuple and not isinstance(value, tuple):
+            raise InvalidConfig(f"TrainCfg.{key} must be a list, got {value!r}")
+        if origin is dict and not isinstance(value, dict):
+            raise InvalidConfig(f"TrainCfg.{key} must be a JSON object, got {value!r}")
+        if origin is typing.Literal and value not in typing.get_args(base):
+            raise InvalidConfig(
+                f"TrainCfg.{key}: {value!r}; valid choices: "
+                + ", ".join(map(str, typing.get_args(base)))
+            )
+        if key in _RANGES:
+            low, high, low_open = _RANGES[key]
+            bad = (low is not None and (value <= low if low_open else value < low)) or (
+                high is not None and value > high
+            )
+            if bad:
+                span = f"{'(' if low_open else '['}{low}, {'inf' if high is None else high}" + (
+                    ")" if high is None else "]"
+                )
+                raise InvalidConfig(f"TrainCfg.{key} must be in {span}, got {value!r}")
+    if prefix == "":
+        if any(not isinstance(w, int) or isinstance(w, bool) for w in cfg.net_arch):
+            raise InvalidConfig(f"TrainCfg.net_arch must be positive integers, got {cfg.net_arch}")
+        if not cfg.device.startswith(("cpu", "cuda", "mps", "auto")):
+            raise InvalidConfig(f"TrainCfg.device: {cfg.device!r}; valid: cpu, cuda[:N], mps, auto")
+
+
+def check_targets(cfg) -> None:
+    """The scenes (or env id) of ``cfg`` exist, checked in this process before any worker starts."""
+    import importlib
+
+    import gymnasium as gym
+
+    from meshmimic_envs.argtypes import check_name
+    from meshmimic_envs.errors import NameNotFound
+
+    for module in cfg.imports:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise InvalidConfig(f"--import {module}: cannot import it: {exc}") from exc
+    if cfg.env_id:
+        import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
+
+        if ":" not in cfg.env_id and cfg.env_id not in gym.registry:
+            choices = sorted(k for k in gym.registry if k.startswith("MeshMimic"))
+            raise NameNotFound("env id", cfg.env_id, choices, "--env-id (gymnasium registry)")
+        return
+    from meshmimic_envs.scenes.scene import scene_folder
+
+    for scene in cfg.scenes:
+        if "/" not in scene and os.sep not in scene:
+            check_name(scene, "--scene")
+        scene_folder(scene)
+
+
 def _train_cfg(args, **fixed):
     from meshmimic_envs.train.config import TrainCfg, validate_train_cfg
 
@@ -114,13 +260,27 @@ def _train_cfg(args, **fixed):
     if args.no_video:
         kw["video"] = False
     cfg = _apply_overrides(TrainCfg(**kw), args.overrides)
+    check_cfg_values(cfg)
     validate_train_cfg(cfg)
     return cfg
 
 
 def _train(args) -> int:
-    from meshmimic_envs.train.train import train
+    from meshmimic_envs.train.train import resume_cfg, train
 
+    if args.resume is not None:
+        if args.scene or args.env_id or args.init or args.overrides:
+            raise InvalidConfig(
+                "--resume DIR continues that run with its own config.json; give no --scene, "
+                "--env-id, --init or --set"
+            )
+        cfg = resume_cfg(args.resume)[0]
+        check_targets(cfg)
+        run = train(cfg, resume=True)
+        print(run)
+        return 0
+    if not args.out:
+        raise InvalidConfig("meshmimic train needs --out DIR (or --resume DIR)")
     if not args.scene and not args.env_id:
         raise InvalidConfig("meshmimic train needs --scene NAME (or --env-id ID)")
     fixed: dict[str, Any] = {"out": args.out, "init": args.init}
@@ -128,7 +288,17 @@ def _train(args) -> int:
         fixed["env_id"] = args.env_id
     else:
         fixed["scenes"] = args.scene
-    run = train(_train_cfg(args, **fixed))
+    cfg = _train_cfg(args, **fixed)
+    check_targets(cfg)
+    if cfg.init is not None:
+        import zipfile
+
+        from meshmimic_envs.train.train import resolve_init
+
+        model = resolve_init(cfg.init) / "model.zip"
+        if not zipfile.is_zipfile(model):
+            raise InvalidConfig(f"--init {cfg.init}: {model} is not a stable-baselines3 .zip")
+    run = train(cfg)
     print(run)
     if (run / "eval.md").is_file():
         print((run / "eval.md").read_text())
@@ -140,6 +310,7 @@ def _pretrain(args) -> int:
     from meshmimic_envs.train.pretrain import pretrain, summary_table
 
     base = _train_cfg(args, scenes=args.scenes)
+    check_targets(base)
     summary = pretrain(
         PretrainCfg(
             scenes=args.scenes,
@@ -153,8 +324,32 @@ def _pretrain(args) -> int:
     return 0
 
 
+def _check_run(run: str, what: str) -> None:
+    """A run dir that ``what`` can read: its config.json and model.zip, checked before anything is
+    written."""
+    import zipfile
+    from pathlib import Path
+
+    from meshmimic_envs.train.config import train_cfg_from_dict
+    from meshmimic_envs.train.train import read_run_record
+
+    record = read_run_record(run)
+    train_cfg_from_dict(record["train"], where=str(Path(run) / "config.json"))
+    model = Path(run) / "model.zip"
+    if not model.is_file():
+        raise InvalidConfig(f"{what} {run}: no model.zip (the run has not finished training)")
+    if not zipfile.is_zipfile(model):
+        raise InvalidConfig(f"{what} {run}: {model} is not a stable-baselines3 .zip")
+
+
 def _eval(args) -> int:
     from meshmimic_envs.train.evaluate import evaluate, markdown_table
+
+    _check_run(args.run, "eval")
+    if args.scene is not None:
+        from meshmimic_envs.scenes.scene import scene_folder
+
+        scene_folder(args.scene)
 
     result = evaluate(
         args.run,
@@ -173,6 +368,7 @@ def _eval(args) -> int:
 def _drop_state_est(args) -> int:
     from meshmimic_envs.train.warmstart import drop_state_estimation
 
+    _check_run(args.run, "drop-state-est")
     out = drop_state_estimation(args.run, args.out)
     env_id = json.loads((out / "config.json").read_text())["train"].get("env_id")
     target = env_id or "a -NoStateEst env"
@@ -193,6 +389,14 @@ def _bench(args) -> int:
         eval_episodes=1 if args.eval_episodes is None else args.eval_episodes,
         checkpoint_every=0,
     )
+    from meshmimic_envs.train.config import ALGOS
+
+    for algo in args.algos:
+        if algo not in ALGOS:
+            raise InvalidConfig(f"--algos: unknown {algo!r}; valid choices: {', '.join(ALGOS)}")
+    if not args.algos or not args.seeds or not args.scenes:
+        raise InvalidConfig("--scenes, --algos and --seeds must each name at least one")
+    check_targets(dataclasses.replace(base, scenes=tuple(args.scenes)))
     cfg = BenchCfg(
         scenes=args.scenes,
         algos=args.algos,
@@ -208,7 +412,22 @@ def _bench(args) -> int:
     print(results_table(result["trials"]))
     for path in result["plots"]:
         print(path)
+    failed = [t for t in result["trials"] if t.get("error")]
+    if failed:
+        first = failed[0]
+        raise BenchTrialsFailed(
+            f"{len(failed)} of {len(result['trials'])} trials failed: "
+            + ", ".join(f"{t['scene']}/{t['algo']}/seed{t['seed']}" for t in failed[:10])
+            + (" ..." if len(failed) > 10 else "")
+            + f"; first error: {first['error'][:300]} (see {cfg.out}/results.json)"
+        )
     return 0
+
+
+class BenchTrialsFailed(InvalidConfig):
+    """Some trials of a benchmark failed (exit code 1: the results are written, but incomplete)."""
+
+    exit_code = 1
 
 
 def register(sub) -> None:
@@ -220,9 +439,16 @@ def register(sub) -> None:
         help="scene name(s); several: one generic tracker sampling a scene per episode",
     )
     p.add_argument("--env-id", default=None, help="a Gymnasium id instead of a scene")
-    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--out", default=None, help="run directory (required unless --resume)")
     p.add_argument(
         "--init", default=None, help="fine-tune from this run's weights (a run dir or model.zip)"
+    )
+    p.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="continue an interrupted or failed run from its newest checkpoint (with its "
+        "VecNormalize statistics) up to its --timesteps",
     )
     _add_train_options(p)
     p.set_defaults(func=_train)
@@ -230,10 +456,16 @@ def register(sub) -> None:
     p = sub.add_parser("pretrain", help="generic tracker on all scenes, then a fine-tune per scene")
     p.add_argument("--scenes", type=_csv(), required=True, help="comma-separated scene names")
     p.add_argument(
-        "--generic-timesteps", type=int, required=True, help="control steps of the generic run"
+        "--generic-timesteps",
+        type=positive_int(),
+        required=True,
+        help="control steps of the generic run",
     )
     p.add_argument(
-        "--finetune-timesteps", type=int, required=True, help="control steps of each fine-tune"
+        "--finetune-timesteps",
+        type=positive_int(),
+        required=True,
+        help="control steps of each fine-tune",
     )
     p.add_argument("--out", required=True, help="output folder")
     _add_train_options(p)
@@ -241,9 +473,9 @@ def register(sub) -> None:
 
     p = sub.add_parser("eval", help="evaluate a trained run (randomisation off)")
     p.add_argument("run", help="run directory of `meshmimic train`")
-    p.add_argument("--episodes", type=int, default=5, help="episodes (default: 5)")
+    p.add_argument("--episodes", type=positive_int(10_000), default=5, help="episodes (default: 5)")
     p.add_argument("--video", action="store_true", help="record the first episode to eval.mp4")
-    p.add_argument("--video-stride", type=int, default=None, help="render every N steps")
+    p.add_argument("--video-stride", type=positive_int(), default=None, help="render every N steps")
     p.add_argument("--scene", default=None, help="evaluate on this scene instead of the run's")
     p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean")
     p.add_argument("--out", default=None, help="output folder (default: the run directory)")
@@ -262,11 +494,15 @@ def register(sub) -> None:
     p.add_argument(
         "--algos", type=_csv(), default=("ppo", "sac", "td3"), help="default: ppo,sac,td3"
     )
-    p.add_argument("--seeds", type=_csv(int), default=(0, 1, 2), help="default: 0,1,2")
-    p.add_argument("--timesteps", type=int, required=True, help="control steps per trial")
+    p.add_argument("--seeds", type=_csv(SEED), default=(0, 1, 2), help="default: 0,1,2")
+    p.add_argument(
+        "--timesteps", type=positive_int(), required=True, help="control steps per trial"
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="default: local")
-    p.add_argument("--workers", type=int, default=2, help="concurrent local trials (default: 2)")
+    p.add_argument(
+        "--workers", type=positive_int(256), default=2, help="concurrent local trials (default: 2)"
+    )
     p.add_argument("--ray-address", default=None, help="Ray cluster address (default: local Ray)")
     _add_train_options(p, per_trial=False)
     p.set_defaults(func=_bench)

@@ -115,7 +115,14 @@ class _EnvFactory:
         self.cfg, self.extra_kwargs = cfg, extra_kwargs
 
     def __call__(self) -> gym.Env:
+        import multiprocessing
+        import signal
+
         os.environ.setdefault("OMP_NUM_THREADS", "1")
+        if multiprocessing.parent_process() is not None:
+            # Ctrl-C reaches the whole process group: the trainer handles it (records the run as
+            # interrupted, saves a checkpoint) and closes its workers; they must not die first
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         return make_single_env(self.cfg, extra_kwargs=self.extra_kwargs)
 
 
@@ -359,43 +366,183 @@ def save_run(model, venv, run_dir: Path) -> None:
     os.replace(tmp, run_dir / "vecnormalize.pkl")
 
 
-def train(cfg: TrainCfg) -> Path:
+class TrainingInterrupted(MeshMimicError):
+    """A run stopped by SIGINT or SIGTERM; its run dir records ``interrupted`` and a checkpoint to
+    resume from."""
+
+    exit_code = 130
+
+
+def _raise_interrupt(signum, frame):  # SIGTERM (a scheduler's stop) ends the run like Ctrl-C
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+CHECKPOINT_PREFIX = "model"
+
+
+def last_checkpoint(run_dir: str | os.PathLike) -> tuple[Path, Path | None, int] | None:
+    """The newest ``checkpoints/model_<N>_steps.zip`` of a run with its VecNormalize statistics
+    (``model_vecnormalize_<N>_steps.pkl``, None if absent) and N; None if the run has none."""
+    import re
+
+    folder = Path(run_dir) / "checkpoints"
+    found = []
+    for path in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.zip") if folder.is_dir() else ():
+        m = re.fullmatch(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip", path.name)
+        if m:
+            found.append((int(m[1]), path))
+    if not found:
+        return None
+    steps, path = max(found)
+    stats = folder / f"{CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl"
+    return path, (stats if stats.is_file() else None), steps
+
+
+def save_checkpoint(model, venv, run_dir: Path) -> Path:
+    """``checkpoints/model_<N>_steps.zip`` and its VecNormalize statistics now (N: the model's
+    sample count), named as SB3's CheckpointCallback names them."""
+    folder = run_dir / "checkpoints"
+    folder.mkdir(parents=True, exist_ok=True)
+    n = int(model.num_timesteps)
+    path = folder / f"{CHECKPOINT_PREFIX}_{n}_steps.zip"
+    tmp = folder / f".{CHECKPOINT_PREFIX}_{n}_steps.tmp.zip"
+    model.save(str(tmp))
+    os.replace(tmp, path)
+    tmp = folder / f".{CHECKPOINT_PREFIX}_vecnormalize_{n}_steps.tmp.pkl"
+    venv.save(str(tmp))
+    os.replace(tmp, folder / f"{CHECKPOINT_PREFIX}_vecnormalize_{n}_steps.pkl")
+    return path
+
+
+def read_run_record(run_dir: str | os.PathLike) -> dict:
+    """``<run_dir>/config.json`` as a dict, or :class:`InvalidConfig` naming what is wrong."""
+    path = Path(run_dir) / "config.json"
+    if not Path(run_dir).is_dir():
+        raise InvalidConfig(f"{run_dir}: not a run directory (no such folder)")
+    if not path.is_file():
+        raise InvalidConfig(f"{path}: no config.json (is {run_dir} a `meshmimic train` run dir?)")
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InvalidConfig(f"{path}: not readable JSON: {exc}") from exc
+    if not isinstance(record, dict) or not isinstance(record.get("train"), dict):
+        raise InvalidConfig(f"{path}: expected a JSON object with a 'train' object")
+    return record
+
+
+def resume_cfg(run_dir: str | os.PathLike) -> tuple[TrainCfg, Path, Path | None, int]:
+    """The config of a run to resume, its newest checkpoint, the checkpoint's VecNormalize
+    statistics and its sample count.
+
+    Raises:
+        InvalidConfig: not a run dir, a run that has finished, or one without a checkpoint.
+    """
+    from meshmimic_envs.train.config import train_cfg_from_dict
+
+    record = read_run_record(run_dir)
+    cfg = train_cfg_from_dict(record["train"], where=str(Path(run_dir) / "config.json"))
+    cfg.out = str(run_dir)
+    if record.get("status") == "trained":
+        raise InvalidConfig(f"--resume {run_dir}: the run has finished (status 'trained')")
+    found = last_checkpoint(run_dir)
+    if found is None:
+        raise InvalidConfig(
+            f"--resume {run_dir}: no checkpoint in {Path(run_dir) / 'checkpoints'} to resume from"
+        )
+    return (cfg, *found)
+
+
+def train(cfg: TrainCfg, *, resume: bool = False) -> Path:
     """Train ``cfg.algo`` on ``cfg``'s env(s) for ``cfg.timesteps`` control steps; returns the run
     dir.
 
-    Raises :class:`InvalidConfig` on bad settings or a non-matching ``--init`` and
-    :class:`~meshmimic_envs.errors.NameNotFound` for a scene that is not registered.
+    ``config.json`` records the run's ``status``: ``running`` while it trains, then ``trained``,
+    ``failed`` (with ``error``: the exception's one line) or ``interrupted`` (SIGINT/SIGTERM; a
+    checkpoint of the moment is saved so that the run can be resumed). With ``resume``, ``cfg.out``
+    is a run to continue: the newest checkpoint's weights, optimiser state and VecNormalize
+    statistics are loaded, and training goes on to ``cfg.timesteps`` samples in all (the sample
+    count continues; SB3's logs append).
+
+    Raises :class:`InvalidConfig` on bad settings or a non-matching ``--init`` or ``--resume``,
+    :class:`~meshmimic_envs.errors.NameNotFound` for a scene that is not registered and
+    :class:`TrainingInterrupted` when stopped by a signal.
     """
+    import signal
+    import threading
+
     import torch
 
     torch.set_num_threads(cfg.torch_threads)
     # the argument checks of torch.distributions cost about 5 % of a PPO step here, for no gain
     torch.distributions.Distribution.set_default_validate_args(False)
     run_dir = Path(cfg.out)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    record = {"train": cfg_to_dict(cfg), "status": "running", "started_unix": time.time()}
+    checkpoint = None
+    if resume:
+        cfg, ckpt, stats, done_steps = resume_cfg(run_dir)
+        checkpoint = (ckpt, stats, done_steps)
+        record = read_run_record(run_dir)
+        record.update(status="running", resumed_from=str(ckpt), resumed_unix=time.time())
+        record.pop("error", None)
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        record = {"train": cfg_to_dict(cfg), "status": "running", "started_unix": time.time()}
     write_json(run_dir / "config.json", record)
-    venv = make_vec_env(cfg, run_dir)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
+    model = venv = None
     try:
-        model = build_model(cfg, venv)
-        if cfg.init is not None:
-            load_init(model, venv, cfg)
+        venv = make_vec_env(cfg, run_dir)
+        if checkpoint is not None:
+            model = _load_checkpoint(cfg, venv, *checkpoint)
+        else:
+            model = build_model(cfg, venv)
+            if cfg.init is not None:
+                load_init(model, venv, cfg)
         model.set_logger(_logger(run_dir, cfg.tensorboard))
         t0 = time.perf_counter()
-        model.learn(
-            total_timesteps=cfg.timesteps,
-            callback=_callbacks(cfg, run_dir),
-            progress_bar=cfg.progress_bar,
-            log_interval=1,
-        )
+        remaining = cfg.timesteps - (checkpoint[2] if checkpoint else 0)
+        if remaining > 0:
+            model.learn(
+                total_timesteps=remaining,
+                callback=_callbacks(cfg, run_dir),
+                progress_bar=cfg.progress_bar,
+                log_interval=1,
+                reset_num_timesteps=checkpoint is None,
+            )
         wall = time.perf_counter() - t0
         save_run(model, venv, run_dir)
+    except KeyboardInterrupt as exc:
+        saved = None
+        if model is not None and venv is not None and model.num_timesteps > 0:
+            saved = save_checkpoint(model, venv, run_dir)
+        reason = f"interrupted ({exc.args[0] if exc.args else 'SIGINT'})"
+        record.update(
+            status="interrupted",
+            error=reason,
+            num_timesteps=int(model.num_timesteps) if model is not None else 0,
+            checkpoint=str(saved) if saved else None,
+            stopped_unix=time.time(),
+        )
+        write_json(run_dir / "config.json", record)
+        hint = f"; resume with `meshmimic train --resume {run_dir}`" if saved else ""
+        raise TrainingInterrupted(f"{run_dir}: {reason}{hint}") from None
+    except BaseException as exc:
+        one_line = " ".join(f"{type(exc).__name__}: {exc}".split())
+        record.update(status="failed", error=one_line[:2000], stopped_unix=time.time())
+        write_json(run_dir / "config.json", record)
+        raise
     finally:
-        venv.close()
+        if venv is not None:
+            try:
+                venv.close()
+            except Exception:  # a worker that died already; its error is the one to report
+                pass
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
     record.update(
         status="trained",
         wall_s=wall,
-        steps_per_s=model.num_timesteps / wall,
+        steps_per_s=(model.num_timesteps - (checkpoint[2] if checkpoint else 0)) / max(wall, 1e-9),
         num_timesteps=int(model.num_timesteps),
         policy=f"{type(model.policy).__module__}.{type(model.policy).__name__}",
     )
@@ -405,3 +552,18 @@ def train(cfg: TrainCfg) -> Path:
 
         evaluate(run_dir, episodes=cfg.eval_episodes, video=cfg.video)
     return run_dir
+
+
+def _load_checkpoint(cfg: TrainCfg, venv, ckpt: Path, stats: Path | None, steps: int):
+    """The model of checkpoint ``ckpt`` on ``venv`` (whose statistics become ``stats``')."""
+    try:
+        model = algo_class(cfg.algo).load(str(ckpt), env=venv, device=cfg.device)
+    except (RuntimeError, ValueError, KeyError, OSError) as exc:
+        raise InvalidConfig(f"--resume: cannot load {ckpt}: {type(exc).__name__}: {exc}") from exc
+    if stats is not None:
+        with open(stats, "rb") as f:
+            src = pickle.load(f)
+        venv.obs_rms, venv.ret_rms = src.obs_rms, src.ret_rms
+    if int(model.num_timesteps) != steps:
+        model.num_timesteps = steps
+    return model
