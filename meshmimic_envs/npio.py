@@ -30,15 +30,17 @@ def _head(path: Path, error: type[MeshMimicError], what: str) -> bytes:
         raise error(f"{path}: cannot be read: {exc.strerror or exc}") from exc
 
 
-def check_npz(path: str | os.PathLike, error: type[MeshMimicError], what: str = ".npz") -> Path:
-    """Raise ``error`` unless ``path`` is an existing file that starts like a zip (an ``.npz``)."""
+def check_npz(path: str | os.PathLike, error: type[MeshMimicError], what: str = "") -> Path:
+    """Raise ``error`` unless ``path`` is an existing file that starts like a zip (an ``.npz``);
+    ``what`` names the kind of file in messages (``clip``: "not a readable clip .npz")."""
     path = Path(path)
-    head = _head(path, error, what)
+    head = _head(path, error, what or ".npz")
+    label = f"{what} .npz" if what else ".npz"
     if not head:
-        raise error(f"{path}: is empty, expected a {what} file")
+        raise error(f"{path}: not a readable {label}: the file is empty")
     if not head.startswith(ZIP_MAGICS):
-        kind = "an .npy array" if head.startswith(NPY_MAGIC) else "not a zip archive"
-        raise error(f"{path}: is not a {what} file ({kind}; an .npz is a zip of .npy arrays)")
+        kind = "it is an .npy array" if head.startswith(NPY_MAGIC) else "not a zip archive"
+        raise error(f"{path}: not a readable {label}: {kind} (an .npz is a zip of .npy arrays)")
     return path
 
 

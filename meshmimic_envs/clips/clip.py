@@ -131,7 +131,7 @@ class Clip:
             InvalidClip: naming the field and the expected shape or range.
         """
         if not (np.isfinite(self.fps) and 0 < self.fps <= MAX_FPS):
-            raise InvalidClip(f"{where}: fps must be in (0, {MAX_FPS:g}] Hz, got {self.fps}")
+            raise InvalidClip(f"{where}: fps must be > 0 and <= {MAX_FPS:g} Hz, got {self.fps}")
         t, nj, nb, nc = (
             self.num_frames,
             len(self.joint_names),
@@ -173,8 +173,6 @@ class Clip:
             )
         if len(set(self.joint_names)) != nj or len(set(self.body_names)) != nb:
             raise InvalidClip(f"{where}: joint_names or body_names has duplicates")
-        if robot:
-            self._validate_g1(where)
         if joint_limits is not None:
             lim = np.asarray(joint_limits)
             if lim.shape != (nj, 2):
@@ -189,6 +187,8 @@ class Clip:
                     f"{self.joint_pos[frame, j]:.4f} rad at frame {frame}, outside its limits "
                     f"[{lim[j, 0]:.4f}, {lim[j, 1]:.4f}]"
                 )
+        if robot:
+            self._validate_g1(where)
         return self
 
     def _validate_g1(self, where: str) -> None:
@@ -259,7 +259,7 @@ class Clip:
         """
         from meshmimic_envs.npio import check_npz
 
-        path = check_npz(path, InvalidClip, "clip .npz")
+        path = check_npz(path, InvalidClip, "clip")
         required = ("fps",) + _ARRAYS + ("joint_names", "body_names", "contact_names")
         try:
             with np.load(path, allow_pickle=False) as z:

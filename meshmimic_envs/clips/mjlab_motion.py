@@ -54,7 +54,7 @@ def import_mjlab_motion(path: str | os.PathLike, *, terrain_id: str = "", source
     from meshmimic_envs.clips.kinematics import g1_body_names
     from meshmimic_envs.npio import check_npz
 
-    path = check_npz(path, InvalidClip, "motion .npz")
+    path = check_npz(path, InvalidClip, "motion")
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ("fps",) + MJLAB_KEYS if k not in z.files]
