@@ -42,8 +42,8 @@ def number(
 
     def parse(text: str):
         try:
-            value = int(text, 10) if kind is int else float(text)
-        except (TypeError, ValueError):
+            value = float(text) if kind is float else _integer(text)
+        except (TypeError, ValueError, OverflowError):
             raise argparse.ArgumentTypeError(f"must be {what} in {span}, got {text!r}") from None
         if kind is float and not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"must be {what} in {span}, got {text!r}")
@@ -56,6 +56,17 @@ def number(
 
     parse.__name__ = kind.__name__  # argparse names the type in "invalid <name> value"
     return parse
+
+
+def _integer(text: str) -> int:
+    """``"12"``, ``"1e6"`` or ``"2048.0"`` -> int; a fraction or a non-number raises ValueError."""
+    try:
+        return int(text, 10)
+    except ValueError:
+        value = float(text)
+        if not math.isfinite(value) or value != int(value):
+            raise
+        return int(value)
 
 
 def positive_int(high: int | None = None) -> Callable[[str], int]:
@@ -107,9 +118,15 @@ def out_path(*, file: bool = True) -> Callable[[str], Path]:
         if not text:
             raise argparse.ArgumentTypeError("must be a path, got ''")
         path = Path(text)
-        if file and (path.is_dir() or text.endswith(("/", "\\"))):
+        try:
+            is_dir, exists = path.is_dir(), path.exists()
+        except OSError as exc:  # a name too long, a loop of links
+            raise argparse.ArgumentTypeError(f"{text}: {exc.strerror or exc}") from None
+        if len(path.name.encode()) > 255:
+            raise argparse.ArgumentTypeError(f"{text}: file name longer than 255 bytes")
+        if file and (is_dir or text.endswith(("/", "\\"))):
             raise argparse.ArgumentTypeError(f"{text} is a folder; give a file path")
-        if not file and path.exists() and not path.is_dir():
+        if not file and exists and not is_dir:
             raise argparse.ArgumentTypeError(f"{text} is a file; give a folder path")
         return path
 

@@ -165,6 +165,8 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     path = Path(path)
     if path.is_dir():
         raise InvalidOutput(f"{path}: is a folder; give a file path")
+    if path.exists() and not path.is_file():  # a device, FIFO or socket: never replace it
+        raise InvalidOutput(f"{path}: is not a regular file; give a file path")
     _make_parent(path)
     clean_partials(path)
     fd, tmp = tempfile.mkstemp(

@@ -109,7 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--debug", action="store_true", help="show full tracebacks (also MESHMIMIC_DEBUG=1)"
     )
-    args = _parse(parser, argv)
+    try:
+        args = _parse(parser, argv)
+    except (OSError, ValueError) as exc:  # a type check that met an unreadable path
+        if debug:
+            raise
+        print(f"meshmimic: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
@@ -133,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"meshmimic {name}: interrupted", file=sys.stderr)
         return 130
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+    except OSError as exc:  # a path that cannot be read or written: name too long, disk full, ...
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"meshmimic {name}: error: {where}{_one_line(exc.strerror or exc)}", file=sys.stderr)
         return 2

@@ -23,6 +23,8 @@ def _head(path: Path, error: type[MeshMimicError], what: str) -> bytes:
         raise error(f"{path}: no such {what} file")
     if path.is_dir():
         raise error(f"{path}: is a folder, expected a {what} file")
+    if not path.is_file():  # a FIFO or a device: reading it could block forever
+        raise error(f"{path}: is not a regular file, expected a {what} file")
     try:
         with open(path, "rb") as f:
             return f.read(8)

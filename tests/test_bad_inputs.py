@@ -347,7 +347,57 @@ def bad(tmp_path_factory) -> dict[str, Path]:
     (files["ds_not_dataset"] / "keep.txt").write_text("my thesis")
     files["a_file"] = root / "a_file.txt"
     files["a_file"].write_text("I am a file\n")
+    _dataset_variants(root, files)
+    files["fifo"] = root / "fifo.npz"
+    os.mkfifo(files["fifo"])
+    files["long_name"] = root / ("x" * 300 + ".npz")  # longer than a file name may be
     return files
+
+
+def _dataset_variants(root: Path, files: dict) -> None:
+    """Broken copies of a real one-episode LeRobot dataset."""
+    from meshmimic_envs.clips.clip import Clip
+    from meshmimic_envs.export.clip_dataset import export_clip
+
+    good = export_clip(Clip.load(files["clip_good"]), root / "ds_good")
+
+    def variant(name: str, edit) -> None:
+        folder = root / f"ds_{name}"
+        shutil.copytree(good, folder)
+        edit(folder)
+        files[f"ds_{name}"] = folder
+
+    def truncate(rel: str):
+        def edit(folder: Path) -> None:
+            data = (folder / rel).read_bytes()
+            (folder / rel).write_bytes(data[: len(data) // 2])
+
+        return edit
+
+    def replace_json(rel: str, change: dict):
+        def edit(folder: Path) -> None:
+            info = json.loads((folder / rel).read_text())
+            info.update(change)
+            (folder / rel).write_text(json.dumps(info))
+
+        return edit
+
+    variant("trunc_data", truncate("data/chunk-000/file-000.parquet"))
+    variant("trunc_episodes", truncate("meta/episodes/chunk-000/file-000.parquet"))
+    variant("trunc_tasks", truncate("meta/tasks.parquet"))
+    variant("no_tasks", lambda f: (f / "meta/tasks.parquet").unlink())
+    variant("no_data", lambda f: shutil.rmtree(f / "data"))
+    variant(
+        "random_data",
+        lambda f: (f / "data/chunk-000/file-000.parquet").write_bytes(
+            np.random.default_rng(9).bytes(999)
+        ),
+    )
+    variant("wrong_totals", replace_json("meta/info.json", {"total_episodes": 7}))
+    variant("wrong_version", replace_json("meta/info.json", {"codebase_version": "v9"}))
+    variant("wrong_fps", replace_json("meta/info.json", {"fps": 30}))
+    variant("features_list", replace_json("meta/info.json", {"features": [1, 2]}))
+    variant("fps_str", replace_json("meta/info.json", {"fps": "fast"}))
 
 
 def _bundle(folder: Path, change) -> Path:
@@ -543,6 +593,22 @@ def _cases() -> list[tuple[str, list[str]]]:
     for f in MJ_BAD:
         add(f"clip-from-mjlab-{f}", "clip", "from-mjlab", f"{{{f}}}", "--out", "{out}/c.npz")
     add("clip-from-mjlab-out-dir", "clip", "from-mjlab", "{clip_good}", "--out", "{out_dir}")
+    for target in ["{fifo}", "{long_name}", "/proc/meshmimic/c.npz"]:
+        add(f"clip-resample-out={target}", "clip", "resample", "{clip_good}", "--out", target)
+        add(f"clip-from-mjlab-out={target}", "clip", "to-mjlab", "{clip_good}", "--out", target)
+    add("clip-info-fifo", "clip", "info", "{fifo}")
+    add("terrain-info-fifo", "terrain", "info", "{fifo}")
+    add("terrain-fit-out-proc", "terrain", "fit", "{pts_good}", "--out", "/proc/meshmimic/t")
+    add("export-clip-out-proc", "export", "clip", "{clip_good}", "--out", "/proc/meshmimic/ds")
+    add(
+        "capture-synth-out-proc",
+        "capture",
+        "synth",
+        "--sequence",
+        "climb/0",
+        "--out",
+        "/proc/meshmimic/cap",
+    )
     add("clip-no-action", "clip")
     add("clip-unknown-action", "clip", "explode")
     # terrain
@@ -1042,6 +1108,17 @@ def _cases() -> list[tuple[str, list[str]]]:
         "ds_not_dataset",
         "clip_missing",
         "a_file",
+        "ds_trunc_data",
+        "ds_trunc_episodes",
+        "ds_trunc_tasks",
+        "ds_no_tasks",
+        "ds_no_data",
+        "ds_random_data",
+        "ds_wrong_totals",
+        "ds_wrong_version",
+        "ds_wrong_fps",
+        "ds_features_list",
+        "ds_fps_str",
     ]:
         add(f"export-info-{f}", "export", "info", f"{{{f}}}")
         if f not in ("ds_empty", "clip_missing"):  # appending to nothing creates the dataset
@@ -1106,6 +1183,13 @@ def _snapshot(folder: Path) -> dict[str, float]:
     return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*")}
 
 
+def _state(path: Path):
+    try:
+        return _snapshot(path) if path.is_dir() else path.stat().st_mtime_ns
+    except OSError:  # missing, or a name too long to exist
+        return None
+
+
 @pytest.mark.parametrize("argv", [a for _, a in CASES], ids=_IDS)
 def test_bad_input_one_line(argv, bad, good, tmp_path, monkeypatch):
     files = {**bad, **good}
@@ -1115,10 +1199,7 @@ def test_bad_input_one_line(argv, bad, good, tmp_path, monkeypatch):
     out_dir.mkdir()
     datasets = tmp_path / "datasets"  # build-scene's default --out
     monkeypatch.chdir(tmp_path)
-    inputs = {
-        k: _snapshot(v) if v.is_dir() else (v.stat().st_mtime_ns if v.exists() else None)
-        for k, v in bad.items()
-    }
+    inputs = {k: _state(v) for k, v in bad.items()}
     before_tmp = set(os.listdir(tmp_path))
     code, stdout, stderr = run_cli(_fill(argv, files, out, out_dir))
     lines = [line for line in stderr.splitlines() if line.strip()]
@@ -1133,10 +1214,7 @@ def test_bad_input_one_line(argv, bad, good, tmp_path, monkeypatch):
     assert not datasets.exists() or not any(datasets.iterdir())
     assert set(os.listdir(tmp_path)) <= before_tmp | {"datasets"}, set(os.listdir(tmp_path))
     # the inputs are untouched (an append or overwrite onto a bad folder must not change it)
-    after = {
-        k: _snapshot(v) if v.is_dir() else (v.stat().st_mtime_ns if v.exists() else None)
-        for k, v in bad.items()
-    }
+    after = {k: _state(v) for k, v in bad.items()}
     assert after == inputs, [k for k in inputs if after[k] != inputs[k]]
     parent_leftovers = [
         p.name for p in Path(bad["a_file"]).parent.iterdir() if p.name.startswith(".")

@@ -138,7 +138,10 @@ def read_tasks(path: Path) -> tuple[str, ...]:
     ``task_index`` order."""
     if not path.is_file():
         raise InvalidDataset(f"{path}: missing; the official loader would fall back to the hub")
-    table = pq.read_table(path)
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise InvalidDataset(f"{path}: unreadable tasks parquet: {exc}") from exc
     meta = json.loads((table.schema.metadata or {}).get(b"pandas", b"{}"))
     index_cols = [c for c in meta.get("index_columns", []) if isinstance(c, str)]
     name = next(
@@ -186,6 +189,9 @@ def load_lerobot(root: str | os.PathLike) -> LeRobotData:
     for key in ("fps", "features", "data_path", "total_episodes", "total_frames"):
         if key not in info:
             raise InvalidDataset(f"{info_path}: field {key!r} is missing")
+    fps = info["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, int) or fps <= 0:
+        raise InvalidDataset(f"{info_path}: fps is {fps!r}, expected a positive integer")
     features = {k: Feature.from_info(k, v) for k, v in info["features"].items()}
     tasks = read_tasks(root / "meta" / "tasks.parquet")
     episodes = _read_parquets(root / "meta" / "episodes", "episodes")
@@ -223,6 +229,13 @@ def load_lerobot(root: str | os.PathLike) -> LeRobotData:
         raise InvalidDataset(
             f"{root}/data: episode_index of the frames disagrees with meta/episodes"
         )
+    if "timestamp" in frames.column_names and "frame_index" in frames.column_names:
+        stamp = frames.column("timestamp").to_numpy().astype(np.float64)
+        expected = frames.column("frame_index").to_numpy() / fps
+        if len(stamp) and np.max(np.abs(stamp - expected)) > 1e-3:
+            raise InvalidDataset(
+                f"{root}/data: timestamps are not frame_index / fps ({fps} in {info_path})"
+            )
     task_index = frames.column("task_index").to_numpy()
     if len(task_index) and (task_index.min() < 0 or task_index.max() >= len(tasks)):
         raise InvalidDataset(f"{root}/data: task_index outside 0..{len(tasks) - 1}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from meshmimic_envs.atomic import atomic_path, write_text_atomic
+from meshmimic_envs.atomic import atomic_dir, atomic_path, write_text_atomic
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -72,21 +72,26 @@ def _reconstruct(args) -> int:
         )
     _check_override_types(ReconstructCfg(), overrides)
     cfg = ReconstructCfg(**overrides)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InvalidConfig(f"--out {out}: is a file; give a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / "report.json").is_file():
+        # the result replaces --out as a whole: never a folder that is not a reconstruction
+        raise InvalidConfig(f"--out {out}: exists and is not a reconstruction; give a new folder")
     bundle = CaptureBundle.load(args.bundle)
     motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    motion.save(out / "motion.npz")
-    mesh = terrain.mesh() if (terrain.boxes or terrain.meshes) else None
-    with atomic_path(out / "terrain.obj") as tmp:
-        if mesh is not None and len(mesh.faces):
-            mesh.export(tmp, file_type="obj")
-        else:  # no solids: an empty OBJ (the ground z = 0 is implied)
-            tmp.write_text("# no solids; ground plane z = 0\n")
-    terrain.save(out / "terrain")
     report["config"] = cfg.to_dict()
     report["bundle"] = str(args.bundle)
-    _write_json(out / "report.json", report)
+    with atomic_dir(out) as folder:  # motion, terrain and report appear together or not at all
+        motion.save(folder / "motion.npz")
+        mesh = terrain.mesh() if (terrain.boxes or terrain.meshes) else None
+        with atomic_path(folder / "terrain.obj") as tmp:
+            if mesh is not None and len(mesh.faces):
+                mesh.export(tmp, file_type="obj")
+            else:  # no solids: an empty OBJ (the ground z = 0 is implied)
+                tmp.write_text("# no solids; ground plane z = 0\n")
+        terrain.save(folder / "terrain")
+        _write_json(folder / "report.json", report)
     print(
         json.dumps(
             {

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, fields
 from pathlib import Path
 
-from meshmimic_envs.argtypes import SEED, name, number, out_path, positive_int
+from meshmimic_envs.argtypes import SEED, name, number, out_path
+from meshmimic_envs.atomic import atomic_dir, write_text_atomic
+from meshmimic_envs.errors import InvalidConfig
 
 
 def _fit(args) -> int:
@@ -23,18 +23,20 @@ def _fit(args) -> int:
     }
     overrides.setdefault("name", Path(args.points).stem)
     cfg = FitCfg(**overrides)
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not (out / "primitives.json").is_file():
+        # the terrain replaces --out as a whole: never a folder that is not a terrain folder
+        raise InvalidConfig(f"--out {out}: exists and is not a terrain folder; give a new folder")
     terrain = fit_terrain(points, cfg=cfg)
-    out = terrain.save(args.out)
     resolved = {
         "command": "meshmimic terrain fit",
         "points": str(Path(args.points).resolve()),
         "out": str(out.resolve()),
         "cfg": asdict(cfg),
     }
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(resolved, f, indent=1)
-    os.replace(tmp, out / "fit_config.json")
+    with atomic_dir(out) as tmp:  # terrain.obj, primitives.json and fit_config.json appear together
+        terrain.save(tmp)
+        write_text_atomic(tmp / "fit_config.json", json.dumps(resolved, indent=1))
     summary = terrain.summary()
     summary.pop("metadata")
     print(json.dumps({"out": str(out), **summary}, indent=1))
@@ -89,7 +91,7 @@ def register(sub) -> None:
     f.add_argument(
         "--min-plane-points",
         dest="min_plane_points",
-        type=positive_int(),
+        type=number(int, low=3),
         help="smallest planar region kept, points, >= 3 (default 80)",
     )
     f.add_argument("--seed", type=SEED, help="RANSAC seed, 0 <= seed < 2**32 (default 0)")

@@ -21,6 +21,9 @@ POINT_FORMATS = (".npy", ".ply", ".xyz", ".txt", ".csv")
 
 def _existing(path: str | Path) -> Path:
     path = Path(path)
+    if path.exists() and not path.is_file():
+        kind = "a folder" if path.is_dir() else "not a regular file"
+        raise InvalidTerrain(f"{path}: is {kind}, expected a file")
     if not path.is_file():
         raise InvalidTerrain(f"{path}: no such file")
     return path
