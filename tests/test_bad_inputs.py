@@ -1061,7 +1061,8 @@ def _cases() -> list[tuple[str, list[str]]]:
         "obj_folder",
         "obj_missing",
         "obj_nan",
-        "obj_flat",
+        "obj_bad_index",
+        "obj_huge",
         "stl_random",
         "json_binary",
     ]:

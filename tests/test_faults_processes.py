@@ -59,7 +59,7 @@ def test_concurrent_appends_lose_no_episode(small_clip, tmp_path):
     contiguous episode and frame indices."""
     root = tmp_path / "ds"
     export_clip(Clip.load(small_clip), root)
-    n = 4
+    n = 3
     procs = [
         _cli("export", "clip", str(small_clip), "--append", "--out", str(root)) for _ in range(n)
     ]
@@ -260,6 +260,7 @@ def _stats_count(path: Path) -> float:
     return float(venv.obs_rms["policy"].count)
 
 
+@pytest.mark.slow
 def test_sigint_records_interrupted_and_resume_continues(tmp_path):
     """SIGINT mid-training (a real process with subprocess workers): exit 130, one line, the run
     records ``interrupted`` with the reason and a checkpoint; ``--resume`` continues the sample

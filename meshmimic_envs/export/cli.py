@@ -53,7 +53,7 @@ def _rollouts(args) -> int:
 
     env_id = args.env or f"MeshMimic-{args.scene}-v0"
     card, terrain = None, None
-    policy = _load_policy(args.policy) if args.policy else None
+    actor = _load_policy(args.policy) if args.policy else None
     if args.scene:
         folder = scene_dir(args.scene)  # unknown scene, or how to build it: one clear line
         if folder is not None:
@@ -69,7 +69,7 @@ def _rollouts(args) -> int:
         env_id,
         args.episodes,
         args.out,
-        policy=policy,
+        policy=actor,
         seed=args.seed,
         max_steps=args.max_steps,
         card=card,

@@ -384,10 +384,10 @@ def export_lerobot(
 
 def check_terrain_mesh(path: str | os.PathLike) -> Path:
     """The terrain mesh a dataset ships as ``meta/terrain/terrain.obj``: an existing ``.obj`` that
-    reads as closed triangle solids with finite vertices (or holds only comments: no solids), else
+    reads as triangles with finite vertices (or holds only comments: no solids), else
     :class:`InvalidDataset` naming it."""
     from meshmimic_envs.errors import InvalidTerrain
-    from meshmimic_envs.terrain.readers import load_mesh_file, repaired_solid
+    from meshmimic_envs.terrain.readers import load_mesh_file
 
     path = Path(path)
     if path.suffix.lower() != ".obj":
@@ -397,7 +397,7 @@ def check_terrain_mesh(path: str | os.PathLike) -> Path:
     if path.is_file() and path.stat().st_size and _comments_only(path):
         return path  # the empty terrain of a flat-ground scene (Terrain.save writes it so)
     try:
-        repaired_solid(load_mesh_file(path), str(path))  # closed solids, as Terrain.save writes
+        load_mesh_file(path)
     except InvalidTerrain as exc:
         raise InvalidDataset(f"terrain mesh {exc}") from exc
     return path

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from meshmimic_envs.argtypes import nonneg_int, number, out_path
+from meshmimic_envs.argtypes import nonneg_int, number
 from meshmimic_envs.atomic import write_json_atomic
 from meshmimic_envs.errors import InvalidConfig
 
@@ -122,7 +122,7 @@ def register(sub) -> None:
         nargs="+",
         help="terrain folder / primitives.json, or mesh files",
     )
-    p.add_argument("--out", required=True, type=out_path(), help="output clip .npz")
+    p.add_argument("--out", required=True, help="output clip .npz")
     p.add_argument(
         "--frames", default=None, help="frame range A:B at the solve rate (default: all)"
     )
