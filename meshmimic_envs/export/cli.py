@@ -4,6 +4,7 @@ meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE] --out DIR
                           [--overwrite | --append] [--video] [--seed S] [--max-steps N]
 meshmimic export clip (CLIP.npz | --scene CB2 | --all-scenes) --out DIR [--overwrite | --append]
 meshmimic export info DIR
+meshmimic export mjlab --scene CB2 --out DIR [--overwrite]   (an mjlab scene folder, not LeRobot)
 """
 
 from __future__ import annotations
@@ -48,10 +49,12 @@ def scene_dir(name: str) -> Path:
 
 
 def _rollouts(args) -> int:
+    from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.export.clip_dataset import scene_card
     from meshmimic_envs.export.rollouts import export_rollouts
+    from meshmimic_envs.progress import progress_default
 
-    env_id = args.env or f"MeshMimic-{args.scene}-v0"
+    env_id = args.env or scene_env_id(args.scene)
     card, terrain = None, None
     actor = _load_policy(args.policy) if args.policy else None
     if args.scene:
@@ -76,7 +79,7 @@ def _rollouts(args) -> int:
         terrain_mesh=terrain,
         mode=_mode(args),
         render=args.video,
-        progress=True,
+        progress=progress_default(),
     )
     return _info_of(root)
 
@@ -161,6 +164,29 @@ def _info_of(root) -> int:
 
 def _info(args) -> int:
     return _info_of(args.root)
+
+
+def _mjlab(args) -> int:
+    from meshmimic_envs.export.mjlab import export_mjlab_scene
+
+    root = export_mjlab_scene(
+        args.scene, args.out, overwrite=args.overwrite, command=_command_line(args)
+    )
+    doc = json.loads((root / "mjlab_scene.json").read_text())
+    print(
+        json.dumps(
+            {
+                "root": str(root),
+                "scene": doc["scene"],
+                "frames": doc["num_frames"],
+                "fps": doc["fps"],
+                "geoms": [g["name"] for g in doc["geoms"]],
+                "files": sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()),
+            },
+            indent=2,
+        )
+    )
+    return 0
 
 
 def _out_options(p, *, required: bool = True) -> None:
@@ -260,6 +286,19 @@ def register(sub) -> None:
     )
     _out_options(c)
     c.set_defaults(func=_clip)
+
+    m = s.add_parser(
+        "mjlab",
+        help="a built scene as an mjlab scene folder (motion.npz, terrain geoms, card, start pose)",
+        description="Write the folder the mjlab task package (integrations/mjlab) reads: "
+        "motion.npz at 50 Hz, terrain.xml + meshes/, mjlab_scene.json, scene.json.",
+    )
+    m.add_argument("--scene", required=True, help="scene name (e.g. CB2) or a scene folder")
+    m.add_argument("--out", required=True, type=Path, help="folder to write")
+    m.add_argument(
+        "--overwrite", action="store_true", help="replace an existing mjlab scene folder at --out"
+    )
+    m.set_defaults(func=_mjlab)
 
     i = s.add_parser("info", help="check a LeRobot dataset and print its summary")
     i.add_argument("root", type=Path, help="dataset folder")

@@ -79,7 +79,9 @@ def _reconstruct(args) -> int:
         # the result replaces --out as a whole: never a folder that is not a reconstruction
         raise InvalidConfig(f"--out {out}: exists and is not a reconstruction; give a new folder")
     bundle = CaptureBundle.load(args.bundle)
-    motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode)
+    from meshmimic_envs.progress import progress_default
+
+    motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode, progress=progress_default())
     report["config"] = cfg.to_dict()
     report["bundle"] = str(args.bundle)
     with atomic_dir(out) as folder:  # motion, terrain and report appear together or not at all

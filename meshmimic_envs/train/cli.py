@@ -67,7 +67,8 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
         dest="imports",
         action="append",
         default=[],
-        help="a module to import first in every env process (registers custom env ids)",
+        help="a module to import first in every env process (registers custom env ids; the "
+        "MeshMimic presets need none: --set env_kwargs.gentle=true)",
     )
     p.add_argument(
         "--set",
@@ -75,7 +76,8 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="any TrainCfg field (JSON value), e.g. --set ppo.n_steps=2048",
+        help="any TrainCfg field (JSON value), e.g. --set ppo.n_steps=2048; env presets as "
+        "--set env_kwargs.gentle=true --set env_kwargs.action_offset=reference",
     )
 
 
@@ -97,6 +99,9 @@ def _apply_overrides(cfg, overrides: list[str]):
         value = tuple(value) if isinstance(value, list) else value
         *parents, leaf = name.split(".")
         target = cfg
+        if parents == ["env_kwargs"]:  # a dict field: gym.make's keyword arguments
+            cfg.env_kwargs = {**cfg.env_kwargs, leaf: value}
+            continue
         for part in parents:
             if not hasattr(target, part):
                 raise NameNotFound(
@@ -243,6 +248,18 @@ def check_targets(cfg) -> None:
             scene_folder(scene)  # not built or unknown: the message lists the choices
 
 
+def _progress_bar_default() -> bool:
+    """SB3's progress bar on a terminal, off in CI or when piped
+    (:func:`meshmimic_envs.progress.progress_default`); it needs ``rich`` (the train extra)."""
+    from meshmimic_envs.progress import progress_default
+
+    if not progress_default():
+        return False
+    import importlib.util
+
+    return importlib.util.find_spec("rich") is not None
+
+
 def _train_cfg(args, **fixed):
     from meshmimic_envs.train.config import TrainCfg, validate_train_cfg
 
@@ -263,6 +280,7 @@ def _train_cfg(args, **fixed):
     )
     if args.no_video:
         kw["video"] = False
+    kw["progress_bar"] = _progress_bar_default()  # --set progress_bar=... still wins
     cfg = _apply_overrides(TrainCfg(**kw), args.overrides)
     check_cfg_values(cfg)
     validate_train_cfg(cfg)

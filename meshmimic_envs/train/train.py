@@ -26,7 +26,14 @@ import gymnasium as gym
 import numpy as np
 
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
-from meshmimic_envs.train.config import ON_POLICY, TrainCfg, cfg_to_dict, env_id_for, load_train_cfg
+from meshmimic_envs.train.config import (
+    ON_POLICY,
+    TrainCfg,
+    cfg_to_dict,
+    env_id_for,
+    env_record,
+    load_train_cfg,
+)
 
 LOGGED_INFO_PREFIXES = ("reward_", "error_")
 
@@ -485,7 +492,12 @@ def train(cfg: TrainCfg, *, resume: bool = False) -> Path:
         record.pop("error", None)
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
-        record = {"train": cfg_to_dict(cfg), "status": "running", "started_unix": time.time()}
+        record = {
+            "train": cfg_to_dict(cfg),
+            "env": env_record(cfg),  # the resolved env config(s): eval and export rebuild from it
+            "status": "running",
+            "started_unix": time.time(),
+        }
     write_json(run_dir / "config.json", record)
     main_thread = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
