@@ -433,6 +433,7 @@ def _main(args) -> int:
 
 
 def register(sub) -> None:
+    from meshmimic_envs.argtypes import number
     from meshmimic_envs.progress import add_progress_flag
 
     p = sub.add_parser(
@@ -440,7 +441,12 @@ def register(sub) -> None:
         help="roll out the trained Walk1 policy with its reference ghost; picture a climb; mp4s",
     )
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--sequence", type=int, default=0, help="climbing sequence to picture (0-4)")
+    p.add_argument(
+        "--sequence",
+        type=number(int, low=0, high=4),
+        default=0,
+        help="climbing sequence to picture (0-4)",
+    )
     p.add_argument(
         "--scene", default="CB2", help="terrain scene whose reference clip is replayed (CB2)"
     )
