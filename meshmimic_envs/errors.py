@@ -66,3 +66,8 @@ class InvalidDataset(MeshMimicError):
 
 class InvalidConfig(MeshMimicError):
     """A configuration value is out of range or of the wrong kind."""
+
+
+class InvalidAction(MeshMimicError, ValueError):
+    """An env action of the wrong shape or dtype, or with non-finite values; the env is unchanged
+    and stays usable."""

@@ -82,7 +82,8 @@ def main() -> None:
     tmp = PATH.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **arrays)
     tmp.replace(PATH)
-    print(f"wrote {PATH} ({PATH.stat().st_size / 1e3:.0f} kB, {len(arrays)} arrays)", file=sys.stderr)
+    size = PATH.stat().st_size / 1e3
+    print(f"wrote {PATH} ({size:.0f} kB, {len(arrays)} arrays)", file=sys.stderr)
 
 
 if __name__ == "__main__":

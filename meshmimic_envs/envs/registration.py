@@ -14,6 +14,7 @@ import gymnasium as gym
 from meshmimic_envs.scenes.scene import CANONICAL_SCENES, list_scenes
 
 ENTRY_POINT = "meshmimic_envs.envs.tracking:MeshMimicEnv"
+VECTOR_ENTRY_POINT = "meshmimic_envs.envs.vector:MeshMimicVectorEnv"
 
 
 def env_ids(scene: str) -> tuple[str, str]:
@@ -39,6 +40,7 @@ def register_scene(
         gym.register(
             id=env_id,
             entry_point=ENTRY_POINT,
+            vector_entry_point=VECTOR_ENTRY_POINT,
             kwargs={**kwargs, "state_estimation": state_estimation},
             disable_env_checker=False,
         )

@@ -20,7 +20,7 @@ from meshmimic_envs.envs.readout import Readout, ReadoutSpec, add_readout_sensor
 from meshmimic_envs.envs.reference import build_reference
 from meshmimic_envs.envs.sampling import StartFrameSampler, perturb_start_state
 from meshmimic_envs.envs.terms import fused
-from meshmimic_envs.errors import InvalidClip, InvalidConfig
+from meshmimic_envs.errors import InvalidAction, InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
 
 ROBOT_PREFIX = "robot/"
@@ -254,6 +254,7 @@ class MeshMimicEnv(gym.Env):
             *(key for key, _, _ in self._termination_plan),
         )
         lim = np.float32(cfg.action_limit)
+        self._action_limit = float(lim)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
         self._renderer = None
 
@@ -751,8 +752,38 @@ class MeshMimicEnv(gym.Env):
         self._reset_physics(frame, noise=not self.cfg.play and options.get("noise", True))
         return self._observe(), {"frame": self.frame, "start_frame": frame}
 
+    def check_action(self, action) -> np.ndarray:
+        """``action`` as a new float64 array of shape ``(29,)``, clipped to the action space.
+
+        Raises:
+            InvalidAction: the shape is not ``(29,)``, the dtype is not a real number type
+                (bool, complex, object and strings are refused), or a value is NaN or infinite.
+                Nothing in the env changes, so the next valid step or reset works as usual."""
+        a = np.asarray(action)
+        n = self.num_joints
+        if a.shape != (n,):
+            raise InvalidAction(
+                f"action has shape {a.shape}, expected ({n},) (the G1's joints in "
+                "meshmimic_envs.robots.g1.JOINT_NAMES order)"
+            )
+        if a.dtype.kind not in "fiu":
+            raise InvalidAction(f"action has dtype {a.dtype}, expected a float or integer type")
+        a = np.array(a, dtype=np.float64)
+        if not np.isfinite(a).all():
+            raise InvalidAction(
+                f"action has non-finite values at joints {np.flatnonzero(~np.isfinite(a)).tolist()}"
+            )
+        lim = self._action_limit
+        return np.clip(a, -lim, lim, out=a)
+
     def step(self, action):
-        self.prev_action, self.action = self.action, np.array(action, dtype=np.float64)
+        """One control step; ``action`` is checked and clipped by :meth:`check_action` (raises
+        :class:`~meshmimic_envs.errors.InvalidAction`, leaving the env as it was)."""
+        return self._step(self.check_action(action))
+
+    def _step(self, action: np.ndarray):
+        """:meth:`step` of a checked action (a float64 ``(29,)`` array the env may keep)."""
+        self.prev_action, self.action = self.action, action
         if self._action_offset is not None:  # residual: the equivalent q0-relative action
             self.action += self._action_offset[self.frame]
         if self._ctrl is not None:  # ctrl = q0 + scale * a, written in place
@@ -882,6 +913,56 @@ class MeshMimicEnv(gym.Env):
                 if pad is not None:
                     np.add(arr, pad, out=arr)
         return out
+
+    # ---------------------------------------------------------------- pickle, deepcopy
+    def __getstate__(self) -> dict[str, Any]:
+        """What rebuilds the env: its constructor arguments and its state (MuJoCo's ``MjData``
+        whole, the randomised model fields, the generator, the episode's Python state). The
+        env's arrays are views of ``MjData`` and of its tables, so a plain copy of ``__dict__``
+        would read frozen arrays; :meth:`__setstate__` builds a fresh env and puts the state
+        back, so the copy steps exactly like the original."""
+        rz = self.randomizer
+        return {
+            "init": dict(
+                cfg=self.cfg, render_mode=self.render_mode, width=self.width, height=self.height
+            ),
+            "data": self.data,
+            "geom_friction": self.model.geom_friction[rz.robot_geoms].copy(),
+            "torso_ipos": self.model.body_ipos[rz.torso_body].copy(),
+            "next_push_time": rz.next_push_time,
+            "failure_rate": self.sampler.failure_rate.copy(),
+            "rng": None if self._np_random is None else self._np_random.bit_generator.state,
+            "rng_seed": self._np_random_seed,
+            "frame": self.frame,
+            "start_frame": getattr(self, "start_frame", None),
+            "action": self.action.copy(),
+            "prev_action": self.prev_action.copy(),
+            "default_joint_pos": self.default_joint_pos.copy(),
+            "extra": {k: v for k, v in self.__dict__.items() if k in self._PICKLED_EXTRA},
+        }
+
+    _PICKLED_EXTRA: tuple[str, ...] = ("spec",)
+    """Attributes outside the state that a copy keeps as they are (Gymnasium's ``spec``)."""
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        MeshMimicEnv.__init__(self, **state["init"])
+        m, rz = self.model, self.randomizer
+        m.geom_friction[rz.robot_geoms] = state["geom_friction"]
+        m.body_ipos[rz.torso_body] = state["torso_ipos"]
+        rz.next_push_time = state["next_push_time"]
+        self.sampler.failure_rate[:] = state["failure_rate"]
+        if state["rng"] is not None:
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = state["rng"]
+            self._np_random, self._np_random_seed = rng, state["rng_seed"]
+        mujoco.mj_copyData(self.data, m, state["data"])  # into the arrays the views read
+        self.frame = state["frame"]
+        if state["start_frame"] is not None:
+            self.start_frame = state["start_frame"]
+        self.action, self.prev_action = state["action"], state["prev_action"]
+        self.default_joint_pos = state["default_joint_pos"]
+        self.__dict__.update(state["extra"])
+        self._read_step()
 
     # ---------------------------------------------------------------- rendering
     def render(self):

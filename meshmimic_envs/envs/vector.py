@@ -1,0 +1,297 @@
+"""``MeshMimicVectorEnv``: N tracking robots in one process, a native Gymnasium ``VectorEnv``.
+
+``gymnasium.make_vec("MeshMimic-CB2-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+builds one. Each robot is a :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv` (its own
+``MjData``, generator, start-frame sampler and randomised model fields); a step runs the robots'
+steps on a thread pool of ``threads`` workers, robot ``i`` on worker ``i % threads``. MuJoCo's
+``mj_step`` and the compiled kernel (``envs/kernel.py``, ``nogil``) release the GIL, so the
+physics of different robots runs in parallel while their Python parts take turns. Every robot
+runs exactly the arithmetic of a single env, so with the same seeds the batch reproduces N
+single envs bit for bit (``tests/test_vector.py``).
+
+Why one model per robot: domain randomisation writes friction and the torso's centre of mass
+into the model at each reset (``envs/randomization.py``), per robot, as N single envs do; a
+``MjModel`` of a scene is a few MB.
+
+Autoreset follows Gymnasium 1.x (``metadata["autoreset_mode"]``): ``NEXT_STEP`` (the default: the
+step after an episode ended resets that robot, ignores its action and returns its reset
+observation with reward 0), ``SAME_STEP`` (the ending step resets at once and returns the reset
+observation; the last one is in ``info["final_obs"]``, its info in ``info["final_info"]``) or
+``DISABLED`` (``reset(options={"reset_mask": mask})`` resets the chosen robots).
+
+Observations are the single env's ``Dict(policy, critic)`` batched: ``(N, n)`` float32 per
+group. ``info`` holds each scalar entry of the robots' infos as an ``(N,)`` array with its
+``_<key>`` mask (Gymnasium's vector info).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from meshmimic_envs.envs.tracking import MeshMimicEnv
+from meshmimic_envs.errors import InvalidAction, InvalidConfig
+
+
+def default_threads(num_envs: int) -> int:
+    """Worker threads for ``num_envs`` robots: the cores this process may use, at most one per
+    robot."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, num_envs))
+
+
+class MeshMimicVectorEnv(VectorEnv):
+    """N MeshMimic tracking robots stepped together (module docstring).
+
+    ``MeshMimicVectorEnv(num_envs=1, *, threads=None, autoreset_mode=AutoresetMode.NEXT_STEP,
+    max_episode_steps=None, **env_kwargs)``: ``env_kwargs`` are
+    :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv`'s (``scene=``, ``cfg=``, ``play=``, ...);
+    ``threads`` the worker threads (default :func:`default_threads`; 1 steps in the calling
+    thread); ``max_episode_steps`` truncates an episode after that many steps (as Gymnasium's
+    ``TimeLimit`` does for a single env; None: at the clip's end only)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        threads: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
+        **env_kwargs: Any,
+    ):
+        if int(num_envs) < 1:
+            raise InvalidConfig(f"num_envs must be >= 1, got {num_envs}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            valid = ", ".join(m.value for m in AutoresetMode)
+            raise InvalidConfig(
+                f"autoreset_mode {autoreset_mode!r} is not valid; valid choices: {valid}"
+            ) from None
+        if max_episode_steps is not None and int(max_episode_steps) < 1:
+            raise InvalidConfig(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        self.num_envs = int(num_envs)
+        self.threads = default_threads(self.num_envs) if threads is None else int(threads)
+        if self.threads < 1:
+            raise InvalidConfig(f"threads must be >= 1, got {threads}")
+        self.autoreset_mode = mode
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self._env_kwargs = dict(env_kwargs)
+        self.envs = [MeshMimicEnv(**env_kwargs) for _ in range(self.num_envs)]
+        self._setup()
+
+    def _setup(self) -> None:
+        """Spaces, buffers and the pool (also after unpickling)."""
+        env0 = self.envs[0]
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.single_observation_space = env0.observation_space
+        self.single_action_space = env0.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_structure = env0.observation_structure
+        self.render_mode = None
+        self._groups = list(self.single_observation_space.spaces)
+        self._limit = float(self.single_action_space.high[0])
+        n = self.num_envs
+        self._elapsed = np.zeros(n, np.int64)
+        self._ended = np.zeros(n, bool)  # NEXT_STEP: the robot resets at its next step
+        self._chunks = [list(range(k, n, self.threads)) for k in range(min(self.threads, n))]
+        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
+
+    # ---------------------------------------------------------------- the batch
+    def check_actions(self, actions) -> np.ndarray:
+        """``actions`` as a new float64 ``(N, 29)`` array clipped to the action space.
+
+        Raises:
+            InvalidAction: wrong shape or dtype, or a non-finite value (nothing changes)."""
+        a = np.asarray(actions)
+        shape = (self.num_envs, self.single_action_space.shape[0])
+        if a.shape != shape:
+            raise InvalidAction(f"actions have shape {a.shape}, expected {shape} (num_envs, 29)")
+        if a.dtype.kind not in "fiu":
+            raise InvalidAction(f"actions have dtype {a.dtype}, expected a float or integer type")
+        a = np.array(a, dtype=np.float64)
+        finite = np.isfinite(a)
+        if not finite.all():
+            bad = sorted(set(np.nonzero(~finite)[0].tolist()))
+            raise InvalidAction(f"actions have non-finite values for robots {bad}")
+        return np.clip(a, -self._limit, self._limit, out=a)
+
+    def _map(self, func, *args) -> list:
+        """``[func(i, *args) for i in range(N)]``, the robots split over the pool's workers."""
+        if self._pool is None:
+            return [func(i, *args) for i in range(self.num_envs)]
+
+        def run(chunk):
+            return [(i, func(i, *args)) for i in chunk]
+
+        out: list = [None] * self.num_envs
+        for part in self._pool.map(run, self._chunks):
+            for i, value in part:
+                out[i] = value
+        return out
+
+    def _robot_step(self, i: int, actions: np.ndarray, same_step: bool):
+        """Robot ``i``'s step (or its pending reset): ``(obs, reward, terminated, truncated, info,
+        final)`` with ``final = (obs, info)`` of an episode that ended and was reset at once."""
+        env = self.envs[i]
+        if self._ended[i]:  # NEXT_STEP: this step resets the robot
+            obs, info = env.reset()
+            self._ended[i], self._elapsed[i] = False, 0
+            return obs, 0.0, False, False, info, None
+        obs, reward, terminated, truncated, info = env._step(actions[i])
+        self._elapsed[i] += 1
+        limit = self.max_episode_steps
+        if limit is not None and self._elapsed[i] >= limit and not terminated:
+            truncated = True
+        final = None
+        if terminated or truncated:
+            if same_step:
+                final = (obs, info)
+                obs, _ = env.reset()
+                self._elapsed[i] = 0
+            elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._ended[i] = True
+        return obs, reward, terminated, truncated, info, final
+
+    def step_robots(self, actions, *, same_step: bool = False):
+        """One step of every robot: ``(obs, rewards (N,), terminated (N,), truncated (N,),
+        infos, finals)`` with ``obs`` the batched Dict, ``infos`` each robot's info dict and
+        ``finals[i]`` the ``(obs, info)`` of an episode that ended (``same_step=True``: reset in
+        the same step) or None. The list form is what SB3's ``VecEnv`` wants
+        (``train/train.py``); :meth:`step` turns it into Gymnasium's vector form."""
+        acts = self.check_actions(actions)
+        res = self._map(self._robot_step, acts, same_step)
+        obs = {g: np.stack([r[0][g] for r in res]) for g in self._groups}
+        rewards = np.array([r[1] for r in res], dtype=np.float64)
+        terminated = np.array([r[2] for r in res], dtype=bool)
+        truncated = np.array([r[3] for r in res], dtype=bool)
+        return obs, rewards, terminated, truncated, [r[4] for r in res], [r[5] for r in res]
+
+    # ---------------------------------------------------------------- Gymnasium API
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset every robot (or those of ``options["reset_mask"]``); ``seed`` an int (robot
+        ``i`` gets ``seed + i``, as Gymnasium's vector envs) or one seed per robot."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        n = self.num_envs
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise InvalidConfig(f"reset got {len(seeds)} seeds for {n} envs")
+        if mask is None:
+            mask = np.ones(n, bool)
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (n,):
+            raise InvalidConfig(f"reset_mask has shape {mask.shape}, expected ({n},)")
+        if seed is not None and isinstance(seed, (int, np.integer)):
+            self._np_random_seed = int(seed)
+
+        def reset_one(i: int):
+            if not mask[i]:
+                return None
+            out = self.envs[i].reset(seed=seeds[i], options=options or None)
+            self._ended[i], self._elapsed[i] = False, 0
+            return out
+
+        res = self._map(reset_one)
+        obs = {
+            g: np.stack(
+                [
+                    r[0][g] if r is not None else env.observe()[g]
+                    for r, env in zip(res, self.envs, strict=True)
+                ]
+            )
+            for g in self._groups
+        }
+        return obs, self._vector_info([r[1] if r is not None else None for r in res])
+
+    def step(self, actions):
+        """One step of every robot with Gymnasium's vector autoreset (module docstring)."""
+        same = self.autoreset_mode == AutoresetMode.SAME_STEP
+        obs, rewards, terminated, truncated, infos, finals = self.step_robots(
+            actions, same_step=same
+        )
+        info = self._vector_info(infos)
+        if same and any(f is not None for f in finals):
+            ended = np.array([f is not None for f in finals])
+            final_obs = np.empty(self.num_envs, dtype=object)
+            final_info = np.empty(self.num_envs, dtype=object)
+            for i, f in enumerate(finals):
+                if f is not None:
+                    final_obs[i], final_info[i] = f
+            info.update(final_obs=final_obs, _final_obs=ended, final_info=final_info)
+            info["_final_info"] = ended
+        return obs, rewards, terminated, truncated, info
+
+    def _vector_info(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
+        """Gymnasium's vector info: each scalar key as an ``(N,)`` array plus its ``_key`` mask."""
+        out = {}
+        keys = dict.fromkeys(k for inf in infos if inf for k in inf)
+        for key in keys:
+            vals = [inf.get(key) if inf else None for inf in infos]
+            mask = np.array([v is not None for v in vals])
+            kind = next(type(v) for v in vals if v is not None)
+            dtype = bool if kind in (bool, np.bool_) else None
+            fill = False if dtype is bool else 0
+            out[key] = np.array([fill if v is None else v for v in vals], dtype=dtype)
+            out["_" + key] = mask
+        return out
+
+    def call(self, name: str, *args, **kwargs) -> tuple:
+        """``getattr(env, name)(*args, **kwargs)`` (or the attribute) of every robot."""
+        out = []
+        for env in self.envs:
+            attr = getattr(env, name)
+            out.append(attr(*args, **kwargs) if callable(attr) else attr)
+        return tuple(out)
+
+    def get_attr(self, name: str) -> tuple:
+        return tuple(getattr(env, name) for env in self.envs)
+
+    def set_attr(self, name: str, values) -> None:
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        for env, v in zip(self.envs, values, strict=True):
+            setattr(env, name, v)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+        for env in getattr(self, "envs", ()):
+            env.close()
+
+    # ---------------------------------------------------------------- pickle, deepcopy
+    def __getstate__(self) -> dict[str, Any]:
+        """The robots (each pickles its full state, see ``MeshMimicEnv.__getstate__``) and the
+        batch's own counters; the pool is rebuilt."""
+        keep = ("num_envs", "threads", "autoreset_mode", "max_episode_steps", "_env_kwargs")
+        return {
+            **{k: self.__dict__[k] for k in keep},
+            "envs": self.envs,
+            "elapsed": self._elapsed.copy(),
+            "ended": self._ended.copy(),
+            "extra": {k: v for k, v in self.__dict__.items() if k in ("spec", "_np_random_seed")},
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for k in ("num_envs", "threads", "autoreset_mode", "max_episode_steps", "_env_kwargs"):
+            setattr(self, k, state[k])
+        self.envs = state["envs"]
+        self.closed = False
+        self._setup()
+        self._elapsed[:], self._ended[:] = state["elapsed"], state["ended"]
+        self.__dict__.update(state["extra"])

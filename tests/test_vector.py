@@ -1,0 +1,170 @@
+"""The batched env (``envs/vector.py``): N robots reproduce N single envs bit for bit under
+Gymnasium's autoreset rules; it is a valid Gymnasium ``VectorEnv``; bad actions raise and leave it
+usable; pickle and deepcopy step like the original."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import meshmimic_envs  # noqa: F401  (registers the ids)
+from meshmimic_envs.envs.tracking import MeshMimicEnv
+from meshmimic_envs.envs.vector import MeshMimicVectorEnv
+from meshmimic_envs.errors import InvalidAction
+
+N, STEPS = 3, 40
+
+
+def _actions(seed=0, steps=STEPS, n=N):
+    rng = np.random.default_rng(seed)
+    return (0.5 * rng.standard_normal((steps, n, 29))).astype(np.float32)
+
+
+def _single_rollout(envs, seeds, acts, mode):
+    """What N single envs give under ``mode``'s autoreset (the reference of the batch)."""
+    obs = [env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)]
+    ended = [False] * len(envs)
+    out = [{g: np.stack([o[g] for o in obs]) for g in obs[0]}]
+    steps = []
+    for a in acts:
+        rows = []
+        for i, env in enumerate(envs):
+            if mode == AutoresetMode.NEXT_STEP and ended[i]:
+                o, _ = env.reset()
+                ended[i] = False
+                rows.append((o, 0.0, False, False))
+                continue
+            o, r, te, tr, _ = env.step(a[i])
+            if te or tr:
+                if mode == AutoresetMode.NEXT_STEP:
+                    ended[i] = True
+                else:
+                    o, _ = env.reset()
+            rows.append((o, r, te, tr))
+        out.append({g: np.stack([r[0][g] for r in rows]) for g in rows[0][0]})
+        steps.append([r[1:] for r in rows])
+    return out, np.array(steps)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_reproduces_single_envs_bit_for_bit(mode, threads):
+    seeds = [7, 8, 9]
+    acts = _actions()
+    singles = [MeshMimicEnv(scene="CB2") for _ in range(N)]
+    want_obs, want_steps = _single_rollout(singles, seeds, acts, mode)
+    venv = MeshMimicVectorEnv(N, scene="CB2", threads=threads, autoreset_mode=mode)
+    obs, _ = venv.reset(seed=seeds)
+    got_obs, got_steps = [obs], []
+    for a in acts:
+        obs, r, te, tr, info = venv.step(a)
+        got_obs.append(obs)
+        got_steps.append(list(zip(r, te, tr, strict=True)))
+        if mode == AutoresetMode.SAME_STEP and (te | tr).any():
+            assert info["_final_obs"].tolist() == (te | tr).tolist()
+    assert np.asarray(want_steps)[:, :, 1:].any(), "no episode ended: the test checks no reset"
+    np.testing.assert_array_equal(np.array(got_steps, dtype=float), want_steps.astype(float))
+    for g, w in zip(got_obs, want_obs, strict=True):
+        for k in w:
+            np.testing.assert_array_equal(g[k], w[k])
+    venv.close()
+
+
+def test_make_vec_vector_entry_point_is_a_gymnasium_vector_env():
+    venv = gym.make_vec("MeshMimic-CB2-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert isinstance(venv.unwrapped, MeshMimicVectorEnv)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    obs, info = venv.reset(seed=0)
+    assert venv.observation_space.contains(obs)
+    assert obs["policy"].shape == (2, venv.single_observation_space["policy"].shape[0])
+    obs, r, te, tr, info = venv.step(venv.action_space.sample())
+    assert r.shape == te.shape == tr.shape == (2,)
+    rewards = sum(v for k, v in info.items() if k.startswith("reward_"))
+    np.testing.assert_allclose(rewards, r, rtol=1e-12)
+    assert info["_frame"].all()
+    no_se = gym.make_vec("MeshMimic-CB2-NoStateEst-v0", num_envs=2)
+    assert isinstance(no_se.unwrapped, MeshMimicVectorEnv)
+    assert no_se.single_observation_space["policy"].shape[0] == (
+        venv.single_observation_space["policy"].shape[0] - 6
+    )
+    venv.close()
+    no_se.close()
+
+
+def test_bad_actions_raise_and_leave_the_batch_usable():
+    venv = MeshMimicVectorEnv(2, scene="CB2", threads=2)
+    ref = MeshMimicVectorEnv(2, scene="CB2", threads=1)
+    venv.reset(seed=1)
+    ref.reset(seed=1)
+    for bad, match in (
+        (np.zeros(29), "shape"),
+        (np.zeros((2, 12)), "shape"),
+        (np.full((2, 29), np.nan), "non-finite"),
+        (np.zeros((2, 29), bool), "dtype"),
+    ):
+        with pytest.raises(InvalidAction, match=match):
+            venv.step(bad)
+    big = np.full((2, 29), 1e6)  # clipped to the action space
+    a, b = venv.step(big), ref.step(np.full((2, 29), 5.0))
+    np.testing.assert_array_equal(a[0]["critic"], b[0]["critic"])
+    venv.close()
+    ref.close()
+
+
+def _same_steps(a, b, acts):
+    for x in acts:
+        oa, ra, ta, ua, _ = a.step(x)
+        ob, rb, tb, ub, _ = b.step(x)
+        for k in oa:
+            np.testing.assert_array_equal(oa[k], ob[k])
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(ta | ua, tb | ub)
+
+
+def test_pickle_and_deepcopy_step_like_the_original():
+    venv = MeshMimicVectorEnv(2, scene="CB2", threads=2)
+    venv.reset(seed=4)
+    acts = _actions(1, 30, 2)
+    for x in acts[:5]:
+        venv.step(x)
+    for clone in (pickle.loads(pickle.dumps(venv)), copy.deepcopy(venv)):
+        twin = copy.deepcopy(venv)
+        _same_steps(twin, clone, acts[5:])
+        clone.close()
+        twin.close()
+    venv.close()
+
+
+def test_single_env_pickle_deepcopy_and_bad_actions():
+    env = gym.make("MeshMimic-Walk1-v0")
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        env.step(rng.normal(0, 0.3, 29))
+    copies = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    for _ in range(30):
+        a = rng.normal(0, 0.3, 29)
+        want = env.step(a)
+        for c in copies:
+            got = c.step(a)
+            for k in want[0]:
+                np.testing.assert_array_equal(got[0][k], want[0][k])
+            assert got[1:4] == want[1:4]
+        if want[2] or want[3]:
+            r = [e.reset()[0]["critic"] for e in (env, *copies)]
+            np.testing.assert_array_equal(r[0], r[1])
+            np.testing.assert_array_equal(r[0], r[2])
+    base = env.unwrapped
+    before = base.data.qpos.copy()
+    for bad in (0.0, np.zeros(12), np.full(29, np.inf), np.array(["x"] * 29)):
+        with pytest.raises(InvalidAction):
+            env.step(bad)
+    np.testing.assert_array_equal(base.data.qpos, before)
+    _, reward, *_ = env.step(np.zeros(29))
+    assert np.isfinite(reward) and -100 < reward < 100
+    env.reset()
