@@ -17,6 +17,15 @@
    ``_read_step`` and ``_observe``; the clocks add about 2 us a step to that pass).
 3. Wall-clock throughput of gymnasium ``AsyncVectorEnv`` with 1 and 2 worker processes next to the
    single in-process env.
+4. The batched env (``MeshMimicVectorEnv``, ``--batch 1,4,16,64`` robots on ``--threads`` worker
+   threads) against raw threaded physics of the same robots on the same states with the same
+   threads: the batch runs ``--batch-steps`` seeded steps (small random actions, Gymnasium's
+   next-step autoreset) recording each robot's pre-step state; then, in alternating blocks of 10
+   steps, the batch's ``step`` (wall clock) and raw ``mj_step(model_i, data_i, 4)`` of every
+   robot on the same thread split (each robot's recorded state written into its own ``MjData``
+   beforehand, outside the clock). Ratio raw_time / batch_time per round, median of
+   ``--rounds`` (goal at 16 robots on 2 threads: >= 0.85). At a robot's autoreset step the batch
+   resets it where the raw side steps its last state.
 
 Without ``--scene``/``--scene-dir`` a test scene is built in a temp folder (the G1 squatting beside
 a box)."""
@@ -163,6 +172,117 @@ def vector_throughput(fn, workers: int, steps: int) -> float:
         vec.close()
 
 
+class RawBatch:
+    """Raw threaded physics: ``mj_step(model_i, data_i, decimation)`` of every robot, robot ``i``
+    on worker ``i % threads`` (the batched env's split)."""
+
+    def __init__(self, venv, threads: int):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.models = [e.model for e in venv.envs]
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.n = venv.envs[0].cfg.decimation
+        n = len(self.models)
+        self.chunks = [list(range(k, n, threads)) for k in range(min(threads, n))]
+        self.pool = ThreadPoolExecutor(len(self.chunks)) if len(self.chunks) > 1 else None
+
+    def _run(self, chunk):
+        for i in chunk:
+            mujoco.mj_step(self.models[i], self.datas[i], self.n)
+
+    def write(self, states) -> None:
+        for d, (qpos, qvel, ctrl, warm, t) in zip(self.datas, states, strict=True):
+            d.qpos[:], d.qvel[:], d.ctrl[:], d.qacc_warmstart[:], d.time = qpos, qvel, ctrl, warm, t
+
+    def step(self) -> None:
+        if self.pool is None:
+            self._run(self.chunks[0])
+        else:
+            list(self.pool.map(self._run, self.chunks))
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+
+def record_batch(venv, acts):
+    """Every robot's pre-step state at each step of a seeded run of the batched env."""
+    venv.reset(seed=0)
+    states = []
+    for a in acts:
+        states.append(
+            [
+                (d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), d.qacc_warmstart.copy(), d.time)
+                for d in (e.data for e in venv.envs)
+            ]
+        )
+        venv.step(a)
+    return states
+
+
+def time_batch(venv, raw, acts, states, block: int = 10) -> tuple[float, float, float, float]:
+    """Wall seconds of the batch's steps and of raw threaded physics on the same states,
+    alternating blocks of ``block`` steps; then the process CPU seconds of each (all threads)."""
+    pc, cpu = time.perf_counter, time.process_time
+    venv.reset(seed=0)
+    env_s = raw_s = env_c = raw_c = 0.0
+    for lo in range(0, len(acts), block):
+        t0, c0 = pc(), cpu()
+        for a in acts[lo : lo + block]:
+            venv.step(a)
+        env_s += pc() - t0
+        env_c += cpu() - c0
+        for st in states[lo : lo + block]:
+            raw.write(st)
+            t0, c0 = pc(), cpu()
+            raw.step()
+            raw_s += pc() - t0
+            raw_c += cpu() - c0
+    return env_s, raw_s, env_c, raw_c
+
+
+def batch_table(scene, scene_dir, sizes, threads: int, steps: int, rounds: int) -> list[dict]:
+    """Rows of part 4 (module docstring), printed as they come."""
+    from meshmimic_envs.envs.vector import MeshMimicVectorEnv
+
+    kw = {"scene": scene} if scene else {"scene_dir": scene_dir}
+    print(f"batched env vs raw threaded physics, {threads} threads, {steps} steps, wall clock:")
+    print(
+        f"{'robots':>8s}{'raw steps/s':>14s}{'batch steps/s':>15s}{'ratio':>8s}"
+        f"{'CPU ratio':>11s}  (wall ratio per round)"
+    )
+    rows = []
+    for n in sizes:
+        venv = MeshMimicVectorEnv(n, threads=threads, **kw)
+        acts = (0.3 * np.random.default_rng(n).standard_normal((steps, n, 29))).astype(np.float32)
+        states = record_batch(venv, acts)
+        raw = RawBatch(venv, threads)
+        env_s, raw_s, cpu_ratios = [], [], []
+        for _ in range(rounds):
+            e, r, ec, rc = time_batch(venv, raw, acts, states)
+            env_s.append(e)
+            raw_s.append(r)
+            cpu_ratios.append(rc / ec)
+        ratios = [r / e for r, e in zip(raw_s, env_s, strict=True)]
+        row = {
+            "robots": n,
+            "raw": n * steps / statistics.median(raw_s),
+            "batch": n * steps / statistics.median(env_s),
+            "ratio": statistics.median(ratios),
+            "cpu_ratio": statistics.median(cpu_ratios),
+        }
+        rows.append(row)
+        shown = ", ".join(f"{x:.2f}" for x in ratios)
+        print(
+            f"{n:8d}{row['raw']:14.0f}{row['batch']:15.0f}{row['ratio']:8.3f}"
+            f"{row['cpu_ratio']:11.3f}  ({shown})",
+            flush=True,
+        )
+        raw.close()
+        venv.close()
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scene", default=None)
@@ -171,6 +291,10 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--vec-steps", type=int, default=400)
     p.add_argument("--no-vector", action="store_true")
+    p.add_argument("--batch", default="1,4,16,64", help="robots of the batched env (0: skip)")
+    p.add_argument("--threads", type=int, default=2, help="worker threads of the batch")
+    p.add_argument("--batch-steps", type=int, default=100)
+    p.add_argument("--only-batch", action="store_true", help="part 4 only")
     args = p.parse_args(argv)
     if args.scene is None and args.scene_dir is None:
         from meshmimic_envs.envs.testing import make_test_scene
@@ -186,6 +310,10 @@ def main(argv=None) -> int:
         f"load average {os.getloadavg()[0]:.1f} (other jobs share these cores)"
     )
     print(f"scene {args.scene or args.scene_dir}")
+    sizes = [int(x) for x in args.batch.split(",") if int(x) > 0]
+    if args.only_batch:
+        batch_table(args.scene, args.scene_dir, sizes, args.threads, args.batch_steps, args.rounds)
+        return 0
     env = make_env(args.scene, args.scene_dir)
     acts = actions(args.steps)
     states = record(env, acts)
@@ -218,6 +346,8 @@ def main(argv=None) -> int:
         print(f"{'AsyncVectorEnv, 1 worker':34s}{one:10.0f}")
         label = "AsyncVectorEnv, 2 workers"
         print(f"{label:34s}{two:10.0f}   (2 workers / 1 worker: {two / one:.2f}x)")
+    if sizes:
+        batch_table(args.scene, args.scene_dir, sizes, args.threads, args.batch_steps, args.rounds)
     return 0
 
 

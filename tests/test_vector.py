@@ -168,3 +168,37 @@ def test_single_env_pickle_deepcopy_and_bad_actions():
     _, reward, *_ = env.step(np.zeros(29))
     assert np.isfinite(reward) and -100 < reward < 100
     env.reset()
+
+
+def test_sb3_adapter_equals_dummy_vec_env_of_single_envs():
+    """SB3's view of the batch (``train.batched_vec_env``) is SB3's ``DummyVecEnv`` of single envs
+    step for step: observations, rewards, dones, terminal observations, time-limit flags."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from meshmimic_envs.train.train import batched_vec_env
+
+    batched = batched_vec_env(MeshMimicVectorEnv(N, scene="CB2", threads=2))
+    dummy = DummyVecEnv([lambda: gym.make("MeshMimic-CB2-v0") for _ in range(N)])
+    for v in (batched, dummy):
+        v.seed(11)
+    got, want = batched.reset(), dummy.reset()
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k])
+    ended = 0
+    for a in _actions(2):
+        go, gr, gd, gi = batched.step(a)
+        wo, wr, wd, wi = dummy.step(a)
+        np.testing.assert_array_equal(gr, wr)
+        np.testing.assert_array_equal(gd, wd)
+        for k in wo:
+            np.testing.assert_array_equal(go[k], wo[k])
+        for i in np.flatnonzero(wd):
+            ended += 1
+            assert gi[i]["TimeLimit.truncated"] == wi[i]["TimeLimit.truncated"]
+            for k in wo:
+                np.testing.assert_array_equal(
+                    gi[i]["terminal_observation"][k], wi[i]["terminal_observation"][k]
+                )
+    assert ended
+    batched.close()
+    dummy.close()

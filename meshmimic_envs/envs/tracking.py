@@ -759,7 +759,7 @@ class MeshMimicEnv(gym.Env):
             InvalidAction: the shape is not ``(29,)``, the dtype is not a real number type
                 (bool, complex, object and strings are refused), or a value is NaN or infinite.
                 Nothing in the env changes, so the next valid step or reset works as usual."""
-        a = np.asarray(action)
+        a = action if type(action) is np.ndarray else np.asarray(action)
         n = self.num_joints
         if a.shape != (n,):
             raise InvalidAction(
@@ -768,12 +768,14 @@ class MeshMimicEnv(gym.Env):
             )
         if a.dtype.kind not in "fiu":
             raise InvalidAction(f"action has dtype {a.dtype}, expected a float or integer type")
-        a = np.array(a, dtype=np.float64)
+        a = a.astype(np.float64)  # a copy the env keeps
+        lim = self._action_limit
+        if a.min() >= -lim and a.max() <= lim:  # the common case; False for NaN
+            return a
         if not np.isfinite(a).all():
             raise InvalidAction(
                 f"action has non-finite values at joints {np.flatnonzero(~np.isfinite(a)).tolist()}"
             )
-        lim = self._action_limit
         return np.clip(a, -lim, lim, out=a)
 
     def step(self, action):

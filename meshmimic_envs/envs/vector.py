@@ -120,7 +120,9 @@ class MeshMimicVectorEnv(VectorEnv):
             raise InvalidAction(f"actions have shape {a.shape}, expected {shape} (num_envs, 29)")
         if a.dtype.kind not in "fiu":
             raise InvalidAction(f"actions have dtype {a.dtype}, expected a float or integer type")
-        a = np.array(a, dtype=np.float64)
+        a = a.astype(np.float64)  # a copy the robots keep
+        if a.min() >= -self._limit and a.max() <= self._limit:  # the common case; False for NaN
+            return a
         finite = np.isfinite(a)
         if not finite.all():
             bad = sorted(set(np.nonzero(~finite)[0].tolist()))
@@ -238,6 +240,28 @@ class MeshMimicVectorEnv(VectorEnv):
 
     def _vector_info(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
         """Gymnasium's vector info: each scalar key as an ``(N,)`` array plus its ``_key`` mask."""
+        first = infos[0]
+        table = None
+        if first and all(inf is not None and inf.keys() == first.keys() for inf in infos):
+            # the common step: every robot has the same scalar keys (in the same order)
+            try:
+                table = np.array([list(inf.values()) for inf in infos], dtype=np.float64)
+            except (TypeError, ValueError):  # a non-scalar entry: the general path
+                table = None
+        if table is not None and table.ndim == 2:
+            keys = list(first)
+            mask = np.ones(self.num_envs, bool)
+            mask.flags.writeable = False  # one mask shared by every key
+            out = {}
+            for j, key in enumerate(keys):
+                v = first[key]
+                col = table[:, j]
+                if isinstance(v, (bool, np.bool_)):
+                    col = col.astype(bool)
+                elif isinstance(v, (int, np.integer)):
+                    col = col.astype(np.int64)
+                out[key], out["_" + key] = col, mask
+            return out
         out = {}
         keys = dict.fromkeys(k for inf in infos if inf for k in inf)
         for key in keys:

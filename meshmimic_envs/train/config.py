@@ -37,8 +37,9 @@ class PPOCfg:
 
     learning_rate: float = 3e-4
     """Adam step size (unitless)."""
-    n_steps: int = 1024
-    """Control steps collected per env before each update (steps)."""
+    n_steps: int = 128
+    """Control steps collected per env before each update (steps; 128 x the default 16 envs =
+    2048 transitions an update)."""
     batch_size: int = 512
     """Minibatch size (transitions)."""
     n_epochs: int = 5
@@ -111,10 +112,13 @@ class TrainCfg:
     """The SB3 algorithm: ppo, sac, td3; with sb3-contrib also tqc and recurrentppo."""
     timesteps: int = 1_000_000
     """Training budget, control steps over all envs (steps; 50 per simulated second)."""
-    num_envs: int = 2
-    """Parallel envs (one process each when ``vec_env == "subproc"``)."""
-    vec_env: Literal["dummy", "subproc"] = "subproc"
-    """SB3 VecEnv kind: in-process (``dummy``) or one worker process per env (``subproc``)."""
+    num_envs: int = 16
+    """Parallel envs (robots of one batched env, or one process each when ``vec_env ==
+    "subproc"``)."""
+    vec_env: Literal["batched", "dummy", "subproc"] = "batched"
+    """SB3 VecEnv kind: ``batched`` (one process, the robots' physics on a thread pool:
+    ``envs/vector.py``), ``dummy`` (SB3's in-process loop) or ``subproc`` (one worker process
+    per env)."""
     seed: int = 0
     """Seed of the envs, the networks and the action sampling."""
     net_arch: tuple[int, ...] = (512, 256, 128)
@@ -150,7 +154,8 @@ class TrainCfg:
     time_limit_min: float | None = None
     """Stop training after this wall time, then save and evaluate as at the end (minutes; None)."""
     torch_threads: int = 1
-    """Torch intra-op threads of the learner (count)."""
+    """Torch intra-op threads of the learner (count; more are used for the update only, one
+    while collecting; on 2 loaded cores 2 threads made training 3x slower: docs/training.md)."""
     device: str = "cpu"
     """Torch device of the learner."""
     tensorboard: bool = True
@@ -195,7 +200,9 @@ class BenchCfg:
     timesteps: int = 200_000
     """Budget of each trial (control steps, all envs of the trial)."""
     base: TrainCfg = field(
-        default_factory=lambda: TrainCfg(num_envs=1, vec_env="dummy", video=False)
+        default_factory=lambda: TrainCfg(
+            num_envs=1, vec_env="dummy", video=False, ppo=PPOCfg(n_steps=1024)
+        )
     )
     """Everything else of each trial; its ``scenes``, ``algo``, ``seed``, ``timesteps`` and ``out``
     are set per trial."""
@@ -239,16 +246,20 @@ def validate_train_cfg(cfg: TrainCfg) -> None:
     for name in ("timesteps", "num_envs"):
         if getattr(cfg, name) < 1:
             raise InvalidConfig(f"TrainCfg.{name} must be >= 1, got {getattr(cfg, name)}")
-    if cfg.vec_env not in ("dummy", "subproc"):
-        raise InvalidConfig(f"TrainCfg.vec_env: {cfg.vec_env!r}; valid choices: dummy, subproc")
+    if cfg.vec_env not in ("batched", "dummy", "subproc"):
+        raise InvalidConfig(
+            f"TrainCfg.vec_env: {cfg.vec_env!r}; valid choices: batched, dummy, subproc"
+        )
     if cfg.activation not in ("elu", "relu", "tanh"):
         raise InvalidConfig(
             f"TrainCfg.activation: {cfg.activation!r}; valid choices: elu, relu, tanh"
         )
     if not cfg.net_arch or min(cfg.net_arch) < 1:
         raise InvalidConfig(f"TrainCfg.net_arch must be positive widths, got {cfg.net_arch}")
-    if cfg.algo in ON_POLICY and (cfg.ppo.n_steps * cfg.num_envs) % cfg.ppo.batch_size:
-        # SB3 accepts it but truncates the last minibatch; a silent waste, so refuse it
+    rollout = cfg.ppo.n_steps * cfg.num_envs
+    if cfg.algo in ON_POLICY and rollout >= cfg.ppo.batch_size and rollout % cfg.ppo.batch_size:
+        # SB3 accepts it but truncates the last minibatch; a silent waste, so refuse it (a
+        # rollout smaller than one minibatch is one minibatch: --num-envs 1 with the defaults)
         raise InvalidConfig(
             f"TrainCfg.ppo.batch_size ({cfg.ppo.batch_size}) must divide n_steps * num_envs "
             f"({cfg.ppo.n_steps} * {cfg.num_envs})"

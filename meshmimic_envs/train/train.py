@@ -119,11 +119,112 @@ class _EnvFactory:
         return make_single_env(self.cfg, extra_kwargs=self.extra_kwargs)
 
 
+def _batched_env(cfg: TrainCfg, extra_kwargs: dict[str, Any] | None):
+    """The ``MeshMimicVectorEnv`` of ``cfg`` (one scene whose id has a vector entry point), or
+    None when ``cfg`` names something else (several scenes, an id without one)."""
+    import importlib
+
+    for module in cfg.imports:
+        importlib.import_module(module)
+    if cfg.env_id is None and len(cfg.scenes) != 1:
+        return None
+    env_id = cfg.env_id or env_id_for(cfg.scenes[0], state_estimation=cfg.state_estimation)
+    _ensure_registered(env_id)
+    spec = gym.registry.get(env_id)
+    if spec is None or spec.vector_entry_point is None or spec.additional_wrappers:
+        return None
+    kwargs = {**cfg.env_kwargs, **(extra_kwargs or {})}
+    return gym.make_vec(
+        env_id, num_envs=cfg.num_envs, vectorization_mode="vector_entry_point", **kwargs
+    )
+
+
+def batched_vec_env(core):
+    """SB3's ``VecEnv`` over ``core``, a :class:`~meshmimic_envs.envs.vector.MeshMimicVectorEnv`
+    (one call per step for all robots), with SB3's rules: a robot whose episode ends is reset in
+    the same step, its last observation in ``info["terminal_observation"]``,
+    ``info["TimeLimit.truncated"]`` as ``DummyVecEnv`` sets it, seeds ``seed + i`` as SB3 gives
+    them. (A class made on first use, so that importing this module does not import SB3.)"""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class BatchedVecEnv(VecEnv):
+        """SB3's ``VecEnv`` over a ``MeshMimicVectorEnv`` (see :func:`batched_vec_env`)."""
+
+        def __init__(self, core):
+            self.core = core.unwrapped
+            super().__init__(
+                core.num_envs, self.core.single_observation_space, self.core.single_action_space
+            )
+            self._actions = None
+
+        def reset(self):
+            opts = [o or None for o in self._options]
+            if any(opts):  # per-robot options: reset one by one (rare)
+                obs = None
+                for i, o in enumerate(opts):
+                    mask = np.arange(self.num_envs) == i
+                    obs, _ = self.core.reset(
+                        seed=[self._seeds[i] if m else None for m in mask],
+                        options={**(o or {}), "reset_mask": mask},
+                    )
+            else:
+                obs, _ = self.core.reset(seed=list(self._seeds))
+            self.reset_infos = [{} for _ in range(self.num_envs)]
+            self._reset_seeds()
+            self._reset_options()
+            return obs
+
+        def step_async(self, actions):
+            self._actions = actions
+
+        def step_wait(self):
+            obs, rewards, terminated, truncated, infos, finals = self.core.step_robots(
+                self._actions, same_step=True
+            )
+            for i, final in enumerate(finals):
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                if final is not None:
+                    infos[i]["terminal_observation"] = final[0]
+            return obs, rewards.astype(np.float32), terminated | truncated, infos
+
+        def close(self):
+            self.core.close()
+
+        def _envs(self, indices):
+            envs = self.core.envs
+            if indices is None:
+                return envs
+            if isinstance(indices, int):
+                indices = [indices]
+            return [envs[i] for i in indices]
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(e, attr_name) for e in self._envs(indices)]
+
+        def set_attr(self, attr_name, value, indices=None):
+            for e in self._envs(indices):
+                setattr(e, attr_name, value)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [getattr(e, method_name)(*args, **kwargs) for e in self._envs(indices)]
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False for _ in self._envs(indices)]
+
+    return BatchedVecEnv(core)
+
+
 def make_vec_env(
     cfg: TrainCfg, run_dir: Path | None = None, *, extra_kwargs: dict[str, Any] | None = None
 ):
     """``cfg.num_envs`` envs in SB3's VecEnv, monitored (``monitor.csv``) and normalised per
-    observation key."""
+    observation key.
+
+    ``cfg.vec_env``: ``batched`` (the default) runs the robots in one process on a thread pool
+    (:class:`~meshmimic_envs.envs.vector.MeshMimicVectorEnv` through :func:`batched_vec_env`;
+    for configs it cannot serve, several scenes or an id without a vector entry point, SB3's
+    in-process ``DummyVecEnv``); ``subproc`` one worker process per env (SB3's
+    ``SubprocVecEnv``); ``dummy`` SB3's ``DummyVecEnv``."""
     from stable_baselines3.common.vec_env import (
         DummyVecEnv,
         SubprocVecEnv,
@@ -131,8 +232,15 @@ def make_vec_env(
         VecNormalize,
     )
 
-    fns: list[Callable[[], gym.Env]] = [_EnvFactory(cfg, extra_kwargs) for _ in range(cfg.num_envs)]
-    venv = SubprocVecEnv(fns) if cfg.vec_env == "subproc" and cfg.num_envs > 1 else DummyVecEnv(fns)
+    core = _batched_env(cfg, extra_kwargs) if cfg.vec_env == "batched" else None
+    if core is not None:
+        venv = batched_vec_env(core)
+    else:
+        fns: list[Callable[[], gym.Env]] = [
+            _EnvFactory(cfg, extra_kwargs) for _ in range(cfg.num_envs)
+        ]
+        subproc = cfg.vec_env == "subproc" and cfg.num_envs > 1
+        venv = SubprocVecEnv(fns) if subproc else DummyVecEnv(fns)
     if not isinstance(venv.observation_space, gym.spaces.Dict):
         raise InvalidConfig(
             f"the env's observation space is {venv.observation_space}, not a Dict with "
@@ -292,10 +400,17 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
             from meshmimic_envs.train.evaluate import tracking_reward
 
             dones = self.locals.get("dones", ())
-            for i, info in enumerate(self.locals.get("infos", ())):
-                for k, v in info.items():
-                    if k.startswith(LOGGED_INFO_PREFIXES) and np.isscalar(v):
-                        self.logger.record_mean(f"tracking/{k}", float(v))
+            infos = self.locals.get("infos", ())
+            if infos:  # one record per key and step: the mean over the envs (equal counts)
+                keys = [
+                    k
+                    for k, v in infos[0].items()
+                    if k.startswith(LOGGED_INFO_PREFIXES) and np.isscalar(v)
+                ]
+                for k in keys:
+                    vals = [info[k] for info in infos if k in info]
+                    self.logger.record_mean(f"tracking/{k}", float(sum(vals)) / len(vals))
+            for i, info in enumerate(infos):
                 self.episode_sums[i] += tracking_reward(info)
                 if i < len(dones) and dones[i]:
                     self.logger.record_mean(
@@ -325,7 +440,36 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
         def _on_step(self) -> bool:
             return True
 
+    class TorchThreadsCallback(BaseCallback):
+        """One torch thread while collecting (the policy's small batches gain nothing from more,
+        and idle OpenMP threads spinning after each call would take the cores from MuJoCo's
+        threads), ``threads`` for the update (the env threads wait meanwhile)."""
+
+        def __init__(self, threads: int):
+            super().__init__()
+            self.threads = threads
+
+        def _on_rollout_start(self) -> None:
+            import torch
+
+            torch.set_num_threads(1)
+
+        def _on_rollout_end(self) -> None:
+            import torch
+
+            torch.set_num_threads(self.threads)
+
+        def _on_training_end(self) -> None:
+            import torch
+
+            torch.set_num_threads(self.threads)
+
+        def _on_step(self) -> bool:
+            return True
+
     cbs = [InfoTermsCallback()]
+    if cfg.torch_threads > 1:
+        cbs.append(TorchThreadsCallback(cfg.torch_threads))
     if cfg.algo in ON_POLICY and cfg.ppo.desired_kl is not None:
         cbs.append(KLAdaptiveCallback())
     if cfg.time_limit_min is not None:
