@@ -21,11 +21,12 @@
    threads) against raw threaded physics of the same robots on the same states with the same
    threads: the batch runs ``--batch-steps`` seeded steps (small random actions, Gymnasium's
    next-step autoreset) recording each robot's pre-step state; then, in alternating blocks of 10
-   steps, the batch's ``step`` (wall clock) and raw ``mj_step(model_i, data_i, 4)`` of every
-   robot on the same thread split (each robot's recorded state written into its own ``MjData``
-   beforehand, outside the clock). Ratio raw_time / batch_time per round, median of
-   ``--rounds`` (goal at 16 robots on 2 threads: >= 0.85). At a robot's autoreset step the batch
-   resets it where the raw side steps its last state.
+   steps, the batch's ``step`` and raw ``mj_step(model_i, data_i, 4)`` of every robot on the
+   same thread split (each robot's recorded state written into its own ``MjData`` beforehand,
+   outside the clock), each step timed on the wall clock. Ratio of the median raw step to the
+   median batch step per round, median of ``--rounds`` (goal at 16 robots on 2 threads: >=
+   0.85); also the ratio of the process CPU time of the two sides (all threads). At a robot's
+   autoreset step the batch resets it where the raw side steps its last state.
 
 Without ``--scene``/``--scene-dir`` a test scene is built in a temp folder (the G1 squatting beside
 a box)."""
@@ -220,25 +221,28 @@ def record_batch(venv, acts):
     return states
 
 
-def time_batch(venv, raw, acts, states, block: int = 10) -> tuple[float, float, float, float]:
-    """Wall seconds of the batch's steps and of raw threaded physics on the same states,
-    alternating blocks of ``block`` steps; then the process CPU seconds of each (all threads)."""
+def time_batch(venv, raw, acts, states, block: int = 10):
+    """Per-step wall seconds of the batch's steps and of raw threaded physics on the same states,
+    alternating blocks of ``block`` steps, and the process CPU seconds of each side (all
+    threads). Per-step times, so that a median skips the steps during which a loaded machine
+    took the cores away (a block's sum is mostly such waits there)."""
     pc, cpu = time.perf_counter, time.process_time
     venv.reset(seed=0)
-    env_s = raw_s = env_c = raw_c = 0.0
+    env_w, raw_w = [], []
+    env_c = raw_c = 0.0
     for lo in range(0, len(acts), block):
-        t0, c0 = pc(), cpu()
         for a in acts[lo : lo + block]:
+            t0, c0 = pc(), cpu()
             venv.step(a)
-        env_s += pc() - t0
-        env_c += cpu() - c0
+            env_w.append(pc() - t0)
+            env_c += cpu() - c0
         for st in states[lo : lo + block]:
             raw.write(st)
             t0, c0 = pc(), cpu()
             raw.step()
-            raw_s += pc() - t0
+            raw_w.append(pc() - t0)
             raw_c += cpu() - c0
-    return env_s, raw_s, env_c, raw_c
+    return env_w, raw_w, env_c, raw_c
 
 
 def batch_table(scene, scene_dir, sizes, threads: int, steps: int, rounds: int) -> list[dict]:
@@ -246,7 +250,10 @@ def batch_table(scene, scene_dir, sizes, threads: int, steps: int, rounds: int) 
     from meshmimic_envs.envs.vector import MeshMimicVectorEnv
 
     kw = {"scene": scene} if scene else {"scene_dir": scene_dir}
-    print(f"batched env vs raw threaded physics, {threads} threads, {steps} steps, wall clock:")
+    print(
+        f"batched env vs raw threaded physics, {threads} threads, {steps} steps, wall clock "
+        "(median step) and CPU time:"
+    )
     print(
         f"{'robots':>8s}{'raw steps/s':>14s}{'batch steps/s':>15s}{'ratio':>8s}"
         f"{'CPU ratio':>11s}  (wall ratio per round)"
@@ -260,8 +267,8 @@ def batch_table(scene, scene_dir, sizes, threads: int, steps: int, rounds: int) 
         env_s, raw_s, cpu_ratios = [], [], []
         for _ in range(rounds):
             e, r, ec, rc = time_batch(venv, raw, acts, states)
-            env_s.append(e)
-            raw_s.append(r)
+            env_s.append(steps * statistics.median(e))  # per-step medians, as seconds a run
+            raw_s.append(steps * statistics.median(r))
             cpu_ratios.append(rc / ec)
         ratios = [r / e for r, e in zip(raw_s, env_s, strict=True)]
         row = {

@@ -15,7 +15,10 @@ and times ``model.learn(timesteps)`` on the wall clock (collection and updates, 
   ``batch_size`` 512, 1 torch thread). Both collect 2048 transitions per update.
 
 The runs alternate (``subproc``, ``batched``, then ``batched``, ``subproc``, ...) so that load
-changes on a shared machine hit both; medians and the per-round ratio are printed. Last, the
+changes on a shared machine hit both; medians and the per-round ratio are printed, and the CPU
+time a sample of each path (this process with its threads, plus the ``SubprocVecEnv`` workers
+read from ``/proc``): on a machine other jobs load, the wall clock mostly measures the share of
+the cores a path gets, the CPU time what it costs. Last, the
 2-core physics limit: raw ``mj_step x 4`` of 16 robots on 2 threads on recorded states
 (``benchmarks/env_step.py``'s ``RawBatch``), and the fraction of it the batched path reaches.
 """
@@ -34,8 +37,22 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 
 
-def run(path: str, scene: str, timesteps: int, torch_threads: int | None) -> float:
-    """Samples/s of one ``learn`` on ``path`` (``batched`` or ``subproc``)."""
+def _worker_cpu_s(venv) -> float:
+    """CPU seconds so far of ``venv``'s worker processes (SB3's ``SubprocVecEnv``; 0 without)."""
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    total = 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    for proc in getattr(venv, "processes", ()):
+        with open(f"/proc/{proc.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime + stime
+    return total
+
+
+def run(path: str, scene: str, timesteps: int, torch_threads: int | None) -> tuple[float, float]:
+    """Samples/s (wall) and CPU ms per sample (this process and the env workers) of one
+    ``learn`` on ``path`` (``batched`` or ``subproc``)."""
     import torch
 
     from meshmimic_envs.train import train as T
@@ -67,9 +84,11 @@ def run(path: str, scene: str, timesteps: int, torch_threads: int | None) -> flo
         import tempfile
 
         callbacks = T._callbacks(cfg, Path(tempfile.mkdtemp()))  # as `meshmimic train`
-        t0 = time.perf_counter()
+        t0, c0, w0 = time.perf_counter(), time.process_time(), _worker_cpu_s(venv)
         model.learn(total_timesteps=timesteps, callback=callbacks)
-        return model.num_timesteps / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0 + _worker_cpu_s(venv) - w0
+        return model.num_timesteps / wall, 1e3 * cpu / model.num_timesteps
     finally:
         venv.close()
 
@@ -109,17 +128,26 @@ def main(argv=None) -> int:
         flush=True,
     )
     fps: dict[str, list[float]] = {"subproc": [], "batched": []}
+    cpu: dict[str, list[float]] = {"subproc": [], "batched": []}
     for r in range(args.rounds):
         order = ("subproc", "batched") if r % 2 == 0 else ("batched", "subproc")
         for path in order:
-            fps[path].append(run(path, args.scene, args.timesteps, args.torch_threads))
-            print(f"round {r}: {path:8s} {fps[path][-1]:8.0f} samples/s", flush=True)
+            f, c = run(path, args.scene, args.timesteps, args.torch_threads)
+            fps[path].append(f)
+            cpu[path].append(c)
+            print(f"round {r}: {path:8s} {f:8.0f} samples/s, {c:.3f} ms CPU a sample", flush=True)
     ratios = [b / s for b, s in zip(fps["batched"], fps["subproc"], strict=True)]
     new, old = statistics.median(fps["batched"]), statistics.median(fps["subproc"])
     print(f"median samples/s: subproc (before) {old:.0f}, batched (default) {new:.0f}")
     print(
         f"ratio batched/subproc per round: {', '.join(f'{x:.2f}' for x in ratios)}; "
         f"median {statistics.median(ratios):.2f}x"
+    )
+    c_new, c_old = statistics.median(cpu["batched"]), statistics.median(cpu["subproc"])
+    print(
+        f"median CPU a sample (all processes): subproc {c_old:.3f} ms, batched {c_new:.3f} ms "
+        f"({c_old / c_new:.2f}x less); on 2 idle cores that is at most "
+        f"{2e3 / c_new:.0f} samples/s batched, {2e3 / c_old:.0f} subproc"
     )
     limit = physics_limit(args.scene)
     print(
