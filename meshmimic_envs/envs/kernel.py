@@ -9,7 +9,8 @@ cached on disk (``cache=True``), so only the first process on a machine compiles
 seconds).
 
 What :func:`read_step` computes, from the readout block ``s`` (``envs/readout.py``) and the
-current frame's row of the env's reference table (:data:`ROW_BLOCKS`):
+current frame's row of the env's reference table (:data:`ROW_BLOCKS`), at the offsets of a
+:class:`Layout`, into a :class:`StepQuantities` (named scalars) and the env's buffers:
 
 - re-anchoring: ``dyaw`` is the yaw of ``R_a R^ref_a^T`` (its entries ``(0, 0)`` and ``(1, 0)``
   normalised), ``p^rel_b = Rz(dyaw) (p^ref_b - p^ref_a) + (x_a, y_a, z^ref_a)``, written into the
@@ -31,6 +32,7 @@ current frame's row of the env's reference table (:data:`ROW_BLOCKS`):
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 
@@ -42,50 +44,124 @@ end-effector heights), ``ref_termination`` (2: torso height and ``R^ref_a[2, 2]`
 (the reference side of the readout's difference blocks: soft-limit middles, joint positions and
 velocities, ``p^rel_b`` (written each step), body linear and angular velocities)."""
 
-LAYOUT = (
-    "bodies",
-    "joints",
-    "end_effectors",
-    "contact_bodies",
-    "root_axes_at",
-    "ee_pos_at",
-    "differences_at",
-    "contact_at",
-    "body_quat_at",
-    "row_body_offset_at",
-    "row_quat_basis_at",
-    "row_ee_z_at",
-    "row_termination_at",
-    "row_diff_at",
-    "scan_margin",
-    "raster_nx",
-    "raster_ny",
-    "yaw_bins",
-)
-"""The entries of the ``layout`` int array of :func:`read_step`: sizes, then offsets in the
-readout block and in a reference row, then the height-scan grid's."""
 
-OUTPUTS = (
-    "anchor_pos",
-    "anchor_ori",
-    "body_pos",
-    "body_ori",
-    "body_lin_vel",
-    "body_ang_vel",
-    "joint_pos",
-    "joint_vel",
-    "action_rate",
-    "joint_limit_excess",
-    "undesired_contacts",
-    "ee_z_error",
-    "anchor_z_error",
-    "gravity_z_error",
-)
-"""The floats :func:`read_step` returns, in order (errors as in ``MeshMimicEnv.errors``)."""
+class Layout(NamedTuple):
+    """Sizes and offsets :func:`read_step` reads: sizes, then offsets in the readout block and in a
+    reference row (:data:`ROW_BLOCKS`), then the height-scan grid's."""
+
+    bodies: int
+    """Tracked bodies ``B``."""
+    joints: int
+    """Joints ``J``."""
+    end_effectors: int
+    """End effectors ``E``."""
+    contact_bodies: int
+    """Bodies with a contact sensor ``C``."""
+    root_axes_at: int
+    """Readout offset of the pelvis axes (9)."""
+    ee_pos_at: int
+    """Readout offset of the end-effector positions (E x 3)."""
+    differences_at: int
+    """Readout offset of the difference blocks (``readout.DIFFERENCE_BLOCKS``)."""
+    contact_at: int
+    """Readout offset of the contact sensors (C x 4)."""
+    body_quat_at: int
+    """Readout offset of the doubled body quaternions (B x 8)."""
+    row_body_offset_at: int
+    """Row offset of ``body_offset``."""
+    row_quat_basis_at: int
+    """Row offset of ``quat_basis``."""
+    row_ee_z_at: int
+    """Row offset of ``ref_ee_z``."""
+    row_termination_at: int
+    """Row offset of ``ref_termination``."""
+    row_diff_at: int
+    """Row offset of ``diff_ref``."""
+    scan_margin: int
+    """Raster cells kept between the torso's cell and the raster's edge."""
+    raster_nx: int
+    """Raster cells along x."""
+    raster_ny: int
+    """Raster cells along y."""
+    yaw_bins: int
+    """Torso yaw bins of the precomputed scan cells."""
+
+
+LAYOUT = Layout._fields
+"""The names of :class:`Layout`'s entries, in order."""
+# the kernel takes the layout as an int64 array (a NamedTuple of 18 ints costs ~3 us a call to
+# unbox) and reads it at these constant positions
+(
+    _BODIES,
+    _JOINTS,
+    _END_EFFECTORS,
+    _CONTACT_BODIES,
+    _ROOT_AXES_AT,
+    _EE_POS_AT,
+    _DIFFERENCES_AT,
+    _CONTACT_AT,
+    _BODY_QUAT_AT,
+    _ROW_BODY_OFFSET_AT,
+    _ROW_QUAT_BASIS_AT,
+    _ROW_EE_Z_AT,
+    _ROW_TERMINATION_AT,
+    _ROW_DIFF_AT,
+    _SCAN_MARGIN,
+    _RASTER_NX,
+    _RASTER_NY,
+    _YAW_BINS,
+) = range(len(LAYOUT))
+
+
+class StepQuantities(NamedTuple):
+    """The step's shared scalars, by name (what :func:`read_step` returns; the env keeps it as
+    ``env.step_quantities`` and the terms read it through the env's attributes)."""
+
+    anchor_pos: float
+    """``||p^ref_a - p_a||^2`` (m^2)."""
+    anchor_ori: float
+    """``angle(q^ref_a, q_a)^2`` (rad^2)."""
+    body_pos: float
+    """``mean_b ||p^rel_b - p_b||^2`` over the tracked bodies, re-anchored (m^2)."""
+    body_ori: float
+    """``mean_b angle(q^rel_b, q_b)^2`` (rad^2)."""
+    body_lin_vel: float
+    """``mean_b ||v^ref_b - v_b||^2`` (m^2/s^2)."""
+    body_ang_vel: float
+    """``mean_b ||w^ref_b - w_b||^2`` (rad^2/s^2)."""
+    joint_pos: float
+    """``mean_j (q^ref_j - q_j)^2`` (rad^2)."""
+    joint_vel: float
+    """``mean_j (dq^ref_j - dq_j)^2`` (rad^2/s^2)."""
+    action_rate: float
+    """``||a_t - a_{t-1}||^2``."""
+    joint_limit_excess: float
+    """``sum_j max(|m_j - q_j| - h_j, 0)`` (rad)."""
+    undesired_contacts: float
+    """Bodies other than feet and hands in contact (count, as a float)."""
+    ee_z_error: float
+    """``max_e |z^ref_e - z_e|`` (m)."""
+    anchor_z_error: float
+    """``|z^ref_a - z_a|`` (m)."""
+    gravity_z_error: float
+    """``|R^ref_a[2, 2] - R_a[2, 2]|``."""
+
+
+OUTPUTS = StepQuantities._fields
+"""The names of :class:`StepQuantities`, in order (errors as in ``MeshMimicEnv.errors``)."""
+
+
+_as_quantities = tuple.__new__  # StepQuantities of a plain tuple, without its checks
+
+
+def read_step(*args) -> StepQuantities:
+    """:func:`read_step_raw` with its scalars named (the arguments as there; ``layout`` the
+    :class:`Layout` as an int64 array, ``np.array(layout)``)."""
+    return _as_quantities(StepQuantities, read_step_raw(*args))
 
 
 @numba.njit(cache=True, nogil=True)
-def read_step(
+def read_step_raw(
     s,
     root_vel,
     row,
@@ -103,14 +179,18 @@ def read_step(
 ):
     """One step's shared quantities (module docstring); writes ``p^rel_b`` into ``row``, the
     torso-frame terms into ``torso_out`` (12), ``6d(R_a^T R_b)`` into ``body_ori_out`` (B*6) and
-    the height scan into ``scan_out``; returns the floats of :data:`OUTPUTS`.
+    the height scan into ``scan_out``; returns the fields of :class:`StepQuantities` as a tuple.
 
     ``ori_index`` are the readout offsets of the bodies' 6D entries, ``grid`` is ``(x0, y0, res)``
     of the height raster, ``scan_cells`` ``(yaw_bins, N)`` the scan's flat cell offsets."""
-    nb, nj, ne, nc = layout[0], layout[1], layout[2], layout[3]
-    root_at, ee_at, d0, contact_at, quat_at = layout[4], layout[5], layout[6], layout[7], layout[8]
-    r_off, r_qb, r_ee, r_term, r_diff = layout[9], layout[10], layout[11], layout[12], layout[13]
-    margin, nx, ny, bins = layout[14], layout[15], layout[16], layout[17]
+    nb, nj = layout[_BODIES], layout[_JOINTS]
+    ne, nc = layout[_END_EFFECTORS], layout[_CONTACT_BODIES]
+    root_at, ee_at, d0 = layout[_ROOT_AXES_AT], layout[_EE_POS_AT], layout[_DIFFERENCES_AT]
+    contact_at, quat_at = layout[_CONTACT_AT], layout[_BODY_QUAT_AT]
+    r_off, r_qb = layout[_ROW_BODY_OFFSET_AT], layout[_ROW_QUAT_BASIS_AT]
+    r_ee, r_term, r_diff = layout[_ROW_EE_Z_AT], layout[_ROW_TERMINATION_AT], layout[_ROW_DIFF_AT]
+    margin, nx, ny = layout[_SCAN_MARGIN], layout[_RASTER_NX], layout[_RASTER_NY]
+    bins = layout[_YAW_BINS]
 
     px, py, pz = s[0], s[1], s[2]
     qw, qx, qy, qz = s[3], s[4], s[5], s[6]
@@ -220,7 +300,7 @@ def read_step(
     for i in range(scan_out.shape[0]):
         scan_out[i] = pz - raster[scan_cells[k, i] + cell]
 
-    return (
+    return (  # the fields of StepQuantities, in order (read_step wraps them)
         dx * dx + dy * dy + dz * dz,
         anchor_angle * anchor_angle,
         bp / nb,

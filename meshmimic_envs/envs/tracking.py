@@ -31,6 +31,9 @@ _ORI_6D = np.array([0, 3, 1, 4, 2, 5])
 (first two columns, row-major: ``x0, y0, x1, y1, x2, y2``)."""
 
 
+_as_quantities = tuple.__new__  # a NamedTuple of a plain tuple, without its checks
+
+
 def _bind(func, params: dict):
     """``func(env, **params)`` as a one-argument callable; ``func`` itself when ``params`` is empty
     (a plain call skips building the keyword dict every step)."""
@@ -523,7 +526,8 @@ class MeshMimicEnv(gym.Env):
             "raster_ny": ny,
             "yaw_bins": SCAN_YAW_BINS,
         }
-        self._kernel_layout = np.array([layout[k] for k in kernel.LAYOUT], dtype=np.int64)
+        self.kernel_layout = kernel.Layout(**{k: int(v) for k, v in layout.items()})
+        self._kernel_layout = np.array(self.kernel_layout, dtype=np.int64)
         self._kernel_grid = np.array([x0, y0, self._raster_res])
         self._ori_index = (
             at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D
@@ -609,47 +613,38 @@ class MeshMimicEnv(gym.Env):
         f = self.frame
         rows = self._frame_rows[f]
         self.ref_joint_pos_window, self.ref_joint_vel_window, row, self.ref_rel_body_pos_w = rows
-        (
-            anchor_pos,
-            anchor_ori,
-            body_pos,
-            body_ori,
-            lin_vel,
-            ang_vel,
-            joint_pos,
-            joint_vel,
-            self.action_rate_sq,
-            self.joint_limit_excess,
-            contacts,
-            self._ee_z_error,
-            self._anchor_z_error,
-            self._gravity_z_error,
-        ) = kernel.read_step(
-            self._block,
-            self._root_vel,
-            row,
-            self._kernel_layout,
-            self.soft_joint_half,
-            self.action,
-            self.prev_action,
-            self._ori_index,
-            self._raster_flat,
-            self._scan_cells,
-            self._kernel_grid,
-            self._torso_frame,
-            self.body_ori_b,
-            self.height_scan_values,
+        q = self.step_quantities = _as_quantities(
+            kernel.StepQuantities,
+            kernel.read_step_raw(
+                self._block,
+                self._root_vel,
+                row,
+                self._kernel_layout,
+                self.soft_joint_half,
+                self.action,
+                self.prev_action,
+                self._ori_index,
+                self._raster_flat,
+                self._scan_cells,
+                self._kernel_grid,
+                self._torso_frame,
+                self.body_ori_b,
+                self.height_scan_values,
+            ),
         )
-        self.undesired_contact_count = int(contacts)
+        self.action_rate_sq, self.joint_limit_excess = q.action_rate, q.joint_limit_excess
+        self.undesired_contact_count = int(q.undesired_contacts)
+        self._ee_z_error, self._anchor_z_error = q.ee_z_error, q.anchor_z_error
+        self._gravity_z_error = q.gravity_z_error
         self.errors = {
-            "anchor_pos": anchor_pos,
-            "anchor_ori": anchor_ori,
-            "body_pos": body_pos,
-            "body_ori": body_ori,
-            "body_lin_vel": lin_vel,
-            "body_ang_vel": ang_vel,
-            "joint_pos": joint_pos,
-            "joint_vel": joint_vel,
+            "anchor_pos": q.anchor_pos,
+            "anchor_ori": q.anchor_ori,
+            "body_pos": q.body_pos,
+            "body_ori": q.body_ori,
+            "body_lin_vel": q.body_lin_vel,
+            "body_ang_vel": q.body_ang_vel,
+            "joint_pos": q.joint_pos,
+            "joint_vel": q.joint_vel,
         }
 
     @property
