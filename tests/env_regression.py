@@ -3,10 +3,12 @@
 ``python tests/env_regression.py`` (re)writes ``tests/data/env_regression.npz`` from the env as it
 is: for each case (scene, variant), a seeded reset, then :data:`STEPS` steps of seeded random
 actions (autoreset by a plain ``reset()`` when an episode ends, a ``reset(options={"frame": 10})``
-half way), recording every observation, reward, info entry and end flag. The file was written
-from the env before issue 15's refactor (commit f723fe0); the test replays the same seeds and
-actions and asks for bit-equal arrays. Rewrite it only where a change alters the MDP on purpose,
-and say so in the commit."""
+half way), recording every observation, reward, info entry and end flag. The file is written by
+the env before issue 15's refactor (the package of commit f723fe0) on the scenes as they are now
+(re-recorded so when the scenes were rebuilt: ``git archive f723fe0 meshmimic_envs``, this
+script with ``PYTHONPATH`` on that copy); the test replays the same seeds and actions with the
+current env and asks for bit-equal arrays. Rewrite it only where a change alters the MDP or the
+scenes on purpose, and say so in the commit."""
 
 from __future__ import annotations
 
