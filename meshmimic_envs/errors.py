@@ -71,3 +71,8 @@ class InvalidConfig(MeshMimicError):
 class InvalidOutput(MeshMimicError):
     """An output path cannot be written as asked: a folder where a file is expected (or the
     reverse), a parent that is a file, or no permission."""
+
+
+class InvalidAction(MeshMimicError, ValueError):
+    """An env action of the wrong shape or dtype, or with non-finite values; the env is unchanged
+    and stays usable."""
