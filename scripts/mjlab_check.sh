@@ -17,7 +17,7 @@
 # It fails (non-zero) when a step fails or a check is off. The first mjlab build compiles MuJoCo
 # Warp's kernels (minutes on a loaded 2-core machine; cached in ~/.cache/warp afterwards).
 # Environment: ENVS (8), ITERS (3), OURS_STEPS (4096: `meshmimic train` timesteps), PYTHON (python),
-# VENV (.venv-mjlab).
+# VENV (.venv-mjlab), DOMAIN (17: the sim2sim's DDS domain).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -70,9 +70,10 @@ cat "$WORK/play.json"
 step "5. bundle + meshmimic deploy --backend sim2sim"
 "$PY" -m meshmimic_envs.deploy.mjlab_policy "$WORK/export/export.onnx" --out "$WORK/bundle" \
   --clip-id CB2 --pairs "$WORK/export/pairs.npz" | tee "$WORK/bundle.json"
-# lockstep sim2sim on CB2's terrain; the stale-state watchdog relaxed for a loaded machine
+# lockstep sim2sim on CB2's terrain; the stale-state watchdog relaxed for a loaded machine; a DDS
+# domain of its own (DOMAIN, 17) so that a test suite's sim2sim on domain 1 cannot talk to it
 "$PY" -m meshmimic_envs.cli deploy --bundle "$WORK/bundle" --backend sim2sim --scene CB2 \
-  --duration 3 --sync lockstep --stale-timeout 1.0 --summary "$WORK/deploy.json" \
+  --duration 3 --sync lockstep --stale-timeout 1.0 --domain "${DOMAIN:-17}" --summary "$WORK/deploy.json" \
   > /dev/null 2> "$WORK/deploy.log" || { tail -20 "$WORK/deploy.log"; exit 1; }
 "$PY" - "$WORK" <<'EOF'
 import json, sys
