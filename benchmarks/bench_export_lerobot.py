@@ -105,7 +105,14 @@ def rollout_overhead(env_id: str, episodes: int, steps: int, work: Path) -> list
                     break
 
     def export():
-        export_rollouts(env, episodes, work / f"roll-{time.perf_counter_ns()}", max_steps=steps)
+        export_rollouts(
+            env,
+            episodes,
+            work / f"roll-{time.perf_counter_ns()}",
+            max_steps=steps,
+            policy="zero",  # the same steps as the loop above
+            start_frames="env",
+        )
 
     t_plain = timed(plain, 1)
     t_export = timed(export, 1)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 import gymnasium as gym
@@ -289,7 +290,11 @@ def test_rollouts_fall_back_to_g1_pd_constants(tmp_path):
     )
     assert data.features["action"].names == g1.JOINT_NAMES
     with pytest.raises(InvalidConfig, match="PD targets cannot be formed"):
-        export_rollouts(TinyTrackEnv(dim=3, with_attrs=False), 1, tmp_path / "bad")
+        export_rollouts(TinyTrackEnv(dim=3, with_attrs=False), 1, tmp_path / "bad", policy="zero")
+    # no policy: the reference replay, which needs a reference clip (never zero actions silently)
+    with pytest.raises(InvalidConfig, match="no reference clip to replay"):
+        export_rollouts(TinyTrackEnv(), 1, tmp_path / "none")
+    assert not (tmp_path / "none").exists()
 
 
 def test_rollouts_with_policy_file(tmp_path):
@@ -342,25 +347,118 @@ def flat_scene(clip, tmp_path_factory) -> Path:
     return save_scene(scene, tmp_path_factory.mktemp("scenes") / "ExportFlat")
 
 
-def test_rollouts_on_a_meshmimic_env(flat_scene, tmp_path):
-    import meshmimic_envs  # noqa: F401
+def test_reference_replay_on_a_meshmimic_env(flat_scene, tmp_path):
+    from meshmimic_envs.envs.registration import register_scene
 
-    try:
-        from meshmimic_envs.envs.registration import register_scene
-    except ModuleNotFoundError:
-        pytest.skip("meshmimic_envs.envs (the MeshMimic-<Scene>-v0 envs) is not built yet")
     env_id, other = register_scene(scene_dir=flat_scene, name="ExportFlat")
     try:
         data = load_lerobot(export_rollouts(env_id, 2, tmp_path / "ds", max_steps=8, seed=1))
+        env = gym.make(env_id, play=True)
+        ref = env.unwrapped.ref
+        q0, scale = env.unwrapped.default_joint_pos, env.unwrapped.action_scale
+        structure = env.unwrapped.observation_structure["policy"]
+        env.close()
     finally:
         gym.registry.pop(env_id, None)
         gym.registry.pop(other, None)
-    assert data.num_episodes == 2 and data.fps == 50 and 2 <= data.num_frames <= 16
+    # 2 disjoint windows of 8 steps (frames 0-7 and 8-15) of the 30-frame clip
+    assert data.num_episodes == 2 and data.fps == 50 and data.num_frames == 16
+    assert [data.episode_info(i)["meshmimic/start_frame"] for i in (0, 1)] == [0, 8]
+    assert data.episode_info(0)["meshmimic/kind"] == "reference_replay"
     assert data.features["action"].names == g1.JOINT_NAMES
-    # zero action: PD targets at the env's default pose (its nominal stance)
-    np.testing.assert_allclose(
-        data.episode(0)["action"][0], data.episode(0)["action"][1], atol=1e-6
+    for i, start in ((0, 0), (1, 8)):
+        ep = data.episode(i)
+        frames = np.arange(start, start + 8)
+        # the action is the next reference pose, the observed joints the current one
+        np.testing.assert_allclose(ep["action"], ref.joint_pos[frames + 1], atol=1e-5)
+        np.testing.assert_allclose(
+            ep["action.raw"], (ref.joint_pos[frames + 1] - q0) / scale, atol=1e-5
+        )
+        rel = ep["observation.state"][:, structure["joint_pos_rel"]]
+        np.testing.assert_allclose(rel, ref.joint_pos[frames] - q0, atol=1e-5)
+        assert not ep["next.terminated"].any()
+    # not zeros, not frozen: the knees swing
+    knee = g1.joint_index("left_knee_joint")
+    assert np.ptp(data.episode(0)["action"][:, knee]) > 0.05
+
+
+def test_observation_names_come_from_joints_and_bodies(flat_scene):
+    from meshmimic_envs.envs.registration import register_scene
+    from meshmimic_envs.export.rollouts import rollout_features
+
+    env_id, other = register_scene(scene_dir=flat_scene, name="ExportFlat")
+    try:
+        env = gym.make(env_id)
+        features = rollout_features(env)
+        structure = env.unwrapped.observation_structure
+        env.close()
+    finally:
+        gym.registry.pop(env_id, None)
+        gym.registry.pop(other, None)
+    state, critic = features["observation.state"].names, features["observation.critic"].names
+    assert len(set(state)) == len(state) and len(set(critic)) == len(critic)
+    ref = structure["policy"]["ref_joint_pos"]
+    # 5 past frames, the current one, 5 future ones: the current knee is 5 * 29 + 3 in
+    assert state[ref.start] == "ref_joint_pos.t-5.left_hip_pitch_joint"
+    assert state[ref.start + 5 * 29 + 3] == "ref_joint_pos.t.left_knee_joint"
+    assert state[ref.stop - 1] == "ref_joint_pos.t+5.right_wrist_yaw_joint"
+    assert state[structure["policy"]["joint_vel"]][3] == "joint_vel.left_knee_joint"
+    assert state[structure["policy"]["ref_anchor_ori_b"]][:2] == (
+        "ref_anchor_ori_b.r00",
+        "ref_anchor_ori_b.r01",
     )
+    assert state[structure["policy"]["base_ang_vel_b"]] == tuple(
+        f"base_ang_vel_b.{a}" for a in "xyz"
+    )
+    body_pos = critic[structure["critic"]["body_pos_b"]]
+    assert body_pos[:3] == tuple(f"body_pos_b.{g1.TRACKED_BODIES[0]}.{a}" for a in "xyz")
+    scan = critic[structure["critic"]["height_scan"]]
+    assert len(scan) == 121 and scan[0] == "height_scan.x-0.50.y-0.50"
+    assert scan[1] == "height_scan.x-0.40.y-0.50" and scan[60] == "height_scan.x+0.00.y+0.00"
+    assert not [n for n in state + critic if re.fullmatch(r"[a-z_]+\.\d+", n)]  # no <term>.<i>
+
+
+def test_cli_default_rolls_out_the_scenes_trained_policy(tmp_path, capsys):
+    """Walk1 has a committed policy bundle: ``export`` without ``--policy`` rolls it out (in the
+    -NoStateEst env it was trained for) from start frames spread over the clip."""
+    pytest.importorskip("onnxruntime")
+    from meshmimic_envs.cli import main
+    from meshmimic_envs.export.rollouts import bundle_policy, scene_policy
+
+    found = scene_policy("Walk1")
+    assert found is not None and found.env_id == "MeshMimic-Walk1-NoStateEst-v0"
+    out = tmp_path / "walk1"
+    args = ["export", "--scene", "Walk1", "--episodes", "2", "--max-steps", "50", "--out", str(out)]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "walk1-nostateest" in err and "MeshMimic-Walk1-NoStateEst-v0" in err
+    data = load_lerobot(out)
+    # Walk1 has 601 frames at 50 Hz; 2 s kept after the last start: middles of 2 bins of [0, 500]
+    assert [data.episode_info(i)["meshmimic/start_frame"] for i in (0, 1)] == [125, 375]
+    policy = bundle_policy(found.bundle)
+    for i in (0, 1):
+        ep = data.episode(i)
+        assert len(ep["action"]) == 50 and not ep["next.terminated"].any()  # it walks the 1 s
+        for k in (0, 17, 49):  # the recorded action is the bundle's output on the recorded obs
+            np.testing.assert_allclose(
+                ep["action.raw"][k], policy(ep["observation.state"][k]), atol=1e-5
+            )
+        assert np.ptp(ep["action"], axis=0).max() > 0.1
+    assert "the trained policy bundle walk1-nostateest" in (out / "README.md").read_text()
+
+
+def test_start_frames_and_replay_windows_known_answers():
+    from meshmimic_envs.export.rollouts import replay_windows, spread_start_frames
+
+    # 601 frames, 100 steps kept: starts are the middles of 10 bins of [0, 500]
+    assert spread_start_frames(601, 10, 100) == [25, 75, 125, 175, 225, 275, 325, 375, 425, 475]
+    assert spread_start_frames(601, 1, 100) == [250]
+    # 30 frames = 29 steps: 2 windows of 14, or 3 of 9 (disjoint); at least 20: they overlap
+    assert replay_windows(30, 2) == [(0, 14), (14, 14)]
+    assert replay_windows(30, 3, max_steps=5) == [(0, 5), (5, 5), (10, 5)]
+    assert replay_windows(30, 3, min_steps=20) == [(0, 20), (4, 20), (9, 20)]
+    with pytest.raises(InvalidConfig, match="at most 10 distinct windows"):
+        replay_windows(30, 11, min_steps=20)
 
 
 def test_cli_exports_every_built_scene_clip(flat_scene, tmp_path, monkeypatch):
@@ -404,14 +502,16 @@ def test_cli_rollouts_of_a_scene_by_name(flat_scene, tmp_path, monkeypatch, caps
         # the issue's short form, without the action word
         assert main(["export", *args, "--out", str(out), "--append", "--seed", "7"]) == 0
         assert main(["export", "--scene", "ExportFlat", "--out", str(out)]) == 2
-        assert "missing --episodes" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert "missing --episodes" in err and "recording the reference replay" in err
     finally:
         for env_id in ids:
             gym.registry.pop(env_id, None)
     data = load_lerobot(out)
     assert data.num_episodes == 4 and data.episode_info(2)["meshmimic/seed"] == 7
     readme = (out / "README.md").read_text()
-    assert "MeshMimic ExportFlat: policy rollouts" in readme and "CC0 test data" in readme
+    assert "MeshMimic ExportFlat: reference replay" in readme and "CC0 test data" in readme
+    assert "the reference replay" in readme
     terrain = (flat_scene / "terrain.obj").read_bytes()
     assert (out / "meta/terrain/terrain.obj").read_bytes() == terrain
     assert "`meshmimic export rollouts --scene ExportFlat --episodes 2 --seed 7" in readme
@@ -451,7 +551,9 @@ def test_append_adds_episodes_and_keeps_existing_files(clip, clip2, tmp_path):
     np.testing.assert_allclose(data.episode(1)["action"], clip2.joint_pos.astype(np.float32))
     assert data.episode(1)["task_index"][0, 0] == 1
     with pytest.raises(InvalidDataset, match="feature 'action.raw' differs"):
-        export_rollouts(TinyTrackEnv(dim=29, with_attrs=False, horizon=3), 1, root, mode="append")
+        export_rollouts(
+            TinyTrackEnv(dim=29, with_attrs=False, horizon=3), 1, root, mode="append", policy="zero"
+        )
     assert load_lerobot(root).num_episodes == 2
 
 

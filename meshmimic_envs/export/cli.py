@@ -44,11 +44,40 @@ def scene_dir(name: str) -> Path:
     return scene_folder(name)
 
 
+def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
+    """``(env_id, policy, what)``: ``--policy`` as given, else the scene's committed policy bundle
+    (in the env it was trained for), else the reference replay; ``what`` says which, for the card
+    and the terminal."""
+    from meshmimic_envs.export.rollouts import REFERENCE, scene_policy
+
+    if args.policy not in (None, "auto"):
+        if args.policy == REFERENCE:
+            return env_id, REFERENCE, "the reference replay (PD targets of the reference motion)"
+        if args.policy == "zero":
+            return env_id, "zero", "zero action (PD targets at the default pose)"
+        return env_id, args.policy, f"policy {args.policy}"
+    scene = args.scene or (env_id.split("-")[1] if env_id.startswith("MeshMimic-") else None)
+    found = scene_policy(scene) if scene else None
+    if found is not None and (args.env is None or args.env == found.env_id):
+        print(
+            f"meshmimic export: rolling out the trained policy {found.bundle} in {found.env_id}",
+            file=sys.stderr,
+        )
+        return found.env_id, str(found.bundle), f"the trained policy bundle {found.bundle.name}"
+    print(
+        f"meshmimic export: {env_id} has no trained policy (give --policy FILE); recording the "
+        "reference replay: the actions are the reference motion's PD targets, not a policy's",
+        file=sys.stderr,
+    )
+    return env_id, REFERENCE, "the reference replay (PD targets of the reference motion)"
+
+
 def _rollouts(args) -> int:
     from meshmimic_envs.export.clip_dataset import scene_card
     from meshmimic_envs.export.rollouts import export_rollouts
 
     env_id = args.env or f"MeshMimic-{args.scene}-v0"
+    env_id, policy, what = _choose_policy(args, env_id)
     card, terrain = None, None
     if args.scene:
         try:
@@ -58,11 +87,11 @@ def _rollouts(args) -> int:
                 None  # making the env raises the clear error (unknown scene, or how to build it)
             )
         if folder is not None:
-            policy = f"policy {args.policy}" if args.policy else "zero action (default pose)"
             card = scene_card(
                 folder,
-                title=f"MeshMimic {args.scene}: policy rollouts",
-                description=f"{args.episodes} rollouts of {env_id}, {policy}.",
+                title=f"MeshMimic {args.scene}: "
+                + ("reference replay" if policy == "reference" else "policy rollouts"),
+                description=f"{args.episodes} episodes of {env_id}: {what}.",
                 command=_command_line(args),
             )
             terrain = folder / "terrain.obj" if (folder / "terrain.obj").is_file() else None
@@ -70,7 +99,7 @@ def _rollouts(args) -> int:
         env_id,
         args.episodes,
         args.out,
-        policy=args.policy,
+        policy=policy,
         seed=args.seed,
         max_steps=args.max_steps,
         card=card,
@@ -160,7 +189,10 @@ def _rollout_options(r, *, required: bool) -> None:
     which.add_argument("--env", help="any registered Gymnasium env id instead of a scene")
     r.add_argument("--episodes", type=int, required=required, help="number of episodes")
     r.add_argument(
-        "--policy", help="policy file: .onnx or a stable-baselines3 .zip (default: zero action)"
+        "--policy",
+        help="policy: an .onnx file, a stable-baselines3 .zip, a bundle folder, 'reference' (the "
+        "reference replay) or 'zero'; default: the scene's committed policy bundle if it has one "
+        "(assets/policies), else the reference replay",
     )
     r.add_argument(
         "--seed", type=int, default=0, help="seed of the first episode's reset (then +1 each)"
