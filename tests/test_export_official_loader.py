@@ -156,6 +156,31 @@ def test_official_loader_opens_rollout_dataset_offline(tmp_path):
     np.testing.assert_allclose(item["action"].numpy(), ours.column("action")[last])
 
 
+def test_official_loader_opens_a_scene_export_with_named_features(tmp_path):
+    """A real scene's export (the reference replay of Walk1, from the MeshMimic env): the official
+    loader reads its frames and the joint and body names of its features."""
+    import meshmimic_envs  # noqa: F401
+    from meshmimic_envs.scenes.scene import list_scenes
+
+    if "Walk1" not in list_scenes():
+        pytest.skip("the Walk1 scene is not built here (meshmimic build-scene Walk1)")
+    root = export_rollouts(
+        "MeshMimic-Walk1-NoStateEst-v0", 2, tmp_path / "walk1", policy="reference", max_steps=60
+    )
+    ours = load_lerobot(root)
+    ds = LeRobotDataset("meshmimic/walk1-replay", root=root)
+    assert len(ds) == ours.num_frames == 120 and ds.num_episodes == 2
+    names = ds.meta.features["observation.state"]["names"]
+    assert names == list(ours.features["observation.state"].names)
+    assert "joint_pos_rel.left_knee_joint" in names and "ref_joint_pos.t.left_knee_joint" in names
+    assert ds.meta.features["action"]["names"] == list(g1.JOINT_NAMES)
+    for i in (0, 59, 60, 119):
+        np.testing.assert_allclose(ds[i]["action"].numpy(), ours.column("action")[i])
+        np.testing.assert_allclose(
+            ds[i]["observation.state"].numpy(), ours.column("observation.state")[i]
+        )
+
+
 def test_hand_built_tasks_file_loads_like_the_pandas_one(tmp_path):
     """The pyarrow-only tasks file (written where pandas is missing) reads as the pandas one."""
     import pandas as pd
