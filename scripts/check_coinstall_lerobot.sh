@@ -48,7 +48,9 @@ echo "== fresh venv ${VENV} ($("${PY}" --version))"
 PIP=("${VENV}/bin/pip" --disable-pip-version-check)
 
 INDEX_ARGS=()
-if timeout 60 "${PIP[@]}" index versions torch --index-url "${TORCH_CPU_INDEX}" >/dev/null 2>&1; then
+# a plain HTTP request: `pip index` would also answer from the configured extra indexes
+if "${VENV}/bin/python" -c "import sys, urllib.request; urllib.request.urlopen(sys.argv[1] + '/torch/', timeout=20)" \
+  "${TORCH_CPU_INDEX}" >/dev/null 2>&1; then
   INDEX_ARGS=(--extra-index-url "${TORCH_CPU_INDEX}")
   echo "== torch: ${TORCH_SPEC} from the CPU index ${TORCH_CPU_INDEX}"
 else

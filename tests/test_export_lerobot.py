@@ -751,3 +751,63 @@ def test_cli_clip_export_refuses_overwrite_and_appends(clip, tmp_path, capsys):
         )
         == 2
     )
+
+
+# --- lerobot-doctor (PyPI) on our exports --------------------------------------------------------
+
+# every warning lerobot-doctor 0.2.0 gives on our exports, with its reason in docs/lerobot.md
+DOCTOR_EXPLAINED = (
+    r"(observation\.(state|critic)|action(\.raw)?|next\.\w+)\[\d+\]: zero variance",
+    r"next\.(done|terminated|truncated): zero variance",
+    r"observation\.(state|critic): \d+ constant dimension\(s\) across ALL episodes",
+    r"stats\.json\[action(\.raw)?\]: \d+ dimension\(s\) have zero std",
+    r"observation\.(state|critic)\[\d+\]: \d+ extreme outlier\(s\)",
+    r"action: 29 dimensions is unusually large",
+    r"VLA \(Vision-Language-Action\): no image/video features",
+    r"(action(\.raw)?|observation\.(state|critic)): distribution shift detected",
+    r"(action|observation\.state)\[\d+\]: stuck/static in",
+)
+
+
+def _lerobot_doctor() -> str | None:
+    import shutil
+
+    return os.environ.get("LEROBOT_DOCTOR") or shutil.which("lerobot-doctor")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    _lerobot_doctor() is None,
+    reason="lerobot-doctor is not installed (pip install lerobot-doctor, in its own venv; "
+    "LEROBOT_DOCTOR=/path/to/lerobot-doctor)",
+)
+def test_lerobot_doctor_finds_nothing_from_the_writer(tmp_path):
+    import json
+    import subprocess
+
+    pytest.importorskip("onnxruntime")
+    from meshmimic_envs.cli import main
+
+    roots = {
+        "walk1": ["export", "--scene", "Walk1", "--episodes", "10"],
+        "walk1-replay": ["export", "--scene", "Walk1", "--policy", "reference", "--episodes", "4"],
+        "cb2-replay": ["export", "--scene", "CB2", "--episodes", "2"],
+    }
+    for name, args in roots.items():
+        assert main([*args, "--out", str(tmp_path / name)]) == 0
+    for name in roots:
+        run = subprocess.run(
+            [_lerobot_doctor(), "check", str(tmp_path / name), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        report = json.loads(run.stdout)
+        assert report["total_episodes"] == int(roots[name][-1])
+        for check in report["checks"]:
+            assert check["severity"] != "FAIL", (name, check)
+            if check["name"] in ("Action Quality", "Episode Health", "Per-Episode Summary"):
+                assert check["severity"] == "PASS", (name, check)  # no frozen, short, duplicates
+            for msg in check["messages"]:
+                if msg["severity"] == "WARN":
+                    assert any(re.match(p, msg["message"]) for p in DOCTOR_EXPLAINED), (name, msg)

@@ -491,12 +491,15 @@ def record_reference_replay(
 
 def policies_root() -> Path:
     """Folder of the committed policy bundles: ``$MESHMIMIC_POLICIES``, else the repository's
-    ``assets/policies``."""
+    ``assets/policies`` (an editable install), else the installed copy ``meshmimic_envs/_policies``.
+    """
     if os.environ.get("MESHMIMIC_POLICIES"):
         return Path(os.environ["MESHMIMIC_POLICIES"]).expanduser()
     import meshmimic_envs
 
-    return Path(meshmimic_envs.__file__).resolve().parent.parent / "assets" / "policies"
+    package = Path(meshmimic_envs.__file__).resolve().parent
+    repo, installed = package.parent / "assets" / "policies", package / "_policies"
+    return installed if not repo.is_dir() and installed.is_dir() else repo
 
 
 @dataclass(frozen=True)
