@@ -447,6 +447,27 @@ def test_cli_default_rolls_out_the_scenes_trained_policy(tmp_path, capsys):
     assert "the trained policy bundle walk1-nostateest" in (out / "README.md").read_text()
 
 
+def test_installed_copy_wins_over_hugging_faces_datasets_package(tmp_path, monkeypatch):
+    """Beside LeRobot, site-packages/datasets is Hugging Face's `datasets`: a wheel install must
+    read its own scenes (meshmimic_envs/_datasets) and policy bundles (_policies)."""
+    import meshmimic_envs
+    from meshmimic_envs.export.rollouts import policies_root
+    from meshmimic_envs.scenes.scene import datasets_root
+
+    site = tmp_path / "site-packages"
+    for folder in ("datasets", "assets/policies", "meshmimic_envs/_datasets"):
+        (site / folder).mkdir(parents=True)
+    (site / "meshmimic_envs/_policies").mkdir()
+    monkeypatch.setattr(meshmimic_envs, "__file__", str(site / "meshmimic_envs/__init__.py"))
+    monkeypatch.delenv("MESHMIMIC_DATASETS", raising=False)
+    monkeypatch.delenv("MESHMIMIC_POLICIES", raising=False)
+    assert datasets_root() == site / "meshmimic_envs/_datasets"
+    assert policies_root() == site / "meshmimic_envs/_policies"
+    (site / "pyproject.toml").write_text("")  # a source checkout: its top-level folders win
+    assert datasets_root() == site / "datasets"
+    assert policies_root() == site / "assets/policies"
+
+
 def test_start_frames_and_replay_windows_known_answers():
     from meshmimic_envs.export.rollouts import replay_windows, spread_start_frames
 

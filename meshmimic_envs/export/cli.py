@@ -1,7 +1,8 @@
 """``meshmimic export rollouts|clip|info``: LeRobot v3.0 datasets of rollouts and clips (no hub).
 
-meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE] --out DIR
+meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE|reference|zero] --out DIR
                           [--overwrite | --append] [--video] [--seed S] [--max-steps N]
+    (without --policy: the scene's committed policy bundle, else the reference replay)
 meshmimic export clip (CLIP.npz | --scene CB2 | --all-scenes) --out DIR [--overwrite | --append]
 meshmimic export info DIR
 """

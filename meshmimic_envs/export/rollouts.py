@@ -499,7 +499,8 @@ def policies_root() -> Path:
 
     package = Path(meshmimic_envs.__file__).resolve().parent
     repo, installed = package.parent / "assets" / "policies", package / "_policies"
-    return installed if not repo.is_dir() and installed.is_dir() else repo
+    checkout = (package.parent / "pyproject.toml").is_file()  # not site-packages/assets
+    return installed if (not checkout or not repo.is_dir()) and installed.is_dir() else repo
 
 
 @dataclass(frozen=True)

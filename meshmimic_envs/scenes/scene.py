@@ -74,7 +74,10 @@ def datasets_root() -> Path:
 
     package = Path(meshmimic_envs.__file__).resolve().parent
     repo, installed = package.parent / "datasets", package / "_datasets"
-    if not repo.is_dir() and installed.is_dir():
+    # site-packages/datasets is Hugging Face's `datasets` (LeRobot installs it): the top-level
+    # folder is ours only in a source checkout
+    checkout = (package.parent / "pyproject.toml").is_file()
+    if (not checkout or not repo.is_dir()) and installed.is_dir():
         return installed
     return repo
 
