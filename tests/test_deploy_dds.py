@@ -1,11 +1,14 @@
-"""Deploy over DDS: the real-robot code path (Unitree SDK2 LowCmd/LowState on loopback, domain 1)
-against the sim2sim simulator in its own process. One run serves all tests here: a reference-replay
-bundle keeps the robot up for 10 s of simulated time, then the simulator stops publishing LowState
-(lost DDS messages) and the controller must damp.
+"""Deploy over DDS: the real-robot code path (Unitree SDK2 LowCmd/LowState on loopback, on a DDS
+domain of this test process's own) against the sim2sim simulator in its own process. One run
+serves all tests here: a reference-replay bundle keeps the robot up for 10 s of simulated time,
+then the simulator stops publishing LowState (lost DDS messages) and the controller must damp.
 
 The simulator runs in lockstep (each command advances physics by one command period) and the
-controller sends commands at 50 Hz with a 0.3 s watchdog: Python's DDS serialisation costs 0.25-1 ms
-a message, so on these shared 2-core machines 500 Hz real time cannot be held (see docs/deploy.md).
+controller, through ``LockstepSdk2Backend``, runs on the simulator's clock and waits for the state
+of each command: the runs are the same on an idle and on a loaded machine (before, a controller on
+the wall clock read a state one or more periods old whenever the simulator process was delayed,
+and the trained Walk1 policy fell on a loaded machine). Commands go at 50 Hz: Python's DDS
+serialisation costs 0.25-1 ms a message (see docs/deploy.md).
 """
 
 import time
@@ -16,7 +19,7 @@ import pytest
 
 pytest.importorskip("unitree_sdk2py")
 
-from test_deploy import STIFF, sway_clip  # noqa: E402
+from test_deploy import DDS_DOMAIN, STIFF, sway_clip  # noqa: E402
 
 from meshmimic_envs.clips import qpos_from_clip  # noqa: E402
 from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2  # noqa: E402
@@ -25,11 +28,11 @@ from meshmimic_envs.deploy.backends.mujoco_sim import MotorCommand, SimCfg  # no
 from meshmimic_envs.deploy.bundle import load_bundle  # noqa: E402
 from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode  # noqa: E402
 from meshmimic_envs.deploy.export import export_reference_replay  # noqa: E402
-from meshmimic_envs.deploy.safety import SafetyCfg  # noqa: E402
+from meshmimic_envs.deploy.safety import TICK_S, SafetyCfg  # noqa: E402
 from meshmimic_envs.robots import g1  # noqa: E402
 
 COMMAND_HZ = 50.0
-STALE_S = 0.3
+STALE_S = SafetyCfg().stale_timeout_s  # the default: the controller runs on simulated time
 UP_S = 10.0
 STAND_UP_S = 0.5
 DROP_AT = STAND_UP_S + UP_S + 0.3  # sim time at which LowState stops
@@ -42,13 +45,14 @@ def dds_run(tmp_path_factory):
         export_reference_replay(clip, tmp_path_factory.mktemp("dds") / "replay", clip_id="sway")
     )
     sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
         sim=SimCfg(kp_scale=STIFF.kp_scale, kd_scale=STIFF.kd_scale),
         sync="lockstep",
         lockstep_command_hz=COMMAND_HZ,
         drop_state_after_s=DROP_AT,
     )
     proc = start_simulator(sim_cfg, qpos_from_clip(clip)[0])
-    backend = sdk2.UnitreeSdk2Backend("lo", sim_cfg.domain_id)
+    backend = sdk2.LockstepSdk2Backend("lo", sim_cfg.domain_id, command_hz=COMMAND_HZ)
     try:
         backend.wait_for_state(30.0)
         assert backend.mode_machine == SIM_MODE_MACHINE
@@ -68,7 +72,7 @@ def dds_run(tmp_path_factory):
         while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
             ctl.run(0.25, start=False)
             state = backend.latest_state()
-            if up_summary is None and state.tick * SimCfg().timestep >= STAND_UP_S + UP_S:
+            if up_summary is None and state.tick * TICK_S >= STAND_UP_S + UP_S:
                 up_summary, up_state = ctl.summary(), state
         last_state = backend.latest_state()
         ctl.run(0.2, start=False)
@@ -113,16 +117,16 @@ def test_sim2sim_over_dds_replay_keeps_robot_up_for_10s(dds_run):
 
 @pytest.mark.slow
 def test_lost_dds_messages_put_controller_in_damping(dds_run):
-    ctl, last = dds_run["ctl"], dds_run["last_state"]
+    ctl, last, record = dds_run["ctl"], dds_run["last_state"], dds_run["record"]
     assert ctl.mode == Mode.DAMPING
     event = ctl.events[0]
     assert event.kind == "stale_state"
     # the last LowState before the drop (lockstep publishes after each batch of received commands)
-    assert DROP_AT - 0.3 <= last.tick * SimCfg().timestep < DROP_AT
-    # damped at the first tick after the watchdog deadline: within one control period, or within the
-    # longest gap between ticks when this shared machine delays the loop
+    assert DROP_AT - 1.0 / COMMAND_HZ - 1e-9 <= last.tick * TICK_S < DROP_AT
+    # damped at the first tick after the stale deadline, on simulated time: within one period
     lag = event.time - (last.stamp + STALE_S)
-    assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
+    assert 0.0 < lag <= 1.0 / COMMAND_HZ + 1e-9
+    assert record["episodes"][0]["first_damping_s"] == pytest.approx(event.time, abs=1e-6)
     assert np.isfinite(ctl.summary()["time_up_s"])
 
 
@@ -135,6 +139,7 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
     clip = sway_clip(3.0)
     bundle = load_bundle(export_reference_replay(clip, tmp_path / "replay", clip_id="sway"))
     cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
         sim=SimCfg(kp_scale=STIFF.kp_scale, kd_scale=STIFF.kd_scale),
         sync="lockstep",
         lockstep_command_hz=COMMAND_HZ,
@@ -144,7 +149,7 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
     stop, out = threading.Event(), {}
     thread = threading.Thread(target=lambda: out.update(sim.serve(stop)), daemon=True)
     thread.start()
-    backend = sdk2.UnitreeSdk2Backend("lo", cfg.domain_id)
+    backend = sdk2.LockstepSdk2Backend("lo", cfg.domain_id, command_hz=COMMAND_HZ)
     try:
         backend.wait_for_state(10.0)
         ctl = G1Controller(
@@ -165,9 +170,10 @@ def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
         thread.join(10.0)
     assert ctl.mode == Mode.DAMPING and ctl.events[0].kind == "stale_state"
     assert [t.target for t in ctl.transitions] == [Mode.STAND_UP, Mode.RUN, Mode.DAMPING]
-    assert 0.7 <= last.tick * SimCfg().timestep < 1.0
+    assert 0.7 <= last.tick * TICK_S < 1.0
     lag = ctl.events[0].time - (last.stamp + STALE_S)
-    assert 0.0 <= lag <= max(1.0 / COMMAND_HZ, ctl.max_tick_gap_s)
+    assert 0.0 < lag <= 1.0 / COMMAND_HZ + 1e-9
+    assert out["episodes"][0]["first_damping_s"] == pytest.approx(ctl.events[0].time, abs=1e-6)
     assert out["bad_crc"] == 0 and out["bad_mode_machine"] == 0 and out["commands"] > 0
 
 
@@ -197,6 +203,8 @@ def test_cli_deploy_sim2sim_prints_summary(tmp_path):
         "50",
         "--stale-timeout",
         "0.3",
+        "--domain",
+        str(DDS_DOMAIN + 1),
         "--sim-kp-scale",
         "8",
         "--sim-kd-scale",
@@ -216,7 +224,7 @@ def test_cli_deploy_sim2sim_prints_summary(tmp_path):
         summary["final_state"] == "run" and summary["falls"] == 0 and summary["safety_events"] == []
     )
     assert summary["time_up_s"] > 1.5 and not summary["sim"]["fallen"]
-    assert summary["dds"]["domain"] == 1 and summary["sim"]["bad_crc"] == 0
+    assert summary["dds"]["domain"] == DDS_DOMAIN + 1 and summary["sim"]["bad_crc"] == 0
     assert "state idle -> stand_up" in proc.stderr and "state stand_up -> run" in proc.stderr
 
 
@@ -237,7 +245,9 @@ def test_trained_walk1_policy_walks_10s_over_dds():
     bundle = load_bundle(WALK1_BUNDLE)
     assert bundle.metadata.clip_id == "Walk1" and not bundle.metadata.state_estimation
     clip = clip_at_rate(load_scene("Walk1").clip, bundle.metadata.control_hz)
-    sim_cfg = DdsSimCfg(sim=SimCfg(), sync="lockstep", lockstep_command_hz=COMMAND_HZ)
+    sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN, sim=SimCfg(), sync="lockstep", lockstep_command_hz=COMMAND_HZ
+    )
     assert (sim_cfg.sim.motor_delay_s, sim_cfg.sim.foot_friction) == (0.004, 0.8)
     proc = start_simulator(
         sim_cfg,
@@ -245,7 +255,7 @@ def test_trained_walk1_policy_walks_10s_over_dds():
         scene="Walk1",
         qvel0=qvel_from_clip(clip)[WALK1_START],
     )
-    backend = sdk2.UnitreeSdk2Backend("lo", sim_cfg.domain_id, mocap=False)
+    backend = sdk2.LockstepSdk2Backend("lo", sim_cfg.domain_id, command_hz=COMMAND_HZ, mocap=False)
     try:
         backend.wait_for_state(30.0)
         ctl = G1Controller(
@@ -262,7 +272,7 @@ def test_trained_walk1_policy_walks_10s_over_dds():
         summary, give_up = None, time.monotonic() + 120.0
         while ctl.mode in (Mode.STAND_UP, Mode.RUN) and time.monotonic() < give_up:
             ctl.run(0.25, start=False)
-            if backend.latest_state().tick * SimCfg().timestep >= UP_S:
+            if backend.latest_state().tick * TICK_S >= UP_S:
                 summary = ctl.summary()
                 break
     finally:
@@ -275,3 +285,25 @@ def test_trained_walk1_policy_walks_10s_over_dds():
     assert record["fell_at_s"] is None and record["sim_time_s"] >= UP_S
     assert record["min_torso_height"] > 0.6
     assert record["bad_crc"] == 0 and record["bad_mode_machine"] == 0
+
+
+@pytest.mark.slow
+def test_cli_deploy_walk1_bundle_runs_the_policy_with_its_defaults(tmp_path):
+    """The new user's command (issue 19.5): a 2 s run of the committed bundle with no other flag
+    walks (lockstep, the bundle's deploy.json) instead of spending the run standing up."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "meshmimic_envs.cli", "deploy", "--bundle", str(WALK1_BUNDLE)]
+    cmd += ["--backend", "sim2sim", "--duration", "2", "--domain", str(DDS_DOMAIN + 2)]
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"}
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary["final_state"] == "run" and summary["safety_events"] == []
+    assert summary["policy_steps"] >= 99 and summary["time_up_s"] >= 1.98
+    assert summary["flags"]["sync"] == "lockstep" and summary["flags"]["start_frame"] == 50
+    assert "deploy flags not given" in proc.stderr and "deploy.json" in proc.stderr

@@ -57,7 +57,15 @@ def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
         if args.policy == "zero":
             return env_id, "zero", "zero action (PD targets at the default pose)"
         return env_id, args.policy, f"policy {args.policy}"
-    scene = args.scene or (env_id.split("-")[1] if env_id.startswith("MeshMimic-") else None)
+    from meshmimic_envs.envs.registration import parse_env_id
+    from meshmimic_envs.errors import InvalidConfig
+
+    scene = args.scene
+    if scene is None:
+        try:
+            scene = parse_env_id(env_id).scene
+        except InvalidConfig:  # another Gymnasium env: no bundle of ours
+            scene = None
     found = scene_policy(scene) if scene else None
     if found is not None and (args.env is None or args.env == found.env_id):
         print(
@@ -74,10 +82,11 @@ def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
 
 
 def _rollouts(args) -> int:
+    from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.export.clip_dataset import scene_card
     from meshmimic_envs.export.rollouts import export_rollouts
 
-    env_id = args.env or f"MeshMimic-{args.scene}-v0"
+    env_id = args.env or scene_env_id(args.scene)
     env_id, policy, what = _choose_policy(args, env_id)
     card, terrain = None, None
     if args.scene:

@@ -526,10 +526,14 @@ def scene_policy(scene: str) -> ScenePolicy | None:
             continue
         if not isinstance(meta, dict) or meta.get("clip_id") != scene:
             continue
+        from meshmimic_envs.envs import contract
+        from meshmimic_envs.envs.registration import env_id
+
         terms = meta.get("observation_terms") or {}
-        state_est = any(t in terms for t in ("ref_anchor_pos_b", "base_lin_vel_b"))
-        suffix = "" if state_est else "-NoStateEst"
-        return ScenePolicy(bundle=meta_file.parent, env_id=f"MeshMimic-{scene}{suffix}-v0")
+        state_est = any(t in terms for t in contract.STATE_ESTIMATION_TERMS)
+        return ScenePolicy(
+            bundle=meta_file.parent, env_id=env_id(scene, state_estimation=state_est)
+        )
     return None
 
 
