@@ -9,8 +9,8 @@
 # What it does:
 # 1. copies the working tree's files (tracked and untracked, not ignored) into a temp folder, so that the
 #    build does not write build/ or *.egg-info into the repository;
-# 2. makes a venv WITHOUT the system site-packages and runs one `pip install` of "<copy>[train,dev]",
-#    "${LEROBOT_SPEC}" and "${TORCH_SPEC}" together: the resolver has to satisfy our torch range and
+# 2. makes a venv WITHOUT the system site-packages and runs one `pip install` of
+#    "<copy>[train,lerobot,dev]", "${LEROBOT_SPEC}" and "${TORCH_SPEC}" together: the resolver has to satisfy our torch range and
 #    LeRobot's (0.4.4 needs torch<2.11) at once. Torch is pinned in the same command because installing
 #    LeRobot alone can swap a CPU torch for a CUDA one. The CPU wheel index (TORCH_CPU_INDEX) is used when
 #    it answers; otherwise PyPI's torch is installed (on Linux the CUDA build: it runs on the CPU, no GPU
@@ -57,9 +57,9 @@ else
   echo "== torch: ${TORCH_CPU_INDEX} does not answer here; ${TORCH_SPEC} from PyPI (CUDA build, runs on the CPU)"
 fi
 
-echo "== one pip install: meshmimic-envs[train,dev] + ${LEROBOT_SPEC} + ${TORCH_SPEC}"
+echo "== one pip install: meshmimic-envs[train,lerobot,dev] + ${LEROBOT_SPEC} + ${TORCH_SPEC}"
 start=$(date +%s)
-"${PIP[@]}" install --quiet "${INDEX_ARGS[@]}" "${WORK}/src[train,dev]" "${LEROBOT_SPEC}" "${TORCH_SPEC}"
+"${PIP[@]}" install --quiet "${INDEX_ARGS[@]}" "${WORK}/src[train,lerobot,dev]" "${LEROBOT_SPEC}" "${TORCH_SPEC}"
 echo "   resolved and installed in $(( $(date +%s) - start )) s"
 "${PIP[@]}" check
 "${PIP[@]}" list 2>/dev/null | grep -iE "^(meshmimic-envs|lerobot|torch|torchvision|stable.baselines3|numpy|pillow|gymnasium|mujoco) " || true

@@ -5,8 +5,8 @@ imageio-ffmpeg.
 2.2 pins ``pillow<12`` and our dependencies bring pillow 13. This subclass keeps all of Gymnasium's
 wrapper (episode/step triggers, ``video_length``, ``name_prefix``, file names
 ``<prefix>-episode-<k>.mp4``, fps from ``metadata["render_fps"]``) and replaces only the writer:
-imageio with its bundled FFmpeg (``imageio-ffmpeg``, a core dependency), H.264 in yuv420p, one file
-written atomically per recording::
+imageio with its bundled FFmpeg (``imageio-ffmpeg``), H.264 in yuv420p, one file written
+atomically per recording::
 
     import gymnasium as gym
     from meshmimic_envs.envs.video import RecordVideo
@@ -77,7 +77,13 @@ class RecordVideo(GymRecordVideo):
         reset the recording state as Gymnasium's wrapper does."""
         assert self.recording, "stop_recording was called, but no recording was started"
         if self.recorded_frames:
-            import imageio.v2 as imageio
+            try:
+                import imageio.v2 as imageio
+            except ImportError as exc:
+                raise ImportError(
+                    "RecordVideo writes mp4s with imageio and imageio-ffmpeg: pip install "
+                    '"meshmimic-envs[viz]" (or imageio imageio-ffmpeg)'
+                ) from exc
 
             path = os.path.join(self.video_folder, f"{self._video_name}.mp4")
             with atomic_path(path) as tmp:
