@@ -32,6 +32,7 @@ from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.scenes.scene import CANONICAL_SCENES, list_scenes
 
 ENTRY_POINT = "meshmimic_envs.envs.tracking:MeshMimicEnv"
+VECTOR_ENTRY_POINT = "meshmimic_envs.envs.vector:MeshMimicVectorEnv"
 NAMESPACE_PREFIX = "meshmimic_envs:"
 LEGACY_VARIANTS: dict[str, dict] = {
     "Gentle": {"gentle": True},
@@ -146,6 +147,7 @@ def register_scene(
         gym.register(
             id=id_,
             entry_point=ENTRY_POINT,
+            vector_entry_point=VECTOR_ENTRY_POINT,
             kwargs={**kwargs, "state_estimation": state_estimation},
             max_episode_steps=steps,
             disable_env_checker=False,
