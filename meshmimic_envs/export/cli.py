@@ -1,7 +1,8 @@
 """``meshmimic export rollouts|clip|info``: LeRobot v3.0 datasets of rollouts and clips (no hub).
 
-meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE] --out DIR
+meshmimic export [rollouts] --scene CB2 --episodes 10 [--policy FILE|reference|zero] --out DIR
                           [--overwrite | --append] [--video] [--seed S] [--max-steps N]
+    (without --policy: the scene's committed policy bundle, else the reference replay)
 meshmimic export clip (CLIP.npz | --scene CB2 | --all-scenes) --out DIR [--overwrite | --append]
 meshmimic export info DIR
 meshmimic export mjlab --scene CB2 --out DIR [--overwrite]   (an mjlab scene folder, not LeRobot)
@@ -11,10 +12,11 @@ from __future__ import annotations
 
 import json
 import shlex
+import sys
 from pathlib import Path
 
 from meshmimic_envs.argtypes import SEED, name, out_path, positive_int
-from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.errors import InvalidConfig, NameNotFound
 
 MAX_EPISODES = 100_000
 """Most episodes one export writes."""
@@ -48,23 +50,72 @@ def scene_dir(name: str) -> Path:
     return scene_folder(name)
 
 
+def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
+    """``(env_id, policy, what)``: ``--policy`` as given, else the scene's committed policy bundle
+    (in the env it was trained for), else the reference replay; ``what`` says which, for the card
+    and the terminal."""
+    from meshmimic_envs.export.rollouts import REFERENCE, scene_policy
+
+    if args.policy not in (None, "auto"):
+        if args.policy == REFERENCE:
+            return env_id, REFERENCE, "the reference replay (PD targets of the reference motion)"
+        if args.policy == "zero":
+            return env_id, "zero", "zero action (PD targets at the default pose)"
+        return env_id, args.policy, f"policy {args.policy}"
+    from meshmimic_envs.envs.registration import parse_env_id
+    from meshmimic_envs.errors import InvalidConfig
+
+    scene = args.scene
+    if scene is None:
+        try:
+            scene = parse_env_id(env_id).scene
+        except InvalidConfig:  # another Gymnasium env: no bundle of ours
+            scene = None
+    found = scene_policy(scene) if scene else None
+    if found is not None and (args.env is None or args.env == found.env_id):
+        print(
+            f"meshmimic export: rolling out the trained policy {found.bundle} in {found.env_id}",
+            file=sys.stderr,
+        )
+        return found.env_id, str(found.bundle), f"the trained policy bundle {found.bundle.name}"
+    print(
+        f"meshmimic export: {env_id} has no trained policy (give --policy FILE); recording the "
+        "reference replay: the actions are the reference motion's PD targets, not a policy's",
+        file=sys.stderr,
+    )
+    return env_id, REFERENCE, "the reference replay (PD targets of the reference motion)"
+
+
 def _rollouts(args) -> int:
     from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.export.clip_dataset import scene_card
+    from meshmimic_envs.export.lerobot_writer import check_output
     from meshmimic_envs.export.rollouts import export_rollouts
     from meshmimic_envs.progress import progress_default
 
+    # an unknown scene, or how to build it: one clear line before anything else is said or done
+    folder = scene_dir(args.scene) if args.scene else None
+    check_output(args.out, _mode(args))
+    if args.env and ":" not in args.env:
+        import gymnasium as gym
+
+        import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
+
+        if args.env not in gym.registry:
+            choices = sorted(k for k in gym.registry if k.startswith("MeshMimic"))
+            raise NameNotFound("env id", args.env, choices, "--env (gymnasium registry)")
     env_id = args.env or scene_env_id(args.scene)
+    env_id, policy, what = _choose_policy(args, env_id)
     card, terrain = None, None
-    actor = _load_policy(args.policy) if args.policy else None
+    if policy not in ("reference", "zero") and not Path(policy).is_dir():
+        policy = _load_policy(Path(policy))  # a file: read before anything is written
     if args.scene:
-        folder = scene_dir(args.scene)  # unknown scene, or how to build it: one clear line
         if folder is not None:
-            policy = f"policy {args.policy}" if args.policy else "zero action (default pose)"
             card = scene_card(
                 folder,
-                title=f"MeshMimic {args.scene}: policy rollouts",
-                description=f"{args.episodes} rollouts of {env_id}, {policy}.",
+                title=f"MeshMimic {args.scene}: "
+                + ("reference replay" if policy == "reference" else "policy rollouts"),
+                description=f"{args.episodes} episodes of {env_id}: {what}.",
                 command=_command_line(args),
             )
             terrain = folder / "terrain.obj" if (folder / "terrain.obj").is_file() else None
@@ -72,7 +123,7 @@ def _rollouts(args) -> int:
         env_id,
         args.episodes,
         args.out,
-        policy=actor,
+        policy=policy,
         seed=args.seed,
         max_steps=args.max_steps,
         card=card,
@@ -212,8 +263,9 @@ def _rollout_options(r, *, required: bool) -> None:
     )
     r.add_argument(
         "--policy",
-        type=Path,
-        help="policy file: .onnx or a stable-baselines3 .zip (default: zero action)",
+        help="policy: an .onnx file, a stable-baselines3 .zip, a bundle folder, 'reference' (the "
+        "reference replay) or 'zero'; default: the scene's committed policy bundle if it has one "
+        "(assets/policies), else the reference replay",
     )
     r.add_argument(
         "--seed", type=SEED, default=0, help="seed of the first episode's reset (then +1 each)"

@@ -403,6 +403,17 @@ def check_terrain_mesh(path: str | os.PathLike) -> Path:
     return path
 
 
+def check_output(root: str | os.PathLike, mode: str) -> None:
+    """The checks that protect what is at ``root`` before a write in ``mode`` (raises
+    :class:`DatasetExists`); cheap, so that commands can run them before any work."""
+    root = Path(root)
+    if mode not in ("create", "overwrite", "append"):
+        raise InvalidDataset(f"unknown mode {mode!r}; valid choices: create, overwrite, append")
+    if root.exists() and not root.is_dir():
+        raise DatasetExists(f"{root} is a file, not a dataset folder")
+    _existing_dataset(root, mode, {}, 0, "", load=False)
+
+
 def _comments_only(path: Path) -> bool:
     try:
         lines = path.read_text().splitlines()
