@@ -151,27 +151,13 @@ def _ghost_at_robot(env) -> None:
     stay the reference's), so that the video compares the poses: a ``-NoStateEst`` policy does not
     observe its global position and drifts from the reference's path (``drift_m`` in the
     summary), which would walk the ghost out of the picture."""
-    import mujoco
-
-    from meshmimic_envs.envs.render import GHOST_RGBA, TrackingRenderer
+    from meshmimic_envs.envs.render import TrackingRenderer
 
     class _AlignedGhost(TrackingRenderer):
-        def render(self, base) -> np.ndarray:
-            m, scene = base.model, self.renderer.scene
+        def ghost_qpos(self, base) -> np.ndarray:
             ghost = np.array(base.ref.qpos[base.frame], dtype=float)
             ghost[:2] = base.data.qpos[base.qpos_slice][:2]
-            self.ghost.qpos[base.qpos_slice] = ghost
-            mujoco.mj_kinematics(m, self.ghost)
-            self.renderer.update_scene(base.data, camera=self.camera)
-            first = scene.ngeom
-            mujoco.mjv_addGeoms(
-                m, self.ghost, self.option, self.perturb, mujoco.mjtCatBit.mjCAT_DYNAMIC, scene
-            )
-            for i in range(first, scene.ngeom):
-                g = scene.geoms[i]
-                robot = g.objtype == mujoco.mjtObj.mjOBJ_GEOM and base._geom_is_robot[g.objid]
-                g.rgba[:] = GHOST_RGBA if robot else 0.0
-            return self.renderer.render()
+            return ghost
 
     base = env.unwrapped
     base._renderer = _AlignedGhost(base)

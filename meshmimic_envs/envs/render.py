@@ -44,10 +44,14 @@ class TrackingRenderer:
         self.option = mujoco.MjvOption()
         self.perturb = mujoco.MjvPerturb()
 
+    def ghost_qpos(self, env) -> np.ndarray:
+        """The robot qpos the ghost is drawn in: the reference at the env's frame."""
+        return env.ref.qpos[env.frame]
+
     def render(self, env) -> np.ndarray:
         """An ``(height, width, 3)`` uint8 frame."""
         m, scene = env.model, self.renderer.scene
-        self.ghost.qpos[env.qpos_slice] = env.ref.qpos[env.frame]
+        self.ghost.qpos[env.qpos_slice] = self.ghost_qpos(env)
         mujoco.mj_kinematics(m, self.ghost)
         self.renderer.update_scene(env.data, camera=self.camera)
         first = scene.ngeom
