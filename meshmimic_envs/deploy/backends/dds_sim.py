@@ -27,10 +27,10 @@ from typing import Literal
 import numpy as np
 
 from meshmimic_envs.deploy.backends import unitree_sdk2 as sdk2
+from meshmimic_envs.deploy.backends.faults import freeze_joints
 from meshmimic_envs.deploy.backends.mujoco_sim import MujocoSim, SimCfg
 from meshmimic_envs.deploy.safety import TICK_S
 from meshmimic_envs.errors import MeshMimicError, NameNotFound
-from meshmimic_envs.robots import g1
 
 SIM_DOMAIN_ID = 1
 SIM_MODE_MACHINE = 5
@@ -190,14 +190,7 @@ class DdsSimulator:
             return replace(state, **{p["field"]: value}), tick
         if self._frozen is None:  # stuck
             self._frozen = (state, tick)
-        joints = p.get("joints")
-        idx = (
-            np.arange(len(g1.JOINT_NAMES))
-            if joints is None
-            else np.array([g1.joint_index(j) for j in joints])
-        )
-        q = state.joint_pos.copy()
-        q[idx] = self._frozen[0].joint_pos[idx]
+        q = freeze_joints(state.joint_pos, self._frozen[0].joint_pos, p.get("joints"))
         return replace(state, joint_pos=q), tick
 
     def _publish(self, tick: int, *, both: bool | None = None) -> None:

@@ -49,6 +49,19 @@ KINDS = (
 )
 
 
+def freeze_joints(joint_pos: np.ndarray, frozen_joint_pos: np.ndarray, joints=None) -> np.ndarray:
+    """``joint_pos`` (29,) with the named ``joints`` (all when None) held at
+    ``frozen_joint_pos``: the reading of stuck encoders (a new array)."""
+    idx = (
+        np.arange(len(g1.JOINT_NAMES))
+        if joints is None
+        else np.array([g1.joint_index(j) for j in joints])
+    )
+    q = np.array(joint_pos, copy=True)
+    q[idx] = frozen_joint_pos[idx]
+    return q
+
+
 class InjectedFault(RuntimeError):
     """What ``raise``/``send_raise`` raise by default."""
 
@@ -126,14 +139,7 @@ class FaultInjector:
         if kind == "stuck":
             if self._frozen is None:
                 self._frozen = state
-            joints = p.get("joints")
-            idx = (
-                np.arange(len(g1.JOINT_NAMES))
-                if joints is None
-                else np.array([g1.joint_index(j) for j in joints])
-            )
-            q = state.joint_pos.copy()
-            q[idx] = self._frozen.joint_pos[idx]
+            q = freeze_joints(state.joint_pos, self._frozen.joint_pos, p.get("joints"))
             return replace(state, joint_pos=q)
         q = state.joint_pos.copy()  # joint_offset
         q[g1.joint_index(p["joint"])] += p["offset"]
