@@ -77,11 +77,14 @@ def test_actor_ignores_critic_observations(tmp_path, algo):
 
 
 def test_network_inputs_are_the_selected_keys(tmp_path):
-    """Actor input = |policy| = 6, critic input = |policy| + |critic| = 10; MLP widths as given."""
+    """Actor input = |policy| = 6; critic input = |critic| = 4 (``critic_obs`` "critic"), or
+    |policy| + |critic| = 10 ("policy+critic"); MLP widths as given."""
     cfg = tiny_cfg(tmp_path, net_arch=(512, 256, 128))
     venv = make_vec_env(cfg)
     m = build_model(cfg, venv).policy.mlp_extractor
-    assert m.policy_net[0].in_features == 6 and m.value_net[0].in_features == 10
+    assert m.policy_net[0].in_features == 6 and m.value_net[0].in_features == 4
+    cfg.critic_obs = "policy+critic"
+    assert build_model(cfg, venv).policy.mlp_extractor.value_net[0].in_features == 10
     assert [lay.out_features for lay in m.policy_net if hasattr(lay, "out_features")] == [
         512,
         256,

@@ -80,7 +80,7 @@ def test_actor_reads_only_policy_terms_of_the_real_env(tmp_path, squat_scene):
     obs = venv.reset()
     m = model.policy.mlp_extractor
     assert m.policy_net[0].in_features == obs["policy"].shape[1]
-    assert m.value_net[0].in_features == obs["policy"].shape[1] + obs["critic"].shape[1]
+    assert m.value_net[0].in_features == obs["critic"].shape[1]  # critic_obs "critic"
     a0 = model.predict(obs, deterministic=True)[0]
     shifted = dict(obs, critic=obs["critic"] + 1.0)
     np.testing.assert_array_equal(model.predict(shifted, deterministic=True)[0], a0)

@@ -128,8 +128,13 @@ class TrainCfg:
     activation: Literal["elu", "relu", "tanh"] = "elu"
     """Hidden activation."""
     asymmetric: bool = True
-    """True: the critic also reads the privileged ``critic`` observations; False: both read
+    """True: the critic reads the privileged observations (``critic_obs``); False: both read
     ``policy``."""
+    critic_obs: Literal["critic", "policy+critic"] = "critic"
+    """What an asymmetric critic reads: ``critic`` (the env's critic group alone, as BeyondMimic;
+    a MeshMimic critic group repeats every policy term without noise) or ``policy+critic`` (also
+    the noisy policy group: 1730 inputs instead of 990, a quarter more update work; the layout of
+    runs recorded before this field existed, which load with it)."""
     norm_obs: bool = True
     """Running mean/std normalisation of each observation key (``VecNormalize``)."""
     norm_reward: bool = False
@@ -252,6 +257,10 @@ def validate_train_cfg(cfg: TrainCfg) -> None:
     if cfg.vec_env not in ("batched", "dummy", "subproc"):
         raise InvalidConfig(
             f"TrainCfg.vec_env: {cfg.vec_env!r}; valid choices: batched, dummy, subproc"
+        )
+    if cfg.critic_obs not in ("critic", "policy+critic"):
+        raise InvalidConfig(
+            f"TrainCfg.critic_obs: {cfg.critic_obs!r}; valid choices: critic, policy+critic"
         )
     if cfg.activation not in ("elu", "relu", "tanh"):
         raise InvalidConfig(
@@ -379,6 +388,9 @@ def cfg_to_dict(cfg: Any) -> dict[str, Any]:
 
 
 def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
+    if cls is TrainCfg and "critic_obs" not in data:
+        # a record written before the field: its critic read policy + critic
+        data = {**data, "critic_obs": "policy+critic"}
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = set(data) - set(fields)
     if unknown:

@@ -1,5 +1,7 @@
-"""Asymmetric actor-critic policies: the actor reads ``policy``, the critic reads ``policy`` +
-``critic``.
+"""Asymmetric actor-critic policies: the actor reads ``policy``, the critic reads ``critic`` (the
+default, as BeyondMimic's critic reads its privileged group alone: MeshMimic's ``critic`` group holds
+every ``policy`` term without noise) or ``policy`` + ``critic`` (``TrainCfg.critic_obs``; runs
+before 2026-12-19).
 
 SB3's ``share_features_extractor=False`` only gives the actor and the critic two *copies* of the
 same extractor over the whole observation dict, so the actor would still see the privileged terms.
@@ -29,6 +31,10 @@ from meshmimic_envs.errors import NameNotFound
 
 ACTOR_KEYS: tuple[str, ...] = ("policy",)
 CRITIC_KEYS: tuple[str, ...] = ("policy", "critic")
+"""The critic's keys of runs before 2026-12-19 (the classes' default, so that their saved models
+load as they were)."""
+CRITIC_OBS: dict[str, tuple[str, ...]] = {"critic": ("critic",), "policy+critic": CRITIC_KEYS}
+"""The critic's keys of each ``TrainCfg.critic_obs``."""
 ACTIVATIONS: dict[str, type[nn.Module]] = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
 
 

@@ -272,6 +272,27 @@ def make_vec_env(
     )
 
 
+def _fused_adam_available() -> bool:
+    """Whether this torch has a fused Adam for the CPU (torch >= 2.4)."""
+    import torch
+
+    try:
+        torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return False
+    return True
+
+
+def inherit_init_layout(cfg: TrainCfg) -> None:
+    """A fine-tune (``cfg.init``) builds the networks its weights were trained in: the source
+    run's ``critic_obs`` (``policy+critic`` for runs recorded before the field), in place."""
+    if cfg.init is None:
+        return
+    run = resolve_init(cfg.init)
+    if (run / "config.json").is_file():
+        cfg.critic_obs = load_train_cfg(run).critic_obs
+
+
 def build_model(cfg: TrainCfg, venv):
     """The SB3 model of ``cfg`` on ``venv`` (asymmetric unless ``cfg.asymmetric`` is False)."""
     from meshmimic_envs.train import policy as pol
@@ -280,8 +301,11 @@ def build_model(cfg: TrainCfg, venv):
     arch = list(cfg.net_arch)
     keys = {
         "actor_keys": pol.ACTOR_KEYS,
-        "critic_keys": pol.CRITIC_KEYS if cfg.asymmetric else pol.ACTOR_KEYS,
+        "critic_keys": pol.CRITIC_OBS[cfg.critic_obs] if cfg.asymmetric else pol.ACTOR_KEYS,
     }
+    # torch's fused Adam: one pass over the 1.6 M parameters instead of about ten (2.8 against
+    # 17.5 ms a step here, 0.14 ms a transition at 20 steps per 2048 transitions)
+    fused = {"fused": True} if _fused_adam_available() else {}
     act = pol.ACTIVATIONS[cfg.activation]
     common = dict(seed=cfg.seed, device=cfg.device, verbose=0, tensorboard_log=None)
     if cfg.algo in ON_POLICY:
@@ -307,6 +331,7 @@ def build_model(cfg: TrainCfg, venv):
                 net_arch=dict(pi=arch, vf=arch),
                 activation_fn=act,
                 log_std_init=p.log_std_init,
+                optimizer_kwargs={"eps": 1e-5, **fused},  # eps: SB3's own default for PPO
                 **keys,
             )
             return cls(pol.AsymmetricActorCriticPolicy, venv, policy_kwargs=kw, **hp, **common)
@@ -332,7 +357,9 @@ def build_model(cfg: TrainCfg, venv):
         train_freq=o.train_freq,
         gradient_steps=o.gradient_steps,
     )
-    kw = dict(net_arch=dict(pi=arch, qf=arch), activation_fn=act, **keys)
+    kw = dict(
+        net_arch=dict(pi=arch, qf=arch), activation_fn=act, optimizer_kwargs=fused, **keys
+    )
     if cfg.algo == "sac":
         return cls(pol.AsymmetricSACPolicy, venv, policy_kwargs=kw, **hp, **common)
     if cfg.algo == "td3":
@@ -635,6 +662,7 @@ def train(cfg: TrainCfg, *, resume: bool = False) -> Path:
         record.update(status="running", resumed_from=str(ckpt), resumed_unix=time.time())
         record.pop("error", None)
     else:
+        inherit_init_layout(cfg)
         run_dir.mkdir(parents=True, exist_ok=True)
         record = {
             "train": cfg_to_dict(cfg),

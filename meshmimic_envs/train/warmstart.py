@@ -6,8 +6,10 @@ A ``-NoStateEst`` policy reads the same ``policy`` terms minus ``ref_anchor_pos_
 state-estimation run needed. :func:`drop_state_estimation` instead writes an ``--init`` folder for
 ``meshmimic train``: the same networks with those input columns removed, so the new actor computes
 exactly what the old one computed when the two terms sit at their running mean (their normalised
-value 0). The critic reads ``policy`` then ``critic`` (``train.policy.CRITIC_KEYS``): its first
-layer loses the same columns of its ``policy`` part and keeps the privileged ones.
+value 0). A critic that reads ``policy`` then ``critic`` (``TrainCfg.critic_obs`` ``policy+critic``,
+runs before 2026-12-19) loses the same columns of its ``policy`` part and keeps the privileged ones;
+one that reads ``critic`` alone (the default since) keeps its first layer: that group always holds
+the two terms.
 
 What is changed, per file of the run folder:
 
@@ -80,7 +82,9 @@ def _torch_bytes(obj) -> bytes:
     return buf.getvalue()
 
 
-def _slice_model_zip(src: Path, dst: Path, keep: np.ndarray, obs_dim: int) -> None:
+def _slice_model_zip(
+    src: Path, dst: Path, keep: np.ndarray, obs_dim: int, critic_reads_policy: bool = True
+) -> None:
     import torch
 
     with zipfile.ZipFile(src) as zin:
@@ -104,10 +108,12 @@ def _slice_model_zip(src: Path, dst: Path, keep: np.ndarray, obs_dim: int) -> No
             )
         if actor_w.shape == critic_w.shape:
             raise InvalidConfig(f"{src}: actor and critic first layers have the same shape")
-        critic_keep = np.concatenate([keep, np.arange(obs_dim, critic_w.shape[1])])
-        columns = {tuple(actor_w.shape): keep, tuple(critic_w.shape): critic_keep}
+        columns = {tuple(actor_w.shape): keep}
         params[ACTOR_FIRST_LAYER] = actor_w[:, keep].clone()
-        params[CRITIC_FIRST_LAYER] = critic_w[:, critic_keep].clone()
+        if critic_reads_policy:
+            critic_keep = np.concatenate([keep, np.arange(obs_dim, critic_w.shape[1])])
+            columns[tuple(critic_w.shape)] = critic_keep
+            params[CRITIC_FIRST_LAYER] = critic_w[:, critic_keep].clone()
         optim = torch.load(io.BytesIO(zin.read("policy.optimizer.pth")), map_location="cpu")
         for state in optim.get("state", {}).values():  # Adam moments of those two weights
             for k, v in list(state.items()):
@@ -191,7 +197,13 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
     }
     keep, obs_dim = state_estimation_columns()
     with atomic_dir(out) as tmp:
-        _slice_model_zip(run / "model.zip", tmp / "model.zip", keep, obs_dim)
+        _slice_model_zip(
+            run / "model.zip",
+            tmp / "model.zip",
+            keep,
+            obs_dim,
+            critic_reads_policy=train.get("critic_obs", "policy+critic") == "policy+critic",
+        )
         if (run / "vecnormalize.pkl").is_file():
             _slice_vecnormalize(run / "vecnormalize.pkl", tmp / "vecnormalize.pkl", keep, obs_dim)
         (tmp / "config.json").write_text(json.dumps(config, indent=2))
