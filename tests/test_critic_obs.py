@@ -1,5 +1,5 @@
-"""``TrainCfg.critic_obs``: what the critic reads, the layout of older runs, and fine-tunes that keep
-the layout their weights were trained in."""
+"""``TrainCfg.critic_obs``: what the critic reads, the layout of older runs, and fine-tunes that
+keep the layout their weights were trained in."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Asymmetric actor-critic policies: the actor reads ``policy``, the critic reads ``critic`` (the
-default, as BeyondMimic's critic reads its privileged group alone: MeshMimic's ``critic`` group holds
-every ``policy`` term without noise) or ``policy`` + ``critic`` (``TrainCfg.critic_obs``; runs
-before 2026-12-19).
+default, as BeyondMimic's critic reads its privileged group alone: MeshMimic's ``critic`` group
+holds every ``policy`` term without noise) or ``policy`` + ``critic`` (``TrainCfg.critic_obs``;
+runs before 2026-12-19).
 
 SB3's ``share_features_extractor=False`` only gives the actor and the critic two *copies* of the
 same extractor over the whole observation dict, so the actor would still see the privileged terms.

@@ -357,9 +357,7 @@ def build_model(cfg: TrainCfg, venv):
         train_freq=o.train_freq,
         gradient_steps=o.gradient_steps,
     )
-    kw = dict(
-        net_arch=dict(pi=arch, qf=arch), activation_fn=act, optimizer_kwargs=fused, **keys
-    )
+    kw = dict(net_arch=dict(pi=arch, qf=arch), activation_fn=act, optimizer_kwargs=fused, **keys)
     if cfg.algo == "sac":
         return cls(pol.AsymmetricSACPolicy, venv, policy_kwargs=kw, **hp, **common)
     if cfg.algo == "td3":
