@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from meshmimic_envs.envs.terms import fused
 from meshmimic_envs.envs.tracking import MeshMimicEnv
 from meshmimic_envs.errors import InvalidAction, InvalidConfig
 
@@ -106,6 +107,11 @@ class MeshMimicVectorEnv(VectorEnv):
         self._elapsed = np.zeros(n, np.int64)
         self._ended = np.zeros(n, bool)  # NEXT_STEP: the robot resets at its next step
         self._chunks = [list(range(k, n, self.threads)) for k in range(min(self.threads, n))]
+        rc, tc = env0._reward_constants, env0._termination_constants
+        self._rc = None if rc is None else np.array(rc, dtype=np.float64)
+        self._tc = None if tc is None else np.array(tc, dtype=np.float64)
+        self._fused = rc is not None and tc is not None  # the default terms: batched managers
+        self._step_obs: list = [None] * n
         self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
 
     # ---------------------------------------------------------------- the batch
@@ -143,42 +149,98 @@ class MeshMimicVectorEnv(VectorEnv):
                 out[i] = value
         return out
 
-    def _robot_step(self, i: int, actions: np.ndarray, same_step: bool):
-        """Robot ``i``'s step (or its pending reset): ``(obs, reward, terminated, truncated, info,
-        final)`` with ``final = (obs, info)`` of an episode that ended and was reset at once."""
-        env = self.envs[i]
-        if self._ended[i]:  # NEXT_STEP: this step resets the robot
-            obs, info = env.reset()
-            self._ended[i], self._elapsed[i] = False, 0
-            return obs, 0.0, False, False, info, None
-        obs, reward, terminated, truncated, info = env._step(actions[i])
-        self._elapsed[i] += 1
-        limit = self.max_episode_steps
-        if limit is not None and self._elapsed[i] >= limit and not terminated:
-            truncated = True
-        final = None
-        if terminated or truncated:
-            if same_step:
-                final = (obs, info)
-                obs, _ = env.reset()
-                self._elapsed[i] = 0
-            elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                self._ended[i] = True
-        return obs, reward, terminated, truncated, info, final
+    def _physics(self, chunk: list[int], actions: np.ndarray) -> None:
+        """The simulation half of a step (``MeshMimicEnv._step_physics``: control, physics, the
+        step kernel) of the robots of ``chunk`` that do not reset at this step; one worker's
+        share, mostly in MuJoCo and the kernel, which release the GIL."""
+        envs, ended, obs = self.envs, self._ended, self._step_obs
+        for i in chunk:
+            if not ended[i]:
+                env = envs[i]
+                env._step_physics(actions[i])
+                if self._fused:  # its observation now, overlapping the other workers' physics
+                    obs[i] = env._observe()
+
+    def _reset_chunk(self, chunk: list[int]) -> list:
+        return [(i, self.envs[i].reset()) for i in chunk]
+
+    def _reset_robots(self, robots: list[int]) -> dict[int, tuple]:
+        """``{i: robot i's reset() (obs, info)}``, the robots split over the pool's workers."""
+        if self._pool is None or len(robots) < 2:
+            return {i: self.envs[i].reset() for i in robots}
+        k = len(self._chunks)
+        parts = self._pool.map(self._reset_chunk, [robots[j::k] for j in range(k)])
+        return {i: out for part in parts for i, out in part}
 
     def step_robots(self, actions, *, same_step: bool = False):
         """One step of every robot: ``(obs, rewards (N,), terminated (N,), truncated (N,),
         infos, finals)`` with ``obs`` the batched Dict, ``infos`` each robot's info dict and
         ``finals[i]`` the ``(obs, info)`` of an episode that ended (``same_step=True``: reset in
         the same step) or None. The list form is what SB3's ``VecEnv`` wants
-        (``train/train.py``); :meth:`step` turns it into Gymnasium's vector form."""
+        (``train/train.py``); :meth:`step` turns it into Gymnasium's vector form.
+
+        Three phases: the robots' simulation halves on the thread pool (physics and the step
+        kernel, GIL released); the managers of all robots at once on the calling thread (the
+        default rewards and terminations in one compiled call over the stacked step
+        quantities, ``terms/fused.batch_default_terms``; then each robot's info and
+        observation); the resets of the robots that reset at this step, on the pool."""
         acts = self.check_actions(actions)
-        res = self._map(self._robot_step, acts, same_step)
-        obs = {g: np.stack([r[0][g] for r in res]) for g in self._groups}
-        rewards = np.array([r[1] for r in res], dtype=np.float64)
-        terminated = np.array([r[2] for r in res], dtype=bool)
-        truncated = np.array([r[3] for r in res], dtype=bool)
-        return obs, rewards, terminated, truncated, [r[4] for r in res], [r[5] for r in res]
+        n, envs = self.num_envs, self.envs
+        pending = np.flatnonzero(self._ended).tolist()  # NEXT_STEP: these reset instead
+        if self._pool is None:
+            self._physics(self._chunks[0], acts)
+        else:
+            for _ in self._pool.map(self._physics, self._chunks, [acts] * len(self._chunks)):
+                pass
+        stepped = [i for i in range(n) if not self._ended[i]]
+        rewards = np.zeros(n)
+        terminated = np.zeros(n, bool)
+        truncated = np.zeros(n, bool)
+        obs_list: list = [None] * n
+        infos: list = [None] * n
+        finals: list = [None] * n
+        if stepped and self._fused:
+            q = np.array([envs[i].step_quantities for i in stepped])  # (M, 14)
+            at_end = np.array([envs[i].frame >= envs[i]._last_frame for i in stepped])
+            values, reward, hits = fused.batch_default_terms(q, at_end, self._rc, self._tc)
+            errors = q[:, :8].tolist()  # the eight tracking errors (env.errors' order)
+            for i, vals, errs, hit, r in zip(
+                stepped, values.tolist(), errors, hits.tolist(), reward.tolist(), strict=True
+            ):
+                env = envs[i]
+                te = hit[0] or hit[1] or hit[2]
+                tr = hit[3] and not te
+                if te or tr:
+                    env.sampler.record(env.frame, failed=te)
+                infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
+                obs_list[i] = self._step_obs[i]
+                rewards[i], terminated[i], truncated[i] = r, te, tr
+        else:  # another config: each robot's term loop
+            for i in stepped:
+                ob, rewards[i], terminated[i], truncated[i], infos[i] = envs[i]._evaluate()
+                obs_list[i] = ob
+        self._elapsed[stepped] += 1
+        limit = self.max_episode_steps
+        if limit is not None:
+            over = (self._elapsed >= limit) & ~terminated
+            over[pending] = False
+            truncated |= over
+        done = (terminated | truncated).tolist()
+        resets = list(pending)
+        for i in stepped:
+            if done[i]:
+                if same_step:
+                    finals[i] = (obs_list[i], infos[i])
+                    resets.append(i)
+                elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                    self._ended[i] = True
+        for i, (ob, info) in self._reset_robots(resets).items():
+            if i in pending:  # the NEXT_STEP reset of an ended episode: reward 0, no flags
+                infos[i] = info
+            obs_list[i] = ob
+            self._elapsed[i], self._ended[i] = 0, False
+        obs = {g: np.stack([o[g] for o in obs_list]) for g in self._groups}
+        return obs, rewards, terminated, truncated, infos, finals
 
     # ---------------------------------------------------------------- Gymnasium API
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):

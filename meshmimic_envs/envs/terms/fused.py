@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import math
 
+import numba
+import numpy as np
+
 from meshmimic_envs.envs.terms import rewards as rew
 from meshmimic_envs.envs.terms import terminations as term
 
@@ -97,3 +100,33 @@ def default_terminations(env, c: tuple[float, float, float]) -> list[bool]:
         env._ee_z_error > c[2],
         env.frame >= env._last_frame,
     ]
+
+
+@numba.njit(cache=True, nogil=True)
+def batch_default_terms(q, at_end, rc, tc):
+    """:func:`default_rewards`, their sum and :func:`default_terminations` of M robots in one
+    call: ``q (M, 14)`` their :class:`~meshmimic_envs.envs.kernel.StepQuantities` rows, ``at_end
+    (M,)`` whether each is at the clip's last frame, ``rc`` and ``tc`` the constants of
+    :func:`reward_constants` and :func:`termination_constants`. Returns ``values (M, 9)`` (the
+    weighted terms), ``reward (M,)`` (their sum in config order) and ``hits (M, 4)``. The same
+    operations in the same order as the two functions (``math.exp`` is the C library's in both),
+    so each robot's floats equal a single env's bit for bit (``tests/test_vector.py``)."""
+    m = q.shape[0]
+    values = np.empty((m, 9))
+    reward = np.empty(m)
+    hits = np.empty((m, 4), np.bool_)
+    for i in range(m):
+        for k in range(6):  # anchor_pos .. body_ang_vel: w * exp(-error / std^2)
+            values[i, k] = rc[2 * k] * math.exp(-q[i, k] / rc[2 * k + 1])
+        values[i, 6] = rc[12] * q[i, 8]  # action rate
+        values[i, 7] = rc[13] * q[i, 9]  # soft joint-limit excess
+        values[i, 8] = rc[14] * q[i, 10]  # undesired contacts
+        total = 0.0
+        for k in range(9):
+            total += values[i, k]
+        reward[i] = total
+        hits[i, 0] = q[i, 12] > tc[0]  # bad_anchor_pos_z
+        hits[i, 1] = q[i, 13] > tc[1]  # bad_anchor_ori
+        hits[i, 2] = q[i, 11] > tc[2]  # bad_ee_pos_z
+        hits[i, 3] = at_end[i]  # time_out
+    return values, reward, hits
