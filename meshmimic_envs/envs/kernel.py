@@ -147,6 +147,22 @@ class StepQuantities(NamedTuple):
     """``|R^ref_a[2, 2] - R_a[2, 2]|``."""
 
 
+OBS_SOURCES = (
+    "ref_joint_pos",
+    "ref_joint_vel",
+    "torso_out",
+    "root_vel",
+    "readout",
+    "readout_minus_q0",
+    "action",
+    "body_ori_out",
+    "scan_out",
+)
+"""The sources of an observation segment ``(source, offset, size)`` of :func:`read_step_raw`'s
+``obs_plan``, by index: the frame's reference windows, the kernel's torso-frame buffer, the root
+velocity ``qvel[0:6]``, the readout block, the readout minus ``q0`` (``q - q0`` from the joint
+positions; ``offset`` in the readout), the action, the bodies' 6D buffer and the height scan."""
+
 OUTPUTS = StepQuantities._fields
 """The names of :class:`StepQuantities`, in order (errors as in ``MeshMimicEnv.errors``)."""
 
@@ -176,13 +192,21 @@ def read_step_raw(
     torso_out,
     body_ori_out,
     scan_out,
+    ref_joint_pos,
+    ref_joint_vel,
+    default_joint_pos,
+    obs_plan,
+    obs_out,
 ):
     """One step's shared quantities (module docstring); writes ``p^rel_b`` into ``row``, the
-    torso-frame terms into ``torso_out`` (12), ``6d(R_a^T R_b)`` into ``body_ori_out`` (B*6) and
-    the height scan into ``scan_out``; returns the fields of :class:`StepQuantities` as a tuple.
+    torso-frame terms into ``torso_out`` (12), ``6d(R_a^T R_b)`` into ``body_ori_out`` (B*6), the
+    height scan into ``scan_out`` and, last, an observation group into ``obs_out`` (float32) by
+    ``obs_plan`` (:data:`OBS_SOURCES`); returns the fields of :class:`StepQuantities` as a tuple.
 
     ``ori_index`` are the readout offsets of the bodies' 6D entries, ``grid`` is ``(x0, y0, res)``
-    of the height raster, ``scan_cells`` ``(yaw_bins, N)`` the scan's flat cell offsets."""
+    of the height raster, ``scan_cells`` ``(yaw_bins, N)`` the scan's flat cell offsets,
+    ``ref_joint_pos`` and ``ref_joint_vel`` the reference windows of the frame and
+    ``default_joint_pos`` ``q0``."""
     nb, nj = layout[_BODIES], layout[_JOINTS]
     ne, nc = layout[_END_EFFECTORS], layout[_CONTACT_BODIES]
     root_at, ee_at, d0 = layout[_ROOT_AXES_AT], layout[_EE_POS_AT], layout[_DIFFERENCES_AT]
@@ -299,6 +323,32 @@ def read_step_raw(
     cell = cj * nx + ci
     for i in range(scan_out.shape[0]):
         scan_out[i] = pz - raster[scan_cells[k, i] + cell]
+
+    # the observation group: each segment (source, offset, size) cast to float32 as it is copied
+    at = 0
+    for g in range(obs_plan.shape[0]):
+        src, off, size = obs_plan[g, 0], obs_plan[g, 1], obs_plan[g, 2]
+        for i in range(size):
+            if src == 0:
+                v = ref_joint_pos[off + i]
+            elif src == 1:
+                v = ref_joint_vel[off + i]
+            elif src == 2:
+                v = torso_out[off + i]
+            elif src == 3:
+                v = root_vel[off + i]
+            elif src == 4:
+                v = s[off + i]
+            elif src == 5:
+                v = s[off + i] - default_joint_pos[i]
+            elif src == 6:
+                v = action[off + i]
+            elif src == 7:
+                v = body_ori_out[off + i]
+            else:
+                v = scan_out[off + i]
+            obs_out[at + i] = v
+        at += size
 
     return (  # the fields of StepQuantities, in order (read_step wraps them)
         dx * dx + dy * dy + dz * dz,

@@ -453,6 +453,45 @@ class MeshMimicEnv(gym.Env):
         names = [getattr(c, "reads", "action") for c in calls]
         self._obs_read = operator.attrgetter(*names) if len(names) > 1 else None
         self._obs_calls = calls
+        self._plan_kernel_observation()
+
+    def _plan_kernel_observation(self) -> None:
+        """When the one concatenated group (the critic's; the policy is taken from it) holds only
+        terms the step kernel can copy (the default terms, without params), the kernel writes it
+        (``kernel.OBS_SOURCES``) and :meth:`_observe` copies that buffer instead of gathering and
+        concatenating the terms: the same float64 values cast to float32 in the same places."""
+        from meshmimic_envs.envs.terms import observations as o
+
+        at, nj = self._readout_offsets, self.num_joints
+        sources = {  # term function -> (source, offset); sizes from the terms' values
+            o.ref_joint_pos: (0, 0),
+            o.ref_joint_vel: (1, 0),
+            o.ref_anchor_pos_b: (2, 0),
+            o.ref_anchor_ori_b: (2, 3),
+            o.base_lin_vel_b: (2, 9),
+            o.base_ang_vel_b: (3, 3),
+            o.joint_pos_rel: (5, at["joint_pos"]),
+            o.joint_vel: (4, at["joint_vel"]),
+            o.last_action: (6, 0),
+            o.body_pos_b: (4, at["body_pos_b"]),
+            o.body_ori_b: (7, 0),
+            o.height_scan: (8, 0),
+            o.anchor_pos_w: (4, at["anchor_pos_w"]),
+        }
+        self._obs_kernel_group = None
+        if len(self._obs_concat) != 1 or self._obs_concat[0][2] is not None:
+            return  # several concatenated groups, or a noisy one: the term path
+        group, members, _ = self._obs_concat[0]
+        plan = []
+        for k in range(len(self._obs_terms)) if members is None else members:
+            call, size = self._obs_terms[k]
+            if call not in sources or (call is o.joint_pos_rel and size != nj):
+                return  # a term with params (a partial) or another function
+            plan.append((*sources[call], size))
+        self._obs_plan = np.array(plan, dtype=np.int64).reshape(-1, 3)
+        self._obs_buffer = np.zeros(int(self._obs_plan[:, 2].sum()), np.float32)
+        self._obs_kernel_group = group
+        self._read_step()  # fill the buffer for an observation before the first reset
 
     # ---------------------------------------------------------------- per-step quantities
     def _build_step_tables(self) -> None:
@@ -542,6 +581,10 @@ class MeshMimicEnv(gym.Env):
         self.root_lin_vel_b = self._torso_frame[9:12]
         self.body_ori_b = np.zeros(6 * nb)  # 6d(R_a^T R_b), filled each step
         self.height_scan_values = np.zeros(len(self._scan_offsets))  # z_a - h, each step
+        # the observation group the kernel writes (_plan_observation_groups; none until then)
+        self._obs_plan = np.zeros((0, 3), np.int64)
+        self._obs_buffer = np.zeros(0, np.float32)
+        self._readout_offsets = at
         # per frame, the rows the step reads (a list index instead of four NumPy indexings)
         self._frame_rows = list(
             zip(
@@ -633,6 +676,11 @@ class MeshMimicEnv(gym.Env):
                 self._torso_frame,
                 self.body_ori_b,
                 self.height_scan_values,
+                self.ref_joint_pos_window,
+                self.ref_joint_vel_window,
+                self.default_joint_pos,
+                self._obs_plan,
+                self._obs_buffer,
             ),
         )
         self.action_rate_sq, self.joint_limit_excess = q.action_rate, q.joint_limit_excess
@@ -895,6 +943,8 @@ class MeshMimicEnv(gym.Env):
         self.set_state(self.ref.qpos[frame], self.ref.qvel[frame], frame=frame)
 
     def _observe(self) -> dict[str, np.ndarray]:
+        if self._obs_kernel_group is not None:
+            return self._observe_kernel()
         if self._obs_read is None:
             values = [term(self) for term in self._obs_calls]
         else:
@@ -924,6 +974,26 @@ class MeshMimicEnv(gym.Env):
         for group, source, index, pad in self._obs_take:  # a group of another group's terms
             src = out[source]
             if type(index) is slice:  # a contiguous run: a copy, or its sum with the noise
+                out[group] = src[index].copy() if pad is None else np.add(src[index], pad)
+            else:
+                arr = out[group] = src.take(index)
+                if pad is not None:
+                    np.add(arr, pad, out=arr)
+        return out
+
+    def _observe_kernel(self) -> dict[str, np.ndarray]:
+        """:meth:`_observe` when the step kernel wrote the concatenated group
+        (:meth:`_plan_kernel_observation`): its buffer copied, the other groups taken from it
+        with their noise, drawn as :meth:`_observe` draws it."""
+        for twice, half, draw in self._obs_noise_draws:
+            self.np_random.random(len(draw), dtype=np.float32, out=draw)
+            np.multiply(twice, draw, out=draw)
+            draw -= half
+        out = dict.fromkeys(self._obs_gather)
+        out[self._obs_kernel_group] = self._obs_buffer.copy()
+        for group, source, index, pad in self._obs_take:
+            src = out[source]
+            if type(index) is slice:
                 out[group] = src[index].copy() if pad is None else np.add(src[index], pad)
             else:
                 arr = out[group] = src.take(index)
