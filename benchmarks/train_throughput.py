@@ -10,9 +10,14 @@ and times ``model.learn(timesteps)`` on the wall clock (collection and updates, 
 ``time/fps``):
 
 - ``batched``: today's defaults (``TrainCfg()``: ``MeshMimicVectorEnv`` of 16 robots on the
-  cores' threads, ``n_steps`` 128, ``batch_size`` 512, ``torch_threads`` as configured);
+  cores' threads, ``n_steps`` 128, ``batch_size`` 512, the critic on the ``critic`` group, torch's
+  fused Adam, ``torch_threads`` as configured);
+- ``batched-old-ppo`` (``--paths``): the same batched env with the PPO of before (the critic on
+  ``policy`` + ``critic``, SB3's per-tensor Adam), so that the two changes are seen apart;
 - ``subproc``: the defaults before issue 15 (2 ``SubprocVecEnv`` workers, ``n_steps`` 1024,
-  ``batch_size`` 512, 1 torch thread). Both collect 2048 transitions per update.
+  ``batch_size`` 512, 1 torch thread, the PPO of before). All collect 2048 transitions per update.
+
+Besides samples/s and the CPU a sample, the time of the PPO updates (``model.train``) a sample.
 
 The runs alternate (``subproc``, ``batched``, then ``batched``, ``subproc``, ...) so that load
 changes on a shared machine hit both; medians and the per-round ratio are printed, and the CPU
@@ -50,18 +55,26 @@ def _worker_cpu_s(venv) -> float:
     return total
 
 
-def run(path: str, scene: str, timesteps: int, torch_threads: int | None) -> tuple[float, float]:
-    """Samples/s (wall) and CPU ms per sample (this process and the env workers) of one
-    ``learn`` on ``path`` (``batched`` or ``subproc``)."""
+def run(
+    path: str, scene: str, timesteps: int, torch_threads: int | None
+) -> tuple[float, float, float]:
+    """Samples/s (wall), CPU ms per sample (this process and the env workers) and update wall ms
+    per sample of one ``learn`` on ``path`` (``batched``, ``batched-old-ppo`` or ``subproc``)."""
     import torch
 
     from meshmimic_envs.train import train as T
     from meshmimic_envs.train.config import PPOCfg, TrainCfg
 
-    if path == "batched":
+    old_ppo = path != "batched"
+    fused = T._fused_adam_available
+    if old_ppo:  # SB3's own Adam, as before
+        T._fused_adam_available = lambda: False
+    if path.startswith("batched"):
         cfg = TrainCfg(scenes=(scene,), timesteps=timesteps, tensorboard=False, eval_episodes=0)
         if torch_threads is not None:
             cfg.torch_threads = torch_threads
+        if old_ppo:
+            cfg.critic_obs = "policy+critic"
     else:
         cfg = TrainCfg(
             scenes=(scene,),
@@ -72,12 +85,23 @@ def run(path: str, scene: str, timesteps: int, torch_threads: int | None) -> tup
             vec_env="subproc",
             torch_threads=1,
             ppo=PPOCfg(n_steps=1024),
+            critic_obs="policy+critic",
         )
     torch.set_num_threads(cfg.torch_threads)
     torch.distributions.Distribution.set_default_validate_args(False)
     venv = T.make_vec_env(cfg)
     try:
         model = T.build_model(cfg, venv)
+        T._fused_adam_available = fused
+        update_s = [0.0]
+        train_step = model.train
+
+        def timed_train():
+            t = time.perf_counter()
+            train_step()
+            update_s[0] += time.perf_counter() - t
+
+        model.train = timed_train
         from stable_baselines3.common.logger import configure
 
         model.set_logger(configure(None, []))
@@ -88,8 +112,10 @@ def run(path: str, scene: str, timesteps: int, torch_threads: int | None) -> tup
         model.learn(total_timesteps=timesteps, callback=callbacks)
         wall = time.perf_counter() - t0
         cpu = time.process_time() - c0 + _worker_cpu_s(venv) - w0
-        return model.num_timesteps / wall, 1e3 * cpu / model.num_timesteps
+        n = model.num_timesteps
+        return n / wall, 1e3 * cpu / n, 1e3 * update_s[0] / n
     finally:
+        T._fused_adam_available = fused
         venv.close()
 
 
@@ -120,39 +146,51 @@ def main(argv=None) -> int:
     p.add_argument("--timesteps", type=int, default=8192)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=None, help="batched path (default: cfg)")
+    p.add_argument(
+        "--paths", default="subproc,batched", help="of subproc, batched-old-ppo, batched"
+    )
     args = p.parse_args(argv)
+    paths = args.paths.split(",")
     print(
         f"scene {args.scene}, {args.timesteps} timesteps a run, {args.rounds} rounds, "
         f"{len(os.sched_getaffinity(0))} cores, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}"
         f", load average {os.getloadavg()[0]:.1f} (other jobs share these cores)",
         flush=True,
     )
-    fps: dict[str, list[float]] = {"subproc": [], "batched": []}
-    cpu: dict[str, list[float]] = {"subproc": [], "batched": []}
+    fps: dict[str, list[float]] = {p: [] for p in paths}
+    cpu: dict[str, list[float]] = {p: [] for p in paths}
+    upd: dict[str, list[float]] = {p: [] for p in paths}
     for r in range(args.rounds):
-        order = ("subproc", "batched") if r % 2 == 0 else ("batched", "subproc")
-        for path in order:
-            f, c = run(path, args.scene, args.timesteps, args.torch_threads)
+        for path in paths if r % 2 == 0 else paths[::-1]:
+            f, c, u = run(path, args.scene, args.timesteps, args.torch_threads)
             fps[path].append(f)
             cpu[path].append(c)
-            print(f"round {r}: {path:8s} {f:8.0f} samples/s, {c:.3f} ms CPU a sample", flush=True)
-    ratios = [b / s for b, s in zip(fps["batched"], fps["subproc"], strict=True)]
-    new, old = statistics.median(fps["batched"]), statistics.median(fps["subproc"])
-    print(f"median samples/s: subproc (before) {old:.0f}, batched (default) {new:.0f}")
-    print(
-        f"ratio batched/subproc per round: {', '.join(f'{x:.2f}' for x in ratios)}; "
-        f"median {statistics.median(ratios):.2f}x"
-    )
-    c_new, c_old = statistics.median(cpu["batched"]), statistics.median(cpu["subproc"])
-    print(
-        f"median CPU a sample (all processes): subproc {c_old:.3f} ms, batched {c_new:.3f} ms "
-        f"({c_old / c_new:.2f}x less); on 2 idle cores that is at most "
-        f"{2e3 / c_new:.0f} samples/s batched, {2e3 / c_old:.0f} subproc"
-    )
+            upd[path].append(u)
+            print(
+                f"round {r}: {path:16s} {f:8.0f} samples/s, {c:.3f} ms CPU a sample, "
+                f"updates {u:.3f} ms a sample (wall)",
+                flush=True,
+            )
+    base = paths[0]
+    for path in paths:
+        med = statistics.median
+        line = (
+            f"{path:16s} median {med(fps[path]):6.0f} samples/s, CPU {med(cpu[path]):.3f} ms a "
+            f"sample (at most {2e3 / med(cpu[path]):.0f} samples/s on 2 idle cores), updates "
+            f"{med(upd[path]):.3f} ms a sample"
+        )
+        if path != base:
+            ratios = [a / b for a, b in zip(fps[path], fps[base], strict=True)]
+            line += (
+                f"; /{base} per round {', '.join(f'{x:.2f}' for x in ratios)}, median "
+                f"{med(ratios):.2f}x"
+            )
+        print(line)
+    new = statistics.median(fps[paths[-1]])
     limit = physics_limit(args.scene)
     print(
         f"2-core physics limit (raw mj_step x4, 16 robots, 2 threads): {limit:.0f} steps/s; "
-        f"batched training reaches {new / limit:.2f} of it"
+        f"{paths[-1]} training reaches {new / limit:.2f} of it"
     )
     return 0
 
