@@ -22,10 +22,6 @@ from meshmimic_envs.errors import (  # noqa: F401
 
 __version__ = "0.1.0"
 
-try:  # registration needs the env package; keep the base importable while it is built
-    from meshmimic_envs.envs.registration import register_envs as _register_envs
-except ModuleNotFoundError as _exc:  # pragma: no cover
-    if not (_exc.name or "").startswith("meshmimic_envs"):
-        raise
-else:
-    _register_envs()
+from meshmimic_envs.envs.registration import register_envs as _register_envs  # noqa: E402
+
+_register_envs()

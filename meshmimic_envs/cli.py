@@ -93,13 +93,7 @@ class _CommandParser(argparse.ArgumentParser):
 
 
 def _register(module_name: str, sub) -> None:
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name is not None and module_name.startswith(exc.name):
-            return  # that stage is not built yet
-        raise
-    module.register(sub)
+    importlib.import_module(module_name).register(sub)
 
 
 def _chosen_command(argv: list[str]) -> str | None:

@@ -31,8 +31,9 @@ def main() -> None:
     size = (3.2 * args.frames, 2.5 * len(scenes))
     fig, axes = plt.subplots(len(scenes), args.frames, figsize=size)
     for row, name in enumerate(scenes):
-        env = gym.make(f"MeshMimic-{name}-v0", render_mode="rgb_array", play=True, width=320,
-                       height=240)
+        env = gym.make(
+            f"MeshMimic-{name}-v0", render_mode="rgb_array", play=True, width=320, height=240
+        )
         base = env.unwrapped
         env.reset(seed=0)
         picks = np.linspace(0, base.ref.num_frames - 1, args.frames).astype(int)

@@ -50,13 +50,7 @@ def test_table_matches_the_modules_commands():
 
     for module in dict.fromkeys(m for m, _ in cli.COMMANDS.values()):
         sub = argparse.ArgumentParser().add_subparsers()
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:  # a stage not built (or not installed) yet
-            if exc.name and module.startswith(exc.name):
-                continue
-            raise
-        mod.register(sub)
+        importlib.import_module(module).register(sub)
         helps = {a.dest: a.help for a in sub._choices_actions}
         for name in sub.choices:
             assert cli.COMMANDS[name][0] == module, name

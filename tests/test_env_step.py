@@ -141,14 +141,21 @@ def test_readout_sensors_name_the_missing_body():
     body.add_joint(name="j", type=mujoco.mjtJoint.mjJNT_HINGE)
     body.add_geom(size=[0.1, 0, 0])  # a sphere: mass and inertia
     bad = ReadoutSpec(
-        anchor_body="torso", root_body="torso", tracked_bodies=("torso", "tail"),
-        end_effectors=(), joints=("j",),
+        anchor_body="torso",
+        root_body="torso",
+        tracked_bodies=("torso", "tail"),
+        end_effectors=(),
+        joints=("j",),
     )
     with pytest.raises(NameNotFound, match="unknown body 'tail'"):
         add_readout_sensors(spec, bad)
     good = ReadoutSpec(
-        anchor_body="torso", root_body="torso", tracked_bodies=("torso",), end_effectors=(),
-        joints=("j",), contact_bodies=("torso",),
+        anchor_body="torso",
+        root_body="torso",
+        tracked_bodies=("torso",),
+        end_effectors=(),
+        joints=("j",),
+        contact_bodies=("torso",),
     )
     add_readout_sensors(spec, good)
     model = spec.compile()

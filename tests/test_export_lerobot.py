@@ -509,11 +509,8 @@ def test_scene_clip_export_ships_terrain_and_card(flat_scene, tmp_path):
 
 def test_cli_rollouts_of_a_scene_by_name(flat_scene, tmp_path, monkeypatch, capsys):
     from meshmimic_envs.cli import main
+    from meshmimic_envs.envs.registration import register_scene
 
-    try:
-        from meshmimic_envs.envs.registration import register_scene
-    except ModuleNotFoundError:
-        pytest.skip("meshmimic_envs.envs (the MeshMimic-<Scene>-v0 envs) is not built yet")
     monkeypatch.setenv("MESHMIMIC_DATASETS", str(flat_scene.parent))
     ids = register_scene("ExportFlat")
     out = tmp_path / "ds"

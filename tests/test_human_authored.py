@@ -6,20 +6,21 @@ import numpy as np
 import pytest
 
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
-from meshmimic_envs.human.authored import (
-    ANKLE_HEIGHT,
-    AUTHORED_SCENE_MOTIONS,
-    EFFECTORS,
-    GRAVITY,
-    HAND_RADIUS,
-    ContactPlan,
-    author_jump_onto_box,
-    author_safety_vault,
-    authored_motion,
-    two_bone_ik,
-)
 from meshmimic_envs.human.motion import BODY_PARTS
 from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points, capsules
+from meshmimic_envs.motions.ik import two_bone_ik
+from meshmimic_envs.motions.jump import author_jump_onto_box
+from meshmimic_envs.motions.plan import EFFECTORS, GRAVITY, ContactPlan
+from meshmimic_envs.motions.skeleton import ANKLE_HEIGHT, HAND_RADIUS
+from meshmimic_envs.motions.vault import author_safety_vault
+from meshmimic_envs.scenes.recipes import AUTHORED_SOURCES, SCENES, AuthoredJump, AuthoredVault
+from meshmimic_envs.scenes.sources import author
+
+# The authored motions, as the scene recipes give them (the recipes hold their parameters), plus
+# the default-skeleton jump onto JCD1's 0.2 m box (the JCD1 scene authors its own jump on the
+# captured subject's skeleton, tests/test_jcd1_splice.py).
+AUTHORED = {n: r.motion for n, r in SCENES.items() if isinstance(r.motion, AUTHORED_SOURCES)}
+AUTHORED["JCD1_jump"] = AuthoredJump(box_height=0.2)
 
 BONES = [
     ("pelvis", "spine"),
@@ -39,9 +40,16 @@ BONES = [
 ]
 
 
-@pytest.fixture(scope="module", params=sorted(AUTHORED_SCENE_MOTIONS))
+def test_authored_scenes_are_the_known_ones():
+    assert sorted(AUTHORED) == ["JB1", "JCD1_jump", "SV1", "SV2"]
+    assert AUTHORED["SV2"] == AuthoredVault(
+        box_height=0.6, hand="right", approach_speed=2.8, box_depth=0.3
+    )
+
+
+@pytest.fixture(scope="module", params=sorted(AUTHORED))
 def authored(request):
-    return request.param, authored_motion(request.param)
+    return request.param, author(AUTHORED[request.param])
 
 
 def test_format(authored):
@@ -74,10 +82,13 @@ def test_contacts_held(authored):
     times = np.arange(m.num_frames) / m.fps
     caps = capsules(m)
     low = caps.lowest_z()
-    for c in plan.contacts:
+    shown = [c for c in plan.contacts if c.end >= times[0] and c.start <= times[-1]]
+    # only the vault's run-up strides before its first frame are not in the motion
+    assert all(c.end < 0 and c.effector.endswith("foot") for c in plan.contacts if c not in shown)
+    assert {c.effector for c in shown} == {c.effector for c in plan.contacts}
+    for c in shown:
         sel = (times >= c.start) & (times <= c.end)
-        if not sel.any():
-            continue
+        assert sel.sum() >= 2, c
         if c.effector.endswith("foot"):
             side = c.effector.split("_")[0]
             foot_low = low[sel, SURFACE_BONES.index(f"{side}_foot")]
@@ -198,7 +209,9 @@ def test_bad_parameters():
         author_jump_onto_box(box_height=1.5)
     with pytest.raises(NameNotFound, match="unknown hand 'both'.*left, right"):
         author_safety_vault(hand="both")
-    with pytest.raises(NameNotFound, match="authored scene motion 'CB1'.*JB1"):
-        authored_motion("CB1")
+    with pytest.raises(NameNotFound, match="unknown hand 'both'.*left, right"):
+        AuthoredVault(box_height=0.55, hand="both", approach_speed=2.5)
+    with pytest.raises(InvalidConfig, match="unknown authored motion source.*AuthoredJump"):
+        author(SCENES["CB1"].motion)
     with pytest.raises(InvalidConfig, match="not a contact plan JSON"):
         ContactPlan.from_json('{"name": "x"}')

@@ -5,7 +5,7 @@ import pytest
 
 from meshmimic_envs.errors import InvalidMotion
 from meshmimic_envs.human import HumanMotion
-from meshmimic_envs.human.loop import find_cycle, loop_motion
+from meshmimic_envs.motions.loop import find_cycle, loop_motion
 
 
 def _periodic_walk(period_s=1.0, fps=100.0, seconds=1.6, speed=1.2):

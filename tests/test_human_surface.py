@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
-from meshmimic_envs.human.authored import author_jump_onto_box
 from meshmimic_envs.human.motion import HumanMotion
 from meshmimic_envs.human.surface import (
     BODY_CAPSULES,
@@ -16,6 +15,7 @@ from meshmimic_envs.human.surface import (
     capsules,
     standing_height,
 )
+from meshmimic_envs.motions.jump import author_jump_onto_box
 
 
 @pytest.fixture(scope="module")

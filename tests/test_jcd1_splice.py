@@ -1,4 +1,4 @@
-"""Splicing an authored jump onto a capture and freeing an arm (meshmimic_envs.human.splice), and
+"""Splicing an authored jump onto a capture and freeing an arm (meshmimic_envs.motions), and
 the several-box terrain augmentation JCD1 uses."""
 
 import numpy as np
@@ -6,20 +6,13 @@ import pytest
 
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.human import BODY_PARTS, load_climb
-from meshmimic_envs.human.authored import (
-    DEFAULT_SKELETON,
-    author_jump_onto_box,
-    authored_motion,
-)
-from meshmimic_envs.human.splice import (
-    ArmEdit,
-    blend_poses,
-    free_arm,
-    heading,
-    prepend_jump_onto_box,
-    skeleton_of,
-    to_body_parts,
-)
+from meshmimic_envs.motions.arm import ArmEdit, free_arm
+from meshmimic_envs.motions.blend import blend_poses
+from meshmimic_envs.motions.jump import author_jump_onto_box
+from meshmimic_envs.motions.skeleton import DEFAULT_SKELETON, heading, skeleton_of, to_body_parts
+from meshmimic_envs.motions.splice import prepend_jump_onto_box
+from meshmimic_envs.scenes.recipes import scene_recipe
+from meshmimic_envs.scenes.sources import author
 
 IDX = {p: k for k, p in enumerate(BODY_PARTS)}
 LIMBS = [
@@ -57,7 +50,7 @@ def spliced(climb1, terrain1):
 
 def test_skeleton_of_measures_the_default_skeleton():
     # JB1 is solved on DEFAULT_SKELETON: measuring it standing at t = 0 on the floor gives it back
-    sk = skeleton_of(authored_motion("JB1").motion, frame=0, support_z=0.0)
+    sk = skeleton_of(author(scene_recipe("JB1").motion).motion, frame=0, support_z=0.0)
     for name in ("thigh", "shank", "upper_arm", "forearm", "ankle_height", "stand_pelvis_z"):
         assert getattr(sk, name) == pytest.approx(getattr(DEFAULT_SKELETON, name), abs=1e-6), name
     for name in ("foot_vec", "hip_offset", "shoulder_offset"):
@@ -71,7 +64,7 @@ def test_skeleton_of_measures_the_default_skeleton():
 
 def test_the_default_skeleton_reproduces_jb1_exactly():
     given = author_jump_onto_box(box_height=0.4, skeleton=DEFAULT_SKELETON).motion.positions
-    np.testing.assert_array_equal(given, authored_motion("JB1").motion.positions)
+    np.testing.assert_array_equal(given, author(scene_recipe("JB1").motion).motion.positions)
 
 
 def test_blend_keeps_ends_and_segment_lengths(climb1):

@@ -429,8 +429,11 @@ class MeshMimicEnv(gym.Env):
             pads[group] = pad
         for group, members in gather.items():
             supersets = [
-                g for g, other in gather.items() if len(other) > len(members) >= 1
-                and set(members) <= set(other) and len(set(other)) == len(other)
+                g
+                for g, other in gather.items()
+                if len(other) > len(members) >= 1
+                and set(members) <= set(other)
+                and len(set(other)) == len(other)
             ]
             if not supersets:  # None: all the terms, in order (the list of values as it is)
                 every = members == list(range(len(sizes)))
@@ -530,8 +533,8 @@ class MeshMimicEnv(gym.Env):
         self._kernel_layout = np.array(self.kernel_layout, dtype=np.int64)
         self._kernel_grid = np.array([x0, y0, self._raster_res])
         self._ori_index = (
-            at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D
-        ).ravel().astype(np.int64)
+            (at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D).ravel().astype(np.int64)
+        )
         # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer
         self._torso_frame = np.zeros(12)
         self.ref_anchor_pos_b = self._torso_frame[0:3]

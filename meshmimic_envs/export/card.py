@@ -5,9 +5,34 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
-from meshmimic_envs.export.lerobot_writer import TERRAIN_PATH, DatasetCard
+from meshmimic_envs.export.layout import TERRAIN_PATH
+
+
+@dataclass(kw_only=True)
+class DatasetCard:
+    """What the dataset card (README.md) says: what it shows, where its data came from, its
+    licence."""
+
+    title: str
+    """Heading of the card."""
+    scene: str = ""
+    """Scene name (``datasets/<Scene>/``)."""
+    description: str = ""
+    """A paragraph on what the episodes show."""
+    source: str = ""
+    """Source data and method (mocap sequence, retargeting, policy file)."""
+    licence: str = "other"
+    """Licence of the data, an SPDX id where there is one (``cc-by-4.0``, ``apache-2.0``) or
+    ``other``."""
+    licence_note: str = ""
+    """Free text on the licence (attribution requirements, upstream terms)."""
+    terrain_id: str = ""
+    """The terrain the episodes were recorded on."""
+    command: str = ""
+    """The command line that wrote the dataset."""
 
 
 def _sha256(path: Path) -> str:

@@ -45,6 +45,7 @@ from tqdm import tqdm
 
 from meshmimic_envs.atomic import atomic_dir, folder_lock
 from meshmimic_envs.errors import InvalidDataset
+from meshmimic_envs.export.card import DatasetCard, dataset_card_markdown
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
     STAT_KEYS,
@@ -53,15 +54,16 @@ from meshmimic_envs.export.features import (
     default_features,
     feature_stats,
 )
-
-CODEBASE_VERSION = "v3.0"
-ROBOT_TYPE = "unitree_g1_29dof"
-DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
-EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
-TASKS_PATH = "meta/tasks.parquet"
-TERRAIN_PATH = "meta/terrain/terrain.obj"
-VIDEO_CODEC = "h264"
+from meshmimic_envs.export.layout import (
+    CODEBASE_VERSION,
+    DATA_PATH,
+    EPISODES_PATH,
+    ROBOT_TYPE,
+    TASKS_PATH,
+    TERRAIN_PATH,
+    VIDEO_CODEC,
+    VIDEO_PATH,
+)
 
 Mode = Literal["create", "overwrite", "append"]
 
@@ -86,30 +88,6 @@ class EpisodeData:
     @property
     def num_frames(self) -> int:
         return len(next(iter(self.frames.values()))) if self.frames else 0
-
-
-@dataclass(kw_only=True)
-class DatasetCard:
-    """What the dataset card (README.md) says: what it shows, where its data came from, its
-    licence."""
-
-    title: str
-    """Heading of the card."""
-    scene: str = ""
-    """Scene name (``datasets/<Scene>/``)."""
-    description: str = ""
-    """A paragraph on what the episodes show."""
-    source: str = ""
-    """Source data and method (mocap sequence, retargeting, policy file)."""
-    licence: str = "other"
-    """Licence of the data, an SPDX id where there is one (``cc-by-4.0``, ``apache-2.0``) or
-    ``other``."""
-    licence_note: str = ""
-    """Free text on the licence (attribution requirements, upstream terms)."""
-    terrain_id: str = ""
-    """The terrain the episodes were recorded on."""
-    command: str = ""
-    """The command line that wrote the dataset."""
 
 
 def _link_or_copy(src: str, dst: str) -> None:
@@ -661,8 +639,6 @@ def _write_all(
             raise InvalidDataset(f"terrain mesh {terrain_mesh} does not exist")
         shutil.copy2(terrain_mesh, _mk(tmp / TERRAIN_PATH))
     if card is not None:
-        from meshmimic_envs.export.card import dataset_card_markdown
-
         (tmp / "README.md").write_text(dataset_card_markdown(card, info, tmp))
     return new_episodes
 

@@ -1,13 +1,7 @@
-"""Human motion: the :class:`HumanMotion` container, importers (53-joint mocap, BVH) and a body
-surface proxy."""
+"""Human motion: the :class:`HumanMotion` container, importers (53-joint mocap, BVH), skeleton
+naming conventions and a body surface proxy. Synthesis and editing live in
+:mod:`meshmimic_envs.motions`."""
 
-from meshmimic_envs.human.authored import (  # noqa: F401
-    AuthoredMotion,
-    ContactPlan,
-    author_jump_onto_box,
-    author_safety_vault,
-    authored_motion,
-)
 from meshmimic_envs.human.bvh import load_bvh, read_bvh  # noqa: F401
 from meshmimic_envs.human.files import MOTION_FORMATS, load_motion_file  # noqa: F401
 from meshmimic_envs.human.mocap import MOCAP53_JOINTS, load_climb, load_mocap_npy  # noqa: F401

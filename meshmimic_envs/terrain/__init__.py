@@ -6,7 +6,9 @@ Public API (others code against it; see docs/terrain.md)::
                                         fit_terrain, compose_scene)
 """
 
+from meshmimic_envs.terrain.chamfer import chamfer_distance
 from meshmimic_envs.terrain.decompose import decompose_convex
+from meshmimic_envs.terrain.fit import FitCfg, fit_terrain
 from meshmimic_envs.terrain.heights import height_grid, sample_heights
 from meshmimic_envs.terrain.mjcf import compose_scene
 from meshmimic_envs.terrain.primitives import (
@@ -18,27 +20,22 @@ from meshmimic_envs.terrain.primitives import (
     steps,
 )
 from meshmimic_envs.terrain.terrain import Terrain
+from meshmimic_envs.terrain.tsdf import TSDF
 
 __all__ = [
+    "TSDF",
     "Box",
+    "FitCfg",
     "PlanarPolygon",
     "Terrain",
     "box_from_mesh",
+    "chamfer_distance",
     "compose_scene",
     "decompose_convex",
+    "fit_terrain",
     "height_grid",
     "platform",
     "ramp",
     "sample_heights",
     "steps",
 ]
-
-try:  # the later pieces of the package; the core above never depends on them
-    from meshmimic_envs.terrain.chamfer import chamfer_distance  # noqa: F401
-    from meshmimic_envs.terrain.fit import FitCfg, fit_terrain  # noqa: F401
-    from meshmimic_envs.terrain.tsdf import TSDF  # noqa: F401
-
-    __all__ += ["FitCfg", "TSDF", "chamfer_distance", "fit_terrain"]
-except ModuleNotFoundError as _exc:  # pragma: no cover
-    if not (_exc.name or "").startswith("meshmimic_envs.terrain"):
-        raise

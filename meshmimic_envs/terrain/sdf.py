@@ -108,8 +108,10 @@ def oriented_boxes_sdf(
         kx = (q[0] >= q[1]) & (q[0] >= q[2])
         ky = ~kx & (q[1] >= q[2])
         kz = ~kx & ~ky
-        g = [np.where(out, qpos[k] * inv, onehot) * np.where(local[k] >= 0.0, 1.0, -1.0)
-             for k, onehot in enumerate((kx, ky, kz))]
+        g = [
+            np.where(out, qpos[k] * inv, onehot) * np.where(local[k] >= 0.0, 1.0, -1.0)
+            for k, onehot in enumerate((kx, ky, kz))
+        ]
         rot = rotations[i]
         for r in range(3):
             row = rot[r, 0] * g[0] + rot[r, 1] * g[1] + rot[r, 2] * g[2]
