@@ -335,11 +335,41 @@ def test_adaptive_sampling_weights_failing_bins():
 
 
 # ------------------------------------------------------------------ registration and scenes
+KNOWN_IDS = (
+    "MeshMimic-Walk1-v0",
+    "MeshMimic-Walk1-NoStateEst-v0",
+    "MeshMimic-JB1-v0",
+    "MeshMimic-JB1-NoStateEst-v0",
+    "MeshMimic-JB2-v0",
+    "MeshMimic-JB2-NoStateEst-v0",
+    "MeshMimic-CB1-v0",
+    "MeshMimic-CB1-NoStateEst-v0",
+    "MeshMimic-CB2-v0",
+    "MeshMimic-CB2-NoStateEst-v0",
+    "MeshMimic-SV1-v0",
+    "MeshMimic-SV1-NoStateEst-v0",
+    "MeshMimic-SV2-v0",
+    "MeshMimic-SV2-NoStateEst-v0",
+    "MeshMimic-JCD1-v0",
+    "MeshMimic-JCD1-NoStateEst-v0",
+)
+"""The ids of the eight scenes, written out (two a scene: the variants BeyondMimic registers)."""
+
+
 def test_every_canonical_scene_is_registered_with_its_variant():
-    for scene in CANONICAL_SCENES:
-        for env_id in env_ids(scene):
-            assert env_id in gym.registry
-            assert gym.registry[env_id].entry_point == "meshmimic_envs.envs.tracking:MeshMimicEnv"
+    scenes = {"Walk1", "JB1", "JB2", "CB1", "CB2", "SV1", "SV2", "JCD1"}
+    assert set(CANONICAL_SCENES) == scenes
+    ours = sorted(
+        i for i in gym.registry if i.startswith("MeshMimic-") and i.split("-")[1] in scenes
+    )
+    assert ours == sorted(KNOWN_IDS)  # these and no others (no legacy variant ids)
+    for env_id in KNOWN_IDS:
+        assert gym.registry[env_id].entry_point == "meshmimic_envs.envs.tracking:MeshMimicEnv"
+        kwargs = gym.registry[env_id].kwargs  # by name, or by folder (after a rebuild)
+        scene = kwargs.get("scene") or os.path.basename(kwargs["scene_dir"])
+        assert scene == env_id.split("-")[1]
+        assert kwargs["state_estimation"] == ("-NoStateEst-" not in env_id)
+    assert env_ids("CB2") == ("MeshMimic-CB2-v0", "MeshMimic-CB2-NoStateEst-v0")
 
 
 def test_unbuilt_scene_names_the_folder_and_the_build_command(tmp_path, monkeypatch):

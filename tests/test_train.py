@@ -17,7 +17,7 @@ from stable_baselines3 import PPO
 
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError, NameNotFound
 from meshmimic_envs.train.config import PPOCfg, TrainCfg, load_train_cfg
-from meshmimic_envs.train.evaluate import evaluate, tracking_errors_m
+from meshmimic_envs.train.evaluate import METRICS, evaluate, tracking_errors_m
 from meshmimic_envs.train.policy import KeySelectExtractor
 from meshmimic_envs.train.train import build_model, load_init, make_vec_env, train
 
@@ -268,12 +268,22 @@ def test_pretrain_then_finetune(tmp_path):
         )
     )
     assert set(summary["scenes"]) == {"Toy", "ToyWindy"}
+    table = (tmp_path / "pt" / "summary.md").read_text()
     for scene in ("Toy", "ToyWindy"):
-        assert load_train_cfg(tmp_path / "pt" / "finetune" / scene).init == str(
-            tmp_path / "pt" / "generic"
-        )
-        assert "mpkpe_mm" in summary["scenes"][scene]["finetuned"]
-    assert "| Toy | generic |" in (tmp_path / "pt" / "summary.md").read_text()
+        tuned = tmp_path / "pt" / "finetune" / scene
+        assert load_train_cfg(tuned).init == str(tmp_path / "pt" / "generic")
+        # the summary holds the numbers each evaluation wrote, not just their names
+        for which, folder in (("finetuned", tuned), ("generic", tmp_path / "pt" / "generic")):
+            got = summary["scenes"][scene][which]
+            if which == "generic":
+                folder = folder / f"eval_{scene}"
+            written = json.loads((folder / "eval.json").read_text())
+            assert got == {k: written[k] for k in METRICS}
+            # toy bodies move rigidly with the mass and an episode ends past 0.5 m of error
+            assert 0.0 < got["mpkpe_mm"] < 600.0 and 0.0 <= got["success_rate"] <= 1.0
+            assert 1 <= got["episode_length"] <= 100  # the toy clip's 100 frames
+            row = f"| {scene} | {which} | {got['success_rate']:.3g} | {got['mpkpe_mm']:.3g} |"
+            assert row in table
 
 
 def test_bench_local_pool_and_ray_missing(tmp_path, monkeypatch):

@@ -90,9 +90,10 @@ def make_test_scene(
     seconds: float = 2.0,
     box: bool = True,
     name: str | None = None,
+    repeats: int = 1,
 ) -> Path:
     """Write a scene folder: flat ground (plus a 0.3 m box, 0.5 m x 1.2 m, centred 1 m ahead, if
-    ``box``) and a 50 Hz G1 clip."""
+    ``box``) and a 50 Hz G1 clip of ``motion`` (``seconds`` long) played ``repeats`` times."""
     from meshmimic_envs.clips.kinematics import clip_from_qpos
     from meshmimic_envs.scenes.scene import Scene, save_scene
     from meshmimic_envs.terrain import Box, Terrain
@@ -106,7 +107,8 @@ def make_test_scene(
         if box
         else Terrain.flat(name=name)
     )
-    qpos = motion_qpos(motion, seconds=seconds)
+    one = motion_qpos(motion, seconds=seconds)  # first and last frames are the stance
+    qpos = np.concatenate([one[:-1]] * repeats + [one[-1:]])
     clip = clip_from_qpos(
         qpos,
         50.0,
@@ -115,7 +117,9 @@ def make_test_scene(
         contacts=np.tile([True, True, False, False], (len(qpos), 1)),
     )
     card = {
-        "description": f"test scene: the G1 {motion}s on flat ground"
+        "description": f"test scene: the G1 {motion}s"
+        + (f" {repeats} times ({seconds:g} s each)" if repeats > 1 else "")
+        + " on flat ground"
         + (" beside a 0.3 m box" if box else ""),
         "source": "synthetic, authored, not captured",
         "licence": "Apache-2.0",

@@ -3,11 +3,11 @@ data, licence."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from meshmimic_envs.assets import sha256_file
 from meshmimic_envs.export.layout import TERRAIN_PATH
 
 
@@ -33,14 +33,6 @@ class DatasetCard:
     """The terrain the episodes were recorded on."""
     command: str = ""
     """The command line that wrote the dataset."""
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def dataset_card_markdown(card: DatasetCard, info: dict, root: Path) -> str:
@@ -84,7 +76,7 @@ def dataset_card_markdown(card: DatasetCard, info: dict, root: Path) -> str:
         rows.append(
             (
                 "Terrain mesh",
-                f"`{TERRAIN_PATH}` (Wavefront OBJ, metres, z up; sha256 {_sha256(terrain)})",
+                f"`{TERRAIN_PATH}` (Wavefront OBJ, metres, z up; sha256 {sha256_file(terrain)})",
             )
         )
     if card.command:

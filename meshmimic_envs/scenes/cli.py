@@ -62,10 +62,10 @@ def _build(args) -> int:
 def _check_inputs(motion: str, terrain: str | None) -> None:
     """Read the user's motion and terrain before any work (a bad file fails at once, with its one
     line, not after the retargeting)."""
-    from meshmimic_envs.scenes.build import _load_file_motion
+    from meshmimic_envs.human.files import load_motion_file
     from meshmimic_envs.terrain import Terrain
 
-    _load_file_motion(motion)
+    load_motion_file(motion)
     if terrain is not None:
         Terrain.from_mesh_files([terrain])
 

@@ -1,7 +1,7 @@
 """The documented evidence-of-learning run: asymmetric PPO on one scene for a fixed wall time on the
 CPU, against the zero-action baseline (the servos holding the default stance).
 
-``python -m meshmimic_envs.train.evidence --scene Walk1 --minutes 28 --out runs/evidence`` measures
+``python benchmarks/learning_evidence.py --scene Walk1 --minutes 28 --out runs/evidence`` measures
 the baseline (training distribution and play mode), trains with ``time_limit_min``, evaluates and
 writes ``evidence.json`` and ``learning.png`` (episode length, return and per-step tracking reward
 against control steps, the baseline dashed). Without a built scene, ``--squat-scene SECONDS`` writes
@@ -17,32 +17,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-
-def make_squat_scene(folder: Path, *, seconds: float, name: str) -> Path:
-    """A scene folder whose clip repeats the env tests' 2 s squat for ``seconds`` (50 Hz)."""
-    from meshmimic_envs.clips.kinematics import clip_from_qpos
-    from meshmimic_envs.envs.testing import make_test_scene, motion_qpos
-    from meshmimic_envs.scenes.scene import Scene, load_scene, save_scene
-
-    one = motion_qpos("squat", seconds=2.0)  # (101, 36); first and last frames are the stance
-    reps = max(1, int(round(seconds / 2.0)))
-    qpos = np.concatenate([one[:-1]] * reps + [one[-1:]])
-    base = load_scene(make_test_scene(folder.parent / f".{name}-base", motion="squat", name=name))
-    clip = clip_from_qpos(
-        qpos,
-        50.0,
-        terrain_id=name,
-        source=f"synthetic squat x{reps}",
-        contacts=np.tile([True, True, False, False], (len(qpos), 1)),
-    )
-    card = {
-        **base.card,
-        "description": f"the G1 squats {reps} times (2 s each) on flat ground "
-        "beside a 0.3 m box (synthetic, for the evidence-of-learning run)",
-    }
-    return save_scene(Scene(name=name, terrain=base.terrain, clip=clip, card=card), folder)
+from meshmimic_envs.envs.registration import register_scene
+from meshmimic_envs.envs.testing import make_test_scene
+from meshmimic_envs.train.cli import _apply_overrides
+from meshmimic_envs.train.config import TrainCfg, cfg_to_dict
+from meshmimic_envs.train.curves import plot_run, read_monitor
+from meshmimic_envs.train.evaluate import zero_action_baseline
+from meshmimic_envs.train.train import train, write_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,17 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.squat_scene is not None:
         root = out / "scenes"
-        make_squat_scene(root / args.scene, seconds=args.squat_scene, name=args.scene)
+        # the env tests' 2 s squat, repeated (flat ground, a 0.3 m box 1 m ahead)
+        repeats = max(1, int(round(args.squat_scene / 2.0)))
+        make_test_scene(root / args.scene, motion="squat", repeats=repeats, name=args.scene)
         os.environ["MESHMIMIC_DATASETS"] = str(root.resolve())  # env workers register it by name
-        from meshmimic_envs.envs.registration import register_scene
-
         register_scene(scene_dir=root / args.scene, name=args.scene)
-
-    from meshmimic_envs.train.cli import _apply_overrides
-    from meshmimic_envs.train.config import TrainCfg, cfg_to_dict
-    from meshmimic_envs.train.curves import plot_run, read_monitor
-    from meshmimic_envs.train.evaluate import zero_action_baseline
-    from meshmimic_envs.train.train import train, write_json
 
     cfg = _apply_overrides(
         TrainCfg(
