@@ -291,7 +291,7 @@ def _train(args) -> int:
     from meshmimic_envs.train.train import resume_cfg, train
 
     if args.resume is not None:
-        if args.scene or args.env_id or args.init or args.overrides:
+        if args.scene or args.env_id or args.init or args.init_bundle or args.overrides:
             raise InvalidConfig(
                 "--resume DIR continues that run with its own config.json; give no --scene, "
                 "--env-id, --init or --set"
@@ -305,6 +305,8 @@ def _train(args) -> int:
         raise InvalidConfig("meshmimic train needs --out DIR (or --resume DIR)")
     if not args.scene and not args.env_id:
         raise InvalidConfig("meshmimic train needs --scene NAME (or --env-id ID)")
+    if args.init and args.init_bundle:
+        raise InvalidConfig("meshmimic train: give --init or --init-bundle, not both")
     fixed: dict[str, Any] = {"out": args.out, "init": args.init}
     if args.env_id:
         fixed["env_id"] = args.env_id
@@ -312,6 +314,12 @@ def _train(args) -> int:
         fixed["scenes"] = args.scene
     cfg = _train_cfg(args, **fixed)
     check_targets(cfg)
+    if args.init_bundle:
+        from pathlib import Path
+
+        from meshmimic_envs.train.warmstart import init_from_bundle
+
+        cfg.init = str(init_from_bundle(args.init_bundle, cfg, Path(cfg.out) / "warm_start"))
     if cfg.init is not None:
         import zipfile
 
@@ -365,25 +373,50 @@ def _check_run(run: str, what: str) -> None:
 
 
 def _eval(args) -> int:
-    from meshmimic_envs.train.evaluate import evaluate, markdown_table
+    from meshmimic_envs.train.evaluate import evaluate, evaluate_bundle, markdown_table
 
-    _check_run(args.run, "eval")
-    if args.scene is not None:
-        from meshmimic_envs.scenes.scene import scene_folder
+    if args.episodes is None:
+        args.episodes = 1 if args.bundle is not None else 5
+    if (args.run is None) == (args.bundle is None):
+        raise InvalidConfig("meshmimic eval needs a run directory or --bundle DIR (one of them)")
+    if args.bundle is not None:
+        for flag, value in (("--scene", args.scene), ("--stochastic", args.stochastic or None)):
+            if value is not None:
+                raise InvalidConfig(f"meshmimic eval --bundle: {flag} is not available")
+        result = evaluate_bundle(
+            args.bundle,
+            episodes=args.episodes,
+            seed=args.seed,
+            out=args.out,
+            start_frames=list(args.start_frames) if args.start_frames else None,
+            random_starts=args.random_starts,
+            video=args.video,
+            video_stride=args.video_stride or 2,
+            progress=_progress_bar_default(),
+        )
+        title = str(args.bundle)
+    else:
+        _check_run(args.run, "eval")
+        if args.scene is not None:
+            from meshmimic_envs.scenes.scene import scene_folder
 
-        scene_folder(args.scene)
-
-    result = evaluate(
-        args.run,
-        episodes=args.episodes,
-        video=args.video,
-        scene=args.scene,
-        deterministic=not args.stochastic,
-        video_stride=args.video_stride,
-        out=args.out,
-    )
+            scene_folder(args.scene)
+        result = evaluate(
+            args.run,
+            episodes=args.episodes,
+            video=args.video,
+            scene=args.scene,
+            deterministic=not args.stochastic,
+            video_stride=args.video_stride,
+            out=args.out,
+            seed=args.seed,
+            start_frames=list(args.start_frames) if args.start_frames else None,
+            random_starts=args.random_starts,
+            progress=_progress_bar_default(),
+        )
+        title = str(args.run)
     print(json.dumps({k: v for k, v in result.items() if k != "per_episode"}, indent=2))
-    print(markdown_table(result, title=str(args.run)))
+    print(markdown_table(result, title=title))
     return 0
 
 
@@ -466,6 +499,13 @@ def register(sub) -> None:
         "--init", default=None, help="fine-tune from this run's weights (a run dir or model.zip)"
     )
     p.add_argument(
+        "--init-bundle",
+        default=None,
+        metavar="BUNDLE",
+        help="start the actor (and its observation statistics) from an exported PPO policy "
+        "bundle; the critic starts fresh (written to OUT/warm_start/)",
+    )
+    p.add_argument(
         "--resume",
         default=None,
         metavar="DIR",
@@ -493,9 +533,32 @@ def register(sub) -> None:
     _add_train_options(p)
     p.set_defaults(func=_pretrain)
 
-    p = sub.add_parser("eval", help="evaluate a trained run (randomisation off)")
-    p.add_argument("run", help="run directory of `meshmimic train`")
-    p.add_argument("--episodes", type=positive_int(10_000), default=5, help="episodes (default: 5)")
+    p = sub.add_parser("eval", help="evaluate a trained run or a policy bundle (randomisation off)")
+    p.add_argument("run", nargs="?", default=None, help="run directory of `meshmimic train`")
+    p.add_argument(
+        "--bundle", default=None, help="evaluate a policy bundle folder instead of a run"
+    )
+    p.add_argument(
+        "--episodes",
+        type=positive_int(10_000),
+        default=None,
+        help="episodes per start frame (default: 5 for a run, 1 for a bundle; the deterministic "
+        "policy in play mode repeats one result)",
+    )
+    p.add_argument(
+        "--start-frames",
+        type=_csv(nonneg_int(10**7)),
+        default=None,
+        help="comma-separated start frames (default: 0, the whole clip)",
+    )
+    p.add_argument(
+        "--random-starts",
+        type=nonneg_int(10_000),
+        default=0,
+        metavar="K",
+        help="also K distinct random start frames in [1, T-2] (seeded by --seed), one episode each",
+    )
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the random starts (default: 0)")
     p.add_argument("--video", action="store_true", help="record the first episode to eval.mp4")
     p.add_argument("--video-stride", type=positive_int(), default=None, help="render every N steps")
     p.add_argument("--scene", default=None, help="evaluate on this scene instead of the run's")

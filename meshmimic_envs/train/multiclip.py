@@ -89,3 +89,77 @@ class MultiClipEnv(gym.Env):
         if name.startswith("_") or name in ("envs", "current"):
             raise AttributeError(name)
         return getattr(self.envs[self.current].unwrapped, name)
+
+
+def multi_scene_vector_env(env_kwargs: Sequence[dict], num_envs: int, *, threads: int | None = None):
+    """A batched env whose robot ``i`` tracks the scene of ``env_kwargs[i % len(env_kwargs)]``
+    (each a :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv` keyword set): the generic tracker
+    on the batched path (``envs/vector.py``: one process, the robots' physics on a thread pool).
+
+    The robots are dealt to the scenes in turn, so every scene gets ``num_envs / len(env_kwargs)``
+    robots and the same share of the samples (a :class:`MultiClipEnv` per worker instead draws a
+    scene per episode, and holds every scene's env in every worker: 8 scenes x 16 workers were
+    128 envs, about 10 GB). All scenes must have the same spaces (checked).
+
+    Raises:
+        InvalidConfig: no scenes, fewer robots than scenes, or differing spaces.
+    """
+    from meshmimic_envs.envs.tracking import MeshMimicEnv
+    from meshmimic_envs.envs.vector import MeshMimicVectorEnv, default_threads
+
+    if not env_kwargs:
+        raise InvalidConfig("multi_scene_vector_env needs at least one scene")
+    if num_envs < len(env_kwargs):
+        raise InvalidConfig(
+            f"num_envs ({num_envs}) must be >= the number of scenes ({len(env_kwargs)}), so "
+            "that every scene gets a robot"
+        )
+
+    class MultiSceneVectorEnv(MeshMimicVectorEnv):
+        """``MeshMimicVectorEnv`` over robots of several scenes (robot ``i``: scene ``i % S``)."""
+
+        def __init__(self):
+            from gymnasium.vector import AutoresetMode
+
+            self.num_envs = int(num_envs)
+            self.threads = default_threads(self.num_envs) if threads is None else int(threads)
+            self.autoreset_mode = AutoresetMode.NEXT_STEP
+            self.max_episode_steps = None
+            self._env_kwargs = {"scenes": [dict(k) for k in env_kwargs]}
+            self.envs = [
+                MeshMimicEnv(**env_kwargs[i % len(env_kwargs)]) for i in range(self.num_envs)
+            ]
+            first = self.envs[0]
+            for env in self.envs[1 : len(env_kwargs)]:
+                if not (
+                    _same_space(env.observation_space, first.observation_space)
+                    and _same_space(env.action_space, first.action_space)
+                ):
+                    raise InvalidConfig(
+                        f"multi_scene_vector_env: the spaces of scene {env.cfg.scene!r} differ "
+                        f"from those of {first.cfg.scene!r}"
+                    )
+            self._setup()
+
+    return MultiSceneVectorEnv()
+
+
+def batched_multi_scene_env(cfg, extra_kwargs: dict | None = None):
+    """The :func:`multi_scene_vector_env` of a multi-scene ``TrainCfg`` (each scene's registered
+    id's keyword arguments plus ``cfg.env_kwargs``), or None when a scene's id has no vector entry
+    point (a custom registration: ``make_vec_env`` then falls back to ``MultiClipEnv`` workers)."""
+    import gymnasium as gym
+
+    import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
+    from meshmimic_envs.envs.registration import VECTOR_ENTRY_POINT
+    from meshmimic_envs.train.config import env_id_for
+
+    kwargs = []
+    for scene in cfg.scenes:
+        spec = gym.registry.get(env_id_for(scene, state_estimation=cfg.state_estimation))
+        if spec is None or spec.vector_entry_point != VECTOR_ENTRY_POINT:
+            return None
+        kwargs.append({**spec.kwargs, **cfg.env_kwargs, **(extra_kwargs or {})})
+    if cfg.num_envs < len(kwargs):
+        return None
+    return multi_scene_vector_env(kwargs, cfg.num_envs)

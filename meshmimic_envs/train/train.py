@@ -141,7 +141,9 @@ def _batched_env(cfg: TrainCfg, extra_kwargs: dict[str, Any] | None):
     for module in cfg.imports:
         importlib.import_module(module)
     if cfg.env_id is None and len(cfg.scenes) != 1:
-        return None
+        from meshmimic_envs.train.multiclip import batched_multi_scene_env
+
+        return batched_multi_scene_env(cfg, extra_kwargs)  # the generic tracker (issue 16)
     env_id = cfg.env_id or env_id_for(cfg.scenes[0], state_estimation=cfg.state_estimation)
     _ensure_registered(env_id)
     spec = gym.registry.get(env_id)

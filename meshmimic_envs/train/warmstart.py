@@ -198,4 +198,130 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
     return out
 
 
-__all__ = ["drop_state_estimation", "no_state_est_env_id", "state_estimation_columns"]
+
+
+# ----------------------------------------------------------------------------- from a bundle
+BUNDLE_ACTOR_PREFIX = "actor.actor.policy."
+"""Prefix of the SB3 actor's tensors in an ONNX bundle written by ``meshmimic export-policy``."""
+
+
+def bundle_actor_weights(bundle: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The actor tensors of an exported PPO bundle's ``policy.onnx``, by their SB3 names
+    (``mlp_extractor.policy_net.{0,2,4}.{weight,bias}``, ``action_net.{weight,bias}``), plus
+    ``obs_mean`` and ``obs_var`` (the baked-in ``VecNormalize`` statistics of ``policy``:
+    ``var = 1 / inv_std^2 - eps``) and ``residual`` (1.0 when the graph adds the reference offset,
+    i.e. the actor was trained with residual actions).
+
+    Raises:
+        InvalidConfig: no ``policy.onnx``, or a graph without the exported actor's tensors.
+    """
+    import onnx
+    from onnx import numpy_helper
+
+    path = Path(bundle) / "policy.onnx" if Path(bundle).is_dir() else Path(bundle)
+    if not path.is_file():
+        raise InvalidConfig(f"--init-bundle {bundle}: no policy.onnx")
+    model = onnx.load(str(path))
+    init = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    out: dict[str, np.ndarray] = {}
+    for name, value in init.items():
+        if name.startswith(BUNDLE_ACTOR_PREFIX):
+            out[name.removeprefix(BUNDLE_ACTOR_PREFIX)] = value
+    need = ("mlp_extractor.policy_net.0.weight", "action_net.weight")
+    if any(k not in out for k in need) or "actor.mean" not in init or "actor.inv_std" not in init:
+        raise InvalidConfig(
+            f"{path}: not a bundle exported from an SB3 PPO run (needs the tensors "
+            f"{', '.join(need)}, actor.mean, actor.inv_std; has {sorted(init)[:6]}...)"
+        )
+    meta_path = path.parent / "metadata.json"
+    eps = 1e-8
+    if meta_path.is_file():
+        eps = float(json.loads(meta_path.read_text()).get("normalization", {}).get("epsilon", eps))
+    out["obs_mean"] = init["actor.mean"].astype(np.float64)
+    out["obs_var"] = np.maximum(1.0 / init["actor.inv_std"].astype(np.float64) ** 2 - eps, 0.0)
+    out["residual"] = np.array(float("offset.default" in init))
+    return out
+
+
+def init_from_bundle(bundle: str | os.PathLike, cfg, out: str | os.PathLike) -> Path:
+    """Write into ``out`` (atomically) an ``--init`` folder for ``meshmimic train`` whose actor is
+    the exported actor of ``bundle`` (an ONNX bundle of ``meshmimic export-policy``; the SB3 run
+    it came from need not exist) and whose ``policy`` observation statistics are the bundle's
+    baked-in ones; the critic, the action std (``cfg.ppo.log_std_init``) and the ``critic``
+    statistics are fresh. ``cfg`` is the :class:`~meshmimic_envs.train.config.TrainCfg` of the
+    fine-tune (algorithm ppo, same network widths, same observation layout). The bundle's actor
+    acts on the same normalised observations, so in play mode the warm start does what the bundle
+    does (tested against onnxruntime).
+
+    Raises:
+        InvalidConfig: not PPO, a residual bundle for a non-residual config (or the reverse), or
+            network shapes that do not match ``cfg``.
+    """
+    import dataclasses
+
+    import torch
+
+    from meshmimic_envs.train.config import cfg_to_dict, env_record
+    from meshmimic_envs.train.train import build_model, make_vec_env, save_run
+
+    if cfg.algo != "ppo":
+        raise InvalidConfig(f"--init-bundle: only PPO runs start from a bundle, not {cfg.algo!r}")
+    weights = bundle_actor_weights(bundle)
+    residual = bool(weights.pop("residual"))
+    cfg_residual = cfg.env_kwargs.get("action_offset", "default") == "reference"
+    if residual != cfg_residual:
+        raise InvalidConfig(
+            f"--init-bundle {bundle}: its actor was trained with "
+            f"{'residual' if residual else 'default-relative'} actions, the run's env uses "
+            f"action_offset={cfg.env_kwargs.get('action_offset', 'default')!r}"
+        )
+    mean, var = weights.pop("obs_mean"), weights.pop("obs_var")
+    small = dataclasses.replace(  # one env is enough to build the networks (minibatch: no warning)
+        cfg,
+        num_envs=1,
+        vec_env="dummy",
+        init=None,
+        tensorboard=False,
+        ppo=dataclasses.replace(cfg.ppo, batch_size=cfg.ppo.n_steps),
+    )
+    venv = make_vec_env(small)
+    try:
+        model = build_model(small, venv)
+        state = model.policy.state_dict()
+        for name, value in weights.items():
+            if name not in state or tuple(state[name].shape) != value.shape:
+                got = None if name not in state else tuple(state[name].shape)
+                raise InvalidConfig(
+                    f"--init-bundle {bundle}: tensor {name} has shape {value.shape}, the run's "
+                    f"network {got} (same --net-arch and observation layout needed)"
+                )
+            state[name] = torch.as_tensor(np.array(value), dtype=state[name].dtype)
+        model.policy.load_state_dict(state)
+        rms = venv.obs_rms["policy"]
+        if rms.mean.shape != mean.shape:
+            raise InvalidConfig(
+                f"--init-bundle {bundle}: {mean.shape[0]} policy inputs, the run's env has "
+                f"{rms.mean.shape[0]}"
+            )
+        rms.mean, rms.var, rms.count = mean.copy(), var.copy(), 1e6
+        with atomic_dir(out) as tmp:
+            save_run(model, venv, tmp)
+            record = {
+                "train": cfg_to_dict(small),
+                "env": env_record(small),
+                "status": "warm start",
+                "warm_start": {"from_bundle": str(bundle)},
+            }
+            (tmp / "config.json").write_text(json.dumps(record, indent=2, default=str))
+    finally:
+        venv.close()
+    return Path(out)
+
+
+__all__ = [
+    "bundle_actor_weights",
+    "drop_state_estimation",
+    "init_from_bundle",
+    "no_state_est_env_id",
+    "state_estimation_columns",
+]
