@@ -360,7 +360,10 @@ def markdown_table(summary: dict[str, Any], title: str = "") -> str:
     f0, rs = summary.get("frame0"), summary.get("random_starts")
     if f0:
         cols += ["frame 0: success", "frame 0: fell at"]
-        cells += [f"{f0['success_rate']:.3g}", "-" if f0["fall_frame"] is None else str(f0["fall_frame"])]
+        cells += [
+            f"{f0['success_rate']:.3g}",
+            "-" if f0["fall_frame"] is None else str(f0["fall_frame"]),
+        ]
     if rs:
         cols += [f"{rs['episodes']} random starts: success", "median length"]
         cells += [f"{rs['success_rate']:.3g}", f"{rs['median_episode_length']:.3g}"]

@@ -91,7 +91,9 @@ class MultiClipEnv(gym.Env):
         return getattr(self.envs[self.current].unwrapped, name)
 
 
-def multi_scene_vector_env(env_kwargs: Sequence[dict], num_envs: int, *, threads: int | None = None):
+def multi_scene_vector_env(
+    env_kwargs: Sequence[dict], num_envs: int, *, threads: int | None = None
+):
     """A batched env whose robot ``i`` tracks the scene of ``env_kwargs[i % len(env_kwargs)]``
     (each a :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv` keyword set): the generic tracker
     on the batched path (``envs/vector.py``: one process, the robots' physics on a thread pool).

@@ -14,8 +14,9 @@ results"):
                "samples": 20000, "success_frame0": 0.0, "episode_length_frame0": 38,
                "success_random_starts": 0.1, "episode_length_random_starts": 31.5,
                "random_starts": 10, "tracking_reward": 2.6, "mpkpe_mm": 95.0,
-               "samples_per_s": 210.0, "wall_s": 95.0, "settings": "...", "hardware": "...",
-               "command": "meshmimic bench ...", "source": "meshmimic bench", "clip_sha256": "..."}]}
+               "samples_per_s": 210.0, "wall_s": 95.0, "settings": "...",
+               "hardware": "...", "command": "meshmimic bench ...",
+               "source": "meshmimic bench", "clip_sha256": "..."}]}
 
 Every row is one trained policy evaluated in play mode with its deterministic actions (the
 evaluation of ``meshmimic eval``: from frame 0 over the whole clip, and from ``random_starts``
@@ -136,7 +137,7 @@ def load_results(path: str | os.PathLike) -> list[dict[str, Any]]:
     except (OSError, ValueError) as exc:
         raise InvalidResults(f"{path}: not readable JSON: {exc}") from exc
     if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-        raise InvalidResults(f"{path}: expected a JSON object with \"schema\": \"{SCHEMA}\"")
+        raise InvalidResults(f'{path}: expected a JSON object with "schema": "{SCHEMA}"')
     version = data.get("schema_version")
     if version not in READABLE_VERSIONS:
         raise InvalidResults(

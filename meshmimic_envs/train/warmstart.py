@@ -198,8 +198,6 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
     return out
 
 
-
-
 # ----------------------------------------------------------------------------- from a bundle
 BUNDLE_ACTOR_PREFIX = "actor.actor.policy."
 """Prefix of the SB3 actor's tensors in an ONNX bundle written by ``meshmimic export-policy``."""
