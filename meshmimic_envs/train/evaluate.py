@@ -508,6 +508,65 @@ def evaluate(
     return result
 
 
+class ZeroActor:
+    """``a = 0`` with the ``predict`` of an SB3 model: in a residual env
+    (``action_offset="reference"``) the open-loop replay of the reference, in the default env the
+    servos holding the default pose."""
+
+    def __init__(self, num_joints: int = 29):
+        self.num_joints = num_joints
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.zeros((1, self.num_joints), dtype=np.float32), None
+
+
+def evaluate_actor(
+    actor,
+    env_cfg,
+    *,
+    episodes: int = 1,
+    seed: int = 0,
+    start_frames: list[int] | None = None,
+    random_starts: int = 0,
+    video_path: Path | None = None,
+    video_stride: int = 2,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """The evaluation summary (with ``per_episode``) of ``actor`` (anything with SB3's
+    ``predict`` on raw observations) in ``MeshMimicEnv(cfg=env_cfg, play=True)``."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from meshmimic_envs.envs.config import TrackingCfg
+
+    if episodes < 1:
+        raise InvalidConfig(f"episodes must be >= 1, got {episodes}")
+    cfg = env_cfg if isinstance(env_cfg, TrackingCfg) else TrackingCfg.from_dict(env_cfg)
+    venv = DummyVecEnv([_PlayEnvFactory(None, video_path is not None, (320, 240), [cfg])])
+    try:
+        rows, _ = _play(
+            actor,
+            venv,
+            episodes=episodes,
+            start_frames=start_frames,
+            random_starts=random_starts,
+            seed=seed,
+            deterministic=True,
+            video_path=video_path,
+            video_stride=video_stride,
+            progress=progress,
+        )
+    finally:
+        venv.close()
+    return {
+        "scenes": [cfg.scene],
+        "deterministic": True,
+        "seed": seed,
+        "clip_sha256": clip_sha256(cfg),
+        **summarize(rows),
+        "per_episode": rows,
+    }
+
+
 def evaluate_bundle(
     bundle_dir: str | os.PathLike,
     *,
@@ -529,52 +588,31 @@ def evaluate_bundle(
         InvalidBundle: not a bundle (:func:`~meshmimic_envs.deploy.bundle.load_bundle`).
         InvalidConfig: a schema-1 bundle without ``env_config``, or a bad start frame.
     """
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
     from meshmimic_envs.deploy.bundle import load_bundle
     from meshmimic_envs.train.train import write_json
 
-    if episodes < 1:
-        raise InvalidConfig(f"episodes must be >= 1, got {episodes}")
     bundle = load_bundle(bundle_dir)
-    env_cfg = bundle.metadata.env_config
-    if not env_cfg:
+    if not bundle.metadata.env_config:
         raise InvalidConfig(f"{bundle_dir}: the bundle records no env_config (schema 1)")
-    from meshmimic_envs.envs.config import TrackingCfg
-
-    cfg = env_cfg if isinstance(env_cfg, TrackingCfg) else TrackingCfg.from_dict(env_cfg)
-    factory = _PlayEnvFactory(None, video, (320, 240), [cfg])
-    venv = DummyVecEnv([factory])
-    try:
-        rows, _ = _play(
+    result = {
+        "bundle": str(bundle_dir),
+        **evaluate_actor(
             BundleActor(bundle),
-            venv,
+            bundle.metadata.env_config,
             episodes=episodes,
+            seed=seed,
             start_frames=start_frames,
             random_starts=random_starts,
-            seed=seed,
-            deterministic=True,
             video_path=Path(out) / "eval.mp4" if video and out is not None else None,
             video_stride=video_stride,
             progress=progress,
-        )
-    finally:
-        venv.close()
-    summary = summarize(rows)
-    result = {
-        "bundle": str(bundle_dir),
-        "scenes": [bundle.metadata.clip_id],
-        "deterministic": True,
-        "seed": seed,
-        "clip_sha256": clip_sha256(cfg),
-        **summary,
-        "per_episode": rows,
+        ),
     }
     if out is not None:
         out_dir = Path(out)
         out_dir.mkdir(parents=True, exist_ok=True)
         write_json(out_dir / "eval.json", result)
-        write_text_atomic(out_dir / "eval.md", markdown_table(summary, title=Path(bundle_dir).name))
+        write_text_atomic(out_dir / "eval.md", markdown_table(result, title=Path(bundle_dir).name))
     return result
 
 
