@@ -1,0 +1,187 @@
+"""Benchmark results rows (``meshmimic_envs.train.results``, schema ``meshmimic-bench-results``
+v1) from ``meshmimic bench`` output folders: every trial evaluated in play mode with its
+deterministic policy from frame 0 and from K seeded random start frames, its training figures and
+the command that made it; plus the learning curves of all folders side by side and the
+leaderboard. Issue 16.
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_results.py \\
+        --bench runs/bench16/ppo,runs/bench16/sac,runs/bench16/ppo_nostateest \\
+        --random-starts 10 --hardware "2 shared CPU cores, load 9-16" \\
+        --out benchmarks/results/bench16.json --plot docs/img/bench16_curves.png
+
+``--append`` adds the rows to an existing results file instead of replacing it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+SKIP = {"scenes", "algo", "seed", "timesteps", "out", "progress_bar", "tensorboard", "env_id"}
+
+
+def cli_of(bench: dict) -> str:
+    """The ``meshmimic bench`` command line of a bench's recorded config (the fields of its base
+    ``TrainCfg`` that differ from the defaults as ``--set``)."""
+    from meshmimic_envs.train.config import TrainCfg, cfg_to_dict
+
+    default = cfg_to_dict(TrainCfg())
+    base = bench["base"]
+    parts = [
+        "meshmimic bench",
+        f"--scenes {','.join(bench['scenes'])}",
+        f"--algos {','.join(bench['algos'])}",
+        f"--seeds {','.join(map(str, bench['seeds']))}",
+        f"--timesteps {bench['timesteps']}",
+        f"--workers {bench['workers']}",
+    ]
+
+    def walk(prefix: str, ours: dict, theirs: dict):
+        for k, v in ours.items():
+            key = f"{prefix}{k}"
+            if key in SKIP:
+                continue
+            if isinstance(v, dict) and k != "env_kwargs":
+                walk(f"{key}.", v, theirs.get(k, {}))
+            elif k == "env_kwargs":
+                for kk, vv in v.items():
+                    parts.append(f"--set env_kwargs.{kk}={json.dumps(vv)}")
+            elif v != theirs.get(k):
+                parts.append(f"--set {key}={json.dumps(v)}")
+
+    walk("", base, default)
+    return " ".join(parts)
+
+
+def settings_of(cfg) -> str:
+    """A short description of a trial's algorithm settings."""
+    arch = "-".join(map(str, cfg.net_arch))
+    head = f"{cfg.num_envs} robots ({cfg.vec_env}), {arch} {cfg.activation}"
+    if cfg.algo in ("ppo", "recurrentppo"):
+        p = cfg.ppo
+        return (
+            f"{head}, n_steps {p.n_steps}, minibatch {p.batch_size}, {p.n_epochs} epochs, "
+            f"lr {p.learning_rate:g}, target_kl {p.target_kl}, log_std_init {p.log_std_init}, "
+            f"ent {p.ent_coef}"
+        )
+    o = cfg.off_policy
+    ratio = o.gradient_steps / (o.train_freq * cfg.num_envs)
+    return (
+        f"{head}, {o.gradient_steps} gradient step per {o.train_freq} vector step "
+        f"({ratio:.3g} per sample), batch {o.batch_size}, buffer {o.buffer_size}, "
+        f"learning_starts {o.learning_starts}, lr {o.learning_rate:g}"
+    )
+
+
+def plot(rows: list[dict], out: str) -> None:
+    """Training curves per scene: episode length (monitor) and per-episode tracking reward
+    (progress.csv), mean over seeds with a min-max band, one line per (algorithm, env variant)."""
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from meshmimic_envs.atomic import atomic_path
+    from meshmimic_envs.train.curves import read_monitor, read_progress, smoothed_curve
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(2, len(scenes), figsize=(5 * len(scenes), 7), squeeze=False)
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        variant = "NoStateEst" if "NoStateEst" in r["env_id"] else "v0"
+        groups.setdefault((r["scene"], f"{r['algo']} -{variant}"), []).append(r)
+    colors = {}
+    for (scene, label), rs in groups.items():
+        col = scenes.index(scene)
+        color = colors.setdefault(label, f"C{len(colors)}")
+        mons = [read_monitor(Path(r["run"]) / "monitor.csv") for r in rs]
+        mons = [m for m in mons if len(m["length"])]
+        if mons:
+            grid = np.linspace(0, max(m["timesteps"][-1] for m in mons), 150)
+            ys = np.stack([smoothed_curve(m, grid, "length", window=50) for m in mons])
+            ax = axes[0, col]
+            ax.plot(grid / 1e3, np.nanmean(ys, 0), color=color, label=f"{label} ({len(mons)})")
+            ax.fill_between(grid / 1e3, np.nanmin(ys, 0), np.nanmax(ys, 0), color=color, alpha=0.2)
+        curves = []
+        for r in rs:
+            prog = read_progress(Path(r["run"]) / "progress.csv")
+            x = prog.get("time/total_timesteps")
+            y = prog.get("tracking/episode_tracking_reward")
+            if x is not None and y is not None and np.isfinite(y).any():
+                ok = np.isfinite(y)
+                curves.append((x[ok], y[ok]))
+        if curves:
+            grid = np.linspace(0, max(c[0][-1] for c in curves), 100)
+            ys = np.stack([np.interp(grid, x, y, left=np.nan) for x, y in curves])
+            ax = axes[1, col]
+            ax.plot(grid / 1e3, np.nanmean(ys, 0), color=color, label=label)
+            ax.fill_between(grid / 1e3, np.nanmin(ys, 0), np.nanmax(ys, 0), color=color, alpha=0.2)
+    for col, scene in enumerate(scenes):
+        axes[0, col].set_title(scene)
+        axes[0, col].set_ylabel("training episode length (steps)")
+        axes[1, col].set_ylabel("tracking reward per episode")
+        for ax in axes[:, col]:
+            ax.set_xlabel("samples (thousands)")
+            ax.grid(alpha=0.3)
+        axes[0, col].legend(fontsize=7)
+    fig.suptitle("meshmimic bench (issue 16): mean over seeds, band min-max")
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=80, format="png")
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    from meshmimic_envs.train.config import load_train_cfg
+    from meshmimic_envs.train.evaluate import evaluate
+    from meshmimic_envs.train.results import (
+        append_rows,
+        leaderboard,
+        row_from_trial,
+        write_results,
+    )
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--bench", required=True, help="comma-separated `meshmimic bench` --out folders")
+    p.add_argument("--random-starts", type=int, default=10)
+    p.add_argument("--hardware", default="")
+    p.add_argument("--out", required=True, help="results JSON (schema meshmimic-bench-results)")
+    p.add_argument("--append", action="store_true", help="add to --out instead of replacing it")
+    p.add_argument("--plot", default=None, help="PNG of the training curves")
+    args = p.parse_args(argv)
+    rows = []
+    for folder in [Path(b) for b in args.bench.split(",") if b]:
+        result = json.loads((folder / "results.json").read_text())
+        command = cli_of(result["bench"])
+        for trial in result["trials"]:
+            if trial.get("error"):
+                print(f"skipped {trial['run']}: {trial['error'][:200]}")
+                continue
+            run = Path(trial["run"])
+            cfg = load_train_cfg(run)
+            ev = evaluate(
+                run, episodes=1, random_starts=args.random_starts, out=run / "eval_random"
+            )
+            row = row_from_trial(
+                run,
+                ev,
+                settings=settings_of(dataclasses.replace(cfg)),
+                hardware=args.hardware,
+                command=command,
+            )
+            rows.append(row)
+            print(json.dumps({k: row[k] for k in list(row)[:10]}), flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    (append_rows if args.append else write_results)(args.out, rows)
+    print(leaderboard(rows))
+    if args.plot:
+        plot(rows, args.plot)
+        print(args.plot)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
