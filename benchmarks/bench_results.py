@@ -38,18 +38,32 @@ def cli_of(bench: dict) -> str:
         f"--workers {bench['workers']}",
     ]
 
+    bench_defaults = {"vec_env": "dummy", "eval_episodes": 1, "video": False, "checkpoint_every": 0}
+
+    def value(v) -> str:
+        return v if isinstance(v, str) else json.dumps(v)
+
     def walk(prefix: str, ours: dict, theirs: dict):
         for k, v in ours.items():
             key = f"{prefix}{k}"
             if key in SKIP:
                 continue
-            if isinstance(v, dict) and k != "env_kwargs":
+            if key in bench_defaults:  # the bench command's own defaults differ from TrainCfg's
+                if v != bench_defaults[key]:
+                    parts.append(f"--set {key}={value(v)}")
+            elif key == "num_envs":
+                parts.append(f"--num-envs {v}")
+            elif key == "net_arch" and v != theirs.get(k):
+                parts.append(f"--net-arch {','.join(map(str, v))}")
+            elif key == "state_estimation" and v is False:
+                parts.append("--no-state-est")
+            elif isinstance(v, dict) and k != "env_kwargs":
                 walk(f"{key}.", v, theirs.get(k, {}))
             elif k == "env_kwargs":
                 for kk, vv in v.items():
-                    parts.append(f"--set env_kwargs.{kk}={json.dumps(vv)}")
+                    parts.append(f"--set env_kwargs.{kk}={value(vv)}")
             elif v != theirs.get(k):
-                parts.append(f"--set {key}={json.dumps(v)}")
+                parts.append(f"--set {key}={value(v)}")
 
     walk("", base, default)
     return " ".join(parts)
