@@ -93,7 +93,10 @@ def main(argv=None) -> int:
             train_curves.append(training_curves(stage, offset))
             chosen = cks[:: max(1, args.every)]
             if cks and cks[-1] not in chosen:
-                chosen.append(cks[-1])
+                if chosen and cks[-1][0] - chosen[-1][0] < 0.05 * cks[-1][0]:
+                    chosen[-1] = cks[-1]  # an interrupted stage's last checkpoint, just after one
+                else:
+                    chosen.append(cks[-1])
             for samples, model, stats in chosen:
                 run = as_run(stage, model, stats, Path(tmp))
                 for scene in scenes:
