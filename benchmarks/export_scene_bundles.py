@@ -134,6 +134,10 @@ def main(argv=None) -> int:
         root = Path(tmp) if args.dry_run else ROOT / "assets" / "policies"
         for pair in args.pairs:
             scene, run = pair.split("=", 1)
+            from meshmimic_envs.train.config import load_train_cfg
+
+            if load_train_cfg(run).state_estimation:
+                raise SystemExit(f"{run}: a state-estimation run; this script exports -NoStateEst")
             name = f"{scene.lower()}-nostateest"
             folder = root / name
             export_policy(run, None, None, folder)
