@@ -82,13 +82,41 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="PNG")
     p.add_argument("--json", default=None, help="write the evaluated points here")
     p.add_argument("--title", default="")
+    p.add_argument(
+        "--start",
+        default=None,
+        help="train_scenes.py JSON of the first stage's starting policy (its points at --offset)",
+    )
+    p.add_argument(
+        "--replot", action="store_true", help="plot the points of --json without evaluating"
+    )
     args = p.parse_args(argv)
     scenes = [s for s in args.scenes.split(",") if s]
     points: list[dict] = []
     train_curves = []
     offset = args.offset
+    if args.start:
+        for scene, r in json.loads(Path(args.start).read_text())["scenes"].items():
+            if scene in scenes:
+                points.append(
+                    {
+                        "stage": args.start,
+                        "samples": args.offset,
+                        "scene": scene,
+                        "frame0_length": r["frame0"]["episode_length"],
+                        "frame0_success": r["frame0"]["success_rate"],
+                        "random_success": r["random_starts"]["success_rate"],
+                        "random_length": r["random_starts"]["episode_length"],
+                        "tracking_reward": r["tracking_reward"],
+                        "clip_sha256": r["clip_sha256"],
+                    }
+                )
+    if args.replot:
+        saved = json.loads(Path(args.json).read_text())
+        points, train_curves = points + saved["points"], saved["train"]
+        args.json = None
     with tempfile.TemporaryDirectory() as tmp:
-        for stage in [Path(s) for s in args.stages.split(",") if s]:
+        for stage in [Path(s) for s in args.stages.split(",") if s and not args.replot]:
             cks = checkpoints(stage)
             train_curves.append(training_curves(stage, offset))
             chosen = cks[:: max(1, args.every)]
@@ -161,6 +189,8 @@ def main(argv=None) -> int:
         ax.set_xlabel("samples (thousands)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    for ax in (axes[0], axes[2]):  # Walk1 survives ten times as long as the terrain scenes
+        ax.set_yscale("log")
     axes[0].legend(fontsize=8)
     fig.suptitle(args.title or "play mode, deterministic policy (dashed: the reference replay)")
     fig.tight_layout()
