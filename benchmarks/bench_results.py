@@ -154,6 +154,7 @@ def main(argv=None) -> int:
     from meshmimic_envs.train.results import (
         append_rows,
         leaderboard,
+        load_results,
         row_from_trial,
         write_results,
     )
@@ -190,6 +191,7 @@ def main(argv=None) -> int:
             print(json.dumps({k: row[k] for k in list(row)[:10]}), flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     (append_rows if args.append else write_results)(args.out, rows)
+    rows = load_results(args.out)  # with --append, the earlier rows too
     print(leaderboard(rows))
     if args.plot:
         plot(rows, args.plot)
