@@ -227,7 +227,10 @@ def _cell(values: list[float | None], fmt: str = ".3g") -> str:
         return "-"
     if v.size == 1:
         return f"{v[0]:{fmt}}"
-    return f"{v.mean():{fmt}} ± {v.std():.2g}"
+    std = v.std()
+    if std < 1e-9 * max(1.0, abs(v.mean())):  # equal seeds: no float noise in the table
+        std = 0.0
+    return f"{v.mean():{fmt}} ± {std:.2g}"
 
 
 LEADERBOARD_COLUMNS = (
