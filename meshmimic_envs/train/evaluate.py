@@ -88,12 +88,14 @@ class StartFramesWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, frames: list[int] | None = None):
         super().__init__(env)
-        self.frames, self.index = list(frames or [0]), 0
+        self.frames, self.index = (list(frames) if frames else None), 0
 
     def set_frames(self, frames: list[int]) -> None:
         self.frames, self.index = [int(f) for f in frames], 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if not self.frames:  # no start frames set: the env's own start (play mode: frame 0)
+            return self.env.reset(seed=seed, options=options)
         frame = self.frames[self.index % len(self.frames)]
         self.index += 1
         return self.env.reset(seed=seed, options={**(options or {}), "frame": frame})
@@ -397,7 +399,8 @@ def _episode_frames(
     then ``random_starts`` seeded random frames once each, and how many of them come first (the
     fixed ones); None for a multi-clip env."""
     env = _base_env(venv)
-    if not isinstance(env, StartFramesWrapper):
+    ref = getattr(env.unwrapped, "ref", None)  # None: not a MeshMimic env (a custom test env)
+    if not isinstance(env, StartFramesWrapper) or ref is None:
         if start_frames or random_starts:
             raise InvalidConfig(
                 "start frames and random starts need one scene: evaluate a generic (multi-clip) "
