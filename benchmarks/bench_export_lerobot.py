@@ -24,6 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from meshmimic_envs.envs.registration import env_id as scene_env_id  # noqa: E402
 from meshmimic_envs.export import EpisodeData, Feature, export_lerobot, load_lerobot  # noqa: E402
 
 FEATURES = {
@@ -173,7 +174,7 @@ def main() -> None:
             rows.append(("write, official create/add_frame/save_episode", w_peer))
             rows.append(("open our files, official LeRobotDataset", r_peer))
         if args.rollouts:
-            env_id = f"MeshMimic-{args.scene}-v0" if args.scene else flat_scene_env_id(work)
+            env_id = scene_env_id(args.scene) if args.scene else flat_scene_env_id(work)
             steps = min(args.frames, 200)
             roll = rollout_overhead(env_id, 2, steps, work)
     finally:

@@ -193,9 +193,10 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     return Path(path)
 
 
-def write_json_atomic(path: str | os.PathLike, data, *, indent: int = 2) -> Path:
-    """Write ``data`` as JSON to ``path`` atomically; returns ``path``."""
-    return write_text_atomic(path, json.dumps(data, indent=indent) + "\n")
+def write_json_atomic(path: str | os.PathLike, data, *, indent: int = 2, default=None) -> Path:
+    """Write ``data`` as JSON to ``path`` atomically; returns ``path``. ``default`` converts what
+    JSON cannot hold (``json.dumps``'s argument; ``str`` writes paths as text)."""
+    return write_text_atomic(path, json.dumps(data, indent=indent, default=default) + "\n")
 
 
 _RENAME_EXCHANGE = 2  # linux/fs.h

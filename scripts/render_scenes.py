@@ -20,6 +20,7 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     import meshmimic_envs  # noqa: F401
+    from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.scenes import list_scenes
     from meshmimic_envs.scenes.recipes import SCENES
 
@@ -32,7 +33,7 @@ def main() -> None:
     fig, axes = plt.subplots(len(scenes), args.frames, figsize=size)
     for row, name in enumerate(scenes):
         env = gym.make(
-            f"MeshMimic-{name}-v0", render_mode="rgb_array", play=True, width=320, height=240
+            scene_env_id(name), render_mode="rgb_array", play=True, width=320, height=240
         )
         base = env.unwrapped
         env.reset(seed=0)

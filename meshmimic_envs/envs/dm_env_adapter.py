@@ -32,6 +32,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from meshmimic_envs.envs.registration import env_id as scene_env_id
 from meshmimic_envs.errors import InvalidConfig
 
 DM_INSTALL = 'pip install "meshmimic-envs[dm]"'
@@ -155,5 +156,5 @@ def make_dm_env(
     """
     from meshmimic_envs.export.rollouts import make_env
 
-    env_id = scene_or_id if scene_or_id.startswith("MeshMimic-") else f"MeshMimic-{scene_or_id}-v0"
+    env_id = scene_or_id if scene_or_id.startswith("MeshMimic-") else scene_env_id(scene_or_id)
     return DmEnv(make_env(env_id, **make_kwargs), seed=seed, reset_options=reset_options)

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from meshmimic_envs.clips.resample import resample_clip
 from meshmimic_envs.envs import kernel
 from meshmimic_envs.envs.config import TrackingCfg, resolve_cfg
 from meshmimic_envs.envs.randomization import Randomizer
@@ -277,12 +278,6 @@ class MeshMimicEnv(gym.Env):
         fps = 1.0 / self.dt
         if abs(clip.fps - fps) < 1e-6:
             return clip
-        try:
-            from meshmimic_envs.clips.resample import resample_clip
-        except ModuleNotFoundError:
-            raise InvalidClip(
-                f"{where}: clip fps is {clip.fps}, the env runs at {fps:g} Hz"
-            ) from None
         return resample_clip(clip, fps)
 
     def _index_model(self) -> None:

@@ -237,13 +237,13 @@ def check_targets(cfg) -> None:
             raise NameNotFound("env id", cfg.env_id, choices, "--env-id (gymnasium registry)")
         return
     import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
+    from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.scenes.scene import CANONICAL_SCENES, scene_folder
-    from meshmimic_envs.train.config import env_id_for
 
     for scene in cfg.scenes:
         if "/" not in scene and os.sep not in scene:
             check_name(scene, "--scene")
-        env_id = env_id_for(scene, state_estimation=cfg.state_estimation)
+        env_id = scene_env_id(scene, state_estimation=cfg.state_estimation)
         if scene in CANONICAL_SCENES or env_id not in gym.registry:
             scene_folder(scene)  # not built or unknown: the message lists the choices
 

@@ -18,18 +18,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from meshmimic_envs.envs.registration import ENTRY_POINT, parse_env_id
+from meshmimic_envs.envs.registration import env_id as scene_env_id
 from meshmimic_envs.errors import InvalidConfig
 
 Algo = Literal["ppo", "sac", "td3", "tqc", "recurrentppo"]
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3", "tqc", "recurrentppo")
 ON_POLICY: tuple[str, ...] = ("ppo", "recurrentppo")
-
-
-def env_id_for(scene: str, *, state_estimation: bool = True) -> str:
-    """The registered Gymnasium id of a scene (:func:`meshmimic_envs.envs.registration.env_id`)."""
-    from meshmimic_envs.envs.registration import env_id
-
-    return env_id(scene, state_estimation=state_estimation)
 
 
 @dataclass(kw_only=True)
@@ -279,8 +274,6 @@ def migrate_env_id(cfg: TrainCfg) -> None:
         "MeshMimic-"
     ):
         return
-    from meshmimic_envs.envs.registration import parse_env_id
-
     try:
         parsed = parse_env_id(cfg.env_id)
     except InvalidConfig:
@@ -303,14 +296,13 @@ def resolved_env_cfgs(cfg: TrainCfg):
 
     import meshmimic_envs  # noqa: F401  (registers the ids)
     from meshmimic_envs.envs.config import resolve_cfg
-    from meshmimic_envs.envs.registration import ENTRY_POINT
 
     for module in cfg.imports:  # they may register the ids (as in make_single_env)
         importlib.import_module(module)
     ids = (
         [cfg.env_id]
         if cfg.env_id
-        else [env_id_for(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
+        else [scene_env_id(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
     )
     out = []
     for id_ in ids:

@@ -25,8 +25,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from meshmimic_envs.atomic import atomic_path, write_text_atomic
+from meshmimic_envs.atomic import atomic_path, write_json_atomic, write_text_atomic
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
+from meshmimic_envs.train.make_env import algo_class, make_single_env
 
 METRICS = (
     "success_rate",
@@ -84,8 +85,6 @@ class _PlayEnvFactory:
             if self.size is not None:
                 extra["width"], extra["height"] = self.size
         if self.env_cfgs is None:
-            from meshmimic_envs.train.train import make_single_env
-
             return TrackingErrorsWrapper(make_single_env(self.cfg, extra_kwargs=extra))
         from meshmimic_envs.envs.tracking import MeshMimicEnv
 
@@ -134,7 +133,6 @@ def load_policy(
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from meshmimic_envs.train.config import load_train_cfg
-    from meshmimic_envs.train.train import algo_class
 
     run = Path(run_dir)
     cfg = load_train_cfg(run)
@@ -251,8 +249,6 @@ def evaluate(
     many steps (default the run's ``video_stride``). Raises :class:`InvalidConfig` for a
     folder that is not a finished run.
     """
-    from meshmimic_envs.train.train import write_json
-
     if episodes < 1:
         raise InvalidConfig(f"episodes must be >= 1, got {episodes}")
     run = Path(run_dir)
@@ -282,7 +278,7 @@ def evaluate(
         **summary,
         "per_episode": rows,
     }
-    write_json(out_dir / "eval.json", result)
+    write_json_atomic(out_dir / "eval.json", result)
     md = out_dir / "eval.md"
     write_text_atomic(md, markdown_table(summary, title=run.name))
     return result
@@ -295,8 +291,6 @@ def zero_action_baseline(cfg, *, episodes: int, play: bool, seed: int = 0) -> di
     randomisation): the baseline of the training curves. ``play=True`` is the baseline of
     :func:`evaluate`.
     """
-    from meshmimic_envs.train.train import make_single_env
-
     env = TrackingErrorsWrapper(make_single_env(cfg, extra_kwargs={"play": True} if play else None))
     rows = []
     env.reset(seed=seed)

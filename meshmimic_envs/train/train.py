@@ -25,37 +25,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from meshmimic_envs.envs.registration import env_id as scene_env_id
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
 from meshmimic_envs.train.config import (
     ON_POLICY,
     TrainCfg,
     cfg_to_dict,
-    env_id_for,
     env_record,
     load_train_cfg,
 )
+from meshmimic_envs.train.evaluate import evaluate, tracking_reward
+from meshmimic_envs.train.make_env import algo_class, ensure_registered, make_single_env
 
 LOGGED_INFO_PREFIXES = ("reward_", "error_")
-
-
-def algo_class(algo: str):
-    """The SB3 / sb3-contrib class of ``algo`` (raises with the install command when sb3-contrib is
-    missing)."""
-    import stable_baselines3 as sb3
-
-    if algo in ("ppo", "sac", "td3"):
-        return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
-    try:
-        import sb3_contrib
-    except ImportError as exc:
-        raise MeshMimicError(
-            f"algorithm {algo!r} needs sb3-contrib: pip install sb3-contrib"
-        ) from exc
-    if algo == "tqc":
-        return sb3_contrib.TQC
-    if algo == "recurrentppo":
-        return sb3_contrib.RecurrentPPO
-    raise InvalidConfig(f"unknown algorithm {algo!r}")
 
 
 class KLAdaptiveLR:
@@ -78,41 +60,6 @@ class KLAdaptiveLR:
         elif 0.0 < kl < 0.5 * self.desired_kl:
             self.lr = min(self.lr_max, self.lr * 1.5)
         return self.lr
-
-
-def _ensure_registered(env_id: str) -> None:
-    if env_id.startswith("MeshMimic-") and env_id not in gym.registry:
-        import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
-
-
-def make_single_env(cfg: TrainCfg, *, extra_kwargs: dict[str, Any] | None = None) -> gym.Env:
-    """One env of ``cfg``: ``gymnasium.make`` of its id, or a ``MultiClipEnv`` over its scenes."""
-    import importlib
-
-    for module in cfg.imports:
-        importlib.import_module(module)
-    kwargs = {**cfg.env_kwargs, **(extra_kwargs or {})}
-    ids = (
-        [cfg.env_id]
-        if cfg.env_id
-        else [env_id_for(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
-    )
-    envs = []
-    for env_id in ids:
-        _ensure_registered(env_id)
-        if env_id.split(":")[-1] not in gym.registry and ":" not in env_id:
-            from meshmimic_envs.errors import NameNotFound
-
-            choices = [k for k in gym.registry if k.startswith("MeshMimic")]
-            raise NameNotFound(
-                "env id", env_id, choices, "gymnasium.registry (is the scene built?)"
-            )
-        envs.append(gym.make(env_id, **kwargs))
-    if len(envs) == 1:
-        return envs[0]
-    from meshmimic_envs.train.multiclip import MultiClipEnv
-
-    return MultiClipEnv(envs, names=list(cfg.scenes))
 
 
 class _EnvFactory:
@@ -142,8 +89,8 @@ def _batched_env(cfg: TrainCfg, extra_kwargs: dict[str, Any] | None):
         importlib.import_module(module)
     if cfg.env_id is None and len(cfg.scenes) != 1:
         return None
-    env_id = cfg.env_id or env_id_for(cfg.scenes[0], state_estimation=cfg.state_estimation)
-    _ensure_registered(env_id)
+    env_id = cfg.env_id or scene_env_id(cfg.scenes[0], state_estimation=cfg.state_estimation)
+    ensure_registered(env_id)
     spec = gym.registry.get(env_id)
     if spec is None or spec.vector_entry_point is None or spec.additional_wrappers:
         return None
@@ -411,8 +358,6 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
             self.episode_sums = np.zeros(self.training_env.num_envs)
 
         def _on_step(self) -> bool:
-            from meshmimic_envs.train.evaluate import tracking_reward
-
             dones = self.locals.get("dones", ())
             infos = self.locals.get("infos", ())
             if infos:  # one record per key and step: the mean over the envs (equal counts)
@@ -704,8 +649,6 @@ def train(cfg: TrainCfg, *, resume: bool = False) -> Path:
     )
     write_json(run_dir / "config.json", record)
     if cfg.eval_episodes:
-        from meshmimic_envs.train.evaluate import evaluate
-
         evaluate(run_dir, episodes=cfg.eval_episodes, video=cfg.video)
     return run_dir
 
