@@ -30,6 +30,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from meshmimic_envs.errors import InvalidOutput
+
 try:
     import fcntl
 except ImportError:  # not POSIX: no stale-partial detection, temporaries are still removed on error
@@ -116,8 +118,6 @@ def folder_lock(folder: str | os.PathLike, *, timeout: float = -1) -> Iterator[P
     """
     from filelock import FileLock, Timeout
 
-    from meshmimic_envs.errors import InvalidOutput
-
     folder = Path(folder)
     _make_parent(folder)
     lock_path = lock_file(folder)
@@ -136,7 +136,6 @@ def folder_lock(folder: str | os.PathLike, *, timeout: float = -1) -> Iterator[P
 
 def _make_parent(path: Path) -> None:
     """``mkdir -p`` of ``path``'s folder, or :class:`InvalidOutput` naming the part in the way."""
-    from meshmimic_envs.errors import InvalidOutput
 
     for parent in [*reversed(path.parents)]:
         if parent.exists() and not parent.is_dir():
@@ -160,7 +159,6 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     ``suffix`` (default: the target's) matters to writers that choose a format or add an extension
     by it (``np.savez`` appends ``.npz`` to a name without it).
     """
-    from meshmimic_envs.errors import InvalidOutput
 
     path = Path(path)
     if path.is_dir():
@@ -254,7 +252,6 @@ def atomic_dir(folder: str | os.PathLike) -> Iterator[Path]:
 
     On an exception the temporary folder is removed and ``folder`` is left exactly as it was.
     """
-    from meshmimic_envs.errors import InvalidOutput
 
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():

@@ -30,6 +30,9 @@ import numpy as np
 
 from meshmimic_envs.atomic import atomic_path
 from meshmimic_envs.errors import InvalidClip, MeshMimicError, NameNotFound
+from meshmimic_envs.npio import check_npz
+from meshmimic_envs.npz import savez_deterministic
+from meshmimic_envs.robots import g1
 
 SCHEMA_VERSION = 1
 
@@ -192,7 +195,6 @@ class Clip:
         return self
 
     def _validate_g1(self, where: str) -> None:
-        from meshmimic_envs.robots import g1
 
         if tuple(self.joint_names) != tuple(g1.JOINT_NAMES):
             raise InvalidClip(
@@ -246,7 +248,6 @@ class Clip:
             if k in data:
                 raise InvalidClip(f"{path}: extra {k!r} collides with a clip field")
             data[k] = np.asarray(v)
-        from meshmimic_envs.npz import savez_deterministic
 
         with atomic_path(path, suffix=".npz") as tmp:
             savez_deterministic(tmp, data)  # same arrays, same bytes (no zip dates)
@@ -259,7 +260,6 @@ class Clip:
         Raises:
             InvalidClip: the file is missing, corrupt, lacks a field or fails :meth:`validate`.
         """
-        from meshmimic_envs.npio import check_npz
 
         path = check_npz(path, InvalidClip, "clip")
         required = ("fps",) + _ARRAYS + ("joint_names", "body_names", "contact_names")
@@ -311,7 +311,6 @@ class Clip:
 
 @functools.lru_cache(maxsize=1)
 def _g1_joint_limits() -> np.ndarray:
-    from meshmimic_envs.robots import g1
 
     return g1.joint_limits()
 

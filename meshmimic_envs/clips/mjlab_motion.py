@@ -16,7 +16,9 @@ import numpy as np
 
 from meshmimic_envs.atomic import atomic_path
 from meshmimic_envs.clips.clip import Clip
+from meshmimic_envs.clips.kinematics import g1_body_names
 from meshmimic_envs.errors import InvalidClip, MeshMimicError
+from meshmimic_envs.npio import check_npz
 from meshmimic_envs.robots import g1
 
 MJLAB_KEYS = (
@@ -51,8 +53,6 @@ def import_mjlab_motion(path: str | os.PathLike, *, terrain_id: str = "", source
     Raises:
         InvalidClip: missing keys, a corrupt file, or joint/body counts that are not the G1's.
     """
-    from meshmimic_envs.clips.kinematics import g1_body_names
-    from meshmimic_envs.npio import check_npz
 
     path = check_npz(path, InvalidClip, "motion")
     try:

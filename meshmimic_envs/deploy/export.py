@@ -27,6 +27,7 @@ from meshmimic_envs.deploy.bundle import (
     write_bundle,
 )
 from meshmimic_envs.errors import InvalidBundle
+from meshmimic_envs.train.config import run_env_cfgs
 
 ONNX_OPSET = 17
 EXPORT_TOLERANCE = 1e-5
@@ -112,7 +113,6 @@ def run_env_cfg(config: dict):
     Raises:
         InvalidBundle: a multi-clip run (a bundle tracks one clip).
     """
-    from meshmimic_envs.train.config import run_env_cfgs
 
     cfgs = run_env_cfgs(config)
     if cfgs is None:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from meshmimic_envs.clips import qpos_from_clip, resample_clip
+from meshmimic_envs.clips.kinematics import qvel_from_clip
 from meshmimic_envs.deploy.bundle import BundleMetadata
 from meshmimic_envs.envs import contract
 from meshmimic_envs.envs.frames import quat_mul, quat_to_mat
@@ -66,7 +68,6 @@ def clip_at_rate(clip, control_hz: float):
     """The clip resampled to the policy rate (the env plays clips at 50 Hz)."""
     if abs(clip.fps - control_hz) < 1e-9:
         return clip
-    from meshmimic_envs.clips import resample_clip
 
     return resample_clip(clip, control_hz)
 
@@ -78,8 +79,6 @@ def reference_state(clip, control_hz: float, frame: int) -> tuple[np.ndarray, np
     Raises:
         InvalidConfig: ``frame`` is outside the clip.
     """
-    from meshmimic_envs.clips import qpos_from_clip
-    from meshmimic_envs.clips.kinematics import qvel_from_clip
 
     clip = clip_at_rate(clip, control_hz)
     if not 0 <= frame < clip.num_frames:

@@ -14,6 +14,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from meshmimic_envs.atomic import atomic_path
+
 GHOST_RGBA = np.array([0.35, 0.65, 1.0, 0.35], dtype=np.float32)
 """Colour of the reference ghost (RGBA)."""
 
@@ -111,7 +113,6 @@ def record_video(
         steps += 1
         if terminated or truncated:
             break
-    from meshmimic_envs.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         imageio.mimwrite(tmp, frames, fps=base.metadata["render_fps"], macro_block_size=1)

@@ -13,7 +13,10 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from meshmimic_envs.clips.kinematics import clip_from_qpos
 from meshmimic_envs.robots import g1
+from meshmimic_envs.scenes.scene import Scene, save_scene
+from meshmimic_envs.terrain import Box, Terrain
 
 SQUAT_POSE = {
     "left_hip_pitch_joint": -0.9,
@@ -94,9 +97,6 @@ def make_test_scene(
 ) -> Path:
     """Write a scene folder: flat ground (plus a 0.3 m box, 0.5 m x 1.2 m, centred 1 m ahead, if
     ``box``) and a 50 Hz G1 clip of ``motion`` (``seconds`` long) played ``repeats`` times."""
-    from meshmimic_envs.clips.kinematics import clip_from_qpos
-    from meshmimic_envs.scenes.scene import Scene, save_scene
-    from meshmimic_envs.terrain import Box, Terrain
 
     folder = Path(folder)
     name = name or folder.name

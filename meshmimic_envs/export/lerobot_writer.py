@@ -44,7 +44,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from meshmimic_envs.atomic import atomic_dir, folder_lock
-from meshmimic_envs.errors import InvalidDataset
+from meshmimic_envs.errors import InvalidDataset, InvalidTerrain
 from meshmimic_envs.export.card import DatasetCard, dataset_card_markdown
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
@@ -64,6 +64,8 @@ from meshmimic_envs.export.layout import (
     VIDEO_CODEC,
     VIDEO_PATH,
 )
+from meshmimic_envs.export.lerobot_reader import load_lerobot
+from meshmimic_envs.terrain.readers import load_mesh_file
 
 Mode = Literal["create", "overwrite", "append"]
 
@@ -364,8 +366,6 @@ def check_terrain_mesh(path: str | os.PathLike) -> Path:
     """The terrain mesh a dataset ships as ``meta/terrain/terrain.obj``: an existing ``.obj`` that
     reads as triangles with finite vertices (or holds only comments: no solids), else
     :class:`InvalidDataset` naming it."""
-    from meshmimic_envs.errors import InvalidTerrain
-    from meshmimic_envs.terrain.readers import load_mesh_file
 
     path = Path(path)
     if path.suffix.lower() != ".obj":
@@ -406,7 +406,6 @@ def _existing_dataset(
     """The dataset at ``root`` that ``mode`` extends (None for a new one), after the checks that
     protect what is there; ``load=False``: only those checks (reading a dataset is consistent only
     under :func:`folder_lock`, a writer may be swapping it in)."""
-    from meshmimic_envs.export.lerobot_reader import load_lerobot
 
     exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
     if exists and mode == "create":
@@ -429,7 +428,6 @@ def _existing_dataset(
 def _verify(tmp: Path, root: Path, episodes: int) -> None:
     """Read the written dataset back before it is published: the episode count and contiguous
     episode and frame indices (:func:`load_lerobot`'s checks)."""
-    from meshmimic_envs.export.lerobot_reader import load_lerobot
 
     try:
         data = load_lerobot(tmp)

@@ -28,7 +28,20 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_dir
+from meshmimic_envs.clips.kinematics import g1_body_names, qpos_from_clip
+from meshmimic_envs.clips.mjlab_motion import export_mjlab_motion
+from meshmimic_envs.deploy.observation import clip_at_rate
+from meshmimic_envs.envs.tracking import MeshMimicEnv
 from meshmimic_envs.errors import InvalidClip, InvalidDataset, InvalidTerrain
+from meshmimic_envs.robots import g1
+from meshmimic_envs.scenes.scene import load_scene, scene_folder
+from meshmimic_envs.terrain.mjcf import (
+    ROBOT_PREFIX,
+    TERRAIN_FRICTION,
+    TERRAIN_PREFIX,
+    TERRAIN_SOLREF,
+    add_terrain,
+)
 
 FORMAT = "meshmimic-mjlab-scene"
 SCHEMA_VERSION = 1
@@ -61,7 +74,6 @@ def terrain_geoms(terrain, *, coacd_cache_dir: str | os.PathLike | None = None):
     ``mesh``, ``pos``, ``quat`` wxyz, box ``size`` as half extents, mesh ``mesh`` file name);
     ``meshes`` maps a mesh geom's name to ``(vertices (V, 3), faces (F, 3))`` in world metres.
     """
-    from meshmimic_envs.terrain.mjcf import TERRAIN_PREFIX, add_terrain
 
     spec = mujoco.MjSpec()
     names = add_terrain(spec, terrain, coacd_cache_dir=coacd_cache_dir)
@@ -138,9 +150,6 @@ def terrain_mjcf(name: str, geoms: list[dict], contact: dict, *, floor: bool = T
 
 def _motion_clip(clip, where: str):
     """The clip at :data:`MJLAB_FPS` in the G1 model order, validated."""
-    from meshmimic_envs.clips.kinematics import g1_body_names
-    from meshmimic_envs.deploy.observation import clip_at_rate
-    from meshmimic_envs.robots import g1
 
     clip.validate(where=where)
     if tuple(clip.joint_names) != g1.JOINT_NAMES:
@@ -162,7 +171,6 @@ def _motion_clip(clip, where: str):
 def start_pose(clip) -> dict:
     """The reference's first frame: pelvis position and orientation (wxyz), joint angles by name,
     and the MuJoCo ``qpos`` (36,) of the G1 (free joint, then the joints in model order)."""
-    from meshmimic_envs.clips.kinematics import qpos_from_clip
 
     qpos = qpos_from_clip(clip)[0]
     return {
@@ -201,9 +209,6 @@ def export_mjlab_scene(
         MjlabSceneExists: ``out`` holds something and ``overwrite`` is False, or ``overwrite`` is
             True but ``out`` is not an mjlab scene folder (no ``mjlab_scene.json``).
     """
-    from meshmimic_envs.clips.mjlab_motion import export_mjlab_motion
-    from meshmimic_envs.scenes.scene import load_scene
-    from meshmimic_envs.terrain.mjcf import TERRAIN_FRICTION, TERRAIN_SOLREF
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -302,10 +307,6 @@ def reference_contact_heights(scene: str | os.PathLike = "CB2", *, margin: float
     geom, z, dist], ...], "max_contacts", "margin"}``), for :func:`compare_contact_heights`.
     ``margin`` (m) is set on the floor and terrain geoms: contacts up to that far apart count.
     """
-    from meshmimic_envs.clips.kinematics import qpos_from_clip
-    from meshmimic_envs.envs.tracking import MeshMimicEnv
-    from meshmimic_envs.scenes.scene import load_scene, scene_folder
-    from meshmimic_envs.terrain.mjcf import ROBOT_PREFIX, TERRAIN_PREFIX
 
     folder = scene_folder(scene)
     sc = load_scene(folder)

@@ -30,6 +30,9 @@ from typing import Literal
 import gymnasium as gym
 import numpy as np
 
+import meshmimic_envs
+from meshmimic_envs.envs import contract
+from meshmimic_envs.envs.registration import env_id
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
 from meshmimic_envs.export.features import Feature
 from meshmimic_envs.export.lerobot_writer import DatasetCard, EpisodeData, Mode, export_lerobot
@@ -41,7 +44,6 @@ Policy = Callable[[dict | np.ndarray], np.ndarray]
 def make_env(env_id: str, **kwargs) -> gym.Env:
     """``gymnasium.make(env_id)`` after ``import meshmimic_envs``; :class:`NameNotFound` lists the
     MeshMimic ids."""
-    import meshmimic_envs  # noqa: F401  (registers the MeshMimic envs)
 
     if env_id not in gym.registry:
         ids = sorted(k for k in gym.registry if k.startswith("MeshMimic"))
@@ -495,7 +497,6 @@ def policies_root() -> Path:
     """
     if os.environ.get("MESHMIMIC_POLICIES"):
         return Path(os.environ["MESHMIMIC_POLICIES"]).expanduser()
-    import meshmimic_envs
 
     package = Path(meshmimic_envs.__file__).resolve().parent
     repo, installed = package.parent / "assets" / "policies", package / "_policies"
@@ -526,8 +527,6 @@ def scene_policy(scene: str) -> ScenePolicy | None:
             continue
         if not isinstance(meta, dict) or meta.get("clip_id") != scene:
             continue
-        from meshmimic_envs.envs import contract
-        from meshmimic_envs.envs.registration import env_id
 
         terms = meta.get("observation_terms") or {}
         state_est = any(t in terms for t in contract.STATE_ESTIMATION_TERMS)

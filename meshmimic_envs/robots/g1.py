@@ -24,6 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from meshmimic_envs.assets import resolve
 from meshmimic_envs.errors import NameNotFound
 
 
@@ -211,7 +212,6 @@ def joint_index(name: str) -> int:
 
 def mjcf_path() -> Path:
     """Path of the fetched mjlab ``g1.xml`` (its meshes lie in ``assets/`` beside it)."""
-    from meshmimic_envs.assets import resolve
 
     return resolve("g1") / "g1.xml"
 

@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from meshmimic_envs.errors import InvalidTerrain
 from meshmimic_envs.terrain.normals import estimate_normals, orient_normals
 from meshmimic_envs.terrain.sdf import MeshSolid, mesh_sdf
+from meshmimic_envs.terrain.terrain import Terrain
 
 _MAX_NODES = 64_000_000
 
@@ -95,7 +96,6 @@ class TSDF:
 
         ``bounds`` (2, 3) defaults to the mesh bounds padded by ``truncation``.
         """
-        from meshmimic_envs.terrain.terrain import Terrain
 
         if isinstance(mesh, Terrain):
             sdf = lambda q: mesh.sdf(q)[0]  # noqa: E731

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from meshmimic_envs.envs.config import TrackingCfg, resolve_cfg
 from meshmimic_envs.envs.registration import ENTRY_POINT, parse_env_id
 from meshmimic_envs.envs.registration import env_id as scene_env_id
 from meshmimic_envs.errors import InvalidConfig
@@ -294,9 +295,6 @@ def resolved_env_cfgs(cfg: TrainCfg):
 
     import gymnasium as gym
 
-    import meshmimic_envs  # noqa: F401  (registers the ids)
-    from meshmimic_envs.envs.config import resolve_cfg
-
     for module in cfg.imports:  # they may register the ids (as in make_single_env)
         importlib.import_module(module)
     ids = (
@@ -342,7 +340,6 @@ def run_env_cfgs(record: dict[str, Any], *, where: str = "config.json"):
     Raises:
         InvalidConfig: a malformed record.
     """
-    from meshmimic_envs.envs.config import TrackingCfg
 
     if not isinstance(record, dict):
         raise InvalidConfig(f"{where}: expected a run record object")

@@ -31,6 +31,7 @@ from meshmimic_envs.deploy.backends.faults import freeze_joints
 from meshmimic_envs.deploy.backends.mujoco_sim import MujocoSim, SimCfg
 from meshmimic_envs.deploy.safety import TICK_S
 from meshmimic_envs.errors import MeshMimicError, NameNotFound
+from meshmimic_envs.robots import g1
 
 SIM_DOMAIN_ID = 1
 SIM_MODE_MACHINE = 5
@@ -376,7 +377,6 @@ def start_simulator(
 ) -> SimulatorProcess:
     """Start the DDS simulator in a child process (robot at ``qpos0``, default: G1 stance; moving
     with ``qvel0``, default: at rest)."""
-    from meshmimic_envs.robots import g1
 
     return SimulatorProcess(
         cfg or DdsSimCfg(), g1.default_qpos() if qpos0 is None else qpos0, scene, qvel0=qvel0
