@@ -12,6 +12,7 @@ early stopping).
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import os
 from dataclasses import dataclass, field
@@ -287,23 +288,24 @@ def migrate_env_id(cfg: TrainCfg) -> None:
 _ENV_ONLY_KWARGS = ("render_mode", "width", "height")
 
 
+def env_ids_of(cfg: TrainCfg) -> list[str]:
+    """The Gymnasium ids ``cfg`` trains on: its ``env_id``, or one per scene; imports
+    ``cfg.imports`` first (they may register the ids)."""
+    for module in cfg.imports:
+        importlib.import_module(module)
+    if cfg.env_id:
+        return [cfg.env_id]
+    return [scene_env_id(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
+
+
 def resolved_env_cfgs(cfg: TrainCfg):
     """The resolved :class:`~meshmimic_envs.envs.config.TrackingCfg` of each env of ``cfg`` (one
     per scene; several for multi-clip), exactly as ``gymnasium.make`` of its id and ``env_kwargs``
     builds it; None when ``env_id`` is not a MeshMimic env (a custom test env)."""
-    import importlib
-
     import gymnasium as gym
 
-    for module in cfg.imports:  # they may register the ids (as in make_single_env)
-        importlib.import_module(module)
-    ids = (
-        [cfg.env_id]
-        if cfg.env_id
-        else [scene_env_id(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
-    )
     out = []
-    for id_ in ids:
+    for id_ in env_ids_of(cfg):
         name = str(id_).removeprefix("meshmimic_envs:")
         if name not in gym.registry:
             if name.startswith("MeshMimic-"):

@@ -4,14 +4,12 @@ imports the other's module for it."""
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import gymnasium as gym
 
-from meshmimic_envs.envs.registration import env_id as scene_env_id
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError, NameNotFound
-from meshmimic_envs.train.config import TrainCfg
+from meshmimic_envs.train.config import TrainCfg, env_ids_of
 from meshmimic_envs.train.multiclip import MultiClipEnv
 
 
@@ -43,16 +41,9 @@ def ensure_registered(env_id: str) -> None:
 
 def make_single_env(cfg: TrainCfg, *, extra_kwargs: dict[str, Any] | None = None) -> gym.Env:
     """One env of ``cfg``: ``gymnasium.make`` of its id, or a ``MultiClipEnv`` over its scenes."""
-    for module in cfg.imports:
-        importlib.import_module(module)
     kwargs = {**cfg.env_kwargs, **(extra_kwargs or {})}
-    ids = (
-        [cfg.env_id]
-        if cfg.env_id
-        else [scene_env_id(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
-    )
     envs = []
-    for env_id in ids:
+    for env_id in env_ids_of(cfg):
         ensure_registered(env_id)
         if env_id.split(":")[-1] not in gym.registry and ":" not in env_id:
             choices = [k for k in gym.registry if k.startswith("MeshMimic")]
