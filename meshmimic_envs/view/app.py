@@ -26,6 +26,8 @@ HUMAN_RGB = (220, 50, 190)
 """The human stick figure (magenta)."""
 CONTACT_RGB = (230, 30, 30)
 """A contact label's marker (red)."""
+TERMINATED_STROKE = "#d62728"
+"""The reward plots' termination point (red)."""
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 
 
@@ -69,6 +71,40 @@ def _speed_up_mjviser() -> None:
     conversions._can_merge_vertices = can_merge_vertices
 
 
+def start_server(host: str = "127.0.0.1", port: int = 8080):
+    """A viser server serving the (still empty) page: started first, so that a browser loads
+    viser's client while the world is built (:class:`ViewApp` ``server=``)."""
+    import viser
+
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    server.gui.configure_theme(control_width="medium", show_share_button=False)
+    return server
+
+
+def overview_camera(
+    xpos: np.ndarray, offsets: np.ndarray, root: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(position, look_at)`` of a camera that sees every robot (``xpos (N, T, nbody, 3)``, as
+    drawn): behind the motion's start and to its side, raised 25 degrees, looking at the centre
+    of the robots' roots over the clip, far enough back for the row of robots (they stand side by
+    side across the picture)."""
+    roots = xpos[:, :, root]  # (N, T, 3)
+    look_at = roots.reshape(-1, 3).mean(0)
+    look_at[2] = 0.6
+    across = offsets[-1, :2] - offsets[0, :2]
+    across = across / max(np.linalg.norm(across), 1e-9)
+    width = np.ptp(roots[..., :2] @ across) + 1.5
+    travel = roots[:, -1, :2] - roots[:, 0, :2]
+    moving = np.abs(travel).sum() > 0.3
+    heading = np.arctan2(*travel.mean(0)[::-1]) if moving else 0.0
+    azimuth = heading - np.deg2rad(35.0)
+    distance = max(3.5, 0.9 * width + 1.5)
+    el = np.deg2rad(25.0)
+    direction = np.array([np.cos(el) * np.cos(azimuth), np.cos(el) * np.sin(azimuth), 0.0])
+    position = look_at - distance * direction + (0.0, 0.0, distance * np.sin(el))
+    return position, look_at
+
+
 class ViewApp:
     """Serve ``playback`` on ``host:port`` (0: a free port) and keep its timeline.
 
@@ -89,8 +125,9 @@ class ViewApp:
         loop: bool = True,
         human_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
         shadows: bool = False,
+        environment_map: bool = False,
+        server=None,
     ):
-        import viser
         from mjviser import ViserMujocoScene
 
         self.playback = pb = playback
@@ -99,11 +136,21 @@ class ViewApp:
         self.human_offset = np.asarray(human_offset, dtype=float)
         recolour(pb.model)
         _speed_up_mjviser()
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.server.gui.configure_theme(control_width="medium", show_share_button=False)
-        self.scene = ViserMujocoScene(self.server, pb.model, num_envs=pb.num_robots)
-        # no shadow pass by default: a software (SwiftShader) WebGL draws about twice as fast
-        self.server.scene.configure_default_lights(cast_shadow=shadows)
+        # a server started before the world was built (start_server) has the page loading
+        # in the browser meanwhile; the scene's messages reach it as they are queued
+        self.server = server if server is not None else start_server(host, port)
+        scene_api = self.server.scene
+        if not environment_map:  # mjviser's constructor asks for an HDRI: skip it
+            scene_api.configure_environment_map = lambda *a, **k: None
+        try:
+            self.scene = ViserMujocoScene(self.server, pb.model, num_envs=pb.num_robots)
+        finally:
+            scene_api.__dict__.pop("configure_environment_map", None)
+        if not environment_map:
+            # no image-based lighting: a software WebGL skips its prefiltering pass
+            scene_api.configure_environment_map(None)
+        # no shadow pass by default: a software WebGL draws about twice as fast
+        scene_api.configure_default_lights(cast_shadow=shadows)
         self._xpos, self._xmat = pb.body_poses("robot")
         self._xpos = self._xpos + pb.offsets[:, None, None, :]
         self._ghost = self._add_ghost() if pb.ghost_qpos is not None else None
@@ -323,8 +370,6 @@ class ViewApp:
     # -- GUI ----------------------------------------------------------------------------------
 
     def _gui(self) -> None:
-        import viser
-
         pb, gui = self.playback, self.server.gui
         self._setting_timeline = False
         gui.add_markdown(f"**{pb.title}**")
@@ -354,30 +399,62 @@ class ViewApp:
             self.loop = bool(loop.value)
 
         if pb.rewards:
-            with gui.add_folder("Reward terms (robot 0)"):
-                t = np.arange(pb.num_frames) / pb.fps
-                names = sorted(pb.rewards)
-                series = [viser.uplot.Series(label="t (s)")] + [
-                    viser.uplot.Series(label=n, stroke=_colour(j), width=1.5)
-                    for j, n in enumerate(names)
-                ]
-                # robot 0's terms; NaN (before the first step, after the end) drawn as 0
-                data = (t, *[np.nan_to_num(pb.rewards[n][0], nan=0.0) for n in names])
-                gui.add_uplot(
-                    data,
-                    tuple(series),
-                    scales={"x": viser.uplot.Scale(time=False)},  # seconds, not dates
-                    aspect=1.3,
-                )
-                ends = [
-                    f"robot {k}: terminated at {pb.terminal_frame(k) / pb.fps:.2f} s "
-                    f"(frame {pb.terminal_frame(k)}): {pb.terminated[k]}"
-                    if pb.terminated[k]
-                    else f"robot {k}: ran {(pb.length[k] - 1) / pb.fps:.2f} s, not terminated"
-                    for k in range(pb.num_robots)
-                ]
-                gui.add_markdown("  \n".join(ends))
+            with gui.add_folder("Reward terms"):
+                for k in range(pb.num_robots):
+                    self._reward_plot(k)
+        if pb.num_robots > 1:  # a camera on all the robots, not one tracked robot
+            self.scene.camera_tracking_enabled = False
         self.scene.create_visualization_gui(camera_distance=4.0, camera_elevation=18.0)
+        if pb.num_robots > 1:
+            position, look_at = overview_camera(self._xpos, pb.offsets, self._root)
+
+            @self.server.on_client_connect
+            def _(client) -> None:  # after mjviser's own handler
+                client.camera.position, client.camera.look_at = position, look_at
+
+    def _reward_plot(self, k: int) -> None:
+        """Robot ``k``'s reward terms against time up to its last frame, with a red point at the
+        frame where its episode terminated."""
+        import viser
+
+        pb, gui = self.playback, self.server.gui
+        m = int(pb.length[k])
+        t = np.arange(m) / pb.fps
+        names = sorted(pb.rewards)
+        # frame 0 is the start state (no step yet): drawn as the first step's value
+        values = [pb.rewards[n][k, :m].copy() for n in names]
+        for v in values:
+            v[~np.isfinite(v)] = v[np.isfinite(v)][0] if np.isfinite(v).any() else 0.0
+        series = [viser.uplot.Series(label="t (s)")] + [
+            viser.uplot.Series(label=n, stroke=_colour(j), width=1.5) for j, n in enumerate(names)
+        ]
+        data = [t, *values]
+        end = pb.terminal_frame(k)
+        if end is not None:
+            low = float(min(v.min() for v in values))
+            series.append(
+                viser.uplot.Series(
+                    label=f"terminated (frame {end})",
+                    stroke=TERMINATED_STROKE,
+                    width=0,
+                    points={"show": True, "size": 11, "fill": TERMINATED_STROKE, "filter": (end,)},
+                )
+            )
+            data.append(np.full(m, low))
+        gui.add_markdown(
+            f"**robot {k}** (start frame {pb.ref_frame[k, 0]}): "
+            + (
+                f"terminated at {end / pb.fps:.2f} s (frame {end}): {pb.terminated[k]}"
+                if end is not None
+                else f"ran {(m - 1) / pb.fps:.2f} s, not terminated"
+            )
+        )
+        gui.add_uplot(
+            tuple(data),
+            tuple(series),
+            scales={"x": viser.uplot.Scale(time=False)},  # seconds, not dates
+            aspect=1.6,
+        )
 
     def _sync_play_button(self) -> None:
         button = getattr(self, "_play_button", None)

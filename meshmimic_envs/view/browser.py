@@ -1,17 +1,22 @@
 """A headless Chromium on a page, driven over the DevTools protocol: screenshots for the tests and
 the browser client that ``meshmimic view --record`` renders through.
 
-WebGL without a GPU runs on SwiftShader (``--use-angle=swiftshader --enable-unsafe-swiftshader``).
-The protocol is spoken with ``websockets`` (its sync client): one request at a time, which is all
-a screenshot needs.
+WebGL without a GPU runs on a software rasteriser: Mesa's llvmpipe through ANGLE's EGL backend
+(``--use-gl=angle --use-angle=gl-egl``) where Mesa's EGL is installed, else Chromium's own
+SwiftShader (``--use-angle=swiftshader``). llvmpipe draws the viewer's first frame with less than
+half of SwiftShader's CPU time (docs/benchmarks.md, "Viewer"). ``MESHMIMIC_VIEW_GL=swiftshader``
+(or ``llvmpipe``) picks one. The protocol is spoken with ``websockets`` (its sync client): one
+request at a time, which is all a screenshot needs.
 """
 
 from __future__ import annotations
 
 import base64
+import ctypes.util
 import io
 import itertools
 import json
+import os
 import shutil
 import subprocess
 import tempfile
@@ -23,12 +28,15 @@ import numpy as np
 
 from meshmimic_envs.errors import MeshMimicError
 
+
+class BrowserUnavailable(MeshMimicError):
+    """No Chromium to run, or it did not start."""
+
+
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_FLAGS = (
     "--headless",
     "--no-sandbox",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
     "--ignore-gpu-blocklist",
     "--no-first-run",
     "--no-default-browser-check",
@@ -39,11 +47,27 @@ CHROMIUM_FLAGS = (
     "--disable-renderer-backgrounding",
     "--disable-backgrounding-occluded-windows",
 )
-"""Flags for WebGL in a headless Chromium without a GPU, with timers that are not throttled."""
+"""Flags for a headless Chromium with timers that are not throttled (the WebGL backend's flags
+are :data:`GL_FLAGS`)."""
+
+GL_FLAGS: dict[str, tuple[str, ...]] = {
+    "llvmpipe": ("--use-gl=angle", "--use-angle=gl-egl"),
+    "swiftshader": ("--use-angle=swiftshader", "--enable-unsafe-swiftshader"),
+}
+"""WebGL without a GPU: Mesa's llvmpipe (ANGLE on Mesa's EGL) or Chromium's SwiftShader."""
 
 
-class BrowserUnavailable(MeshMimicError):
-    """No Chromium to run, or it did not start."""
+def software_gl() -> str:
+    """``"llvmpipe"`` where Mesa's EGL is installed, else ``"swiftshader"``; the environment
+    variable ``MESHMIMIC_VIEW_GL`` overrides (one of :data:`GL_FLAGS`)."""
+    choice = os.environ.get("MESHMIMIC_VIEW_GL", "")
+    if choice:
+        if choice not in GL_FLAGS:
+            raise BrowserUnavailable(
+                f"MESHMIMIC_VIEW_GL={choice!r} is not valid; valid choices: {', '.join(GL_FLAGS)}"
+            )
+        return choice
+    return "llvmpipe" if ctypes.util.find_library("EGL_mesa") else "swiftshader"
 
 
 def find_chromium() -> str:
@@ -60,17 +84,33 @@ def find_chromium() -> str:
 
 class HeadlessBrowser:
     """``HeadlessBrowser(url)`` opens ``url`` in a fresh headless Chromium profile; use it as a
-    context manager or call :meth:`close`."""
+    context manager or call :meth:`close`. ``url="about:blank"`` starts a browser that
+    :meth:`navigate` sends somewhere later (a browser that is already open when a page is
+    served). ``gl`` is the WebGL backend (:data:`GL_FLAGS`; default :func:`software_gl`)."""
 
-    def __init__(self, url: str, *, width: int = 1024, height: int = 768, timeout: float = 60.0):
+    def __init__(
+        self,
+        url: str,
+        *,
+        width: int = 1024,
+        height: int = 768,
+        timeout: float = 60.0,
+        gl: str | None = None,
+    ):
         from websockets.sync.client import connect
 
+        self.gl = gl or software_gl()
+        if self.gl not in GL_FLAGS:
+            raise BrowserUnavailable(
+                f"gl={self.gl!r} is not valid; valid choices: {', '.join(GL_FLAGS)}"
+            )
         self._profile = Path(tempfile.mkdtemp(prefix="meshmimic-chromium-"))
         self._log = open(self._profile / "chromium.log", "wb")  # noqa: SIM115 (closed in close())
         self.proc = subprocess.Popen(
             [
                 find_chromium(),
                 *CHROMIUM_FLAGS,
+                *GL_FLAGS[self.gl],
                 f"--window-size={width},{height}",
                 "--remote-debugging-port=0",
                 f"--user-data-dir={self._profile}",
@@ -112,6 +152,10 @@ class HeadlessBrowser:
             time.sleep(0.05)
         raise BrowserUnavailable("chromium shows no page")
 
+    def navigate(self, url: str) -> None:
+        """Open ``url`` in the page."""
+        self.call("Page.navigate", url=url)
+
     def call(self, method: str, **params) -> dict:
         """One DevTools command; its ``result``."""
         msg_id = next(self._ids)
@@ -132,7 +176,14 @@ class HeadlessBrowser:
         """The page as it is on screen, ``(H, W, 3)`` uint8 (also written to ``path`` as PNG)."""
         from PIL import Image
 
-        png = base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+        for attempt in range(50):
+            try:
+                png = base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+                break
+            except BrowserUnavailable as exc:  # between two documents while a page navigates
+                if "active page" not in str(exc) or attempt == 49:
+                    raise
+                time.sleep(0.1)
         if path is not None:
             Path(path).write_bytes(png)
         return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))

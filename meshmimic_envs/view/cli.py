@@ -20,49 +20,60 @@ def _starts(text: str) -> list[int]:
         ) from None
 
 
-def _require_viewer() -> None:
+def _require_viewer(modules=("viser", "mjviser")) -> None:
+    import importlib.util
+
     from meshmimic_envs.errors import MeshMimicError
 
-    try:
-        import mjviser  # noqa: F401
-        import viser  # noqa: F401
-    except ModuleNotFoundError as exc:
-        raise MeshMimicError(
-            f"meshmimic view needs the viewer extra ({exc.name} is missing): "
-            "pip install 'meshmimic-envs[view]'"
-        ) from None
+    for name in modules:
+        if importlib.util.find_spec(name) is None:
+            raise MeshMimicError(
+                f"meshmimic view needs the viewer extra ({name} is missing): "
+                "pip install 'meshmimic-envs[view]'"
+            )
+
+
+def _since_start() -> str:
+    return f"{time.perf_counter() - T0:.1f} s after start"
 
 
 def _view(args) -> int:
-    _require_viewer()
-    from meshmimic_envs.scenes import load_scene
-    from meshmimic_envs.view.app import ViewApp
-    from meshmimic_envs.view.playback import load_human_async, scene_playback
-
+    offscreen = bool(args.record) and args.record_via == "mujoco"
+    _require_viewer(("fast_simplification",) if offscreen else ("viser", "mjviser"))
     starts = _starts(args.start)
-    if args.policy:
-        from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
+    if not args.policy and not args.scene:
+        from meshmimic_envs.errors import InvalidConfig
 
-        bundle = load_policy_source(args.policy)
-        scene = load_scene(args.scene or bundle.metadata.clip_id)
-        playback = rollout_playback(
-            bundle, scene=scene.name, starts=starts, seconds=args.seconds, spacing=args.spacing
+        raise InvalidConfig("view: name a scene (e.g. `meshmimic view CB2`) or give --policy")
+    server = None
+    if not offscreen:
+        # serve the page first: the browser loads viser's client while the world is built
+        from meshmimic_envs.view.app import start_server
+
+        server = start_server(args.host, args.port)
+        url = f"http://{server.get_host()}:{server.get_port()}/"
+        if not args.record:
+            print(
+                f"meshmimic view: serving {url} ({_since_start()}); building the scene", flush=True
+            )
+    try:
+        playback, scene = _playback(args, starts)
+        if offscreen:
+            return _record_offscreen(args, playback, scene)
+        from meshmimic_envs.view.app import ViewApp
+        from meshmimic_envs.view.playback import load_human_async
+
+        app = ViewApp(
+            playback,
+            server=server,
+            playing=not args.paused and not args.record,
+            speed=args.speed,
+            human_offset=tuple(args.human_offset),
         )
-    else:
-        if not args.scene:
-            from meshmimic_envs.errors import InvalidConfig
-
-            raise InvalidConfig("view: name a scene (e.g. `meshmimic view CB2`) or give --policy")
-        scene = load_scene(args.scene)
-        playback = scene_playback(scene, starts=starts, spacing=args.spacing)
-    app = ViewApp(
-        playback,
-        host=args.host,
-        port=args.port,
-        playing=not args.paused and not args.record,
-        speed=args.speed,
-        human_offset=tuple(args.human_offset),
-    )
+    except BaseException:
+        if server is not None:
+            server.stop()
+        raise
     if not args.no_human:
         load_human_async(playback, scene, on_ready=app.show_human).join(
             None if args.record else 0.0
@@ -70,17 +81,24 @@ def _view(args) -> int:
     if args.record:
         from meshmimic_envs.view.record import record
 
-        stats = record(app, args.record, width=args.width, height=args.height, stride=args.stride)
+        stats = record(
+            app,
+            args.record,
+            via="browser",
+            width=args.width,
+            height=args.height,
+            stride=args.stride,
+        )
         app.close()
         print(
             f"{args.record}: {stats['frames']} frames in {stats['seconds']} s "
-            f"({stats['s_per_frame']} s a frame)"
+            f"({stats['s_per_frame']} s a frame, {stats['via']})"
         )
         return 0
     print(
         f"meshmimic view: {playback.title}, {playback.num_robots} robot(s), "
-        f"{playback.num_frames} frames at {playback.fps:g} Hz; serving {app.url} "
-        f"(ready {time.perf_counter() - T0:.1f} s after start; Ctrl+C to quit)",
+        f"{playback.num_frames} frames at {playback.fps:g} Hz; scene sent to {app.url} "
+        f"({_since_start()}; Ctrl+C to quit)",
         flush=True,
     )
     try:
@@ -90,6 +108,49 @@ def _view(args) -> int:
         pass
     finally:
         app.close()
+    return 0
+
+
+def _playback(args, starts):
+    from meshmimic_envs.scenes import load_scene
+    from meshmimic_envs.view.playback import scene_playback
+
+    if args.policy:
+        from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
+
+        bundle = load_policy_source(args.policy)
+        scene = load_scene(args.scene or bundle.metadata.clip_id)
+        playback = rollout_playback(
+            bundle, scene=scene.name, starts=starts, seconds=args.seconds, spacing=args.spacing
+        )
+    else:
+        scene = load_scene(args.scene)
+        playback = scene_playback(scene, starts=starts, spacing=args.spacing)
+    return playback, scene
+
+
+def _record_offscreen(args, playback, scene) -> int:
+    from meshmimic_envs.view.playback import human_track
+    from meshmimic_envs.view.record import record
+
+    if not args.no_human:
+        try:
+            playback.human = human_track(scene, scene.clip.num_frames, float(scene.clip.fps))
+        except Exception as exc:  # a missing capture file must not stop the video
+            print(f"meshmimic view: no human motion for {scene.name}: {exc}", flush=True)
+    stats = record(
+        playback,
+        args.record,
+        via="mujoco",
+        width=args.width,
+        height=args.height,
+        stride=args.stride,
+        human_offset=tuple(args.human_offset),
+    )
+    print(
+        f"{args.record}: {stats['frames']} frames in {stats['seconds']} s "
+        f"({stats['s_per_frame']} s a frame, {stats['via']})"
+    )
     return 0
 
 
@@ -113,7 +174,12 @@ def register(sub) -> None:
         help="start frame(s), comma-separated: one robot each, side by side (default 0)",
     )
     p.add_argument("--seconds", type=float, default=None, help="rollout length (default: clip)")
-    p.add_argument("--spacing", type=float, default=1.2, help="metres between robots (along y)")
+    p.add_argument(
+        "--spacing",
+        type=float,
+        default=None,
+        help="metres between robots side by side (default: the terrain's width + 0.5, >= 1.2)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default localhost)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free port)")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (1: the clip's rate)")
@@ -130,7 +196,14 @@ def register(sub) -> None:
     p.add_argument(
         "--record",
         metavar="OUT.mp4",
-        help="render the timeline through a headless Chromium into an mp4 and exit",
+        help="render the timeline into an mp4 and exit (see --record-via)",
+    )
+    p.add_argument(
+        "--record-via",
+        choices=("mujoco", "browser"),
+        default="mujoco",
+        help="--record's renderer: MuJoCo's offscreen renderer (default, fast) or the viewer's "
+        "page in a headless Chromium (its exact picture with labels, seconds a frame)",
     )
     p.add_argument("--width", type=int, default=640, help="--record width (pixels)")
     p.add_argument("--height", type=int, default=480, help="--record height (pixels)")

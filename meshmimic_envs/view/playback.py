@@ -181,10 +181,46 @@ def world_model(scene, *, lite: bool = True) -> mujoco.MjModel:
     return compose_scene(scene.terrain, robot_spec=robot).compile()
 
 
-def side_by_side(n: int, spacing: float) -> np.ndarray:
-    """``(n, 3)`` offsets: robot k shifted ``k * spacing`` metres along +y, centred on robot 0."""
+def lateral_axis(clip) -> int:
+    """The world axis (0: x, 1: y) across the clip's motion: robots are drawn side by side along
+    it, so that they do not walk into each other's copy of the terrain."""
+    pelvis = clip.body_index("pelvis") if "pelvis" in clip.body_names else 0
+    travel = np.abs(clip.body_pos_w[-1, pelvis, :2] - clip.body_pos_w[0, pelvis, :2])
+    return 0 if travel[1] > travel[0] else 1
+
+
+def terrain_width(model: mujoco.MjModel, axis: int = 1) -> float:
+    """The terrain solids' extent along ``axis`` in metres (0 for a floor alone): the
+    world-fixed geoms other than planes, from their bounding boxes."""
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    lo, hi = np.inf, -np.inf
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != 0 or model.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+            continue
+        centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+        pts = data.geom_xpos[g] + (centre + corners * half) @ data.geom_xmat[g].reshape(3, 3).T
+        lo, hi = min(lo, pts[:, axis].min()), max(hi, pts[:, axis].max())
+    return float(hi - lo) if hi > lo else 0.0
+
+
+MIN_SPACING = 1.2
+"""Metres between robots drawn side by side, at least (a G1 is about 0.5 m wide)."""
+
+
+def auto_spacing(model: mujoco.MjModel, axis: int = 1) -> float:
+    """Metres between robots drawn side by side: the terrain's width plus 0.5 m, so that each
+    robot's copy of the terrain stands clear of its neighbour's, and at least
+    :data:`MIN_SPACING`."""
+    return max(MIN_SPACING, round(terrain_width(model, axis) + 0.5, 2))
+
+
+def side_by_side(n: int, spacing: float, axis: int = 1) -> np.ndarray:
+    """``(n, 3)`` offsets: robot k shifted ``k * spacing`` metres along ``axis`` (+y by
+    default), robot 0 where it is."""
     offsets = np.zeros((n, 3))
-    offsets[:, 1] = spacing * np.arange(n)
+    offsets[:, axis] = spacing * np.arange(n)
     return offsets
 
 
@@ -200,10 +236,15 @@ def check_starts(starts: list[int], num_frames: int, where: str = "--start") -> 
 
 
 def scene_playback(
-    scene, *, starts: list[int] = (0,), spacing: float = 1.2, model: mujoco.MjModel | None = None
+    scene,
+    *,
+    starts: list[int] = (0,),
+    spacing: float | None = None,
+    model: mujoco.MjModel | None = None,
 ) -> Playback:
     """The scene's reference clip, posed kinematically, once per start frame (robot k plays the
-    clip from ``starts[k]`` and holds its last frame)."""
+    clip from ``starts[k]`` and holds its last frame), drawn ``spacing`` m apart along y
+    (default :func:`auto_spacing`)."""
     from meshmimic_envs.clips import qpos_from_clip
 
     clip = scene.clip
@@ -212,15 +253,19 @@ def scene_playback(
     length = np.array([clip.num_frames - s for s in starts])
     steps = np.arange(int(length.max()))
     ref = np.minimum(np.array(starts)[:, None] + steps[None], clip.num_frames - 1)
+    model = model if model is not None else world_model(scene)
+    axis = lateral_axis(clip)
+    if spacing is None:
+        spacing = auto_spacing(model, axis)
     return Playback(
-        model=model if model is not None else world_model(scene),
+        model=model,
         fps=float(clip.fps),
         qpos=q[ref],
         length=length,
         ref_frame=ref,
         contacts=np.asarray(clip.contacts, dtype=bool),
         contact_names=tuple(clip.contact_names),
-        offsets=side_by_side(len(starts), spacing if len(starts) > 1 else 0.0),
+        offsets=side_by_side(len(starts), spacing if len(starts) > 1 else 0.0, axis),
         title=f"{scene.name}: reference clip",
         scene_folder=scene.folder,
     )
