@@ -1,26 +1,36 @@
-"""``meshmimic view``: time to the first frame on screen, playback rate, and ``--record`` against
-the MuJoCo offscreen path, measured side by side.
+"""``meshmimic view``: time to the first frame on screen, playback rate, and ``--record``'s two
+renderers against the old offscreen path, measured side by side.
 
-    OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/view.py [--scene CB2] [--frames 12]
+    OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/view.py [--scene CB2] [--rounds 3]
+        [--baseline DIR]   # an older checkout (e.g. `git archive <commit> | tar -x -C DIR`)
 
 1. **First frame.** ``python -m meshmimic_envs.cli view SCENE --paused --port P`` starts as a
-   subprocess; the clock starts just before it. "scene served" is when it prints its URL (the
-   world is built and its first frame sent to the server); a headless Chromium (SwiftShader
-   WebGL) then opens the page and is screenshot until the robot and the terrain are on screen
-   (the test's pixel check): "first frame on screen". Repeated ``--rounds`` times (medians). The
-   CPU seconds the viewer (and Chromium's processes) used until then are read from ``/proc``: on
-   a loaded machine they say what a quiet one would need, where wall time does not.
-2. **Playback rate.** An in-process viewer at 1x with a Chromium client connected: timeline frames
-   advanced per wall-clock second over 3 s (less than the clip), against the clip's rate.
-3. **Record.** The same clip frames, alternated: the viewer's browser render (viser
-   ``get_render`` from the Chromium client) against today's offscreen path (``render_mode=
-   "rgb_array"`` of the env: ``mujoco.Renderer``, shadows and reflections off, the ghost added),
-   at the same size. Medians of the seconds a frame.
+   subprocess; the clock starts just before it. Its first "serving" line is when the page can be
+   loaded (this version serves the page before it builds the world; an older one only once the
+   scene was sent). A headless Chromium then loads the page and is watched until a screenshot
+   shows the robot and the terrain (the test's pixel check): "first frame on screen". The page
+   counts its own WebGL draw calls per animation frame (a script added before the page loads), and
+   a screenshot is taken only after a frame with at least 20 draw calls, so that screenshots (each
+   of which draws the page again) do not slow the draw they wait for. Modes, alternated each round:
+   ``new, open browser`` (Chromium started with the command, on ``about:blank``, sent to the URL
+   when it is printed: a user's browser that is already open), ``new, cold browser`` (Chromium
+   started when the URL is printed) and, with ``--baseline``, ``old`` (the older checkout, its
+   browser started cold on SwiftShader, as the old benchmark did). CPU seconds of the viewer and of
+   Chromium's processes until then come from ``/proc``: on a loaded machine they say what a quiet
+   one needs, where wall time does not.
+2. **Playback rate.** An in-process viewer at 1x with a Chromium client: timeline frames advanced
+   per wall-clock second (the server's update rate), and animation frames with draw calls the
+   browser rendered per second, over 3 s, against the clip's rate.
+3. **Record.** The same clip frames, alternated: ``--record``'s MuJoCo offscreen renderer
+   (:class:`OffscreenView`, the default), its browser renderer (viser ``get_render`` from a
+   Chromium client) and the old offscreen path (``env.render()``, ``mujoco.Renderer`` of the env
+   with the full meshes, the ghost added), at the same size. Medians of the seconds a frame.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import socket
 import statistics
@@ -33,6 +43,27 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
+
+DRAW_COUNTER = r"""
+(() => {
+  const mm = window.__mm = {frames: [], draws: 0};
+  for (const C of [WebGLRenderingContext, WebGL2RenderingContext]) {
+    const calls = ['drawElements', 'drawArrays', 'drawElementsInstanced', 'drawArraysInstanced'];
+    for (const f of calls) {
+      const o = C.prototype[f];
+      if (o) C.prototype[f] = function (...a) { mm.draws++; return o.apply(this, a); };
+    }
+  }
+  const raf = window.requestAnimationFrame.bind(window);
+  let last = 0;
+  window.requestAnimationFrame = cb => raf(t => {
+    cb(t);
+    if (mm.draws > last) mm.frames.push([performance.now(), mm.draws - last]);
+    last = mm.draws;
+  });
+})()
+"""
+"""Counts the page's WebGL draw calls per animation frame in ``window.__mm.frames``."""
 
 
 def _free_port() -> int:
@@ -65,100 +96,137 @@ def _drawn(image) -> bool:
     return drawn(image)
 
 
-def first_frame(scene: str, timeout: float = 180.0) -> dict:
+def _frames(browser) -> list:
+    try:
+        return json.loads(browser.evaluate("JSON.stringify((window.__mm || {}).frames || [])"))
+    except Exception:  # between two documents while the page navigates
+        return []
+
+
+def wait_drawn(browser, t0: float, timeout: float) -> float:
+    """Seconds from ``t0`` until a screenshot shows the robot and the terrain (NaN: never)."""
+    seen, last_shot = 0, time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        frames = _frames(browser)
+        big = sum(1 for _, n in frames if n >= 20)
+        if big > seen or time.perf_counter() - last_shot > 3.0:  # a new frame, or now and then
+            seen, last_shot = big, time.perf_counter()
+            if _drawn(browser.screenshot()):
+                return time.perf_counter() - t0
+        time.sleep(0.05)
+    return float("nan")
+
+
+def open_browser(gl: str | None = None, **size):
+    """A headless Chromium on ``about:blank`` that counts draw calls in every page it opens."""
     from meshmimic_envs.view.browser import HeadlessBrowser
 
+    browser = HeadlessBrowser("about:blank", gl=gl, **size)
+    browser.call("Page.enable")
+    browser.call("Page.addScriptToEvaluateOnNewDocument", source=DRAW_COUNTER)
+    return browser
+
+
+def first_frame(scene: str, mode: str, baseline: Path | None, timeout: float = 240.0) -> dict:
     port = _free_port()
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    t0 = time.perf_counter()
+    root = baseline if mode == "old" else REPO
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    gl = "swiftshader" if mode == "old" else None
     cmd = [sys.executable, "-m", "meshmimic_envs.cli", "view", scene, "--paused"]
+    browser = None
+    t0 = time.perf_counter()
     proc = subprocess.Popen(
         [*cmd, "--port", str(port)],
         env=env,
+        cwd=root,
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
     )
     try:
+        if mode == "new, open browser":
+            browser = open_browser(gl, width=900, height=600)
         url = f"http://127.0.0.1:{port}/"
-        for line in proc.stdout:  # "meshmimic view: ... serving URL": the scene is sent
+        for line in proc.stdout:  # the first "serving" line: the page can be loaded
             if "serving" in line:
                 break
         else:
             raise RuntimeError("the viewer did not start")
-        ready = time.perf_counter() - t0
-        served_cpu = _cpu_seconds(proc.pid)
-        shown, shown_cpu = float("nan"), float("nan")
-        with HeadlessBrowser(url, width=900, height=600) as browser:
-            while time.perf_counter() - t0 < timeout:
-                image = browser.screenshot()
-                if _drawn(image):
-                    shown = time.perf_counter() - t0
-                    shown_cpu = _cpu_seconds(proc.pid) + _cpu_seconds(browser.proc.pid)
-                    break
-                time.sleep(0.1)
-            else:  # keep the last picture of a page that never drew
-                from PIL import Image
-
-                Image.fromarray(image).save(f"view_first_frame_timeout_{port}.png")
+        served = time.perf_counter() - t0
+        if browser is None:
+            browser = open_browser(gl, width=900, height=600)
+        browser.navigate(url)
+        shown = wait_drawn(browser, t0, timeout)
+        viewer_cpu = _cpu_seconds(proc.pid)
+        browser_cpu = _cpu_seconds(browser.proc.pid)
     finally:
+        if browser is not None:
+            browser.close()
         proc.terminate()
         proc.wait(timeout=30)
     return {
-        "scene_served_s": ready,
+        "served_s": served,
         "first_frame_s": shown,
-        "served_cpu_s": served_cpu,
-        "first_frame_cpu_s": shown_cpu,
+        "viewer_cpu_s": viewer_cpu,
+        "browser_cpu_s": browser_cpu,
     }
 
 
-def playback_rate(app, seconds: float = 3.0) -> float:
-    """Timeline frames a wall second at 1x, over less than the clip (no wrap-around)."""
+def playback_rate(app, browser, seconds: float = 3.0) -> tuple[float, float]:
+    """(timeline frames a wall second at 1x, frames the browser drew a second), over less
+    than the clip (no wrap-around)."""
     seconds = min(seconds, 0.8 * app.playback.num_frames / app.playback.fps)
     app.loop = False
     app.set_frame(0)
+    time.sleep(1.0)
     app.play(1.0)
-    f0, t0 = app.frame, time.perf_counter()
+    f0, t0, d0 = app.frame, time.perf_counter(), len(_frames(browser))
     time.sleep(seconds)
-    f1, t1 = app.frame, time.perf_counter()
+    f1, t1, d1 = app.frame, time.perf_counter(), len(_frames(browser))
     app.pause()
-    return (f1 - f0) / (t1 - t0)
+    return (f1 - f0) / (t1 - t0), (d1 - d0) / (t1 - t0)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="CB2")
-    ap.add_argument("--frames", type=int, default=12, help="frames per record path")
+    ap.add_argument("--frames", type=int, default=8, help="frames per record path")
     ap.add_argument("--rounds", type=int, default=3, help="first-frame rounds")
+    ap.add_argument("--baseline", type=Path, default=None, help="an older checkout to compare")
     ap.add_argument("--first-frame-only", action="store_true", help="skip playback and record")
+    ap.add_argument("--skip-first-frame", action="store_true", help="only playback and record")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     args = ap.parse_args()
+
+    print(f"load: {os.getloadavg()} on {os.cpu_count()} cores", flush=True)
+    modes = ["new, open browser", "new, cold browser"] + (["old"] if args.baseline else [])
+    rows: dict[str, list[dict]] = {m: [] for m in modes}
+    for _ in range(0 if args.skip_first_frame else args.rounds):
+        for mode in modes:
+            rows[mode].append(first_frame(args.scene, mode, args.baseline))
+            print(mode, {k: round(v, 2) for k, v in rows[mode][-1].items()}, flush=True)
+    if rows[modes[0]]:
+        print(f"\nfirst frame, {args.scene}, medians of {args.rounds}; load {os.getloadavg()}")
+        print("| mode | page served | first frame on screen | CPU viewer | CPU Chromium |")
+        print("|---|---|---|---|---|")
+        for mode in modes:
+            med = {k: statistics.median(r[k] for r in rows[mode]) for k in rows[mode][0]}
+            print(
+                f"| {mode} | {med['served_s']:.1f} s | {med['first_frame_s']:.1f} s | "
+                f"{med['viewer_cpu_s']:.1f} s | {med['browser_cpu_s']:.1f} s |"
+            )
+    if args.first_frame_only:
+        return 0
 
     import gymnasium as gym
 
     import meshmimic_envs  # noqa: F401
     from meshmimic_envs.scenes import load_scene
     from meshmimic_envs.view.app import ViewApp
-    from meshmimic_envs.view.browser import HeadlessBrowser
+    from meshmimic_envs.view.offscreen import OffscreenView
     from meshmimic_envs.view.playback import scene_playback
 
-    print(f"load: {os.getloadavg()} on {os.cpu_count()} cores", flush=True)
-    rows = []
-    for _ in range(args.rounds):
-        rows.append(first_frame(args.scene))
-        print({k: round(v, 2) for k, v in rows[-1].items()}, flush=True)
-    ready = statistics.median(r["scene_served_s"] for r in rows)
-    shown = statistics.median(r["first_frame_s"] for r in rows)  # NaN: a page that never drew
-    served_cpu = statistics.median(r["served_cpu_s"] for r in rows)
-    shown_cpu = statistics.median(r["first_frame_cpu_s"] for r in rows)
-
-    if args.first_frame_only:
-        print(f"| scene served | {ready:.1f} s | first frame | {shown:.1f} s |")
-        print(
-            f"| CPU until served | {served_cpu:.1f} s | CPU until first frame | {shown_cpu:.1f} s |"
-        )
-        return 0
     scene = load_scene(args.scene)
     app = ViewApp(scene_playback(scene), port=0, playing=False)
     env = gym.make(
@@ -170,41 +238,50 @@ def main() -> int:
     )
     env.reset(seed=0)
     base = env.unwrapped
+    offscreen = OffscreenView(scene_playback(scene), width=args.width, height=args.height)
     picks = np.linspace(0, scene.clip.num_frames - 1, args.frames).astype(int)
-    browser_s, mujoco_s = [], []
+    times: dict[str, list[float]] = {"mujoco": [], "browser": [], "env.render": []}
     try:
-        with HeadlessBrowser(app.url, width=args.width + 40, height=args.height + 200):
+        with open_browser(width=args.width + 40, height=args.height + 200) as b:
+            b.navigate(app.url)
             app.wait_for_client(120)
-            rate = playback_rate(app)
+            wait_drawn(b, time.perf_counter(), 240)
+            rate, drawn_rate = playback_rate(app, b)
             client = next(iter(app.server.get_clients().values()))
             client.get_render(args.height, args.width, timeout=300)  # warm: the scene is loaded
             env.render()  # warm: the GL context and the renderer
+            offscreen.render(0)
             for f in picks:
+                t = time.perf_counter()
+                offscreen.render(int(f))
+                times["mujoco"].append(time.perf_counter() - t)
                 t = time.perf_counter()
                 app.set_frame(int(f))
                 client.get_render(args.height, args.width, timeout=300)
-                browser_s.append(time.perf_counter() - t)
+                times["browser"].append(time.perf_counter() - t)
                 t = time.perf_counter()
                 base.set_reference_state(int(f))
                 env.render()
-                mujoco_s.append(time.perf_counter() - t)
+                times["env.render"].append(time.perf_counter() - t)
     finally:
         app.close()
         env.close()
-    b, m = statistics.median(browser_s), statistics.median(mujoco_s)
+        offscreen.close()
+    med = {k: statistics.median(v) for k, v in times.items()}
     print(f"\nload after: {os.getloadavg()}")
     print("| measure | value |")
     print("|---|---|")
-    print(
-        f"| `meshmimic view {args.scene}`: scene served (median of {args.rounds}) | {ready:.1f} s |"
-    )
-    print(f"| first frame on screen in headless Chromium | {shown:.1f} s |")
-    print(f"| CPU time until served (viewer) | {served_cpu:.1f} s |")
-    print(f"| CPU time until the first frame (viewer + Chromium) | {shown_cpu:.1f} s |")
-    print(f"| playback at 1x | {rate:.1f} frames/s (clip: {scene.clip.fps:g}) |")
-    print(f"| record, browser render {args.width}x{args.height} | {b:.2f} s a frame |")
-    print(f"| record, MuJoCo offscreen (env render) | {m:.2f} s a frame |")
-    print(f"| offscreen / browser | {m / b:.2f}x |")
+    clip_fps = f"{scene.clip.fps:g}"
+    print(f"| playback at 1x: timeline frames a second (server) | {rate:.1f} (clip: {clip_fps}) |")
+    print(f"| playback at 1x: frames the browser drew a second | {drawn_rate:.1f} |")
+    for k, label in (
+        ("mujoco", "--record (MuJoCo offscreen, the default)"),
+        ("browser", "--record-via browser (get_render)"),
+        ("env.render", "old offscreen path (env.render(), full meshes)"),
+    ):
+        print(f"| {label}, {args.width}x{args.height} | {med[k]:.3f} s a frame |")
+    print(f"| browser / MuJoCo offscreen | {med['browser'] / med['mujoco']:.1f}x |")
+    print(f"| env.render / MuJoCo offscreen | {med['env.render'] / med['mujoco']:.1f}x |")
     return 0
 
 

@@ -69,11 +69,23 @@ def test_human_motion_is_resampled_to_the_clip_frames(cb2):
     assert h.positions[-1, pelvis, 2] - h.positions[0, pelvis, 2] > 0.3
 
 
+def test_robots_stand_clear_of_each_others_terrain(cb2):
+    from meshmimic_envs.view.playback import lateral_axis, terrain_width
+
+    pb = scene_playback(cb2, starts=[0, 100, 200])
+    axis = lateral_axis(cb2.clip)  # CB2 climbs along x: the robots stand side by side along y
+    assert axis == 1
+    width = terrain_width(pb.model, axis)
+    assert 0.3 < width < 5.0
+    np.testing.assert_allclose(np.diff(pb.offsets[:, axis]), max(1.2, round(width + 0.5, 2)))
+    assert not pb.offsets[:, 1 - axis].any()
+
+
 def test_rollout_of_the_walk1_bundle_records_rewards_and_ghost():
     from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
 
     bundle = load_policy_source(WALK1_BUNDLE)
-    pb = rollout_playback(bundle, starts=[50, 150], seconds=0.4)
+    pb = rollout_playback(bundle, starts=[50, 150], seconds=0.4)  # both in one batched env
     assert pb.num_robots == 2 and pb.num_frames == 21  # 20 steps at 50 Hz after the start state
     assert list(pb.ref_frame[:, 0]) == [50, 150] and list(pb.ref_frame[:, -1]) == [70, 170]
     assert pb.terminated == [None, None]  # the trained policy walks
@@ -83,6 +95,23 @@ def test_rollout_of_the_walk1_bundle_records_rewards_and_ghost():
     assert len(pb.rewards) >= 5, sorted(pb.rewards)
     r = np.stack(list(pb.rewards.values()))
     assert np.isnan(r[:, :, 0]).all() and np.isfinite(r[:, :, 1:]).all()
+
+
+def test_batched_rollouts_end_each_robot_on_its_own(tmp_path):
+    """Robots of one batch that end at different steps: each is recorded up to its own end and
+    the ones still running go on (robot 1 runs out of clip after 20 steps, robot 0 does not)."""
+    from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
+
+    bundle = load_policy_source(WALK1_BUNDLE)
+    last = load_scene("Walk1").clip.num_frames - 1
+    pb = rollout_playback(bundle, starts=[300, last - 20], seconds=0.8)
+    assert list(pb.length) == [41, 21] and pb.num_frames == 41
+    assert pb.ref_frame[1, 20] == last and (pb.ref_frame[1, 20:] == last).all()  # held
+    np.testing.assert_array_equal(
+        pb.qpos[1, 21:], np.broadcast_to(pb.qpos[1, 20], (20, pb.model.nq))
+    )
+    r = np.stack(list(pb.rewards.values()))  # (terms, N, T)
+    assert np.isfinite(r[:, 0, 1:]).all() and np.isnan(r[:, 1, 21:]).all()
 
 
 def test_policy_that_is_neither_bundle_nor_run_is_refused(tmp_path):
@@ -187,6 +216,50 @@ def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
             fraction = changed(second)
             assert fraction > 0.01, f"scrubbing changed {fraction:.2%} of the pixels"
             assert _drawn(second)
+    finally:
+        app.close()
+
+
+def _robot_blobs(image: np.ndarray, min_pixels: int = 150) -> int:
+    """Separate steel-blue figures in the 3D view (limbs joined by a small dilation)."""
+    from scipy import ndimage
+
+    robot, _ = _masks(image)
+    labels, n = ndimage.label(ndimage.binary_dilation(robot, iterations=3))
+    sizes = ndimage.sum(robot, labels, index=np.arange(1, n + 1))
+    return int((sizes >= min_pixels).sum())
+
+
+def test_browser_view_shows_several_robots_and_their_reward_plots(cb2, chromium):
+    """Three robots from start frames 0, 100 and 200 side by side, all on screen at once (three
+    separate steel-blue figures in one screenshot), and one reward plot per robot, the third
+    marking the frame where its episode terminated."""
+    from meshmimic_envs.view.app import ViewApp
+    from meshmimic_envs.view.browser import HeadlessBrowser
+
+    pb = scene_playback(cb2, starts=[0, 100, 200])
+    t = np.arange(pb.num_frames) / pb.fps
+    valid = np.arange(pb.num_frames)[None] < pb.length[:, None]  # (3, T)
+    # known reward curves; robot 2 (26 frames: clip frames 200..225) "terminated" at its end
+    pb.rewards = {
+        "anchor_pos_error_exp": np.where(valid, np.exp(-t)[None], np.nan),
+        "action_rate_l2": np.where(valid, -0.01, np.nan),
+    }
+    pb.terminated = [None, None, "bad_anchor_pos_z"]
+    app = ViewApp(pb, port=0, playing=False)
+    try:  # wide enough for the row of robots beside the control panel
+        with HeadlessBrowser(app.url, width=1280, height=720) as browser:
+            assert app.wait_for_client(90)
+            image = _wait_for(browser, lambda im: _robot_blobs(im) >= 3, 150, "view_three")
+            assert _robot_blobs(image) == 3, f"{_robot_blobs(image)} robots on screen, not 3"
+            assert _drawn(image)
+            end = time.monotonic() + 60
+            while browser.evaluate("document.querySelectorAll('.uplot').length") < 3:
+                assert time.monotonic() < end, "fewer than 3 reward plots on the page"
+                time.sleep(0.5)
+            text = browser.evaluate("document.body.innerText")
+            assert "terminated (frame 25)" in text, "no termination mark in robot 2's plot"
+            assert "robot 2 (start frame 200): terminated at 0.50 s (frame 25)" in text
     finally:
         app.close()
 
