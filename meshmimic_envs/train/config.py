@@ -12,24 +12,21 @@ early stopping).
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from meshmimic_envs.envs.config import TrackingCfg, resolve_cfg
+from meshmimic_envs.envs.registration import ENTRY_POINT, parse_env_id
+from meshmimic_envs.envs.registration import env_id as scene_env_id
 from meshmimic_envs.errors import InvalidConfig
 
 Algo = Literal["ppo", "sac", "td3", "tqc", "recurrentppo"]
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3", "tqc", "recurrentppo")
 ON_POLICY: tuple[str, ...] = ("ppo", "recurrentppo")
-
-
-def env_id_for(scene: str, *, state_estimation: bool = True) -> str:
-    """The registered Gymnasium id of a scene (:func:`meshmimic_envs.envs.registration.env_id`)."""
-    from meshmimic_envs.envs.registration import env_id
-
-    return env_id(scene, state_estimation=state_estimation)
 
 
 @dataclass(kw_only=True)
@@ -279,8 +276,6 @@ def migrate_env_id(cfg: TrainCfg) -> None:
         "MeshMimic-"
     ):
         return
-    from meshmimic_envs.envs.registration import parse_env_id
-
     try:
         parsed = parse_env_id(cfg.env_id)
     except InvalidConfig:
@@ -293,27 +288,24 @@ def migrate_env_id(cfg: TrainCfg) -> None:
 _ENV_ONLY_KWARGS = ("render_mode", "width", "height")
 
 
+def env_ids_of(cfg: TrainCfg) -> list[str]:
+    """The Gymnasium ids ``cfg`` trains on: its ``env_id``, or one per scene; imports
+    ``cfg.imports`` first (they may register the ids)."""
+    for module in cfg.imports:
+        importlib.import_module(module)
+    if cfg.env_id:
+        return [cfg.env_id]
+    return [scene_env_id(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
+
+
 def resolved_env_cfgs(cfg: TrainCfg):
     """The resolved :class:`~meshmimic_envs.envs.config.TrackingCfg` of each env of ``cfg`` (one
     per scene; several for multi-clip), exactly as ``gymnasium.make`` of its id and ``env_kwargs``
     builds it; None when ``env_id`` is not a MeshMimic env (a custom test env)."""
-    import importlib
-
     import gymnasium as gym
 
-    import meshmimic_envs  # noqa: F401  (registers the ids)
-    from meshmimic_envs.envs.config import resolve_cfg
-    from meshmimic_envs.envs.registration import ENTRY_POINT
-
-    for module in cfg.imports:  # they may register the ids (as in make_single_env)
-        importlib.import_module(module)
-    ids = (
-        [cfg.env_id]
-        if cfg.env_id
-        else [env_id_for(s, state_estimation=cfg.state_estimation) for s in cfg.scenes]
-    )
     out = []
-    for id_ in ids:
+    for id_ in env_ids_of(cfg):
         name = str(id_).removeprefix("meshmimic_envs:")
         if name not in gym.registry:
             if name.startswith("MeshMimic-"):
@@ -350,7 +342,6 @@ def run_env_cfgs(record: dict[str, Any], *, where: str = "config.json"):
     Raises:
         InvalidConfig: a malformed record.
     """
-    from meshmimic_envs.envs.config import TrackingCfg
 
     if not isinstance(record, dict):
         raise InvalidConfig(f"{where}: expected a run record object")

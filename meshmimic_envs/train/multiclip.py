@@ -154,7 +154,7 @@ def batched_multi_scene_env(cfg, extra_kwargs: dict | None = None):
 
     import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
     from meshmimic_envs.envs.registration import VECTOR_ENTRY_POINT
-    from meshmimic_envs.train.config import env_id_for
+    from meshmimic_envs.envs.registration import env_id as env_id_for
 
     kwargs = []
     for scene in cfg.scenes:

@@ -179,8 +179,9 @@ def row_from_trial(
 ) -> dict[str, Any]:
     """A results row of one trained run (``config.json``, ``monitor.csv``) and its
     :func:`~meshmimic_envs.train.evaluate.evaluate` result (with ``random_starts``)."""
+    from meshmimic_envs.envs.registration import env_id as env_id_for
     from meshmimic_envs.train.bench import final_stats
-    from meshmimic_envs.train.config import env_id_for, load_train_cfg
+    from meshmimic_envs.train.config import load_train_cfg
     from meshmimic_envs.train.curves import read_monitor
 
     run = Path(run_dir)
