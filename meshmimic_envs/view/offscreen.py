@@ -2,8 +2,8 @@
 default path.
 
 Without a GPU, MuJoCo's OpenGL renderer (EGL on Mesa's llvmpipe here) draws a 640x480 frame of the
-viewer's world in tens of milliseconds, where the browser's WebGL client, rendering in a headless
-Chromium and sending the frame back, takes seconds (docs/benchmarks.md, "Viewer"). It draws what
+viewer's world 2.3x faster than the browser's WebGL client rendering in a headless Chromium and
+sending the frame back (docs/benchmarks.md, "Viewer"). It draws what
 the browser view draws, from the same :class:`~meshmimic_envs.view.playback.Playback`: the N
 robots side by side, each with its copy of the terrain, the see-through reference ghosts, the
 human stick figure and the contact marks; a robot is tinted red from the frame where its episode

@@ -276,8 +276,8 @@ def human_track(scene, num_frames: int, fps: float) -> HumanTrack | None:
     retargeting's scaling) at the clip's ``num_frames`` frames, or None where the scene has none
     that is cheap to get (a user's scene without a recipe, or CB1, whose motion comes from a
     reconstruction)."""
-    from meshmimic_envs.scenes.sources import source_motion_and_terrain
     from meshmimic_envs.scenes.recipes import SCENES, scene_recipe
+    from meshmimic_envs.scenes.sources import source_motion_and_terrain
 
     if scene.name not in SCENES:
         return None

@@ -3,7 +3,7 @@
 Two renderers draw the same :class:`~meshmimic_envs.view.playback.Playback`:
 
 - ``mujoco`` (the default): MuJoCo's own offscreen renderer (:mod:`.offscreen`), no browser and no
-  server; on these CPUs (EGL on Mesa's llvmpipe) about 20x faster a frame than the browser path;
+  server; on these CPUs (EGL on Mesa's llvmpipe) 2.3x faster a frame than the browser path;
 - ``browser``: the viewer's WebGL client (three.js) in a headless Chromium, which returns each
   frame over the viewer's websocket (viser's ``ClientHandle.get_render``): the browser view's
   exact picture, with its text labels, at seconds a frame without a GPU.
