@@ -20,6 +20,10 @@
 4. Evaluates every output with :func:`meshmimic_envs.retarget.retarget_metrics` on the terrain it
   was solved
    for, against the human contacts of the human scaled the same way, and prints metrics and ratios.
+5. Replays every output in its own robot model (holosoma's: the ``*_scaled_*.xml`` scene it
+   wrote, its spherehand G1 and scaled boxes; ours: the env model of the terrain) for the
+   robot-side stance measure (``retarget.metrics.stance_metrics``: stance feet within 5 mm, their
+   speed, the deepest penetration of any collision geom).
 """
 
 from __future__ import annotations
@@ -127,8 +131,20 @@ def run_holosoma(
         _, h, m, sec = done[-1]
         loop = 3600 * int(h or 0) + 60 * int(m) + int(sec)
     (res,) = sorted(out.rglob(f"{task}_original.npz"))
+    model = holosoma_model(root / "demo_data" / "climb" / task)
     with np.load(res) as z:
-        return np.asarray(z["qpos"], dtype=float), wall, loop
+        return np.asarray(z["qpos"], dtype=float), wall, loop, model
+
+
+def holosoma_model(task_dir: Path):
+    """Holosoma's own MuJoCo model of the problem it solved: its G1 (spherehand) with the boxes it
+    scaled, the ``*_scaled_*.xml`` scene it writes beside the data (compiled with our mujoco)."""
+    import mujoco
+
+    scaled = sorted(task_dir.glob("*_scaled_*.xml"), key=lambda p: p.stat().st_mtime)
+    if not scaled:
+        raise RuntimeError(f"holosoma wrote no scaled scene model in {task_dir}")
+    return mujoco.MjModel.from_xml_path(str(scaled[-1]))
 
 
 def scaled_terrain(terrain, scale: float):
@@ -170,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
 
     py = ensure_venv(Path(args.venv))
     with tempfile.TemporaryDirectory(prefix="holosoma-bench-") as tmp:
-        q_holo, wall_holo, loop_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
+        q_holo, wall_holo, loop_holo, model_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
     n = min(len(q_holo), b - a)
     q_holo = q_holo[:n]
 
@@ -183,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     wall_real = time.perf_counter() - start
 
     kp = scale_keypoints(human_keypoints(to_solve_rate(motion, 30.0).slice(a, a + n)), s, "origin")
-    contacts_h = human_contact_labels(kp, 30.0, terrain_h, cfg_same)
+    contacts_h = human_contact_labels(
+        kp, 30.0, terrain_h, cfg_same, sole_offset=ours_same.sole_offset
+    )  # the labels ours solved against (same human, same scaled boxes)
     rows = {
         "holosoma (its scaled boxes)": retarget_metrics(
             q_holo, 30.0, terrain_h, contacts_h, seconds_per_frame=wall_holo / n
@@ -191,6 +209,21 @@ def main(argv: list[str] | None = None) -> int:
         "ours (same scaled boxes)": ours_same.metrics(terrain_h),
         "ours (real terrain)": ours_real.metrics(terrain),
     }
+    # what the physics sees, each output in its own robot model (the two G1 models' collision
+    # geometry differs: scored in the other's model each penetrates): stance feet within 5 mm
+    from meshmimic_envs.retarget.metrics import scene_model, stance_metrics
+
+    own = {
+        "holosoma (its scaled boxes)": (q_holo, model_holo),
+        "ours (same scaled boxes)": (ours_same.qpos, scene_model(terrain_h)),
+        "ours (real terrain)": (ours_real.qpos, scene_model(terrain)),
+    }
+    for nm, (q, model) in own.items():
+        st = stance_metrics(q, 30.0, model)
+        rows[nm]["robot_stance"] = st
+        rows[nm]["stance_speed_mean_cm_s"] = st["stance_speed_mean_cm_s"]
+        rows[nm]["stance_fast_fraction"] = st["stance_fast_fraction"]
+        rows[nm]["stance_penetration_max_cm"] = st["penetration_max_cm"]
     rows["ours (same scaled boxes)"]["wall_seconds_per_frame"] = wall_same / n
     rows["ours (real terrain)"]["wall_seconds_per_frame"] = wall_real / n
     rows["holosoma (its scaled boxes)"]["wall_seconds_per_frame"] = wall_holo / n
@@ -211,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
         "joint_limit_violation_frames",
         "velocity_limit_violation_frames",
         "human_contacts",
+        "stance_speed_mean_cm_s",
+        "stance_fast_fraction",
+        "stance_penetration_max_cm",
     ]
     names = list(rows)
     print(
@@ -225,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         vals = [rows[nm][k] for nm in names]
         ho, us = vals[0], vals[1]
         ratio = f"{ho / us:.2f}" if isinstance(us, float) and us > 1e-12 else "-"
-        print(f"{k:34s}" + "".join(f"{v:>30.4g}" for v in vals) + f"{ratio:>24s}")
+        cells = "".join(f"{'-':>30s}" if v is None else f"{v:>30.4g}" for v in vals)
+        print(f"{k:34s}" + cells + f"{ratio:>24s}")
     speedup = rows[names[0]]["seconds_per_frame"] / rows[names[1]]["seconds_per_frame"]
     wall_speedup = (
         rows[names[0]]["wall_seconds_per_frame"] / rows[names[1]]["wall_seconds_per_frame"]

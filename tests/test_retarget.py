@@ -99,14 +99,18 @@ def test_constraints_hold_after_every_solve(climb0):
     assert penetration_depth(res.qpos, terrain, kin).max() < 0.005
     clear = end_effector_clearance(res.qpos, terrain, kin)
     held = 0
-    for t in range(1, len(res.qpos)):
+    st = res.stance
+    for t in range(2, len(res.qpos)):
         for e in range(2):
-            if res.human_contacts[t, e] and res.human_contacts[t - 1, e] and clear[t - 1, e] < 0.02:
+            # anchored at t-1 (stance since t-2, touching at t-2) and still at t: held in place,
+            # and on the surface (the anchor was moved onto it)
+            if st[t, e] and st[t - 1, e] and st[t - 2, e] and clear[t - 2, e] < 0.02:
                 kin.set(res.qpos[t - 1])
                 p0, _ = kin.body_pose(kin.foot_bodies[e])
                 kin.set(res.qpos[t])
                 p1, _ = kin.body_pose(kin.foot_bodies[e])
                 assert np.linalg.norm(p1 - p0) < 2e-3
+                assert abs(clear[t, e]) < 2e-3
                 held += 1
     assert held > 20
 

@@ -42,12 +42,35 @@ def test_scene_is_built_small_and_carded(name):
     assert m["penetration_max_m"] <= 0.01 and m["penetration_frames_over_1cm"] == 0
     assert m["contact_preservation"] >= 0.95
     assert m["joint_limit_violation_frames"] == 0 and m["velocity_limit_violation_frames"] == 0
+    # issue 20's goals for what the physics sees: the clip replayed in its own env model, a foot in
+    # stance within 5 mm of the terrain (retarget.metrics.stance_metrics)
+    st = m["robot_stance"]
+    assert st["stance_steps"] > 0 and m["warnings"] == []
+    assert st["stance_speed_mean_cm_s"] <= 4.0 and st["stance_fast_fraction"] <= 0.10
+    assert st["penetration_max_cm"] <= 1.0
     size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
     assert size < 5 * 2**20, f"{name} is {size / 2**20:.1f} MiB"
     scene = load_scene(name)
     scene.clip.validate(joint_limits=g1.joint_limits())
     assert scene.clip.fps == 50.0 and scene.clip.terrain_id == name
     assert scene.clip.joint_names == g1.JOINT_NAMES
+
+
+def test_card_stance_measure_is_the_committed_clip_in_its_env_model():
+    """The card's robot-side stance figures are those of the committed clip replayed in the env's
+    own MuJoCo model (JB2: the running stance on the platform counts)."""
+    from meshmimic_envs.clips.kinematics import qpos_from_clip
+    from meshmimic_envs.envs.tracking import MeshMimicEnv
+    from meshmimic_envs.retarget.metrics import stance_metrics
+
+    scene = load_scene("JB2")
+    env = MeshMimicEnv(scene="JB2")
+    got = stance_metrics(qpos_from_clip(scene.clip), scene.clip.fps, env.model)
+    card = scene.card["metrics"]["robot_stance"]
+    for key in ("stance_steps", "stance_speed_mean_cm_s", "stance_fast_fraction"):
+        assert got[key] == pytest.approx(card[key], rel=1e-9, abs=1e-12), key
+    assert got["stance_frames_fraction"][0] > 0.2  # the left foot, on the platform and the ground
+    env.close()
 
 
 def test_sv1_rebuild_is_exact(tmp_path):

@@ -82,6 +82,7 @@ def _run(args) -> int:
         clip_fps=args.clip_fps,
         solver=args.solver,
         progress=resolve_progress(args.progress),
+        sole_offset=args.sole_offset,
     )
     motion = load_motion(args.motion)
     terrain = load_terrain(args.terrain)
@@ -116,6 +117,8 @@ def _run(args) -> int:
     print(json.dumps(metrics, indent=2))
     for name, why in metrics.get("not_measured", {}).items():
         print(f"meshmimic retarget: warning: {name} not measured: {why}", file=sys.stderr)
+    for line in metrics.get("warnings", []):
+        print(f"meshmimic retarget: WARNING: {line}", file=sys.stderr)
     return 0
 
 
@@ -163,6 +166,13 @@ def register(sub) -> None:
         type=number(float, low=0.0, low_open=True, high=10.0),
         default=None,
         help="new top height of that box, m, in (0, 10]",
+    )
+    p.add_argument(
+        "--sole-offset",
+        type=number(float, low=0.0, high=0.3),
+        default=None,
+        help="height of the human's foot joints above their soles beyond 3 cm, m, in [0, 0.3] "
+        "(default: estimated from the motion on each terrain surface)",
     )
     add_progress_flag(p)
     p.set_defaults(func=_run)

@@ -79,6 +79,31 @@ class RetargetCfg:
     anchor_touch_distance: float = 0.02
     """A robot foot or hand is on the surface when its lowest collision point was this close on
     the previous frame, m."""
+    anchor_onto_surface: bool = True
+    """A foot anchor is taken from the previous frame's foot pose moved along the terrain normal
+    until its lowest collision point touches the surface (else the foot would stand up to
+    ``anchor_touch_distance`` above it for the whole stance)."""
+    robot_stance: bool = True
+    """Also hold a foot the human does not label, once the robot foot is on the surface while the
+    human foot is near it, slower than ``stance_speed`` and near a plant point (``stance_*``):
+    the stance of a run, which the human labels' 0.3 m/s test misses."""
+    stance_touch_distance: float = 0.01
+    """Robot-side stance: the robot foot's lowest collision point was this close to the terrain on
+    the previous frame, m."""
+    stance_speed: float = 1.0
+    """Robot-side stance: the human foot (the slower of toe and ankle, 3-D speed) is slower than
+    this, m/s."""
+    swing_clearance: float = 0.008
+    """A foot not in stance (a swing foot) keeps its collision spheres this far above the terrain,
+    m (0: only non-penetration): a foot that skims the surface while it moves is a slipping
+    contact in the physics."""
+    stance_slide: float = 0.06
+    """Robot-side stance: the human toe is within this (horizontally) of a plant point (a
+    labelled frame, or the slowest frame of the run), m: a robot foot is held at most about this
+    far from the human's."""
+    stance_height: float = 0.10
+    """Robot-side stance: the human toe stands less than this above the terrain (after the sole
+    offset), m."""
     soften_on_infeasible: bool = True
     """If a QP is infeasible, retry it with foot and hand anchoring as a penalty, then also with
     penetrating spheres only kept from going deeper, before raising."""
@@ -87,6 +112,13 @@ class RetargetCfg:
 
     foot_contact_height: float = 0.05
     """Human foot contact: toe height above the terrain below this (after scaling), m."""
+    sole_offset: float | None = None
+    """Height of the human's foot joints above their soles beyond what the contact heights
+    assume (marker-to-sole offset), subtracted from toe and ankle heights before the contact
+    tests, m; None: estimated from the motion (:func:`contacts.estimate_sole_offset`)."""
+    rest_toe_height: float = 0.03
+    """Toe joint height above the ground of a standing foot that the contact heights assume
+    (the estimate's reference: an estimated rest height above this is the sole offset), m."""
     ankle_contact_height: float = 0.10
     """Human foot contact: or ankle height above the terrain below this (after scaling), m."""
     hand_contact_height: float = 0.07
@@ -127,6 +159,8 @@ class RetargetCfg:
             "velocity_limit_scale",
             "contact_speed",
             "near_radius",
+            "stance_speed",
+            "stance_slide",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -134,6 +168,10 @@ class RetargetCfg:
         if self.human_scale is not None and not self.human_scale > 0:
             raise InvalidConfig(
                 f"RetargetCfg.human_scale must be > 0 or None, got {self.human_scale}"
+            )
+        if self.sole_offset is not None and not 0.0 <= self.sole_offset <= 0.3:
+            raise InvalidConfig(
+                f"RetargetCfg.sole_offset must be in [0, 0.3] m or None, got {self.sole_offset}"
             )
         if self.scale_about not in ("feet", "origin"):
             raise InvalidConfig(

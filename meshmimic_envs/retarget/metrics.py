@@ -135,3 +135,190 @@ def retarget_metrics(
         "seconds_per_frame": None if seconds_per_frame is None else float(seconds_per_frame),
         "not_measured": not_measured,
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# Robot-side stance: what the physics will see, in the scene's own MuJoCo model
+# ---------------------------------------------------------------------------------------------
+
+STANCE_DISTANCE = 0.005
+"""A robot foot is in stance when one of its collision geoms is this close to the terrain, m."""
+STANCE_FAST_SPEED = 0.05
+"""A stance step whose contact point moves faster than this counts as fast, m/s."""
+
+
+def scene_model(terrain, *, collision_dir=None):
+    """The env's MuJoCo model of ``terrain`` with the G1 (:func:`terrain.mjcf.compose_scene`:
+    floor, terrain geoms, the robot under ``robot/``), compiled."""
+    from meshmimic_envs.terrain.mjcf import compose_scene
+
+    return compose_scene(terrain, collision_dir=collision_dir).compile()
+
+
+def _geom_groups(model) -> tuple[list[int], list[list[int]], list[int]]:
+    """(terrain geoms, [left foot geoms, right foot geoms], every robot collision geom) of a model
+    with one free-floating robot: collision geoms (contype or conaffinity set) on static bodies
+    are terrain, those under the robot's root are the robot's, and a foot's are those on bodies
+    named ``*left_ankle_roll*`` / ``*right_ankle_roll*`` (the G1's, ours or holosoma's)."""
+    import mujoco
+
+    collide = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    robot_root = model.body_rootid[model.jnt_bodyid[free[0]]] if free else -1
+    terrain, robot, feet = [], [], [[], []]
+    for g in np.flatnonzero(collide):
+        body = int(model.geom_bodyid[g])
+        if model.body_rootid[body] != robot_root:
+            if model.body_dofnum[body] == 0 and (body == 0 or model.body_weldid[body] == 0):
+                terrain.append(int(g))
+            continue
+        robot.append(int(g))
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or ""
+        for e, side in enumerate(("left", "right")):
+            if f"{side}_ankle_roll" in name.rsplit("/", 1)[-1]:
+                feet[e].append(int(g))
+    if not terrain or not all(feet):
+        from meshmimic_envs.errors import InvalidConfig
+
+        raise InvalidConfig(
+            "the stance measure needs a model with static terrain geoms and a free-floating G1 "
+            "with collision geoms on its left_ankle_roll_link and right_ankle_roll_link; found "
+            f"{len(terrain)} terrain geoms and {len(feet[0])} / {len(feet[1])} foot geoms"
+        )
+    return terrain, feet, robot
+
+
+def robot_stance(qpos: np.ndarray, fps: float, model) -> dict[str, np.ndarray]:
+    """Replay ``qpos`` (T, 36: root xyz, root quat wxyz, 29 joints) in ``model`` (the scene's env
+    model, :func:`scene_model`) and measure what its collision geometry does on the terrain.
+
+    Per frame and foot: the clearance ``c = min_{g in foot, h in terrain} d(g, h)`` (MuJoCo's
+    signed geom distance, ``mj_geomDistance``; negative when penetrating) and the foot's nearest
+    point on its geoms. A foot is in stance when ``c <= STANCE_DISTANCE``. Over each step
+    ``t-1 -> t`` in stance at both frames, the stance speed is the horizontal speed of the foot's
+    material point nearest the terrain at ``t`` (fixed in the foot body), ``||(p_t - p_{t-1})_xy||
+    fps``: the slip the physics would have to produce. Penetration per frame: the deepest
+    ``-d(g, h)`` over every robot collision geom and terrain geom (0 when clear).
+
+    Returns ``clearance (T, 2)``, ``stance (T, 2)`` bool, ``step_speed (T-1, 2)`` (NaN where not a
+    stance step), ``penetration (T,)``, all in m and m/s.
+    """
+    import mujoco
+
+    qpos = np.asarray(qpos, dtype=float)
+    terrain, feet, robot = _geom_groups(model)
+    free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    adr = int(model.jnt_qposadr[free[0]])
+    data = mujoco.MjData(model)
+    num = len(qpos)
+    fromto = np.zeros(6)
+    clearance = np.full((num, 2), np.inf)
+    point_b = np.zeros((num, 2, 3))  # nearest point in the foot body frame
+    body_pos = np.zeros((num, 2, 3))
+    body_rot = np.zeros((num, 2, 3, 3))
+    depth = np.zeros(num)
+    foot_set = {g for f in feet for g in f}
+    probe = 0.05  # distances beyond this are not needed exactly
+    for t in range(num):
+        data.qpos[adr : adr + qpos.shape[1]] = qpos[t]
+        mujoco.mj_kinematics(model, data)
+        deepest = 0.0
+        for g in robot:
+            if g in foot_set:
+                continue
+            for h in terrain:
+                d = mujoco.mj_geomDistance(model, data, g, h, 0.0, None)
+                deepest = min(deepest, d)
+        for e, geoms in enumerate(feet):
+            body = model.geom_bodyid[geoms[0]]
+            pos, rot = data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
+            body_pos[t, e], body_rot[t, e] = pos, rot
+            for g in geoms:
+                for h in terrain:
+                    d = mujoco.mj_geomDistance(model, data, g, h, probe, fromto)
+                    if d < clearance[t, e]:
+                        clearance[t, e] = d
+                        point_b[t, e] = rot.T @ (fromto[:3] - pos)
+            deepest = min(deepest, clearance[t, e])
+        depth[t] = max(0.0, -deepest)
+    stance = clearance <= STANCE_DISTANCE
+    step_speed = np.full((max(num - 1, 0), 2), np.nan)
+    for e in range(2):
+        for t in np.flatnonzero(stance[1:, e] & stance[:-1, e]) + 1:
+            now = body_pos[t, e] + body_rot[t, e] @ point_b[t, e]
+            before = body_pos[t - 1, e] + body_rot[t - 1, e] @ point_b[t, e]
+            step_speed[t - 1, e] = np.linalg.norm((now - before)[:2]) * fps
+    return {
+        "clearance": clearance,
+        "stance": stance,
+        "step_speed": step_speed,
+        "penetration": depth,
+    }
+
+
+def stance_metrics(qpos: np.ndarray, fps: float, model) -> dict:
+    """The robot-side stance measure of :func:`robot_stance` as a JSON-ready dict:
+    ``stance_steps``, ``stance_speed_mean_cm_s`` (mean stance foot speed), ``stance_fast_fraction``
+    (share of stance steps faster than ``STANCE_FAST_SPEED``), ``stance_speed_max_cm_s``,
+    ``stance_frames_fraction`` (per foot) and ``penetration_max_cm`` in ``model``; ``None`` with a
+    ``not_measured`` reason when no step is a stance step."""
+    rep = robot_stance(qpos, fps, model)
+    speeds = rep["step_speed"][np.isfinite(rep["step_speed"])]
+    out = {
+        "stance_distance_m": STANCE_DISTANCE,
+        "stance_steps": int(len(speeds)),
+        "stance_frames_fraction": np.round(rep["stance"].mean(axis=0), 4).tolist(),
+        "stance_speed_mean_cm_s": float(speeds.mean() * 100) if len(speeds) else None,
+        "stance_fast_fraction": float(np.mean(speeds > STANCE_FAST_SPEED)) if len(speeds) else None,
+        "stance_speed_max_cm_s": float(speeds.max() * 100) if len(speeds) else None,
+        "penetration_max_cm": float(rep["penetration"].max() * 100) if len(qpos) else 0.0,
+        "not_measured": {},
+    }
+    if not len(speeds):
+        out["not_measured"]["stance_speed"] = (
+            f"no step has a robot foot within {STANCE_DISTANCE * 1000:.0f} mm of the terrain at "
+            "both frames"
+        )
+    return out
+
+
+STILL_SPEED = 0.1
+"""A human foot is still when its toe's 3-D speed is below this, m/s."""
+STILL_SECONDS = 0.5
+"""Still feet for at least this long make a motion one where the human obviously stands, s."""
+
+
+def contact_warnings(
+    human_keypoints: np.ndarray, fps: float, human_contacts: np.ndarray, metrics: dict
+) -> list[str]:
+    """Warnings for a run whose human obviously stands (a toe still for ``STILL_SECONDS`` or more)
+    but whose feet labels or robot feet say nothing touches: the perfect-looking metrics of such a
+    run measure nothing. ``metrics`` is the run's :func:`retarget_metrics` dict with
+    ``robot_stance`` (:func:`stance_metrics`)."""
+    toe_idx = [KEYPOINT_PARTS.index("left_toe"), KEYPOINT_PARTS.index("right_toe")]
+    toes = np.asarray(human_keypoints)[:, toe_idx]
+    if len(toes) < 2:
+        return []
+    speed = np.linalg.norm(np.gradient(toes, 1.0 / fps, axis=0), axis=-1)  # (T, 2)
+    still = speed < STILL_SPEED
+    still_s = still.any(axis=1).sum() / fps
+    out = []
+    if still_s < STILL_SECONDS:
+        return out
+    hc = np.asarray(human_contacts, dtype=bool)[:, :2]
+    labelled = float((hc & still).sum() / max(still.sum(), 1))
+    if labelled < 0.2:
+        out.append(
+            f"the human's feet are still for {still_s:.1f} s but only {labelled:.0%} of those "
+            f"foot-frames are labelled contacts ({int(hc.sum())} foot contacts in all): the human "
+            "stands above or below the terrain (its feet do not reach it, or the terrain is "
+            "misplaced); contact and sliding metrics measure nothing here (set "
+            "RetargetCfg.sole_offset, or check the terrain)"
+        )
+    stance = metrics.get("robot_stance") or {}
+    if stance.get("stance_steps", 1) == 0:
+        out.append(
+            f"the robot's feet never come within {STANCE_DISTANCE * 1000:.0f} mm of the terrain "
+            f"although the human's feet are still for {still_s:.1f} s: the clip floats"
+        )
+    return out

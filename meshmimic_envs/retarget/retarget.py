@@ -31,6 +31,7 @@ from meshmimic_envs.errors import InvalidMotion, InvalidTerrain
 from meshmimic_envs.human import HumanMotion
 from meshmimic_envs.retarget.config import RetargetCfg
 from meshmimic_envs.retarget.contacts import (
+    estimate_sole_offset,
     horizontal_speed,
     human_contact_labels,
     robot_contact_labels,
@@ -66,18 +67,37 @@ class RetargetResult:
     scale: float
     seconds_per_frame: float
     """Solve time (meshes, SQP, penetration correction) per solved frame, s."""
+    stance: np.ndarray | None = None  # (T, 2) bool
+    """Feet the solve held as stance (human labels or robot-side stance), at ``fps``."""
+    sole_offset: np.ndarray | None = None  # (T, 2) m
+    """Marker-to-sole offset used for the feet's contact labels (:func:`estimate_sole_offset`)."""
+    report: dict | None = None
+    """What the run estimated (sole offsets per surface) and its warnings."""
 
-    def metrics(self, terrain) -> dict:
-        """:func:`metrics.retarget_metrics` of this run on ``terrain``, at the solve rate."""
-        return retarget_metrics(
+    def metrics(self, terrain, *, model=None) -> dict:
+        """:func:`metrics.retarget_metrics` of this run on ``terrain``, at the solve rate, with the
+        robot-side stance measure (:func:`metrics.stance_metrics`) in ``model`` (default: the env
+        model of ``terrain``) and the run's warnings (:func:`metrics.contact_warnings`)."""
+        out = retarget_metrics(
             self.qpos,
             self.fps,
             terrain,
             self.human_contacts,
             seconds_per_frame=self.seconds_per_frame,
         )
+        return self._with_stance(out, self.qpos, self.fps, terrain, model)
 
-    def clip_metrics(self, terrain) -> dict:
+    def _with_stance(self, out: dict, qpos, fps, terrain, model) -> dict:
+        from meshmimic_envs.retarget.metrics import contact_warnings, scene_model, stance_metrics
+
+        stance = stance_metrics(qpos, fps, model if model is not None else scene_model(terrain))
+        out["not_measured"].update(stance.pop("not_measured"))
+        out["robot_stance"] = stance
+        out["sole_offset"] = (self.report or {}).get("sole_offset")
+        out["warnings"] = contact_warnings(self.human_keypoints, self.fps, self.human_contacts, out)
+        return out
+
+    def clip_metrics(self, terrain, *, model=None) -> dict:
         """The same metrics on the shipped clip (``cfg.clip_fps``), human contacts taken from the
         nearest solved frame: what a scene card reports."""
         from meshmimic_envs.clips.kinematics import qpos_from_clip
@@ -87,13 +107,15 @@ class RetargetResult:
             0,
             len(self.qpos) - 1,
         ).astype(int)
-        return retarget_metrics(
-            qpos_from_clip(self.clip),
+        qpos = qpos_from_clip(self.clip)
+        out = retarget_metrics(
+            qpos,
             self.clip.fps,
             terrain,
             self.human_contacts[nearest],
             seconds_per_frame=self.seconds_per_frame,
         )
+        return self._with_stance(out, qpos, self.clip.fps, terrain, model)
 
 
 def check_terrain(terrain) -> None:
@@ -167,6 +189,70 @@ def correction_sdf(terrain, qpos: np.ndarray, cfg: RetargetCfg, kin: G1Kinematic
     return tsdf.query
 
 
+def _foot_anchor(kin: G1Kinematics, q: np.ndarray, e: int, terrain, cfg: RetargetCfg):
+    """Foot ``e``'s pose at ``q``; with ``cfg.anchor_onto_surface`` moved along the terrain normal
+    at its lowest collision point until that point touches the surface."""
+    kin.set(q)
+    pos, rot = kin.body_pose(kin.foot_bodies[e])
+    if cfg.anchor_onto_surface:
+        idx = kin.foot_points[e]
+        dist, grad = terrain.sdf(kin.collision_points()[idx])
+        clear = np.asarray(dist) - kin.point_radius[idx]
+        low = int(np.argmin(clear))
+        if clear[low] > 0.0:
+            pos = pos - clear[low] * np.asarray(grad)[low]
+    return pos, rot
+
+
+def robot_stance_window(
+    keypoints: np.ndarray,
+    fps: float,
+    terrain,
+    cfg: RetargetCfg,
+    sole_offset: np.ndarray,
+    human_contacts: np.ndarray,
+) -> np.ndarray:
+    """``(T, 2)`` bool: frames where the human foot permits a robot-side stance (see
+    :func:`solve_trajectory`).
+
+    A human foot is *planted-ish* while its toe stands less than ``cfg.stance_height`` above the
+    terrain (after ``sole_offset``) and the slower of its toe and ankle (3-D speed) is below
+    ``cfg.stance_speed``. A run of such frames without a human label is in the window where the
+    toe is within ``cfg.stance_slide`` (horizontally) of its place at the run's slowest frame (a
+    running stance: the foot lands at speed and the human labels, slower than ``contact_speed``,
+    catch little or nothing of it: CMU 127_34's left foot on the platform, 2 frames, removed as a
+    blip). A run with labels adds only the lead-in to its first label, within ``stance_slide`` of
+    that label's toe (a touchdown at speed). Nothing is added after a label (the foot is lifting
+    off) or between two labels (the foot is stepping: holding it would leave it behind).
+    """
+    from meshmimic_envs.retarget.mapping import FOOT_PARTS
+
+    num = len(keypoints)
+    out = np.zeros((num, 2), dtype=bool)
+    if num < 2:
+        return out
+    hc = np.asarray(human_contacts, dtype=bool)[:, :2]
+    for e, (ankle, toe) in enumerate(FOOT_PARTS):
+        pa = keypoints[:, KEYPOINT_PARTS.index(ankle)]
+        pt = keypoints[:, KEYPOINT_PARTS.index(toe)]
+        speed = np.minimum(
+            np.linalg.norm(np.gradient(pt, 1.0 / fps, axis=0), axis=1),
+            np.linalg.norm(np.gradient(pa, 1.0 / fps, axis=0), axis=1),
+        )
+        height = np.asarray(terrain.sdf(pt)[0]) - sole_offset[:, e]
+        ok = (height < cfg.stance_height) & (speed < cfg.stance_speed)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):  # runs [a, b)
+            labelled = np.flatnonzero(hc[a:b, e]) + a
+            if len(labelled):  # the lead-in to the run's first label only
+                plant, a, b = labelled[0], a, labelled[0]
+            else:
+                plant = a + int(np.argmin(speed[a:b]))
+            d = np.linalg.norm(pt[a:b, :2] - pt[plant, :2], axis=-1)
+            out[a:b, e] = d < cfg.stance_slide
+    return out
+
+
 def solve_trajectory(
     keypoints: np.ndarray,
     fps: float,
@@ -174,12 +260,24 @@ def solve_trajectory(
     cfg: RetargetCfg,
     *,
     human_contacts: np.ndarray,
+    stance_window: np.ndarray | None = None,
     human_terrain=None,
     deform_points: Callable[[np.ndarray], np.ndarray] | None = None,
     kin: G1Kinematics | None = None,
+    stance_out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame SQP over the scaled human keypoints (T, K, 3); returns (qpos (T, 36), root offsets
     (T, 3)).
+
+    A foot is in stance at frame ``t`` when the human labels it (``human_contacts[t, e]``) or,
+    with ``cfg.robot_stance``, inside a window where the human foot is near the terrain, slow and
+    near a plant point (``stance_window[t, e]``, :func:`robot_stance_window`) once the robot
+    foot's lowest collision point was within ``cfg.stance_touch_distance`` of the terrain on the
+    previous frame. A foot not in stance (a swing foot) keeps ``cfg.swing_clearance`` above the
+    terrain. A stance foot is pulled onto the surface until it touches
+    (``anchor_touch_distance``), then held (hard equality) at its pose moved onto the surface
+    (``cfg.anchor_onto_surface``). ``stance_out`` ((T, 2) bool), when given, receives the stance
+    per frame.
 
     ``human_terrain`` is the terrain the human moved on (default ``terrain``); its surface samples
     are the human mesh's terrain vertices, and ``deform_points`` maps them into ``terrain`` (terrain
@@ -198,6 +296,7 @@ def solve_trajectory(
     anchors: list[tuple[np.ndarray, np.ndarray] | None] = [None, None]
     hand_anchors: list[np.ndarray | None] = [None, None]
     clear_prev = np.full(4, np.inf)  # feet, hands: lowest collision clearance on the last frame
+    stance_prev = [False, False]
     frames = range(num)
     if cfg.progress:
         from tqdm import tqdm
@@ -214,18 +313,28 @@ def solve_trajectory(
         mesh = build_interaction_mesh(keypoints[t], pool_h[sel], pool_r[sel])
         goals = FrameGoals()
         for e in range(2):
-            if human_contacts[t, e] and cfg.anchor_stance:
+            stance = bool(human_contacts[t, e]) or bool(
+                cfg.robot_stance
+                and stance_window is not None
+                and stance_window[t, e]
+                and (stance_prev[e] or clear_prev[e] < cfg.stance_touch_distance)
+            )
+            stance_prev[e] = stance
+            if stance_out is not None:
+                stance_out[t, e] = stance
+            if stance and cfg.anchor_stance:
                 if anchors[e] is None and t > 0 and clear_prev[e] < cfg.anchor_touch_distance:
-                    kin.set(qpos[t - 1])
-                    anchors[e] = kin.body_pose(kin.foot_bodies[e])
+                    anchors[e] = _foot_anchor(kin, qpos[t - 1], e, terrain, cfg)
                 if anchors[e] is None:
                     goals.landing.append(e)
                 else:
                     goals.anchors[kin.foot_bodies[e]] = anchors[e]
             else:
                 anchors[e] = None
-                if human_contacts[t, e]:
+                if stance:
                     goals.landing.append(e)
+            if not stance and cfg.swing_clearance > 0:
+                goals.swing.append(e)
         for h in range(2):
             # A planted hand: its wrist position only, so the wrist can turn about it in a vault or
             # a climb; the landing pull stays on, else that turn lifts the palm off the surface.
@@ -319,13 +428,18 @@ def retarget_detailed(
     # centre moves to the hand and back): the hand labels take the unscaled speed times the scale
     hands = [KEYPOINT_PARTS.index(p) for p in HAND_PARTS]
     hand_speed = scale * horizontal_speed(raw[:, hands], fps)  # (T, 2) m/s
+    labelled_on = human_terrain if human_terrain is not None else terrain
+    sole_offset, sole_report = estimate_sole_offset(keypoints, fps, labelled_on, cfg)
     contacts_h = human_contact_labels(
         keypoints,
         fps,
-        human_terrain if human_terrain is not None else terrain,
+        labelled_on,
         cfg,
         hand_speed=hand_speed,
+        sole_offset=sole_offset,
     )
+    window = robot_stance_window(keypoints, fps, labelled_on, cfg, sole_offset, contacts_h)
+    stance = np.zeros((len(keypoints), 2), dtype=bool)
     kin = G1Kinematics()
     start = time.perf_counter()
     qpos, offsets = solve_trajectory(
@@ -334,9 +448,11 @@ def retarget_detailed(
         terrain,
         cfg,
         human_contacts=contacts_h,
+        stance_window=window,
         human_terrain=human_terrain,
         deform_points=deform_points,
         kin=kin,
+        stance_out=stance,
     )
     spf = (time.perf_counter() - start) / len(qpos)
     contacts_r = robot_contact_labels(qpos, fps, terrain, cfg, kin)
@@ -380,6 +496,9 @@ def retarget_detailed(
         root_offsets=offsets,
         scale=scale,
         seconds_per_frame=spf,
+        stance=stance,
+        sole_offset=sole_offset,
+        report={"sole_offset": sole_report},
     )
 
 

@@ -11,6 +11,7 @@ Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves,
     s.t.  q_lo <= q_j + dq_j <= q_hi                joint position limits
           |q_j + dq_j - q_prev_j| <= s v_max dt     joint velocity limits w.r.t. the previous frame
           sdf(p) - r + grad^T J_p dq >= margin      non-penetration, collision spheres near terrain
+                                                    (a swing foot's: margin + swing clearance)
           J_foot dq = (p*, log(R* R^T)) - (p, 0)    stance-foot anchoring (position, orientation)
           J_hand dq = p* - p                        supporting-hand anchoring (position only)
           |dq_i| <= trust_region                    trust region
@@ -50,6 +51,9 @@ class FrameGoals:
     rotate about it."""
     landing: list[int] = field(default_factory=list)
     """End-effector indices (0, 1 feet; 2, 3 hands) to pull onto the surface (soft)."""
+    swing: list[int] = field(default_factory=list)
+    """Feet (0, 1) in swing: their collision spheres keep ``cfg.swing_clearance`` above the
+    terrain (hard, like non-penetration)."""
 
 
 @dataclass
@@ -138,9 +142,12 @@ def build_frame_qp(
     clearance = np.asarray(dist) - kin.point_radius
     grad = np.asarray(grad)
     g_rows, h_rows, g_names = [], [], []
+    margin = np.full(len(pts), cfg.collision_margin)
+    for e in goals.swing:
+        margin[kin.foot_points[e]] += cfg.swing_clearance
     for i in np.flatnonzero(clearance < cfg.activation_distance):
         jp = kin.point_jacobian(pts[i], kin.point_body[i])
-        need = min(cfg.collision_margin - clearance[i], _MAX_RECOVERY)
+        need = min(margin[i] - clearance[i], _MAX_RECOVERY)
         if relax_penetration:
             need = min(need, 0.0)
         g_rows.append(-(grad[i] @ jp))

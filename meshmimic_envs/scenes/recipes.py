@@ -99,6 +99,15 @@ _VAULT_SOURCE = (
     "landing) solved by inverse kinematics on a 1.7 m human skeleton"
 )
 
+_BEFORE_ISSUE_20 = {
+    "sole_offset": 0.0,
+    "robot_stance": False,
+    "anchor_onto_surface": False,
+    "swing_clearance": 0.0,
+}
+"""Retarget settings that reproduce the clips built before issue 20 (no sole offset, human-only
+stance labels, foot anchors where the foot touched, no swing clearance)."""
+
 SCENES: dict[str, SceneRecipe] = {
     "Walk1": SceneRecipe(
         name="Walk1",
@@ -106,7 +115,10 @@ SCENES: dict[str, SceneRecipe] = {
         "capture's gait cycle, looped).",
         motion=MotionSource(kind="bvh", file="cmu_07_01_walk_30fps.bvh", loop_seconds=12.0),
         terrain=TerrainSource(kind="flat"),
-        retarget={"scale_about": "origin"},
+        # Built before issue 20's stance changes and kept: its clip meets the robot-side stance
+        # goals as it is (docs/scenes.md) and the trained Walk1 policy and the env regression
+        # record follow it.
+        retarget={"scale_about": "origin", **_BEFORE_ISSUE_20},
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="07_01 walk"),
@@ -169,6 +181,8 @@ SCENES: dict[str, SceneRecipe] = {
         "augmentation raises it to 60 cm and the interaction mesh carries the motion with it.",
         motion=MotionSource(kind="climb", sequence=2, seconds=(1.0, 5.5)),
         terrain=TerrainSource(kind="climb", sequence=2, resize=((1, 0.60),)),
+        # kept as built before issue 20 (it meets the robot-side stance goals as it is)
+        retarget=dict(_BEFORE_ISSUE_20),
         captured=True,
         licence="Apache-2.0",
         source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
