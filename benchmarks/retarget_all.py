@@ -82,6 +82,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--augment", action="store_true", help="add rows with a box raised from ~47 to 60 cm"
     )
+    parser.add_argument(
+        "--before",
+        action="store_true",
+        help="run with the settings before issue 20 (no sole offset, human-only stance, anchors "
+        "where the foot touched, no swing clearance): the baseline of the stance columns",
+    )
     parser.add_argument("--json", default=None, help="write all metrics as JSON here")
     args = parser.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -96,6 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     from meshmimic_envs.terrain import Terrain
 
     frames = parse_frames(args.frames)
+    settings = {}
+    if args.before:
+        from meshmimic_envs.scenes.recipes import _BEFORE_ISSUE_20
+
+        settings = dict(_BEFORE_ISSUE_20)
     results = {}
     print(f"{'run':28s}" + "".join(f"{s:>11s}" for s in SHORT), flush=True)
     inputs = []
@@ -128,10 +139,16 @@ def main(argv: list[str] | None = None) -> int:
         for name, box in runs:
             start = time.perf_counter()
             if box is None:
-                res, ter = retarget_detailed(motion, terrain, RetargetCfg(), frames=frames), terrain
+                cfg = RetargetCfg(**settings)
+                res, ter = retarget_detailed(motion, terrain, cfg, frames=frames), terrain
             else:
                 res, ter = retarget_augmented(
-                    motion, terrain, RetargetCfg(), box_index=box, height=0.60, frames=frames
+                    motion,
+                    terrain,
+                    RetargetCfg(**settings),
+                    box_index=box,
+                    height=0.60,
+                    frames=frames,
                 )
             m = res.metrics(ter)
             m["wall_seconds"] = time.perf_counter() - start
