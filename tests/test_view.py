@@ -161,6 +161,11 @@ def _masks(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return robot, terrain
 
 
+WAIT_S = 420.0
+"""How long a browser test waits for a picture: a software WebGL on 2 cores loaded with 25 jobs took
+up to 160 s for the first frame (docs/benchmarks.md, "Viewer"); a wait, not a speed check."""
+
+
 def _wait_for(browser, check, timeout: float, name: str):
     end = time.monotonic() + timeout
     while True:
@@ -189,8 +194,8 @@ def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
     app = ViewApp(scene_playback(cb2), port=0, playing=False)
     try:
         with HeadlessBrowser(app.url, width=900, height=600) as browser:
-            assert app.wait_for_client(90)
-            first = _wait_for(browser, _drawn, 150, "view_frame0")
+            assert app.wait_for_client(WAIT_S)
+            first = _wait_for(browser, _drawn, WAIT_S, "view_frame0")
             robot, terrain = _masks(first)
             assert robot.sum() > 300, f"robot not drawn: {robot.sum()} steel-blue pixels"
             assert terrain.sum() > 300, f"terrain not drawn: {terrain.sum()} sand pixels"
@@ -204,7 +209,7 @@ def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
                 browser.call(
                     "Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1
                 )
-            end = time.monotonic() + 30
+            end = time.monotonic() + WAIT_S
             while app.frame == 0 and time.monotonic() < end:
                 time.sleep(0.1)
             assert 100 < app.frame < 200, f"the slider click set frame {app.frame}"
@@ -212,7 +217,9 @@ def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
             def changed(image) -> float:  # fraction of pixels that changed clearly
                 return float((np.abs(image.astype(int) - first).max(-1) > 40).mean())
 
-            second = _wait_for(browser, lambda im: _drawn(im) and changed(im) > 0.01, 150, "view_2")
+            second = _wait_for(
+                browser, lambda im: _drawn(im) and changed(im) > 0.01, WAIT_S, "view_2"
+            )
             fraction = changed(second)
             assert fraction > 0.01, f"scrubbing changed {fraction:.2%} of the pixels"
             assert _drawn(second)
@@ -249,11 +256,11 @@ def test_browser_view_shows_several_robots_and_their_reward_plots(cb2, chromium)
     app = ViewApp(pb, port=0, playing=False)
     try:  # wide enough for the row of robots beside the control panel
         with HeadlessBrowser(app.url, width=1280, height=720) as browser:
-            assert app.wait_for_client(90)
-            image = _wait_for(browser, lambda im: _robot_blobs(im) >= 3, 150, "view_three")
+            assert app.wait_for_client(WAIT_S)
+            image = _wait_for(browser, lambda im: _robot_blobs(im) >= 3, WAIT_S, "view_three")
             assert _robot_blobs(image) == 3, f"{_robot_blobs(image)} robots on screen, not 3"
             assert _drawn(image)
-            end = time.monotonic() + 60
+            end = time.monotonic() + WAIT_S
             while browser.evaluate("document.querySelectorAll('.uplot').length") < 3:
                 assert time.monotonic() < end, "fewer than 3 reward plots on the page"
                 time.sleep(0.5)
