@@ -45,7 +45,7 @@ def _add_train_options(p: argparse.ArgumentParser, *, per_trial: bool = True) ->
         "--num-envs",
         type=positive_int(256),
         default=None,
-        help="parallel envs (default: 2; bench: 1)",
+        help="parallel envs (default: 16, one batched env; bench: 1)",
     )
     p.add_argument("--no-state-est", action="store_true", help="the -NoStateEst env variant")
     p.add_argument(
