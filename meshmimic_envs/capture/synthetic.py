@@ -472,6 +472,34 @@ def _unit2(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
 
+def _scaled_about_origin(terrain, factor: float):
+    """``terrain``'s solids scaled by ``factor`` about the world origin (the ground z = 0 stays)."""
+    from dataclasses import replace
+
+    from meshmimic_envs.terrain import Box
+
+    boxes = tuple(
+        Box(
+            center=tuple(factor * np.asarray(b.center)),
+            half_extents=tuple(factor * np.asarray(b.half_extents)),
+            yaw=b.yaw,
+        )
+        for b in terrain.boxes
+    )
+    meshes = []
+    for m in terrain.meshes:
+        m = m.copy()
+        m.apply_scale(factor)
+        meshes.append(m)
+    return replace(
+        terrain,
+        boxes=boxes,
+        meshes=tuple(meshes),
+        planes=(),
+        metadata={**terrain.metadata, "person_scale": factor},
+    )
+
+
 def climb_capture(
     index: int,
     *,
@@ -483,9 +511,14 @@ def climb_capture(
     cam: CameraCfg | None = None,
     rgb: bool = False,
     points_per_bone: int = 160,
+    person_scale: float = 1.0,
 ):
     """Synthetic capture of climbing sequence ``index`` (frames ``A:B`` of the 120 Hz mocap,
     resampled).
+
+    ``person_scale`` scales the person and the boxes together about the world origin (a smaller or
+    taller subject on proportionally sized boxes, as holosoma scales its problems; the ground stays
+    at z = 0); the camera keeps its metric distance and height.
 
     Returns ``(bundle, truth_motion, truth_terrain, truth)`` (see :func:`synthesize_capture`).
     """
@@ -499,6 +532,11 @@ def climb_capture(
     if fps != motion.fps:
         motion = motion.resample(fps)
     terrain = Terrain.from_mesh_files(climb_box_files(index), name=f"climb/{index}")
+    if not (np.isfinite(person_scale) and person_scale > 0):
+        raise InvalidConfig(f"person_scale must be > 0, got {person_scale}")
+    if person_scale != 1.0:
+        motion = motion.transformed(scale=person_scale)
+        terrain = _scaled_about_origin(terrain, person_scale)
     bundle, truth = synthesize_capture(
         motion,
         terrain,

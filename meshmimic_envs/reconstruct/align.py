@@ -39,6 +39,97 @@ def initial_scale(person_depth: list, surface_cam: np.ndarray, facing: np.ndarra
     return float(np.median(ratios)) if ratios else 1.0
 
 
+def keypoint_translations(
+    kp_cam: np.ndarray,
+    kp_2d: np.ndarray,
+    kp_conf: np.ndarray,
+    intrinsics: np.ndarray,
+    *,
+    huber_px: float = 10.0,
+    iters: int = 8,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame body translation from the keypoints alone (translation-only PnP), metres.
+
+    The body's joints ``J_k`` (camera frame, m; pose and size known) plus ``t`` should project onto
+    the keypoints ``u_k``. A linear start (``(u_k - c) / f (Z_k + t_z) = X_k + t_x``, likewise in
+    y), then Gauss-Newton on the pixel residuals ``pi(J_k + t) - u_k`` with Huber weights
+    (outlier keypoints). The linear form alone is biased: its regressor holds the keypoint noise
+    (errors in variables), which shrinks the body's distance (by 27 mm at 1 px of noise and 31 cm
+    at 4 px, 3.5 m away); the pixel residual has the noise only in the observation. The depth of
+    ``t`` comes from the body's known size in pixels, whatever the depth scale and the error along
+    the viewing ray. Returns ``(tau (V, 3), ok (V,))``; ``ok`` is False where fewer than 3
+    keypoints are usable (tau 0 there).
+    """
+    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
+    a = (kp_2d[..., 0] - cx) / fx  # (V, K)
+    b = (kp_2d[..., 1] - cy) / fy
+    v_n, k_n = a.shape
+    conf = np.asarray(kp_conf, float)
+    usable = (conf > 0).sum(1) >= 3
+    rows = np.zeros((v_n, 2 * k_n, 3))
+    rows[:, :k_n, 0], rows[:, :k_n, 2] = 1.0, -a
+    rows[:, k_n:, 1], rows[:, k_n:, 2] = 1.0, -b
+    rhs = np.concatenate(
+        [a * kp_cam[..., 2] - kp_cam[..., 0], b * kp_cam[..., 2] - kp_cam[..., 1]], axis=1
+    )
+    ww = np.concatenate([conf, conf], axis=1)[..., None]
+    lhs = np.einsum("vki,vkj->vij", rows * ww, rows) + 1e-9 * np.eye(3)
+    t = np.linalg.solve(lhs, np.einsum("vki,vk->vi", rows * ww, rhs)[..., None])[..., 0]
+    for _ in range(iters):
+        cam = kp_cam + t[:, None]
+        z = np.maximum(cam[..., 2], 0.05)
+        ru = fx * cam[..., 0] / z + cx - kp_2d[..., 0]
+        rv = fy * cam[..., 1] / z + cy - kp_2d[..., 1]
+        err = np.hypot(ru, rv)
+        w = conf * np.minimum(1.0, huber_px / np.maximum(err, 1e-9))
+        jac = np.zeros((v_n, k_n, 2, 3))
+        jac[..., 0, 0] = fx / z
+        jac[..., 0, 2] = -fx * cam[..., 0] / z**2
+        jac[..., 1, 1] = fy / z
+        jac[..., 1, 2] = -fy * cam[..., 1] / z**2
+        res = np.stack([ru, rv], axis=-1)
+        jtj = np.einsum("vk,vkai,vkaj->vij", w, jac, jac) + 1e-9 * np.eye(3)
+        jtr = np.einsum("vk,vkai,vka->vi", w, jac, res)
+        t = t - np.linalg.solve(jtj, jtr[..., None])[..., 0]
+    tau, ok = np.zeros((v_n, 3)), np.zeros(v_n, bool)
+    tau[usable], ok[usable] = t[usable], True
+    return tau, ok
+
+
+def depth_ratio_scale(
+    surface_cam: list,
+    tau: np.ndarray,
+    depth: list,
+    mask: list,
+    intrinsics: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame scale hypotheses ``s_t`` (metres per unit) from the visible body points.
+
+    Each camera-facing body point ``q + tau_t`` (m) is projected into frame ``t``; where it lands
+    on a person pixel with depth ``d`` (units), ``z / d`` is one sample of the scale. Points hidden
+    behind the scene fall off the mask and give none, so an occluder does not bias the ratio (a
+    median of all facing points against all person pixels does when a box hides the legs).
+    Returns ``(s_t (V,), samples (V,))``; ``s_t`` is NaN where fewer than 10 samples exist.
+    """
+    out, count = np.full(len(tau), np.nan), np.zeros(len(tau), int)
+    for i, (q, d, m) in enumerate(zip(surface_cam, depth, mask, strict=True)):
+        p = q + tau[i]
+        p = p[p[:, 2] > 0.1]
+        if len(p) == 0:
+            continue
+        uvw = p @ intrinsics.T
+        u = np.round(uvw[:, 0] / uvw[:, 2]).astype(int)
+        v = np.round(uvw[:, 1] / uvw[:, 2]).astype(int)
+        h, w = m.shape
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v, z = u[inside], v[inside], p[inside, 2]
+        hit = m[v, u] & (d[v, u] > 0)
+        count[i] = int(hit.sum())
+        if count[i] >= 10:
+            out[i] = float(np.median(z[hit] / d[v[hit], u[hit]]))
+    return out, count
+
+
 def chamfer_pairs(
     tau: np.ndarray,
     s: float,

@@ -77,6 +77,10 @@ class ReconstructCfg:
     """Scale of the penetration residual, m."""
     pen_huber: float = 0.05
     """Huber threshold of the penetration residual, m."""
+    pen_saturation: float | None = 0.05
+    """Penetrations deeper than about this stop pushing (a redescending loss on top of the Huber:
+    the body's pose is fixed, so a point this deep is a pose or scene error that moving the whole
+    body cannot fix); None: Huber only, m."""
     pen_points: int = 400
     """Body surface points per frame tested for penetration (subsampled evenly)."""
     pen_active: float = 0.08

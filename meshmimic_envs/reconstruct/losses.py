@@ -223,7 +223,15 @@ def loss_pen(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tens
     p = s * pb.cam_pos[f] + torch.einsum("nij,nj->ni", pb.cam_rot[f], pb.pen_body + tau[f])
     phi = scaled_sdf(p, pb.sdf_grid or pb.sdf, s, pb.sdf_scale)
     depth = torch.relu(-(phi + cfg.pen_slack)) / cfg.pen_sigma
-    return huber(depth, cfg.pen_huber / cfg.pen_sigma).sum() / tau.shape[0]
+    rho = huber(depth, cfg.pen_huber / cfg.pen_sigma)
+    if cfg.pen_saturation is not None:
+        # redescending (Geman-McClure on the Huber value): a point deeper than pen_saturation
+        # stops pushing. Only translations are unknown, so such a point is a pose or scene error
+        # (the mocap's own foot 10 cm inside a box; a box completed too far) that moving the whole
+        # body cannot fix: pushing it out moved the body 10 cm off the camera's evidence.
+        c2 = (cfg.pen_saturation / cfg.pen_sigma) ** 2
+        rho = rho * c2 / (c2 + rho)
+    return rho.sum() / tau.shape[0]
 
 
 def loss_smooth(tau: torch.Tensor, s: torch.Tensor, pb: Problem, cfg) -> torch.Tensor:

@@ -8,7 +8,9 @@
   true exposed surfaces (solids and ground) within 1 m of the person's horizontal bounds
   (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
 * **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min
-  phi)``); mean over frames, max, and fraction of frames deeper than 1 cm.
+  phi)``); mean over frames, max, and fraction of frames deeper than 1 cm. With the truth: the
+  same fraction for the true motion (the mocap enters the boxes in some windows) and the fraction
+  of frames whose penetration exceeds the true motion's by more than 1 cm (``excess``).
 * **floating**: over frames where the true body touches the true scene (lowest proxy point within 2
   cm), the mean of ``max(0, min phi - 2 cm)`` of the prediction, metres.
 * **foot skating**: mean horizontal speed of the foot joints (ankles, toes) over frames where that
@@ -69,7 +71,13 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
     }
     if truth_motion is not None:
         tp, _, _ = body_surface_points(truth_motion, points_per_bone=16)
-        touching = _phi(terrain, tp).min(axis=1) < 0.02
+        truth_low = _phi(terrain, tp).min(axis=1)
+        touching = truth_low < 0.02
+        # the mocap itself enters the boxes in some windows (up to 11 cm in climb/1 1600:1960):
+        # what the reconstruction adds to that is its own penetration
+        truth_pen = np.maximum(0.0, -truth_low)
+        out["truth_penetration_frames_1cm"] = float((truth_pen > 0.01).mean())
+        out["penetration_excess_frames_1cm"] = float((pen - truth_pen > 0.01).mean())
         out["floating_m"] = (
             float(np.maximum(0.0, low[touching] - 0.02).mean()) if touching.any() else 0.0
         )

@@ -33,12 +33,15 @@ from meshmimic_envs.human.motion import HumanMotion
 from meshmimic_envs.reconstruct.align import (
     align,
     chamfer_pairs,
+    depth_ratio_scale,
     facing_mask,
     initial_scale,
+    keypoint_translations,
     set_chamfer,
 )
 from meshmimic_envs.reconstruct.backproject import (
     background_cloud,
+    depth_edges,
     mask_box,
     person_clouds,
     pixel_rays,
@@ -383,7 +386,10 @@ def reconstruct(
 
     h, w = bundle.image_size
     person_depth = [bundle.depth[t][bundle.mask[t] & (bundle.depth[t] > 0)] for t in valid_idx]
-    s0 = initial_scale(person_depth, surf, facing)
+    s_median = initial_scale(person_depth, surf, facing)
+    tau0, s0, init_info = initial_pose(
+        bundle, valid_idx, pb, surf, facing, s_median, cfg.depth_edge_rel
+    )
     person_cam = person_clouds(
         bundle, valid_idx=valid_idx, edge_rel=cfg.depth_edge_rel, max_points=cfg.chamfer_points
     )
@@ -391,13 +397,14 @@ def reconstruct(
     timings["backproject_s"] = time.perf_counter() - t0
     stage_done("back-projected")
 
-    tau, s = np.zeros((len(valid_idx), 3)), s0
+    tau, s = tau0, s0
     report: dict = {
         "mode": mode,
         "frames": int(bundle.num_frames),
         "valid_frames": int(len(valid_idx)),
         "image_size": [h, w],
         "scale_init": s0,
+        "init": init_info,
     }
     t1 = time.perf_counter()
     if mode != "raw":
@@ -494,6 +501,76 @@ def reconstruct(
         )
         report["metrics"]["scale_error"] = s / bundle.truth.scale - 1.0
     return motion, terrain, report
+
+
+def _clean_person_mask(mask: np.ndarray, depth: np.ndarray, edge_rel: float) -> np.ndarray:
+    """The person pixels off the depth edges among them (flying pixels mix the person's depth with
+    the background's, up to 30 % of the silhouette at high noise, and bias a depth ratio)."""
+    box = mask_box(mask, 2)
+    out = np.zeros_like(mask)
+    if box is None:
+        return out
+    m, d = mask[box], depth[box].astype(np.float64)
+    out[box] = m & (d > 0) & ~depth_edges(np.where(m, d, 0.0), edge_rel, holes=False)
+    return out
+
+
+def initial_pose(
+    bundle, valid_idx, pb: Problem, surf, facing, s_fallback: float, edge_rel: float
+):
+    """Initial ``(tau (V, 3) m, s, info)`` of the alignment.
+
+    1. ``tau_t`` from the keypoints alone (:func:`align.keypoint_translations`): the body's known
+       size in pixels fixes its distance, whatever the depth scale and the error along the ray.
+    2. ``s`` = median over frames of the per-frame medians of ``z / d`` over the facing body points
+       that land on person pixels (:func:`align.depth_ratio_scale`); the median of the medians of
+       all facing points and all person pixels (``s_fallback``, the estimate before) was biased
+       by up to 12 % when a box hid part of the body or the ray error was large.
+    3. each ``tau_t`` moves along the body's viewing ray so that its visible points lie at the
+       depth ``s d`` of their pixels (the alignment's Chamfer pairs reach 30 cm; at high noise
+       the error along the ray alone reaches 40 cm). Frames without enough keypoints take the
+       translation of the nearest frame that has them.
+    """
+    kp_tau, ok = keypoint_translations(
+        pb.kp_cam.numpy(), pb.kp_2d.numpy(), pb.kp_conf.numpy(), bundle.intrinsics
+    )
+    info = {"scale_median_ratio": float(s_fallback), "keypoint_frames": int(ok.sum())}
+    if ok.sum() < max(3, len(valid_idx) // 10):
+        info["fallback"] = "too few frames with keypoints: depth-ratio scale, tau 0"
+        return np.zeros((len(valid_idx), 3)), float(s_fallback), info
+    good = np.flatnonzero(ok)
+    nearest = good[np.abs(np.arange(len(valid_idx))[:, None] - good[None]).argmin(1)]
+    kp_tau = kp_tau[nearest]
+    facing_pts = [surf[i, facing[i]] for i in range(len(valid_idx))]
+    depth = [bundle.depth[t] for t in valid_idx]
+    mask = [_clean_person_mask(bundle.mask[t], bundle.depth[t], edge_rel) for t in valid_idx]
+    s_t, n_t = depth_ratio_scale(facing_pts, kp_tau, depth, mask, bundle.intrinsics)
+    fine = np.isfinite(s_t)
+    if fine.sum() < 3:
+        info["fallback"] = "too few frames with visible body points: depth-ratio scale"
+        return kp_tau, float(s_fallback), info
+    s0 = float(np.median(s_t[fine]))
+    info.update(
+        scale_keypoints=s0,
+        scale_frame_spread=float(np.subtract(*np.percentile(s_t[fine], [75, 25])) / s0),
+    )
+    # 3. along the ray: the depth offset of the visible points to their pixels
+    tau = kp_tau.copy()
+    for i in np.flatnonzero(fine):
+        p = facing_pts[i] + tau[i]
+        uvw = p @ bundle.intrinsics.T
+        u = np.round(uvw[:, 0] / uvw[:, 2]).astype(int)
+        v = np.round(uvw[:, 1] / uvw[:, 2]).astype(int)
+        hh, ww = mask[i].shape
+        inside = (u >= 0) & (u < ww) & (v >= 0) & (v < hh) & (p[:, 2] > 0.1)
+        u, v, p = u[inside], v[inside], p[inside]
+        hit = mask[i][v, u] & (depth[i][v, u] > 0)
+        if hit.sum() < 10:
+            continue
+        dz = float(np.median(s0 * depth[i][v[hit], u[hit]] - p[hit, 2]))
+        centre = p[hit].mean(0)
+        tau[i] += dz * centre / centre[2]
+    return tau, s0, info
 
 
 def _every_kth(points: np.ndarray, most: int | None) -> np.ndarray:
