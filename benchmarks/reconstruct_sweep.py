@@ -30,6 +30,7 @@ import json
 import os
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -63,9 +64,7 @@ def cases() -> list[Case]:
     out = []
     for c in range(30):
         seq, noise = c // 6, NOISES[(c // 2) % 3]
-        out.append(
-            Case(f"t{c:02d}", "tune", seq, TUNE_STARTS[c % 3], TUNE_SCALES[c % 5], noise, c)
-        )
+        out.append(Case(f"t{c:02d}", "tune", seq, TUNE_STARTS[c % 3], TUNE_SCALES[c % 5], noise, c))
     for c in range(15):
         seq, noise = c // 3, NOISES[c % 3]
         start = HELD_STARTS[(c + c // 3) % 3]
@@ -121,15 +120,21 @@ def _scored(report: dict) -> dict:
     return m
 
 
-def run_case(case: Case, out: Path, stages: bool) -> dict:
+ROBUST = {"init_pose": "keypoints", "pen_saturation": 0.05}
+"""The settings the sweep measures beside the defaults (``--cfg default`` runs the defaults)."""
+
+
+def run_case(case: Case, out: Path, stages: bool, cfg: dict) -> dict:
     from meshmimic_envs.reconstruct import ReconstructCfg
+    from meshmimic_envs.reconstruct.metrics import penetration_excess
     from meshmimic_envs.reconstruct.reconstruct import reconstruct
 
     bundle = capture(case, out / "captures" / case.id)
     true_s = float(bundle.truth.scale)
-    _, _, report = reconstruct(bundle, ReconstructCfg())
-    row = {**vars(case), "true_scale": true_s}
+    motion, _, report = reconstruct(bundle, ReconstructCfg(**cfg))
+    row = {**vars(case), "true_scale": true_s, "cfg": cfg}
     row.update(_scored(report))
+    row.update(penetration_excess(motion, bundle.truth.terrain(), bundle.truth.motion()))
     row["frames_per_s"] = report["timings"]["frames_per_s"]
     row["timings"] = report["timings"]
     row["stages"] = {
@@ -141,7 +146,7 @@ def run_case(case: Case, out: Path, stages: bool) -> dict:
     row["stages"].update(report.get("checks", {}))
     if stages:
         for mode in ("raw", "align"):
-            _, _, rep = reconstruct(bundle, ReconstructCfg(), mode=mode)
+            _, _, rep = reconstruct(bundle, ReconstructCfg(**cfg), mode=mode)
             row["stages"][mode] = {
                 k: v
                 for k, v in _scored(rep).items()
@@ -150,8 +155,14 @@ def run_case(case: Case, out: Path, stages: bool) -> dict:
     return row
 
 
+def _timed_case(case: Case, out: Path, stages: bool, cfg: dict) -> tuple[dict, float]:
+    t0 = time.perf_counter()
+    return run_case(case, out, stages, cfg), time.perf_counter() - t0
+
+
 def summary(rows: list[dict]) -> dict:
     """Medians and worst values of the goals' metrics, and the penetration share per noise."""
+
     def col(key):
         return np.array([r[key] for r in rows if r.get(key) is not None], float)
 
@@ -191,9 +202,7 @@ def table(rows: list[dict]) -> str:
     head += " " + " | ".join(c[1] for c in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (6 + len(COLUMNS))]
     for r in rows:
-        vals = [
-            "n/a" if r.get(k) is None else f"{m * r[k]:.1f}" for k, _, m in COLUMNS
-        ]
+        vals = ["n/a" if r.get(k) is None else f"{m * r[k]:.1f}" for k, _, m in COLUMNS]
         lines.append(
             f"| {r['id']} | {r['sequence']} | {r['start']}:{r['start'] + WINDOW} | "
             f"{r['person_scale']:.2f} | {r['noise']} | {r['true_scale']:.3f} | "
@@ -245,7 +254,7 @@ def plot(rows: list[dict], path: Path, before: list[dict] | None = None) -> None
     colours = {"low": "tab:green", "medium": "tab:orange", "high": "tab:red"}
     for ax, (key, label, mult, goals) in zip(axes, metrics, strict=True):
         sets = [("after", rows, 1.0)] + ([("before", before, 0.25)] if before else [])
-        for tag, rs, alpha in sets:
+        for _, rs, alpha in sets:
             for r in rs:
                 if r.get(key) is None:
                     continue
@@ -270,8 +279,9 @@ def plot(rows: list[dict], path: Path, before: list[dict] | None = None) -> None
         plt.Line2D([], [], ls="", marker="^", color="grey", label="held out"),
     ]
     if before:
-        handles.append(plt.Line2D([], [], ls="", marker="o", color="grey", alpha=0.25,
-                                  label="before (faint)"))
+        handles.append(
+            plt.Line2D([], [], ls="", marker="o", color="grey", alpha=0.25, label="before (faint)")
+        )
     axes[0].legend(handles=handles, fontsize=7, loc="upper left")
     fig.suptitle("Reconstruction sweep (dashed: goals)")
     fig.tight_layout()
@@ -288,6 +298,18 @@ def main() -> None:
     ap.add_argument("--plot", type=Path, default=None, help="PNG of the sweep (docs/img/...)")
     ap.add_argument("--before", type=Path, default=None, help="a previous sweep.json to compare")
     ap.add_argument("--json", default="sweep.json", help="file name of the results in OUT")
+    ap.add_argument(
+        "--cfg",
+        default="robust",
+        help="'robust' (ROBUST: keypoint initial pose, saturating L_pen), 'default' "
+        "(ReconstructCfg()) or a JSON dict of ReconstructCfg fields",
+    )
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="cases in parallel processes (frames/s is then not a one-core figure)",
+    )
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     from tqdm import tqdm
@@ -299,19 +321,32 @@ def main() -> None:
     ]
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for case in tqdm(todo, desc="sweep", unit="case"):
-        t0 = time.perf_counter()
-        row = run_case(case, args.out, args.stages)
+    cfg = {} if args.cfg == "default" else ROBUST if args.cfg == "robust" else json.loads(args.cfg)
+    job = partial(_timed_case, out=args.out, stages=args.stages, cfg=cfg)
+    if args.workers > 1:
+        import multiprocessing
+
+        pool = multiprocessing.get_context("spawn").Pool(args.workers)
+        results = pool.imap(job, todo)
+    else:
+        pool, results = None, map(job, todo)
+    for case, (row, dt) in tqdm(zip(todo, results, strict=True), total=len(todo), desc="sweep", unit="case"):
         st = row["stages"]
         tqdm.write(
             f"{case.id} climb/{case.sequence} {case.frames} x{case.person_scale} {case.noise}: "
             f"W {1e3 * row['w_mpjpe_m']:.0f} WA {1e3 * row['wa_mpjpe_m']:.0f} mm, chamfer "
-            f"{1e2 * (row['scene_chamfer_m'] or np.nan):.1f} cm, pen {1e2 * row['penetration_frames_1cm']:.0f}"
-            f" %, scale {row['true_scale']:.3f} init {st['scale_init']:.3f} align "
+            f"{1e2 * (row['scene_chamfer_m'] or np.nan):.1f} cm, pen "
+            f"{1e2 * row['penetration_frames_1cm']:.0f} % (excess "
+            f"{1e2 * row['penetration_excess_frames_1cm']:.0f} %), scale {row['true_scale']:.3f} init {st['scale_init']:.3f} align "
             f"{st['scale_align']:.3f} final {st['scale']:.3f}, boxes "
-            f"{st.get('terrain', {}).get('boxes')}, {time.perf_counter() - t0:.1f} s"
+            f"{st.get('terrain', {}).get('boxes')}, {dt:.1f} s"
         )
         rows.append(row)
+        with open(args.out / (args.json + ".partial.jsonl"), "a") as f:  # survives an abort
+            f.write(json.dumps(row, default=float) + "\n")
+    if pool is not None:
+        pool.close()
+        pool.join()
     parts = {}
     for name in ("tune", "held"):
         rs = [r for r in rows if r["part"] == name]
@@ -319,10 +354,14 @@ def main() -> None:
             parts[name] = summary(rs)
     if len(parts) == 2:
         parts["all"] = summary(rows)
-    goals = {
-        name: {g: bool(f(s)) for g, f in GOALS} for name, s in parts.items()
+    goals = {name: {g: bool(f(s)) for g, f in GOALS} for name, s in parts.items()}
+    result = {
+        "window": WINDOW,
+        "rows": rows,
+        "summary": parts,
+        "goals": goals,
+        "load": os.getloadavg(),
     }
-    result = {"window": WINDOW, "rows": rows, "summary": parts, "goals": goals, "load": os.getloadavg()}
     from meshmimic_envs.atomic import write_text_atomic
 
     write_text_atomic(args.out / args.json, json.dumps(result, indent=1, default=float))

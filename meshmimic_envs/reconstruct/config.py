@@ -44,6 +44,13 @@ class ReconstructCfg:
     facing_angle_deg: float = 50.0
     """A body point is camera-facing when its normal is within this angle of the direction to the
     camera, deg."""
+    init_pose: str = "depth_ratio"
+    """Initial scale and translations of the alignment: 'depth_ratio' (median over frames of the
+    median depth of all facing body points over the median person depth; tau 0: the default, which
+    the canonical scene CB1 was built with) or 'keypoints' (per-frame translation from the
+    keypoints by Gauss-Newton PnP, the scale from the depth of the body points that land on person
+    pixels, each frame moved along its ray onto its pixels' depth: robust to occluders and to the
+    error along the ray; docs/reconstruct.md)."""
     align_outer_iters: int = 4
     """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage."""
     lbfgs_iters: int = 25
@@ -77,10 +84,11 @@ class ReconstructCfg:
     """Scale of the penetration residual, m."""
     pen_huber: float = 0.05
     """Huber threshold of the penetration residual, m."""
-    pen_saturation: float | None = 0.05
+    pen_saturation: float | None = None
     """Penetrations deeper than about this stop pushing (a redescending loss on top of the Huber:
     the body's pose is fixed, so a point this deep is a pose or scene error that moving the whole
-    body cannot fix); None: Huber only, m."""
+    body cannot fix); None: Huber only (the default, which the canonical scene CB1 was built
+    with; the sweep uses 0.05), m."""
     pen_points: int = 400
     """Body surface points per frame tested for penetration (subsampled evenly)."""
     pen_active: float = 0.08
@@ -155,6 +163,15 @@ class ReconstructCfg:
         ):
             if not getattr(self, name) > 0:
                 raise InvalidConfig(f"ReconstructCfg.{name} must be > 0, got {getattr(self, name)}")
+        if self.init_pose not in ("depth_ratio", "keypoints"):
+            raise InvalidConfig(
+                f"ReconstructCfg.init_pose is {self.init_pose!r}; valid choices: depth_ratio, "
+                "keypoints"
+            )
+        if self.pen_saturation is not None and not self.pen_saturation > 0:
+            raise InvalidConfig(
+                f"ReconstructCfg.pen_saturation must be > 0 or None, got {self.pen_saturation}"
+            )
         if self.pen_sdf not in ("tsdf", "tsdf_points", "terrain"):
             raise InvalidConfig(
                 f"ReconstructCfg.pen_sdf is {self.pen_sdf!r}; valid choices: tsdf, "

@@ -71,13 +71,7 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
     }
     if truth_motion is not None:
         tp, _, _ = body_surface_points(truth_motion, points_per_bone=16)
-        truth_low = _phi(terrain, tp).min(axis=1)
-        touching = truth_low < 0.02
-        # the mocap itself enters the boxes in some windows (up to 11 cm in climb/1 1600:1960):
-        # what the reconstruction adds to that is its own penetration
-        truth_pen = np.maximum(0.0, -truth_low)
-        out["truth_penetration_frames_1cm"] = float((truth_pen > 0.01).mean())
-        out["penetration_excess_frames_1cm"] = float((pen - truth_pen > 0.01).mean())
+        touching = _phi(terrain, tp).min(axis=1) < 0.02
         out["floating_m"] = (
             float(np.maximum(0.0, low[touching] - 0.02).mean()) if touching.any() else 0.0
         )
@@ -96,6 +90,25 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
             speeds.append(vel[both])
     out["foot_skating_mps"] = float(np.concatenate(speeds).mean()) if speeds else 0.0
     return out
+
+
+def penetration_excess(motion, terrain, truth_motion) -> dict:
+    """The true motion's own share of frames deeper than 1 cm in ``terrain`` and the share of
+    frames where ``motion`` goes more than 1 cm deeper than the truth does.
+
+    The climbing mocap itself enters its boxes in some windows (up to 11 cm in climb/1, mocap
+    frames 1600:1960): what the reconstruction adds to that is its own penetration."""
+    n = min(motion.num_frames, truth_motion.num_frames)
+
+    def depth(m):
+        pts, _, _ = body_surface_points(m, points_per_bone=16)
+        return np.maximum(0.0, -_phi(terrain, pts[:n]).min(axis=1))
+
+    pen, truth_pen = depth(motion), depth(truth_motion)
+    return {
+        "truth_penetration_frames_1cm": float((truth_pen > 0.01).mean()),
+        "penetration_excess_frames_1cm": float((pen - truth_pen > 0.01).mean()),
+    }
 
 
 def scene_chamfer(

@@ -387,9 +387,12 @@ def reconstruct(
     h, w = bundle.image_size
     person_depth = [bundle.depth[t][bundle.mask[t] & (bundle.depth[t] > 0)] for t in valid_idx]
     s_median = initial_scale(person_depth, surf, facing)
-    tau0, s0, init_info = initial_pose(
-        bundle, valid_idx, pb, surf, facing, s_median, cfg.depth_edge_rel
-    )
+    if cfg.init_pose == "keypoints":
+        tau0, s0, init_info = initial_pose(
+            bundle, valid_idx, pb, surf, facing, s_median, cfg.depth_edge_rel
+        )
+    else:
+        tau0, s0, init_info = np.zeros((len(valid_idx), 3)), s_median, None
     person_cam = person_clouds(
         bundle, valid_idx=valid_idx, edge_rel=cfg.depth_edge_rel, max_points=cfg.chamfer_points
     )
@@ -404,8 +407,9 @@ def reconstruct(
         "valid_frames": int(len(valid_idx)),
         "image_size": [h, w],
         "scale_init": s0,
-        "init": init_info,
     }
+    if init_info is not None:
+        report["init"] = init_info
     t1 = time.perf_counter()
     if mode != "raw":
         tau, s = align(pb, body_cam, person_cam, tau, s, cfg, body_visible=body_vis)
@@ -515,9 +519,7 @@ def _clean_person_mask(mask: np.ndarray, depth: np.ndarray, edge_rel: float) -> 
     return out
 
 
-def initial_pose(
-    bundle, valid_idx, pb: Problem, surf, facing, s_fallback: float, edge_rel: float
-):
+def initial_pose(bundle, valid_idx, pb: Problem, surf, facing, s_fallback: float, edge_rel: float):
     """Initial ``(tau (V, 3) m, s, info)`` of the alignment.
 
     1. ``tau_t`` from the keypoints alone (:func:`align.keypoint_translations`): the body's known
