@@ -330,14 +330,16 @@ def main() -> None:
         results = pool.imap(job, todo)
     else:
         pool, results = None, map(job, todo)
-    for case, (row, dt) in tqdm(zip(todo, results, strict=True), total=len(todo), desc="sweep", unit="case"):
+    bar = tqdm(zip(todo, results, strict=True), total=len(todo), desc="sweep", unit="case")
+    for case, (row, dt) in bar:
         st = row["stages"]
         tqdm.write(
             f"{case.id} climb/{case.sequence} {case.frames} x{case.person_scale} {case.noise}: "
             f"W {1e3 * row['w_mpjpe_m']:.0f} WA {1e3 * row['wa_mpjpe_m']:.0f} mm, chamfer "
             f"{1e2 * (row['scene_chamfer_m'] or np.nan):.1f} cm, pen "
             f"{1e2 * row['penetration_frames_1cm']:.0f} % (excess "
-            f"{1e2 * row['penetration_excess_frames_1cm']:.0f} %), scale {row['true_scale']:.3f} init {st['scale_init']:.3f} align "
+            f"{1e2 * row['penetration_excess_frames_1cm']:.0f} %), scale {row['true_scale']:.3f}"
+            f" init {st['scale_init']:.3f} align "
             f"{st['scale_align']:.3f} final {st['scale']:.3f}, boxes "
             f"{st.get('terrain', {}).get('boxes')}, {dt:.1f} s"
         )
