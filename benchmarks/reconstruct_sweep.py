@@ -120,7 +120,7 @@ def _scored(report: dict) -> dict:
     return m
 
 
-ROBUST = {"init_pose": "keypoints", "pen_saturation": 0.05}
+ROBUST = {"init_pose": "keypoints"}
 """The settings the sweep measures beside the defaults (``--cfg default`` runs the defaults)."""
 
 
@@ -301,7 +301,7 @@ def main() -> None:
     ap.add_argument(
         "--cfg",
         default="robust",
-        help="'robust' (ROBUST: keypoint initial pose, saturating L_pen), 'default' "
+        help="'robust' (ROBUST: the keypoint initial pose), 'default' "
         "(ReconstructCfg()) or a JSON dict of ReconstructCfg fields",
     )
     ap.add_argument(
