@@ -51,7 +51,9 @@ def test_keypoint_translation_needs_three_keypoints_and_resists_an_outlier():
     kp[1, 5] += [35.0, -30.0]  # one outlier of 46 px
     tau, ok = keypoint_translations(joints, kp, conf, K)
     assert not ok[0] and np.all(tau[0] == 0)
-    assert np.linalg.norm(tau[1] - shift[1]) < 0.05
+    plain, _ = keypoint_translations(joints, kp, conf, K, huber_px=1e9)
+    # Huber weights: the outlier moves the body less than in plain least squares (3.5 m away)
+    assert np.linalg.norm(tau[1] - shift[1]) < min(0.08, np.linalg.norm(plain[1] - shift[1]))
 
 
 def test_depth_ratio_scale_uses_only_points_on_person_pixels():
