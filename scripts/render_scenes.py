@@ -20,6 +20,7 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     import meshmimic_envs  # noqa: F401
+    from meshmimic_envs.envs.registration import env_id as scene_env_id
     from meshmimic_envs.scenes import list_scenes
     from meshmimic_envs.scenes.recipes import SCENES
 
@@ -31,8 +32,9 @@ def main() -> None:
     size = (3.2 * args.frames, 2.5 * len(scenes))
     fig, axes = plt.subplots(len(scenes), args.frames, figsize=size)
     for row, name in enumerate(scenes):
-        env = gym.make(f"MeshMimic-{name}-v0", render_mode="rgb_array", play=True, width=320,
-                       height=240)
+        env = gym.make(
+            scene_env_id(name), render_mode="rgb_array", play=True, width=320, height=240
+        )
         base = env.unwrapped
         env.reset(seed=0)
         picks = np.linspace(0, base.ref.num_frames - 1, args.frames).astype(int)

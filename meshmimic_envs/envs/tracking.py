@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from meshmimic_envs.clips.resample import resample_clip
 from meshmimic_envs.envs import kernel
 from meshmimic_envs.envs.config import TrackingCfg, resolve_cfg
 from meshmimic_envs.envs.randomization import Randomizer
@@ -277,12 +278,6 @@ class MeshMimicEnv(gym.Env):
         fps = 1.0 / self.dt
         if abs(clip.fps - fps) < 1e-6:
             return clip
-        try:
-            from meshmimic_envs.clips.resample import resample_clip
-        except ModuleNotFoundError:
-            raise InvalidClip(
-                f"{where}: clip fps is {clip.fps}, the env runs at {fps:g} Hz"
-            ) from None
         return resample_clip(clip, fps)
 
     def _index_model(self) -> None:
@@ -429,8 +424,11 @@ class MeshMimicEnv(gym.Env):
             pads[group] = pad
         for group, members in gather.items():
             supersets = [
-                g for g, other in gather.items() if len(other) > len(members) >= 1
-                and set(members) <= set(other) and len(set(other)) == len(other)
+                g
+                for g, other in gather.items()
+                if len(other) > len(members) >= 1
+                and set(members) <= set(other)
+                and len(set(other)) == len(other)
             ]
             if not supersets:  # None: all the terms, in order (the list of values as it is)
                 every = members == list(range(len(sizes)))
@@ -530,8 +528,8 @@ class MeshMimicEnv(gym.Env):
         self._kernel_layout = np.array(self.kernel_layout, dtype=np.int64)
         self._kernel_grid = np.array([x0, y0, self._raster_res])
         self._ori_index = (
-            at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D
-        ).ravel().astype(np.int64)
+            (at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D).ravel().astype(np.int64)
+        )
         # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer
         self._torso_frame = np.zeros(12)
         self.ref_anchor_pos_b = self._torso_frame[0:3]

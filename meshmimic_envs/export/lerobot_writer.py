@@ -44,7 +44,8 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from meshmimic_envs.atomic import atomic_dir, folder_lock
-from meshmimic_envs.errors import InvalidDataset
+from meshmimic_envs.errors import InvalidDataset, InvalidTerrain
+from meshmimic_envs.export.card import DatasetCard, dataset_card_markdown
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
     STAT_KEYS,
@@ -53,15 +54,18 @@ from meshmimic_envs.export.features import (
     default_features,
     feature_stats,
 )
-
-CODEBASE_VERSION = "v3.0"
-ROBOT_TYPE = "unitree_g1_29dof"
-DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
-EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
-TASKS_PATH = "meta/tasks.parquet"
-TERRAIN_PATH = "meta/terrain/terrain.obj"
-VIDEO_CODEC = "h264"
+from meshmimic_envs.export.layout import (
+    CODEBASE_VERSION,
+    DATA_PATH,
+    EPISODES_PATH,
+    ROBOT_TYPE,
+    TASKS_PATH,
+    TERRAIN_PATH,
+    VIDEO_CODEC,
+    VIDEO_PATH,
+)
+from meshmimic_envs.export.lerobot_reader import load_lerobot
+from meshmimic_envs.terrain.readers import load_mesh_file
 
 Mode = Literal["create", "overwrite", "append"]
 
@@ -86,30 +90,6 @@ class EpisodeData:
     @property
     def num_frames(self) -> int:
         return len(next(iter(self.frames.values()))) if self.frames else 0
-
-
-@dataclass(kw_only=True)
-class DatasetCard:
-    """What the dataset card (README.md) says: what it shows, where its data came from, its
-    licence."""
-
-    title: str
-    """Heading of the card."""
-    scene: str = ""
-    """Scene name (``datasets/<Scene>/``)."""
-    description: str = ""
-    """A paragraph on what the episodes show."""
-    source: str = ""
-    """Source data and method (mocap sequence, retargeting, policy file)."""
-    licence: str = "other"
-    """Licence of the data, an SPDX id where there is one (``cc-by-4.0``, ``apache-2.0``) or
-    ``other``."""
-    licence_note: str = ""
-    """Free text on the licence (attribution requirements, upstream terms)."""
-    terrain_id: str = ""
-    """The terrain the episodes were recorded on."""
-    command: str = ""
-    """The command line that wrote the dataset."""
 
 
 def _link_or_copy(src: str, dst: str) -> None:
@@ -386,8 +366,6 @@ def check_terrain_mesh(path: str | os.PathLike) -> Path:
     """The terrain mesh a dataset ships as ``meta/terrain/terrain.obj``: an existing ``.obj`` that
     reads as triangles with finite vertices (or holds only comments: no solids), else
     :class:`InvalidDataset` naming it."""
-    from meshmimic_envs.errors import InvalidTerrain
-    from meshmimic_envs.terrain.readers import load_mesh_file
 
     path = Path(path)
     if path.suffix.lower() != ".obj":
@@ -428,7 +406,6 @@ def _existing_dataset(
     """The dataset at ``root`` that ``mode`` extends (None for a new one), after the checks that
     protect what is there; ``load=False``: only those checks (reading a dataset is consistent only
     under :func:`folder_lock`, a writer may be swapping it in)."""
-    from meshmimic_envs.export.lerobot_reader import load_lerobot
 
     exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
     if exists and mode == "create":
@@ -451,7 +428,6 @@ def _existing_dataset(
 def _verify(tmp: Path, root: Path, episodes: int) -> None:
     """Read the written dataset back before it is published: the episode count and contiguous
     episode and frame indices (:func:`load_lerobot`'s checks)."""
-    from meshmimic_envs.export.lerobot_reader import load_lerobot
 
     try:
         data = load_lerobot(tmp)
@@ -661,8 +637,6 @@ def _write_all(
             raise InvalidDataset(f"terrain mesh {terrain_mesh} does not exist")
         shutil.copy2(terrain_mesh, _mk(tmp / TERRAIN_PATH))
     if card is not None:
-        from meshmimic_envs.export.card import dataset_card_markdown
-
         (tmp / "README.md").write_text(dataset_card_markdown(card, info, tmp))
     return new_episodes
 
