@@ -8,7 +8,9 @@
   true exposed surfaces (solids and ground) within 1 m of the person's horizontal bounds
   (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
 * **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min
-  phi)``); mean over frames, max, and fraction of frames deeper than 1 cm.
+  phi)``); mean over frames, max, and fraction of frames deeper than 1 cm. With the truth: the
+  same fraction for the true motion (the mocap enters the boxes in some windows) and the fraction
+  of frames whose penetration exceeds the true motion's by more than 1 cm (``excess``).
 * **floating**: over frames where the true body touches the true scene (lowest proxy point within 2
   cm), the mean of ``max(0, min phi - 2 cm)`` of the prediction, metres.
 * **foot skating**: mean horizontal speed of the foot joints (ankles, toes) over frames where that
@@ -88,6 +90,25 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
             speeds.append(vel[both])
     out["foot_skating_mps"] = float(np.concatenate(speeds).mean()) if speeds else 0.0
     return out
+
+
+def penetration_excess(motion, terrain, truth_motion) -> dict:
+    """The true motion's own share of frames deeper than 1 cm in ``terrain`` and the share of
+    frames where ``motion`` goes more than 1 cm deeper than the truth does.
+
+    The climbing mocap itself enters its boxes in some windows (up to 11 cm in climb/1, mocap
+    frames 1600:1960): what the reconstruction adds to that is its own penetration."""
+    n = min(motion.num_frames, truth_motion.num_frames)
+
+    def depth(m):
+        pts, _, _ = body_surface_points(m, points_per_bone=16)
+        return np.maximum(0.0, -_phi(terrain, pts[:n]).min(axis=1))
+
+    pen, truth_pen = depth(motion), depth(truth_motion)
+    return {
+        "truth_penetration_frames_1cm": float((truth_pen > 0.01).mean()),
+        "penetration_excess_frames_1cm": float((pen - truth_pen > 0.01).mean()),
+    }
 
 
 def scene_chamfer(
