@@ -44,7 +44,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "meshmimic_envs.train.cli",
         "generic tracker on all scenes, then a fine-tune per scene",
     ),
-    "eval": ("meshmimic_envs.train.cli", "evaluate a trained run or a policy bundle (randomisation off)"),
+    "eval": (
+        "meshmimic_envs.train.cli",
+        "evaluate a trained run or a policy bundle (randomisation off)",
+    ),
     "drop-state-est": (
         "meshmimic_envs.train.cli",
         "an --init folder for a -NoStateEst fine-tune of a state-estimation PPO run",
