@@ -328,3 +328,21 @@ def test_large_mesh_sdf_through_rtree_matches_trimesh():
     d, g = t.sdf(p)
     np.testing.assert_allclose(d, -trimesh.proximity.signed_distance(sphere, p), atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(g, axis=1), 1.0, atol=1e-9)
+
+
+def test_scaled_terrain_scales_solids_about_the_origin_and_refuses_bad_factors():
+    box = Box(center=(1.0, -0.5, 0.2), half_extents=(0.3, 0.2, 0.2), yaw=0.4)
+    ramp = trimesh.creation.box(extents=(0.4, 0.4, 0.2))
+    ramp.apply_translation((2.0, 0.0, 0.1))
+    t = Terrain.from_boxes([box], meshes=[ramp], metadata={"source": "test"})
+    s = t.scaled(0.5, metadata_key="person_scale")
+    np.testing.assert_allclose(s.boxes[0].center, (0.5, -0.25, 0.1))
+    np.testing.assert_allclose(s.boxes[0].half_extents, (0.15, 0.1, 0.1))
+    assert s.boxes[0].yaw == 0.4 and s.ground
+    np.testing.assert_allclose(s.meshes[0].bounds, 0.5 * ramp.bounds)
+    np.testing.assert_allclose(t.meshes[0].bounds, ramp.bounds)  # the original is untouched
+    assert s.metadata == {"source": "test", "person_scale": 0.5}
+    assert max(p.offset for p in s.planes) == pytest.approx(max(p.offset for p in t.planes) / 2)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InvalidTerrain, match="factor must be > 0"):
+            t.scaled(bad)

@@ -472,34 +472,6 @@ def _unit2(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
 
-def _scaled_about_origin(terrain, factor: float):
-    """``terrain``'s solids scaled by ``factor`` about the world origin (the ground z = 0 stays)."""
-    from dataclasses import replace
-
-    from meshmimic_envs.terrain import Box
-
-    boxes = tuple(
-        Box(
-            center=tuple(factor * np.asarray(b.center)),
-            half_extents=tuple(factor * np.asarray(b.half_extents)),
-            yaw=b.yaw,
-        )
-        for b in terrain.boxes
-    )
-    meshes = []
-    for m in terrain.meshes:
-        m = m.copy()
-        m.apply_scale(factor)
-        meshes.append(m)
-    return replace(
-        terrain,
-        boxes=boxes,
-        meshes=tuple(meshes),
-        planes=(),
-        metadata={**terrain.metadata, "person_scale": factor},
-    )
-
-
 def climb_capture(
     index: int,
     *,
@@ -536,7 +508,7 @@ def climb_capture(
         raise InvalidConfig(f"person_scale must be > 0, got {person_scale}")
     if person_scale != 1.0:
         motion = motion.transformed(scale=person_scale)
-        terrain = _scaled_about_origin(terrain, person_scale)
+        terrain = terrain.scaled(person_scale, metadata_key="person_scale")
     bundle, truth = synthesize_capture(
         motion,
         terrain,

@@ -209,32 +209,6 @@ def body_bounds(points_w: np.ndarray, margin: float) -> np.ndarray:
     return np.stack([flat.min(0) - margin, flat.max(0) + margin])
 
 
-def scaled_terrain(terrain, factor: float):
-    """``terrain`` scaled by ``factor`` about the world origin (the ground z = 0 stays)."""
-    from meshmimic_envs.terrain import Box, Terrain
-
-    boxes = tuple(
-        Box(
-            center=tuple(factor * np.asarray(b.center)),
-            half_extents=tuple(factor * np.asarray(b.half_extents)),
-            yaw=b.yaw,
-        )
-        for b in terrain.boxes
-    )
-    meshes = []
-    for m in terrain.meshes:
-        m = m.copy()
-        m.apply_scale(factor)
-        meshes.append(m)
-    return Terrain(
-        name=terrain.name,
-        boxes=boxes,
-        ground=terrain.ground,
-        meshes=tuple(meshes),
-        metadata={**terrain.metadata, "scaled_by": factor},
-    )
-
-
 def set_contacts(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
     """Pair contact pixels with the nearest body surface points after alignment; returns the pair
     count."""
@@ -468,7 +442,7 @@ def reconstruct(
         report["loss_after"] = evaluate(tau, s, pb, cfg)
         report.update(contact_pairs=n_ct, foot_snaps=n_ft)
         if abs(s / s_align - 1) > 1e-9:  # the scene follows the refined scale
-            terrain = scaled_terrain(terrain, s / s_align)
+            terrain = terrain.scaled(s / s_align)
     timings["refine_s"] = time.perf_counter() - t3
     bar.close()
     report["scale"] = s

@@ -335,6 +335,32 @@ class Terrain:
         ]
         return replace(self, boxes=boxes, planes=(), metadata=meta)
 
+    def scaled(self, factor: float, metadata_key: str = "scaled_by") -> Terrain:
+        """A copy with every solid scaled by ``factor`` about the world origin (the ground z = 0
+        stays); the planes are derived again and ``metadata[metadata_key]`` records the factor."""
+        if not (math.isfinite(factor) and factor > 0):
+            raise InvalidTerrain(f"Terrain.scaled: factor must be > 0, got {factor}")
+        boxes = tuple(
+            Box(
+                center=tuple(factor * np.asarray(b.center)),
+                half_extents=tuple(factor * np.asarray(b.half_extents)),
+                yaw=b.yaw,
+            )
+            for b in self.boxes
+        )
+        meshes = []
+        for m in self.meshes:
+            m = m.copy()
+            m.apply_scale(factor)
+            meshes.append(m)
+        return replace(
+            self,
+            boxes=boxes,
+            meshes=tuple(meshes),
+            planes=(),
+            metadata={**self.metadata, metadata_key: factor},
+        )
+
     # ------------------------------------------------------------------ files
 
     def to_dict(self) -> dict:
