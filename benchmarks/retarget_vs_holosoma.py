@@ -74,9 +74,18 @@ def ensure_venv(venv: Path) -> Path:
 
 def run_holosoma(
     py: Path, seq: int, frames: tuple[int, int], work: Path
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, float | None, object]:
     """Holosoma's climbing retargeter on output frames ``frames``; returns (qpos (T, 36), wall
-    seconds)."""
+    seconds, seconds of its frame loop or None, its MuJoCo model of the problem).
+
+    A finished run in ``work`` (its output and ``timing.json``) is reused, not run again."""
+    task = f"mocap_climb_seq_{seq}"
+    root = work / "holosoma_retargeting"
+    out = work / "out"
+    timing = work / "timing.json"
+    if timing.exists() and list(out.rglob(f"{task}_original.npz")):
+        print(f"reusing holosoma's finished run in {work}", flush=True)
+        return _holosoma_result(root, out, task, json.loads(timing.read_text()))
     pkg = Path(
         subprocess.run(
             [
@@ -90,15 +99,14 @@ def run_holosoma(
             check=True,
         ).stdout.strip()
     )
-    root = work / "holosoma_retargeting"
+    if root.exists():
+        shutil.rmtree(root)
     shutil.copytree(pkg, root, ignore=shutil.ignore_patterns("models", "__pycache__"))
     (root / "models").symlink_to(pkg / "models")
-    task = f"mocap_climb_seq_{seq}"
     (npy,) = sorted((root / "demo_data" / "climb" / task).glob("*.npy"))
     full = np.load(npy)
     a, b = frames
     np.save(npy, full[4 * a : 4 * b])  # it keeps every 4th frame (120 -> 30 Hz)
-    out = work / "out"
     cmd = [
         str(py),
         "examples/robot_retarget.py",
@@ -130,10 +138,16 @@ def run_holosoma(
     if done:
         _, h, m, sec = done[-1]
         loop = 3600 * int(h or 0) + 60 * int(m) + int(sec)
+    times = {"wall_s": wall, "loop_s": loop, "seq": seq, "frames": list(frames)}
+    timing.write_text(json.dumps(times))
+    return _holosoma_result(root, out, task, times)
+
+
+def _holosoma_result(root: Path, out: Path, task: str, times: dict):
     (res,) = sorted(out.rglob(f"{task}_original.npz"))
     model = holosoma_model(root / "demo_data" / "climb" / task)
     with np.load(res) as z:
-        return np.asarray(z["qpos"], dtype=float), wall, loop, model
+        return np.asarray(z["qpos"], dtype=float), times["wall_s"], times["loop_s"], model
 
 
 def holosoma_model(task_dir: Path):
@@ -147,26 +161,18 @@ def holosoma_model(task_dir: Path):
     return mujoco.MjModel.from_xml_path(str(scaled[-1]))
 
 
-def scaled_terrain(terrain, scale: float):
-    from meshmimic_envs.terrain import Box, Terrain
-
-    boxes = [
-        Box(
-            center=tuple(scale * np.asarray(bx.center)),
-            half_extents=tuple(scale * np.asarray(bx.half_extents)),
-            yaw=bx.yaw,
-        )
-        for bx in terrain.boxes
-    ]
-    return Terrain.from_boxes(boxes, name=f"{terrain.name}_x{scale:.4f}")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seq", type=int, default=0)
     parser.add_argument("--frames", default="0:150", help="output frames A:B at 30 Hz")
     parser.add_argument("--venv", default=str(Path.home() / ".cache/meshmimic/holosoma-venv"))
     parser.add_argument("--out", default=None, help="write all figures as JSON here")
+    parser.add_argument(
+        "--work",
+        default=None,
+        help="keep holosoma's run under WORK/holosoma_seqN_A_B and reuse it when finished "
+        "(default: a temporary folder, run every time)",
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     a, b = (int(x) for x in args.frames.split(":"))
@@ -182,11 +188,16 @@ def main(argv: list[str] | None = None) -> int:
     motion = load_climb(args.seq)
     terrain = Terrain.from_mesh_files(assets.climb_box_files(args.seq), name=f"climb{args.seq}")
     s = ROBOT_HEIGHT / HOLOSOMA_HUMAN_HEIGHT
-    terrain_h = scaled_terrain(terrain, s)
+    terrain_h = terrain.scaled(s)  # holosoma scales the boxes about the origin too
 
     py = ensure_venv(Path(args.venv))
-    with tempfile.TemporaryDirectory(prefix="holosoma-bench-") as tmp:
-        q_holo, wall_holo, loop_holo, model_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
+    if args.work:
+        work = Path(args.work) / f"holosoma_seq{args.seq}_{a}_{b}"
+        work.mkdir(parents=True, exist_ok=True)
+        q_holo, wall_holo, loop_holo, model_holo = run_holosoma(py, args.seq, (a, b), work)
+    else:
+        with tempfile.TemporaryDirectory(prefix="holosoma-bench-") as tmp:
+            q_holo, wall_holo, loop_holo, model_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
     n = min(len(q_holo), b - a)
     q_holo = q_holo[:n]
 
