@@ -430,8 +430,9 @@ SCENES: dict[str, SceneRecipe] = {
         "augmentation raises it to 60 cm and the interaction mesh carries the motion with it.",
         motion=ClimbCapture(sequence=2, seconds=(1.0, 5.5)),
         terrain=ClimbBoxes(sequence=2, resize=((1, 0.60),)),
-        # kept as built before issue 20 (it meets the robot-side stance goals as it is)
-        retarget=dict(_BEFORE_ISSUE_20),
+        # built before issue 20 but for its anchors: held where the foot touched, the left foot
+        # stood 18.7 mm above the box top in stance; on the surface the clip moves by <= 1.9 cm
+        retarget={**_BEFORE_ISSUE_20, "anchor_onto_surface": True},
         captured=True,
         licence="Apache-2.0",
         source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
