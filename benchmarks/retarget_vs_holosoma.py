@@ -1,25 +1,24 @@
 """Our interaction-mesh retargeter vs holosoma-retargeting 0.1.0 (OmniRetarget's), side by side.
 
-    python benchmarks/retarget_vs_holosoma.py --seq 0 --frames 0:150 [--venv DIR] [--out
-    results.json]
+    python benchmarks/retarget_vs_holosoma.py --seq 1 --frames 0:150 [--venv DIR] [--work DIR]
+        [--out results.json]
 
 1. Installs ``holosoma-retargeting==0.1.0`` in its own venv (default
-  ``~/.cache/meshmimic/holosoma-venv``):
-   ``torch==2.13.0`` first (or reuse this interpreter's torch 2.13.0 through
-   ``--system-site-packages``), then the package (from PyPI, or the wheel under
-   ``~/.cache/meshmimic/wheels`` / ``/tmp/wh``) with ``mujoco==3.3.7`` pinned (under mujoco 4 it
-   silently outputs zero joint angles, see PEERS.md).
-2. Runs its climbing example on climbing sequence ``--seq`` restricted to output frames ``A:B`` (30
-  Hz, every
-   4th mocap frame; it has no frame-range option, so it gets a truncated copy of the ``.npy``),
-   single-threaded, and times the whole process.
+   ``~/.cache/meshmimic/holosoma-venv``): ``torch==2.13.0`` first (or reuse this interpreter's
+   torch 2.13.0 through ``--system-site-packages``), then the package (from PyPI, or the wheel
+   under ``~/.cache/meshmimic/wheels`` / ``/tmp/wh``) with ``mujoco==3.3.7`` pinned (under
+   mujoco 4 it silently outputs zero joint angles, see PEERS.md).
+2. Runs its climbing example on climbing sequence ``--seq`` restricted to output frames ``A:B``
+   (30 Hz, every 4th mocap frame; it has no frame-range option, so it gets a truncated copy of the
+   ``.npy``), single-threaded, and times the whole process (wall, its frame loop from its progress
+   bar, and its CPU time from ``os.wait4``); its log goes to ``WORK/.../holosoma.log``. With
+   ``--work`` a finished run is kept and reused.
 3. Runs ours on the same frames, twice: on holosoma's own problem (human and boxes scaled by
-  1.32/1.78 about
-   the origin, as holosoma does) and on the real, unscaled terrain (our default: height-ratio
-   scaling about the supporting foot).
+   1.32/1.78 about the origin, :meth:`Terrain.scaled`, as holosoma does) and on the real, unscaled
+   terrain (our default: height-ratio scaling about the supporting foot).
 4. Evaluates every output with :func:`meshmimic_envs.retarget.retarget_metrics` on the terrain it
-  was solved
-   for, against the human contacts of the human scaled the same way, and prints metrics and ratios.
+   was solved for, against the human contacts of the human scaled the same way, and prints
+   metrics and ratios.
 5. Replays every output in its own robot model (holosoma's: the ``*_scaled_*.xml`` scene it
    wrote, its spherehand G1 and scaled boxes; ours: the env model of the terrain) for the
    robot-side stance measure (``retarget.metrics.stance_metrics``: stance feet within 5 mm, their
@@ -125,20 +124,24 @@ def run_holosoma(
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     start = time.perf_counter()
-    print("+", " ".join(cmd), flush=True)
-    proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
+    print("+", " ".join(cmd), f"> {work / 'holosoma.log'}", flush=True)
+    with open(work / "holosoma.log", "w") as log_file:
+        proc = subprocess.Popen(cmd, cwd=root, env=env, stdout=log_file, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(proc.pid, 0)  # its CPU time: the machine is shared
     wall = time.perf_counter() - start
-    log = proc.stdout + proc.stderr
-    if proc.returncode != 0:
+    cpu = usage.ru_utime + usage.ru_stime
+    log = (work / "holosoma.log").read_text(errors="replace")
+    code = os.waitstatus_to_exitcode(status)
+    if code != 0:
         print(log[-4000:])
-        raise RuntimeError(f"holosoma exited with {proc.returncode}")
+        raise RuntimeError(f"holosoma exited with {code}")
     # its tqdm bar over frames: the last "N/N [MM:SS" gives the loop time without start-up
     done = re.findall(r"(\d+)/\1 \[(?:(\d+):)?(\d+):(\d+)", log)
     loop = None
     if done:
         _, h, m, sec = done[-1]
         loop = 3600 * int(h or 0) + 60 * int(m) + int(sec)
-    times = {"wall_s": wall, "loop_s": loop, "seq": seq, "frames": list(frames)}
+    times = {"wall_s": wall, "loop_s": loop, "cpu_s": cpu, "seq": seq, "frames": list(frames)}
     timing.write_text(json.dumps(times))
     return _holosoma_result(root, out, task, times)
 
@@ -147,7 +150,8 @@ def _holosoma_result(root: Path, out: Path, task: str, times: dict):
     (res,) = sorted(out.rglob(f"{task}_original.npz"))
     model = holosoma_model(root / "demo_data" / "climb" / task)
     with np.load(res) as z:
-        return np.asarray(z["qpos"], dtype=float), times["wall_s"], times["loop_s"], model
+        qpos = np.asarray(z["qpos"], dtype=float)
+    return qpos, times["wall_s"], times["loop_s"], times.get("cpu_s"), model
 
 
 def holosoma_model(task_dir: Path):
@@ -194,20 +198,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.work:
         work = Path(args.work) / f"holosoma_seq{args.seq}_{a}_{b}"
         work.mkdir(parents=True, exist_ok=True)
-        q_holo, wall_holo, loop_holo, model_holo = run_holosoma(py, args.seq, (a, b), work)
+        q_holo, wall_holo, loop_holo, cpu_holo, model_holo = run_holosoma(
+            py, args.seq, (a, b), work
+        )
     else:
         with tempfile.TemporaryDirectory(prefix="holosoma-bench-") as tmp:
-            q_holo, wall_holo, loop_holo, model_holo = run_holosoma(py, args.seq, (a, b), Path(tmp))
+            q_holo, wall_holo, loop_holo, cpu_holo, model_holo = run_holosoma(
+                py, args.seq, (a, b), Path(tmp)
+            )
     n = min(len(q_holo), b - a)
     q_holo = q_holo[:n]
 
     cfg_same = RetargetCfg(human_scale=s, scale_about="origin")
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), time.process_time()
     ours_same = retarget_detailed(motion, terrain_h, cfg_same, frames=(a, a + n))
-    wall_same = time.perf_counter() - start
-    start = time.perf_counter()
+    wall_same, cpu_same = time.perf_counter() - start, time.process_time() - cpu0
+    start, cpu0 = time.perf_counter(), time.process_time()
     ours_real = retarget_detailed(motion, terrain, RetargetCfg(), frames=(a, a + n))
-    wall_real = time.perf_counter() - start
+    wall_real, cpu_real = time.perf_counter() - start, time.process_time() - cpu0
 
     kp = scale_keypoints(human_keypoints(to_solve_rate(motion, 30.0).slice(a, a + n)), s, "origin")
     contacts_h = human_contact_labels(
@@ -238,12 +246,20 @@ def main(argv: list[str] | None = None) -> int:
     rows["ours (same scaled boxes)"]["wall_seconds_per_frame"] = wall_same / n
     rows["ours (real terrain)"]["wall_seconds_per_frame"] = wall_real / n
     rows["holosoma (its scaled boxes)"]["wall_seconds_per_frame"] = wall_holo / n
+    # CPU seconds of the whole run (start-up included) per frame: what a shared machine's load
+    # does not inflate as much as wall time
+    rows["ours (same scaled boxes)"]["cpu_seconds_per_frame"] = cpu_same / n
+    rows["ours (real terrain)"]["cpu_seconds_per_frame"] = cpu_real / n
+    rows["holosoma (its scaled boxes)"]["cpu_seconds_per_frame"] = (
+        None if cpu_holo is None else cpu_holo / n
+    )
     if loop_holo is not None:  # its frame loop only, without start-up (model loading, first setup)
         rows["holosoma (its scaled boxes)"]["seconds_per_frame"] = loop_holo / n
 
     keys = [
         "seconds_per_frame",
         "wall_seconds_per_frame",
+        "cpu_seconds_per_frame",
         "penetration_max_m",
         "penetration_mean_m",
         "penetration_frames_over_1cm",
@@ -269,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         + f"{'holosoma / ours(same)':>24s}"
     )
     for k in keys:
-        vals = [rows[nm][k] for nm in names]
+        vals = [rows[nm].get(k) for nm in names]
         ho, us = vals[0], vals[1]
         ratio = f"{ho / us:.2f}" if isinstance(us, float) and us > 1e-12 else "-"
         cells = "".join(f"{'-':>30s}" if v is None else f"{v:>30.4g}" for v in vals)
@@ -278,9 +294,12 @@ def main(argv: list[str] | None = None) -> int:
     wall_speedup = (
         rows[names[0]]["wall_seconds_per_frame"] / rows[names[1]]["wall_seconds_per_frame"]
     )
+    cpu_h, cpu_o = (rows[nm]["cpu_seconds_per_frame"] for nm in names[:2])
+    cpu_speedup = None if cpu_h is None else cpu_h / cpu_o
     print(
         f"\nspeed: ours is {speedup:.1f}x faster per frame than holosoma (frame loops: our solve,"
         f" its tqdm loop without start-up); {wall_speedup:.1f}x in wall time of the whole runs"
+        + ("" if cpu_speedup is None else f"; {cpu_speedup:.1f}x in CPU time of the whole runs")
     )
     if args.out:
         Path(args.out).write_text(
@@ -291,6 +310,7 @@ def main(argv: list[str] | None = None) -> int:
                     "rows": rows,
                     "speedup": speedup,
                     "wall_speedup": wall_speedup,
+                    "cpu_speedup": cpu_speedup,
                 },
                 indent=2,
             )

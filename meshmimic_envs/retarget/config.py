@@ -65,6 +65,11 @@ class RetargetCfg:
 
     collision_margin: float = 0.0
     """Hard constraint ``sdf(p) - r >= margin`` for every robot collision point, m."""
+    capsule_closest_points: bool = True
+    """Besides the spheres along each capsule, constrain (and correct) each capsule's axis point
+    nearest the terrain: between spheres a box edge entered a capsule by up to its radius (the
+    hands by 5.8 mm, the shins by 3.9 mm in climbing sequence 1). False: spheres only (the scenes
+    built before this setting)."""
     activation_distance: float = 0.08
     """Collision points farther than this from the terrain get no constraint row (they cannot reach
     it), m."""

@@ -6,6 +6,12 @@ axis (5 points when ``h > 0.05`` m). A point ``p`` with radius ``r`` is clear of
 ``sdf(p) - r >= 0``. Jacobians are ``(3, nv)`` with respect to MuJoCo's generalised velocity (root
 linear velocity in the world frame, root angular velocity in the body frame, then the 29 joints), so
 steps are applied with ``mj_integratePos``.
+
+The spheres leave a capsule's surface uncovered between them: a box edge can enter a capsule by up
+to ``r - sqrt(r^2 - (s/2)^2)`` at sphere spacing ``s`` (the whole 1 cm radius of the foot capsules,
+6.7 mm of the hands'). :meth:`G1Kinematics.capsule_closest_points` gives, per capsule, the point of
+its axis nearest the terrain, for the non-penetration rows and the correction that need the capsule
+itself.
 """
 
 from __future__ import annotations
@@ -45,6 +51,26 @@ class G1Kinematics:
                 radii.append(r)
                 names.append(name)
         self.point_geom = np.array(geoms)
+        # capsules: (geom, half-length, radius) and the widest gap their spheres leave, m
+        caps = [
+            i
+            for i in dict.fromkeys(geoms)
+            if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_CAPSULE and m.geom_size[i, 1] > 0
+        ]
+        self.capsule_geom = np.array(caps, dtype=int)
+        self.capsule_half = m.geom_size[self.capsule_geom, 1].copy()
+        self.capsule_radius = m.geom_size[self.capsule_geom, 0].copy()
+        self.capsule_body = m.geom_bodyid[self.capsule_geom].copy()
+        self.capsule_names = tuple(m.geom(int(i)).name for i in caps)
+        self.capsule_points = tuple(np.flatnonzero(np.array(geoms) == i) for i in caps)
+        spacing = np.array(
+            [
+                2 * h / (len(ix) - 1)
+                for h, ix in zip(self.capsule_half, self.capsule_points, strict=True)
+            ]
+        )
+        r = self.capsule_radius
+        self.capsule_gap = r - np.sqrt(np.maximum(r**2 - (spacing / 2) ** 2, 0.0))
         self.point_offset = np.array(offsets)
         self.point_radius = np.array(radii)
         self.point_body = m.geom_bodyid[self.point_geom]
@@ -111,6 +137,41 @@ class G1Kinematics:
         """``(N, 3)`` world centres of the collision spheres, m (radii in :attr:`point_radius`)."""
         xmat = self.data.geom_xmat[self.point_geom].reshape(-1, 3, 3)
         return self.data.geom_xpos[self.point_geom] + xmat[:, :, 2] * self.point_offset[:, None]
+
+    def capsule_closest_points(
+        self, sdf, capsules: np.ndarray, *, samples: int = 17, refine: int = 9
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each capsule index in ``capsules`` (into :attr:`capsule_geom`), the point of its
+        axis segment with the smallest terrain distance ``sdf(p)`` at the current configuration:
+        ``samples`` evenly spaced points, then ``refine`` points over one coarse step either side
+        of the best (with the defaults a spacing of ``h / 32``: 2.9 mm on the longest foot
+        capsule, a depth error of about 0.1 mm at its 1 cm radius). Returns (points (C, 3), dist
+        (C,), grad (C, 3)); a point's clearance is ``dist - capsule_radius[capsules]``."""
+        caps = np.asarray(capsules, dtype=int)
+        if not len(caps):
+            return np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3))
+        geom = self.capsule_geom[caps]
+        centre = self.data.geom_xpos[geom]  # (C, 3)
+        axis = self.data.geom_xmat[geom].reshape(-1, 3, 3)[:, :, 2] * self.capsule_half[caps, None]
+        rows = np.arange(len(caps))
+
+        def nearest(u: np.ndarray):  # u (C, S) in [-1, 1] along each axis
+            pts = centre[:, None] + u[..., None] * axis[:, None]  # (C, S, 3)
+            dist, grad = sdf(pts.reshape(-1, 3))
+            dist = np.asarray(dist).reshape(u.shape)
+            j = np.argmin(dist, axis=1)
+            return (
+                u[rows, j],
+                pts[rows, j],
+                dist[rows, j],
+                np.asarray(grad).reshape(*u.shape, 3)[rows, j],
+            )
+
+        best, *_ = nearest(np.linspace(-1.0, 1.0, samples)[None].repeat(len(caps), 0))
+        step = 2.0 / (samples - 1)
+        u = np.clip(best[:, None] + np.linspace(-step, step, refine)[None], -1.0, 1.0)
+        _, pts, dist, grad = nearest(u)
+        return pts, dist, grad
 
     def body_pose_jacobian(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """``(3, nv)`` translational and rotational (world) Jacobians of ``body``'s origin."""

@@ -9,9 +9,11 @@ the smallest offset ``alpha`` along it with::
 
     min_i sdf(p_i + alpha d) - r_i >= -tolerance
 
-Offsets ``o_t = alpha_t d_t`` are smoothed over time (Gaussian, ``sigma`` frames) so the root does
-not jump; where smoothing shrank a frame's offset below what it needs, the shortfall along ``d_t``
-is added back.
+With ``capsules``, each capsule's axis point nearest the terrain
+(:meth:`G1Kinematics.capsule_closest_points`) joins the spheres, so that a box edge between two
+spheres counts. Offsets ``o_t = alpha_t d_t`` are smoothed over time (Gaussian, ``sigma`` frames)
+so the root does not jump; where smoothing shrank a frame's offset below what it needs, the
+shortfall along ``d_t`` is added back.
 """
 
 from __future__ import annotations
@@ -76,6 +78,7 @@ def penetration_offsets(
     near: float = 0.01,
     sigma: float = 2.0,
     kin: G1Kinematics | None = None,
+    capsules: bool = False,
 ) -> np.ndarray:
     """``(T, 3)`` smoothed root offsets that bring every frame of ``qpos`` (T, 36) out of the
     terrain, m."""
@@ -84,9 +87,10 @@ def penetration_offsets(
     alphas = np.zeros(len(qpos))
     dirs = np.zeros((len(qpos), 3))
     for t in range(len(qpos)):
-        alphas[t], dirs[t] = frame_offset(
-            sdf, pts[t], kin.point_radius, tolerance=tolerance, near=near
-        )
+        points, radius = pts[t], kin.point_radius
+        if capsules:
+            points, radius = _with_capsule_points(kin, qpos[t], sdf, points, tolerance + near)
+        alphas[t], dirs[t] = frame_offset(sdf, points, radius, tolerance=tolerance, near=near)
     raw = alphas[:, None] * dirs
     if not np.any(alphas > 0):
         return raw
@@ -97,6 +101,20 @@ def penetration_offsets(
     return smooth + np.maximum(short, 0.0)[:, None] * dirs
 
 
+def _with_capsule_points(kin: G1Kinematics, q: np.ndarray, sdf: SdfFn, points, within: float):
+    """``points`` (the spheres at ``q``) and their radii, plus the nearest axis point of each
+    capsule whose spheres come within ``within`` + its sphere gap of the terrain."""
+    clear = np.asarray(sdf(points)[0]) - kin.point_radius
+    sphere_min = np.array([clear[ix].min() for ix in kin.capsule_points])
+    caps = np.flatnonzero(sphere_min < within + kin.capsule_gap)
+    kin.set(q)
+    extra, _, _ = kin.capsule_closest_points(sdf, caps)
+    return (
+        np.concatenate([points, extra]),
+        np.concatenate([kin.point_radius, kin.capsule_radius[caps]]),
+    )
+
+
 def correct_penetration(
     qpos: np.ndarray,
     sdf: SdfFn,
@@ -105,10 +123,13 @@ def correct_penetration(
     near: float = 0.01,
     sigma: float = 2.0,
     kin: G1Kinematics | None = None,
+    capsules: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``qpos`` with the root shifted by :func:`penetration_offsets`; returns (qpos (T, 36), offsets
     (T, 3))."""
-    offsets = penetration_offsets(qpos, sdf, tolerance=tolerance, near=near, sigma=sigma, kin=kin)
+    offsets = penetration_offsets(
+        qpos, sdf, tolerance=tolerance, near=near, sigma=sigma, kin=kin, capsules=capsules
+    )
     out = np.array(qpos, dtype=float, copy=True)
     out[:, :3] += offsets
     return out, offsets

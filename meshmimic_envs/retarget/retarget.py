@@ -138,6 +138,7 @@ def retarget_detailed(
                 near=cfg.penetration_near,
                 sigma=cfg.penetration_smoothing * cfg.clip_fps / fps,
                 kin=kin,
+                capsules=cfg.capsule_closest_points,
             )
         contacts_clip = robot_contact_labels(qpos_clip, cfg.clip_fps, terrain, cfg, kin)
     else:

@@ -11,6 +11,7 @@ Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves,
     s.t.  q_lo <= q_j + dq_j <= q_hi                joint position limits
           |q_j + dq_j - q_prev_j| <= s v_max dt     joint velocity limits w.r.t. the previous frame
           sdf(p) - r + grad^T J_p dq >= margin      non-penetration, collision spheres near terrain
+                                                    and each capsule's axis point nearest it
                                                     (a swing foot's: margin + swing clearance)
           J_foot dq = (p*, log(R* R^T)) - (p, 0)    stance-foot anchoring (position, orientation)
           J_hand dq = p* - p                        supporting-hand anchoring (position only)
@@ -155,6 +156,27 @@ def build_frame_qp(
         g_names.append(
             f"non-penetration {kin.point_names[i]} (clearance {clearance[i] * 100:.1f} cm)"
         )
+    if cfg.capsule_closest_points:
+        # a capsule's axis point nearest the terrain, where no sphere of the capsule lies
+        sphere_min = np.array([clearance[ix].min() for ix in kin.capsule_points])
+        near = np.flatnonzero(sphere_min < cfg.activation_distance + kin.capsule_gap)
+        cpts, cdist, cgrad = kin.capsule_closest_points(terrain.sdf, near)
+        swing_bodies = {kin.foot_bodies[e] for e in goals.swing}
+        for j, cap in enumerate(near):
+            clear = cdist[j] - kin.capsule_radius[cap]
+            if clear >= cfg.activation_distance or clear >= sphere_min[cap] - 1e-4:
+                continue  # far, or a sphere of the capsule holds it already
+            body = kin.capsule_body[cap]
+            want = cfg.collision_margin + (cfg.swing_clearance if body in swing_bodies else 0.0)
+            need = min(want - clear, _MAX_RECOVERY)
+            if relax_penetration:
+                need = min(need, 0.0)
+            g_rows.append(-(cgrad[j] @ kin.point_jacobian(cpts[j], body)))
+            h_rows.append(-need)
+            g_names.append(
+                f"non-penetration {kin.capsule_names[cap]} nearest point (clearance "
+                f"{clear * 100:.1f} cm)"
+            )
 
     # landing end effectors
     for e in goals.landing:

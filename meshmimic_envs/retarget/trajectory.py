@@ -195,5 +195,6 @@ def solve_trajectory(
             near=cfg.penetration_near,
             sigma=cfg.penetration_smoothing,
             kin=kin,
+            capsules=cfg.capsule_closest_points,
         )
     return qpos, offsets

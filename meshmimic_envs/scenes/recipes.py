@@ -364,6 +364,10 @@ _BEFORE_ISSUE_20 = {
 """Retarget settings that reproduce the clips built before issue 20 (no sole offset, human-only
 stance labels, foot anchors where the foot touched, no swing clearance)."""
 
+_SPHERES_ONLY = {"capsule_closest_points": False}
+"""The scenes were solved with spheres along each capsule only; kept so their clips (and the
+policies trained on them) stay as built (issue 20's capsule rows: docs/retarget.md)."""
+
 SCENES: dict[str, SceneRecipe] = {
     "Walk1": SceneRecipe(
         name="Walk1",
@@ -374,7 +378,7 @@ SCENES: dict[str, SceneRecipe] = {
         # Built before issue 20's stance changes and kept: its clip meets the robot-side stance
         # goals as it is (docs/scenes.md) and the trained Walk1 policy and the env regression
         # record follow it.
-        retarget={"scale_about": "origin", **_BEFORE_ISSUE_20},
+        retarget={"scale_about": "origin", **_BEFORE_ISSUE_20, **_SPHERES_ONLY},
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="07_01 walk"),
@@ -392,6 +396,7 @@ SCENES: dict[str, SceneRecipe] = {
         "box top.",
         motion=AuthoredJump(box_height=0.40),
         terrain=PlanBoxes(),
+        retarget=dict(_SPHERES_ONLY),
         captured=False,
         licence=_AUTHORED_LICENCE,
         source="authored, not captured: a contact plan (takeoff, ballistic flight to the apex the "
@@ -405,6 +410,7 @@ SCENES: dict[str, SceneRecipe] = {
         terrain=GivenBoxes(
             boxes=(BoxSpec(center_xy=(0.28, -0.05), size_xy=(2.1, 1.0), height=0.30),)
         ),
+        retarget=dict(_SPHERES_ONLY),
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="127_34 run over (step onto obstacle)"),
@@ -418,6 +424,7 @@ SCENES: dict[str, SceneRecipe] = {
         "monocular capture.",
         motion=SyntheticCapture(sequence=3, seconds=(0.5, 8.0), noise="medium", seed=0, fps=30.0),
         terrain=ReconstructedTerrain(sequence=3),
+        retarget=dict(_SPHERES_ONLY),
         captured=True,
         licence="Apache-2.0 (holosoma-retargeting demo data); capture synthesised by this project",
         source=_CLIMB.format(i=3)
@@ -432,7 +439,7 @@ SCENES: dict[str, SceneRecipe] = {
         terrain=ClimbBoxes(sequence=2, resize=((1, 0.60),)),
         # built before issue 20 but for its anchors: held where the foot touched, the left foot
         # stood 18.7 mm above the box top in stance; on the surface the clip moves by <= 1.9 cm
-        retarget={**_BEFORE_ISSUE_20, "anchor_onto_surface": True},
+        retarget={**_BEFORE_ISSUE_20, "anchor_onto_surface": True, **_SPHERES_ONLY},
         captured=True,
         licence="Apache-2.0",
         source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
@@ -443,6 +450,7 @@ SCENES: dict[str, SceneRecipe] = {
         "over the side and land beyond it.",
         motion=AuthoredVault(box_height=0.55, hand="left", approach_speed=2.5),
         terrain=PlanBoxes(),
+        retarget=dict(_SPHERES_ONLY),
         captured=False,
         licence=_AUTHORED_LICENCE,
         source=_VAULT_SOURCE,
@@ -453,6 +461,7 @@ SCENES: dict[str, SceneRecipe] = {
         "faster approach.",
         motion=AuthoredVault(box_height=0.60, hand="right", approach_speed=2.8, box_depth=0.3),
         terrain=PlanBoxes(),
+        retarget=dict(_SPHERES_ONLY),
         captured=False,
         licence=_AUTHORED_LICENCE,
         source=_VAULT_SOURCE,
@@ -489,7 +498,7 @@ SCENES: dict[str, SceneRecipe] = {
         # Standing on the high box (capture 8-10.6 s) this subject's right toe joint is 4.8-4.9 cm
         # above its top (scaled): at the default 5 cm its contact label flickers and the robot
         # foot, released for two frames, hovers 3 cm up for 2 s.
-        retarget={"foot_contact_height": 0.055},
+        retarget={"foot_contact_height": 0.055, **_SPHERES_ONLY},
         licence="Apache-2.0 (the climbing capture, holosoma-retargeting demo data); the "
         "authored jump CC0-1.0 (authored by this project)",
         source="authored, not captured: the jump (a contact plan solved by inverse kinematics "
