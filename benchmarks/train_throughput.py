@@ -65,6 +65,9 @@ def run(
     from meshmimic_envs.train import train as T
     from meshmimic_envs.train.config import PPOCfg, TrainCfg
 
+    path, _, threads = path.partition("-t")  # "batched-t2": the batched path, 2 torch threads
+    if threads:
+        torch_threads = int(threads)
     old_ppo = path != "batched"
     fused = T._fused_adam_available
     if old_ppo:  # SB3's own Adam, as before
@@ -147,7 +150,9 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--torch-threads", type=int, default=None, help="batched path (default: cfg)")
     p.add_argument(
-        "--paths", default="subproc,batched", help="of subproc, batched-old-ppo, batched"
+        "--paths",
+        default="subproc,batched",
+        help="of subproc, batched-old-ppo, batched; a -tK suffix: K torch threads (batched-t2)",
     )
     args = p.parse_args(argv)
     paths = args.paths.split(",")

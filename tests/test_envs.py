@@ -382,7 +382,17 @@ def test_unbuilt_scene_names_the_folder_and_the_build_command(tmp_path, monkeypa
         load_scene("NoSuchScene")
 
 
-def test_registration_lists_folders_without_reading_clips(tmp_path, monkeypatch):
+@pytest.fixture
+def registry_restored():
+    """Gymnasium's registry as it was before the test (register_envs() over another datasets root
+    registers the canonical scenes again, unbuilt: max_episode_steps None)."""
+    saved = dict(gym.registry)
+    yield
+    gym.registry.clear()
+    gym.registry.update(saved)
+
+
+def test_registration_lists_folders_without_reading_clips(tmp_path, monkeypatch, registry_restored):
     bad = tmp_path / "MyScene"
     bad.mkdir()
     (bad / "scene.json").write_text("{}")

@@ -140,6 +140,33 @@ def test_pickle_and_deepcopy_step_like_the_original():
     venv.close()
 
 
+def test_robots_share_one_compiled_model_per_worker():
+    """Robot i steps on worker i % threads's model, writing its own randomised fields into it
+    first; the copies keep the sharing. (Bit-equality with robots alone on their models:
+    ``test_batch_reproduces_single_envs_bit_for_bit``, whose three robots share two models.)"""
+    venv = MeshMimicVectorEnv(4, scene="CB2", threads=2)
+    envs = venv.envs
+    assert len({id(e.model) for e in envs}) == 2
+    assert envs[0].model is envs[2].model and envs[1].model is envs[3].model
+    assert envs[0].ref is envs[3].ref and envs[0].data is not envs[2].data
+    venv.reset(seed=0)
+    friction = [e.randomizer.friction[0] for e in envs]
+    assert len(set(friction)) == 4  # each robot's own episode draw
+    venv.step(np.zeros((4, 29)))
+    for e in envs[2:]:  # the last robot each worker stepped: its values are in the model
+        np.testing.assert_array_equal(
+            e.model.geom_friction[e.randomizer.robot_geoms, 0], e.randomizer.friction
+        )
+        np.testing.assert_array_equal(
+            e.model.body_ipos[e.randomizer.torso_body], e.randomizer.torso_ipos
+        )
+    clone = pickle.loads(pickle.dumps(venv))
+    assert len({id(e.model) for e in clone.envs}) == 2
+    _same_steps(copy.deepcopy(venv), clone, _actions(2, 8, 4))
+    clone.close()
+    venv.close()
+
+
 def test_single_env_pickle_deepcopy_and_bad_actions():
     env = gym.make("MeshMimic-Walk1-v0")
     env.reset(seed=3)

@@ -20,6 +20,7 @@ from meshmimic_envs.envs.randomization import Randomizer
 from meshmimic_envs.envs.readout import Readout, ReadoutSpec, add_readout_sensors
 from meshmimic_envs.envs.reference import build_reference
 from meshmimic_envs.envs.sampling import StartFrameSampler, perturb_start_state
+from meshmimic_envs.envs.simulation import ModelSlot
 from meshmimic_envs.envs.terms import fused
 from meshmimic_envs.errors import InvalidAction, InvalidClip, InvalidConfig
 from meshmimic_envs.robots import g1
@@ -135,9 +136,6 @@ class MeshMimicEnv(gym.Env):
         width: int = 640,
         height: int = 480,
     ):
-        from meshmimic_envs.scenes import load_scene
-        from meshmimic_envs.terrain import compose_scene, sample_heights
-
         cfg = resolve_cfg(  # the presets, or a copy of cfg (its to_dict() form too)
             cfg=cfg,
             scene=scene,
@@ -157,44 +155,41 @@ class MeshMimicEnv(gym.Env):
                 f"{', '.join(self.metadata['render_modes'])}"
             )
         self.cfg, self.render_mode, self.width, self.height = cfg, render_mode, width, height
-        self.scene = load_scene(cfg.scene_dir if cfg.scene_dir is not None else cfg.scene)
+        self._construct(None, None)
 
-        spec = compose_scene(self.scene.terrain, collision_dir=self.scene.collision_dir)
-        self.dt = spec.option.timestep * cfg.decimation
-        where = str(self.scene.folder or self.scene.name)
-        clip = self._clip_at_control_rate(self.scene.clip, where)
-        self.ref = build_reference(
-            clip,
-            tracked_bodies=cfg.tracked_bodies,
-            anchor_body=cfg.anchor_body,
-            history_steps=cfg.history_steps,
-            future_steps=cfg.future_steps,
-            where=where,
-        )
-        if self.ref.num_frames < 2:
-            raise InvalidClip(
-                f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}"
-            )
-        p = ROBOT_PREFIX if spec.body(ROBOT_PREFIX + g1.ROOT_BODY) is not None else ""
-        root = spec.body(p + g1.ROOT_BODY)
-        allowed = {p + b for b in cfg.allowed_contact_bodies}
-        robot_bodies = [root.name] + [b.name for b in root.find_all(mujoco.mjtObj.mjOBJ_BODY)]
-        self._readout_spec = ReadoutSpec(
-            anchor_body=p + cfg.anchor_body,
-            root_body=p + g1.ROOT_BODY,
-            tracked_bodies=tuple(p + b for b in cfg.tracked_bodies),
-            end_effectors=tuple(p + b for b in cfg.end_effectors),
-            joints=tuple(p + j for j in g1.JOINT_NAMES),
-            contact_bodies=tuple(b for b in robot_bodies if b not in allowed),
-        )
-        add_readout_sensors(spec, self._readout_spec)
-        self.model = spec.compile()
+    @classmethod
+    def _sibling(cls, template: MeshMimicEnv, slot: ModelSlot | None = None) -> MeshMimicEnv:
+        """A robot like ``template`` (its config, render settings, scene, reference and height
+        raster, shared read-only) stepping on ``slot``'s model (default: the template's), with
+        its own ``MjData``, generator, sampler and randomised fields: what ``MeshMimicEnv(**the
+        same kwargs)`` gives, without loading and compiling the scene again
+        (``envs/simulation.py``)."""
+        env = cls.__new__(cls)
+        env.cfg, env.render_mode = template.cfg, template.render_mode
+        env.width, env.height = template.width, template.height
+        env._construct(template, slot or template._slot)
+        return env
+
+    def _construct(self, template: MeshMimicEnv | None, slot: ModelSlot | None) -> None:
+        """The rest of ``__init__``: the scene, reference and compiled model (from ``template``
+        when given, onto ``slot``), then this robot's own state."""
+        from meshmimic_envs.terrain import sample_heights
+
+        cfg = self.cfg
+        if template is None:
+            self._slot = ModelSlot(self._load_scene_parts())
+            # the substeps skip MuJoCo's sensor stage; _advance evaluates the sensors at the end
+            opt = self._slot.model.opt
+            self._flags_readout = int(opt.disableflags)
+            self._flags_substep = self._flags_readout | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+            opt.disableflags = self._flags_substep
+        else:
+            for name in self._SHARED:
+                setattr(self, name, getattr(template, name))
+            self._slot = slot
+        self.model = self._slot.model
         self.data = mujoco.MjData(self.model)
-        # the substeps skip MuJoCo's sensor stage; _advance evaluates the sensors once at the end
         self._opt = self.model.opt
-        self._flags_readout = int(self._opt.disableflags)
-        self._flags_substep = self._flags_readout | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-        self._opt.disableflags = self._flags_substep
         m = self.model
         self._index_model()
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
@@ -228,12 +223,14 @@ class MeshMimicEnv(gym.Env):
             axis=1,
         )
 
-        self._build_height_raster(sample_heights)
-        n = cfg.height_scan_size
-        g = (np.arange(n) - (n - 1) / 2) * cfg.height_scan_spacing
-        gx, gy = np.meshgrid(g, g, indexing="xy")
-        self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) torso-yaw frame
-        self._precompute_scan_cells()
+        if template is None:
+            self._build_height_raster(sample_heights)
+            n = cfg.height_scan_size
+            g = (np.arange(n) - (n - 1) / 2) * cfg.height_scan_spacing
+            gx, gy = np.meshgrid(g, g, indexing="xy")
+            self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) yaw frame
+            self._precompute_scan_cells()
+        self._scan_key, self._scan_last = None, None  # the last gather (yaw bin, cell)
         self._build_step_tables()
 
         self.sampler = StartFrameSampler(self.ref.num_frames, self.ref.fps, cfg.sampling)
@@ -244,6 +241,13 @@ class MeshMimicEnv(gym.Env):
             torso_body=self.body_ids[self.anchor],
             num_joints=len(g1.JOINT_NAMES),
         )
+        if template is not None:  # the nominal fields, whatever the shared model holds now
+            rz, nominal = self.randomizer, template.randomizer
+            rz.nominal_friction, rz.nominal_torso_ipos = (
+                nominal.nominal_friction,
+                nominal.nominal_torso_ipos,
+            )
+            rz.friction[:], rz.torso_ipos[:] = rz.nominal_friction, rz.nominal_torso_ipos
 
         self.action = np.zeros(len(g1.JOINT_NAMES))
         self.prev_action = np.zeros(len(g1.JOINT_NAMES))
@@ -273,7 +277,73 @@ class MeshMimicEnv(gym.Env):
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
         self._renderer = None
 
+    _SHARED = (
+        "scene",
+        "dt",
+        "ref",
+        "_readout_spec",
+        "_flags_readout",
+        "_flags_substep",
+        "_raster",
+        "_raster_flat",
+        "_raster_stride",
+        "_raster_res",
+        "_raster_corner",
+        "_raster_max",
+        "_scan_offsets",
+        "_raster_shape",
+        "_scan_cells",
+        "_scan_margin",
+        "_scan_grid",
+    )
+    """What a :meth:`_sibling` takes from its template as it is (read-only after ``__init__``)."""
+
     # ---------------------------------------------------------------- model
+    def _load_scene_parts(self) -> mujoco.MjModel:
+        """The scene, its reference tables and the compiled model (robot, terrain, readout
+        sensors) of ``self.cfg``."""
+        from meshmimic_envs.scenes import load_scene
+        from meshmimic_envs.terrain import compose_scene
+
+        cfg = self.cfg
+        self.scene = load_scene(cfg.scene_dir if cfg.scene_dir is not None else cfg.scene)
+        spec = compose_scene(self.scene.terrain, collision_dir=self.scene.collision_dir)
+        self.dt = spec.option.timestep * cfg.decimation
+        where = str(self.scene.folder or self.scene.name)
+        clip = self._clip_at_control_rate(self.scene.clip, where)
+        self.ref = build_reference(
+            clip,
+            tracked_bodies=cfg.tracked_bodies,
+            anchor_body=cfg.anchor_body,
+            history_steps=cfg.history_steps,
+            future_steps=cfg.future_steps,
+            where=where,
+        )
+        if self.ref.num_frames < 2:
+            raise InvalidClip(
+                f"{where}: the clip needs at least 2 frames, has {self.ref.num_frames}"
+            )
+        p = ROBOT_PREFIX if spec.body(ROBOT_PREFIX + g1.ROOT_BODY) is not None else ""
+        root = spec.body(p + g1.ROOT_BODY)
+        allowed = {p + b for b in cfg.allowed_contact_bodies}
+        robot_bodies = [root.name] + [b.name for b in root.find_all(mujoco.mjtObj.mjOBJ_BODY)]
+        self._readout_spec = ReadoutSpec(
+            anchor_body=p + cfg.anchor_body,
+            root_body=p + g1.ROOT_BODY,
+            tracked_bodies=tuple(p + b for b in cfg.tracked_bodies),
+            end_effectors=tuple(p + b for b in cfg.end_effectors),
+            joints=tuple(p + j for j in g1.JOINT_NAMES),
+            contact_bodies=tuple(b for b in robot_bodies if b not in allowed),
+        )
+        add_readout_sensors(spec, self._readout_spec)
+        return spec.compile()
+
+    def _bind_model(self) -> None:
+        """Make the shared model hold this robot's randomised fields before MuJoCo runs it
+        (``envs/simulation.py``; nothing to write when this robot ran there last)."""
+        if self._slot.owner is not self:
+            self._slot.bind(self)
+
     def _clip_at_control_rate(self, clip, where):
         fps = 1.0 / self.dt
         if abs(clip.fps - fps) < 1e-6:
@@ -356,7 +426,6 @@ class MeshMimicEnv(gym.Env):
         dj = np.rint((s * ox + c * oy) / res).astype(np.intp)
         self._scan_cells = np.ascontiguousarray(dj * self._raster_shape[0] + di, dtype=np.int64)
         self._scan_margin = int(max(np.abs(di).max(), np.abs(dj).max())) + 1
-        self._scan_key, self._scan_last = None, None  # the last gather (yaw bin, cell)
         (x0, y0), (nx, ny) = self._raster_corner.tolist(), self._raster_shape
         self._scan_grid = (x0, y0, float(res), self._scan_margin, int(nx), int(ny))
         if 2 * self._scan_margin + 1 > min(self._raster_shape):
@@ -642,6 +711,7 @@ class MeshMimicEnv(gym.Env):
     def _forward(self) -> None:
         """``mj_forward`` at the current state, readout sensors included (also the first forward
         half of the next step, see :meth:`_advance`)."""
+        self._bind_model()
         self._opt.disableflags = self._flags_readout
         mujoco.mj_forward(self.model, self.data)  # contact sensors: the contacts of this state
         self._opt.disableflags = self._flags_substep
@@ -786,7 +856,8 @@ class MeshMimicEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
-        offsets = self.randomizer.reset(self.np_random, 0.0)
+        offsets = self.randomizer.reset(self.np_random, 0.0)  # written into the model
+        self._slot.owner = self
         self.default_joint_pos = self.nominal_joint_pos + offsets
         if "frame" in options:
             frame = int(options["frame"])
@@ -844,6 +915,8 @@ class MeshMimicEnv(gym.Env):
         """The simulation half of :meth:`_step`: the control, a push, the physics, the next frame
         and the step kernel (MuJoCo and the kernel release the GIL: the batch runs this half of
         its robots on its threads, then their managers, :meth:`_evaluate`, together)."""
+        if self._slot.owner is not self:  # another robot ran on the shared model last
+            self._slot.bind(self)
         self.prev_action, self.action = self.action, action
         if self._action_offset is not None:  # residual: the equivalent q0-relative action
             self.action += self._action_offset[self.frame]
@@ -1009,8 +1082,8 @@ class MeshMimicEnv(gym.Env):
                 cfg=self.cfg, render_mode=self.render_mode, width=self.width, height=self.height
             ),
             "data": self.data,
-            "geom_friction": self.model.geom_friction[rz.robot_geoms].copy(),
-            "torso_ipos": self.model.body_ipos[rz.torso_body].copy(),
+            "friction": rz.friction.copy(),
+            "torso_ipos": rz.torso_ipos.copy(),
             "next_push_time": rz.next_push_time,
             "failure_rate": self.sampler.failure_rate.copy(),
             "rng": None if self._np_random is None else self._np_random.bit_generator.state,
@@ -1028,9 +1101,14 @@ class MeshMimicEnv(gym.Env):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         MeshMimicEnv.__init__(self, **state["init"])
+        self._restore(state)
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        """Put the state of :meth:`__getstate__` into this env (built from ``state["init"]``)."""
         m, rz = self.model, self.randomizer
-        m.geom_friction[rz.robot_geoms] = state["geom_friction"]
-        m.body_ipos[rz.torso_body] = state["torso_ipos"]
+        rz.friction[:] = state["friction"]
+        rz.torso_ipos[:] = state["torso_ipos"]
+        self._slot.bind(self)
         rz.next_push_time = state["next_push_time"]
         self.sampler.failure_rate[:] = state["failure_rate"]
         if state["rng"] is not None:
@@ -1052,6 +1130,7 @@ class MeshMimicEnv(gym.Env):
             return None
         from meshmimic_envs.envs.render import render_rgb
 
+        self._bind_model()
         return render_rgb(self)
 
     def close(self):

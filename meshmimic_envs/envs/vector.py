@@ -3,15 +3,17 @@
 ``gymnasium.make_vec("MeshMimic-CB2-v0", num_envs=N, vectorization_mode="vector_entry_point")``
 builds one. Each robot is a :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv` (its own
 ``MjData``, generator, start-frame sampler and randomised model fields); a step runs the robots'
-steps on a thread pool of ``threads`` workers, robot ``i`` on worker ``i % threads``. MuJoCo's
+steps on a thread pool of ``threads`` workers, robot ``i`` on worker ``i % threads``, over that
+worker's compiled model (:func:`make_robots`). MuJoCo's
 ``mj_step`` and the compiled kernel (``envs/kernel.py``, ``nogil``) release the GIL, so the
 physics of different robots runs in parallel while their Python parts take turns. Every robot
 runs exactly the arithmetic of a single env, so with the same seeds the batch reproduces N
 single envs bit for bit (``tests/test_vector.py``).
 
-Why one model per robot: domain randomisation writes friction and the torso's centre of mass
-into the model at each reset (``envs/randomization.py``), per robot, as N single envs do; a
-``MjModel`` of a scene is a few MB.
+One compiled model per worker, not per robot: a model is about 71 MB (CB2), and domain
+randomisation makes two of its fields per robot (friction, the torso's centre of mass), so the
+robots of a worker take turns on its model, each writing its fields before its MuJoCo calls
+(``envs/simulation.py``).
 
 Autoreset follows Gymnasium 1.x (``metadata["autoreset_mode"]``): ``NEXT_STEP`` (the default: the
 step after an episode ended resets that robot, ignores its action and returns its reset
@@ -26,6 +28,7 @@ group. ``info`` holds each scalar entry of the robots' infos as an ``(N,)`` arra
 
 from __future__ import annotations
 
+import copy
 import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -34,9 +37,33 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from meshmimic_envs.envs.simulation import ModelSlot
 from meshmimic_envs.envs.terms import fused
 from meshmimic_envs.envs.tracking import MeshMimicEnv
 from meshmimic_envs.errors import InvalidAction, InvalidConfig
+
+
+def make_robots(env_kwargs: list[dict[str, Any]], threads: int) -> list[MeshMimicEnv]:
+    """The robots of a batch: robot ``i`` is ``MeshMimicEnv(**env_kwargs[i])`` on the model of
+    worker ``i % threads``. Robots with equal kwargs share the scene, the reference and, per
+    worker, one compiled model (``envs/simulation.py``): ``threads`` models per distinct kwargs
+    instead of one per robot, and one scene load and compile instead of N."""
+    slots = max(1, min(int(threads), len(env_kwargs)))
+    groups: list[tuple[dict, MeshMimicEnv, dict[int, ModelSlot]]] = []
+    robots = []
+    for i, kwargs in enumerate(env_kwargs):
+        group = next((g for g in groups if g[0] == kwargs), None)
+        if group is None:
+            env = MeshMimicEnv(**kwargs)
+            groups.append((kwargs, env, {i % slots: env._slot}))
+        else:
+            _, template, models = group
+            slot = models.get(i % slots)
+            if slot is None:  # this worker's copy of the compiled model
+                slot = models[i % slots] = ModelSlot(copy.copy(template.model))
+            env = MeshMimicEnv._sibling(template, slot)
+        robots.append(env)
+    return robots
 
 
 def default_threads(num_envs: int) -> int:
@@ -88,7 +115,7 @@ class MeshMimicVectorEnv(VectorEnv):
         self.autoreset_mode = mode
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self._env_kwargs = dict(env_kwargs)
-        self.envs = [MeshMimicEnv(**env_kwargs) for _ in range(self.num_envs)]
+        self.envs = make_robots([self._env_kwargs] * self.num_envs, self.threads)
         self._setup()
 
     def _setup(self) -> None:
@@ -168,8 +195,10 @@ class MeshMimicVectorEnv(VectorEnv):
         """``{i: robot i's reset() (obs, info)}``, the robots split over the pool's workers."""
         if self._pool is None or len(robots) < 2:
             return {i: self.envs[i].reset() for i in robots}
-        k = len(self._chunks)
-        parts = self._pool.map(self._reset_chunk, [robots[j::k] for j in range(k)])
+        k = len(self._chunks)  # robot i on worker i % k, the worker of its model
+        parts = self._pool.map(
+            self._reset_chunk, [[i for i in robots if i % k == j] for j in range(k)]
+        )
         return {i: out for part in parts for i, out in part}
 
     def step_robots(self, actions, *, same_step: bool = False):
@@ -362,12 +391,13 @@ class MeshMimicVectorEnv(VectorEnv):
 
     # ---------------------------------------------------------------- pickle, deepcopy
     def __getstate__(self) -> dict[str, Any]:
-        """The robots (each pickles its full state, see ``MeshMimicEnv.__getstate__``) and the
-        batch's own counters; the pool is rebuilt."""
+        """The robots' states (``MeshMimicEnv.__getstate__``: constructor arguments and full
+        state) and the batch's own counters; the robots are rebuilt over shared models
+        (:func:`make_robots`) and the pool anew."""
         keep = ("num_envs", "threads", "autoreset_mode", "max_episode_steps", "_env_kwargs")
         return {
             **{k: self.__dict__[k] for k in keep},
-            "envs": self.envs,
+            "robots": [env.__getstate__() for env in self.envs],
             "elapsed": self._elapsed.copy(),
             "ended": self._ended.copy(),
             "extra": {k: v for k, v in self.__dict__.items() if k in ("spec", "_np_random_seed")},
@@ -376,7 +406,10 @@ class MeshMimicVectorEnv(VectorEnv):
     def __setstate__(self, state: dict[str, Any]) -> None:
         for k in ("num_envs", "threads", "autoreset_mode", "max_episode_steps", "_env_kwargs"):
             setattr(self, k, state[k])
-        self.envs = state["envs"]
+        robots = state["robots"]
+        self.envs = make_robots([r["init"] for r in robots], self.threads)
+        for env, robot in zip(self.envs, robots, strict=True):
+            env._restore(robot)
         self.closed = False
         self._setup()
         self._elapsed[:], self._ended[:] = state["elapsed"], state["ended"]

@@ -106,8 +106,7 @@ def multi_scene_vector_env(
     Raises:
         InvalidConfig: no scenes, fewer robots than scenes, or differing spaces.
     """
-    from meshmimic_envs.envs.tracking import MeshMimicEnv
-    from meshmimic_envs.envs.vector import MeshMimicVectorEnv, default_threads
+    from meshmimic_envs.envs.vector import MeshMimicVectorEnv, default_threads, make_robots
 
     if not env_kwargs:
         raise InvalidConfig("multi_scene_vector_env needs at least one scene")
@@ -128,9 +127,9 @@ def multi_scene_vector_env(
             self.autoreset_mode = AutoresetMode.NEXT_STEP
             self.max_episode_steps = None
             self._env_kwargs = {"scenes": [dict(k) for k in env_kwargs]}
-            self.envs = [
-                MeshMimicEnv(**env_kwargs[i % len(env_kwargs)]) for i in range(self.num_envs)
-            ]
+            self.envs = make_robots(  # one compiled model per scene and worker
+                [env_kwargs[i % len(env_kwargs)] for i in range(self.num_envs)], self.threads
+            )
             first = self.envs[0]
             for env in self.envs[1 : len(env_kwargs)]:
                 if not (
