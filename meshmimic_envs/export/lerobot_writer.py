@@ -29,8 +29,6 @@ episodes file is missing, so the writer always writes both.
 
 from __future__ import annotations
 
-import importlib.util
-import json
 import os
 import shutil
 from collections.abc import Iterable
@@ -44,7 +42,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from meshmimic_envs.atomic import atomic_dir, folder_lock
-from meshmimic_envs.errors import InvalidDataset, InvalidTerrain
+from meshmimic_envs.errors import InvalidDataset
 from meshmimic_envs.export.card import DatasetCard, dataset_card_markdown
 from meshmimic_envs.export.features import (
     DEFAULT_FEATURE_KEYS,
@@ -61,17 +59,46 @@ from meshmimic_envs.export.layout import (
     ROBOT_TYPE,
     TASKS_PATH,
     TERRAIN_PATH,
-    VIDEO_CODEC,
     VIDEO_PATH,
 )
-from meshmimic_envs.export.lerobot_reader import load_lerobot
-from meshmimic_envs.terrain.readers import load_mesh_file
+from meshmimic_envs.export.lerobot_checks import (
+    DatasetExists,
+    _existing_dataset,
+    _verify,
+    check_output,
+    check_terrain_mesh,
+)
+from meshmimic_envs.export.lerobot_files import (
+    _column,
+    _episodes_table,
+    _file_number,
+    _file_slot,
+    _link_or_copy,
+    _mk,
+    _video_info,
+    _VideoStream,
+    _write_json,
+    data_schema,
+    pandas_tasks_metadata,
+    tasks_table,
+    write_tasks,
+)
+
+__all__ = [
+    "DatasetCard",
+    "DatasetExists",
+    "EpisodeData",
+    "Mode",
+    "check_output",
+    "check_terrain_mesh",
+    "data_schema",
+    "export_lerobot",
+    "pandas_tasks_metadata",
+    "tasks_table",
+    "write_tasks",
+]
 
 Mode = Literal["create", "overwrite", "append"]
-
-
-class DatasetExists(InvalidDataset):
-    """The output folder already holds something and neither overwrite nor append was asked for."""
 
 
 @dataclass(kw_only=True)
@@ -90,189 +117,6 @@ class EpisodeData:
     @property
     def num_frames(self) -> int:
         return len(next(iter(self.frames.values()))) if self.frames else 0
-
-
-def _link_or_copy(src: str, dst: str) -> None:
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
-
-
-def _column(feature: Feature, arr: np.ndarray) -> pa.Array:
-    if feature.is_scalar:
-        return pa.array(arr[:, 0])
-    return pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), feature.shape[0])
-
-
-def _arrow_type(feature: Feature) -> pa.DataType:
-    value = pa.from_numpy_dtype(np.dtype(feature.dtype))
-    return value if feature.is_scalar else pa.list_(value, feature.shape[0])
-
-
-def data_schema(features: dict[str, Feature]) -> pa.Schema:
-    """Arrow schema of the data files: the five index columns, then every non-video feature."""
-    return pa.schema([(k, _arrow_type(f)) for k, f in features.items() if not f.is_video])
-
-
-def pandas_tasks_metadata(index_name: str = "task") -> bytes:
-    """The ``pandas`` schema metadata of a frame with a string index ``index_name`` and an int64
-    column ``task_index``, so that ``pandas.read_parquet`` restores the task strings as the index
-    (the official loader reads a task as ``tasks.iloc[task_index].name``)."""
-    meta = {
-        "index_columns": [index_name],
-        "column_indexes": [
-            {
-                "name": None,
-                "field_name": None,
-                "pandas_type": "unicode",
-                "numpy_type": "object",
-                "metadata": {"encoding": "UTF-8"},
-            }
-        ],
-        "columns": [
-            {
-                "name": "task_index",
-                "field_name": "task_index",
-                "pandas_type": "int64",
-                "numpy_type": "int64",
-                "metadata": None,
-            },
-            {
-                "name": index_name,
-                "field_name": index_name,
-                "pandas_type": "unicode",
-                "numpy_type": "object",
-                "metadata": None,
-            },
-        ],
-        "creator": {"library": "pyarrow", "version": pa.__version__},
-        "pandas_version": "2.2.0",
-    }
-    return json.dumps(meta).encode()
-
-
-def tasks_table(tasks: list[str]) -> pa.Table:
-    """The tasks table built with pyarrow alone, carrying the pandas metadata pandas would write."""
-    table = pa.table(
-        {
-            "task_index": pa.array(np.arange(len(tasks), dtype=np.int64)),
-            "task": pa.array(tasks, type=pa.string()),
-        }
-    )
-    return table.replace_schema_metadata({b"pandas": pandas_tasks_metadata("task")})
-
-
-def write_tasks(tasks: list[str], path: Path, *, use_pandas: bool | None = None) -> None:
-    """``meta/tasks.parquet``: the task strings as a pandas index named ``task``, column
-    ``task_index``.
-
-    Written through pandas where it is installed (``use_pandas=None``), else with
-    :func:`tasks_table`; both load as the same DataFrame.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if use_pandas is None:
-        use_pandas = importlib.util.find_spec("pandas") is not None
-    if not use_pandas:
-        pq.write_table(tasks_table(tasks), path)
-        return
-    import pandas as pd
-
-    frame = pd.DataFrame(
-        {"task_index": np.arange(len(tasks), dtype=np.int64)},
-        index=pd.Index(tasks, name="task", dtype=object),
-    )
-    frame.to_parquet(path)
-
-
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-def _write_json(data: dict, path: Path) -> None:
-    """Pretty down to the second level; each value below on one line.
-
-    ``json.dumps(indent=...)`` falls back to the pure-Python encoder, which took 0.3 s for the
-    stats of a MeshMimic rollout dataset; values below the second level go through the C encoder.
-    """
-
-    def compact(value) -> str:
-        return json.dumps(value, ensure_ascii=False, default=_json_default)
-
-    def block(obj: dict, pad: str, depth: int) -> str:
-        if not obj:
-            return "{}"
-        rows = []
-        for key, value in obj.items():
-            text = (
-                block(value, pad + "    ", depth + 1)
-                if isinstance(value, dict) and depth < 2
-                else compact(value)
-            )
-            rows.append(f"{pad}    {compact(key)}: {text}")
-        return "{\n" + ",\n".join(rows) + f"\n{pad}}}"
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(block(data, "", 1) + "\n")
-
-
-def _file_slot(number: int, chunks_size: int) -> tuple[int, int]:
-    """Chunk and file index of the ``number``-th file (``chunks_size`` files per chunk)."""
-    return number // chunks_size, number % chunks_size
-
-
-class _VideoStream:
-    """Append RGB frames of consecutive episodes to one mp4 (h264, yuv420p) through
-    imageio-ffmpeg."""
-
-    def __init__(self, path: Path, fps: int, slot: tuple[int, int]):
-        import imageio.v2 as iio
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path, self.slot, self.frames_written = path, slot, 0
-        # keyframe every 2 frames, as LeRobot encodes, so that decoders can seek to any timestamp
-        self._writer = iio.get_writer(
-            path,
-            fps=fps,
-            codec="libx264",
-            pixelformat="yuv420p",
-            macro_block_size=1,
-            ffmpeg_log_level="error",
-            ffmpeg_params=["-g", "2", "-crf", "23"],
-        )
-
-    def append(self, frames: np.ndarray) -> None:
-        for frame in frames:
-            self._writer.append_data(frame)
-        self.frames_written += len(frames)
-
-    def close(self) -> None:
-        self._writer.close()
-
-
-def _check_compatible(
-    info: dict, features: dict[str, Feature], fps: int, robot_type: str, root: Path
-) -> None:
-    if info.get("fps") != fps:
-        raise InvalidDataset(
-            f"{root}: cannot append {fps} fps episodes to a {info.get('fps')} fps dataset"
-        )
-    if info.get("robot_type") != robot_type:
-        raise InvalidDataset(
-            f"{root}: cannot append {robot_type!r} episodes to a {info.get('robot_type')!r} dataset"
-        )
-    old = {k: Feature.from_info(k, v) for k, v in info["features"].items()}
-    for key in sorted(set(old) | set(features)):
-        a, b = old.get(key), features.get(key)
-        if a is None or b is None or (a.dtype, a.shape, a.names) != (b.dtype, b.shape, b.names):
-            raise InvalidDataset(
-                f"{root}: cannot append: feature {key!r} differs (dataset has "
-                f"{a.to_info() if a else None}, new episodes have {b.to_info() if b else None})"
-            )
 
 
 def export_lerobot(
@@ -360,85 +204,6 @@ def export_lerobot(
             )
             _verify(tmp, root, (existing.num_episodes if existing else 0) + added)
     return root
-
-
-def check_terrain_mesh(path: str | os.PathLike) -> Path:
-    """The terrain mesh a dataset ships as ``meta/terrain/terrain.obj``: an existing ``.obj`` that
-    reads as triangles with finite vertices (or holds only comments: no solids), else
-    :class:`InvalidDataset` naming it."""
-
-    path = Path(path)
-    if path.suffix.lower() != ".obj":
-        raise InvalidDataset(
-            f"terrain mesh {path}: must be an .obj file (it is shipped as {TERRAIN_PATH})"
-        )
-    if path.is_file() and path.stat().st_size and _comments_only(path):
-        return path  # the empty terrain of a flat-ground scene (Terrain.save writes it so)
-    try:
-        load_mesh_file(path)
-    except InvalidTerrain as exc:
-        raise InvalidDataset(f"terrain mesh {exc}") from exc
-    return path
-
-
-def check_output(root: str | os.PathLike, mode: str) -> None:
-    """The checks that protect what is at ``root`` before a write in ``mode`` (raises
-    :class:`DatasetExists`); cheap, so that commands can run them before any work."""
-    root = Path(root)
-    if mode not in ("create", "overwrite", "append"):
-        raise InvalidDataset(f"unknown mode {mode!r}; valid choices: create, overwrite, append")
-    if root.exists() and not root.is_dir():
-        raise DatasetExists(f"{root} is a file, not a dataset folder")
-    _existing_dataset(root, mode, {}, 0, "", load=False)
-
-
-def _comments_only(path: Path) -> bool:
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, ValueError):
-        return False
-    return all(not line.strip() or line.lstrip().startswith("#") for line in lines)
-
-
-def _existing_dataset(
-    root: Path, mode: str, features, fps: int, robot_type: str, *, load: bool = True
-):
-    """The dataset at ``root`` that ``mode`` extends (None for a new one), after the checks that
-    protect what is there; ``load=False``: only those checks (reading a dataset is consistent only
-    under :func:`folder_lock`, a writer may be swapping it in)."""
-
-    exists = root.exists() and (not root.is_dir() or any(root.iterdir()))
-    if exists and mode == "create":
-        raise DatasetExists(
-            f"{root} already exists; pass overwrite (--overwrite) to replace it or append "
-            "(--append) to add episodes"
-        )
-    if exists and mode in ("overwrite", "append") and not (root / "meta" / "info.json").is_file():
-        # --overwrite / --append pointed at the wrong folder must not touch it
-        raise DatasetExists(
-            f"refusing to {mode} {root}: it is not a LeRobot dataset (no meta/info.json)"
-        )
-    if not (exists and mode == "append") or not load:
-        return None
-    existing = load_lerobot(root)
-    _check_compatible(existing.info, features, fps, robot_type, root)
-    return existing
-
-
-def _verify(tmp: Path, root: Path, episodes: int) -> None:
-    """Read the written dataset back before it is published: the episode count and contiguous
-    episode and frame indices (:func:`load_lerobot`'s checks)."""
-
-    try:
-        data = load_lerobot(tmp)
-    except InvalidDataset as exc:
-        raise InvalidDataset(
-            f"{root}: the written dataset fails its check, not published: {exc}"
-        ) from exc
-    if data.num_episodes != episodes:
-        raise InvalidDataset(
-            f"{root}: wrote {data.num_episodes} episodes, expected {episodes}; not published"
-        )
 
 
 def _write_all(
@@ -639,35 +404,3 @@ def _write_all(
     if card is not None:
         (tmp / "README.md").write_text(dataset_card_markdown(card, info, tmp))
     return new_episodes
-
-
-def _mk(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def _file_number(chunk: int, file: int, chunks_size: int) -> int:
-    return int(chunk) * chunks_size + int(file)
-
-
-def _video_info(feature: Feature, fps: int) -> dict:
-    height, width, channels = feature.shape
-    return {
-        "video.height": height,
-        "video.width": width,
-        "video.codec": VIDEO_CODEC,
-        "video.pix_fmt": "yuv420p",
-        "video.is_depth_map": False,
-        "video.fps": fps,
-        "video.channels": channels,
-        "has_audio": False,
-    }
-
-
-def _episodes_table(rows: list[dict]) -> pa.Table:
-    """The episodes file; columns in first-seen order, float stats as list<double>, counts as
-    list<int64>."""
-    keys: list[str] = []
-    for row in rows:
-        keys.extend(k for k in row if k not in keys)
-    return pa.Table.from_pylist([{k: row.get(k) for k in keys} for row in rows])
