@@ -20,25 +20,52 @@ Works against the plain Gymnasium API of the MeshMimic envs: a Dict observation 
 
 from __future__ import annotations
 
-import json
 import os
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 
-import meshmimic_envs
-from meshmimic_envs.envs import contract
-from meshmimic_envs.envs.registration import env_id
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
-from meshmimic_envs.export.features import Feature
 from meshmimic_envs.export.lerobot_writer import DatasetCard, EpisodeData, Mode, export_lerobot
-from meshmimic_envs.robots import g1
+from meshmimic_envs.export.policies import (
+    Policy,
+    ScenePolicy,
+    bundle_policy,
+    load_policy,
+    policies_root,
+    scene_policy,
+    zero_policy,
+)
+from meshmimic_envs.export.rollout_features import (
+    control_fps,
+    pd_target_map,
+    rollout_features,
+    term_element_names,
+)
 
-Policy = Callable[[dict | np.ndarray], np.ndarray]
+__all__ = [
+    "Policy",
+    "REFERENCE",
+    "ScenePolicy",
+    "bundle_policy",
+    "control_fps",
+    "export_rollouts",
+    "load_policy",
+    "make_env",
+    "pd_target_map",
+    "policies_root",
+    "record_reference_replay",
+    "record_rollouts",
+    "replay_windows",
+    "rollout_features",
+    "scene_policy",
+    "spread_start_frames",
+    "term_element_names",
+    "zero_policy",
+]
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:
@@ -54,218 +81,6 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
             "gymnasium.registry",
         )
     return gym.make(env_id, **kwargs)
-
-
-def load_policy(path: str | os.PathLike) -> Policy:
-    """A policy ``obs -> action`` from a file.
-
-    ``.onnx``: an onnxruntime session fed the ``policy`` observation as float32 ``(1, P)`` (first
-    input, first output). ``.zip``: a stable-baselines3 PPO model, ``predict(obs,
-    deterministic=True)`` on the whole Dict observation if its space is a Dict, else on the
-    ``policy`` entry.
-
-    Raises:
-        InvalidConfig: the file is missing or of another kind.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise InvalidConfig(f"policy file {path} does not exist")
-    if path.suffix == ".onnx":
-        import onnxruntime as ort
-
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        input_name = session.get_inputs()[0].name
-
-        def onnx_policy(obs):
-            x = np.asarray(
-                obs["policy"] if isinstance(obs, dict) else obs, dtype=np.float32
-            ).reshape(1, -1)
-            return np.asarray(session.run(None, {input_name: x})[0][0], dtype=np.float64)
-
-        return onnx_policy
-    if path.suffix == ".zip":
-        from stable_baselines3 import PPO
-
-        model = PPO.load(str(path), device="cpu")
-        dict_obs = isinstance(model.observation_space, gym.spaces.Dict)
-
-        def sb3_policy(obs):
-            x = obs if dict_obs or not isinstance(obs, dict) else obs["policy"]
-            return np.asarray(model.predict(x, deterministic=True)[0], dtype=np.float64)
-
-        return sb3_policy
-    raise InvalidConfig(
-        f"policy file {path}: unknown kind {path.suffix!r}; valid choices: .onnx, .zip"
-    )
-
-
-def pd_target_map(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
-    """``(default_joint_pos, action_scale)`` of ``env`` (its unwrapped attributes, else the G1
-    constants).
-
-    Raises:
-        InvalidConfig: the env has neither and its action is not 29-dimensional.
-    """
-    dim = int(np.prod(env.action_space.shape))
-    base = env.unwrapped
-    default = getattr(base, "default_joint_pos", None)
-    scale = getattr(base, "action_scale", None)
-    if default is None or scale is None:
-        if dim != len(g1.JOINT_NAMES):
-            raise InvalidConfig(
-                f"env {env.spec.id if env.spec else env}: no default_joint_pos/action_scale and a "
-                f"{dim}-dimensional action, so PD targets cannot be formed"
-            )
-        default = g1.DEFAULT_JOINT_POS if default is None else default
-        scale = g1.ACTION_SCALE if scale is None else scale
-    default = np.broadcast_to(np.asarray(default, dtype=np.float64), (dim,)).copy()
-    scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (dim,)).copy()
-    return default, scale
-
-
-def control_fps(env: gym.Env) -> int:
-    """Control frequency: ``1 / env.unwrapped.dt``, else ``metadata["render_fps"]``; a whole number
-    of Hz."""
-    dt = getattr(env.unwrapped, "dt", None)
-    fps = 1.0 / float(dt) if dt else env.metadata.get("render_fps")
-    if not fps or abs(fps - round(fps)) > 1e-6:
-        raise InvalidConfig(
-            f"env control rate {fps} Hz is not a whole number; LeRobot needs integer fps"
-        )
-    return int(round(fps))
-
-
-_XYZ = ("x", "y", "z")
-_ROT6D = ("r00", "r01", "r10", "r11", "r20", "r21")  # mat[:, :2] row-major (frames.mat_to_6d)
-
-
-def term_element_names(env: gym.Env, term: str, size: int) -> tuple[str, ...]:
-    """Names of the ``size`` values of observation term ``term`` of ``env``, from joint and body
-    names; ``<term>.<i>`` for a term this function does not know.
-
-    ``ref_joint_pos``/``ref_joint_vel``: ``<term>.t-5.<joint>`` .. ``<term>.t+5.<joint>`` (history,
-    current, future frames); per-joint terms: ``<term>.<joint>``; 3-vectors: ``<term>.x|y|z``;
-    6D rotations (first two columns of the matrix, row-major): ``<term>.r00`` .. ``<term>.r21``,
-    per body for ``body_ori_b`` (``body_ori_b.<body>.r00``); ``body_pos_b.<body>.x``;
-    ``height_scan.x+0.50.y-0.50`` (grid point offsets in the torso's yaw frame, m).
-    """
-    base = env.unwrapped
-    cfg = getattr(base, "cfg", None)
-    joints = tuple(getattr(base, "joint_names", None) or g1.JOINT_NAMES)
-    bodies = tuple(getattr(cfg, "tracked_bodies", None) or g1.TRACKED_BODIES)
-    names: list[str] | None = None
-    if term in ("ref_joint_pos", "ref_joint_vel") and size % len(joints) == 0:
-        frames = size // len(joints)
-        past = int(getattr(cfg, "history_steps", (frames - 1) // 2))
-        names = [
-            f"{term}.t{k - past:+d}.{j}" if k != past else f"{term}.t.{j}"
-            for k in range(frames)
-            for j in joints
-        ]
-    elif size == len(joints) and term in ("joint_pos_rel", "joint_vel", "last_action"):
-        names = [f"{term}.{j}" for j in joints]
-    elif size == 3:
-        names = [f"{term}.{a}" for a in _XYZ]
-    elif size == 6 and term.endswith("_ori_b"):
-        names = [f"{term}.{a}" for a in _ROT6D]
-    elif term == "body_pos_b" and size == 3 * len(bodies):
-        names = [f"{term}.{b}.{a}" for b in bodies for a in _XYZ]
-    elif term == "body_ori_b" and size == 6 * len(bodies):
-        names = [f"{term}.{b}.{a}" for b in bodies for a in _ROT6D]
-    elif term == "height_scan":
-        n = int(getattr(cfg, "height_scan_size", round(size**0.5)))
-        spacing = float(getattr(cfg, "height_scan_spacing", 0.1))
-        if n * n == size:
-            g = (np.arange(n) - (n - 1) / 2) * spacing  # meshgrid "xy": x varies fastest
-            names = [f"{term}.x{g[ix]:+.2f}.y{g[iy]:+.2f}" for iy in range(n) for ix in range(n)]
-    if names is None:
-        names = [f"{term}.{i}" for i in range(size)]
-    return tuple(names)
-
-
-def _names(env: gym.Env, group: str, dim: int) -> tuple[str, ...]:
-    """Element names of observation group ``group`` from ``env.unwrapped.observation_structure``
-    (``{group: {term: slice}}`` or ``{term: slice}``) and :func:`term_element_names`, else
-    ``<group>.<i>``."""
-    structure = getattr(env.unwrapped, "observation_structure", None)
-    if isinstance(structure, dict) and isinstance(structure.get(group), dict):
-        structure = structure[group]
-    names = [f"{group}.{i}" for i in range(dim)]
-    if isinstance(structure, dict):
-        for term, sl in structure.items():
-            if isinstance(sl, (tuple, list)) and len(sl) == 2:
-                sl = slice(*sl)
-            if isinstance(sl, slice):
-                idx = range(dim)[sl]
-                if len(idx) and idx[-1] < dim:
-                    for i, name in zip(idx, term_element_names(env, term, len(idx)), strict=True):
-                        names[i] = name
-    return tuple(names)
-
-
-def _action_names(env: gym.Env, dim: int) -> tuple[str, ...]:
-    names = getattr(env.unwrapped, "joint_names", None)
-    if names is None and dim == len(g1.JOINT_NAMES):
-        names = g1.JOINT_NAMES
-    return (
-        tuple(names)
-        if names is not None and len(names) == dim
-        else tuple(f"action.{i}" for i in range(dim))
-    )
-
-
-def _obs_dims(env: gym.Env) -> tuple[int, int | None]:
-    space = env.observation_space
-    if isinstance(space, gym.spaces.Dict):
-        if "policy" not in space.spaces:
-            raise InvalidConfig(
-                f"observation space has keys {list(space.spaces)}; expected 'policy' (and 'critic')"
-            )
-        critic = space.spaces.get("critic")
-        return (
-            int(np.prod(space["policy"].shape)),
-            int(np.prod(critic.shape)) if critic is not None else None,
-        )
-    return int(np.prod(space.shape)), None
-
-
-def rollout_features(
-    env: gym.Env, *, image_shape: tuple[int, int, int] | None = None, camera: str = "render"
-) -> dict[str, Feature]:
-    """The features :func:`record_rollouts` writes for ``env``."""
-    p_dim, c_dim = _obs_dims(env)
-    a_dim = int(np.prod(env.action_space.shape))
-    names = _action_names(env, a_dim)
-    features = {
-        "observation.state": Feature(
-            dtype="float32", shape=(p_dim,), names=_names(env, "policy", p_dim)
-        )
-    }
-    if c_dim is not None:
-        features["observation.critic"] = Feature(
-            dtype="float32", shape=(c_dim,), names=_names(env, "critic", c_dim)
-        )
-    if image_shape is not None:
-        features[f"observation.images.{camera}"] = Feature(
-            dtype="video", shape=image_shape, names=("height", "width", "channels")
-        )
-    features.update(
-        {
-            "action": Feature(dtype="float32", shape=(a_dim,), names=names),
-            "action.raw": Feature(dtype="float32", shape=(a_dim,), names=names),
-            "next.reward": Feature(dtype="float32", shape=(1,)),
-            "next.done": Feature(dtype="bool", shape=(1,)),
-            "next.terminated": Feature(dtype="bool", shape=(1,)),
-            "next.truncated": Feature(dtype="bool", shape=(1,)),
-        }
-    )
-    return features
-
-
-def zero_policy(env: gym.Env) -> Policy:
-    """Action 0 at every step: PD targets at the default pose (the G1 falls within about 1 s)."""
-    shape = env.action_space.shape
-    return lambda obs: np.zeros(shape)
 
 
 REFERENCE = "reference"
@@ -489,56 +304,6 @@ def record_reference_replay(
 
 
 # ---------------------------------------------------------------- the scenes' trained policies
-
-
-def policies_root() -> Path:
-    """Folder of the committed policy bundles: ``$MESHMIMIC_POLICIES``, else the repository's
-    ``assets/policies`` (an editable install), else the installed copy ``meshmimic_envs/_policies``.
-    """
-    if os.environ.get("MESHMIMIC_POLICIES"):
-        return Path(os.environ["MESHMIMIC_POLICIES"]).expanduser()
-
-    package = Path(meshmimic_envs.__file__).resolve().parent
-    repo, installed = package.parent / "assets" / "policies", package / "_policies"
-    checkout = (package.parent / "pyproject.toml").is_file()  # not site-packages/assets
-    return installed if (not checkout or not repo.is_dir()) and installed.is_dir() else repo
-
-
-@dataclass(frozen=True)
-class ScenePolicy:
-    """A committed policy bundle that tracks a scene's clip."""
-
-    bundle: Path
-    """The bundle folder (``policy.onnx`` + ``metadata.json``)."""
-    env_id: str
-    """The env whose ``policy`` observation the bundle reads (``-NoStateEst`` or not)."""
-
-
-def scene_policy(scene: str) -> ScenePolicy | None:
-    """The committed policy bundle whose ``clip_id`` is ``scene`` (the first by folder name), and
-    the env id it runs in; None if the scene has none."""
-    root = policies_root()
-    if not root.is_dir():
-        return None
-    for meta_file in sorted(root.glob("*/metadata.json")):
-        try:
-            meta = json.loads(meta_file.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if not isinstance(meta, dict) or meta.get("clip_id") != scene:
-            continue
-
-        terms = meta.get("observation_terms") or {}
-        state_est = any(t in terms for t in contract.STATE_ESTIMATION_TERMS)
-        return ScenePolicy(
-            bundle=meta_file.parent, env_id=env_id(scene, state_estimation=state_est)
-        )
-    return None
-
-
-def bundle_policy(folder: str | os.PathLike) -> Policy:
-    """The ONNX actor of a policy bundle as ``obs -> action`` (``policy.onnx`` of the folder)."""
-    return load_policy(Path(folder) / "policy.onnx")
 
 
 def export_rollouts(
