@@ -10,21 +10,6 @@ from pathlib import Path
 from meshmimic_envs.errors import InvalidDataset, InvalidTerrain
 from meshmimic_envs.export.features import Feature
 from meshmimic_envs.export.layout import TERRAIN_PATH
-from meshmimic_envs.export.lerobot_files import (  # noqa: F401 - re-exported, the old home of these names
-    _column,
-    _episodes_table,
-    _file_number,
-    _file_slot,
-    _link_or_copy,
-    _mk,
-    _video_info,
-    _VideoStream,
-    _write_json,
-    data_schema,
-    pandas_tasks_metadata,
-    tasks_table,
-    write_tasks,
-)
 from meshmimic_envs.export.lerobot_reader import load_lerobot
 from meshmimic_envs.terrain.readers import load_mesh_file
 

@@ -8,15 +8,6 @@ import numpy as np
 
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.export.features import Feature
-from meshmimic_envs.export.policies import (  # noqa: F401 - re-exported, the old home of these names
-    Policy,
-    ScenePolicy,
-    bundle_policy,
-    load_policy,
-    policies_root,
-    scene_policy,
-    zero_policy,
-)
 from meshmimic_envs.robots import g1
 
 
@@ -57,8 +48,6 @@ def control_fps(env: gym.Env) -> int:
 
 
 _XYZ = ("x", "y", "z")
-
-
 _ROT6D = ("r00", "r01", "r10", "r11", "r20", "r21")  # mat[:, :2] row-major (frames.mat_to_6d)
 
 
