@@ -1,4 +1,5 @@
-"""Planar terrain primitives: oriented boxes (yaw about z) and planar polygons.
+"""Planar terrain primitives: oriented boxes (yaw about z), planar polygons, and the planar faces of
+solids (:func:`mesh_planes`, :func:`derived_planes`).
 
 A :class:`Box` is the solid primitive that climbing scenes, platforms and steps are made of: a
 centre, half extents along its own axes and a rotation ``yaw`` (rad) about the world z axis, all in
@@ -10,6 +11,7 @@ to).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -345,3 +347,47 @@ def ramp(
     )
     verts = local @ yaw_matrix(yaw).T + np.array([start_xy[0], start_xy[1], 0.0])
     return trimesh.convex.convex_hull(verts)
+
+
+def mesh_planes(mesh: trimesh.Trimesh) -> list[PlanarPolygon]:
+    """The planar faces of a closed mesh: coplanar triangles grouped, each boundary as the convex
+    hull of its vertices in the plane (exact for convex solids)."""
+    from scipy.spatial import ConvexHull
+
+    normals = np.asarray(mesh.face_normals)
+    offsets = (normals * np.asarray(mesh.triangles)[:, 0]).sum(axis=1)
+    keys = np.round(np.c_[normals, offsets], 6)
+    out = []
+    for key in np.unique(keys, axis=0):
+        sel = np.all(keys == key, axis=1)
+        n = normals[sel][0]
+        verts = np.unique(np.asarray(mesh.triangles)[sel].reshape(-1, 3), axis=0)
+        u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        uv = np.c_[verts @ u, verts @ v]
+        try:
+            order = ConvexHull(
+                uv
+            ).vertices  # counter-clockwise in (u, v), i.e. seen from the normal's side
+        except Exception:  # noqa: BLE001 - collinear: not a face
+            continue
+        out.append(PlanarPolygon(normal=n, offset=float(n @ verts[0]), vertices=verts[order]))
+    return out
+
+
+def derived_planes(
+    boxes: Sequence[Box], meshes: Sequence[trimesh.Trimesh], *, ground: bool
+) -> tuple:
+    """Planar polygons of the solids' faces; with ``ground``, faces lying on z = 0 facing down are
+    left out."""
+    planes: list[PlanarPolygon] = []
+    for box in boxes:
+        planes.extend(box.faces())
+    for mesh in meshes:
+        planes.extend(mesh_planes(mesh))
+    if ground:
+        planes = [
+            p for p in planes if not (p.normal[2] < -0.999 and abs(p.vertices[:, 2]).max() < 1e-6)
+        ]
+    return tuple(planes)

@@ -26,9 +26,25 @@ import trimesh
 from meshmimic_envs.atomic import write_text_atomic
 from meshmimic_envs.errors import InvalidTerrain, NameNotFound
 from meshmimic_envs.terrain.heights import sample_heights
-from meshmimic_envs.terrain.primitives import Box, PlanarPolygon, box_from_mesh
+from meshmimic_envs.terrain.primitives import (
+    Box,
+    PlanarPolygon,
+    box_from_mesh,
+    derived_planes,
+    mesh_planes,
+)
 from meshmimic_envs.terrain.readers import load_mesh_file, repaired_solid
 from meshmimic_envs.terrain.sdf import MeshSolid, boxes_sdf, ground_sdf, mesh_sdf
+
+__all__ = [
+    "GROUND_MARGIN",
+    "JSON_NAME",
+    "OBJ_NAME",
+    "SCHEMA_VERSION",
+    "Terrain",
+    "derived_planes",
+    "mesh_planes",
+]
 
 SCHEMA_VERSION = 1
 OBJ_NAME = "terrain.obj"
@@ -487,47 +503,3 @@ class Terrain:
 
 def _write_atomic(path: Path, text: str) -> None:
     write_text_atomic(path, text)
-
-
-def mesh_planes(mesh: trimesh.Trimesh) -> list[PlanarPolygon]:
-    """The planar faces of a closed mesh: coplanar triangles grouped, each boundary as the convex
-    hull of its vertices in the plane (exact for convex solids)."""
-    from scipy.spatial import ConvexHull
-
-    normals = np.asarray(mesh.face_normals)
-    offsets = (normals * np.asarray(mesh.triangles)[:, 0]).sum(axis=1)
-    keys = np.round(np.c_[normals, offsets], 6)
-    out = []
-    for key in np.unique(keys, axis=0):
-        sel = np.all(keys == key, axis=1)
-        n = normals[sel][0]
-        verts = np.unique(np.asarray(mesh.triangles)[sel].reshape(-1, 3), axis=0)
-        u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
-        u /= np.linalg.norm(u)
-        v = np.cross(n, u)
-        uv = np.c_[verts @ u, verts @ v]
-        try:
-            order = ConvexHull(
-                uv
-            ).vertices  # counter-clockwise in (u, v), i.e. seen from the normal's side
-        except Exception:  # noqa: BLE001 - collinear: not a face
-            continue
-        out.append(PlanarPolygon(normal=n, offset=float(n @ verts[0]), vertices=verts[order]))
-    return out
-
-
-def derived_planes(
-    boxes: Sequence[Box], meshes: Sequence[trimesh.Trimesh], *, ground: bool
-) -> tuple:
-    """Planar polygons of the solids' faces; with ``ground``, faces lying on z = 0 facing down are
-    left out."""
-    planes: list[PlanarPolygon] = []
-    for box in boxes:
-        planes.extend(box.faces())
-    for mesh in meshes:
-        planes.extend(mesh_planes(mesh))
-    if ground:
-        planes = [
-            p for p in planes if not (p.normal[2] < -0.999 and abs(p.vertices[:, 2]).max() < 1e-6)
-        ]
-    return tuple(planes)
