@@ -13,6 +13,8 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
+from meshmimic_envs.errors import InvalidConfig
+
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.]*$")
 """A scene or run name: letters, digits, ``_`` and ``.``, starting with a letter or digit; it must
 fit into a Gymnasium id ``MeshMimic-<name>-v0`` (no ``-``, which Gymnasium reads as the version
@@ -98,8 +100,6 @@ def check_name(text: str, kind: str = "name", *, error: type[Exception] | None =
     """Raise (``error``, default :class:`~meshmimic_envs.errors.InvalidConfig`) unless ``text`` is a
     valid name: see :data:`NAME_PATTERN`."""
     if error is None:
-        from meshmimic_envs.errors import InvalidConfig
-
         error = InvalidConfig
     if not isinstance(text, str) or not NAME_PATTERN.match(text) or ".." in text or len(text) > 64:
         raise error(

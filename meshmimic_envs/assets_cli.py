@@ -4,18 +4,16 @@ from __future__ import annotations
 
 import json
 
+from meshmimic_envs import assets
+
 
 def _fetch(args) -> int:
-    from meshmimic_envs import assets
-
     paths = assets.fetch_all() if not args.names else {n: assets.resolve(n) for n in args.names}
     print(json.dumps({k: str(v) for k, v in paths.items()}, indent=2))
     return 0
 
 
 def _where(args) -> int:
-    from meshmimic_envs import assets
-
     print(assets.cache_dir())
     return 0
 

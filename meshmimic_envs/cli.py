@@ -16,6 +16,8 @@ import importlib
 import sys
 import warnings
 
+from meshmimic_envs.errors import MeshMimicError
+
 COMMANDS: dict[str, tuple[str, str]] = {
     "assets": (
         "meshmimic_envs.assets_cli",
@@ -182,8 +184,6 @@ def main(argv: list[str] | None = None) -> int:
     ``MESHMIMIC_DEBUG=1``) prints the full traceback instead of the one line.
     """
     import os
-
-    from meshmimic_envs.errors import MeshMimicError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     argv, debug = _split_debug(argv)

@@ -2,6 +2,12 @@
 
     python scripts/import_graph.py            # the figures
     python scripts/import_graph.py --local    # also list every function-local internal import
+    python scripts/import_graph.py --cost [PATH...]   # and what each would add at module level
+
+``--cost`` imports modules (one fresh interpreter per module, a few minutes for the whole package):
+for each function-local import under the given paths it prints the third-party top-level packages
+its target loads that the importing module does not load already (``-`` for none). A ``-`` import
+belongs at module level (docs/architecture.md, "Import rules").
 
 Module-level edges are the imports at a module's top level (``if TYPE_CHECKING:`` blocks left
 out); a cycle is a strongly connected component of more than one module (Tarjan). Importing a
@@ -12,6 +18,8 @@ function-local imports as edges too: the cycles such imports may be dodging.
 from __future__ import annotations
 
 import ast
+import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -133,6 +141,40 @@ def _without_packages(graph: dict[str, set[str]], mods: dict[str, Path]) -> dict
     }
 
 
+def _loaded(module: str, cache: dict[str, set[str] | None]) -> set[str] | None:
+    """The names in ``sys.modules`` after importing ``module`` in a fresh interpreter."""
+    if module not in cache:
+        code = (
+            "import importlib, json, sys; importlib.import_module(sys.argv[1]); "
+            "print(json.dumps(sorted(sys.modules)))"
+        )
+        run = subprocess.run(
+            [sys.executable, "-c", code, module], capture_output=True, text=True, cwd=ROOT
+        )
+        cache[module] = set(json.loads(run.stdout)) if run.returncode == 0 else None
+    return cache[module]
+
+
+def cost(mods: dict[str, Path], local: list, paths: list[str]) -> None:
+    """Print, for each function-local import under ``paths``, the third-party packages it adds."""
+    by_path = {str(p.relative_to(ROOT)): m for m, p in mods.items()}
+    cache: dict[str, set[str] | None] = {}
+    for where, targets in local:
+        file = where.rsplit(":", 1)[0]
+        if paths and not any(file.startswith(p) for p in paths):
+            continue
+        base = _loaded(by_path[file], cache)
+        added: set[str] = set()
+        for t in targets:
+            got = _loaded(t, cache)
+            if got is None or base is None:
+                added.add("(import failed)")
+                continue
+            added |= {n.split(".")[0] for n in got - base if not n.startswith((PACKAGE, "_"))}
+        names = ", ".join(t.removeprefix(PACKAGE + ".") for t in targets if t != PACKAGE)
+        print(f"{where} {names or PACKAGE}: adds {' '.join(sorted(added)) or '-'}", flush=True)
+
+
 def main() -> None:
     mods = modules()
     top, every, local = imports(mods)
@@ -148,6 +190,8 @@ def main() -> None:
     if "--local" in sys.argv:
         for where, t in local:
             print(where, ", ".join(t))
+    if "--cost" in sys.argv:
+        cost(mods, local, [a for a in sys.argv[1:] if not a.startswith("--")])
 
 
 if __name__ == "__main__":

@@ -7,6 +7,10 @@ import json
 import numpy as np
 
 from meshmimic_envs.argtypes import number, out_path
+from meshmimic_envs.clips.clip import Clip
+from meshmimic_envs.clips.mjlab_motion import export_mjlab_motion, import_mjlab_motion
+from meshmimic_envs.clips.resample import resample_clip
+from meshmimic_envs.robots import g1
 
 FPS = number(float, low=0.0, low_open=True, high=1000.0)
 """A clip frame rate, Hz: (0, 1000]."""
@@ -14,7 +18,6 @@ FPS = number(float, low=0.0, low_open=True, high=1000.0)
 
 def clip_summary(clip) -> dict:
     """A JSON-able summary of a clip: frames, duration, names, ranges and contact fractions."""
-    from meshmimic_envs.robots import g1
 
     root = clip.body_pos_w[:, 0]
     out = {
@@ -47,15 +50,11 @@ def clip_summary(clip) -> dict:
 
 
 def _info(args) -> int:
-    from meshmimic_envs.clips.clip import Clip
-
     print(json.dumps(clip_summary(Clip.load(args.file)), indent=2))
     return 0
 
 
 def _resample(args) -> int:
-    from meshmimic_envs.clips.clip import Clip
-    from meshmimic_envs.clips.resample import resample_clip
 
     resample_clip(Clip.load(args.file), args.fps).save(args.out)
     print(args.out)
@@ -63,16 +62,12 @@ def _resample(args) -> int:
 
 
 def _to_mjlab(args) -> int:
-    from meshmimic_envs.clips.clip import Clip
-    from meshmimic_envs.clips.mjlab_motion import export_mjlab_motion
 
     print(export_mjlab_motion(Clip.load(args.file), args.out))
     return 0
 
 
 def _from_mjlab(args) -> int:
-    from meshmimic_envs.clips.mjlab_motion import import_mjlab_motion
-
     print(import_mjlab_motion(args.file).save(args.out))
     return 0
 

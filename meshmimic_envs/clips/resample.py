@@ -6,6 +6,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from meshmimic_envs.clips.clip import Clip
+from meshmimic_envs.clips.kinematics import clip_from_qpos, g1_body_names, qpos_from_clip
 from meshmimic_envs.errors import InvalidClip
 
 
@@ -42,7 +43,6 @@ def resample_clip(clip: Clip, fps: float) -> Clip:
     """
     if not fps > 0:
         raise InvalidClip(f"resample_clip: fps must be > 0, got {fps}")
-    from meshmimic_envs.clips.kinematics import clip_from_qpos, g1_body_names, qpos_from_clip
 
     if tuple(clip.body_names) != g1_body_names():
         raise InvalidClip(

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_dir
+from meshmimic_envs.clips import Clip
 from meshmimic_envs.deploy.metadata import (
     BUNDLE_SCHEMA_VERSION,
     CLIP_FILE,
@@ -178,8 +179,6 @@ def load_bundle(folder: str | os.PathLike) -> PolicyBundle:
     check_onnx_metadata(props, meta, str(onnx_path))
     clip = None
     if (folder / CLIP_FILE).is_file():
-        from meshmimic_envs.clips import Clip
-
         clip = Clip.load(folder / CLIP_FILE)
         if tuple(clip.joint_names) != g1.JOINT_NAMES:
             raise InvalidBundle(f"{folder / CLIP_FILE}: joint_names differ from the robot's")

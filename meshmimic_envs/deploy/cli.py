@@ -8,14 +8,24 @@ import logging
 import sys
 from pathlib import Path
 
+from meshmimic_envs.atomic import write_text_atomic
+from meshmimic_envs.clips import Clip
+from meshmimic_envs.deploy.backends.dds_sim import DdsSimCfg, start_simulator
+from meshmimic_envs.deploy.backends.mujoco_sim import SimCfg
+from meshmimic_envs.deploy.backends.unitree_sdk2 import LockstepSdk2Backend, UnitreeSdk2Backend
+from meshmimic_envs.deploy.bundle import g1_metadata, load_bundle
+from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode
+from meshmimic_envs.deploy.observation import reference_state
+from meshmimic_envs.deploy.safety import SafetyCfg
+from meshmimic_envs.errors import InvalidBundle, InvalidConfig
+from meshmimic_envs.scenes import load_scene
+
 
 def _load_clip(spec: str):
     """A clip from a ``.npz`` path or a scene name."""
-    from meshmimic_envs.clips import Clip
 
     if spec.endswith(".npz") or Path(spec).is_file():
         return Clip.load(spec), Path(spec).stem
-    from meshmimic_envs.scenes import load_scene
 
     return load_scene(spec).clip, spec
 
@@ -31,8 +41,6 @@ def _export(args) -> int:
     else:
         meta = None
         if args.clip_id or args.no_state_est:
-            from meshmimic_envs.deploy.bundle import g1_metadata
-
             meta = g1_metadata(
                 state_estimation=not args.no_state_est,
                 clip_id=args.clip_id or "",
@@ -95,7 +103,6 @@ def bundle_deploy_defaults(folder: str | Path, backend: str) -> dict:
         InvalidBundle: unreadable JSON, an unknown flag or backend, a sim2sim-only flag for the
             robot.
     """
-    from meshmimic_envs.errors import InvalidBundle
 
     path = Path(folder) / DEPLOY_DEFAULTS_FILE
     if not path.is_file():
@@ -124,7 +131,6 @@ def resolve_deploy_flags(args) -> tuple[dict, dict]:
     """``(flags, sources)``: each deploy flag from the command line, else the bundle's
     ``deploy.json``, else the built-in default (auto values resolved); ``sources`` names where the
     non-command-line ones came from."""
-    from meshmimic_envs.errors import InvalidConfig
 
     bundle_flags = bundle_deploy_defaults(args.bundle, args.backend)
     flags, sources = {}, {}
@@ -174,9 +180,6 @@ def realtime_warnings(summary: dict, record: dict | None, flags: dict) -> list[s
 
 
 def _deploy(args) -> int:
-    from meshmimic_envs.deploy.bundle import load_bundle
-    from meshmimic_envs.deploy.controller import ControllerCfg, G1Controller, Mode
-    from meshmimic_envs.deploy.safety import SafetyCfg
 
     logging.basicConfig(
         level=logging.INFO,
@@ -204,13 +207,8 @@ def _deploy(args) -> int:
     )
     sim_proc = None
     if args.backend == "sim2sim":
-        from meshmimic_envs.deploy.backends.dds_sim import DdsSimCfg, start_simulator
-        from meshmimic_envs.deploy.backends.mujoco_sim import SimCfg
-
         ref = clip if clip is not None else bundle.clip
         if ref is None:
-            from meshmimic_envs.scenes import load_scene
-
             ref = load_scene(bundle.metadata.clip_id).clip
         sim_cfg = DdsSimCfg(
             sim=SimCfg(
@@ -224,7 +222,6 @@ def _deploy(args) -> int:
             sync=f["sync"],
             lockstep_command_hz=f["command_hz"],
         )
-        from meshmimic_envs.deploy.observation import reference_state
 
         qpos0, qvel0 = reference_state(ref, bundle.metadata.control_hz, f["start_frame"])
         qvel0 = qvel0 if f["sim_start"] == "reference" else None
@@ -232,7 +229,6 @@ def _deploy(args) -> int:
         domain = sim_cfg.domain_id
     else:
         domain = args.domain if args.domain is not None else 0
-    from meshmimic_envs.deploy.backends.unitree_sdk2 import LockstepSdk2Backend, UnitreeSdk2Backend
 
     # the SDK prints reader errors to stdout (from DDS threads): keep stdout for the JSON summary
     record = error = None
@@ -280,8 +276,6 @@ def _deploy(args) -> int:
         summary["error"] = error
     text = json.dumps(summary, indent=2)
     if args.summary:
-        from meshmimic_envs.atomic import write_text_atomic
-
         write_text_atomic(args.summary, text + "\n")
     print(text)
     for w in warnings:

@@ -44,6 +44,7 @@ from meshmimic_envs.deploy.controller_cfg import ControllerCfg, Mode, Transition
 from meshmimic_envs.deploy.observation import ObservationBuilder, RobotState
 from meshmimic_envs.deploy.safety import SafetyEvent, SafetyMonitor, tilt_angle
 from meshmimic_envs.errors import InvalidBundle, InvalidConfig, MeshMimicError
+from meshmimic_envs.scenes import load_scene
 
 __all__ = [
     "ControllerCfg",
@@ -82,7 +83,6 @@ class G1Controller:
                 raise InvalidBundle(
                     f"{bundle.folder}: no clip.npz and no clip_id; pass the clip explicitly"
                 )
-            from meshmimic_envs.scenes import load_scene
 
             clip = load_scene(meta.clip_id).clip
         self.builder = ObservationBuilder(meta, clip)

@@ -34,7 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from meshmimic_envs.deploy.bundle import BundleMetadata, check_metadata, policy_layout, write_bundle
+from meshmimic_envs.deploy.bundle import (
+    BundleMetadata,
+    check_metadata,
+    load_bundle,
+    policy_layout,
+    write_bundle,
+)
 from meshmimic_envs.errors import InvalidBundle
 from meshmimic_envs.robots import g1
 
@@ -234,7 +240,6 @@ def bundle_from_mjlab(
 def check_pairs(bundle_dir: str | os.PathLike, pairs: str | os.PathLike) -> dict:
     """The bundle's actions against the torch policy's on mjlab's own observations (``pairs.npz``
     with ``obs (N, D)`` and ``actions (N, 29)`` from ``python -m meshmimic_mjlab.play``)."""
-    from meshmimic_envs.deploy.bundle import load_bundle
 
     b = load_bundle(bundle_dir)
     with np.load(pairs) as z:

@@ -15,8 +15,18 @@ import shlex
 import sys
 from pathlib import Path
 
+import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
 from meshmimic_envs.argtypes import SEED, name, out_path, positive_int
-from meshmimic_envs.errors import InvalidConfig, NameNotFound
+from meshmimic_envs.clips.clip import Clip
+from meshmimic_envs.envs.registration import env_id as scene_env_id
+from meshmimic_envs.envs.registration import parse_env_id
+from meshmimic_envs.errors import InvalidConfig, MeshMimicError, NameNotFound
+from meshmimic_envs.export.clip_dataset import export_clip, export_scene_clip, scene_card
+from meshmimic_envs.export.lerobot_reader import load_lerobot
+from meshmimic_envs.export.lerobot_writer import check_output
+from meshmimic_envs.export.rollouts import REFERENCE, export_rollouts, load_policy, scene_policy
+from meshmimic_envs.progress import progress_default
+from meshmimic_envs.scenes.scene import datasets_root, list_scenes, scene_folder
 
 MAX_EPISODES = 100_000
 """Most episodes one export writes."""
@@ -45,7 +55,6 @@ def _command_line(args) -> str:
 def scene_dir(name: str) -> Path:
     """The folder of a built scene, by name (``datasets/<name>/``) or path
     (``meshmimic_envs.scenes``)."""
-    from meshmimic_envs.scenes.scene import scene_folder
 
     return scene_folder(name)
 
@@ -54,7 +63,6 @@ def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
     """``(env_id, policy, what)``: ``--policy`` as given, else the scene's committed policy bundle
     (in the env it was trained for), else the reference replay; ``what`` says which, for the card
     and the terminal."""
-    from meshmimic_envs.export.rollouts import REFERENCE, scene_policy
 
     if args.policy not in (None, "auto"):
         if args.policy == REFERENCE:
@@ -62,8 +70,6 @@ def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
         if args.policy == "zero":
             return env_id, "zero", "zero action (PD targets at the default pose)"
         return env_id, args.policy, f"policy {args.policy}"
-    from meshmimic_envs.envs.registration import parse_env_id
-    from meshmimic_envs.errors import InvalidConfig
 
     scene = args.scene
     if scene is None:
@@ -87,19 +93,12 @@ def _choose_policy(args, env_id: str) -> tuple[str, str | None, str]:
 
 
 def _rollouts(args) -> int:
-    from meshmimic_envs.envs.registration import env_id as scene_env_id
-    from meshmimic_envs.export.clip_dataset import scene_card
-    from meshmimic_envs.export.lerobot_writer import check_output
-    from meshmimic_envs.export.rollouts import export_rollouts
-    from meshmimic_envs.progress import progress_default
 
     # an unknown scene, or how to build it: one clear line before anything else is said or done
     folder = scene_dir(args.scene) if args.scene else None
     check_output(args.out, _mode(args))
     if args.env and ":" not in args.env:
         import gymnasium as gym
-
-        import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
 
         if args.env not in gym.registry:
             choices = sorted(k for k in gym.registry if k.startswith("MeshMimic"))
@@ -138,8 +137,6 @@ def _rollouts(args) -> int:
 def _load_policy(path: Path):
     """The ``--policy`` file as a callable, read before anything is written; any failure to read
     it is one line naming the file."""
-    from meshmimic_envs.errors import MeshMimicError
-    from meshmimic_envs.export.rollouts import load_policy
 
     if not path.is_file():
         raise InvalidConfig(f"--policy {path}: no such file (a .onnx or a stable-baselines3 .zip)")
@@ -160,15 +157,11 @@ def _load_policy(path: Path):
 
 
 def _clip(args) -> int:
-    from meshmimic_envs.clips.clip import Clip
-    from meshmimic_envs.export.clip_dataset import export_clip, export_scene_clip
 
     given = [args.clip is not None, args.scene is not None, args.all_scenes]
     if sum(given) != 1:
         raise InvalidConfig("give exactly one of CLIP.npz, --scene NAME, --all-scenes")
     if args.all_scenes:
-        from meshmimic_envs.scenes.scene import datasets_root, list_scenes
-
         names = list_scenes()
         if not names:
             raise InvalidConfig(f"--all-scenes: no built scene under {datasets_root()}")
@@ -194,8 +187,6 @@ def _clip(args) -> int:
 
 
 def _info_of(root) -> int:
-    from meshmimic_envs.export.lerobot_reader import load_lerobot
-
     data = load_lerobot(root)
     print(
         json.dumps(

@@ -7,6 +7,9 @@ import os
 from pathlib import Path
 
 from meshmimic_envs.errors import InvalidMotion
+from meshmimic_envs.human.bvh import load_bvh
+from meshmimic_envs.human.mocap import load_mocap_npy
+from meshmimic_envs.human.motion import HumanMotion
 
 MOTION_FORMATS = {
     ".bvh": "BVH mocap (CMU and similar skeletons)",
@@ -23,9 +26,6 @@ def load_motion_file(path: str | os.PathLike):
     Raises:
         InvalidMotion: an unknown suffix (naming the valid ones), or a file its reader rejects.
     """
-    from meshmimic_envs.human.bvh import load_bvh
-    from meshmimic_envs.human.mocap import load_mocap_npy
-    from meshmimic_envs.human.motion import HumanMotion
 
     suffix = Path(path).suffix.lower()
     if suffix == ".bvh":

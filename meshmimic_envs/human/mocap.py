@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.assets import climb_motion_file
 from meshmimic_envs.errors import InvalidMotion
 from meshmimic_envs.human.motion import HumanMotion
 
@@ -75,7 +76,6 @@ def load_mocap_npy(path: str | os.PathLike, *, fps: float = MOCAP53_FPS) -> Huma
 def load_climb(index: int) -> HumanMotion:
     """Real climbing sequence ``index`` (0..4) from holosoma-retargeting 0.1.0 (Apache-2.0), 120
     Hz."""
-    from meshmimic_envs.assets import climb_motion_file
 
     motion = load_mocap_npy(climb_motion_file(index))
     return HumanMotion(

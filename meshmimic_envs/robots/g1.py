@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.assets import resolve
-from meshmimic_envs.errors import NameNotFound
+from meshmimic_envs.errors import MeshMimicError, NameNotFound
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -288,8 +288,6 @@ def check_model_joint_order(model: mujoco.MjModel, prefix: str = "") -> None:
         if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE
     ]
     if tuple(names) != JOINT_NAMES:
-        from meshmimic_envs.errors import MeshMimicError
-
         raise MeshMimicError(
             f"G1 model joint order {names} differs from JOINT_NAMES {list(JOINT_NAMES)}"
         )

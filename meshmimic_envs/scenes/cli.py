@@ -5,15 +5,15 @@ from __future__ import annotations
 
 import json
 
-from meshmimic_envs.argtypes import out_path
+from meshmimic_envs.argtypes import check_name, out_path
+from meshmimic_envs.errors import InvalidConfig, NameNotFound
+from meshmimic_envs.human.files import load_motion_file
+from meshmimic_envs.scenes.scene import CANONICAL_SCENES, DATASETS_ENV, datasets_root
 
 
 def _build(args) -> int:
-    from meshmimic_envs.argtypes import check_name
-    from meshmimic_envs.errors import InvalidConfig
     from meshmimic_envs.scenes.build import build_scene, recipe_from_files
     from meshmimic_envs.scenes.recipes import SCENES
-    from meshmimic_envs.scenes.scene import CANONICAL_SCENES
 
     if args.name is not None and not args.motion:
         raise InvalidConfig("build-scene --name goes with --motion FILE (your own scene)")
@@ -39,8 +39,6 @@ def _build(args) -> int:
     elif args.scenes:
         unknown = [n for n in args.scenes if n not in SCENES]
         if unknown:
-            from meshmimic_envs.errors import NameNotFound
-
             raise NameNotFound("scene", unknown[0], list(SCENES), "build-scene")
         targets = args.scenes
     else:
@@ -62,7 +60,6 @@ def _build(args) -> int:
 def _check_inputs(motion: str, terrain: str | None) -> None:
     """Read the user's motion and terrain before any work (a bad file fails at once, with its one
     line, not after the retargeting)."""
-    from meshmimic_envs.human.files import load_motion_file
     from meshmimic_envs.terrain import Terrain
 
     load_motion_file(motion)
@@ -74,8 +71,6 @@ def _say_how_to_register(out) -> None:
     """A scene built outside the datasets folder is found by name only with $MESHMIMIC_DATASETS."""
     import sys
     from pathlib import Path
-
-    from meshmimic_envs.scenes.scene import DATASETS_ENV, datasets_root
 
     if out is None or Path(out).resolve() == datasets_root().resolve():
         return

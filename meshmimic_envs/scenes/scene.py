@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import meshmimic_envs
+from meshmimic_envs.argtypes import check_name
 from meshmimic_envs.atomic import atomic_dir
 from meshmimic_envs.errors import InvalidDataset, NameNotFound
 
@@ -70,7 +72,6 @@ def datasets_root() -> Path:
     without any, the repository path is returned (it may not exist yet)."""
     if os.environ.get(DATASETS_ENV):
         return Path(os.environ[DATASETS_ENV]).expanduser()
-    import meshmimic_envs
 
     package = Path(meshmimic_envs.__file__).resolve().parent
     repo, installed = package.parent / "datasets", package / "_datasets"
@@ -169,7 +170,6 @@ def save_scene(scene: Scene, folder: str | os.PathLike) -> Path:
 
     Raises:
         InvalidConfig: ``scene.name`` is not a valid name."""
-    from meshmimic_envs.argtypes import check_name
 
     check_name(scene.name, "scene name")
     folder = Path(folder)

@@ -9,11 +9,12 @@ from pathlib import Path
 from meshmimic_envs.argtypes import SEED, name, number, out_path
 from meshmimic_envs.atomic import atomic_dir, write_text_atomic
 from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.terrain.fit import FitCfg, fit_terrain
+from meshmimic_envs.terrain.readers import POINT_FORMATS, load_points_file
+from meshmimic_envs.terrain.terrain import Terrain
 
 
 def _fit(args) -> int:
-    from meshmimic_envs.terrain.fit import FitCfg, fit_terrain
-    from meshmimic_envs.terrain.readers import load_points_file
 
     points = load_points_file(args.points)
     overrides = {
@@ -44,8 +45,6 @@ def _fit(args) -> int:
 
 
 def _info(args) -> int:
-    from meshmimic_envs.terrain.readers import POINT_FORMATS, load_points_file
-    from meshmimic_envs.terrain.terrain import Terrain
 
     path = Path(args.file)
     if path.suffix.lower() in POINT_FORMATS and path.suffix.lower() != ".ply":

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from meshmimic_envs.assets import cache_dir
 from meshmimic_envs.errors import InvalidTerrain
 
 COACD_THRESHOLD = 0.05
@@ -31,7 +32,6 @@ diagonal)."""
 
 def default_cache_dir() -> Path:
     """``<meshmimic cache>/coacd``."""
-    from meshmimic_envs.assets import cache_dir
 
     return cache_dir() / "coacd"
 

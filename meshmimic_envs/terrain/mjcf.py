@@ -19,6 +19,7 @@ import numpy as np
 import trimesh
 
 from meshmimic_envs.atomic import write_text_atomic
+from meshmimic_envs.robots.g1 import g1_spec
 from meshmimic_envs.terrain.decompose import decompose_convex, is_convex_solid
 from meshmimic_envs.terrain.primitives import matrix_to_quat, oriented_box
 from meshmimic_envs.terrain.terrain import Terrain
@@ -162,8 +163,6 @@ def compose_scene(
     spec = mujoco.MjSpec()
     spec.modelname = f"meshmimic_{terrain.name}"
     if robot and robot_spec is None:
-        from meshmimic_envs.robots.g1 import g1_spec
-
         robot_spec = g1_spec()
     if robot_spec is not None and robot:
         for name in _OPTION_FIELDS:

@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from meshmimic_envs.errors import InvalidTerrain
+from meshmimic_envs.npio import load_npy
 
 MESH_FORMATS = (".obj", ".stl", ".ply")
 POINT_FORMATS = (".npy", ".ply", ".xyz", ".txt", ".csv")
@@ -98,8 +99,6 @@ def load_points_file(path: str | Path) -> np.ndarray:
     ext = path.suffix.lower()
     try:
         if ext == ".npy":
-            from meshmimic_envs.npio import load_npy
-
             points = load_npy(path, InvalidTerrain, "point-cloud .npy")
         elif ext == ".ply":
             geom = trimesh.load(path, process=False)

@@ -32,6 +32,7 @@ from meshmimic_envs.deploy.backends.mujoco_sim import MujocoSim, SimCfg
 from meshmimic_envs.deploy.safety import TICK_S
 from meshmimic_envs.errors import MeshMimicError, NameNotFound
 from meshmimic_envs.robots import g1
+from meshmimic_envs.scenes import load_scene
 
 SIM_DOMAIN_ID = 1
 SIM_MODE_MACHINE = 5
@@ -316,8 +317,6 @@ def _serve_process(cfg: DdsSimCfg, qpos0, scene, ready, stop, results, qvel0=Non
     try:
         terrain = None
         if scene:
-            from meshmimic_envs.scenes import load_scene
-
             terrain = load_scene(scene).terrain
         sim = DdsSimulator(cfg, qpos0, terrain=terrain, qvel0=qvel0)
         ready.set()
