@@ -1,0 +1,210 @@
+"""The motion command of the tracking env: the reference at the current frame (per-frame tables
+cut from the clip, ``envs/reference.py``), re-anchored to the robot, and the step's quantities
+that the compiled kernel (``envs/kernel.py``) makes from it and the robot readout
+(``envs/readout.py``) once per control step."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from meshmimic_envs.envs import kernel
+from meshmimic_envs.envs.heightscan import SCAN_YAW_BINS
+from meshmimic_envs.envs.readout import Readout
+from meshmimic_envs.robots import g1
+
+_ORI_6D = np.array([0, 3, 1, 4, 2, 5])
+"""Per body, the readout's columns ``(x0, x1, x2, y0, y1, y2)`` of ``R_a^T R_b`` in the 6D order
+(first two columns, row-major: ``x0, y0, x1, y1, x2, y2``)."""
+
+_as_quantities = tuple.__new__  # a NamedTuple of a plain tuple, without its checks
+
+
+class MotionCommand:
+    """The motion-command part of :class:`~meshmimic_envs.envs.tracking.MeshMimicEnv` (a mixin
+    over its attributes): the per-frame reference rows and readout views the step kernel reads,
+    its call (:meth:`_read_step`) and the quantities it leaves (``step_quantities``,
+    ``errors``, the torso-frame terms), and the reference at ``frame``."""
+
+    def _build_step_tables(self) -> None:
+        """Views of the readout and of the ``MjData`` arrays the step reads (MuJoCo never moves
+        them), work buffers, and the reference's per-frame Python floats."""
+        d, ref, a, nb = self.data, self.ref, self.anchor, len(self.body_ids)
+        r = self.readout = Readout(self.model, d, self._readout_spec)
+        v, at = r.views, r.offsets
+        # world poses and velocities of the tracked bodies: views, always the last readout
+        self.body_pos_w = v["body_pos_w"]  # (B, 3)
+        self._body_quat_w2 = v["body_quat_w2"].reshape(-1)  # (B*8,) each quaternion twice
+        self.body_quat_w = v["body_quat_w2"][:, 0]  # (B, 4)
+        self.body_lin_vel_w, self.body_ang_vel_w = v["body_lin_vel_w"], v["body_ang_vel_w"]
+        self.body_pos_b = v["body_pos_b"]  # (B, 3) R_a^T (p_b - p_a)
+        self.body_pos_b_flat = self.body_pos_b.reshape(-1)  # (B*3,) view
+        self.anchor_pos_w = v["anchor_pos_w"]  # (3,)
+        self.anchor_mat_w = d.xmat[self.body_ids[a]].reshape(3, 3)  # (3, 3) view
+        self.joint_pos = d.qpos[self.joint_qpos]  # (29,) views: always the current state
+        self.joint_vel = d.qvel[self.joint_qvel]
+        root_v = d.qvel[self.root_qvel]
+        self.root_ang_vel_b = root_v[3:]
+        self._ctrl = d.ctrl if self.ctrl_index == slice(0, self.model.nu) else None
+        self._root_vel = root_v
+        self._block = r.block
+        self._ee_z_at = slice(at["ee_pos_w"] + 2, at["ee_pos_w"] + 3 * len(self.ee_list), 3)
+        # the compiled step (envs/kernel.py) reads the readout block and one row per frame of the
+        # reference table (kernel.ROW_BLOCKS)
+        nj, ne = len(g1.JOINT_NAMES), len(self.ee_list)
+        p0 = r.difference_offsets["body_pos_w"]
+        m = ref.anchor_mat
+        mid = np.broadcast_to(self.soft_joint_mid, (ref.num_frames, nj))
+        blocks = {
+            "ref_anchor": np.concatenate(
+                [ref.body_pos_w[:, a], ref.body_quat_w[:, a], m[:, 0], m[:, :, 0], m[:, :, 1]],
+                axis=1,
+            ),
+            "body_offset": ref.body_offset_w.reshape(ref.num_frames, -1),
+            "quat_basis": ref.body_quat_yaw_basis,
+            "ref_ee_z": ref.body_pos_w[:, self.ee_list, 2],
+            "ref_termination": np.stack([ref.body_pos_w[:, a, 2], m[:, 2, 2]], axis=1),
+            "diff_ref": np.concatenate([mid, ref.error_ref], axis=1),
+        }
+        row_at, at_ = {}, 0
+        for name in kernel.ROW_BLOCKS:
+            row_at[name] = at_
+            at_ += blocks[name].shape[1]
+        table = np.ascontiguousarray(
+            np.concatenate([blocks[b] for b in kernel.ROW_BLOCKS], axis=1), dtype=np.float64
+        )
+        # the body-position part of each frame's row (zeros in ref.error_ref): the kernel writes
+        # the re-anchored reference positions p^rel_b there
+        p0 += row_at["diff_ref"]
+        rel_pos_rows = table[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)  # (T, B, 3) views
+        self._ref_ee_z = blocks["ref_ee_z"]
+        x0, y0 = self._raster_corner.tolist()
+        nx, ny = self._raster_shape
+        layout = {
+            "bodies": nb,
+            "joints": nj,
+            "end_effectors": ne,
+            "contact_bodies": v["contact_found"].size,
+            "root_axes_at": at["root_axes_w"],
+            "ee_pos_at": at["ee_pos_w"],
+            "differences_at": at["joint_pos_limit"],
+            "contact_at": at["contact_found"],
+            "body_quat_at": at["body_quat_w2"],
+            "row_body_offset_at": row_at["body_offset"],
+            "row_quat_basis_at": row_at["quat_basis"],
+            "row_ee_z_at": row_at["ref_ee_z"],
+            "row_termination_at": row_at["ref_termination"],
+            "row_diff_at": row_at["diff_ref"],
+            "scan_margin": self._scan_margin,
+            "raster_nx": nx,
+            "raster_ny": ny,
+            "yaw_bins": SCAN_YAW_BINS,
+        }
+        self.kernel_layout = kernel.Layout(**{k: int(v) for k, v in layout.items()})
+        self._kernel_layout = np.array(self.kernel_layout, dtype=np.int64)
+        self._kernel_grid = np.array([x0, y0, self._raster_res])
+        self._ori_index = (
+            (at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D).ravel().astype(np.int64)
+        )
+        # ref_anchor_pos_b (3), ref_anchor_ori_b (6), base_lin_vel_b (3): one buffer
+        self._torso_frame = np.zeros(12)
+        self.ref_anchor_pos_b = self._torso_frame[0:3]
+        self.ref_anchor_ori_b = self._torso_frame[3:9]
+        self.root_lin_vel_b = self._torso_frame[9:12]
+        self.body_ori_b = np.zeros(6 * nb)  # 6d(R_a^T R_b), filled each step
+        self.height_scan_values = np.zeros(len(self._scan_offsets))  # z_a - h, each step
+        # the observation group the kernel writes (_plan_observation_groups; none until then)
+        self._obs_plan = np.zeros((0, 3), np.int64)
+        self._obs_buffer = np.zeros(0, np.float32)
+        self._readout_offsets = at
+        # per frame, the rows the step reads (a list index instead of four NumPy indexings)
+        self._frame_rows = list(
+            zip(
+                ref.joint_pos_horizon,
+                ref.joint_vel_horizon,
+                table,
+                rel_pos_rows,
+                strict=True,
+            )
+        )
+
+    def _read_step(self) -> None:
+        """The quantities the terms share, from the readout and the reference at ``frame``: one
+        call of the compiled :func:`~meshmimic_envs.envs.kernel.read_step` (re-anchoring, the
+        torso-frame terms, the tracking errors, the termination heights and the height scan; see
+        its module for the formulas)."""
+        f = self.frame
+        rows = self._frame_rows[f]
+        self.ref_joint_pos_window, self.ref_joint_vel_window, row, self.ref_rel_body_pos_w = rows
+        q = self.step_quantities = _as_quantities(
+            kernel.StepQuantities,
+            kernel.read_step_raw(
+                self._block,
+                self._root_vel,
+                row,
+                self._kernel_layout,
+                self.soft_joint_half,
+                self.action,
+                self.prev_action,
+                self._ori_index,
+                self._raster_flat,
+                self._scan_cells,
+                self._kernel_grid,
+                self._torso_frame,
+                self.body_ori_b,
+                self.height_scan_values,
+                self.ref_joint_pos_window,
+                self.ref_joint_vel_window,
+                self.default_joint_pos,
+                self._obs_plan,
+                self._obs_buffer,
+            ),
+        )
+        self.action_rate_sq, self.joint_limit_excess = q.action_rate, q.joint_limit_excess
+        self.undesired_contact_count = int(q.undesired_contacts)
+        self._ee_z_error, self._anchor_z_error = q.ee_z_error, q.anchor_z_error
+        self._gravity_z_error = q.gravity_z_error
+        self.errors = {
+            "anchor_pos": q.anchor_pos,
+            "anchor_ori": q.anchor_ori,
+            "body_pos": q.body_pos,
+            "body_ori": q.body_ori,
+            "body_lin_vel": q.body_lin_vel,
+            "body_ang_vel": q.body_ang_vel,
+            "joint_pos": q.joint_pos,
+            "joint_vel": q.joint_vel,
+        }
+
+    @property
+    def ref_body_pos_w(self) -> np.ndarray:
+        """Reference positions of the tracked bodies at ``frame`` ``(B, 3)`` m (a view)."""
+        return self.ref.body_pos_w[self.frame]
+
+    @property
+    def ref_body_quat_w(self) -> np.ndarray:
+        """Reference orientations at ``frame`` ``(B, 4)`` wxyz (a view)."""
+        return self.ref.body_quat_w[self.frame]
+
+    @property
+    def ref_body_lin_vel_w(self) -> np.ndarray:
+        """Reference linear velocities at ``frame`` ``(B, 3)`` m/s (a view)."""
+        return self.ref.body_lin_vel_w[self.frame]
+
+    @property
+    def ref_body_ang_vel_w(self) -> np.ndarray:
+        """Reference angular velocities at ``frame`` ``(B, 3)`` rad/s (a view)."""
+        return self.ref.body_ang_vel_w[self.frame]
+
+    @property
+    def anchor_z(self) -> float:
+        """Torso height of the last readout, m (a Python float)."""
+        return self._block.item(2)
+
+    @property
+    def ee_pos_z(self) -> list[float]:
+        """End-effector heights of the last readout, m (Python floats)."""
+        return self.readout.scalars[self._ee_z_at].tolist()
+
+    @property
+    def ref_ee_pos_z(self) -> list[float]:
+        """Reference end-effector heights at ``frame``, m (Python floats)."""
+        return self._ref_ee_z[self.frame].tolist()
