@@ -180,12 +180,16 @@ class RawBatch:
     def __init__(self, venv, threads: int):
         from concurrent.futures import ThreadPoolExecutor
 
+        # robots share their worker's model (envs/simulation.py): the raw side steps each robot on
+        # it as it is, with the randomised friction and CoM of the robot bound there last
         self.models = [e.model for e in venv.envs]
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.n = venv.envs[0].cfg.decimation
         n = len(self.models)
         self.chunks = [list(range(k, n, threads)) for k in range(min(threads, n))]
-        self.pool = ThreadPoolExecutor(len(self.chunks)) if len(self.chunks) > 1 else None
+        # as the batch: the calling thread runs the first chunk, the pool the others
+        k = len(self.chunks)
+        self.pool = ThreadPoolExecutor(k - 1) if k > 1 else None
 
     def _run(self, chunk):
         for i in chunk:
@@ -196,10 +200,10 @@ class RawBatch:
             d.qpos[:], d.qvel[:], d.ctrl[:], d.qacc_warmstart[:], d.time = qpos, qvel, ctrl, warm, t
 
     def step(self) -> None:
-        if self.pool is None:
-            self._run(self.chunks[0])
-        else:
-            list(self.pool.map(self._run, self.chunks))
+        futures = [self.pool.submit(self._run, c) for c in self.chunks[1:]] if self.pool else []
+        self._run(self.chunks[0])
+        for f in futures:
+            f.result()
 
     def close(self) -> None:
         if self.pool is not None:

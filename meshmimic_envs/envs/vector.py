@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import copy
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
@@ -139,7 +139,9 @@ class MeshMimicVectorEnv(VectorEnv):
         self._tc = None if tc is None else np.array(tc, dtype=np.float64)
         self._fused = rc is not None and tc is not None  # the default terms: batched managers
         self._step_obs: list = [None] * n
-        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
+        # the calling thread steps the first chunk itself: one thread hand-off less per phase
+        k = len(self._chunks)
+        self._pool = ThreadPoolExecutor(k - 1) if k > 1 else None
 
     # ---------------------------------------------------------------- the batch
     def check_actions(self, actions) -> np.ndarray:
@@ -162,16 +164,28 @@ class MeshMimicVectorEnv(VectorEnv):
             raise InvalidAction(f"actions have non-finite values for robots {bad}")
         return np.clip(a, -self._limit, self._limit, out=a)
 
+    def _run_parts(self, func, parts: list) -> list:
+        """``[func(part) for part in parts]``, part ``j`` on worker ``j``: the first in the calling
+        thread, the others on the pool, all at once (part ``j`` must hold robots of worker ``j``
+        only, the robots of its model)."""
+        if self._pool is None or len(parts) < 2:
+            return [func(part) for part in parts]
+        futures = [self._pool.submit(func, part) for part in parts[1:]]
+        try:
+            first = func(parts[0])
+        except BaseException:
+            wait(futures)  # the other workers' robots finish before the error leaves
+            raise
+        return [first, *(f.result() for f in futures)]
+
     def _map(self, func, *args) -> list:
-        """``[func(i, *args) for i in range(N)]``, the robots split over the pool's workers."""
-        if self._pool is None:
-            return [func(i, *args) for i in range(self.num_envs)]
+        """``[func(i, *args) for i in range(N)]``, the robots split over the workers."""
 
         def run(chunk):
             return [(i, func(i, *args)) for i in chunk]
 
         out: list = [None] * self.num_envs
-        for part in self._pool.map(run, self._chunks):
+        for part in self._run_parts(run, self._chunks):
             for i, value in part:
                 out[i] = value
         return out
@@ -196,7 +210,7 @@ class MeshMimicVectorEnv(VectorEnv):
         if self._pool is None or len(robots) < 2:
             return {i: self.envs[i].reset() for i in robots}
         k = len(self._chunks)  # robot i on worker i % k, the worker of its model
-        parts = self._pool.map(
+        parts = self._run_parts(
             self._reset_chunk, [[i for i in robots if i % k == j] for j in range(k)]
         )
         return {i: out for part in parts for i, out in part}
@@ -216,11 +230,7 @@ class MeshMimicVectorEnv(VectorEnv):
         acts = self.check_actions(actions)
         n, envs = self.num_envs, self.envs
         pending = np.flatnonzero(self._ended).tolist()  # NEXT_STEP: these reset instead
-        if self._pool is None:
-            self._physics(self._chunks[0], acts)
-        else:
-            for _ in self._pool.map(self._physics, self._chunks, [acts] * len(self._chunks)):
-                pass
+        self._run_parts(lambda chunk: self._physics(chunk, acts), self._chunks)
         stepped = [i for i in range(n) if not self._ended[i]]
         rewards = np.zeros(n)
         terminated = np.zeros(n, bool)
