@@ -210,3 +210,29 @@ class ObservationManager:
                 if pad is not None:
                     np.add(arr, pad, out=arr)
         return out
+
+    def _observe_rows(self, rows: dict[str, np.ndarray]) -> bool:
+        """:meth:`_observe_kernel` written into ``rows`` (group -> this robot's row of the
+        batch's ``(N, n)`` arrays) instead of new arrays: the same draws and the same float32
+        operations, without the per-robot copies and the batch's stack. False (nothing written,
+        nothing drawn) when the step kernel does not write the observation (:meth:`_observe`
+        then)."""
+        if self._obs_kernel_group is None:
+            return False
+        for twice, half, draw in self._obs_noise_draws:
+            self.np_random.random(len(draw), dtype=np.float32, out=draw)
+            np.multiply(twice, draw, out=draw)
+            draw -= half
+        np.copyto(rows[self._obs_kernel_group], self._obs_buffer)
+        for group, source, index, pad in self._obs_take:
+            src, row = rows[source], rows[group]
+            if type(index) is slice:
+                if pad is None:
+                    np.copyto(row, src[index])
+                else:
+                    np.add(src[index], pad, out=row)
+            else:
+                np.take(src, index, out=row)
+                if pad is not None:
+                    np.add(row, pad, out=row)
+        return True

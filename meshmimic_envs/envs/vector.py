@@ -138,6 +138,9 @@ class MeshMimicVectorEnv(VectorEnv):
         self._rc = None if rc is None else np.array(rc, dtype=np.float64)
         self._tc = None if tc is None else np.array(tc, dtype=np.float64)
         self._fused = rc is not None and tc is not None  # the default terms: batched managers
+        # the step kernel writes the observation: each robot writes its rows of the batch's arrays
+        self._rows = self._fused and env0._obs_kernel_group is not None
+        self._dims = {g: self.single_observation_space[g].shape[0] for g in self._groups}
         self._step_obs: list = [None] * n
         # the calling thread steps the first chunk itself: one thread hand-off less per phase
         k = len(self._chunks)
@@ -190,16 +193,20 @@ class MeshMimicVectorEnv(VectorEnv):
                 out[i] = value
         return out
 
-    def _physics(self, chunk: list[int], actions: np.ndarray) -> None:
+    def _physics(self, chunk: list[int], actions: np.ndarray, batch: dict | None) -> None:
         """The simulation half of a step (``MeshMimicEnv._step_physics``: control, physics, the
         step kernel) of the robots of ``chunk`` that do not reset at this step; one worker's
-        share, mostly in MuJoCo and the kernel, which release the GIL."""
+        share, mostly in MuJoCo and the kernel, which release the GIL. The observation too,
+        overlapping the other workers' physics: into robot ``i``'s rows of ``batch`` (group ->
+        ``(N, n)``) when given."""
         envs, ended, obs = self.envs, self._ended, self._step_obs
         for i in chunk:
             if not ended[i]:
                 env = envs[i]
                 env._step_physics(actions[i])
-                if self._fused:  # its observation now, overlapping the other workers' physics
+                if batch is not None:
+                    env._observe_rows({g: b[i] for g, b in batch.items()})
+                elif self._fused:
                     obs[i] = env._observe()
 
     def _reset_chunk(self, chunk: list[int]) -> list:
@@ -230,7 +237,10 @@ class MeshMimicVectorEnv(VectorEnv):
         acts = self.check_actions(actions)
         n, envs = self.num_envs, self.envs
         pending = np.flatnonzero(self._ended).tolist()  # NEXT_STEP: these reset instead
-        self._run_parts(lambda chunk: self._physics(chunk, acts), self._chunks)
+        batch = (  # fresh arrays each step: callers keep the observations they get
+            {g: np.empty((n, k), np.float32) for g, k in self._dims.items()} if self._rows else None
+        )
+        self._run_parts(lambda chunk: self._physics(chunk, acts, batch), self._chunks)
         stepped = [i for i in range(n) if not self._ended[i]]
         rewards = np.zeros(n)
         terminated = np.zeros(n, bool)
@@ -252,7 +262,8 @@ class MeshMimicVectorEnv(VectorEnv):
                 if te or tr:
                     env.sampler.record(env.frame, failed=te)
                 infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
-                obs_list[i] = self._step_obs[i]
+                if batch is None:
+                    obs_list[i] = self._step_obs[i]
                 rewards[i], terminated[i], truncated[i] = r, te, tr
         else:  # another config: each robot's term loop
             for i in stepped:
@@ -269,7 +280,10 @@ class MeshMimicVectorEnv(VectorEnv):
         for i in stepped:
             if done[i]:
                 if same_step:
-                    finals[i] = (obs_list[i], infos[i])
+                    last = (
+                        obs_list[i] if batch is None else {g: b[i].copy() for g, b in batch.items()}
+                    )
+                    finals[i] = (last, infos[i])
                     resets.append(i)
                 elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
                     self._ended[i] = True
@@ -277,8 +291,11 @@ class MeshMimicVectorEnv(VectorEnv):
             if i in pending:  # the NEXT_STEP reset of an ended episode: reward 0, no flags
                 infos[i] = info
             obs_list[i] = ob
+            if batch is not None:
+                for g, b in batch.items():
+                    b[i] = ob[g]
             self._elapsed[i], self._ended[i] = 0, False
-        obs = {g: np.stack([o[g] for o in obs_list]) for g in self._groups}
+        obs = batch or {g: np.stack([o[g] for o in obs_list]) for g in self._groups}
         return obs, rewards, terminated, truncated, infos, finals
 
     # ---------------------------------------------------------------- Gymnasium API
