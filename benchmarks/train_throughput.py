@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+import meshmimic_envs  # noqa: F401  (before torch: OMP_WAIT_POLICY=PASSIVE, see its __init__)
+
 sys.path.insert(0, str(Path(__file__).parent))
 
 

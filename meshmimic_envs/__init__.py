@@ -10,6 +10,11 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
         "egl"  # headless machines: offscreen rendering through EGL (before mujoco loads)
     )
 
+# OpenMP threads (torch's, MKL's) sleep at barriers instead of spinning: on shared cores a spinning
+# thread waits for a descheduled one and takes the cores from MuJoCo's threads (docs/training.md).
+# libgomp reads it when it loads, i.e. before torch is imported.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from meshmimic_envs.errors import (  # noqa: F401
     AssetUnavailable,
     InvalidClip,

@@ -158,8 +158,9 @@ class TrainCfg:
     time_limit_min: float | None = None
     """Stop training after this wall time, then save and evaluate as at the end (minutes; None)."""
     torch_threads: int = 1
-    """Torch intra-op threads of the learner (count; more are used for the update only, one
-    while collecting; on 2 loaded cores 2 threads made training 3x slower: docs/training.md)."""
+    """Torch intra-op threads of the PPO update (count; one thread while collecting). On 2 shared
+    cores 2 threads did not help (0.82-1.24x with OpenMP's passive waiting, which ``import
+    meshmimic_envs`` sets; 0.68x spinning): docs/training.md."""
     device: str = "cpu"
     """Torch device of the learner."""
     tensorboard: bool = True
