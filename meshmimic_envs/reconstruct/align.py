@@ -203,3 +203,50 @@ def align(
         )
         tau, s = minimize(tau, s, pb, cfg, terms=("align",), iters=cfg.lbfgs_iters)
     return tau, s
+
+
+def visible_points(
+    points_cam: np.ndarray,
+    candidates: np.ndarray,
+    intrinsics: np.ndarray,
+    image_size: tuple[int, int],
+    *,
+    depth: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    scale: float = 1.0,
+    cell_px: int = 3,
+    self_tol: float = 0.05,
+    scene_tol: float = 0.1,
+) -> np.ndarray:
+    """``(S,)`` bool: the ``candidates`` among one frame's body points ``points_cam (S, 3)`` (m)
+    that the camera sees.
+
+    A z-buffer of the candidates on cells of ``cell_px`` pixels keeps the points within
+    ``self_tol`` of their cell's nearest one: a facing point behind another limb is hidden (in a
+    climbing pose up to half the facing points, 30-40 cm behind the limb in front, which biased
+    every depth comparison towards the camera by as much). With ``depth`` (units, times ``scale``
+    m per unit) and ``mask``, a point is also dropped where its pixel is not the person's and
+    holds something nearer than the point by ``scene_tol`` (a box in front), or no depth at all
+    (an occluder that removed the pixel): such a point has no pixel to pair with.
+    """
+    h, w = image_size
+    out = np.zeros(len(points_cam), bool)
+    idx = np.flatnonzero(candidates & (points_cam[:, 2] > 0.1))
+    if len(idx) == 0:
+        return out
+    p = points_cam[idx]
+    uvw = p @ intrinsics.T
+    u = np.round(uvw[:, 0] / uvw[:, 2]).astype(int)
+    v = np.round(uvw[:, 1] / uvw[:, 2]).astype(int)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    idx, p, u, v = idx[inside], p[inside], u[inside], v[inside]
+    cols = w // cell_px + 1
+    cell = (v // cell_px) * cols + u // cell_px
+    zmin = np.full((h // cell_px + 1) * cols, np.inf)
+    np.minimum.at(zmin, cell, p[:, 2])
+    keep = p[:, 2] <= zmin[cell] + self_tol
+    if depth is not None and mask is not None:
+        d = scale * depth[v, u].astype(np.float64)
+        keep &= (d > 0) & (mask[v, u] | (d > p[:, 2] - scene_tol))
+    out[idx[keep]] = True
+    return out

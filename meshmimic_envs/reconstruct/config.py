@@ -51,6 +51,11 @@ class ReconstructCfg:
     keypoints by Gauss-Newton PnP, the scale from the depth of the body points that land on person
     pixels, each frame moved along its ray onto its pixels' depth: robust to occluders and to the
     error along the ray; docs/reconstruct.md)."""
+    visibility: bool = False
+    """Keep only the body points the camera sees (``align.visible_points``): a z-buffer of the
+    body's own points drops those behind another limb, and at the initial pose those behind the
+    scene or an occluder; the depth comparisons of the initial pose and the Chamfer terms then
+    pair only points that have a pixel (False: every facing point, which CB1 was built with)."""
     align_outer_iters: int = 4
     """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage."""
     lbfgs_iters: int = 25
@@ -126,6 +131,16 @@ class ReconstructCfg:
     complete_scene: bool = True
     """Complete the fitted terrain with the capture's ground z = 0 (floor slabs dropped, boxes
     extruded to the ground, sides out to their top points; ``reconstruct.scene``)."""
+    complete_walls: bool = False
+    """Complete the terrain from its fitted walls too (``reconstruct.scene`` step 5): a box
+    extends along its wall's upper edge, and a wall no box explains (a top too high to be seen)
+    becomes a box behind it."""
+    complete_support: bool = False
+    """Complete the terrain from the aligned person's feet at rest (step 6): feet standing above
+    every fitted solid extend a box at their height or make one."""
+    support_speed: float = 0.3
+    """A foot is at rest (a support point of step 6) where its lowest point moves slower than
+    this between consecutive valid frames after the alignment, m/s."""
     fit_points: int | None = 20000
     """Most background points the terrain fit sees (an even random subsample; None: all)."""
     sdf_margin: float | None = 0.3

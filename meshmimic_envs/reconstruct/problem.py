@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from meshmimic_envs.reconstruct.backproject import mask_box, pixel_rays
@@ -172,3 +173,27 @@ def set_feet(pb: Problem, bundle, valid_idx, tau, s, cfg, feet: dict) -> int:
         pb.fs_frame_b = _t(np.concatenate(pairs_b), torch.long)
         pb.fs_body_a, pb.fs_body_b = _t(np.concatenate(body_a)), _t(np.concatenate(body_b))
     return len(pb.ft_frame)
+
+
+def support_points(
+    bundle, valid_idx, tau, s, feet: dict, speed: float, smooth_frames: float = 3.0
+) -> np.ndarray:
+    """``(M, 3)`` world points (m) where a foot rests: per foot and valid frame its lowest surface
+    point, smoothed in time (Gaussian, ``smooth_frames`` frames: after the alignment alone the
+    camera jitter moves the world body by centimetres a frame), where that smoothed point moves
+    slower than ``speed`` (m/s); the evidence of a top that the camera did not see."""
+    c2w = bundle.cam_to_world[valid_idx]
+    times = valid_idx / bundle.fps
+    out = []
+    for idx in feet.values():
+        if len(idx) == 0 or len(valid_idx) < 3:
+            continue
+        p = world_of(bundle.surface_cam[valid_idx][:, idx], tau, s, c2w)  # (V, F, 3)
+        low = p[np.arange(len(p)), np.argmin(p[..., 2], axis=1)]  # (V, 3)
+        low = gaussian_filter1d(low, smooth_frames, axis=0, mode="nearest")
+        v = np.linalg.norm(np.diff(low, axis=0), axis=1) / np.diff(times)
+        slow = np.zeros(len(low), bool)
+        slow[:-1] |= v < speed
+        slow[1:] |= v < speed
+        out.append(low[slow])
+    return np.concatenate(out) if out else np.zeros((0, 3))

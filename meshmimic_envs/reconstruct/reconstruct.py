@@ -33,6 +33,7 @@ from meshmimic_envs.reconstruct.align import (
     facing_mask,
     initial_scale,
     set_chamfer,
+    visible_points,
 )
 from meshmimic_envs.reconstruct.backproject import background_cloud, person_clouds
 from meshmimic_envs.reconstruct.config import ReconstructCfg
@@ -48,6 +49,7 @@ from meshmimic_envs.reconstruct.problem import (  # noqa: F401
     set_contacts,
     set_feet,
     set_pen,
+    support_points,
     world_of,
 )
 from meshmimic_envs.reconstruct.scene import (  # noqa: F401
@@ -61,7 +63,12 @@ Mode = Literal["raw", "align", "full"]
 
 
 def reconstruct(
-    bundle, cfg: ReconstructCfg | None = None, *, mode: Mode = "full", progress: bool = False
+    bundle,
+    cfg: ReconstructCfg | None = None,
+    *,
+    mode: Mode = "full",
+    progress: bool = False,
+    trace: dict | None = None,
 ):
     """Reconstruct the metric world motion and the terrain of a :class:`CaptureBundle`.
 
@@ -72,6 +79,9 @@ def reconstruct(
             only) or ``"full"`` (alignment then kinematic-consistency optimisation).
         progress: show a tqdm bar over the stages (back-projection, alignment, terrain, each
             refinement round).
+        trace: a dict that receives, per stage (``"init"``, ``"align"``, ``"full"``), the
+            unknowns ``(tau (V, 3) m, s)`` it ended with, and ``"valid_idx"`` (for diagnostics:
+            the report stays small).
 
     Returns:
         ``(motion, terrain, report)``: world joints of every frame (metres, z up), the fitted
@@ -102,10 +112,11 @@ def reconstruct(
     if bundle.surface_valid is not None:
         facing &= bundle.surface_valid[valid_idx]
         front &= bundle.surface_valid[valid_idx]
-    body_cam = [surf[i, facing[i]] for i in range(len(valid_idx))]
-    body_vis = [surf[i, front[i]] for i in range(len(valid_idx))]
-
     h, w = bundle.image_size
+    if cfg.visibility:  # hidden behind another limb: no pixel of its own
+        for i in range(len(valid_idx)):
+            front[i] = visible_points(surf[i], front[i], bundle.intrinsics, (h, w))
+            facing[i] &= front[i]
     person_depth = [bundle.depth[t][bundle.mask[t] & (bundle.depth[t] > 0)] for t in valid_idx]
     s_median = initial_scale(person_depth, surf, facing)
     if cfg.init_pose == "keypoints":
@@ -114,6 +125,19 @@ def reconstruct(
         )
     else:
         tau0, s0, init_info = np.zeros((len(valid_idx), 3)), s_median, None
+    if cfg.visibility:  # hidden behind the scene or an occluder at the initial pose: no pixel
+        for i, t in enumerate(valid_idx):
+            facing[i] = visible_points(
+                surf[i] + tau0[i],
+                facing[i],
+                bundle.intrinsics,
+                (h, w),
+                depth=bundle.depth[t],
+                mask=bundle.mask[t],
+                scale=s0,
+            )
+    body_cam = [surf[i, facing[i]] for i in range(len(valid_idx))]
+    body_vis = [surf[i, front[i]] for i in range(len(valid_idx))]
     person_cam = person_clouds(
         bundle, valid_idx=valid_idx, edge_rel=cfg.depth_edge_rel, max_points=cfg.chamfer_points
     )
@@ -122,6 +146,8 @@ def reconstruct(
     stage_done("back-projected")
 
     tau, s = tau0, s0
+    if trace is not None:
+        trace.update(valid_idx=valid_idx, init=(tau.copy(), s))
     report: dict = {
         "mode": mode,
         "frames": int(bundle.num_frames),
@@ -137,6 +163,8 @@ def reconstruct(
     timings["align_s"] = time.perf_counter() - t1
     stage_done("aligned")
     report["scale_align"] = s
+    if trace is not None:
+        trace["align"] = (tau.copy(), s)
 
     t2 = time.perf_counter()
     c2w_valid = bundle.cam_to_world[valid_idx]
@@ -151,6 +179,9 @@ def reconstruct(
         bounds_units=bounds / s,
     )
     timings["background_s"] = time.perf_counter() - t2
+    support = None
+    if cfg.complete_support and cfg.complete_scene:
+        support = support_points(bundle, valid_idx, tau, s, foot_points(bundle), cfg.support_speed)
     sdf_bounds = None
     if cfg.sdf_margin is not None:
         sdf_bounds = body_bounds(world_of(surf, tau, s, c2w_valid), cfg.sdf_margin + cfg.tsdf_voxel)
@@ -163,6 +194,7 @@ def reconstruct(
         sdf_bounds=sdf_bounds,
         viewpoint=s * c2w_valid[:, :3, 3].mean(axis=0),
         pixel_angle=1.0 / float(np.mean(np.diag(bundle.intrinsics)[:2])),
+        support=support,
     )
     timings["terrain_s"] = time.perf_counter() - t2
     stage_done("terrain fitted")
@@ -193,6 +225,8 @@ def reconstruct(
     timings["refine_s"] = time.perf_counter() - t3
     bar.close()
     report["scale"] = s
+    if trace is not None and mode == "full":
+        trace["full"] = (tau.copy(), s)
 
     joints_w = world_of(bundle.joints_cam[valid_idx], tau, s, bundle.cam_to_world[valid_idx])
     motion = HumanMotion(

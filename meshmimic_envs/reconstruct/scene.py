@@ -23,7 +23,18 @@ so a box comes out shallower than it is. The capture's world frame has its groun
    grazing view thins it towards the far edge, and at ten degrees one pixel row covers ten
    centimetres of the top, so the rows dropped with the depth edge (the far edge's flying pixels)
    cut the box short. Sides never move inwards; sides facing the camera keep the fit's (wall)
-   edge.
+   edge;
+5. **walls**: a fitted vertical plane is a box's face. Its upper edge (its points within
+   ``wall_upper_band`` of its top) spans the box's top along it: a box with a side on that plane
+   and its top at that height extends along the wall to the span's ends (a box cut in two where
+   the person stood in front of it, or whose top was seen only in part), and a wall that no box
+   explains (a top too high to be seen from the camera, or hidden) becomes a box behind it (away
+   from the camera): up to a perpendicular wall of the same height that meets it, else to the
+   support points at that height behind it, else ``wall_depth``, and never past a seen point
+   below its top (a seen floor point behind the wall is free space);
+6. **support**: the reconstructed person's feet at rest (``support`` points) above every solid by
+   more than ``support_gap`` stand on an unseen top: a box whose top is at their height and near
+   them extends over them, else (with twice the evidence) they make a box of their own.
 """
 
 from __future__ import annotations
@@ -57,6 +68,31 @@ class SceneCfg:
     """Most a far side moves for the pixel rows lost at its depth edge, m."""
     min_top_points: int = 30
     """Fewer top points than this leave a box's sides as fitted."""
+    wall_tol: float = 0.05
+    """Cloud points within this of a fitted wall's plane (normal within 30 deg of it) are the
+    wall's points, m."""
+    wall_box_tol: float = 0.12
+    """A box side within this of a wall's plane (parallel within 10 deg) is that wall's solid, m."""
+    wall_upper_band: float = 0.15
+    """A wall's points within this below its top height are its upper edge (its span at the top),
+    m."""
+    wall_min_points: int = 60
+    """Fewer points than this leave a wall out of the completion."""
+    wall_min_span: float = 0.15
+    """A wall whose upper edge is shorter than this is left out of the completion, m."""
+    wall_depth: float = 0.4
+    """Depth behind a wall of a box made from that wall alone (no perpendicular wall, no support,
+    no seen point behind it), m."""
+    support_gap: float = 0.05
+    """A support point (a foot at rest) farther than this above every solid and the ground is
+    evidence of an unseen top, m."""
+    support_min_frames: int = 6
+    """Fewest support points at one height (within ``top_tol``) that make or extend a top."""
+    support_reach: float = 0.3
+    """Support points within this of each other across (and ``top_tol`` in height) are one
+    foothold, m."""
+    support_margin: float = 0.1
+    """A top made or extended from support points reaches this beyond them (half a foot), m."""
 
 
 def _footprint_overlap(a: Box, b: Box, samples: int = 24) -> float:
@@ -132,6 +168,262 @@ def _widened(
     )
 
 
+def _deduplicated(boxes: list[Box], cfg: SceneCfg) -> list[Box]:
+    """Step 3: of two boxes whose footprints overlap by more than half of the smaller one's and
+    whose tops differ by less than ``merge_dz``, the taller (tallest first)."""
+    kept: list[Box] = []
+    for b in sorted(boxes, key=lambda b: -_top(b)):
+        duplicate = any(
+            _top(k) - _top(b) < cfg.merge_dz
+            and _footprint_overlap(*sorted((b, k), key=_area)) > 0.5
+            for k in kept
+        )
+        if not duplicate:
+            kept.append(b)
+    return kept
+
+
+def _side_frame(box: Box) -> tuple[np.ndarray, np.ndarray]:
+    """The box's local x and y axes in the world xy plane (rows)."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    return np.array([c, s]), np.array([-s, c])
+
+
+def _box_from_bounds(
+    axis: np.ndarray, lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, top: float
+) -> Box:
+    """A box standing on the ground with local x along ``axis`` (2,), spanning ``lo..hi`` (2,) in
+    the local coordinates about ``origin`` (2,), up to ``top``."""
+    ax = axis / np.linalg.norm(axis)
+    ay = np.array([-ax[1], ax[0]])
+    mid = origin + ax * (lo[0] + hi[0]) / 2 + ay * (lo[1] + hi[1]) / 2
+    return Box(
+        center=(float(mid[0]), float(mid[1]), top / 2),
+        half_extents=(float(hi[0] - lo[0]) / 2, float(hi[1] - lo[1]) / 2, top / 2),
+        yaw=math.atan2(ax[1], ax[0]),
+    )
+
+
+def _box_local(box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(axes (2, 2), origin (2,), lo (2,), hi (2,))`` of a box's footprint."""
+    ax, ay = _side_frame(box)
+    half = np.asarray(box.half_extents[:2], float)
+    return np.stack([ax, ay]), np.asarray(box.center[:2], float), -half, half
+
+
+def _from_local(axes: np.ndarray, origin: np.ndarray, lo, hi, top: float) -> Box:
+    return _box_from_bounds(axes[0], np.asarray(lo), np.asarray(hi), origin, top)
+
+
+@dataclass
+class _Wall:
+    normal: np.ndarray  # (2,) horizontal unit normal, towards the camera
+    offset: float  # normal . xy on the plane, m
+    along: np.ndarray  # (2,) unit axis along the wall
+    lo: float  # span of the upper edge along ``along``, m
+    hi: float
+    top: float  # top height, m
+
+
+def _walls(
+    terrain: Terrain,
+    points: np.ndarray,
+    normals: np.ndarray,
+    cfg: SceneCfg,
+    viewpoint: np.ndarray | None,
+) -> list[_Wall]:
+    """The fitted vertical planes, each with its top height and the span of its upper edge."""
+    out = []
+    for poly in terrain.planes:
+        n = np.asarray(poly.normal, float)
+        if abs(n[2]) > math.sin(math.radians(12.0)):
+            continue
+        nh = n[:2] / np.linalg.norm(n[:2])
+        along = np.array([-nh[1], nh[0]])
+        v = np.asarray(poly.vertices, float)
+        d = float(np.median(v[:, :2] @ nh))
+        a_v = v[:, :2] @ along
+        on = (
+            (np.abs(points[:, :2] @ nh - d) < cfg.wall_tol)
+            & (np.abs(normals[:, :2] @ nh) > math.cos(math.radians(30.0)))
+            & (points[:, :2] @ along > a_v.min() - cfg.wall_tol)
+            & (points[:, :2] @ along < a_v.max() + cfg.wall_tol)
+            & (points[:, 2] > v[:, 2].min() - cfg.wall_tol)
+        )
+        if on.sum() < cfg.wall_min_points:
+            continue
+        wp = points[on]
+        top = float(np.quantile(wp[:, 2], 0.98))
+        if top < cfg.min_top:
+            continue
+        upper = wp[wp[:, 2] > top - cfg.wall_upper_band]
+        if len(upper) < 5:
+            continue
+        lo, hi = np.quantile(upper[:, :2] @ along, [0.01, 0.99])
+        if hi - lo < cfg.wall_min_span:
+            continue
+        if viewpoint is not None and np.asarray(viewpoint[:2]) @ nh < d:
+            nh, d, along, lo, hi = -nh, -d, -along, -hi, -lo  # the normal faces the camera
+        out.append(_Wall(nh, d, along, float(lo), float(hi), top))
+    return out
+
+
+def _wall_side(box: Box, wall: _Wall, cfg: SceneCfg) -> int | None:
+    """The index (0: local x, 1: local y) of the box axis whose side lies on ``wall``, or None."""
+    axes, origin, lo, hi = _box_local(box)
+    for k in range(2):
+        cos = float(axes[k] @ wall.normal)
+        if abs(cos) < math.cos(math.radians(10.0)):
+            continue
+        # the box's side facing the wall's normal direction
+        side = origin @ wall.normal + (hi[k] if cos > 0 else -lo[k]) * abs(cos)
+        if abs(side - wall.offset) < cfg.wall_box_tol:
+            return k
+    return None
+
+
+def _wall_box(
+    wall: _Wall,
+    walls: list[_Wall],
+    points: np.ndarray,
+    normals: np.ndarray,
+    support: np.ndarray,
+    cfg: SceneCfg,
+) -> Box:
+    """A box behind a wall that no box explains (step 5)."""
+    lo, hi = wall.lo, wall.hi
+    inward = -wall.normal  # away from the camera
+    depth = None
+    for other in walls:  # a perpendicular wall of the same height at one end
+        if other is wall or abs(other.top - wall.top) > cfg.merge_dz:
+            continue
+        if abs(other.normal @ wall.along) < math.cos(math.radians(10.0)):
+            continue
+        pos = other.offset / float(other.normal @ wall.along)  # its plane along ``along``
+        if min(abs(pos - lo), abs(pos - hi)) > cfg.wall_box_tol:
+            continue
+        # its span, measured from the wall's plane into the solid
+        sign = float(np.sign(other.along @ inward))
+        ends = sign * np.array([other.lo, other.hi]) + wall.offset
+        reach = float(ends.max())
+        if reach > cfg.wall_box_tol:
+            depth = max(depth or 0.0, reach)
+            if abs(pos - lo) < abs(pos - hi):
+                lo = pos
+            else:
+                hi = pos
+    rel = points[:, :2] @ inward + wall.offset  # distance behind the wall's plane
+    at = points[:, :2] @ wall.along
+    if depth is None and len(support):
+        s_rel = support[:, :2] @ inward + wall.offset
+        s_at = support[:, :2] @ wall.along
+        near = (
+            (np.abs(support[:, 2] - wall.top) < cfg.top_tol)
+            & (s_rel > 0)
+            & (s_rel < 1.5)
+            & (s_at > lo - cfg.search)
+            & (s_at < hi + cfg.search)
+        )
+        if near.sum() >= cfg.support_min_frames:
+            depth = float(s_rel[near].max()) + cfg.support_margin
+    depth = cfg.wall_depth if depth is None else depth
+    # a seen floor point behind the wall is free space: the box ends before it (floor points
+    # only: flying pixels around the person standing in front of or on the box have random
+    # normals and lie anywhere)
+    floor = (np.abs(points[:, 2]) < cfg.top_tol) & (normals[:, 2] > math.cos(math.radians(30.0)))
+    seen = (rel > cfg.wall_box_tol) & (at > lo) & (at < hi) & floor
+    if seen.sum() >= 3:
+        depth = max(cfg.wall_box_tol, min(depth, float(np.sort(rel[seen])[2])))
+    return _box_from_bounds(
+        wall.along, np.array([lo, 0.0]), np.array([hi, depth]), wall.normal * wall.offset, wall.top
+    )
+
+
+def _complete_walls(
+    boxes: list[Box],
+    walls: list[_Wall],
+    points: np.ndarray,
+    normals: np.ndarray,
+    support: np.ndarray,
+    cfg: SceneCfg,
+) -> tuple[list[Box], int, int]:
+    """Step 5: boxes extended along their walls, and boxes made from unexplained walls."""
+    extended = made = 0
+    for wall in sorted(walls, key=lambda w: -w.top):
+        explained = False
+        for i, box in enumerate(boxes):
+            k = _wall_side(box, wall, cfg)
+            if k is None or _top(box) < wall.top - cfg.merge_dz:
+                continue
+            explained = True
+            if abs(_top(box) - wall.top) > cfg.merge_dz:
+                continue  # a taller box whose wall's upper part was not seen: keep it
+            axes, origin, lo, hi = _box_local(box)
+            j = 1 - k  # the box axis along the wall
+            sign = float(np.sign(axes[j] @ wall.along))
+            a_lo, a_hi = sorted(sign * np.array([wall.lo, wall.hi]) - float(origin @ axes[j]))
+            new_lo, new_hi = lo.copy(), hi.copy()
+            new_lo[j], new_hi[j] = min(lo[j], a_lo), max(hi[j], a_hi)
+            if new_lo[j] < lo[j] - 1e-6 or new_hi[j] > hi[j] + 1e-6:
+                boxes[i] = _from_local(axes, origin, new_lo, new_hi, _top(box))
+                extended += 1
+        if not explained:
+            boxes.append(_wall_box(wall, walls, points, normals, support, cfg))
+            made += 1
+    return boxes, extended, made
+
+
+def _complete_support(
+    boxes: list[Box], support: np.ndarray, cfg: SceneCfg
+) -> tuple[list[Box], int, int]:
+    """Step 6: support points above every solid by more than ``support_gap`` extend a box at
+    their height near them, or make one."""
+    extended = made = 0
+    if len(support) < cfg.support_min_frames:
+        return boxes, extended, made
+    ter = Terrain(name="partial", boxes=tuple(boxes), ground=True)
+    phi = ter.sdf(support)[0]
+    free = support[(phi > cfg.support_gap) & (support[:, 2] >= cfg.min_top)]
+    while len(free) >= cfg.support_min_frames:
+        # the densest foothold: points within top_tol in height and support_reach across
+        close = (np.abs(free[:, 2][:, None] - free[:, 2][None]) < cfg.top_tol) & (
+            np.linalg.norm(free[:, None, :2] - free[None, :, :2], axis=-1) < cfg.support_reach
+        )
+        counts = close.sum(1)
+        k = int(np.argmax(counts))
+        if counts[k] < cfg.support_min_frames:
+            break
+        group = close[k]
+        pts = free[group]
+        free = free[~group]
+        top = float(np.median(pts[:, 2]))
+        best = None
+        for i, box in enumerate(boxes):
+            axes, origin, lo, hi = _box_local(box)
+            loc = (pts[:, :2] - origin) @ axes.T
+            out = np.maximum(0, np.maximum(lo - loc, loc - hi)).max()
+            if abs(_top(box) - top) < cfg.merge_dz and out < cfg.search:
+                best = i
+                break
+        if best is not None:
+            axes, origin, lo, hi = _box_local(boxes[best])
+            loc = (pts[:, :2] - origin) @ axes.T
+            new_lo = np.minimum(lo, loc.min(0) - cfg.support_margin)
+            new_hi = np.maximum(hi, loc.max(0) + cfg.support_margin)
+            boxes[best] = _from_local(axes, origin, new_lo, new_hi, _top(boxes[best]))
+            extended += 1
+        elif len(pts) >= 2 * cfg.support_min_frames:  # a box of its own needs more evidence
+            yaw = boxes[0].yaw if boxes else 0.0
+            axis = np.array([math.cos(yaw), math.sin(yaw)])
+            origin = pts[:, :2].mean(0)
+            axes = np.stack([axis, [-axis[1], axis[0]]])
+            loc = (pts[:, :2] - origin) @ axes.T
+            lo, hi = loc.min(0) - cfg.support_margin, loc.max(0) + cfg.support_margin
+            boxes.append(_from_local(axes, origin, lo, hi, top))
+            made += 1
+    return boxes, extended, made
+
+
 def complete_terrain(
     terrain: Terrain,
     points: np.ndarray,
@@ -141,6 +433,8 @@ def complete_terrain(
     viewpoint: np.ndarray | None = None,
     pixel_angle: float = 0.0,
     lost_px: float = 0.0,
+    support: np.ndarray | None = None,
+    walls: bool = False,
 ) -> Terrain:
     """The fitted ``terrain`` with the ground at ``z = 0`` and its boxes completed (see the module
     docstring); ``points (N, 3)`` and ``normals (N, 3)`` are the cloud it was fitted to, m.
@@ -148,19 +442,11 @@ def complete_terrain(
     With ``viewpoint`` (3,) (the mean camera position, m) only the sides that the camera sees from
     behind move (a side the camera faces was seen with its wall); without it, every side may.
     ``pixel_angle`` (rad, 1 / focal length in pixels) and ``lost_px`` (pixel rows the cloud lost
-    at a depth edge) move each far side out by the length those rows span on the top."""
+    at a depth edge) move each far side out by the length those rows span on the top. ``walls``
+    turns on step 5 (the fitted vertical planes in ``terrain.planes``); ``support`` (M, 3), the
+    reconstructed person's feet at rest (m), turns on step 6."""
     cfg = cfg or SceneCfg()
-    boxes = [b for b in terrain.boxes if _top(b) >= cfg.min_top]
-    boxes.sort(key=lambda b: -_top(b))
-    kept: list[Box] = []
-    for b in boxes:
-        duplicate = any(
-            _top(k) - _top(b) < cfg.merge_dz
-            and _footprint_overlap(*sorted((b, k), key=_area)) > 0.5
-            for k in kept
-        )
-        if not duplicate:
-            kept.append(b)
+    kept = _deduplicated([b for b in terrain.boxes if _top(b) >= cfg.min_top], cfg)
     out = []
     for b in kept:
         b = _widened(b, points, normals, cfg, viewpoint, pixel_angle, lost_px)
@@ -175,19 +461,27 @@ def complete_terrain(
     meshes = tuple(
         m for m in terrain.meshes if float(np.asarray(m.vertices)[:, 2].max()) >= cfg.min_top
     )
+    completed = {
+        "boxes_fitted": len(terrain.boxes),
+        "boxes_kept": len(out),
+        "meshes_dropped": len(terrain.meshes) - len(meshes),
+    }
+    support = np.zeros((0, 3)) if support is None else np.asarray(support, float).reshape(-1, 3)
+    if walls:
+        found = _walls(terrain, points, normals, cfg, viewpoint)
+        out, n_ext, n_made = _complete_walls(out, found, points, normals, support, cfg)
+        completed.update(walls=len(found), wall_extended=n_ext, wall_boxes=n_made)
+    if len(support):
+        out, n_ext, n_made = _complete_support(out, support, cfg)
+        completed.update(support_points=len(support), support_extended=n_ext, support_boxes=n_made)
+    if walls or len(support):
+        out = _deduplicated(out, cfg)
     return replace(
         terrain,
         boxes=tuple(out),
         ground=True,
         meshes=meshes,
-        metadata={
-            **terrain.metadata,
-            "completed": {
-                "boxes_fitted": len(terrain.boxes),
-                "boxes_kept": len(out),
-                "meshes_dropped": len(terrain.meshes) - len(meshes),
-            },
-        },
+        metadata={**terrain.metadata, "completed": completed},
     )
 
 
@@ -211,6 +505,7 @@ def build_scene(
     sdf_bounds: np.ndarray | None = None,
     viewpoint: np.ndarray | None = None,
     pixel_angle: float = 0.0,
+    support: np.ndarray | None = None,
 ):
     """Terrain primitives and TSDF of the metric background cloud inside ``bounds`` (2, 3).
 
@@ -240,6 +535,8 @@ def build_scene(
                 viewpoint=viewpoint,
                 pixel_angle=pixel_angle,
                 lost_px=1.0,  # the pixel next to the depth edge
+                walls=cfg.complete_walls,
+                support=support if cfg.complete_support else None,
             )
     except InvalidTerrain as exc:  # keep the motion: fall back to the ground plane and say why
         terrain = Terrain(name="ground (fit failed)", ground=True, metadata={"fit_error": str(exc)})
