@@ -120,8 +120,20 @@ def _scored(report: dict) -> dict:
     return m
 
 
-ROBUST = {"init_pose": "keypoints"}
-"""The settings the sweep measures beside the defaults (``--cfg default`` runs the defaults)."""
+PRESETS = {
+    "default": {},
+    "keypoints": {"init_pose": "keypoints"},
+    "robust": {
+        "init_pose": "keypoints",
+        "visibility": True,
+        "align_outer_iters": 0,
+        "complete_walls": True,
+        "complete_support": True,
+    },
+}
+"""Named settings of ``--cfg``: the defaults, the keypoint initial pose alone (the first issue-20
+session's sweep) and the robust settings (docs/reconstruct.md, "Robustness sweep")."""
+ROBUST = PRESETS["robust"]
 
 
 def run_case(case: Case, out: Path, stages: bool, cfg: dict) -> dict:
@@ -301,8 +313,7 @@ def main() -> None:
     ap.add_argument(
         "--cfg",
         default="robust",
-        help="'robust' (ROBUST: the keypoint initial pose), 'default' "
-        "(ReconstructCfg()) or a JSON dict of ReconstructCfg fields",
+        help="a preset (" + ", ".join(PRESETS) + ") or a JSON dict of ReconstructCfg fields",
     )
     ap.add_argument(
         "--workers",
@@ -321,7 +332,7 @@ def main() -> None:
     ]
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    cfg = {} if args.cfg == "default" else ROBUST if args.cfg == "robust" else json.loads(args.cfg)
+    cfg = PRESETS[args.cfg] if args.cfg in PRESETS else json.loads(args.cfg)
     job = partial(_timed_case, out=args.out, stages=args.stages, cfg=cfg)
     if args.workers > 1:
         import multiprocessing

@@ -114,3 +114,65 @@ def test_robust_settings_are_validated():
         ReconstructCfg(init_pose="pnp")
     with pytest.raises(InvalidConfig, match="pen_saturation must be > 0"):
         ReconstructCfg(pen_saturation=0.0)
+
+
+def test_visible_points_drop_self_occluded_and_scene_occluded_points():
+    from meshmimic_envs.reconstruct.align import visible_points
+
+    # two fronto-parallel plates of body points on a 1 cm grid: the near one 3 m away, the far one
+    # 30 cm behind it over the same pixels (a limb behind another), plus a lone plate to the side
+    g = np.stack(np.meshgrid(np.arange(-0.1, 0.1, 0.01), np.arange(-0.1, 0.1, 0.01)), -1)
+    g = g.reshape(-1, 2)
+    near = np.c_[g, np.full(len(g), 3.0)]
+    far = np.c_[g * 3.3 / 3.0, np.full(len(g), 3.3)]  # projects onto the near plate's pixels
+    side = np.c_[g + [0.5, 0.0], np.full(len(g), 3.0)]
+    pts = np.concatenate([near, far, side])
+    cand = np.ones(len(pts), bool)
+    vis = visible_points(pts, cand, K, (240, 320))
+    n = len(g)
+    assert vis[:n].all() and not vis[n : 2 * n].any() and vis[2 * n :].all()
+    # a depth map (units of 1/0.5 m) where a box 2 m away covers the side plate's pixels and the
+    # person mask covers the near plate's
+    depth = np.zeros((240, 320), np.float32)
+    mask = np.zeros((240, 320), bool)
+    uv = (pts @ K.T)[:, :2] / (pts @ K.T)[:, 2:]
+    u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+    depth[v[:n], u[:n]], mask[v[:n], u[:n]] = 3.0 / 0.5, True
+    depth[v[2 * n :], u[2 * n :]] = 2.0 / 0.5
+    vis = visible_points(pts, cand, K, (240, 320), depth=depth, mask=mask, scale=0.5)
+    assert vis[:n].all() and not vis[n:].any()
+
+
+def test_initial_pose_interpolates_frames_without_enough_keypoints():
+    from types import SimpleNamespace
+
+    from meshmimic_envs.reconstruct.initial import initial_pose
+
+    joints, shift, kp, _ = _bodies(v=12)
+    conf = np.ones(kp.shape[:2])
+    conf[4:8, 3:] = 0.0  # an occluder leaves 3 keypoints in frames 4-7
+    kp = kp.copy()
+    kp[4:8, :3] += 25.0  # and those few are misleading
+    v = len(joints)
+    pb = SimpleNamespace(
+        kp_cam=torch.as_tensor(joints),
+        kp_2d=torch.as_tensor(kp),
+        kp_conf=torch.as_tensor(conf),
+        cam_rot=torch.as_tensor(np.tile(np.eye(3), (v, 1, 1))),
+        cam_pos=torch.zeros(v, 3, dtype=torch.float64),
+        times=torch.as_tensor(np.arange(v) / 30.0),
+    )
+    bundle = SimpleNamespace(
+        intrinsics=K,
+        depth=np.zeros((v, 240, 320), np.float32),  # no depth: the scale falls back
+        mask=np.zeros((v, 240, 320), bool),
+    )
+    surf = joints.copy()
+    facing = np.ones(surf.shape[:2], bool)
+    tau, s, info = initial_pose(bundle, np.arange(v), pb, surf, facing, 0.7, 0.08)
+    assert s == 0.7 and info["interpolated_frames"] == 4
+    np.testing.assert_allclose(tau[[0, 3, 8, 11]], shift[[0, 3, 8, 11]], atol=1e-6)
+    # the static camera: the body centre moves linearly from frame 3 to frame 8
+    for i in range(4, 8):
+        w = (i - 3) / 5
+        np.testing.assert_allclose(tau[i], (1 - w) * shift[3] + w * shift[8], atol=1e-6)
