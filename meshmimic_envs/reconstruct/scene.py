@@ -511,7 +511,12 @@ def build_scene(
 
     The fit sees at most ``cfg.fit_points`` of the points (an even random subsample: the fit's
     edge estimates read point densities, which such a subsample keeps). The TSDF covers
-    ``sdf_bounds`` (default ``bounds``): only the region the body visits is ever queried.
+    ``sdf_bounds`` (default ``bounds``): only the region the body visits is ever queried. The
+    solids that the completion infers from walls and feet (``complete_walls``,
+    ``complete_support``) are in the returned terrain but not in the TSDF of the penetration and
+    foot terms: their depth is a guess, and the feet they come from would only be pulled onto
+    their own estimate (with the pose fixed, pushing a foot out of a guessed box moved the whole
+    body and the scale by 2 %).
     """
     inside = np.all((points_w >= bounds[0]) & (points_w <= bounds[1]), axis=1)
     points_w, normals_w = points_w[inside], normals_w[inside]
@@ -525,21 +530,27 @@ def build_scene(
             np.random.default_rng(0).choice(len(points_w), cfg.fit_points, replace=False)
         )
         fit_p, fit_n = points_w[pick], normals_w[pick]
+    seen = None  # the completion from what the camera saw (steps 1-4), for the TSDF
     try:
         terrain = fit_terrain(fit_p, fit_n)
         if cfg.complete_scene:
-            terrain = complete_terrain(
-                terrain,
-                fit_p,
-                fit_n,
-                viewpoint=viewpoint,
-                pixel_angle=pixel_angle,
-                lost_px=1.0,  # the pixel next to the depth edge
-                walls=cfg.complete_walls,
-                support=support if cfg.complete_support else None,
-            )
+            kw = dict(viewpoint=viewpoint, pixel_angle=pixel_angle, lost_px=1.0)  # lost_px: the
+            # pixel next to the depth edge
+            seen = complete_terrain(terrain, fit_p, fit_n, **kw)
+            if cfg.complete_walls or (cfg.complete_support and support is not None):
+                terrain = complete_terrain(
+                    terrain,
+                    fit_p,
+                    fit_n,
+                    **kw,
+                    walls=cfg.complete_walls,
+                    support=support if cfg.complete_support else None,
+                )
+            else:
+                terrain = seen
     except InvalidTerrain as exc:  # keep the motion: fall back to the ground plane and say why
         terrain = Terrain(name="ground (fit failed)", ground=True, metadata={"fit_error": str(exc)})
+    seen = terrain if seen is None else seen
     grid = bounds if sdf_bounds is None else sdf_bounds
     if cfg.pen_sdf == "terrain":
         return terrain, None
@@ -551,7 +562,7 @@ def build_scene(
             truncation=cfg.tsdf_truncation,
             bounds=grid,
         )
-    return terrain, terrain_tsdf(terrain, grid, cfg.tsdf_voxel, cfg.tsdf_truncation)
+    return terrain, terrain_tsdf(seen, grid, cfg.tsdf_voxel, cfg.tsdf_truncation)
 
 
 def terrain_tsdf(terrain, bounds: np.ndarray, voxel: float, truncation: float):
