@@ -85,6 +85,7 @@ COLUMNS = (
     ("floating_m", "floating mm", 1e3),
     ("foot_skating_mps", "foot skate cm/s", 1e2),
     ("frames_per_s", "frames/s", 1.0),
+    ("cpu_ms_per_frame", "CPU ms/frame", 1.0),
 )
 
 
@@ -143,11 +144,16 @@ def run_case(case: Case, out: Path, stages: bool, cfg: dict) -> dict:
 
     bundle = capture(case, out / "captures" / case.id)
     true_s = float(bundle.truth.scale)
+    cpu0 = time.process_time()
     motion, _, report = reconstruct(bundle, ReconstructCfg(**cfg))
+    cpu_s = time.process_time() - cpu0  # this process's CPU time: less affected by the load
     row = {**vars(case), "true_scale": true_s, "cfg": cfg}
     row.update(_scored(report))
     row.update(penetration_excess(motion, bundle.truth.terrain(), bundle.truth.motion()))
     row["frames_per_s"] = report["timings"]["frames_per_s"]
+    row["cpu_s"] = cpu_s
+    row["cpu_frames_per_s"] = bundle.num_frames / max(cpu_s, 1e-9)
+    row["cpu_ms_per_frame"] = 1e3 * cpu_s / bundle.num_frames
     row["timings"] = report["timings"]
     row["stages"] = {
         k: report.get(k) for k in ("scale_init", "scale_align", "scale", "scale_hypotheses")
@@ -206,6 +212,10 @@ GOALS = (
         lambda s: max(s["penetration_excess_frames_1cm_by_noise"].values()) <= 0.05,
     ),
     ("end to end >= 30 frames/s", lambda s: s["frames_per_s"]["median"] >= 30.0),
+    (
+        "end to end >= 30 frames/s of CPU time",
+        lambda s: 1e3 / s.get("cpu_ms_per_frame", {"median": float("inf")})["median"] >= 30.0,
+    ),
 )
 
 
@@ -228,8 +238,9 @@ def summary_table(parts: dict[str, dict]) -> str:
     lines = [
         "| part | cases | W-MPJPE mm median / worst | WA-MPJPE mm median | scene Chamfer cm median"
         " / worst | scale err % median / worst | pen > 1 cm % low / medium / high | excess pen > 1"
-        " cm % low / medium / high | foot skate cm/s median | frames/s median |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        " cm % low / medium / high | foot skate cm/s median | frames/s median | CPU ms/frame"
+        " median |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in parts.items():
         pen = s["penetration_frames_1cm_by_noise"]
@@ -244,7 +255,9 @@ def summary_table(parts: dict[str, dict]) -> str:
             + " | "
             + " / ".join(f"{1e2 * exc.get(n, float('nan')):.1f}" for n in NOISES)
             + f" | {1e2 * s['foot_skating_mps']['median']:.1f} | "
-            f"{s['frames_per_s']['median']:.1f} |"
+            f"{s['frames_per_s']['median']:.1f} | "
+            + (f"{s['cpu_ms_per_frame']['median']:.1f}" if "cpu_ms_per_frame" in s else "n/a")
+            + " |"
         )
     return "\n".join(lines)
 

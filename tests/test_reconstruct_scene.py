@@ -163,9 +163,6 @@ def test_a_box_cut_in_two_extends_along_its_wall_and_feet_extend_a_top():
     (top,) = ext.boxes
     assert np.asarray(top.corners())[:, 1].min() == pytest.approx(-1.25 - 0.1, abs=1e-6)
     assert ext.metadata["completed"]["support_extended"] == 1
-    # a few feet in the air make nothing; many at one height make a box of their own
-    air = np.c_[np.full(3, 2.0), np.full(3, 2.0), np.full(3, 0.5)]
-    assert len(complete_terrain(out, np.zeros((0, 3)), np.zeros((0, 3)), support=air).boxes) == 1
+    # feet at rest far from every top make no box of their own
     many = np.c_[np.full(12, 2.0), np.linspace(2.0, 2.1, 12), np.full(12, 0.5)]
-    made = complete_terrain(out, np.zeros((0, 3)), np.zeros((0, 3)), support=many)
-    assert len(made.boxes) == 2 and made.metadata["completed"]["support_boxes"] == 1
+    assert len(complete_terrain(out, np.zeros((0, 3)), np.zeros((0, 3)), support=many).boxes) == 1

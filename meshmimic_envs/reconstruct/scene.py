@@ -33,8 +33,10 @@ so a box comes out shallower than it is. The capture's world frame has its groun
    support points at that height behind it, else ``wall_depth``, and never past a seen point
    below its top (a seen floor point behind the wall is free space);
 6. **support**: the reconstructed person's feet at rest (``support`` points) above every solid by
-   more than ``support_gap`` stand on an unseen top: a box whose top is at their height and near
-   them extends over them, else (with twice the evidence) they make a box of their own.
+   more than ``support_gap`` stand on a part of a top that was not seen: a box whose top is at
+   their height and near them extends over them. They make no box of their own: a foot at rest
+   in the air is more often one pressed against a wall, or a reconstruction error, than a top
+   that neither the camera nor a wall showed.
 """
 
 from __future__ import annotations
@@ -168,11 +170,13 @@ def _widened(
     )
 
 
-def _deduplicated(boxes: list[Box], cfg: SceneCfg) -> list[Box]:
+def _deduplicated(boxes: list[Box], cfg: SceneCfg, *, larger: bool = False) -> list[Box]:
     """Step 3: of two boxes whose footprints overlap by more than half of the smaller one's and
-    whose tops differ by less than ``merge_dz``, the taller (tallest first)."""
+    whose tops differ by less than ``merge_dz``, the taller (tallest first; ``larger``: the one
+    with the larger footprint, after steps 5-6, where a sliver made from a stray wall must not
+    replace the box its wall belongs to)."""
     kept: list[Box] = []
-    for b in sorted(boxes, key=lambda b: -_top(b)):
+    for b in sorted(boxes, key=lambda b: -_area(b) if larger else -_top(b)):
         duplicate = any(
             _top(k) - _top(b) < cfg.merge_dz
             and _footprint_overlap(*sorted((b, k), key=_area)) > 0.5
@@ -375,12 +379,12 @@ def _complete_walls(
 
 def _complete_support(
     boxes: list[Box], support: np.ndarray, cfg: SceneCfg
-) -> tuple[list[Box], int, int]:
-    """Step 6: support points above every solid by more than ``support_gap`` extend a box at
-    their height near them, or make one."""
-    extended = made = 0
+) -> tuple[list[Box], int]:
+    """Step 6: support points above every solid by more than ``support_gap`` extend a box whose
+    top is at their height near them."""
+    extended = 0
     if len(support) < cfg.support_min_frames:
-        return boxes, extended, made
+        return boxes, extended
     ter = Terrain(name="partial", boxes=tuple(boxes), ground=True)
     phi = ter.sdf(support)[0]
     free = support[(phi > cfg.support_gap) & (support[:, 2] >= cfg.min_top)]
@@ -412,16 +416,7 @@ def _complete_support(
             new_hi = np.maximum(hi, loc.max(0) + cfg.support_margin)
             boxes[best] = _from_local(axes, origin, new_lo, new_hi, _top(boxes[best]))
             extended += 1
-        elif len(pts) >= 2 * cfg.support_min_frames:  # a box of its own needs more evidence
-            yaw = boxes[0].yaw if boxes else 0.0
-            axis = np.array([math.cos(yaw), math.sin(yaw)])
-            origin = pts[:, :2].mean(0)
-            axes = np.stack([axis, [-axis[1], axis[0]]])
-            loc = (pts[:, :2] - origin) @ axes.T
-            lo, hi = loc.min(0) - cfg.support_margin, loc.max(0) + cfg.support_margin
-            boxes.append(_from_local(axes, origin, lo, hi, top))
-            made += 1
-    return boxes, extended, made
+    return boxes, extended
 
 
 def complete_terrain(
@@ -472,10 +467,10 @@ def complete_terrain(
         out, n_ext, n_made = _complete_walls(out, found, points, normals, support, cfg)
         completed.update(walls=len(found), wall_extended=n_ext, wall_boxes=n_made)
     if len(support):
-        out, n_ext, n_made = _complete_support(out, support, cfg)
-        completed.update(support_points=len(support), support_extended=n_ext, support_boxes=n_made)
+        out, n_ext = _complete_support(out, support, cfg)
+        completed.update(support_points=len(support), support_extended=n_ext)
     if walls or len(support):
-        out = _deduplicated(out, cfg)
+        out = _deduplicated(out, cfg, larger=True)
     return replace(
         terrain,
         boxes=tuple(out),
