@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.reconstruct.config import LEGACY_SETTINGS
+
 WINDOW = 360
 """Mocap frames (120 Hz) per capture: 3 s, 90 video frames at 30 fps."""
 NOISES = ("low", "medium", "high")
@@ -123,18 +125,12 @@ def _scored(report: dict) -> dict:
 
 PRESETS = {
     "default": {},
-    "keypoints": {"init_pose": "keypoints"},
-    "robust": {
-        "init_pose": "keypoints",
-        "visibility": True,
-        "align_outer_iters": 0,
-        "complete_walls": True,
-        "complete_support": True,
-    },
+    "legacy": dict(LEGACY_SETTINGS),
+    "keypoints": {**LEGACY_SETTINGS, "init_pose": "keypoints"},
 }
-"""Named settings of ``--cfg``: the defaults, the keypoint initial pose alone (the first issue-20
-session's sweep) and the robust settings (docs/reconstruct.md, "Robustness sweep")."""
-ROBUST = PRESETS["robust"]
+"""Named settings of ``--cfg``: the defaults (issue 20's robust settings), the defaults before
+issue 20 (``legacy``) and those with the keypoint initial pose alone (``keypoints``, the first
+issue-20 session's sweep; docs/reconstruct.md, "Robustness sweep")."""
 
 
 def run_case(case: Case, out: Path, stages: bool, cfg: dict) -> dict:
@@ -325,7 +321,7 @@ def main() -> None:
     ap.add_argument("--json", default="sweep.json", help="file name of the results in OUT")
     ap.add_argument(
         "--cfg",
-        default="robust",
+        default="default",
         help="a preset (" + ", ".join(PRESETS) + ") or a JSON dict of ReconstructCfg fields",
     )
     ap.add_argument(

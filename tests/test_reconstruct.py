@@ -13,7 +13,7 @@ import torch
 
 from meshmimic_envs.capture import save_truth
 from meshmimic_envs.capture.synthetic import CameraCfg, climb_capture
-from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
+from meshmimic_envs.reconstruct import LEGACY_SETTINGS, ReconstructCfg, reconstruct
 from meshmimic_envs.reconstruct.align import align, facing_mask
 from meshmimic_envs.reconstruct.losses import LOSSES, Problem, huber
 from meshmimic_envs.reconstruct.metrics import kabsch, w_mpjpe
@@ -58,14 +58,17 @@ def test_alignment_recovers_scale_and_translations_exactly(clean):
     np.testing.assert_allclose(tau, -err[v], atol=1e-5)
 
 
-def test_noise_free_render_recovers_metric_scale_and_world_motion(clean):
+@pytest.mark.parametrize("legacy", [True, False], ids=["depth_ratio+align", "default"])
+def test_noise_free_render_recovers_metric_scale_and_world_motion(clean, legacy):
     bundle, motion, _, truth = clean
-    out, _, report = reconstruct(bundle, ReconstructCfg(), mode="align")
+    cfg = ReconstructCfg(**(LEGACY_SETTINGS if legacy else {}))
+    out, _, report = reconstruct(bundle, cfg, mode="align")
     # the Chamfer between sampled body points and 160x120 depth pixels leaves a discretisation floor
     assert report["scale"] / truth["scale"] - 1 == pytest.approx(0, abs=5e-3)
     root = np.linalg.norm(out.part("pelvis") - motion.part("pelvis"), axis=1)
     assert root.mean() < 0.015
-    assert report["scale_init"] != pytest.approx(truth["scale"], rel=1e-3)
+    if legacy:  # the depth-ratio start is off: the alignment stage recovered the scale
+        assert report["scale_init"] != pytest.approx(truth["scale"], rel=1e-3)
 
 
 def _small_problem(seed=0):

@@ -44,20 +44,23 @@ class ReconstructCfg:
     facing_angle_deg: float = 50.0
     """A body point is camera-facing when its normal is within this angle of the direction to the
     camera, deg."""
-    init_pose: str = "depth_ratio"
-    """Initial scale and translations of the alignment: 'depth_ratio' (median over frames of the
-    median depth of all facing body points over the median person depth; tau 0: the default, which
-    the canonical scene CB1 was built with) or 'keypoints' (per-frame translation from the
-    keypoints by Gauss-Newton PnP, the scale from the depth of the body points that land on person
-    pixels, each frame moved along its ray onto its pixels' depth: robust to occluders and to the
-    error along the ray; docs/reconstruct.md)."""
-    visibility: bool = False
+    init_pose: str = "keypoints"
+    """Initial scale and translations of the alignment: 'keypoints' (per-frame translation from
+    the keypoints by Gauss-Newton PnP in the frames with 6 or more of them, the scale from the
+    depth of the body points that land on person pixels, each frame moved along its ray onto its
+    pixels' depth, the other frames interpolated in world: robust to occluders and to the error
+    along the ray; docs/reconstruct.md) or 'depth_ratio' (median over frames of the median depth of
+    all facing body points over the median person depth; tau 0: before issue 20)."""
+    visibility: bool = True
     """Keep only the body points the camera sees (``align.visible_points``): a z-buffer of the
     body's own points drops those behind another limb, and at the initial pose those behind the
     scene or an occluder; the depth comparisons of the initial pose and the Chamfer terms then
-    pair only points that have a pixel (False: every facing point, which CB1 was built with)."""
-    align_outer_iters: int = 4
-    """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage."""
+    pair only points that have a pixel (False: every facing point, as before issue 20)."""
+    align_outer_iters: int = 0
+    """Alternations of Chamfer correspondence search and L-BFGS in the alignment stage (0: none,
+    the refinement's L_align aligns with the world terms beside it; from the keypoint initial pose
+    the separate stage made the worst cases worse: t10 W-MPJPE 25 -> 45 mm, the scale off by 2 %;
+    4 before issue 20, from the depth-ratio pose)."""
     lbfgs_iters: int = 25
     """L-BFGS iterations per alternation."""
     refine_outer_iters: int = 2
@@ -131,11 +134,11 @@ class ReconstructCfg:
     complete_scene: bool = True
     """Complete the fitted terrain with the capture's ground z = 0 (floor slabs dropped, boxes
     extruded to the ground, sides out to their top points; ``reconstruct.scene``)."""
-    complete_walls: bool = False
+    complete_walls: bool = True
     """Complete the terrain from its fitted walls too (``reconstruct.scene`` step 5): a box
     extends along its wall's upper edge, and a wall no box explains (a top too high to be seen)
     becomes a box behind it."""
-    complete_support: bool = False
+    complete_support: bool = True
     """Complete the terrain from the aligned person's feet at rest (step 6): feet standing above
     every fitted solid extend a box at their height or make one."""
     support_speed: float = 0.3
@@ -206,6 +209,18 @@ class ReconstructCfg:
 
                 raise NameNotFound("loss term", t, keys)
         return replace(self, **{keys[t]: 0.0 for t in terms})
+
+
+LEGACY_SETTINGS = {
+    "init_pose": "depth_ratio",
+    "visibility": False,
+    "align_outer_iters": 4,
+    "complete_walls": False,
+    "complete_support": False,
+}
+"""The fields whose defaults issue 20 changed, at their values before it: the canonical scene CB1
+is built with them (``scenes.sources``), so that its committed files rebuild exactly, until it is
+rebuilt with the defaults (docs/reconstruct.md, "Robustness sweep")."""
 
 
 def reconstruct_cfg(**overrides) -> ReconstructCfg:

@@ -26,7 +26,7 @@ from meshmimic_envs.motions.loop import loop_motion
 from meshmimic_envs.motions.plan import AuthoredMotion
 from meshmimic_envs.motions.vault import author_safety_vault
 from meshmimic_envs.progress import progress_default
-from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
+from meshmimic_envs.reconstruct import LEGACY_SETTINGS, ReconstructCfg, reconstruct
 from meshmimic_envs.scenes.card import jsonable
 from meshmimic_envs.scenes.recipes import (
     AuthoredJump,
@@ -142,7 +142,9 @@ def _reconstructed(source: SyntheticCapture, name: str) -> SourceMotion:
     bundle, _, _, _ = climb_capture(
         source.sequence, frames=frames, fps=source.fps, noise=source.noise, seed=source.seed
     )
-    motion, terrain, report = reconstruct(bundle, ReconstructCfg(), progress=progress_default())
+    # the settings CB1 was built with (issue 20 changed the defaults; rebuild to adopt them)
+    cfg = ReconstructCfg(**LEGACY_SETTINGS)
+    motion, terrain, report = reconstruct(bundle, cfg, progress=progress_default())
     return SourceMotion(motion, replace(terrain, name=name), {"reconstruction": report})
 
 
