@@ -8,7 +8,7 @@ Stages (MeshMimic, Sec. 3.1-3.2):
 2. joint human-scene alignment (:mod:`~meshmimic_envs.reconstruct.align`): per-frame body
    translation and one global scene scale from 2D reprojection + symmetric Chamfer (initial pose:
    :mod:`~meshmimic_envs.reconstruct.initial`);
-3. the terrain from the metric background cloud (:mod:`~meshmimic_envs.reconstruct.scene`): planar
+3. the terrain from the metric background cloud (:mod:`~meshmimic_envs.reconstruct.terrain_stage`): planar
    primitives (:func:`terrain.fit_terrain`), completed, and a TSDF (:class:`terrain.TSDF`);
 4. kinematic-consistency optimisation over translations and scale:
    ``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
@@ -52,7 +52,7 @@ from meshmimic_envs.reconstruct.problem import (  # noqa: F401
     support_points,
     world_of,
 )
-from meshmimic_envs.reconstruct.scene import (  # noqa: F401
+from meshmimic_envs.reconstruct.terrain_stage import (  # noqa: F401
     body_bounds,
     build_scene,
     scene_bounds,
