@@ -8,8 +8,10 @@ Stages (MeshMimic, Sec. 3.1-3.2):
 2. joint human-scene alignment (:mod:`~meshmimic_envs.reconstruct.align`): per-frame body
    translation and one global scene scale from 2D reprojection + symmetric Chamfer (initial pose:
    :mod:`~meshmimic_envs.reconstruct.initial`);
-3. the terrain from the metric background cloud (:mod:`~meshmimic_envs.reconstruct.terrain_stage`): planar
-   primitives (:func:`terrain.fit_terrain`), completed, and a TSDF (:class:`terrain.TSDF`);
+3. the terrain from the metric background cloud
+   (:mod:`~meshmimic_envs.reconstruct.terrain_stage`): planar primitives
+   (:func:`terrain.fit_terrain`), completed (:mod:`~meshmimic_envs.reconstruct.scene`), and a TSDF
+   (:class:`terrain.TSDF`);
 4. kinematic-consistency optimisation over translations and scale:
    ``L = l_a L_align + l_c L_contact + l_p L_pen + l_s L_smooth + l_f L_foot``
    (:mod:`~meshmimic_envs.reconstruct.losses`), its data and activations
