@@ -127,11 +127,17 @@ def open_browser(gl: str | None = None, **size):
     return browser
 
 
-def first_frame(scene: str, mode: str, baseline: Path | None, timeout: float = 240.0) -> dict:
+def first_frame(
+    scene: str,
+    mode: str,
+    baseline: Path | None,
+    timeout: float = 240.0,
+    baseline_gl: str | None = None,
+) -> dict:
     port = _free_port()
-    root = baseline if mode == "old" else REPO
+    root = baseline if mode.startswith("old") else REPO
     env = {**os.environ, "PYTHONPATH": str(root)}
-    gl = "swiftshader" if mode == "old" else None
+    gl = baseline_gl if mode.startswith("old") else None
     cmd = [sys.executable, "-m", "meshmimic_envs.cli", "view", scene, "--paused"]
     browser = None
     t0 = time.perf_counter()
@@ -144,7 +150,7 @@ def first_frame(scene: str, mode: str, baseline: Path | None, timeout: float = 2
         text=True,
     )
     try:
-        if mode == "new, open browser":
+        if mode.endswith("open browser"):
             browser = open_browser(gl, width=900, height=600)
         url = f"http://127.0.0.1:{port}/"
         for line in proc.stdout:  # the first "serving" line: the page can be loaded
@@ -193,6 +199,11 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=8, help="frames per record path")
     ap.add_argument("--rounds", type=int, default=3, help="first-frame rounds")
     ap.add_argument("--baseline", type=Path, default=None, help="an older checkout to compare")
+    ap.add_argument(
+        "--baseline-gl",
+        default=None,
+        help="the baseline's WebGL backend (default: the same as the new version's)",
+    )
     ap.add_argument("--first-frame-only", action="store_true", help="skip playback and record")
     ap.add_argument("--skip-first-frame", action="store_true", help="only playback and record")
     ap.add_argument("--width", type=int, default=640)
@@ -200,11 +211,15 @@ def main() -> int:
     args = ap.parse_args()
 
     print(f"load: {os.getloadavg()} on {os.cpu_count()} cores", flush=True)
-    modes = ["new, open browser", "new, cold browser"] + (["old"] if args.baseline else [])
+    modes = ["new, open browser", "new, cold browser"]
+    if args.baseline:
+        modes = [m for pair in zip(modes, ["old, open browser", "old, cold browser"]) for m in pair]
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     for _ in range(0 if args.skip_first_frame else args.rounds):
         for mode in modes:
-            rows[mode].append(first_frame(args.scene, mode, args.baseline))
+            rows[mode].append(
+                first_frame(args.scene, mode, args.baseline, baseline_gl=args.baseline_gl)
+            )
             print(mode, {k: round(v, 2) for k, v in rows[mode][-1].items()}, flush=True)
     if rows[modes[0]]:
         print(f"\nfirst frame, {args.scene}, medians of {args.rounds}; load {os.getloadavg()}")

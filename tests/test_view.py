@@ -121,6 +121,96 @@ def test_policy_that_is_neither_bundle_nor_run_is_refused(tmp_path):
         load_policy_source(tmp_path)
 
 
+# -- what the browser is sent: decimated meshes, a cached payload ---------------------------
+
+
+def test_lite_faces_share_the_budget():
+    from meshmimic_envs.view.lite import LITE_MIN_FACES, lite_faces
+
+    got = lite_faces({"torso": 40_000, "hand": 8_000, "wrist": 1_000, "tiny": 100}, budget=4_910)
+    # scale 0.1: the torso 4,000, the hand 800; the wrist floored, the tiny mesh kept whole
+    assert got == {"torso": 4_000, "hand": 800, "wrist": LITE_MIN_FACES, "tiny": 100}
+    assert lite_faces({"a": 500}, budget=10_000) == {"a": 500}  # never more than it has
+
+
+def test_decimated_meshes_keep_their_bounding_boxes():
+    """Every G1 visual mesh decimated for the viewer keeps its extent (each side of its bounding
+    box within 12 % of its largest extent and 2 cm), and all of them hold about a tenth of
+    mjlab's 393,270 triangles."""
+    import trimesh
+
+    from meshmimic_envs.robots.g1 import g1_spec
+    from meshmimic_envs.view.lite import LITE_BUDGET, lite_mesh_folder
+
+    folder, sources = lite_mesh_folder(g1_spec())
+    faces, worst = 0, []
+    for src in sources:
+        full = trimesh.load(src, force="mesh")
+        lite = trimesh.load(folder / (src.stem + ".stl"), force="mesh")
+        assert len(lite.faces) <= len(full.faces)
+        faces += len(lite.faces)
+        moved = float(np.abs(full.bounds - lite.bounds).max())
+        worst.append((moved / full.extents.max(), moved, src.stem))
+        assert moved <= min(0.12 * full.extents.max(), 0.02), (src.stem, moved, full.extents)
+    assert LITE_BUDGET <= faces <= 45_000, faces  # one mesh (pelvis contour) stops at 8,906
+    assert max(worst)[0] > 0.0  # decimated, not copied
+
+
+def test_scene_payload_is_reused_and_invalidated(cb2, tmp_path, monkeypatch):
+    """The converted geometry is written once under MESHMIMIC_CACHE, read back for the same
+    world, rebuilt for a changed one (a new key) and for a damaged file; it holds every visual
+    triangle of the G1 and none of its hidden collision geoms."""
+    pytest.importorskip("mjviser")
+    from meshmimic_envs.view.app import recolour
+    from meshmimic_envs.view.scene import payload_path, scene_payload
+
+    model = scene_playback(cb2).model  # the decimated meshes from the usual cache
+    recolour(model)
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    first = scene_payload(model)
+    assert not first.from_cache
+    assert payload_path(first.key).is_file() and payload_path(first.key).parent == tmp_path / "view"
+    again = scene_payload(model)
+    assert again.from_cache and again.key == first.key
+    assert [g.glb for g in again.bodies] == [g.glb for g in first.bodies]
+    assert [g.name for g in again.fixed] == [g.name for g in first.fixed]
+    np.testing.assert_array_equal(again.bodies[3].vertices, first.bodies[3].vertices)
+    # every visual triangle of the robot, no collision capsule (group 3)
+    drawn = sum(len(g.faces) * len(g.body_ids) for g in first.bodies)
+    assert drawn == int(model.mesh_facenum.sum())
+    assert all(g.group_id < 3 for g in first.bodies + first.fixed)
+    assert len(first.fixed) >= 1  # CB2's box
+
+    model.geom_rgba[int(np.flatnonzero(model.geom_bodyid == 0)[-1])] = (0.1, 0.9, 0.1, 1.0)
+    changed = scene_payload(model)
+    assert changed.key != first.key and not changed.from_cache
+    assert len(list((tmp_path / "view").glob("scene-*.npz"))) == 2
+
+    payload_path(changed.key).write_bytes(b"not an npz")
+    assert not scene_payload(model).from_cache  # rebuilt
+    assert scene_payload(model).from_cache
+
+
+def test_view_app_reads_its_scene_from_the_cache(cb2, tmp_path, monkeypatch):
+    """Two viewers of one scene: the second reads the geometry the first converted; what is
+    not needed for the first frame (contact labels) is sent only when deferred."""
+    pytest.importorskip("mjviser")
+    from meshmimic_envs.view.app import ViewApp
+
+    playbacks = [scene_playback(cb2), scene_playback(cb2)]
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    for k, pb in enumerate(playbacks):
+        app = ViewApp(pb, port=0, playing=False)
+        try:
+            assert app.scene.payload.from_cache == (k == 1)
+            assert {g.group_id for g in app.scene._mesh_groups} == {2}  # no collision geoms
+            assert not app.overlays._contacts  # no client has shown the scene yet
+            app.add_deferred()
+            assert len(app.overlays._contacts) == len(cb2.clip.contact_names)
+        finally:
+            app.close()
+
+
 # -- the browser view ------------------------------------------------------------------------
 
 

@@ -140,42 +140,11 @@ def forward_kinematics(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndar
     return xpos.reshape(*lead, model.nbody, 3), xmat.reshape(*lead, model.nbody, 3, 3)
 
 
-LITE_FACES = 3000
-"""Triangles per G1 visual mesh in the viewer (mjlab's 35 meshes hold 393,000 in all)."""
-
-
-def lite_g1_spec(faces: int = LITE_FACES) -> mujoco.MjSpec:
-    """The G1 with its visual meshes decimated to at most ``faces`` triangles each (quadric
-    decimation, ``fast-simplification``), cached as STL under ``<cache>/view/``.
-
-    For drawing only: 393,000 triangles cost the browser's software WebGL, the mesh conversion
-    and the transfer 5-10x more than the 60,000 here, and nobody can tell at a viewer's size. The
-    bodies' inertias are the MJCF's own, so the model's kinematics do not change."""
-    import trimesh
-
-    from meshmimic_envs.assets import cache_dir
-    from meshmimic_envs.atomic import atomic_path
-    from meshmimic_envs.robots.g1 import g1_spec
-
-    spec = g1_spec()
-    src = Path(spec.modelfiledir) / spec.meshdir
-    out = cache_dir() / "view" / f"g1-meshes-{faces}"
-    for mesh in spec.meshes:
-        dst = out / (Path(mesh.file).stem + ".stl")
-        if not dst.is_file():
-            tm = trimesh.load(src / mesh.file, force="mesh")
-            if len(tm.faces) > faces:
-                tm = tm.simplify_quadric_decimation(face_count=faces)
-            with atomic_path(dst) as tmp:
-                tm.export(tmp, file_type="stl")
-        mesh.file = str(dst)
-    return spec
-
-
 def world_model(scene, *, lite: bool = True) -> mujoco.MjModel:
     """The scene's terrain with one G1, for drawing: no convex collision pieces (the viewer only
-    poses the robot) and, with ``lite``, the decimated meshes of :func:`lite_g1_spec`."""
+    poses the robot) and, with ``lite``, the decimated meshes of :func:`.lite.lite_g1_spec`."""
     from meshmimic_envs.terrain import compose_scene
+    from meshmimic_envs.view.lite import lite_g1_spec
 
     robot = lite_g1_spec() if lite else None
     return compose_scene(scene.terrain, robot_spec=robot).compile()

@@ -1,0 +1,282 @@
+"""The MuJoCo world in viser, its converted geometry cached on disk and sent once.
+
+mjviser's :class:`~mjviser.ViserMujocoScene` turns each body's geoms into a trimesh, then into a
+GLB, every time a viewer starts (about 1 s of CPU for the G1 on these cores), and sends what it
+does not show too: the G1's collision capsules (group 3, hidden) and a convex hull of every
+mesh body (hidden). :class:`ViewScene` keeps mjviser's batching, camera tracking, GUI and
+per-frame updates (:meth:`update_from_arrays` sends only the bodies' positions and
+orientations), and changes what is sent at the start:
+
+- the geometry comes from a :class:`ScenePayload`: the GLB bytes of each batched body group and of
+  each fixed (terrain) group, built once and cached under ``<cache>/view/scene-<key>.npz``
+  (``$MESHMIMIC_CACHE`` or ``~/.cache/meshmimic``), ``<key>`` a sha256 of the compiled model's
+  bytes (``mj_saveModel``: its meshes, colours, sizes and names) and of the converters' versions,
+  written atomically; a changed scene, robot or colour gives a new key;
+- geoms of groups 3-5 (hidden by default: the G1's collision capsules) are not sent, nor the
+  convex hulls, which are built when "Convex hull" is first switched on;
+- no level-of-detail meshes: viser's client would compute them in JavaScript
+  (meshoptimizer) for every mesh of more than 2,000 vertices before its first frame.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import dataclass, field
+from importlib.metadata import version
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mjviser import ViserMujocoScene
+from mjviser import conversions as mjv_conversions
+from mjviser.conversions import (
+    get_body_name,
+    group_geoms_by_visual_compat,
+    is_fixed_body,
+    merge_geoms,
+)
+from mjviser.scene import _MeshGroup
+
+PAYLOAD_VERSION = 1
+"""Bumped when the payload's layout or its conversion changes."""
+DRAWN_GROUPS = 3
+"""Geom groups 0-2 are drawn (mjviser's default visible groups); 3-5 are not sent."""
+
+
+@dataclass(kw_only=True, eq=False)
+class MeshGroup:
+    """One batched (moving) or fixed mesh: ``glb`` bytes in body space, its vertices and faces
+    (for the ghost, drawn from the same geometry)."""
+
+    name: str
+    body_ids: list[int]
+    group_id: int
+    mocap: bool = False
+    glb: bytes = b""
+    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int32))
+
+
+@dataclass(kw_only=True, eq=False)
+class ScenePayload:
+    """What the viewer sends of a model's geometry: batched body groups and fixed groups."""
+
+    key: str
+    bodies: list[MeshGroup]
+    fixed: list[MeshGroup]
+    from_cache: bool = False
+
+    def save(self, path: Path) -> None:
+        from meshmimic_envs.atomic import atomic_path
+
+        arrays, manifest = {}, {"key": self.key, "bodies": [], "fixed": []}
+        for kind in ("bodies", "fixed"):
+            for j, g in enumerate(getattr(self, kind)):
+                tag = f"{kind}_{j}"
+                arrays[f"{tag}_glb"] = np.frombuffer(g.glb, dtype=np.uint8)
+                arrays[f"{tag}_v"] = g.vertices.astype(np.float32)
+                arrays[f"{tag}_f"] = g.faces.astype(np.int32)
+                entry = {"name": g.name, "body_ids": g.body_ids, "group_id": g.group_id}
+                manifest[kind].append({**entry, "mocap": g.mocap})
+        arrays["manifest"] = np.frombuffer(json.dumps(manifest).encode(), dtype=np.uint8)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+    @classmethod
+    def load(cls, path: Path) -> ScenePayload:
+        with np.load(path, allow_pickle=False) as z:
+            manifest = json.loads(z["manifest"].tobytes())
+            groups = {}
+            for kind in ("bodies", "fixed"):
+                groups[kind] = [
+                    MeshGroup(
+                        **entry,
+                        glb=z[f"{kind}_{j}_glb"].tobytes(),
+                        vertices=z[f"{kind}_{j}_v"],
+                        faces=z[f"{kind}_{j}_f"],
+                    )
+                    for j, entry in enumerate(manifest[kind])
+                ]
+        return cls(key=manifest["key"], from_cache=True, **groups)
+
+
+def payload_key(model: mujoco.MjModel) -> str:
+    """sha256 of the compiled model (``mj_saveModel``'s bytes) and the converters' versions."""
+    buf = np.empty(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    h = hashlib.sha256(buf.tobytes())
+    versions = [PAYLOAD_VERSION, *(version(p) for p in ("mjviser", "viser", "trimesh"))]
+    h.update(json.dumps(versions).encode())
+    return h.hexdigest()[:24]
+
+
+def payload_path(key: str) -> Path:
+    from meshmimic_envs.assets import cache_dir
+
+    return cache_dir() / "view" / f"scene-{key}.npz"
+
+
+def scene_payload(model: mujoco.MjModel, *, cache: bool = True) -> ScenePayload:
+    """The model's payload: read from the cache when its key is there, else built (and written
+    there with ``cache``)."""
+    key = payload_key(model)
+    path = payload_path(key)
+    if cache and path.is_file():
+        try:
+            return ScenePayload.load(path)
+        except (OSError, ValueError, KeyError):  # a damaged file is rebuilt
+            pass
+    payload = build_payload(model, key)
+    if cache:
+        payload.save(path)
+    return payload
+
+
+def _glb(mesh) -> bytes:
+    with io.BytesIO() as buf:
+        mesh.export(buf, file_type="glb")
+        return buf.getvalue()
+
+
+def build_payload(model: mujoco.MjModel, key: str = "") -> ScenePayload:
+    """Convert the model's drawn geoms as mjviser does (the same grouping, merging and colours)."""
+    speed_up_mjviser()
+    m = model
+    by_body: dict[tuple[bool, int, int], list[int]] = {}
+    for g in range(m.ngeom):
+        if m.geom_rgba[g, 3] == 0 or m.geom_group[g] >= DRAWN_GROUPS:
+            continue
+        b = int(m.geom_bodyid[g])
+        fixed = is_fixed_body(m, b)
+        if fixed and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+            continue  # drawn as a grid
+        by_body.setdefault((fixed, b, int(m.geom_group[g])), []).append(g)
+
+    def group(name, geom_ids, **kw) -> MeshGroup:
+        mesh = merge_geoms(m, geom_ids)
+        return MeshGroup(
+            name=name,
+            glb=_glb(mesh),
+            vertices=np.asarray(mesh.vertices, np.float32),
+            faces=np.asarray(mesh.faces, np.int32),
+            **kw,
+        )
+
+    fixed, batched = [], {}
+    for (is_fixed, b, gid), geoms in by_body.items():
+        subgroups = group_geoms_by_visual_compat(m, geoms)
+        for sub, ids in enumerate(subgroups):
+            if is_fixed:
+                suffix = f"/sub{sub}" if len(subgroups) > 1 else ""
+                name = f"/fixed_bodies/{get_body_name(m, b)}/group{gid}{suffix}"
+                fixed.append(group(name, ids, body_ids=[b], group_id=gid))
+                continue
+            mocap = bool(m.body_mocapid[b] >= 0)
+            fp = (ViserMujocoScene._geom_subgroup_fingerprint(m, ids, mocap), gid, sub)
+            if fp in batched:  # identical geometry on another body: one more instance
+                batched[fp].body_ids.append(b)
+                continue
+            suffix = f"/sub{sub}" if sub > 0 else ""
+            name = f"/bodies/{get_body_name(m, b)}/group{gid}{suffix}"
+            batched[fp] = group(name, ids, body_ids=[b], group_id=gid, mocap=mocap)
+    return ScenePayload(key=key, bodies=list(batched.values()), fixed=fixed)
+
+
+class ViewScene(ViserMujocoScene):
+    """mjviser's scene with its geometry from a :class:`ScenePayload` (see the module)."""
+
+    def __init__(self, server, model, num_envs: int, *, payload: ScenePayload):
+        self.payload = payload
+        super().__init__(server, model, num_envs)
+
+    def _add_fixed_geometry(self) -> None:
+        m = self.mj_model
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE and is_fixed_body(m, b):
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+                self.server.scene.add_grid(
+                    f"/fixed_bodies/{get_body_name(m, b)}/{name}",
+                    infinite_grid=True,
+                    fade_distance=50.0,
+                    shadow_opacity=0.2,
+                    plane_opacity=0.4,
+                    position=m.geom_pos[g],
+                    wxyz=m.geom_quat[g],
+                )
+        for k, fg in enumerate(self.payload.fixed):
+            b = fg.body_ids[0]
+            self._fixed_geom_handles[(b, fg.group_id, k)] = self.server.scene.add_glb(
+                fg.name,
+                fg.glb,
+                cast_shadow=False,
+                receive_shadow=0.2,
+                position=self.mj_data.xpos[b],
+                wxyz=self.mj_data.xquat[b],
+                visible=self.geom_groups_visible[fg.group_id],
+            )
+
+    def _create_mesh_handles_by_group(self) -> None:
+        m = self.mj_model
+        with self.server.atomic():
+            for bg in self.payload.bodies:
+                n = len(bg.body_ids) * self.num_envs
+                handle = self.server.scene.add_batched_glb(
+                    bg.name,
+                    bg.glb,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                    batched_positions=np.zeros((n, 3)),
+                    lod="off",
+                    visible=self.geom_groups_visible[bg.group_id],
+                )
+                ids = np.array(bg.body_ids, dtype=np.int32)
+                mocap = (
+                    np.array([m.body_mocapid[b] for b in bg.body_ids], dtype=np.int32)
+                    if bg.mocap
+                    else None
+                )
+                self._mesh_groups.append(_MeshGroup(handle, ids, bg.group_id, mocap))
+
+    def _compute_hull_body_meshes(self) -> None:
+        """Deferred: built when "Convex hull" is first switched on."""
+
+    @property
+    def show_convex_hull(self) -> bool:
+        return self._show_convex_hull
+
+    @show_convex_hull.setter
+    def show_convex_hull(self, value: bool) -> None:
+        with self._update_lock:
+            if value and not self._hull_body_meshes:
+                ViserMujocoScene._compute_hull_body_meshes(self)
+                self._build_hull_handles()
+            ViserMujocoScene.show_convex_hull.fset(self, value)
+
+
+def view_scene(server, model: mujoco.MjModel, num_envs: int, *, cache: bool = True) -> ViewScene:
+    """A :class:`ViewScene` of ``model`` on ``server`` (its payload from the cache)."""
+    return ViewScene(server, model, num_envs, payload=scene_payload(model, cache=cache))
+
+
+def speed_up_mjviser() -> None:
+    """mjviser's ``_can_merge_vertices`` builds a Python set of every vertex colour of every body
+    mesh (60 % of converting the G1, about 5 s on a loaded 2-core machine). When all colours
+    are equal (every body here, after :func:`.app.recolour`) its answer is True: say so without
+    the set, and leave any other mesh to the original."""
+    original = mjv_conversions._can_merge_vertices
+    if getattr(original, "_meshmimic_fast", False):
+        return
+
+    def can_merge_vertices(mesh) -> bool:
+        import trimesh
+
+        if isinstance(mesh.visual, trimesh.visual.ColorVisuals):
+            vc = mesh.visual.vertex_colors
+            if vc is not None and len(vc) and bool((vc == vc[0]).all()):
+                return True
+        return original(mesh)
+
+    can_merge_vertices._meshmimic_fast = True
+    mjv_conversions._can_merge_vertices = can_merge_vertices
