@@ -206,6 +206,11 @@ def main() -> int:
     )
     ap.add_argument("--first-frame-only", action="store_true", help="skip playback and record")
     ap.add_argument("--skip-first-frame", action="store_true", help="only playback and record")
+    ap.add_argument(
+        "--playback-only",
+        action="store_true",
+        help="only the playback rate (run with PYTHONPATH=DIR to measure an older checkout)",
+    )
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     args = ap.parse_args()
@@ -213,7 +218,7 @@ def main() -> int:
     print(f"load: {os.getloadavg()} on {os.cpu_count()} cores", flush=True)
     modes = ["new, open browser", "new, cold browser"]
     if args.baseline:
-        modes = [m for pair in zip(modes, ["old, open browser", "old, cold browser"]) for m in pair]
+        modes = ["new, open browser", "old, open browser", "new, cold browser", "old, cold browser"]
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     for _ in range(0 if args.skip_first_frame else args.rounds):
         for mode in modes:
@@ -244,16 +249,18 @@ def main() -> int:
 
     scene = load_scene(args.scene)
     app = ViewApp(scene_playback(scene), port=0, playing=False)
-    env = gym.make(
-        f"MeshMimic-{args.scene}-v0",
-        render_mode="rgb_array",
-        play=True,
-        width=args.width,
-        height=args.height,
-    )
-    env.reset(seed=0)
-    base = env.unwrapped
-    offscreen = OffscreenView(scene_playback(scene), width=args.width, height=args.height)
+    env = offscreen = None
+    if not args.playback_only:
+        env = gym.make(
+            f"MeshMimic-{args.scene}-v0",
+            render_mode="rgb_array",
+            play=True,
+            width=args.width,
+            height=args.height,
+        )
+        env.reset(seed=0)
+        base = env.unwrapped
+        offscreen = OffscreenView(scene_playback(scene), width=args.width, height=args.height)
     picks = np.linspace(0, scene.clip.num_frames - 1, args.frames).astype(int)
     times: dict[str, list[float]] = {"mujoco": [], "browser": [], "env.render": []}
     try:
@@ -262,6 +269,13 @@ def main() -> int:
             app.wait_for_client(120)
             wait_drawn(b, time.perf_counter(), 240)
             rate, drawn_rate = playback_rate(app, b)
+            if args.playback_only:
+                print(
+                    f"playback at 1x: {rate:.1f} timeline frames/s (server), {drawn_rate:.1f} "
+                    f"frames/s drawn (browser); load {os.getloadavg()}",
+                    flush=True,
+                )
+                return 0
             client = next(iter(app.server.get_clients().values()))
             client.get_render(args.height, args.width, timeout=300)  # warm: the scene is loaded
             env.render()  # warm: the GL context and the renderer
@@ -280,8 +294,9 @@ def main() -> int:
                 times["env.render"].append(time.perf_counter() - t)
     finally:
         app.close()
-        env.close()
-        offscreen.close()
+        if env is not None:
+            env.close()
+            offscreen.close()
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"\nload after: {os.getloadavg()}")
     print("| measure | value |")
