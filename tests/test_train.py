@@ -471,3 +471,33 @@ def test_kl_adaptive_learning_rate(tmp_path):
     lr = lr[np.isfinite(lr)]  # the first dump comes before the first update
     assert lr[0] == pytest.approx(3e-4) and lr[-1] < lr[0]  # KL far above 2e-6: the rate falls
     assert PPO.load(run / "model.zip").learning_rate.lr <= lr[-1]  # the schedule is saved
+
+
+@pytest.mark.parametrize(
+    "lr0, desired, expected",
+    [
+        (1e-3, 1e-6, 1e-3 / 1.5**9),  # every minibatch after the first is far above 2 x desired
+        (1e-4, 100.0, 1e-4 * 1.5**9),  # and far below desired / 2
+    ],
+)
+def test_kl_adaptive_rate_moves_every_minibatch(tmp_path, lr0, desired, expected):
+    """rsl_rl adapts the rate at every minibatch, before its step, on the KL from the rollout's
+    policy: 2 minibatches x 5 epochs an update, the first one's KL is exactly 0 (no step yet, the
+    rate stays), the other 9 each move it by 1.5. The rule of before (once per update, on SB3's
+    last-epoch mean) ends the first update at the rate it started with."""
+    from meshmimic_envs.train.curves import read_progress
+
+    run = train(
+        tiny_cfg(
+            tmp_path,
+            timesteps=256,
+            eval_episodes=0,
+            checkpoint_every=0,
+            ppo=PPOCfg(n_steps=64, batch_size=64, desired_kl=desired, learning_rate=lr0),
+        )
+    )
+    log = read_progress(run / "progress.csv")
+    first = np.flatnonzero(np.isfinite(log["train/learning_rate"]))[0]
+    assert log["train/learning_rate"][first] == pytest.approx(lr0)
+    assert log["train/learning_rate_end"][first] == pytest.approx(expected)
+    assert log["train/kl_minibatch_mean"][first] > 0

@@ -35,31 +35,10 @@ from meshmimic_envs.train.config import (
     load_train_cfg,
 )
 from meshmimic_envs.train.evaluate import evaluate, tracking_reward
+from meshmimic_envs.train.kl_adaptive import KLAdaptiveHook, KLAdaptiveLR
 from meshmimic_envs.train.make_env import algo_class, ensure_registered, make_single_env
 
 LOGGED_INFO_PREFIXES = ("reward_", "error_")
-
-
-class KLAdaptiveLR:
-    """A learning-rate schedule that :class:`KLAdaptiveCallback` adapts to the policy's KL change.
-
-    rsl_rl's rule (used by BeyondMimic): ``lr /= 1.5`` if ``KL > 2 desired``, ``lr *= 1.5`` if
-    ``KL < desired / 2``, clamped to ``[lr_min, lr_max]``. SB3 reads it through ``lr_schedule``.
-    """
-
-    def __init__(self, lr: float, desired_kl: float, lr_min: float = 1e-5, lr_max: float = 1e-2):
-        self.lr, self.desired_kl, self.lr_min, self.lr_max = lr, desired_kl, lr_min, lr_max
-
-    def __call__(self, progress_remaining: float) -> float:
-        return self.lr
-
-    def update(self, kl: float) -> float:
-        """Adapt to the last update's approximate KL (nats); returns the new rate."""
-        if kl > 2.0 * self.desired_kl:
-            self.lr = max(self.lr_min, self.lr / 1.5)
-        elif 0.0 < kl < 0.5 * self.desired_kl:
-            self.lr = min(self.lr_max, self.lr * 1.5)
-        return self.lr
 
 
 class _EnvFactory:
@@ -416,12 +395,22 @@ def _callbacks(cfg: TrainCfg, run_dir: Path):
             return time.perf_counter() - self.t0 < self.limit_s
 
     class KLAdaptiveCallback(BaseCallback):
-        """Feeds the last update's ``train/approx_kl`` to the model's :class:`KLAdaptiveLR`."""
+        """rsl_rl's per-minibatch KL-adaptive rate (:class:`KLAdaptiveHook`) while ``learn``
+        runs."""
 
-        def _on_rollout_start(self) -> None:
-            kl = self.logger.name_to_value.get("train/approx_kl")
-            if kl is not None and isinstance(self.model.learning_rate, KLAdaptiveLR):
-                self.model.learning_rate.update(float(kl))
+        def _on_training_start(self) -> None:
+            self.hook = None
+            if isinstance(self.model.learning_rate, KLAdaptiveLR):
+                self.hook = KLAdaptiveHook(self.model)
+                self.hook.install()
+
+        def _on_rollout_end(self) -> None:
+            if self.hook is not None:
+                self.hook.start_update()
+
+        def _on_training_end(self) -> None:
+            if self.hook is not None:
+                self.hook.uninstall()
 
         def _on_step(self) -> bool:
             return True
