@@ -27,6 +27,10 @@ its observation normalisation is in the graph, so the figures of a run and of it
 
 Writes ``eval.json`` (summary + per-episode rows) and ``eval.md`` (a markdown table), and with
 ``video`` the first episode as ``eval.mp4`` (``render_mode="rgb_array"``).
+
+This module runs the episodes; the figures are ``train/eval_metrics.py``, the start frames
+``train/eval_starts.py``, what is played (a run's model, a bundle, the zero action)
+``train/eval_policies.py`` (all re-exported here).
 """
 
 from __future__ import annotations
@@ -35,200 +39,59 @@ import os
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_path, write_json_atomic, write_text_atomic
-from meshmimic_envs.errors import InvalidConfig, MeshMimicError
+from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.train.eval_metrics import (
+    METRICS,
+    TrackingErrorsWrapper,
+    clip_sha256,
+    markdown_table,
+    summarize,
+    tracking_errors_m,
+    tracking_reward,
+)
+from meshmimic_envs.train.eval_policies import (
+    BundleActor,
+    ZeroActor,
+    _base_env,
+    _PlayEnvFactory,
+    load_policy,
+    run_play_env_cfgs,
+)
+from meshmimic_envs.train.eval_starts import (
+    StartFramesWrapper,
+    check_start_frames,
+    random_start_frames,
+)
 from meshmimic_envs.train.make_env import algo_class, make_single_env
 
-METRICS = (
-    "success_rate",
-    "mpkpe_mm",
-    "torso_pos_error_mm",
-    "ee_pos_error_mm",
-    "episode_length",
-    "return",
-)
-
-
-def tracking_reward(info: dict) -> float:
-    """The sum of the weighted ``*_error_exp`` tracking terms of a step's ``info`` (0 if none)."""
-    return float(
-        sum(v for k, v in info.items() if k.startswith("reward_") and k.endswith("_error_exp"))
-    )
-
-
-def tracking_errors_m(env: gym.Env) -> dict[str, float]:
-    """World-frame position errors of the step (m): mean over bodies, anchor, end effectors."""
-    u = env.unwrapped
-    try:
-        body, ref = np.asarray(u.body_pos_w), np.asarray(u.ref_body_pos_w)  # (B, 3) m
-        anchor, ee = u.anchor, np.asarray(u.ee_index)
-    except AttributeError as exc:
-        raise MeshMimicError(
-            f"{type(u).__name__} lacks the tracked-body arrays the evaluation reads "
-            f"(body_pos_w, ref_body_pos_w, anchor, ee_index): {exc}"
-        ) from exc
-    d = np.linalg.norm(ref - body, axis=-1)  # (B,)
-    return {"mpkpe": float(d.mean()), "torso_pos": float(d[anchor]), "ee_pos": float(d[ee].mean())}
-
-
-class TrackingErrorsWrapper(gym.Wrapper):
-    """Adds ``info["eval_<error>_m"]`` after each step, before a VecEnv resets the env."""
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info.update({f"eval_{k}_m": v for k, v in tracking_errors_m(self.env).items()})
-        return obs, reward, terminated, truncated, info
-
-
-class StartFramesWrapper(gym.Wrapper):
-    """Starts episode ``k`` at reference frame ``frames[k % len(frames)]``
-    (``reset(options={"frame": f})``); :meth:`set_frames` replaces the list and starts over."""
-
-    def __init__(self, env: gym.Env, frames: list[int] | None = None):
-        super().__init__(env)
-        self.frames, self.index = (list(frames) if frames else None), 0
-
-    def set_frames(self, frames: list[int]) -> None:
-        self.frames, self.index = [int(f) for f in frames], 0
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if not self.frames:  # no start frames set: the env's own start (play mode: frame 0)
-            return self.env.reset(seed=seed, options=options)
-        frame = self.frames[self.index % len(self.frames)]
-        self.index += 1
-        return self.env.reset(seed=seed, options={**(options or {}), "frame": frame})
-
-
-def random_start_frames(num_frames: int, k: int, seed: int = 0) -> list[int]:
-    """``k`` distinct start frames drawn uniformly from ``[1, num_frames - 2]`` (every frame a
-    reset accepts but 0), sorted; all of them when the clip has fewer."""
-    if k < 0:
-        raise InvalidConfig(f"random_starts must be >= 0, got {k}")
-    pool = np.arange(1, max(num_frames - 1, 1))
-    if k == 0 or pool.size == 0:
-        return []
-    rng = np.random.default_rng(seed)
-    return sorted(int(f) for f in rng.choice(pool, size=min(k, pool.size), replace=False))
-
-
-def check_start_frames(frames, num_frames: int) -> list[int]:
-    """``frames`` as ints inside ``[0, num_frames - 2]`` (what ``reset`` accepts), or
-    :class:`InvalidConfig` naming the first bad one."""
-    out = []
-    for f in frames:
-        if isinstance(f, bool) or int(f) != f or not 0 <= int(f) <= num_frames - 2:
-            raise InvalidConfig(
-                f"start frame {f!r} is outside [0, {num_frames - 2}] (the clip has {num_frames} "
-                "frames; the last one cannot start an episode)"
-            )
-        out.append(int(f))
-    return out
-
-
-def _base_env(venv) -> gym.Env:
-    """The single env inside a one-env DummyVecEnv (under a VecNormalize)."""
-    while not hasattr(venv, "envs"):
-        venv = venv.venv
-    return venv.envs[0]
-
-
-class BundleActor:
-    """A policy bundle's ONNX actor with the ``predict`` of an SB3 model (raw observations: the
-    normalisation is in the graph)."""
-
-    def __init__(self, bundle):
-        self.bundle = bundle
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        x = np.asarray(obs["policy"], dtype=np.float32).reshape(1, -1)
-        meta = self.bundle.metadata
-        (out,) = self.bundle.session.run([meta.onnx_output], {meta.onnx_input: x})
-        return np.asarray(out, dtype=np.float32), None
-
-
-class _PlayEnvFactory:
-    """The play env of a run: ``MeshMimicEnv(cfg=<recorded env config>, play=True)`` for each of
-    ``env_cfgs`` (a ``MultiClipEnv`` over several), with no registry lookup; ``make_single_env``
-    of the train config for a run on another env (``env_cfgs`` None)."""
-
-    def __init__(self, cfg, render: bool, size: tuple[int, int] | None = None, env_cfgs=None):
-        self.cfg, self.render, self.size, self.env_cfgs = cfg, render, size, env_cfgs
-
-    def __call__(self) -> gym.Env:
-        extra: dict[str, Any] = {"play": True}
-        if self.render:
-            extra["render_mode"] = "rgb_array"
-            if self.size is not None:
-                extra["width"], extra["height"] = self.size
-        if self.env_cfgs is None:
-            return StartFramesWrapper(
-                TrackingErrorsWrapper(make_single_env(self.cfg, extra_kwargs=extra))
-            )
-        from meshmimic_envs.envs.tracking import MeshMimicEnv
-
-        envs = [MeshMimicEnv(cfg=c, **extra) for c in self.env_cfgs]
-        if len(envs) == 1:
-            return StartFramesWrapper(TrackingErrorsWrapper(envs[0]))
-        from meshmimic_envs.train.multiclip import MultiClipEnv
-
-        # several clips: an episode's clip is drawn at reset, so start frames stay at 0
-        return TrackingErrorsWrapper(MultiClipEnv(envs, names=[c.scene for c in self.env_cfgs]))
-
-
-def run_play_env_cfgs(run_dir: str | os.PathLike, scene: str | None = None):
-    """The env configs :func:`evaluate` plays a run on: the run's recorded ``env`` (or an old run's,
-    migrated: :func:`~meshmimic_envs.train.config.run_env_cfgs`); with ``scene``, the first of them
-    on that scene. None for a run on a non-MeshMimic env."""
-    import json
-
-    from meshmimic_envs.train.config import run_env_cfgs
-
-    path = Path(run_dir) / "config.json"
-    if not path.is_file():
-        raise InvalidConfig(f"{path}: no config.json (is {run_dir} a `meshmimic train` run dir?)")
-    cfgs = run_env_cfgs(json.loads(path.read_text()), where=str(path))
-    if cfgs is None or scene is None:
-        return cfgs
-    first = cfgs[0].copy()
-    first.scene, first.scene_dir = scene, None
-    return [first]
-
-
-def load_policy(
-    run_dir: str | os.PathLike,
-    *,
-    video: bool = False,
-    scene: str | None = None,
-    video_size: tuple[int, int] | None = None,
-):
-    """``(model, venv, cfg)``: a run's model and a one-env play VecEnv with its frozen obs
-    statistics.
-
-    ``scene`` evaluates on that scene instead of the run's own (a generic tracker on one of its
-    clips).
-    """
-    import dataclasses
-
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from meshmimic_envs.train.config import load_train_cfg
-
-    run = Path(run_dir)
-    cfg = load_train_cfg(run)
-    if scene is not None:
-        cfg = dataclasses.replace(cfg, scenes=(scene,), env_id=None)
-    if not (run / "model.zip").is_file():
-        raise InvalidConfig(f"{run}: no model.zip (has the training finished?)")
-    env_cfgs = run_play_env_cfgs(run, scene)
-    venv = DummyVecEnv([_PlayEnvFactory(cfg, video, video_size or cfg.video_size, env_cfgs)])
-    if (run / "vecnormalize.pkl").is_file():
-        venv = VecNormalize.load(str(run / "vecnormalize.pkl"), venv)
-        venv.training, venv.norm_reward = False, False
-    model = algo_class(cfg.algo).load(str(run / "model.zip"), device="cpu")
-    return model, venv, cfg
+__all__ = [  # the names this module had before issue 22 split it (imported from here)
+    "METRICS",
+    "BundleActor",
+    "StartFramesWrapper",
+    "TrackingErrorsWrapper",
+    "ZeroActor",
+    "check_start_frames",
+    "clip_sha256",
+    "evaluate",
+    "evaluate_actor",
+    "evaluate_bundle",
+    "load_policy",
+    "markdown_table",
+    "random_start_frames",
+    "run_episodes",
+    "run_play_env_cfgs",
+    "summarize",
+    "tracking_errors_m",
+    "tracking_reward",
+    "write_video",
+    "zero_action_baseline",
+    "algo_class",
+    "_PlayEnvFactory",
+    "_base_env",
+]
 
 
 def run_episodes(
@@ -312,82 +175,6 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
         imageio.mimsave(
             tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps, macro_block_size=1
         )
-
-
-def summarize(rows: list[dict[str, float]]) -> dict[str, Any]:
-    """Means over episodes (``success_rate`` from the per-episode ``success``); with start frames
-    recorded, ``frame0`` (the episodes from frame 0: success, length, the frame it fell at) and
-    ``random_starts`` (the others: success rate, mean and median length) as well."""
-    out: dict[str, Any] = {
-        "episodes": len(rows),
-        "success_rate": float(np.mean([r["success"] for r in rows])),
-    }
-    for k in (*METRICS[1:], "tracking_reward"):
-        out[k] = float(np.mean([r[k] for r in rows]))
-    out["episode_tracking_reward"] = float(
-        np.mean([r["tracking_reward"] * r["episode_length"] for r in rows])
-    )
-    if rows and "start_frame" in rows[0]:
-        zero = [r for r in rows if r["start_frame"] == 0 and not r.get("random_start")]
-        others = [r for r in rows if r.get("random_start")]
-        if zero:
-            falls = [r["fall_frame"] for r in zero if r["fall_frame"] is not None]
-            out["frame0"] = {
-                "episodes": len(zero),
-                "success_rate": float(np.mean([r["success"] for r in zero])),
-                "episode_length": float(np.mean([r["episode_length"] for r in zero])),
-                "fall_frame": int(np.median(falls)) if falls else None,
-                "mpkpe_mm": float(np.mean([r["mpkpe_mm"] for r in zero])),
-            }
-        if others:
-            lengths = [r["episode_length"] for r in others]
-            out["random_starts"] = {
-                "episodes": len(others),
-                "start_frames": sorted({r["start_frame"] for r in others}),
-                "success_rate": float(np.mean([r["success"] for r in others])),
-                "episode_length": float(np.mean(lengths)),
-                "median_episode_length": float(np.median(lengths)),
-                "mpkpe_mm": float(np.mean([r["mpkpe_mm"] for r in others])),
-            }
-    return out
-
-
-def markdown_table(summary: dict[str, Any], title: str = "") -> str:
-    """A one-row markdown table of the summary metrics (with the frame-0 and random-start columns
-    when the summary has them)."""
-    cols = [k for k in METRICS]
-    cells = [f"{summary[k]:.3g}" for k in METRICS]
-    f0, rs = summary.get("frame0"), summary.get("random_starts")
-    if f0:
-        cols += ["frame 0: success", "frame 0: fell at"]
-        cells += [
-            f"{f0['success_rate']:.3g}",
-            "-" if f0["fall_frame"] is None else str(f0["fall_frame"]),
-        ]
-    if rs:
-        cols += [f"{rs['episodes']} random starts: success", "median length"]
-        cells += [f"{rs['success_rate']:.3g}", f"{rs['median_episode_length']:.3g}"]
-    head = "| " + " | ".join(["run", *cols]) + " |"
-    sep = "|" + "---|" * (len(cols) + 1)
-    row = "| " + " | ".join([title, *cells]) + " |"
-    return "\n".join([head, sep, row]) + "\n"
-
-
-def clip_sha256(scene_cfg) -> str | None:
-    """sha256 of the ``clip.npz`` an env config reads (``scene_dir`` or ``datasets/<scene>``);
-    None when it cannot be found (a synthetic test scene)."""
-    import hashlib
-
-    try:
-        if getattr(scene_cfg, "scene_dir", None):
-            folder = Path(scene_cfg.scene_dir)
-        else:
-            from meshmimic_envs.scenes.scene import scene_folder
-
-            folder = Path(scene_folder(scene_cfg.scene))
-        return hashlib.sha256((folder / "clip.npz").read_bytes()).hexdigest()
-    except (MeshMimicError, OSError, TypeError, AttributeError):
-        return None
 
 
 def _episode_frames(
@@ -505,18 +292,6 @@ def evaluate(
     md = out_dir / "eval.md"
     write_text_atomic(md, markdown_table(summary, title=run.name))
     return result
-
-
-class ZeroActor:
-    """``a = 0`` with the ``predict`` of an SB3 model: in a residual env
-    (``action_offset="reference"``) the open-loop replay of the reference, in the default env the
-    servos holding the default pose."""
-
-    def __init__(self, num_joints: int = 29):
-        self.num_joints = num_joints
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        return np.zeros((1, self.num_joints), dtype=np.float32), None
 
 
 def evaluate_actor(
