@@ -50,7 +50,23 @@ def sim2sim_seconds(bundle_dir: Path, scene: str) -> dict:
     }
 
 
-def readme(scene: str, name: str, run: str, commands: list[str], ev: dict, sim: dict) -> str:
+def presets_of(run: str) -> str:
+    """The ``gym.make`` presets of the run's last stage, as ``gentle=True, action_offset=...``."""
+    from meshmimic_envs.train.config import load_train_cfg
+
+    kw = load_train_cfg(run).env_kwargs
+    return ", ".join(f'{k}="{v}"' if isinstance(v, str) else f"{k}={v}" for k, v in kw.items())
+
+
+def readme(
+    scene: str,
+    name: str,
+    run: str,
+    commands: list[str],
+    ev: dict,
+    sim: dict,
+    presets: str = 'gentle=True, action_offset="reference"',
+) -> str:
     f0, rs = ev["frame0"], ev["random_starts"]
     if f0["success_rate"] == 1.0:
         fell = "reaches the clip's end"
@@ -74,8 +90,7 @@ def readme(scene: str, name: str, run: str, commands: list[str], ev: dict, sim: 
         f"# {name}: a {scene} tracking policy bundle for the G1 (issue 16)",
         "",
         "The project's own output: a policy trained here (2 shared CPU cores) on",
-        f'`MeshMimic-{scene}-NoStateEst-v0` with `gentle=True, action_offset="reference"` '
-        "(residual actions on",
+        f"`MeshMimic-{scene}-NoStateEst-v0` with `{presets}` (the last stage; residual actions on",
         "the reference) and exported with `export_policy` (`benchmarks/export_scene_bundles.py`).",
         "`policy.onnx` holds the actor with its observation normalisation and the residual offset "
         "baked in;",
@@ -155,7 +170,8 @@ def main(argv=None) -> int:
             ev = evaluate_bundle(folder, random_starts=args.random_starts)
             sim = sim2sim_seconds(folder, scene)
             write_text_atomic(
-                folder / "README.md", readme(scene, name, run, commands.get(scene, []), ev, sim)
+                folder / "README.md",
+                readme(scene, name, run, commands.get(scene, []), ev, sim, presets_of(run)),
             )
             out_all[scene] = {
                 "bundle": str(
