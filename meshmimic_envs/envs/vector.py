@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import copy
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
@@ -138,8 +138,13 @@ class MeshMimicVectorEnv(VectorEnv):
         self._rc = None if rc is None else np.array(rc, dtype=np.float64)
         self._tc = None if tc is None else np.array(tc, dtype=np.float64)
         self._fused = rc is not None and tc is not None  # the default terms: batched managers
+        # the step kernel writes the observation: each robot writes its rows of the batch's arrays
+        self._rows = self._fused and env0._obs_kernel_group is not None
+        self._dims = {g: self.single_observation_space[g].shape[0] for g in self._groups}
         self._step_obs: list = [None] * n
-        self._pool = ThreadPoolExecutor(len(self._chunks)) if len(self._chunks) > 1 else None
+        # the calling thread steps the first chunk itself: one thread hand-off less per phase
+        k = len(self._chunks)
+        self._pool = ThreadPoolExecutor(k - 1) if k > 1 else None
 
     # ---------------------------------------------------------------- the batch
     def check_actions(self, actions) -> np.ndarray:
@@ -162,30 +167,46 @@ class MeshMimicVectorEnv(VectorEnv):
             raise InvalidAction(f"actions have non-finite values for robots {bad}")
         return np.clip(a, -self._limit, self._limit, out=a)
 
+    def _run_parts(self, func, parts: list) -> list:
+        """``[func(part) for part in parts]``, part ``j`` on worker ``j``: the first in the calling
+        thread, the others on the pool, all at once (part ``j`` must hold robots of worker ``j``
+        only, the robots of its model)."""
+        if self._pool is None or len(parts) < 2:
+            return [func(part) for part in parts]
+        futures = [self._pool.submit(func, part) for part in parts[1:]]
+        try:
+            first = func(parts[0])
+        except BaseException:
+            wait(futures)  # the other workers' robots finish before the error leaves
+            raise
+        return [first, *(f.result() for f in futures)]
+
     def _map(self, func, *args) -> list:
-        """``[func(i, *args) for i in range(N)]``, the robots split over the pool's workers."""
-        if self._pool is None:
-            return [func(i, *args) for i in range(self.num_envs)]
+        """``[func(i, *args) for i in range(N)]``, the robots split over the workers."""
 
         def run(chunk):
             return [(i, func(i, *args)) for i in chunk]
 
         out: list = [None] * self.num_envs
-        for part in self._pool.map(run, self._chunks):
+        for part in self._run_parts(run, self._chunks):
             for i, value in part:
                 out[i] = value
         return out
 
-    def _physics(self, chunk: list[int], actions: np.ndarray) -> None:
+    def _physics(self, chunk: list[int], actions: np.ndarray, batch: dict | None) -> None:
         """The simulation half of a step (``MeshMimicEnv._step_physics``: control, physics, the
         step kernel) of the robots of ``chunk`` that do not reset at this step; one worker's
-        share, mostly in MuJoCo and the kernel, which release the GIL."""
+        share, mostly in MuJoCo and the kernel, which release the GIL. The observation too,
+        overlapping the other workers' physics: into robot ``i``'s rows of ``batch`` (group ->
+        ``(N, n)``) when given."""
         envs, ended, obs = self.envs, self._ended, self._step_obs
         for i in chunk:
             if not ended[i]:
                 env = envs[i]
                 env._step_physics(actions[i])
-                if self._fused:  # its observation now, overlapping the other workers' physics
+                if batch is not None:
+                    env._observe_rows({g: b[i] for g, b in batch.items()})
+                elif self._fused:
                     obs[i] = env._observe()
 
     def _reset_chunk(self, chunk: list[int]) -> list:
@@ -196,7 +217,7 @@ class MeshMimicVectorEnv(VectorEnv):
         if self._pool is None or len(robots) < 2:
             return {i: self.envs[i].reset() for i in robots}
         k = len(self._chunks)  # robot i on worker i % k, the worker of its model
-        parts = self._pool.map(
+        parts = self._run_parts(
             self._reset_chunk, [[i for i in robots if i % k == j] for j in range(k)]
         )
         return {i: out for part in parts for i, out in part}
@@ -216,11 +237,10 @@ class MeshMimicVectorEnv(VectorEnv):
         acts = self.check_actions(actions)
         n, envs = self.num_envs, self.envs
         pending = np.flatnonzero(self._ended).tolist()  # NEXT_STEP: these reset instead
-        if self._pool is None:
-            self._physics(self._chunks[0], acts)
-        else:
-            for _ in self._pool.map(self._physics, self._chunks, [acts] * len(self._chunks)):
-                pass
+        batch = (  # fresh arrays each step: callers keep the observations they get
+            {g: np.empty((n, k), np.float32) for g, k in self._dims.items()} if self._rows else None
+        )
+        self._run_parts(lambda chunk: self._physics(chunk, acts, batch), self._chunks)
         stepped = [i for i in range(n) if not self._ended[i]]
         rewards = np.zeros(n)
         terminated = np.zeros(n, bool)
@@ -242,7 +262,8 @@ class MeshMimicVectorEnv(VectorEnv):
                 if te or tr:
                     env.sampler.record(env.frame, failed=te)
                 infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
-                obs_list[i] = self._step_obs[i]
+                if batch is None:
+                    obs_list[i] = self._step_obs[i]
                 rewards[i], terminated[i], truncated[i] = r, te, tr
         else:  # another config: each robot's term loop
             for i in stepped:
@@ -259,7 +280,10 @@ class MeshMimicVectorEnv(VectorEnv):
         for i in stepped:
             if done[i]:
                 if same_step:
-                    finals[i] = (obs_list[i], infos[i])
+                    last = (
+                        obs_list[i] if batch is None else {g: b[i].copy() for g, b in batch.items()}
+                    )
+                    finals[i] = (last, infos[i])
                     resets.append(i)
                 elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
                     self._ended[i] = True
@@ -267,8 +291,11 @@ class MeshMimicVectorEnv(VectorEnv):
             if i in pending:  # the NEXT_STEP reset of an ended episode: reward 0, no flags
                 infos[i] = info
             obs_list[i] = ob
+            if batch is not None:
+                for g, b in batch.items():
+                    b[i] = ob[g]
             self._elapsed[i], self._ended[i] = 0, False
-        obs = {g: np.stack([o[g] for o in obs_list]) for g in self._groups}
+        obs = batch or {g: np.stack([o[g] for o in obs_list]) for g in self._groups}
         return obs, rewards, terminated, truncated, infos, finals
 
     # ---------------------------------------------------------------- Gymnasium API
