@@ -142,7 +142,12 @@ def main(argv=None) -> int:
     p.add_argument("--random-starts", type=int, default=10)
     p.add_argument("--json", default=None, help="write every bundle's figures here")
     p.add_argument("--dry-run", action="store_true", help="export into a temporary folder")
+    p.add_argument(
+        "--name", default=None, help="bundle folder name (one pair; default <scene>-nostateest)"
+    )
     args = p.parse_args(argv)
+    if args.name and len(args.pairs) != 1:
+        raise SystemExit("--name names the bundle of one SCENE=RUN pair")
     commands = json.loads(Path(args.commands).read_text()) if args.commands else {}
     out_all = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -153,7 +158,7 @@ def main(argv=None) -> int:
 
             if load_train_cfg(run).state_estimation:
                 raise SystemExit(f"{run}: a state-estimation run; this script exports -NoStateEst")
-            name = f"{scene.lower()}-nostateest"
+            name = args.name or f"{scene.lower()}-nostateest"
             folder = root / name
             export_policy(run, None, None, folder)
             deploy = {

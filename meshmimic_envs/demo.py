@@ -2,12 +2,13 @@
 
 1. fetches the third-party assets (G1 model, real climbing mocap) into the cache;
 2. writes a picture of a real climbing sequence over its boxes beside the G1 (``climb_and_g1.png``);
-3. rolls out the committed trained policy (``assets/policies/walk1-nostateest``, the Walk1 bundle)
-   in ``MeshMimic-Walk1-NoStateEst-v0`` from its reference state, and writes an mp4 of the robot
-   walking with its reference as a translucent ghost (``Walk1_policy.mp4``) and a plot of the
-   per-step tracking reward (``Walk1_reward.png``);
+3. rolls out the committed trained policy (``assets/policies/walk1-nostateest-frame0``, the Walk1
+   bundle that walks the whole clip from frame 0) in ``MeshMimic-Walk1-NoStateEst-v0`` from the
+   reference state of frame 0 over the whole clip (12 s), and writes an mp4 of the robot walking
+   with its reference as a translucent ghost (``Walk1_policy.mp4``) and a plot of the per-step
+   tracking reward (``Walk1_reward.png``);
 4. replays a terrain scene's reference clip on its terrain (``CB2_reference.mp4``): the motion a
-   policy for that scene must learn (no scene but Walk1 has a committed policy yet).
+   policy for that scene must learn (the terrain scenes' committed policies do not track yet).
 
 Each stage prints what it does; the long ones show a tqdm bar on a terminal (``--no-progress``).
 """
@@ -136,8 +137,15 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     }
 
 
-DEFAULT_POLICY = Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest"
-"""The committed Walk1 policy bundle (a checkout or an editable install)."""
+DEFAULT_POLICY = (
+    Path(__file__).resolve().parents[1] / "assets" / "policies" / "walk1-nostateest-frame0"
+)
+"""The committed Walk1 policy bundle that walks the whole clip from frame 0 (a checkout or an
+editable install)."""
+DEFAULT_START_FRAME = 0
+"""The rollout starts in the reference state of this frame (the clip's start)."""
+DEFAULT_SECONDS = 12.0
+"""Rollout length, s: Walk1's whole clip (600 control steps)."""
 VIDEO_SIZE = (320, 240)
 """Width, height of the demo's videos, pixels."""
 VIDEO_STRIDE = 3
@@ -192,8 +200,8 @@ def policy_rollout(
     bundle_dir: str | os.PathLike,
     out_dir: Path,
     *,
-    start_frame: int = 50,
-    seconds: float = 10.0,
+    start_frame: int = DEFAULT_START_FRAME,
+    seconds: float = DEFAULT_SECONDS,
     stride: int = VIDEO_STRIDE,
     size: tuple[int, int] = VIDEO_SIZE,
     progress: bool = False,
@@ -335,8 +343,8 @@ def run(
     scene: str = "CB2",
     *,
     policy: str | os.PathLike | None = DEFAULT_POLICY,
-    start_frame: int = 50,
-    seconds: float = 10.0,
+    start_frame: int = DEFAULT_START_FRAME,
+    seconds: float = DEFAULT_SECONDS,
     stride: int = VIDEO_STRIDE,
     progress: bool = False,
 ) -> dict:
@@ -444,10 +452,15 @@ def register(sub) -> None:
     p.add_argument(
         "--start-frame",
         type=int,
-        default=50,
-        help="reference frame the rollout starts from (default 50; see the bundle's README)",
+        default=DEFAULT_START_FRAME,
+        help=f"reference frame the rollout starts from (default {DEFAULT_START_FRAME})",
     )
-    p.add_argument("--seconds", type=float, default=10.0, help="rollout length, s (default 10)")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        default=DEFAULT_SECONDS,
+        help=f"rollout length, s (default {DEFAULT_SECONDS:g}: the whole Walk1 clip)",
+    )
     p.add_argument(
         "--stride",
         type=int,

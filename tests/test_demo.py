@@ -19,7 +19,8 @@ def test_picture_of_real_climb_and_g1(tmp_path):
 def test_walk1_policy_rollout_walks(tmp_path):
     out = demo.policy_rollout(demo.DEFAULT_POLICY, tmp_path, seconds=1.0, stride=10)
     assert out["env_id"] == "MeshMimic-Walk1-NoStateEst-v0"
-    assert out["steps"] == 50 and not out["fell"] and out["end_frame"] == 100
+    assert out["start_frame"] == 0  # the default: the clip's start, the paper's setting
+    assert out["steps"] == 50 and not out["fell"] and out["end_frame"] == 50
     assert 0.8 < out["walked_m"] < 2.0  # Walk1 walks at about 1.25 m/s
     frames = imageio.mimread(out["policy_video"])
     assert len(frames) == 6 and np.asarray(frames[0]).std() > 5
