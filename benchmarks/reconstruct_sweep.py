@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from meshmimic_envs.reconstruct.config import LEGACY_SETTINGS
+
 WINDOW = 360
 """Mocap frames (120 Hz) per capture: 3 s, 90 video frames at 30 fps."""
 NOISES = ("low", "medium", "high")
@@ -85,6 +87,7 @@ COLUMNS = (
     ("floating_m", "floating mm", 1e3),
     ("foot_skating_mps", "foot skate cm/s", 1e2),
     ("frames_per_s", "frames/s", 1.0),
+    ("cpu_ms_per_frame", "CPU ms/frame", 1.0),
 )
 
 
@@ -120,8 +123,14 @@ def _scored(report: dict) -> dict:
     return m
 
 
-ROBUST = {"init_pose": "keypoints"}
-"""The settings the sweep measures beside the defaults (``--cfg default`` runs the defaults)."""
+PRESETS = {
+    "default": {},
+    "legacy": dict(LEGACY_SETTINGS),
+    "keypoints": {**LEGACY_SETTINGS, "init_pose": "keypoints"},
+}
+"""Named settings of ``--cfg``: the defaults (issue 20's robust settings), the defaults before
+issue 20 (``legacy``) and those with the keypoint initial pose alone (``keypoints``, the first
+issue-20 session's sweep; docs/reconstruct.md, "Robustness sweep")."""
 
 
 def run_case(case: Case, out: Path, stages: bool, cfg: dict) -> dict:
@@ -131,11 +140,16 @@ def run_case(case: Case, out: Path, stages: bool, cfg: dict) -> dict:
 
     bundle = capture(case, out / "captures" / case.id)
     true_s = float(bundle.truth.scale)
+    cpu0 = time.process_time()
     motion, _, report = reconstruct(bundle, ReconstructCfg(**cfg))
+    cpu_s = time.process_time() - cpu0  # this process's CPU time: less affected by the load
     row = {**vars(case), "true_scale": true_s, "cfg": cfg}
     row.update(_scored(report))
     row.update(penetration_excess(motion, bundle.truth.terrain(), bundle.truth.motion()))
     row["frames_per_s"] = report["timings"]["frames_per_s"]
+    row["cpu_s"] = cpu_s
+    row["cpu_frames_per_s"] = bundle.num_frames / max(cpu_s, 1e-9)
+    row["cpu_ms_per_frame"] = 1e3 * cpu_s / bundle.num_frames
     row["timings"] = report["timings"]
     row["stages"] = {
         k: report.get(k) for k in ("scale_init", "scale_align", "scale", "scale_hypotheses")
@@ -194,6 +208,10 @@ GOALS = (
         lambda s: max(s["penetration_excess_frames_1cm_by_noise"].values()) <= 0.05,
     ),
     ("end to end >= 30 frames/s", lambda s: s["frames_per_s"]["median"] >= 30.0),
+    (
+        "end to end >= 30 frames/s of CPU time",
+        lambda s: 1e3 / s.get("cpu_ms_per_frame", {"median": float("inf")})["median"] >= 30.0,
+    ),
 )
 
 
@@ -216,8 +234,9 @@ def summary_table(parts: dict[str, dict]) -> str:
     lines = [
         "| part | cases | W-MPJPE mm median / worst | WA-MPJPE mm median | scene Chamfer cm median"
         " / worst | scale err % median / worst | pen > 1 cm % low / medium / high | excess pen > 1"
-        " cm % low / medium / high | foot skate cm/s median | frames/s median |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        " cm % low / medium / high | foot skate cm/s median | frames/s median | CPU ms/frame"
+        " median |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in parts.items():
         pen = s["penetration_frames_1cm_by_noise"]
@@ -232,7 +251,9 @@ def summary_table(parts: dict[str, dict]) -> str:
             + " | "
             + " / ".join(f"{1e2 * exc.get(n, float('nan')):.1f}" for n in NOISES)
             + f" | {1e2 * s['foot_skating_mps']['median']:.1f} | "
-            f"{s['frames_per_s']['median']:.1f} |"
+            f"{s['frames_per_s']['median']:.1f} | "
+            + (f"{s['cpu_ms_per_frame']['median']:.1f}" if "cpu_ms_per_frame" in s else "n/a")
+            + " |"
         )
     return "\n".join(lines)
 
@@ -300,9 +321,8 @@ def main() -> None:
     ap.add_argument("--json", default="sweep.json", help="file name of the results in OUT")
     ap.add_argument(
         "--cfg",
-        default="robust",
-        help="'robust' (ROBUST: the keypoint initial pose), 'default' "
-        "(ReconstructCfg()) or a JSON dict of ReconstructCfg fields",
+        default="default",
+        help="a preset (" + ", ".join(PRESETS) + ") or a JSON dict of ReconstructCfg fields",
     )
     ap.add_argument(
         "--workers",
@@ -321,7 +341,7 @@ def main() -> None:
     ]
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    cfg = {} if args.cfg == "default" else ROBUST if args.cfg == "robust" else json.loads(args.cfg)
+    cfg = PRESETS[args.cfg] if args.cfg in PRESETS else json.loads(args.cfg)
     job = partial(_timed_case, out=args.out, stages=args.stages, cfg=cfg)
     if args.workers > 1:
         import multiprocessing
