@@ -7,14 +7,14 @@ below half of it (and above 0), within [1e-5, 1e-2]. The rate it ends an update 
 next one starts.
 
 SB3 has no such schedule (only ``target_kl``'s early stop). Issue 16 first fed SB3's logged
-``train/approx_kl`` to the rule once per update. That figure is the mean over the *last* epoch's
-minibatches, i.e. the KL after all 20 gradient steps of an update (5 epochs x 4 minibatches):
-with Adam each step moves every weight by about the rate whatever the gradient's size, the steps
-on one rollout add up coherently, so that KL grows about with the square of (rate x steps) and
-the rule held it at about 1.3 x desired at the end of every update, 3-4 times below where rsl_rl's
-per-minibatch rule settles; and it moved the rate only once per update, so a warm start
-at a high rate wrecked its actor in the first update (5 nats at 1e-3, measured) before the rule
-could act. :class:`KLAdaptiveHook` runs rsl_rl's rule where rsl_rl runs it.
+``train/approx_kl`` to the rule once per update: the mean over the *last* epoch's minibatches,
+i.e. about the KL after all 20 gradient steps of an update (5 epochs x 4 minibatches), and one
+move of the rate per update, so a start rate that is too high ran a whole update before the first
+cut (1e-3 on a warm-started actor: 2-5 nats in that update, measured). :class:`KLAdaptiveHook`
+runs rsl_rl's rule where rsl_rl runs it. The KL itself was measured right (docs/training.md,
+"Why the KL-adaptive rate sat at its floor"): with Adam every weight moves by about the rate
+per step, the steps on one rollout add up, and on these networks one update at 1e-5 already
+moves the policy by about twice ``desired_kl``, so either rule keeps the rate at its floor there.
 """
 
 from __future__ import annotations
