@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 
 import meshmimic_envs  # noqa: F401  (registers the ids)
 from meshmimic_envs.envs.tracking import MeshMimicEnv
-from meshmimic_envs.envs.vector import MeshMimicVectorEnv
+from meshmimic_envs.envs.vector import MeshMimicVectorEnv, make_robots
 from meshmimic_envs.errors import InvalidAction
 
 N, STEPS = 3, 40
@@ -162,6 +162,10 @@ def test_robots_share_one_compiled_model_per_worker():
         )
     clone = pickle.loads(pickle.dumps(venv))
     assert len({id(e.model) for e in clone.envs}) == 2
+    # robots of different kwargs never share (a play robot beside training ones)
+    mixed = make_robots([{"scene": "CB2"}, {"scene": "CB2", "play": True}, {"scene": "CB2"}], 1)
+    assert mixed[0].model is mixed[2].model and mixed[1].model is not mixed[0].model
+    assert mixed[1].cfg.play and not mixed[2].cfg.play
     _same_steps(copy.deepcopy(venv), clone, _actions(2, 8, 4))
     clone.close()
     venv.close()

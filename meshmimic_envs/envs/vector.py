@@ -52,7 +52,7 @@ def make_robots(env_kwargs: list[dict[str, Any]], threads: int) -> list[MeshMimi
     groups: list[tuple[dict, MeshMimicEnv, dict[int, ModelSlot]]] = []
     robots = []
     for i, kwargs in enumerate(env_kwargs):
-        group = next((g for g in groups if g[0] == kwargs), None)
+        group = next((g for g in groups if _same_kwargs(g[0], kwargs)), None)
         if group is None:
             env = MeshMimicEnv(**kwargs)
             groups.append((kwargs, env, {i % slots: env._slot}))
@@ -64,6 +64,16 @@ def make_robots(env_kwargs: list[dict[str, Any]], threads: int) -> list[MeshMimi
             env = MeshMimicEnv._sibling(template, slot)
         robots.append(env)
     return robots
+
+
+def _same_kwargs(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two robots' kwargs are equal (values that cannot say, such as arrays: not)."""
+    if a is b:
+        return True
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):
+        return False
 
 
 def default_threads(num_envs: int) -> int:
