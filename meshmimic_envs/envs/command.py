@@ -77,8 +77,9 @@ class MotionCommand:
         p0 += row_at["diff_ref"]
         rel_pos_rows = table[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)  # (T, B, 3) views
         self._ref_ee_z = blocks["ref_ee_z"]
-        x0, y0 = self._raster_corner.tolist()
-        nx, ny = self._raster_shape
+        hr = self.height_raster
+        x0, y0 = hr.corner.tolist()
+        nx, ny = hr.shape
         layout = {
             "bodies": nb,
             "joints": nj,
@@ -94,14 +95,15 @@ class MotionCommand:
             "row_ee_z_at": row_at["ref_ee_z"],
             "row_termination_at": row_at["ref_termination"],
             "row_diff_at": row_at["diff_ref"],
-            "scan_margin": self._scan_margin,
+            "scan_margin": hr.margin,
             "raster_nx": nx,
             "raster_ny": ny,
             "yaw_bins": SCAN_YAW_BINS,
         }
         self.kernel_layout = kernel.Layout(**{k: int(v) for k, v in layout.items()})
         self._kernel_layout = np.array(self.kernel_layout, dtype=np.int64)
-        self._kernel_grid = np.array([x0, y0, self._raster_res])
+        self._kernel_grid = np.array([x0, y0, hr.res])
+        self._raster_flat, self._scan_cells = hr.flat, hr.cells  # the kernel's inputs
         self._ori_index = (
             (at["body_axes_b"] + 6 * np.arange(nb)[:, None] + _ORI_6D).ravel().astype(np.int64)
         )
@@ -111,7 +113,7 @@ class MotionCommand:
         self.ref_anchor_ori_b = self._torso_frame[3:9]
         self.root_lin_vel_b = self._torso_frame[9:12]
         self.body_ori_b = np.zeros(6 * nb)  # 6d(R_a^T R_b), filled each step
-        self.height_scan_values = np.zeros(len(self._scan_offsets))  # z_a - h, each step
+        self.height_scan_values = np.zeros(len(hr.scan_offsets))  # z_a - h, each step
         # the observation group the kernel writes (_plan_observation_groups; none until then)
         self._obs_plan = np.zeros((0, 3), np.int64)
         self._obs_buffer = np.zeros(0, np.float32)

@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from meshmimic_envs.envs.command import MotionCommand
 from meshmimic_envs.envs.config import TrackingCfg, resolve_cfg
-from meshmimic_envs.envs.heightscan import SCAN_YAW_BINS, HeightScan
+from meshmimic_envs.envs.heightscan import SCAN_YAW_BINS, HeightRaster, HeightScan
 from meshmimic_envs.envs.managers import TermManagers
 from meshmimic_envs.envs.observation_manager import ObservationManager
 from meshmimic_envs.envs.randomization import Randomizer
@@ -21,7 +21,6 @@ from meshmimic_envs.envs.sampling import StartFrameSampler
 from meshmimic_envs.envs.simulation import ROBOT_PREFIX, ModelSlot, Simulation
 from meshmimic_envs.errors import InvalidAction, InvalidConfig
 from meshmimic_envs.robots import g1
-from meshmimic_envs.terrain import sample_heights
 
 __all__ = ["ROBOT_PREFIX", "SCAN_YAW_BINS", "MeshMimicEnv"]
 
@@ -203,12 +202,14 @@ class MeshMimicEnv(
         )
 
         if template is None:
-            self._build_height_raster(sample_heights)
-            n = cfg.height_scan_size
-            g = (np.arange(n) - (n - 1) / 2) * cfg.height_scan_spacing
-            gx, gy = np.meshgrid(g, g, indexing="xy")
-            self._scan_offsets = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n*n, 2) yaw frame
-            self._precompute_scan_cells()
+            self.height_raster = HeightRaster(
+                self.scene.terrain,
+                self.ref.body_pos_w[:, self.anchor, :2],
+                resolution=cfg.height_raster_resolution,
+                margin=cfg.height_raster_margin,
+                scan_size=cfg.height_scan_size,
+                scan_spacing=cfg.height_scan_spacing,
+            )
         self._scan_key, self._scan_last = None, None  # the last gather (yaw bin, cell)
         self._build_step_tables()
 
@@ -247,17 +248,7 @@ class MeshMimicEnv(
         "_readout_spec",
         "_flags_readout",
         "_flags_substep",
-        "_raster",
-        "_raster_flat",
-        "_raster_stride",
-        "_raster_res",
-        "_raster_corner",
-        "_raster_max",
-        "_scan_offsets",
-        "_raster_shape",
-        "_scan_cells",
-        "_scan_margin",
-        "_scan_grid",
+        "height_raster",
     )
     """What a :meth:`_sibling` takes from its template as it is (read-only after ``__init__``)."""
 
