@@ -50,7 +50,23 @@ def sim2sim_seconds(bundle_dir: Path, scene: str) -> dict:
     }
 
 
-def readme(scene: str, name: str, run: str, commands: list[str], ev: dict, sim: dict) -> str:
+def presets_of(run: str) -> str:
+    """The ``gym.make`` presets of the run's last stage, as ``gentle=True, action_offset=...``."""
+    from meshmimic_envs.train.config import load_train_cfg
+
+    kw = load_train_cfg(run).env_kwargs
+    return ", ".join(f'{k}="{v}"' if isinstance(v, str) else f"{k}={v}" for k, v in kw.items())
+
+
+def readme(
+    scene: str,
+    name: str,
+    run: str,
+    commands: list[str],
+    ev: dict,
+    sim: dict,
+    presets: str = 'gentle=True, action_offset="reference"',
+) -> str:
     f0, rs = ev["frame0"], ev["random_starts"]
     if f0["success_rate"] == 1.0:
         fell = "reaches the clip's end"
@@ -74,8 +90,7 @@ def readme(scene: str, name: str, run: str, commands: list[str], ev: dict, sim: 
         f"# {name}: a {scene} tracking policy bundle for the G1 (issue 16)",
         "",
         "The project's own output: a policy trained here (2 shared CPU cores) on",
-        f'`MeshMimic-{scene}-NoStateEst-v0` with `gentle=True, action_offset="reference"` '
-        "(residual actions on",
+        f"`MeshMimic-{scene}-NoStateEst-v0` with `{presets}` (the last stage; residual actions on",
         "the reference) and exported with `export_policy` (`benchmarks/export_scene_bundles.py`).",
         "`policy.onnx` holds the actor with its observation normalisation and the residual offset "
         "baked in;",
@@ -127,7 +142,12 @@ def main(argv=None) -> int:
     p.add_argument("--random-starts", type=int, default=10)
     p.add_argument("--json", default=None, help="write every bundle's figures here")
     p.add_argument("--dry-run", action="store_true", help="export into a temporary folder")
+    p.add_argument(
+        "--name", default=None, help="bundle folder name (one pair; default <scene>-nostateest)"
+    )
     args = p.parse_args(argv)
+    if args.name and len(args.pairs) != 1:
+        raise SystemExit("--name names the bundle of one SCENE=RUN pair")
     commands = json.loads(Path(args.commands).read_text()) if args.commands else {}
     out_all = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -138,7 +158,7 @@ def main(argv=None) -> int:
 
             if load_train_cfg(run).state_estimation:
                 raise SystemExit(f"{run}: a state-estimation run; this script exports -NoStateEst")
-            name = f"{scene.lower()}-nostateest"
+            name = args.name or f"{scene.lower()}-nostateest"
             folder = root / name
             export_policy(run, None, None, folder)
             deploy = {
@@ -155,7 +175,8 @@ def main(argv=None) -> int:
             ev = evaluate_bundle(folder, random_starts=args.random_starts)
             sim = sim2sim_seconds(folder, scene)
             write_text_atomic(
-                folder / "README.md", readme(scene, name, run, commands.get(scene, []), ev, sim)
+                folder / "README.md",
+                readme(scene, name, run, commands.get(scene, []), ev, sim, presets_of(run)),
             )
             out_all[scene] = {
                 "bundle": str(
