@@ -44,15 +44,16 @@ JOINT_LIMIT_MARGIN = 0.2
 """rad beyond the G1's joint limits at which a clip is physically impossible, not just imprecise
 (retargeted clips stay within 1e-3 rad; the joint stops are hard)."""
 
-_ARRAYS = (
+MOTION_ARRAYS = (
     "joint_pos",
     "joint_vel",
     "body_pos_w",
     "body_quat_w",
     "body_lin_vel_w",
     "body_ang_vel_w",
-    "contacts",
 )
+"""The float motion arrays of a clip: the BeyondMimic/mjlab ``motion.npz`` keys besides ``fps``."""
+_ARRAYS = (*MOTION_ARRAYS, "contacts")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -79,14 +80,7 @@ class Clip:
     free."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "joint_pos",
-            "joint_vel",
-            "body_pos_w",
-            "body_quat_w",
-            "body_lin_vel_w",
-            "body_ang_vel_w",
-        ):
+        for name in MOTION_ARRAYS:
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
         object.__setattr__(self, "contacts", np.asarray(self.contacts, dtype=bool))
         for name in ("joint_names", "body_names", "contact_names"):

@@ -15,20 +15,14 @@ from pathlib import Path
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_path
-from meshmimic_envs.clips.clip import Clip
+from meshmimic_envs.clips.clip import MOTION_ARRAYS, Clip
 from meshmimic_envs.clips.kinematics import g1_body_names
 from meshmimic_envs.errors import InvalidClip, MeshMimicError
 from meshmimic_envs.npio import check_npz
 from meshmimic_envs.robots import g1
 
-MJLAB_KEYS = (
-    "joint_pos",
-    "joint_vel",
-    "body_pos_w",
-    "body_quat_w",
-    "body_lin_vel_w",
-    "body_ang_vel_w",
-)
+MJLAB_KEYS = MOTION_ARRAYS
+"""The arrays of an mjlab ``motion.npz`` besides ``fps`` (float32 there, float64 in a Clip)."""
 
 
 def export_mjlab_motion(clip: Clip, path: str | os.PathLike) -> Path:
