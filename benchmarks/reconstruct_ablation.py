@@ -104,19 +104,11 @@ def main() -> None:
             seed=seq,
             cam=CameraCfg(width=args.width, height=args.height),
         )
-        from meshmimic_envs.capture import save_truth
+        from meshmimic_envs.capture import save_synthetic_truth
 
         folder = args.out / f"climb_{seq}"
         bundle.save(folder)
-        save_truth(
-            folder,
-            motion=motion,
-            terrain_mesh=terrain.mesh(),
-            scale=truth["scale"],
-            cam_to_world=truth["cam_to_world"],
-            ray_error=truth["ray_error"],
-            terrain=terrain,
-        )
+        save_synthetic_truth(folder, motion, terrain, truth)
         from meshmimic_envs.capture import CaptureBundle
 
         bundle = CaptureBundle.load(folder)

@@ -90,7 +90,7 @@ COLUMNS = (
 
 def capture(case: Case, folder: Path):
     """The case's bundle (rendered once, then loaded from ``folder``)."""
-    from meshmimic_envs.capture import CaptureBundle, save_truth
+    from meshmimic_envs.capture import CaptureBundle, save_synthetic_truth
     from meshmimic_envs.capture.synthetic import climb_capture
 
     if not (folder / "truth" / "truth.npz").is_file():
@@ -102,15 +102,7 @@ def capture(case: Case, folder: Path):
             person_scale=case.person_scale,
         )
         bundle.save(folder)
-        save_truth(
-            folder,
-            motion=motion,
-            terrain_mesh=terrain.mesh(),
-            scale=truth["scale"],
-            cam_to_world=truth["cam_to_world"],
-            ray_error=truth["ray_error"],
-            terrain=terrain,
-        )
+        save_synthetic_truth(folder, motion, terrain, truth)
     return CaptureBundle.load(folder)
 
 

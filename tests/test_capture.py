@@ -62,18 +62,11 @@ def test_corruptions_are_applied():
 
 
 def test_save_load_round_trip(clean, tmp_path):
-    from meshmimic_envs.capture import save_truth
+    from meshmimic_envs.capture import save_synthetic_truth
 
     bundle, motion, terrain, truth = clean
     bundle.save(tmp_path / "b")
-    save_truth(
-        tmp_path / "b",
-        motion=motion,
-        terrain_mesh=terrain.mesh(),
-        scale=truth["scale"],
-        cam_to_world=truth["cam_to_world"],
-        ray_error=truth["ray_error"],
-    )
+    save_synthetic_truth(tmp_path / "b", motion, terrain, truth)
     back = CaptureBundle.load(tmp_path / "b")
     np.testing.assert_array_equal(back.depth, bundle.depth)
     np.testing.assert_array_equal(back.mask, bundle.mask)

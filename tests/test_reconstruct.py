@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from meshmimic_envs.capture import save_truth
+from meshmimic_envs.capture import save_synthetic_truth
 from meshmimic_envs.capture.synthetic import CameraCfg, climb_capture
 from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
 from meshmimic_envs.reconstruct.align import align, facing_mask
@@ -161,14 +161,7 @@ def test_noisy_capture_lower_loss_and_error_end_to_end(tmp_path):
         0, frames=(400, 640), fps=30, noise="medium", seed=2, cam=CAM, points_per_bone=48
     )
     bundle.save(tmp_path / "cap")
-    save_truth(
-        tmp_path / "cap",
-        motion=motion,
-        terrain_mesh=terrain.mesh(),
-        scale=truth["scale"],
-        cam_to_world=truth["cam_to_world"],
-        ray_error=truth["ray_error"],
-    )
+    save_synthetic_truth(tmp_path / "cap", motion, terrain, truth)
     assert main(["reconstruct", str(tmp_path / "cap"), "--out", str(tmp_path / "rec")]) == 0
     report = json.loads((tmp_path / "rec" / "report.json").read_text())
     assert report["loss_after"]["total"] < report["loss_before"]["total"]

@@ -1,3 +1,8 @@
 """Capture bundles (what reconstruction takes from the perception models) and synthetic captures."""
 
-from meshmimic_envs.capture.bundle import CaptureBundle, CaptureTruth, save_truth  # noqa: F401
+from meshmimic_envs.capture.bundle import (  # noqa: F401
+    CaptureBundle,
+    CaptureTruth,
+    save_synthetic_truth,
+    save_truth,
+)

@@ -442,6 +442,22 @@ def save_truth(
     return truth
 
 
+def save_synthetic_truth(folder: str | os.PathLike, motion, terrain, truth: dict) -> Path:
+    """:func:`save_truth` of what a synthetic capture returns: the true ``motion`` and ``terrain``
+    (its mesh and its primitives) and the ``truth`` dict of
+    :func:`~meshmimic_envs.capture.synthetic.climb_capture` (``scale``, ``cam_to_world``,
+    ``ray_error``)."""
+    return save_truth(
+        folder,
+        motion=motion,
+        terrain_mesh=terrain.mesh(),
+        scale=truth["scale"],
+        cam_to_world=truth["cam_to_world"],
+        ray_error=truth["ray_error"],
+        terrain=terrain,
+    )
+
+
 def _atomic_write(path: Path, write, suffix: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=suffix)
     os.close(fd)

@@ -40,7 +40,7 @@ def parse_sequence(text: str) -> int:
 
 def _synth(args) -> int:
     from meshmimic_envs.atomic import atomic_dir, write_text_atomic
-    from meshmimic_envs.capture.bundle import save_truth
+    from meshmimic_envs.capture.bundle import save_synthetic_truth
     from meshmimic_envs.capture.synthetic import CameraCfg, climb_capture
     from meshmimic_envs.human.mocap import load_climb
 
@@ -81,15 +81,7 @@ def _synth(args) -> int:
     }
     with atomic_dir(args.out) as tmp:  # the bundle appears whole, truth included, or not at all
         bundle.save(tmp)
-        save_truth(
-            tmp,
-            motion=motion,
-            terrain_mesh=terrain.mesh(),
-            scale=truth["scale"],
-            cam_to_world=truth["cam_to_world"],
-            ray_error=truth["ray_error"],
-            terrain=terrain,
-        )
+        save_synthetic_truth(tmp, motion, terrain, truth)
         write_text_atomic(tmp / "synth_config.json", json.dumps(summary, indent=1, default=str))
     print(json.dumps({k: v for k, v in summary.items() if k != "command"}))
     return 0
