@@ -130,10 +130,8 @@ class _DictEnv(gym.Env):
 
 
 def test_sb3_asymmetric_ppo_checkpoint_exports(tmp_path):
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from meshmimic_envs.train.policy import AsymmetricActorCriticPolicy
+    from untrained_runs import untrained_run
 
     meta = g1_metadata(state_estimation=False)
     n = meta.observation_dim
@@ -144,22 +142,9 @@ def test_sb3_asymmetric_ppo_checkpoint_exports(tmp_path):
     for rms in venv.obs_rms.values():
         rms.mean = rng.normal(0, 1, rms.mean.shape)
         rms.var = rng.uniform(0.1, 3.0, rms.var.shape)
-    model = PPO(
-        AsymmetricActorCriticPolicy,
-        venv,
-        n_steps=8,
-        batch_size=8,
-        device="cpu",
-        seed=0,
-        policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [16]}},
-    )
     run = tmp_path / "run"
-    run.mkdir()
-    model.save(run / "model.zip")
+    model = untrained_run(venv, run, {"scenes": ["Walk1"], "state_estimation": False})
     venv.save(str(run / "vecnormalize.pkl"))
-    (run / "config.json").write_text(
-        json.dumps({"train": {"scenes": ["Walk1"], "state_estimation": False}})
-    )
 
     bundle = load_bundle(export_policy(run, None, None, tmp_path / "bundle"))
     assert bundle.metadata.clip_id == "Walk1" and not bundle.metadata.state_estimation

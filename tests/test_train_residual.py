@@ -2,8 +2,6 @@
 affine change of the action, the zero action replays the clip, and an exported residual policy
 acts on the usual controller as it did in training."""
 
-import json
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -57,25 +55,12 @@ RESIDUAL = {"gentle": True, "action_offset": "reference"}
 @pytest.fixture(scope="module")
 def residual_run(tmp_path_factory):
     """A small (untrained) PPO on the residual env, saved as a run folder and exported."""
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from meshmimic_envs.train.policy import AsymmetricActorCriticPolicy
+    from untrained_runs import untrained_run
 
     tmp_path = tmp_path_factory.mktemp("residual")
     venv = DummyVecEnv([lambda: gym.make(RESIDUAL_ID, play=True, **RESIDUAL)])
-    model = PPO(
-        AsymmetricActorCriticPolicy,
-        venv,
-        n_steps=8,
-        batch_size=8,
-        device="cpu",
-        seed=0,
-        policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [16]}},
-    )
     run = tmp_path / "run"
-    run.mkdir()
-    model.save(run / "model.zip")
     # the old form of a run record: a residual variant id (no longer registered), the import it
     # needed, no recorded env config; the loader migrates it
     config = {
@@ -83,7 +68,7 @@ def residual_run(tmp_path_factory):
         "env_id": "MeshMimic-Walk1-GentleResidual-v0",
         "imports": ["meshmimic_envs.train.residual"],
     }
-    (run / "config.json").write_text(json.dumps({"train": config}))
+    model = untrained_run(venv, run, config)
     assert run_action_offset(config) == "reference"
     bundle = load_bundle(export_policy(run, None, None, tmp_path / "bundle"))
     return model, bundle

@@ -4,7 +4,6 @@ pixels of its screenshots."""
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -289,29 +288,16 @@ _SLIDER_BOX = """(() => {
 def test_rollout_of_a_training_run_folder(tmp_path):
     """A run folder (model.zip + config.json) is exported to a bundle and rolled out."""
     import gymnasium as gym
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
+    from untrained_runs import untrained_run
 
-    from meshmimic_envs.train.policy import AsymmetricActorCriticPolicy
     from meshmimic_envs.view.rollout import load_policy_source, rollout_playback
 
     env_id = "MeshMimic-Walk1-NoStateEst-v0"
     venv = DummyVecEnv([lambda: gym.make(env_id, play=True)])
-    model = PPO(
-        AsymmetricActorCriticPolicy,
-        venv,
-        n_steps=8,
-        batch_size=8,
-        device="cpu",
-        seed=0,
-        policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}},
-    )
     run = tmp_path / "run"
-    run.mkdir()
-    model.save(run / "model.zip")
-    (run / "config.json").write_text(
-        json.dumps({"train": {"scenes": ["Walk1"], "env_id": env_id, "state_estimation": False}})
-    )
+    train = {"scenes": ["Walk1"], "env_id": env_id, "state_estimation": False}
+    untrained_run(venv, run, train, net_arch={"pi": [16], "vf": [16]})
     bundle = load_policy_source(run)
     assert not bundle.metadata.state_estimation
     pb = rollout_playback(bundle, starts=[100], seconds=0.2)
