@@ -118,16 +118,4 @@ def test_card_says_what_is_authored_captured_and_edited(scene):
     assert edits["free_arm"]["min_clearance_m"] > 0.1
 
 
-@pytest.mark.slow
-def test_jcd1_rebuild_is_exact(tmp_path):
-    """``meshmimic build-scene JCD1`` regenerates the committed clip and terrain (about 25 s)."""
-    from meshmimic_envs.clips import Clip
-    from meshmimic_envs.scenes import build_scene
-
-    folder = build_scene("JCD1", out_root=tmp_path)
-    new, old = Clip.load(folder / "clip.npz"), Clip.load(datasets_root() / "JCD1" / "clip.npz")
-    for key in ("joint_pos", "body_pos_w", "body_quat_w", "joint_vel", "body_lin_vel_w"):
-        np.testing.assert_allclose(getattr(new, key), getattr(old, key), atol=1e-9, err_msg=key)
-    np.testing.assert_array_equal(new.contacts, old.contacts)
-    old_obj = (datasets_root() / "JCD1" / "terrain.obj").read_text()
-    assert (folder / "terrain.obj").read_text() == old_obj
+# The rebuild of JCD1, byte for byte: tests/test_rebuild.py (-m slow).

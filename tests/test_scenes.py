@@ -3,11 +3,9 @@
 import json
 
 import gymnasium as gym
-import numpy as np
 import pytest
 
 import meshmimic_envs  # noqa: F401  (registers the envs)
-from meshmimic_envs.clips import Clip
 from meshmimic_envs.errors import NameNotFound
 from meshmimic_envs.robots import g1
 from meshmimic_envs.scenes import SCENES, build_scene, datasets_root, load_scene, recipe_from_files
@@ -74,15 +72,11 @@ def test_card_stance_measure_is_the_committed_clip_in_its_env_model():
 
 
 def test_sv1_rebuild_is_exact(tmp_path):
-    """``meshmimic build-scene SV1`` regenerates the committed clip and terrain (authored)."""
-    folder = build_scene("SV1", out_root=tmp_path)
-    new, old = Clip.load(folder / "clip.npz"), Clip.load(datasets_root() / "SV1" / "clip.npz")
-    for key in ("joint_pos", "body_pos_w", "body_quat_w", "joint_vel", "body_lin_vel_w"):
-        np.testing.assert_allclose(getattr(new, key), getattr(old, key), atol=1e-9, err_msg=key)
-    np.testing.assert_array_equal(new.contacts, old.contacts)
-    assert (folder / "terrain.obj").read_text() == (
-        datasets_root() / "SV1" / "terrain.obj"
-    ).read_text()
+    """``meshmimic build-scene SV1`` (authored) writes the committed files again, byte for byte: the
+    default suite's authored rebuild (tests/test_rebuild.py checks every scene under -m slow)."""
+    from test_rebuild import _rebuild_and_compare
+
+    _rebuild_and_compare("SV1", tmp_path)
 
 
 def test_user_motion_and_terrain_become_an_env(tmp_path):
