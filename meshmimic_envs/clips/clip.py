@@ -56,6 +56,13 @@ MOTION_ARRAYS = (
 _ARRAYS = (*MOTION_ARRAYS, "contacts")
 
 
+def _outside(q: np.ndarray, lim: np.ndarray, tol: float) -> tuple[int, int] | None:
+    """``(frame, joint)`` of the first value of ``q`` (T, J) outside ``lim`` (J, 2) by more than
+    ``tol``, or None."""
+    bad = (q < lim[:, 0] - tol) | (q > lim[:, 1] + tol)
+    return tuple(int(i) for i in np.argwhere(bad)[0]) if bad.any() else None
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Clip:
     """A G1 reference motion. See the module docstring for shapes and units; quaternions are
@@ -176,9 +183,8 @@ class Clip:
                 raise InvalidClip(
                     f"{where}: joint_limits has shape {lim.shape}, expected ({nj}, 2)"
                 )
-            low, high = self.joint_pos < lim[:, 0] - tol, self.joint_pos > lim[:, 1] + tol
-            if np.any(low | high):
-                frame, j = np.argwhere(low | high)[0]
+            if (bad := _outside(self.joint_pos, lim, tol)) is not None:
+                frame, j = bad
                 raise InvalidClip(
                     f"{where}: joint_pos of {self.joint_names[j]!r} is "
                     f"{self.joint_pos[frame, j]:.4f} rad at frame {frame}, outside its limits "
@@ -203,10 +209,8 @@ class Clip:
                 f"(needs >= 2 frames and >= {1.0 / CONTROL_HZ:g} s)"
             )
         lim = _g1_joint_limits()
-        low = self.joint_pos < lim[:, 0] - JOINT_LIMIT_MARGIN
-        high = self.joint_pos > lim[:, 1] + JOINT_LIMIT_MARGIN
-        if np.any(low | high):
-            frame, j = np.argwhere(low | high)[0]
+        if (bad := _outside(self.joint_pos, lim, JOINT_LIMIT_MARGIN)) is not None:
+            frame, j = bad
             raise InvalidClip(
                 f"{where}: joint_pos of {self.joint_names[j]!r} is "
                 f"{self.joint_pos[frame, j]:.4g} rad at frame {frame}, outside the G1's limits "
