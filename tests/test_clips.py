@@ -48,17 +48,20 @@ def test_fk_known_answers(clip, walking_qpos):
     np.testing.assert_allclose(qpos_from_clip(clip), walking_qpos, atol=1e-12)
 
 
+# the BeyondMimic/mjlab motion keys, written out (the known answer the clip formats must keep)
+MJLAB_MOTION_KEYS = (
+    "joint_pos",
+    "joint_vel",
+    "body_pos_w",
+    "body_quat_w",
+    "body_lin_vel_w",
+    "body_ang_vel_w",
+)
+
+
 def test_round_trip(clip, tmp_path):
     back = Clip.load(clip.save(tmp_path / "clip.npz"))
-    for name in (
-        "joint_pos",
-        "joint_vel",
-        "body_pos_w",
-        "body_quat_w",
-        "body_lin_vel_w",
-        "body_ang_vel_w",
-        "contacts",
-    ):
+    for name in (*MJLAB_MOTION_KEYS, "contacts"):
         np.testing.assert_array_equal(getattr(back, name), getattr(clip, name))
     assert back.joint_names == g1.JOINT_NAMES and back.contact_names == g1.CONTACT_NAMES
     assert back.terrain_id == "flat" and back.source == "test" and back.fps == 30.0
@@ -79,15 +82,7 @@ def test_mjlab_round_trip(clip, tmp_path):
     np.testing.assert_allclose(back.joint_pos, clip.joint_pos, atol=1e-6)
     assert back.fps == 30.0 and back.body_names == clip.body_names
     with np.load(tmp_path / "motion.npz") as z:
-        assert set(z.files) == {
-            "fps",
-            "joint_pos",
-            "joint_vel",
-            "body_pos_w",
-            "body_quat_w",
-            "body_lin_vel_w",
-            "body_ang_vel_w",
-        }
+        assert set(z.files) == {"fps", *MJLAB_MOTION_KEYS}
 
 
 def _with(clip, **kw):
