@@ -44,15 +44,23 @@ JOINT_LIMIT_MARGIN = 0.2
 """rad beyond the G1's joint limits at which a clip is physically impossible, not just imprecise
 (retargeted clips stay within 1e-3 rad; the joint stops are hard)."""
 
-_ARRAYS = (
+MOTION_ARRAYS = (
     "joint_pos",
     "joint_vel",
     "body_pos_w",
     "body_quat_w",
     "body_lin_vel_w",
     "body_ang_vel_w",
-    "contacts",
 )
+"""The float motion arrays of a clip: the BeyondMimic/mjlab ``motion.npz`` keys besides ``fps``."""
+_ARRAYS = (*MOTION_ARRAYS, "contacts")
+
+
+def _outside(q: np.ndarray, lim: np.ndarray, tol: float) -> tuple[int, int] | None:
+    """``(frame, joint)`` of the first value of ``q`` (T, J) outside ``lim`` (J, 2) by more than
+    ``tol``, or None."""
+    bad = (q < lim[:, 0] - tol) | (q > lim[:, 1] + tol)
+    return tuple(int(i) for i in np.argwhere(bad)[0]) if bad.any() else None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -79,14 +87,7 @@ class Clip:
     free."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "joint_pos",
-            "joint_vel",
-            "body_pos_w",
-            "body_quat_w",
-            "body_lin_vel_w",
-            "body_ang_vel_w",
-        ):
+        for name in MOTION_ARRAYS:
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
         object.__setattr__(self, "contacts", np.asarray(self.contacts, dtype=bool))
         for name in ("joint_names", "body_names", "contact_names"):
@@ -182,9 +183,8 @@ class Clip:
                 raise InvalidClip(
                     f"{where}: joint_limits has shape {lim.shape}, expected ({nj}, 2)"
                 )
-            low, high = self.joint_pos < lim[:, 0] - tol, self.joint_pos > lim[:, 1] + tol
-            if np.any(low | high):
-                frame, j = np.argwhere(low | high)[0]
+            if (bad := _outside(self.joint_pos, lim, tol)) is not None:
+                frame, j = bad
                 raise InvalidClip(
                     f"{where}: joint_pos of {self.joint_names[j]!r} is "
                     f"{self.joint_pos[frame, j]:.4f} rad at frame {frame}, outside its limits "
@@ -209,10 +209,8 @@ class Clip:
                 f"(needs >= 2 frames and >= {1.0 / CONTROL_HZ:g} s)"
             )
         lim = _g1_joint_limits()
-        low = self.joint_pos < lim[:, 0] - JOINT_LIMIT_MARGIN
-        high = self.joint_pos > lim[:, 1] + JOINT_LIMIT_MARGIN
-        if np.any(low | high):
-            frame, j = np.argwhere(low | high)[0]
+        if (bad := _outside(self.joint_pos, lim, JOINT_LIMIT_MARGIN)) is not None:
+            frame, j = bad
             raise InvalidClip(
                 f"{where}: joint_pos of {self.joint_names[j]!r} is "
                 f"{self.joint_pos[frame, j]:.4g} rad at frame {frame}, outside the G1's limits "
