@@ -94,6 +94,23 @@ __all__ = [  # the names this module had before issue 22 split it (imported from
 ]
 
 
+def episode_row(
+    success: bool, acc: dict[str, list[float]], length: int, ret: float, track: float
+) -> dict[str, float]:
+    """One episode's row of :func:`summarize`: success, the mean tracking errors (mm; ``acc``
+    holds each step's ``eval_<k>_m`` in metres), its length (steps), return and tracking reward
+    a step."""
+    return {
+        "success": float(success),
+        "mpkpe_mm": 1e3 * float(np.mean(acc["mpkpe"])),
+        "torso_pos_error_mm": 1e3 * float(np.mean(acc["torso_pos"])),
+        "ee_pos_error_mm": 1e3 * float(np.mean(acc["ee_pos"])),
+        "episode_length": length,
+        "return": ret,
+        "tracking_reward": track / length,
+    }
+
+
 def run_episodes(
     model,
     venv,
@@ -148,13 +165,7 @@ def run_episodes(
                 {
                     "start_frame": first,
                     "fall_frame": None if success else first + length,
-                    "success": float(success),
-                    "mpkpe_mm": 1e3 * float(np.mean(acc["mpkpe"])),
-                    "torso_pos_error_mm": 1e3 * float(np.mean(acc["torso_pos"])),
-                    "ee_pos_error_mm": 1e3 * float(np.mean(acc["ee_pos"])),
-                    "episode_length": length,
-                    "return": ret,
-                    "tracking_reward": track / length,
+                    **episode_row(success, acc, length, ret, track),
                 }
             )
             acc = {k: [] for k in acc}
@@ -411,16 +422,6 @@ def zero_action_baseline(cfg, *, episodes: int, play: bool, seed: int = 0) -> di
             for k in acc:
                 acc[k].append(info[f"eval_{k}_m"])
             done = terminated or truncated
-        rows.append(
-            {
-                "success": float(truncated),
-                "mpkpe_mm": 1e3 * float(np.mean(acc["mpkpe"])),
-                "torso_pos_error_mm": 1e3 * float(np.mean(acc["torso_pos"])),
-                "ee_pos_error_mm": 1e3 * float(np.mean(acc["ee_pos"])),
-                "episode_length": length,
-                "return": ret,
-                "tracking_reward": track / length,
-            }
-        )
+        rows.append(episode_row(truncated, acc, length, ret, track))
     env.close()
     return {"play": play, **summarize(rows)}

@@ -97,6 +97,15 @@ class AsymmetricMlpExtractor(nn.Module):
         return self.value_net(features)
 
 
+def _with_keys(policy, data: dict) -> dict:
+    """The constructor parameters SB3 saves with a policy: the actor's and critic's observation
+    keys instead of the feature-extractor arguments they replace."""
+    data.update(actor_keys=policy.actor_keys, critic_keys=policy.critic_keys)
+    for k in ("share_features_extractor", "features_extractor_class", "features_extractor_kwargs"):
+        data.pop(k, None)
+    return data
+
+
 class AsymmetricActorCriticPolicy(MultiInputActorCriticPolicy):
     """PPO policy whose actor reads ``actor_keys`` and whose critic reads ``critic_keys`` of a Dict
     observation.
@@ -137,15 +146,7 @@ class AsymmetricActorCriticPolicy(MultiInputActorCriticPolicy):
         )
 
     def _get_constructor_parameters(self) -> dict:
-        data = super()._get_constructor_parameters()
-        data.update(actor_keys=self.actor_keys, critic_keys=self.critic_keys)
-        for k in (
-            "share_features_extractor",
-            "features_extractor_class",
-            "features_extractor_kwargs",
-        ):
-            data.pop(k, None)
-        return data
+        return _with_keys(self, super()._get_constructor_parameters())
 
 
 class _AsymmetricOffPolicyMixin:
@@ -176,15 +177,7 @@ class _AsymmetricOffPolicyMixin:
         return super().make_critic(KeySelectExtractor(self.observation_space, self.critic_keys))
 
     def _get_constructor_parameters(self) -> dict:
-        data = super()._get_constructor_parameters()
-        data.update(actor_keys=self.actor_keys, critic_keys=self.critic_keys)
-        for k in (
-            "share_features_extractor",
-            "features_extractor_class",
-            "features_extractor_kwargs",
-        ):
-            data.pop(k, None)
-        return data
+        return _with_keys(self, super()._get_constructor_parameters())
 
 
 class AsymmetricSACPolicy(_AsymmetricOffPolicyMixin, SACMultiInputPolicy):
