@@ -181,6 +181,11 @@ class ObservationManager:
             if pad is not None:
                 np.add(arr, pad, out=arr)
             out[group] = arr
+        return self._take_groups(out)
+
+    def _take_groups(self, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Fill the groups made of another group's terms (``_obs_take``) into ``out``: a
+        contiguous run is a copy (or its sum with the noise), other runs a ``take``."""
         for group, source, index, pad in self._obs_take:  # a group of another group's terms
             src = out[source]
             if type(index) is slice:  # a contiguous run: a copy, or its sum with the noise
@@ -201,15 +206,7 @@ class ObservationManager:
             draw -= half
         out = dict.fromkeys(self._obs_gather)
         out[self._obs_kernel_group] = self._obs_buffer.copy()
-        for group, source, index, pad in self._obs_take:
-            src = out[source]
-            if type(index) is slice:
-                out[group] = src[index].copy() if pad is None else np.add(src[index], pad)
-            else:
-                arr = out[group] = src.take(index)
-                if pad is not None:
-                    np.add(arr, pad, out=arr)
-        return out
+        return self._take_groups(out)
 
     def _observe_rows(self, rows: dict[str, np.ndarray]) -> bool:
         """:meth:`_observe_kernel` written into ``rows`` (group -> this robot's row of the
