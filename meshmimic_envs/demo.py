@@ -22,6 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
+import meshmimic_envs  # noqa: F401  (registers the envs)
+from meshmimic_envs import assets
+from meshmimic_envs.argtypes import number
+from meshmimic_envs.assets import climb_box_files
+from meshmimic_envs.atomic import atomic_path, write_json_atomic
+from meshmimic_envs.envs.registration import env_id
+from meshmimic_envs.errors import InvalidBundle
+from meshmimic_envs.human import load_climb
+from meshmimic_envs.progress import add_progress_flag, resolve
+
 _BONES = (
     ("pelvis", "spine"),
     ("spine", "head"),
@@ -81,8 +91,6 @@ def picture_climb_and_g1(sequence: int, out_png: Path) -> dict:
     import trimesh
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from meshmimic_envs.assets import climb_box_files
-    from meshmimic_envs.human import load_climb
     from meshmimic_envs.robots import g1
 
     motion = load_climb(sequence)
@@ -190,8 +198,6 @@ def _bar(total: int, desc: str, progress: bool):
 def _write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
     import imageio.v2 as imageio
 
-    from meshmimic_envs.atomic import atomic_path
-
     with atomic_path(path) as tmp:
         imageio.mimsave(tmp, frames, fps=fps, format="FFMPEG", codec="libx264", macro_block_size=8)
 
@@ -223,10 +229,7 @@ def policy_rollout(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import meshmimic_envs  # noqa: F401  (registers the envs)
     from meshmimic_envs.deploy.bundle import load_bundle
-    from meshmimic_envs.envs.registration import env_id
-    from meshmimic_envs.errors import InvalidBundle
 
     bundle = load_bundle(bundle_dir)
     meta = bundle.metadata
@@ -280,7 +283,6 @@ def policy_rollout(
     ax.set_title(f"{env_name}: the {Path(bundle_dir).name} policy, play mode", fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    from meshmimic_envs.atomic import atomic_path
 
     plot = out_dir / f"{scene}_reward.png"
     with atomic_path(plot) as tmp:
@@ -315,9 +317,6 @@ def reference_video(
     (every ``stride``-th frame, one renderer), the motion a policy for it must learn."""
     import gymnasium as gym
 
-    import meshmimic_envs  # noqa: F401  (registers the envs)
-    from meshmimic_envs.envs.registration import env_id
-
     width, height = size
     env = gym.make(env_id(scene), render_mode="rgb_array", play=True, width=width, height=height)
     base = env.unwrapped
@@ -350,7 +349,6 @@ def run(
 ) -> dict:
     """The four stages of the module docstring; writes ``demo.json`` and returns its contents."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from meshmimic_envs import assets
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -402,7 +400,6 @@ def run(
     summary["stages"] = stages
     summary["seconds"] = round(sum(v["wall_s"] for v in stages.values()), 1)
     summary["cpu_seconds"] = round(sum(v["cpu_s"] for v in stages.values()), 1)
-    from meshmimic_envs.atomic import write_json_atomic
 
     write_json_atomic(out / "demo.json", summary)
     _say(f"done in {summary['seconds']} s ({summary['cpu_seconds']} s of CPU): {out}/")
@@ -410,7 +407,6 @@ def run(
 
 
 def _main(args) -> int:
-    from meshmimic_envs.progress import resolve
 
     summary = run(
         Path(args.out),
@@ -427,8 +423,6 @@ def _main(args) -> int:
 
 
 def register(sub) -> None:
-    from meshmimic_envs.argtypes import number
-    from meshmimic_envs.progress import add_progress_flag
 
     p = sub.add_parser(
         "demo",

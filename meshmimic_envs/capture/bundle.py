@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from meshmimic_envs.errors import InvalidCapture, MeshMimicError
+from meshmimic_envs.human import HumanMotion
 
 SCHEMA_VERSION = 1
 
@@ -69,7 +70,6 @@ class CaptureTruth:
     ray_error: np.ndarray  # (T,)
 
     def motion(self):
-        from meshmimic_envs.human import HumanMotion
 
         return HumanMotion.load(self.motion_path)
 

@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 
 from meshmimic_envs.argtypes import SEED, number, out_path, positive_int
+from meshmimic_envs.atomic import atomic_dir, write_text_atomic
+from meshmimic_envs.capture.bundle import save_synthetic_truth
 from meshmimic_envs.errors import InvalidConfig, NameNotFound
+from meshmimic_envs.human.mocap import load_climb
 
 MAX_IMAGE_SIDE = 4096
 """Largest image width or height, pixels."""
@@ -39,10 +42,7 @@ def parse_sequence(text: str) -> int:
 
 
 def _synth(args) -> int:
-    from meshmimic_envs.atomic import atomic_dir, write_text_atomic
-    from meshmimic_envs.capture.bundle import save_synthetic_truth
     from meshmimic_envs.capture.synthetic import CameraCfg, climb_capture
-    from meshmimic_envs.human.mocap import load_climb
 
     sequence, frames = parse_sequence(args.sequence), parse_frames(args.frames)
     out = args.out

@@ -27,6 +27,7 @@ from typing import Literal
 import numpy as np
 from scipy.ndimage import maximum_filter, minimum_filter
 
+from meshmimic_envs.assets import climb_box_files
 from meshmimic_envs.capture.bundle import CaptureBundle
 from meshmimic_envs.capture.proxy import body_capsules, body_surface, outer_surface_mask
 from meshmimic_envs.capture.render import (  # noqa: F401 (re-exported: they lived here)
@@ -38,6 +39,7 @@ from meshmimic_envs.capture.render import (  # noqa: F401 (re-exported: they liv
     look_at,
 )
 from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.human import load_climb
 from meshmimic_envs.human.motion import BODY_PARTS
 
 NoiseLevel = Literal["none", "low", "medium", "high"]
@@ -327,8 +329,6 @@ def climb_capture(
 
     Returns ``(bundle, truth_motion, truth_terrain, truth)`` (see :func:`synthesize_capture`).
     """
-    from meshmimic_envs.assets import climb_box_files
-    from meshmimic_envs.human import load_climb
     from meshmimic_envs.terrain import Terrain
 
     motion = load_climb(index)

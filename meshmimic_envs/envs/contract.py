@@ -21,6 +21,8 @@ default window of ``HISTORY_STEPS`` past and ``FUTURE_STEPS`` future reference f
 
 from __future__ import annotations
 
+from meshmimic_envs.errors import NameNotFound
+
 NUM_JOINTS = 29
 """Actuated joints of the G1 (the action and every per-joint term)."""
 HISTORY_STEPS = 5
@@ -84,7 +86,6 @@ def term_size(
         return (history_steps + 1 + future_steps) * NUM_JOINTS
     if name in FIXED_TERM_SIZES:
         return FIXED_TERM_SIZES[name]
-    from meshmimic_envs.errors import NameNotFound
 
     raise NameNotFound("policy observation term", name, POLICY_TERMS, "the observation contract")
 

@@ -6,6 +6,10 @@ import json
 from pathlib import Path
 
 from meshmimic_envs.atomic import atomic_dir, atomic_path, write_text_atomic
+from meshmimic_envs.capture import CaptureBundle
+from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.progress import progress_default
+from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -16,8 +20,6 @@ def _check_override_types(defaults, overrides: dict) -> None:
     """Each ``--cfg`` value has the kind of its field's default (a finite number for a number, a
     bool for a bool, a string for a string)."""
     import math
-
-    from meshmimic_envs.errors import InvalidConfig
 
     for key, value in overrides.items():
         default = getattr(defaults, key)
@@ -52,10 +54,6 @@ def _check_override_types(defaults, overrides: dict) -> None:
 def _reconstruct(args) -> int:
     import dataclasses
 
-    from meshmimic_envs.capture import CaptureBundle
-    from meshmimic_envs.errors import InvalidConfig
-    from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
-
     try:
         overrides = json.loads(args.cfg) if args.cfg else {}
     except ValueError as exc:
@@ -79,7 +77,6 @@ def _reconstruct(args) -> int:
         # the result replaces --out as a whole: never a folder that is not a reconstruction
         raise InvalidConfig(f"--out {out}: exists and is not a reconstruction; give a new folder")
     bundle = CaptureBundle.load(args.bundle)
-    from meshmimic_envs.progress import progress_default
 
     motion, terrain, report = reconstruct(bundle, cfg, mode=args.mode, progress=progress_default())
     report["config"] = cfg.to_dict()

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points
+from meshmimic_envs.terrain import chamfer_distance
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +121,6 @@ def scene_chamfer(
     solids) and cropped to ``region`` ``(2, 3)`` (where the person moves), so that the compared
     ground areas agree and a fitted ground slab counts as ground.
     """
-    from meshmimic_envs.terrain import chamfer_distance
 
     def sample(ter):
         pts = np.asarray(ter.surface_points(n, rng=seed, ground=True, margin=3.0))

@@ -20,6 +20,12 @@ from pathlib import Path
 from meshmimic_envs.argtypes import nonneg_int, number
 from meshmimic_envs.atomic import write_json_atomic
 from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.human.files import load_motion_file
+from meshmimic_envs.progress import add_progress_flag
+from meshmimic_envs.progress import resolve as resolve_progress
+from meshmimic_envs.retarget import RetargetCfg
+from meshmimic_envs.retarget.augment import retarget_augmented
+from meshmimic_envs.retarget.retarget import retarget_detailed
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -45,7 +51,6 @@ def parse_frames(text: str | None) -> tuple[int, int | None] | None:
 def load_motion(path: str):
     """Every format ``build-scene --motion`` reads: ``.bvh``, 53-joint mocap ``.npy``,
     HumanMotion ``.npz`` (:func:`~meshmimic_envs.human.files.load_motion_file`)."""
-    from meshmimic_envs.human.files import load_motion_file
 
     return load_motion_file(path)
 
@@ -69,10 +74,6 @@ def _check_solver(name: str) -> None:
 
 
 def _run(args) -> int:
-    from meshmimic_envs.progress import resolve as resolve_progress
-    from meshmimic_envs.retarget import RetargetCfg
-    from meshmimic_envs.retarget.augment import retarget_augmented
-    from meshmimic_envs.retarget.retarget import retarget_detailed
 
     if (args.augment_box is None) != (args.augment_height is None):
         raise InvalidConfig("--augment-box and --augment-height go together; give both or neither")
@@ -123,7 +124,6 @@ def _run(args) -> int:
 
 
 def register(sub) -> None:
-    from meshmimic_envs.progress import add_progress_flag
 
     p = sub.add_parser(
         "retarget", help="retarget a human motion onto the G1 on a terrain (interaction mesh + SQP)"

@@ -32,6 +32,7 @@ from meshmimic_envs.atomic import atomic_path, write_text_atomic
 from meshmimic_envs.errors import MeshMimicError
 from meshmimic_envs.train.config import BenchCfg, TrainCfg, cfg_to_dict, train_cfg_from_dict
 from meshmimic_envs.train.curves import read_monitor, smoothed_curve
+from meshmimic_envs.train.train import train, write_json
 
 RAY_INSTALL = "pip install 'ray[default]'"
 
@@ -71,7 +72,6 @@ def final_stats(monitor: dict[str, np.ndarray], fraction: float = 0.1) -> dict[s
 def run_trial(cfg_dict: dict[str, Any]) -> dict[str, Any]:
     """Train one trial (a :class:`TrainCfg` as a dict, so that any backend can ship it); returns its
     row."""
-    from meshmimic_envs.train.train import train
 
     cfg = train_cfg_from_dict(cfg_dict, where="bench trial")
     row: dict[str, Any] = {
@@ -170,7 +170,6 @@ def run_ray(
 def bench(cfg: BenchCfg) -> dict[str, Any]:
     """Run every trial of ``cfg`` on its backend; write ``results.json``, ``results.md`` and the
     curves."""
-    from meshmimic_envs.train.train import write_json
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -11,8 +11,11 @@ import os
 from types import UnionType
 from typing import Any
 
-from meshmimic_envs.argtypes import SEED, nonneg_int, positive_int
-from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.argtypes import SEED, check_name, nonneg_int, positive_int
+from meshmimic_envs.envs.registration import env_id as scene_env_id
+from meshmimic_envs.errors import InvalidConfig, NameNotFound
+from meshmimic_envs.progress import progress_default
+from meshmimic_envs.scenes.scene import CANONICAL_SCENES, scene_folder
 
 
 def _csv(kind=str):
@@ -86,7 +89,6 @@ def _parse_value(text: str) -> Any:
 
 
 def _apply_overrides(cfg, overrides: list[str]):
-    from meshmimic_envs.errors import NameNotFound
 
     for item in overrides:
         if "=" not in item:
@@ -218,9 +220,6 @@ def check_targets(cfg) -> None:
 
     import gymnasium as gym
 
-    from meshmimic_envs.argtypes import check_name
-    from meshmimic_envs.errors import NameNotFound
-
     for module in cfg.imports:
         try:
             importlib.import_module(module)
@@ -234,8 +233,6 @@ def check_targets(cfg) -> None:
             raise NameNotFound("env id", cfg.env_id, choices, "--env-id (gymnasium registry)")
         return
     import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
-    from meshmimic_envs.envs.registration import env_id as scene_env_id
-    from meshmimic_envs.scenes.scene import CANONICAL_SCENES, scene_folder
 
     for scene in cfg.scenes:
         if "/" not in scene and os.sep not in scene:
@@ -248,7 +245,6 @@ def check_targets(cfg) -> None:
 def _progress_bar_default() -> bool:
     """SB3's progress bar on a terminal, off in CI or when piped
     (:func:`meshmimic_envs.progress.progress_default`); it needs ``rich`` (the train extra)."""
-    from meshmimic_envs.progress import progress_default
 
     if not progress_default():
         return False

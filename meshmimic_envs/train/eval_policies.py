@@ -12,9 +12,11 @@ import gymnasium as gym
 import numpy as np
 
 from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.train.config import load_train_cfg, run_env_cfgs
 from meshmimic_envs.train.eval_metrics import TrackingErrorsWrapper
 from meshmimic_envs.train.eval_starts import StartFramesWrapper
 from meshmimic_envs.train.make_env import algo_class, make_single_env
+from meshmimic_envs.train.multiclip import MultiClipEnv
 
 
 def _base_env(venv) -> gym.Env:
@@ -73,7 +75,6 @@ class _PlayEnvFactory:
         envs = [MeshMimicEnv(cfg=c, **extra) for c in self.env_cfgs]
         if len(envs) == 1:
             return StartFramesWrapper(TrackingErrorsWrapper(envs[0]))
-        from meshmimic_envs.train.multiclip import MultiClipEnv
 
         # several clips: an episode's clip is drawn at reset, so start frames stay at 0
         return TrackingErrorsWrapper(MultiClipEnv(envs, names=[c.scene for c in self.env_cfgs]))
@@ -84,8 +85,6 @@ def run_play_env_cfgs(run_dir: str | os.PathLike, scene: str | None = None):
     migrated: :func:`~meshmimic_envs.train.config.run_env_cfgs`); with ``scene``, the first of them
     on that scene. None for a run on a non-MeshMimic env."""
     import json
-
-    from meshmimic_envs.train.config import run_env_cfgs
 
     path = Path(run_dir) / "config.json"
     if not path.is_file():
@@ -114,8 +113,6 @@ def load_policy(
     import dataclasses
 
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from meshmimic_envs.train.config import load_train_cfg
 
     run = Path(run_dir)
     cfg = load_train_cfg(run)

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from meshmimic_envs.atomic import atomic_path, write_json_atomic, write_text_atomic
+from meshmimic_envs.envs.config import TrackingCfg
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.train.eval_metrics import (
     METRICS,
@@ -320,8 +321,6 @@ def evaluate_actor(
     """The evaluation summary (with ``per_episode``) of ``actor`` (anything with SB3's
     ``predict`` on raw observations) in ``MeshMimicEnv(cfg=env_cfg, play=True)``."""
     from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from meshmimic_envs.envs.config import TrackingCfg
 
     if episodes < 1:
         raise InvalidConfig(f"episodes must be >= 1, got {episodes}")

@@ -14,6 +14,9 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
+import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
+from meshmimic_envs.envs.registration import VECTOR_ENTRY_POINT
+from meshmimic_envs.envs.registration import env_id as env_id_for
 from meshmimic_envs.errors import InvalidConfig
 
 
@@ -150,10 +153,6 @@ def batched_multi_scene_env(cfg, extra_kwargs: dict | None = None):
     id's keyword arguments plus ``cfg.env_kwargs``), or None when a scene's id has no vector entry
     point (a custom registration: ``make_vec_env`` then falls back to ``MultiClipEnv`` workers)."""
     import gymnasium as gym
-
-    import meshmimic_envs  # noqa: F401  (registers the MeshMimic ids)
-    from meshmimic_envs.envs.registration import VECTOR_ENTRY_POINT
-    from meshmimic_envs.envs.registration import env_id as env_id_for
 
     kwargs = []
     for scene in cfg.scenes:

@@ -19,11 +19,11 @@ from meshmimic_envs.atomic import write_text_atomic
 from meshmimic_envs.errors import InvalidConfig
 from meshmimic_envs.train.config import PretrainCfg, cfg_to_dict
 from meshmimic_envs.train.evaluate import METRICS, evaluate
+from meshmimic_envs.train.train import train, write_json
 
 
 def pretrain(cfg: PretrainCfg) -> dict[str, Any]:
     """Run the generic tracker and the per-scene fine-tunes of ``cfg``; returns the summary."""
-    from meshmimic_envs.train.train import train, write_json
 
     if not cfg.scenes:
         raise InvalidConfig("PretrainCfg.scenes is empty")

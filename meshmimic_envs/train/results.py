@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from meshmimic_envs.atomic import write_json_atomic
+from meshmimic_envs.envs.registration import env_id as env_id_for
 from meshmimic_envs.errors import MeshMimicError
 
 SCHEMA = "meshmimic-bench-results"
@@ -179,7 +180,6 @@ def row_from_trial(
 ) -> dict[str, Any]:
     """A results row of one trained run (``config.json``, ``monitor.csv``) and its
     :func:`~meshmimic_envs.train.evaluate.evaluate` result (with ``random_starts``)."""
-    from meshmimic_envs.envs.registration import env_id as env_id_for
     from meshmimic_envs.train.bench import final_stats
     from meshmimic_envs.train.config import load_train_cfg
     from meshmimic_envs.train.curves import read_monitor

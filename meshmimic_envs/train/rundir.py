@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from meshmimic_envs.errors import InvalidConfig
-from meshmimic_envs.train.config import TrainCfg
+from meshmimic_envs.train.config import TrainCfg, train_cfg_from_dict
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -90,7 +90,6 @@ def resume_cfg(run_dir: str | os.PathLike) -> tuple[TrainCfg, Path, Path | None,
     Raises:
         InvalidConfig: not a run dir, a run that has finished, or one without a checkpoint.
     """
-    from meshmimic_envs.train.config import train_cfg_from_dict
 
     record = read_run_record(run_dir)
     cfg = train_cfg_from_dict(record["train"], where=str(Path(run_dir) / "config.json"))

@@ -39,7 +39,11 @@ import numpy as np
 from meshmimic_envs.atomic import atomic_dir
 from meshmimic_envs.envs import contract
 from meshmimic_envs.envs.config import apply_state_estimation
+from meshmimic_envs.envs.registration import env_id as make_id
+from meshmimic_envs.envs.registration import parse_env_id
 from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.train.config import cfg_to_dict, env_record, run_env_cfgs
+from meshmimic_envs.train.train import build_model, make_vec_env, save_run
 
 ACTOR_FIRST_LAYER = "mlp_extractor.policy_net.0.weight"
 CRITIC_FIRST_LAYER = "mlp_extractor.value_net.0.weight"
@@ -53,8 +57,6 @@ def no_state_est_env_id(env_id: str) -> str:
     Raises:
         InvalidConfig: the id is no MeshMimic id or already names a ``-NoStateEst`` env.
     """
-    from meshmimic_envs.envs.registration import env_id as make_id
-    from meshmimic_envs.envs.registration import parse_env_id
 
     parsed = parse_env_id(env_id)
     if not parsed.state_estimation:
@@ -177,8 +179,6 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
         raise InvalidConfig(f"{config_path}: algo {train.get('algo')!r}; only 'ppo' runs")
     if train.get("state_estimation") is False:
         raise InvalidConfig(f"{config_path}: already a -NoStateEst run (state_estimation false)")
-    from meshmimic_envs.envs.registration import parse_env_id
-    from meshmimic_envs.train.config import run_env_cfgs
 
     envs = run_env_cfgs(config, where=str(config_path))  # before the train section changes
     if train.get("env_id"):
@@ -270,9 +270,6 @@ def init_from_bundle(bundle: str | os.PathLike, cfg, out: str | os.PathLike) -> 
     import dataclasses
 
     import torch
-
-    from meshmimic_envs.train.config import cfg_to_dict, env_record
-    from meshmimic_envs.train.train import build_model, make_vec_env, save_run
 
     if cfg.algo != "ppo":
         raise InvalidConfig(f"--init-bundle: only PPO runs start from a bundle, not {cfg.algo!r}")

@@ -19,8 +19,8 @@ import time
 import mujoco
 import numpy as np
 
-from meshmimic_envs.view.overlays import CONTACT_RGB, GHOST_OPACITY, GHOST_RGB, HUMAN_RGB
-from meshmimic_envs.view.panel import SPEEDS, TERMINATED_STROKE
+from meshmimic_envs.view.overlays import CONTACT_RGB, GHOST_OPACITY, GHOST_RGB, HUMAN_RGB, Overlays
+from meshmimic_envs.view.panel import SPEEDS, TERMINATED_STROKE, Panel
 from meshmimic_envs.view.playback import Playback
 
 ROBOT_RGBA = (0.25, 0.45, 0.75, 1.0)
@@ -120,8 +120,6 @@ class ViewApp:
         server=None,
         cache: bool = True,
     ):
-        from meshmimic_envs.view.overlays import Overlays
-        from meshmimic_envs.view.panel import Panel
         from meshmimic_envs.view.scene import view_scene
 
         self.playback = pb = playback

@@ -6,11 +6,13 @@ from __future__ import annotations
 import sys
 import time
 
+from meshmimic_envs.errors import InvalidConfig, MeshMimicError
+from meshmimic_envs.scenes import load_scene
+
 T0 = time.perf_counter()  # the command's start, for the "first frame" line
 
 
 def _starts(text: str) -> list[int]:
-    from meshmimic_envs.errors import InvalidConfig
 
     try:
         return [int(s) for s in text.split(",") if s.strip()]
@@ -22,8 +24,6 @@ def _starts(text: str) -> list[int]:
 
 def _require_viewer(modules=("viser", "mjviser")) -> None:
     import importlib.util
-
-    from meshmimic_envs.errors import MeshMimicError
 
     for name in modules:
         if importlib.util.find_spec(name) is None:
@@ -112,7 +112,6 @@ def _view(args) -> int:
 
 
 def _playback(args, starts):
-    from meshmimic_envs.scenes import load_scene
     from meshmimic_envs.view.playback import scene_playback
 
     if args.policy:

@@ -24,6 +24,10 @@ from pathlib import Path
 
 import mujoco
 
+from meshmimic_envs.assets import cache_dir
+from meshmimic_envs.atomic import atomic_path
+from meshmimic_envs.robots.g1 import g1_spec
+
 LITE_BUDGET = 24_000
 """Triangles for the G1's 35 visual meshes together (mjlab's hold 393,270)."""
 LITE_MIN_FACES = 400
@@ -57,9 +61,6 @@ def lite_mesh_folder(spec: mujoco.MjSpec, budget: int = LITE_BUDGET) -> tuple[Pa
     (built when missing) and the source mesh files, in the spec's order."""
     import trimesh
 
-    from meshmimic_envs.assets import cache_dir
-    from meshmimic_envs.atomic import atomic_path
-
     src = Path(spec.modelfiledir) / spec.meshdir
     sources = [src / mesh.file for mesh in spec.meshes]
     out = cache_dir() / "view" / f"g1-lite-{_source_key(sources, budget)}"
@@ -83,7 +84,6 @@ def lite_mesh_folder(spec: mujoco.MjSpec, budget: int = LITE_BUDGET) -> tuple[Pa
 def lite_g1_spec(budget: int = LITE_BUDGET) -> mujoco.MjSpec:
     """The G1 with its visual meshes decimated to :data:`LITE_BUDGET` triangles in all (see the
     module's docstring), read from the cache."""
-    from meshmimic_envs.robots.g1 import g1_spec
 
     spec = g1_spec()
     folder, _ = lite_mesh_folder(spec, budget)

@@ -16,7 +16,9 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.human.motion import BODY_PARTS
 from meshmimic_envs.robots import g1
+from meshmimic_envs.view.lite import lite_g1_spec
 
 HUMAN_BONES: tuple[tuple[str, str], ...] = (
     ("pelvis", "spine"),
@@ -144,7 +146,6 @@ def world_model(scene, *, lite: bool = True) -> mujoco.MjModel:
     """The scene's terrain with one G1, for drawing: no convex collision pieces (the viewer only
     poses the robot) and, with ``lite``, the decimated meshes of :func:`.lite.lite_g1_spec`."""
     from meshmimic_envs.terrain import compose_scene
-    from meshmimic_envs.view.lite import lite_g1_spec
 
     robot = lite_g1_spec() if lite else None
     return compose_scene(scene.terrain, robot_spec=robot).compile()
@@ -266,7 +267,6 @@ def human_track(scene, num_frames: int, fps: float) -> HumanTrack | None:
 
 
 def _part_order() -> tuple[str, ...]:
-    from meshmimic_envs.human.motion import BODY_PARTS
 
     return BODY_PARTS
 

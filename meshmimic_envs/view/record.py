@@ -21,6 +21,9 @@ from typing import Literal
 import numpy as np
 from tqdm import tqdm
 
+from meshmimic_envs.atomic import atomic_path
+from meshmimic_envs.errors import InvalidConfig
+from meshmimic_envs.view.offscreen import OffscreenView
 from meshmimic_envs.view.playback import Playback
 
 RENDERERS = ("mujoco", "browser")
@@ -61,7 +64,6 @@ def offscreen_frames(
     progress: bool = True,
 ):
     """Yield ``(H, W, 3)`` uint8 renders of ``frames`` by MuJoCo's offscreen renderer."""
-    from meshmimic_envs.view.offscreen import OffscreenView
 
     with OffscreenView(playback, width=width, height=height, human_offset=human_offset) as view:
         for i in tqdm(list(frames), desc="record", unit="frame", disable=not progress):
@@ -84,9 +86,6 @@ def record(
     :class:`~meshmimic_envs.view.app.ViewApp` (either). Returns ``{"frames", "seconds",
     "s_per_frame", "via"}``."""
     import imageio.v2 as imageio
-
-    from meshmimic_envs.atomic import atomic_path
-    from meshmimic_envs.errors import InvalidConfig
 
     if via not in RENDERERS:
         raise InvalidConfig(f"--record-via {via!r} is not valid; valid choices: mujoco, browser")

@@ -17,8 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
+import meshmimic_envs  # noqa: F401  (registers the env ids)
+from meshmimic_envs.envs.registration import env_id
 from meshmimic_envs.errors import InvalidConfig
-from meshmimic_envs.view.playback import Playback, check_starts, side_by_side
+from meshmimic_envs.scenes import load_scene
+from meshmimic_envs.view.playback import (
+    Playback,
+    auto_spacing,
+    check_starts,
+    lateral_axis,
+    side_by_side,
+    world_model,
+)
 
 
 def load_policy_source(path: str | Path):
@@ -42,7 +52,6 @@ def load_policy_source(path: str | Path):
 
 
 def policy_env_id(bundle, scene: str | None = None) -> str:
-    from meshmimic_envs.envs.registration import env_id
 
     meta = bundle.metadata
     return env_id(scene or meta.clip_id, state_estimation=meta.state_estimation)
@@ -84,8 +93,6 @@ def rollout_playback(
         ref[k, :m], ref[k, m:] = r["ref"], r["ref"][-1]
         for term, values in r["rewards"].items():
             rewards[term][k, 1 : len(values) + 1] = values  # frame 0 is the start state
-    from meshmimic_envs.scenes import load_scene
-    from meshmimic_envs.view.playback import auto_spacing, lateral_axis, world_model
 
     scene_obj = load_scene(scene or bundle.metadata.clip_id)
     clip = scene_obj.clip  # the reference's contact labels
@@ -118,8 +125,6 @@ def make_rollout_env(bundle, scene: str | None, *, num_envs: int, threads: int |
     """The batched play env of ``bundle`` (``MeshMimicVectorEnv``, autoreset off): the bundle's
     own MDP as exported on its own scene, else ``gymnasium.make_vec`` of the scene's id."""
     from gymnasium.vector import AutoresetMode
-
-    import meshmimic_envs  # noqa: F401  (registers the env ids)
 
     meta = bundle.metadata
     kwargs = dict(play=True, autoreset_mode=AutoresetMode.DISABLED, threads=threads)

@@ -39,6 +39,9 @@ from mjviser.conversions import (
 )
 from mjviser.scene import _MeshGroup
 
+from meshmimic_envs.assets import cache_dir
+from meshmimic_envs.atomic import atomic_path
+
 PAYLOAD_VERSION = 1
 """Bumped when the payload's layout or its conversion changes."""
 DRAWN_GROUPS = 3
@@ -69,7 +72,6 @@ class ScenePayload:
     from_cache: bool = False
 
     def save(self, path: Path) -> None:
-        from meshmimic_envs.atomic import atomic_path
 
         arrays, manifest = {}, {"key": self.key, "bodies": [], "fixed": []}
         for kind in ("bodies", "fixed"):
@@ -113,7 +115,6 @@ def payload_key(model: mujoco.MjModel) -> str:
 
 
 def payload_path(key: str) -> Path:
-    from meshmimic_envs.assets import cache_dir
 
     return cache_dir() / "view" / f"scene-{key}.npz"
 
