@@ -24,6 +24,21 @@ import tempfile
 from pathlib import Path
 
 
+def _point(stage: str, samples: int, scene: str, r: dict) -> dict:
+    """One point of a scene's learning curve from a ``meshmimic eval`` report ``r``."""
+    return {
+        "stage": stage,
+        "samples": samples,
+        "scene": scene,
+        "frame0_length": r["frame0"]["episode_length"],
+        "frame0_success": r["frame0"]["success_rate"],
+        "random_success": r["random_starts"]["success_rate"],
+        "random_length": r["random_starts"]["episode_length"],
+        "tracking_reward": r["tracking_reward"],
+        "clip_sha256": r["clip_sha256"],
+    }
+
+
 def checkpoints(run: Path) -> list[tuple[int, Path, Path | None]]:
     """``(samples, model.zip, vecnormalize.pkl)`` of a run's checkpoints and its final model."""
     out = []
@@ -98,19 +113,7 @@ def main(argv=None) -> int:
     if args.start:
         for scene, r in json.loads(Path(args.start).read_text())["scenes"].items():
             if scene in scenes:
-                points.append(
-                    {
-                        "stage": args.start,
-                        "samples": args.offset,
-                        "scene": scene,
-                        "frame0_length": r["frame0"]["episode_length"],
-                        "frame0_success": r["frame0"]["success_rate"],
-                        "random_success": r["random_starts"]["success_rate"],
-                        "random_length": r["random_starts"]["episode_length"],
-                        "tracking_reward": r["tracking_reward"],
-                        "clip_sha256": r["clip_sha256"],
-                    }
-                )
+                points.append(_point(args.start, args.offset, scene, r))
     if args.replot:
         saved = json.loads(Path(args.json).read_text())
         points, train_curves = points + saved["points"], saved["train"]
@@ -137,17 +140,7 @@ def main(argv=None) -> int:
                         seed=args.seed,
                         out=run / scene,
                     )
-                    point = {
-                        "stage": str(stage),
-                        "samples": samples + offset,
-                        "scene": scene,
-                        "frame0_length": r["frame0"]["episode_length"],
-                        "frame0_success": r["frame0"]["success_rate"],
-                        "random_success": r["random_starts"]["success_rate"],
-                        "random_length": r["random_starts"]["episode_length"],
-                        "tracking_reward": r["tracking_reward"],
-                        "clip_sha256": r["clip_sha256"],
-                    }
+                    point = _point(str(stage), samples + offset, scene, r)
                     points.append(point)
                     print(json.dumps(point), flush=True)
             if cks:
