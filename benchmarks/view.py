@@ -46,24 +46,53 @@ sys.path.insert(0, str(REPO / "tests"))
 
 DRAW_COUNTER = r"""
 (() => {
-  const mm = window.__mm = {frames: [], draws: 0};
+  const now = () => performance.timeOrigin + performance.now();
+  const mm = window.__mm = {frames: [], draws: 0, events: {}, msgs: 0, links: 0, link_ms: 0,
+                            long_ms: 0, long_n: 0};
+  const ev = k => { if (!(k in mm.events)) mm.events[k] = now(); };
+  ev('page: document created');
+  document.addEventListener('DOMContentLoaded', () => ev('page: DOMContentLoaded'));
+  window.addEventListener('load', () => ev('page: load event'));
+  try {
+    new PerformanceObserver(l => { for (const e of l.getEntries()) {
+      mm.long_ms += e.duration; mm.long_n++; } }).observe({type: 'longtask', buffered: true});
+  } catch (e) {}
+  const W = window.Worker;  // viser's websocket lives in a worker: count what it posts
+  window.Worker = class extends W { constructor(...a) { super(...a); ev('page: worker started');
+    this.addEventListener('message', () => { ev('page: first worker message'); mm.msgs++;
+      mm.last_msg = now(); }); } };
   for (const C of [WebGLRenderingContext, WebGL2RenderingContext]) {
     const calls = ['drawElements', 'drawArrays', 'drawElementsInstanced', 'drawArraysInstanced'];
     for (const f of calls) {
       const o = C.prototype[f];
       if (o) C.prototype[f] = function (...a) { mm.draws++; return o.apply(this, a); };
     }
+    const gp = C.prototype.getProgramParameter;  // three.js waits here for each link
+    C.prototype.getProgramParameter = function (...a) {
+      const t = performance.now(); const r = gp.apply(this, a);
+      mm.link_ms += performance.now() - t; return r; };
+    const lp = C.prototype.linkProgram;
+    C.prototype.linkProgram = function (...a) { mm.links++; ev('page: first shader link');
+      return lp.apply(this, a); };
   }
   const raf = window.requestAnimationFrame.bind(window);
   let last = 0;
   window.requestAnimationFrame = cb => raf(t => {
+    const t0 = performance.now();
     cb(t);
-    if (mm.draws > last) mm.frames.push([performance.now(), mm.draws - last]);
+    if (mm.draws > last) {
+      mm.frames.push([performance.timeOrigin + t0, mm.draws - last, performance.now() - t0]);
+      if (mm.draws - last >= 20) ev('page: first frame with >= 20 draw calls');
+    }
     last = mm.draws;
   });
 })()
 """
-"""Counts the page's WebGL draw calls per animation frame in ``window.__mm.frames``."""
+"""Counts the page's WebGL draw calls per animation frame in ``window.__mm.frames`` (``[epoch ms,
+draw calls, ms in the frame's callbacks]``) and notes the time line's page events (epoch ms, the
+clock of the viewer's ``MESHMIMIC_VIEW_TRACE`` lines) in ``window.__mm.events``: the document,
+viser's worker and its first message, the first shader link, the first big frame; also the
+shader links' count and blocking time and the main thread's long tasks."""
 
 
 def _free_port() -> int:
@@ -90,6 +119,18 @@ def _cpu_seconds(root: int) -> float:
     return sum(stats[p][1] for p in tree if p in stats)
 
 
+def _settle(pid: int, timeout: float = 15.0) -> None:
+    """Wait until process ``pid`` and its children use under 5 % of a core (a browser that has
+    finished starting)."""
+    end, last = time.monotonic() + timeout, _cpu_seconds(pid)
+    while time.monotonic() < end:
+        time.sleep(0.5)
+        now = _cpu_seconds(pid)
+        if now - last < 0.025:
+            return
+        last = now
+
+
 def _drawn(image) -> bool:
     from test_view import _drawn as drawn  # the test's pixel check
 
@@ -104,15 +145,17 @@ def _frames(browser) -> list:
 
 
 def wait_drawn(browser, t0: float, timeout: float) -> float:
-    """Seconds from ``t0`` until a screenshot shows the robot and the terrain (NaN: never)."""
+    """Seconds from ``t0`` until a screenshot shows the robot and the terrain (NaN: never); the
+    time is when that screenshot was asked for."""
     seen, last_shot = 0, time.perf_counter()
     while time.perf_counter() - t0 < timeout:
         frames = _frames(browser)
-        big = sum(1 for _, n in frames if n >= 20)
+        big = sum(1 for f in frames if f[1] >= 20)
         if big > seen or time.perf_counter() - last_shot > 3.0:  # a new frame, or now and then
-            seen, last_shot = big, time.perf_counter()
+            seen, asked = big, time.perf_counter()
             if _drawn(browser.screenshot()):
-                return time.perf_counter() - t0
+                return asked - t0
+            last_shot = time.perf_counter()
         time.sleep(0.05)
     return float("nan")
 
@@ -127,54 +170,81 @@ def open_browser(gl: str | None = None, **size):
     return browser
 
 
+def _read_trace(stream, events: dict, lines: list) -> None:
+    """The viewer's ``MESHMIMIC_VIEW_TRACE`` lines (epoch seconds) into ``events``."""
+    for line in stream:
+        lines.append(line)
+        if line.startswith("meshmimic view trace: "):
+            name, stamp = line[len("meshmimic view trace: ") :].rsplit(" ", 1)
+            events.setdefault("viewer: " + name, float(stamp))
+
+
 def first_frame(
     scene: str,
     mode: str,
     baseline: Path | None,
     timeout: float = 240.0,
     baseline_gl: str | None = None,
+    extra: tuple[str, ...] = (),
 ) -> dict:
+    """One start of the viewer to its first frame on screen (see the module); ``events``: the
+    time line (seconds after the command), from the viewer's trace and the page's counters."""
+    import threading
+
     port = _free_port()
     root = baseline if mode.startswith("old") else REPO
-    env = {**os.environ, "PYTHONPATH": str(root)}
+    env = {**os.environ, "PYTHONPATH": str(root), "MESHMIMIC_VIEW_TRACE": "1"}
     gl = baseline_gl if mode.startswith("old") else None
-    cmd = [sys.executable, "-m", "meshmimic_envs.cli", "view", scene, "--paused"]
-    browser = None
-    t0 = time.perf_counter()
+    cmd = [sys.executable, "-m", "meshmimic_envs.cli", "view", scene, "--paused", *extra]
+    browser, trace, lines = None, {}, []
+    if mode.endswith("open browser"):  # already open: started and settled before the command
+        browser = open_browser(gl, width=900, height=600)
+        _settle(browser.proc.pid)
+    browser_cpu0 = _cpu_seconds(browser.proc.pid) if browser is not None else 0.0
+    t0, epoch0 = time.perf_counter(), time.time()
     proc = subprocess.Popen(
         [*cmd, "--port", str(port)],
         env=env,
         cwd=root,
         stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
         text=True,
     )
+    reader = threading.Thread(target=_read_trace, args=(proc.stderr, trace, lines), daemon=True)
+    reader.start()
     try:
-        if mode.endswith("open browser"):
-            browser = open_browser(gl, width=900, height=600)
         url = f"http://127.0.0.1:{port}/"
         for line in proc.stdout:  # the first "serving" line: the page can be loaded
             if "serving" in line:
                 break
         else:
-            raise RuntimeError("the viewer did not start")
+            raise RuntimeError("the viewer did not start: " + "".join(lines[-5:]))
         served = time.perf_counter() - t0
         if browser is None:
             browser = open_browser(gl, width=900, height=600)
         browser.navigate(url)
         shown = wait_drawn(browser, t0, timeout)
         viewer_cpu = _cpu_seconds(proc.pid)
-        browser_cpu = _cpu_seconds(browser.proc.pid)
+        browser_cpu = _cpu_seconds(browser.proc.pid) - browser_cpu0
+        page = json.loads(browser.evaluate("JSON.stringify(window.__mm)") or "{}")
     finally:
         if browser is not None:
             browser.close()
         proc.terminate()
         proc.wait(timeout=30)
+    events = {k: v - epoch0 for k, v in trace.items()}
+    events.update({k: v / 1000.0 - epoch0 for k, v in page.get("events", {}).items()})
+    before = [f for f in page.get("frames", []) if f[0] / 1000.0 - epoch0 <= shown]
+    if before:
+        events["page: last frame drawn before the screenshot"] = before[-1][0] / 1000.0 - epoch0
+    events["screenshot shows robot and terrain"] = shown
     return {
         "served_s": served,
         "first_frame_s": shown,
         "viewer_cpu_s": viewer_cpu,
         "browser_cpu_s": browser_cpu,
+        "events": events,
+        "page": {k: page.get(k) for k in ("msgs", "links", "link_ms", "long_ms", "long_n")},
     }
 
 
@@ -191,6 +261,18 @@ def playback_rate(app, browser, seconds: float = 3.0) -> tuple[float, float]:
     f1, t1, d1 = app.frame, time.perf_counter(), len(_frames(browser))
     app.pause()
     return (f1 - f0) / (t1 - t0), (d1 - d0) / (t1 - t0)
+
+
+def print_timeline(row: dict) -> None:
+    """The time line of one first-frame run, in seconds after the command."""
+    for name, t in sorted(row["events"].items(), key=lambda kv: kv[1]):
+        print(f"  {t:7.2f} s  {name}")
+    p = row["page"]
+    print(
+        f"  page: {p['msgs']} worker messages, {p['links']} shader programs linked "
+        f"({p['link_ms']:.0f} ms waiting), {p['long_n']} long tasks ({p['long_ms']:.0f} ms)",
+        flush=True,
+    )
 
 
 def main() -> int:
@@ -213,6 +295,11 @@ def main() -> int:
     )
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
+    ap.add_argument(
+        "--timeline",
+        action="store_true",
+        help="print each first-frame run's time line (viewer trace and page events)",
+    )
     args = ap.parse_args()
 
     print(f"load: {os.getloadavg()} on {os.cpu_count()} cores", flush=True)
@@ -222,10 +309,11 @@ def main() -> int:
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     for _ in range(0 if args.skip_first_frame else args.rounds):
         for mode in modes:
-            rows[mode].append(
-                first_frame(args.scene, mode, args.baseline, baseline_gl=args.baseline_gl)
-            )
-            print(mode, {k: round(v, 2) for k, v in rows[mode][-1].items()}, flush=True)
+            row = first_frame(args.scene, mode, args.baseline, baseline_gl=args.baseline_gl)
+            rows[mode].append(row)
+            print(mode, {k: round(v, 2) for k, v in row.items() if isinstance(v, float)})
+            if args.timeline:
+                print_timeline(row)
     if rows[modes[0]]:
         print(f"\nfirst frame, {args.scene}, medians of {args.rounds}; load {os.getloadavg()}")
         print("| mode | page served | first frame on screen | CPU viewer | CPU Chromium |")

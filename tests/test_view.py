@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -208,6 +209,131 @@ def test_view_app_reads_its_scene_from_the_cache(cb2, tmp_path, monkeypatch):
             assert len(app.overlays._contacts) == len(cb2.clip.contact_names)
         finally:
             app.close()
+
+
+def _checkbox(app, label: str):
+    handles = app.server.gui._gui_input_handle_from_uuid.values()
+    return next(h for h in handles if getattr(h, "label", None) == label)
+
+
+def test_collision_groups_are_drawn_when_their_checkbox_is_ticked(cb2, tmp_path, monkeypatch):
+    """Geom group 3 (the G1's collision capsules) is not sent at the start; ticking "G3" in the
+    Groups tab converts and sends it, posed like the robot's bodies."""
+    pytest.importorskip("mjviser")
+    from meshmimic_envs.view.app import ViewApp
+
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    pb = scene_playback(cb2)
+    app = ViewApp(pb, port=0, playing=False)
+    try:
+        app.add_deferred()  # the Groups tab
+        assert not [mg for mg in app.scene._mesh_groups if mg.group_id == 3]
+        _checkbox(app, "G3").value = True
+        late = [mg for mg in app.scene._mesh_groups if mg.group_id == 3]
+        capsules = int((pb.model.geom_group == 3).sum())
+        assert capsules > 20 and late, "no collision geoms drawn after ticking G3"
+        assert all(mg.handle.visible for mg in late)
+        assert (
+            sum(len(mg.body_ids) for mg in late)
+            >= len({int(b) for b in pb.model.geom_bodyid[pb.model.geom_group == 3]}) - 1
+        )  # identical bodies may share a batched mesh
+        pelvis = next(mg for mg in late if 1 in mg.body_ids)
+        # placed at the shown frame's pelvis (mjviser's tracking offset applied to both)
+        robot = next(mg for mg in app.scene._mesh_groups if mg.group_id == 2 and 1 in mg.body_ids)
+        k, j = list(pelvis.body_ids).index(1), list(robot.body_ids).index(1)
+        np.testing.assert_allclose(
+            pelvis.handle.batched_positions[k], robot.handle.batched_positions[j], atol=1e-6
+        )
+        _checkbox(app, "G3").value = False
+        assert not any(mg.handle.visible for mg in late)
+    finally:
+        app.close()
+
+
+def test_joint_limits_without_compiling_equal_the_compiled_model():
+    from meshmimic_envs.robots import g1
+
+    np.testing.assert_array_equal(g1.joint_limits(), g1.joint_limits(g1.g1_model(actuators=False)))
+
+
+# -- the first frame from the cache, before the world is built -------------------------------
+
+
+def test_first_frame_is_recorded_shown_and_taken_over(cb2, tmp_path, monkeypatch):
+    """A built view records its first frame; a later start shows it with viser alone (the same
+    nodes at the same poses) and the full view takes those handles over instead of sending the
+    geometry again; a first frame naming another payload is removed, not taken over."""
+    pytest.importorskip("mjviser")
+    from meshmimic_envs.view.app import ViewApp, start_server
+    from meshmimic_envs.view.first import first_key, first_path, load_first, show
+
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    key = first_key(cb2.folder, [0, 100], None)
+    assert key != first_key(cb2.folder, [0], None) != first_key(cb2.folder, [0], 2.0)
+    assert load_first(key) is None
+    app = ViewApp(scene_playback(cb2, starts=[0, 100]), port=0, playing=False, first_key=key)
+    try:
+        full = {mg.handle.name: mg.handle for mg in app.scene._mesh_groups}
+        full_fixed = {h.name for h in app.scene._fixed_geom_handles.values()}
+    finally:
+        app.close()
+    assert first_path(key).is_file()
+    first = load_first(key)
+    assert set(first.batched) == set(full) and set(full_fixed) <= set(first.fixed)
+    assert len(first.copies) == 1 and first.copy_mesh is not None  # robot 1's terrain copy
+    name = next(iter(full))
+    np.testing.assert_allclose(first.batched[name][0], full[name].batched_positions)
+
+    for stale in (False, True):
+        server = start_server(port=0)
+        shown = show(server, load_first(key))
+        if stale:  # as if the world's payload had changed since the first frame was recorded
+            shown.first.payload_key = "0" * 24
+        assert set(first.batched) <= set(shown.handles)
+        app = ViewApp(scene_playback(cb2, starts=[0, 100]), server=server, shown=shown)
+        try:
+            adopted = [
+                mg.handle is shown.handles.get(mg.handle.name) for mg in app.scene._mesh_groups
+            ]
+            assert all(adopted) if not stale else not any(adopted)
+            assert app.panel is shown.panel and shown.attached
+            app.set_frame(120)  # the panel answers the app
+            assert app.panel._timeline.value == 120
+        finally:
+            app.close()
+
+
+def test_first_frame_needs_no_world_libraries(cb2, tmp_path):
+    """The cached first frame goes out before trimesh, scipy, mjviser, torch or a MuJoCo compile
+    are loaded (the seconds of the world's build come after it)."""
+    pytest.importorskip("mjviser")
+    from meshmimic_envs.view.app import ViewApp
+    from meshmimic_envs.view.first import first_key
+
+    pb = scene_playback(cb2)  # the decimated meshes from the usual cache
+    os.environ["MESHMIMIC_CACHE"] = str(tmp_path)
+    try:
+        ViewApp(pb, port=0, playing=False, first_key=first_key(cb2.folder, [0], None)).close()
+    finally:
+        del os.environ["MESHMIMIC_CACHE"]
+    probe = """
+import sys
+from meshmimic_envs.view.app import start_server
+from meshmimic_envs.view.first import first_key, load_first, show
+from meshmimic_envs.scenes.scene import scene_folder
+server = start_server(port=0)
+first = load_first(first_key(scene_folder("CB2"), [0], None))
+assert first is not None, "no cached first frame"
+show(server, first)
+server.stop()
+heavy = sorted({m.split(".")[0] for m in sys.modules} & {"trimesh", "scipy", "mjviser", "torch"})
+print("HEAVY", heavy)
+"""
+    env = {**os.environ, "MESHMIMIC_CACHE": str(tmp_path), "PYTHONPATH": str(REPO)}
+    out = subprocess.run(
+        [sys.executable, "-c", probe], env=env, check=True, capture_output=True, text=True
+    ).stdout
+    assert "HEAVY []" in out, out
 
 
 # -- the browser view ------------------------------------------------------------------------

@@ -275,8 +275,13 @@ def default_qpos(model: mujoco.MjModel | None = None) -> np.ndarray:
 
 
 def joint_limits(model: mujoco.MjModel | None = None) -> np.ndarray:
-    """Joint position limits (29, 2) in rad, from the MJCF, in :data:`JOINT_NAMES` order."""
-    model = model or g1_model(actuators=False)
+    """Joint position limits (29, 2) in rad, from the MJCF, in :data:`JOINT_NAMES` order.
+    Without ``model`` they are read from the parsed MJCF: compiling the G1 (its meshes) for
+    them would cost about 0.7 s of CPU, e.g. in every clip's validation."""
+    if model is None:
+        spec = g1_spec(actuators=False)
+        scale = np.pi / 180.0 if spec.compiler.degree else 1.0
+        return np.array([spec.joint(j).range for j in JOINT_NAMES]) * scale
     return np.array([model.joint(j).range for j in JOINT_NAMES])
 
 

@@ -19,8 +19,9 @@ import time
 import mujoco
 import numpy as np
 
+from meshmimic_envs.view import trace
 from meshmimic_envs.view.overlays import CONTACT_RGB, GHOST_OPACITY, GHOST_RGB, HUMAN_RGB, Overlays
-from meshmimic_envs.view.panel import SPEEDS, TERMINATED_STROKE, Panel
+from meshmimic_envs.view.panel import SPEEDS, TERMINATED_STROKE, Panel, status_line
 from meshmimic_envs.view.playback import Playback
 
 ROBOT_RGBA = (0.25, 0.45, 0.75, 1.0)
@@ -66,6 +67,7 @@ def start_server(host: str = "127.0.0.1", port: int = 8080):
     viser's client while the world is built (:class:`ViewApp` ``server=``)."""
     import viser
 
+    trace("viser imported")
     server = viser.ViserServer(host=host, port=port, verbose=False)
     server.gui.configure_theme(control_width="medium", show_share_button=False)
     return server
@@ -102,6 +104,8 @@ class ViewApp:
     frames a second of wall time (so 1x plays at the clip's rate); :meth:`set_frame` scrubs.
     The same calls the GUI makes are public, so tests and scripts drive the view without a mouse.
     ``cache=False`` converts the scene's geometry again instead of reading it from the cache.
+    ``shown``: a first frame already on the page (:func:`.first.show`), whose handles and panel
+    are taken over; ``first_key``: record this view's first frame under that key.
     """
 
     def __init__(
@@ -119,8 +123,10 @@ class ViewApp:
         environment_map: bool = False,
         server=None,
         cache: bool = True,
+        shown=None,
+        first_key: str | None = None,
     ):
-        from meshmimic_envs.view.scene import view_scene
+        from meshmimic_envs.view.scene import ViewScene, scene_payload
 
         self.playback = pb = playback
         self._lock = threading.RLock()
@@ -129,13 +135,25 @@ class ViewApp:
         # a server started before the world was built (start_server) has the page loading
         # in the browser meanwhile; the scene's messages reach it as they are queued
         self.server = server if server is not None else start_server(host, port)
+        payload = scene_payload(pb.model, cache=cache)
+        adopt = {}
+        if shown is not None:  # a cached first frame on the page (.first): take it over
+            if shown.first.payload_key == payload.key and shown.first.num_frames == pb.num_frames:
+                adopt = shown.handles
+            else:  # not this world's: the full view sends its own
+                for name, handle in shown.handles.items():
+                    if not name.startswith("/fixed_bodies/"):  # removed with their frame
+                        handle.remove()
         scene_api = self.server.scene
         if not environment_map:  # mjviser's constructor asks for an HDRI: skip it
             scene_api.configure_environment_map = lambda *a, **k: None
         try:
-            self.scene = view_scene(self.server, pb.model, pb.num_robots, cache=cache)
+            self.scene = ViewScene(
+                self.server, pb.model, pb.num_robots, payload=payload, adopt=adopt
+            )
         finally:
             scene_api.__dict__.pop("configure_environment_map", None)
+        trace("mjviser scene queued")
         if not environment_map:
             # no image-based lighting: a software WebGL skips its prefiltering pass
             scene_api.configure_environment_map(None)
@@ -153,10 +171,28 @@ class ViewApp:
         )
         self.overlays.human_offset = np.asarray(human_offset, dtype=float)
         camera = overview_camera(self._xpos, pb.offsets, self._root)
-        self.panel = Panel(self, camera if pb.num_robots > 1 else None)
+        if shown is not None:
+            self.panel = shown.panel
+        else:
+            self.panel = Panel(
+                self.server,
+                title=pb.title,
+                status=status_line(pb, self._frame),
+                num_frames=pb.num_frames,
+                frame=self._frame,
+                playing=playing,
+                loop=loop,
+            )
+        self.panel.attach(self, camera if pb.num_robots > 1 else None)
+        if shown is not None:
+            shown.attached = True
         self._deferred = threading.Event()
         self._watch_first_client()
         self.render()
+        if first_key is not None:  # what the next start of this view shows first (.first)
+            from meshmimic_envs.view.first import save_first
+
+            save_first(self, first_key)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="view-timeline", daemon=True)
         self._thread.start()
@@ -218,12 +254,14 @@ class ViewApp:
                 self.overlays.add_labels()
                 self.panel.add_deferred()
             self.render()
+        trace("deferred sent")
 
     def show_human(self) -> None:
         """Draw the human stick figure (call once ``playback.human`` is filled)."""
         with self._lock:
             self.overlays.add_human(self._frame)
             self.render()
+        trace("human drawn")
 
     def close(self) -> None:
         self._stop.set()
@@ -250,16 +288,24 @@ class ViewApp:
         """Defer the rest until a browser reports its camera (it has the scene) or
         :data:`DEFER_S` after it connected."""
 
-        @self.server.on_client_connect
-        def _(client) -> None:
+        def watch(client) -> None:
             if self._deferred.is_set():
                 return
 
             @client.camera.on_update
             def _(_) -> None:
+                trace("camera reported")
                 threading.Thread(target=self.add_deferred, daemon=True).start()
 
             threading.Timer(DEFER_S, self.add_deferred).start()
+
+        @self.server.on_client_connect
+        def _(client) -> None:
+            trace("client connected")
+            watch(client)
+
+        for client in self.server.get_clients().values():  # connected to a first frame
+            watch(client)
 
     # -- timeline thread ----------------------------------------------------------------------
 

@@ -8,8 +8,10 @@ import time
 
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
 from meshmimic_envs.scenes import load_scene
+from meshmimic_envs.view import trace
 
 T0 = time.perf_counter()  # the command's start, for the "first frame" line
+trace("cli imported")
 
 
 def _starts(text: str) -> list[int]:
@@ -51,17 +53,21 @@ def _view(args) -> int:
         from meshmimic_envs.view.app import start_server
 
         server = start_server(args.host, args.port)
+        trace("server listening")
         url = f"http://{server.get_host()}:{server.get_port()}/"
         if not args.record:
             print(
                 f"meshmimic view: serving {url} ({_since_start()}); building the scene", flush=True
             )
+    shown = key = None
     try:
+        if server is not None and not args.policy and not args.record:
+            shown, key = _first_frame(args, server, starts)
         playback, scene = _playback(args, starts)
+        trace("playback built")
         if offscreen:
             return _record_offscreen(args, playback, scene)
         from meshmimic_envs.view.app import ViewApp
-        from meshmimic_envs.view.playback import load_human_async
 
         app = ViewApp(
             playback,
@@ -69,15 +75,16 @@ def _view(args) -> int:
             playing=not args.paused and not args.record,
             speed=args.speed,
             human_offset=tuple(args.human_offset),
+            shown=shown,
+            first_key=key if shown is None else None,
         )
     except BaseException:
         if server is not None:
             server.stop()
         raise
+    trace("scene sent")
     if not args.no_human:
-        load_human_async(playback, scene, on_ready=app.show_human).join(
-            None if args.record else 0.0
-        )
+        _human(args, playback, scene, app, key)
     if args.record:
         from meshmimic_envs.view.record import record
 
@@ -111,6 +118,46 @@ def _view(args) -> int:
     return 0
 
 
+def _first_frame(args, server, starts):
+    """``(shown, key)``: the scene view's cached first frame sent to the page (None when there
+    is none yet) and its cache key (None for a scene that does not load: the build says why)."""
+    from meshmimic_envs.scenes.scene import scene_folder
+    from meshmimic_envs.view.first import first_key, load_first, show
+
+    try:
+        key = first_key(scene_folder(args.scene), starts, args.spacing)
+    except MeshMimicError:
+        return None, None
+    first = load_first(key)
+    if first is None:
+        return None, key
+    shown = show(server, first, playing=not args.paused)
+    trace("first frame sent")
+    shown.wait()  # the page draws it before the world is built on the same cores
+    return shown, key
+
+
+def _human(args, playback, scene, app, key: str | None) -> None:
+    """The human stick figure: from the cache beside the first frame's (:mod:`.first`), else
+    sourced in the background (importing the scene recipes' sources loads torch: seconds) and
+    cached for the next start."""
+    from meshmimic_envs.view.first import load_human, save_human
+    from meshmimic_envs.view.playback import load_human_async
+
+    cached = load_human(key) if key is not None else None
+    if cached is not None:
+        playback.human = cached
+        app.show_human()
+        return
+
+    def ready() -> None:
+        app.show_human()
+        if key is not None:
+            save_human(key, playback.human)
+
+    load_human_async(playback, scene, on_ready=ready).join(None if args.record else 0.0)
+
+
 def _playback(args, starts):
     from meshmimic_envs.view.playback import scene_playback
 
@@ -124,6 +171,7 @@ def _playback(args, starts):
         )
     else:
         scene = load_scene(args.scene)
+        trace("scene loaded")
         playback = scene_playback(scene, starts=starts, spacing=args.spacing)
     return playback, scene
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from importlib.metadata import version
 from pathlib import Path
 
 import mujoco
@@ -45,10 +46,8 @@ def lite_faces(faces: dict[str, int], budget: int = LITE_BUDGET) -> dict[str, in
 
 
 def _source_key(files: list[Path], budget: int) -> str:
-    import fast_simplification
-
-    h = hashlib.sha256()
-    params = [LITE_VERSION, budget, LITE_MIN_FACES, fast_simplification.__version__]
+    h = hashlib.sha256()  # the decimator's version from its metadata: importing it takes 0.15 s
+    params = [LITE_VERSION, budget, LITE_MIN_FACES, version("fast-simplification")]
     h.update(json.dumps(params).encode())
     for path in files:
         h.update(path.name.encode())
@@ -56,17 +55,26 @@ def _source_key(files: list[Path], budget: int) -> str:
     return h.hexdigest()[:16]
 
 
+def _sources(spec: mujoco.MjSpec) -> list[Path]:
+    src = Path(spec.modelfiledir) / spec.meshdir
+    return [src / mesh.file for mesh in spec.meshes]
+
+
+def lite_key(spec: mujoco.MjSpec, budget: int = LITE_BUDGET) -> str:
+    """The key of the G1 ``spec``'s decimated meshes for ``budget`` (see the module)."""
+    return _source_key(_sources(spec), budget)
+
+
 def lite_mesh_folder(spec: mujoco.MjSpec, budget: int = LITE_BUDGET) -> tuple[Path, list[Path]]:
     """``(folder, sources)``: where the decimated meshes of the G1 ``spec`` for ``budget`` live
     (built when missing) and the source mesh files, in the spec's order."""
-    import trimesh
-
-    src = Path(spec.modelfiledir) / spec.meshdir
-    sources = [src / mesh.file for mesh in spec.meshes]
+    sources = _sources(spec)
     out = cache_dir() / "view" / f"g1-lite-{_source_key(sources, budget)}"
     done = out / "faces.json"
     if done.is_file():
         return out, sources
+    import trimesh  # only to decimate (1 s of imports)
+
     meshes = {p.stem: trimesh.load(p, force="mesh") for p in sources}
     targets = lite_faces({k: len(m.faces) for k, m in meshes.items()}, budget)
     kept = {}

@@ -31,6 +31,9 @@ class Overlays:
         self.server, self.playback, self._xpos, self._root = server, playback, xpos, root
         self.human_offset = np.zeros(3)
         self._ghost = self._add_ghost(bodies) if playback.ghost_qpos is not None else None
+        self.copies: dict[str, np.ndarray] = {}
+        """The terrain copies' names and positions (with :attr:`copy_mesh`, see :mod:`.first`)."""
+        self.copy_mesh = None
         self._add_terrain_copies(terrain_rgb)
         self._human = None
         self._contacts: dict[tuple[int, int], object] = {}
@@ -125,13 +128,14 @@ class Overlays:
         mesh = trimesh.load(folder / "terrain.obj", force="mesh")
         if len(mesh.faces) == 0:
             return
+        vertices = np.asarray(mesh.vertices, np.float32)
+        faces = np.asarray(mesh.faces, np.int32)
+        self.copy_mesh = (vertices, faces, tuple(int(c) for c in rgb))
         for k in range(1, pb.num_robots):
+            name = f"/fixed_bodies/terrain_copy_{k}"
+            self.copies[name] = np.asarray(pb.offsets[k], float)
             self.server.scene.add_mesh_simple(
-                f"/fixed_bodies/terrain_copy_{k}",
-                mesh.vertices,
-                mesh.faces,
-                color=rgb,
-                position=pb.offsets[k],
+                name, vertices, faces, color=rgb, position=pb.offsets[k]
             )
 
     # -- labels -------------------------------------------------------------------------------

@@ -17,6 +17,8 @@ import numpy as np
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 TERMINATED_STROKE = "#d62728"
 """The reward plots' termination point (red)."""
+CAMERA_DISTANCE, CAMERA_AZIMUTH, CAMERA_ELEVATION = 4.0, 120.0, 18.0
+"""mjviser's camera for one robot (m, degrees): tracking the robot from behind its left."""
 PANEL_HZ = 8.0
 """The most times a second the slider and status line follow a playing timeline."""
 PALETTE = (
@@ -34,59 +36,86 @@ PALETTE = (
 
 
 class Panel:
-    """The GUI of a :class:`~meshmimic_envs.view.app.ViewApp` (``app``): it calls the app's
-    ``set_frame``, ``play``, ``pause`` and sets its ``speed`` and ``loop``. ``camera``:
-    ``(position, look_at)`` of every new client's camera instead of mjviser's."""
+    """The GUI of a :class:`~meshmimic_envs.view.app.ViewApp`: its timeline widgets are made
+    first (``server``, with the title, the status line and the timeline's first state: before
+    the world is built, see :mod:`.first`), then :meth:`attach` binds them to the app (they call
+    its ``set_frame``, ``play``, ``pause`` and set its ``speed`` and ``loop``; clicks before that
+    are ignored) and adds mjviser's camera controls."""
 
-    def __init__(self, app, camera: tuple[np.ndarray, np.ndarray] | None = None):
-        self.app = app
-        pb, gui = app.playback, app.server.gui
+    def __init__(
+        self,
+        server,
+        *,
+        title: str,
+        status: str,
+        num_frames: int,
+        frame: int = 0,
+        playing: bool = True,
+        loop: bool = True,
+    ):
+        self.app = None
+        self.server, gui = server, server.gui
         self._setting_timeline = False
         self._last_sent = -np.inf
-        gui.add_markdown(f"**{pb.title}**")
-        self._time_label = gui.add_html(self.status(app.frame))
+        gui.add_markdown(f"**{title}**")
+        self._time_label = gui.add_html(status)
         self._timeline = gui.add_slider(
-            "Frame", min=0, max=max(pb.num_frames - 1, 1), step=1, initial_value=app.frame
+            "Frame", min=0, max=max(num_frames - 1, 1), step=1, initial_value=frame
         )
-        self._play_button = gui.add_button("Pause" if app.playing else "Play")
+        self._play_button = gui.add_button("Pause" if playing else "Play")
         speed = gui.add_button_group("Speed", options=SPEEDS)
-        loop = gui.add_checkbox("Loop", initial_value=app.loop)
+        loop_box = gui.add_checkbox("Loop", initial_value=loop)
 
         @self._timeline.on_update
         def _(_) -> None:
-            if not self._setting_timeline:
-                app.set_frame(int(self._timeline.value))
+            if self.app is not None and not self._setting_timeline:
+                self.app.set_frame(int(self._timeline.value))
 
         @self._play_button.on_click
         def _(_) -> None:
-            app.pause() if app.playing else app.play()
+            if self.app is not None:
+                self.app.pause() if self.app.playing else self.app.play()
 
         @speed.on_click
         def _(event) -> None:
-            app.speed = float(event.target.value.rstrip("x"))
+            if self.app is not None:
+                self.app.speed = float(event.target.value.rstrip("x"))
 
-        @loop.on_update
+        @loop_box.on_update
         def _(_) -> None:
-            app.loop = bool(loop.value)
+            if self.app is not None:
+                self.app.loop = bool(loop_box.value)
 
-        if pb.num_robots > 1:  # a camera on all the robots, not one tracked robot
+        self._tabs = gui.add_tab_group()
+        self._scene_tab = self._tabs.add_tab("Scene")
+
+    def attach(self, app, camera: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Bind the widgets to ``app`` and add mjviser's camera controls; ``camera``:
+        ``(position, look_at)`` of every new client's camera instead of mjviser's."""
+        if app.playback.num_robots > 1:  # a camera on all the robots, not one tracked robot
             app.scene.camera_tracking_enabled = False
-        self._tabs = app.server.gui.add_tab_group()
         callbacks = app.server._client_connect_cb  # viser keeps no public way to chain them
         before = len(callbacks)
-        with self._tabs.add_tab("Scene"):
-            app.scene.create_scene_gui(camera_distance=4.0, camera_elevation=18.0)
+        with self._scene_tab:
+            app.scene.create_scene_gui(
+                camera_distance=CAMERA_DISTANCE,
+                camera_azimuth=CAMERA_AZIMUTH,
+                camera_elevation=CAMERA_ELEVATION,
+            )
+        self.camera = camera if camera is not None else mjviser_camera(app.scene)
+        """``(position, look_at)`` of a new client's camera."""
         if camera is not None and len(callbacks) == before + 1:
             # mjviser's handler sets the camera of each new client; viser runs connect
             # handlers on a thread pool in no fixed order, so ours runs in the same call, after
-            mjviser_camera = callbacks.pop()
+            mjviser_handler = callbacks.pop()
             position, look_at = camera
 
             def cameras(client) -> None:
-                mjviser_camera(client)
+                mjviser_handler(client)
                 client.camera.position, client.camera.look_at = position, look_at
 
             app.server.on_client_connect(cameras)
+        self.app = app
 
     def add_deferred(self) -> None:
         """What the first frame does not need: the reward plots and mjviser's visualization
@@ -117,24 +146,7 @@ class Panel:
         self._play_button.label = "Pause" if self.app.playing else "Play"
 
     def status(self, i: int) -> str:
-        pb = self.app.playback
-        held = (
-            [pb.contact_names[c] for c in np.flatnonzero(pb.contact_state(i)[0])]
-            if pb.contacts is not None
-            else []
-        )
-        parts = [
-            f"{i / pb.fps:.2f} s / {(pb.num_frames - 1) / pb.fps:.2f} s",
-            f"frame {i}/{pb.num_frames - 1}",
-            f"clip frame {pb.ref_frame[0, i]}",
-        ]
-        if held:
-            parts.append("contacts: " + ", ".join(held))
-        for k in range(pb.num_robots):
-            end = pb.terminal_frame(k)
-            if end is not None and i >= end:
-                parts.append(f"robot {k} terminated ({pb.terminated[k]})")
-        return f'<span style="font-size:0.85em">{" | ".join(parts)}</span>'
+        return status_line(self.app.playback, i)
 
     def _reward_plot(self, k: int) -> None:
         """Robot ``k``'s reward terms against time up to its last frame, with a red point at the
@@ -180,3 +192,35 @@ class Panel:
             scales={"x": viser.uplot.Scale(time=False)},  # seconds, not dates
             aspect=1.6,
         )
+
+
+def status_line(pb, i: int) -> str:
+    """The status line at frame ``i`` of the playback ``pb`` (time, frame, clip frame, the
+    contacts that hold, the robots that terminated), as HTML."""
+    held = (
+        [pb.contact_names[c] for c in np.flatnonzero(pb.contact_state(i)[0])]
+        if pb.contacts is not None
+        else []
+    )
+    parts = [
+        f"{i / pb.fps:.2f} s / {(pb.num_frames - 1) / pb.fps:.2f} s",
+        f"frame {i}/{pb.num_frames - 1}",
+        f"clip frame {pb.ref_frame[0, i]}",
+    ]
+    if held:
+        parts.append("contacts: " + ", ".join(held))
+    for k in range(pb.num_robots):
+        end = pb.terminal_frame(k)
+        if end is not None and i >= end:
+            parts.append(f"robot {k} terminated ({pb.terminated[k]})")
+    return f'<span style="font-size:0.85em">{" | ".join(parts)}</span>'
+
+
+def mjviser_camera(scene) -> tuple[np.ndarray, np.ndarray]:
+    """``(position, look_at)`` where mjviser's ``create_scene_gui`` puts a new client's camera
+    (its formula, for :data:`CAMERA_DISTANCE` and the angles)."""
+    az, el = np.deg2rad(CAMERA_AZIMUTH), np.deg2rad(CAMERA_ELEVATION)
+    direction = np.array([-np.cos(el) * np.cos(az), -np.cos(el) * np.sin(az), np.sin(el)])
+    tracking = scene.camera_tracking_enabled
+    look_at = np.zeros(3) if tracking else scene.mj_model.stat.center.copy()
+    return direction * CAMERA_DISTANCE, look_at

@@ -20,12 +20,7 @@ orientations), and changes what is sent at the start:
 
 from __future__ import annotations
 
-import hashlib
 import io
-import json
-from dataclasses import dataclass, field
-from importlib.metadata import version
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -39,84 +34,28 @@ from mjviser.conversions import (
 )
 from mjviser.scene import _MeshGroup
 
-from meshmimic_envs.assets import cache_dir
-from meshmimic_envs.atomic import atomic_path
+from meshmimic_envs.view.payload import (
+    DRAWN_GROUPS,
+    PAYLOAD_VERSION,
+    MeshGroup,
+    ScenePayload,
+    add_floor_grid,
+    payload_key,
+    payload_path,
+)
 
-PAYLOAD_VERSION = 1
-"""Bumped when the payload's layout or its conversion changes."""
-DRAWN_GROUPS = 3
-"""Geom groups 0-2 are drawn (mjviser's default visible groups); 3-5 are not sent."""
-
-
-@dataclass(kw_only=True, eq=False)
-class MeshGroup:
-    """One batched (moving) or fixed mesh: ``glb`` bytes in body space, its vertices and faces
-    (for the ghost, drawn from the same geometry)."""
-
-    name: str
-    body_ids: list[int]
-    group_id: int
-    mocap: bool = False
-    glb: bytes = b""
-    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
-    faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int32))
-
-
-@dataclass(kw_only=True, eq=False)
-class ScenePayload:
-    """What the viewer sends of a model's geometry: batched body groups and fixed groups."""
-
-    key: str
-    bodies: list[MeshGroup]
-    fixed: list[MeshGroup]
-    from_cache: bool = False
-
-    def save(self, path: Path) -> None:
-
-        arrays, manifest = {}, {"key": self.key, "bodies": [], "fixed": []}
-        for kind in ("bodies", "fixed"):
-            for j, g in enumerate(getattr(self, kind)):
-                tag = f"{kind}_{j}"
-                arrays[f"{tag}_glb"] = np.frombuffer(g.glb, dtype=np.uint8)
-                arrays[f"{tag}_v"] = g.vertices.astype(np.float32)
-                arrays[f"{tag}_f"] = g.faces.astype(np.int32)
-                entry = {"name": g.name, "body_ids": g.body_ids, "group_id": g.group_id}
-                manifest[kind].append({**entry, "mocap": g.mocap})
-        arrays["manifest"] = np.frombuffer(json.dumps(manifest).encode(), dtype=np.uint8)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-
-    @classmethod
-    def load(cls, path: Path) -> ScenePayload:
-        with np.load(path, allow_pickle=False) as z:
-            manifest = json.loads(z["manifest"].tobytes())
-            groups = {}
-            for kind in ("bodies", "fixed"):
-                groups[kind] = [
-                    MeshGroup(
-                        **entry,
-                        glb=z[f"{kind}_{j}_glb"].tobytes(),
-                        vertices=z[f"{kind}_{j}_v"],
-                        faces=z[f"{kind}_{j}_f"],
-                    )
-                    for j, entry in enumerate(manifest[kind])
-                ]
-        return cls(key=manifest["key"], from_cache=True, **groups)
-
-
-def payload_key(model: mujoco.MjModel) -> str:
-    """sha256 of the compiled model (``mj_saveModel``'s bytes) and the converters' versions."""
-    buf = np.empty(mujoco.mj_sizeModel(model), dtype=np.uint8)
-    mujoco.mj_saveModel(model, None, buf)
-    h = hashlib.sha256(buf.tobytes())
-    versions = [PAYLOAD_VERSION, *(version(p) for p in ("mjviser", "viser", "trimesh"))]
-    h.update(json.dumps(versions).encode())
-    return h.hexdigest()[:24]
-
-
-def payload_path(key: str) -> Path:
-
-    return cache_dir() / "view" / f"scene-{key}.npz"
+__all__ = [
+    "DRAWN_GROUPS",
+    "PAYLOAD_VERSION",
+    "MeshGroup",
+    "ScenePayload",
+    "ViewScene",
+    "build_payload",
+    "payload_key",
+    "payload_path",
+    "scene_payload",
+    "view_scene",
+]
 
 
 def scene_payload(model: mujoco.MjModel, *, cache: bool = True) -> ScenePayload:
@@ -141,13 +80,16 @@ def _glb(mesh) -> bytes:
         return buf.getvalue()
 
 
-def build_payload(model: mujoco.MjModel, key: str = "") -> ScenePayload:
-    """Convert the model's drawn geoms as mjviser does (the same grouping, merging and colours)."""
+def build_payload(
+    model: mujoco.MjModel, key: str = "", groups: tuple[int, ...] = tuple(range(DRAWN_GROUPS))
+) -> ScenePayload:
+    """Convert the model's geoms of ``groups`` (default: the drawn ones) as mjviser does (the
+    same grouping, merging and colours)."""
     speed_up_mjviser()
     m = model
     by_body: dict[tuple[bool, int, int], list[int]] = {}
     for g in range(m.ngeom):
-        if m.geom_rgba[g, 3] == 0 or m.geom_group[g] >= DRAWN_GROUPS:
+        if m.geom_rgba[g, 3] == 0 or int(m.geom_group[g]) not in groups:
             continue
         b = int(m.geom_bodyid[g])
         fixed = is_fixed_body(m, b)
@@ -188,50 +130,69 @@ def build_payload(model: mujoco.MjModel, key: str = "") -> ScenePayload:
 class ViewScene(ViserMujocoScene):
     """mjviser's scene with its geometry from a :class:`ScenePayload` (see the module)."""
 
-    def __init__(self, server, model, num_envs: int, *, payload: ScenePayload):
+    def __init__(
+        self, server, model, num_envs: int, *, payload: ScenePayload, adopt: dict | None = None
+    ):
         self.payload = payload
-        super().__init__(server, model, num_envs)
+        self.grids: list = []
+        self._late_groups: set[int] = set()
+        # handles already on the page (:mod:`.first`, by scene-tree name) are taken over, not
+        # sent again; mjviser's constructor adds the "/fixed_bodies" frame itself
+        self._adopt = dict(adopt or {})
+        scene_api = server.scene
+        if "/fixed_bodies" in self._adopt:
+            add_frame, frame = scene_api.add_frame, self._adopt["/fixed_bodies"]
+            scene_api.add_frame = lambda name, **kw: (
+                frame if name == "/fixed_bodies" else add_frame(name, **kw)
+            )
+        try:
+            super().__init__(server, model, num_envs)
+        finally:
+            scene_api.__dict__.pop("add_frame", None)
 
     def _add_fixed_geometry(self) -> None:
         m = self.mj_model
         for g in range(m.ngeom):
             b = int(m.geom_bodyid[g])
             if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE and is_fixed_body(m, b):
-                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
-                self.server.scene.add_grid(
-                    f"/fixed_bodies/{get_body_name(m, b)}/{name}",
-                    infinite_grid=True,
-                    fade_distance=50.0,
-                    shadow_opacity=0.2,
-                    plane_opacity=0.4,
-                    position=m.geom_pos[g],
-                    wxyz=m.geom_quat[g],
-                )
+                name = f"/fixed_bodies/{get_body_name(m, b)}/"
+                name += mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+                grid = self._adopt.get(name)
+                if grid is None:
+                    grid = add_floor_grid(
+                        self.server.scene, name, position=m.geom_pos[g], wxyz=m.geom_quat[g]
+                    )
+                self.grids.append(grid)
         for k, fg in enumerate(self.payload.fixed):
             b = fg.body_ids[0]
-            self._fixed_geom_handles[(b, fg.group_id, k)] = self.server.scene.add_glb(
-                fg.name,
-                fg.glb,
-                cast_shadow=False,
-                receive_shadow=0.2,
-                position=self.mj_data.xpos[b],
-                wxyz=self.mj_data.xquat[b],
-                visible=self.geom_groups_visible[fg.group_id],
-            )
+            handle = self._adopt.get(fg.name)
+            if handle is None:
+                handle = self.server.scene.add_glb(
+                    fg.name,
+                    fg.glb,
+                    cast_shadow=False,
+                    receive_shadow=0.2,
+                    position=self.mj_data.xpos[b],
+                    wxyz=self.mj_data.xquat[b],
+                    visible=self.geom_groups_visible[fg.group_id],
+                )
+            self._fixed_geom_handles[(b, fg.group_id, k)] = handle
 
     def _create_mesh_handles_by_group(self) -> None:
         m = self.mj_model
         with self.server.atomic():
             for bg in self.payload.bodies:
                 n = len(bg.body_ids) * self.num_envs
-                handle = self.server.scene.add_batched_glb(
-                    bg.name,
-                    bg.glb,
-                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-                    batched_positions=np.zeros((n, 3)),
-                    lod="off",
-                    visible=self.geom_groups_visible[bg.group_id],
-                )
+                handle = self._adopt.get(bg.name)
+                if handle is None:
+                    handle = self.server.scene.add_batched_glb(
+                        bg.name,
+                        bg.glb,
+                        batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                        batched_positions=np.zeros((n, 3)),
+                        lod="off",
+                        visible=self.geom_groups_visible[bg.group_id],
+                    )
                 ids = np.array(bg.body_ids, dtype=np.int32)
                 mocap = (
                     np.array([m.body_mocapid[b] for b in bg.body_ids], dtype=np.int32)
@@ -239,6 +200,49 @@ class ViewScene(ViserMujocoScene):
                     else None
                 )
                 self._mesh_groups.append(_MeshGroup(handle, ids, bg.group_id, mocap))
+
+    def _sync_visibilities(self) -> None:
+        """mjviser's, after sending the geoms of a group that was not sent at the start (3-5,
+        the G1's collision capsules) the first time its "Groups" checkbox is ticked."""
+        for gid in range(DRAWN_GROUPS, len(self.geom_groups_visible)):
+            if self.geom_groups_visible[gid] and gid not in self._late_groups:
+                self._late_groups.add(gid)
+                self._add_group(gid)
+        super()._sync_visibilities()
+
+    def _add_group(self, gid: int) -> None:
+        """Convert and send the geoms of group ``gid`` (batched and fixed, as at the start)."""
+        m = self.mj_model
+        extra = build_payload(m, groups=(gid,))
+        with self.server.atomic():
+            for fg in extra.fixed:
+                b = fg.body_ids[0]
+                self._fixed_geom_handles[(b, gid, len(self._fixed_geom_handles))] = (
+                    self.server.scene.add_glb(
+                        fg.name,
+                        fg.glb,
+                        cast_shadow=False,
+                        receive_shadow=0.2,
+                        position=self.mj_data.xpos[b],
+                        wxyz=self.mj_data.xquat[b],
+                    )
+                )
+            for bg in extra.bodies:
+                n = len(bg.body_ids) * self.num_envs
+                handle = self.server.scene.add_batched_glb(
+                    bg.name,
+                    bg.glb,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                    batched_positions=np.zeros((n, 3)),
+                    lod="off",
+                )
+                ids = np.array(bg.body_ids, dtype=np.int32)
+                mocap = (
+                    np.array([m.body_mocapid[b] for b in bg.body_ids], dtype=np.int32)
+                    if bg.mocap
+                    else None
+                )
+                self._mesh_groups.append(_MeshGroup(handle, ids, gid, mocap))
 
     def _compute_hull_body_meshes(self) -> None:
         """Deferred: built when "Convex hull" is first switched on."""
