@@ -400,6 +400,29 @@ def _drawn(image) -> bool:
     return robot.sum() > 300 and terrain.sum() > 300
 
 
+def _settled(browser, app, check, name: str) -> np.ndarray:
+    """A screenshot that passes ``check`` once the page has everything (the deferred elements
+    sent) and stopped changing (two screenshots in a row differ in under 0.2 % of their pixels:
+    no camera still moving, no mesh still loading), within :data:`WAIT_S`."""
+    end = time.monotonic() + WAIT_S
+    while not app._deferred.is_set() and time.monotonic() < end:
+        time.sleep(0.1)
+    last = None
+    while True:
+        image = _wait_for(browser, check, max(end - time.monotonic(), 0.0), name)
+        if last is not None and _changed(image, last) < 0.002 and check(image):
+            return image
+        if time.monotonic() > end:
+            return image
+        last = image
+        time.sleep(0.3)
+
+
+def _changed(image: np.ndarray, other: np.ndarray) -> float:
+    """The fraction of pixels that changed clearly (by more than 40 in a channel)."""
+    return float((np.abs(image.astype(int) - other).max(-1) > 40).mean())
+
+
 def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
     """The viewer in headless Chromium: the robot and the boxes are on screen (not a blank
     canvas), and dragging the page's frame slider to another frame changes the picture."""
@@ -410,7 +433,7 @@ def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
     try:
         with HeadlessBrowser(app.url, width=900, height=600) as browser:
             assert app.wait_for_client(WAIT_S)
-            first = _wait_for(browser, _drawn, WAIT_S, "view_frame0")
+            first = _settled(browser, app, _drawn, "view_frame0")
             robot, terrain = _masks(first)
             assert robot.sum() > 300, f"robot not drawn: {robot.sum()} steel-blue pixels"
             assert terrain.sum() > 300, f"terrain not drawn: {terrain.sum()} sand pixels"
@@ -429,13 +452,10 @@ def test_browser_view_draws_robot_and_terrain_and_scrubs(cb2, chromium):
                 time.sleep(0.1)
             assert 100 < app.frame < 200, f"the slider click set frame {app.frame}"
 
-            def changed(image) -> float:  # fraction of pixels that changed clearly
-                return float((np.abs(image.astype(int) - first).max(-1) > 40).mean())
-
             second = _wait_for(
-                browser, lambda im: _drawn(im) and changed(im) > 0.01, WAIT_S, "view_2"
+                browser, lambda im: _drawn(im) and _changed(im, first) > 0.01, WAIT_S, "view_2"
             )
-            fraction = changed(second)
+            fraction = _changed(second, first)
             assert fraction > 0.01, f"scrubbing changed {fraction:.2%} of the pixels"
             assert _drawn(second)
     finally:
@@ -472,7 +492,7 @@ def test_browser_view_shows_several_robots_and_their_reward_plots(cb2, chromium)
     try:  # wide enough for the row of robots beside the control panel
         with HeadlessBrowser(app.url, width=1280, height=720) as browser:
             assert app.wait_for_client(WAIT_S)
-            image = _wait_for(browser, lambda im: _robot_blobs(im) >= 3, WAIT_S, "view_three")
+            image = _settled(browser, app, lambda im: _robot_blobs(im) == 3, "view_three")
             assert _robot_blobs(image) == 3, f"{_robot_blobs(image)} robots on screen, not 3"
             assert _drawn(image)
             end = time.monotonic() + WAIT_S
@@ -518,3 +538,30 @@ def test_rollout_of_a_training_run_folder(tmp_path):
     assert not bundle.metadata.state_estimation
     pb = rollout_playback(bundle, starts=[100], seconds=0.2)
     assert pb.num_frames == 11 and pb.rewards
+
+
+def test_browser_shows_the_cached_first_frame_before_the_world(cb2, chromium, tmp_path):
+    """The first frame sent from the cache alone (no world built, no ViewApp) draws the robot
+    and the terrain in the browser."""
+    from meshmimic_envs.view.app import ViewApp, start_server
+    from meshmimic_envs.view.browser import HeadlessBrowser
+    from meshmimic_envs.view.first import first_key, load_first, show
+
+    pb = scene_playback(cb2)
+    os.environ["MESHMIMIC_CACHE"] = str(tmp_path)
+    try:
+        key = first_key(cb2.folder, [0], None)
+        ViewApp(pb, port=0, playing=False, first_key=key).close()
+        server = start_server(port=0)
+        shown = show(server, load_first(key), playing=False)
+    finally:
+        del os.environ["MESHMIMIC_CACHE"]
+    try:
+        url = f"http://127.0.0.1:{server.get_port()}/"
+        with HeadlessBrowser(url, width=900, height=600) as browser:
+            assert shown.wait(WAIT_S, WAIT_S), "the page did not report its camera"
+            image = _wait_for(browser, _drawn, WAIT_S, "view_first")
+            robot, terrain = _masks(image)
+            assert robot.sum() > 300 and terrain.sum() > 300, (robot.sum(), terrain.sum())
+    finally:
+        server.stop()

@@ -266,7 +266,7 @@ class Shown:
 
 def show(server, first: FirstFrame, *, playing: bool = True, loop: bool = True) -> Shown:
     """Send ``first`` to ``server``'s page (viser alone; see the module)."""
-    from meshmimic_envs.view.panel import Panel
+    from meshmimic_envs.view.panel import CAMERA_FOV, Panel
 
     payload = ScenePayload.load(payload_path(first.payload_key))
     glbs = {g.name: g for g in payload.bodies + payload.fixed}
@@ -311,6 +311,8 @@ def show(server, first: FirstFrame, *, playing: bool = True, loop: bool = True) 
         )
     shown = Shown(first, handles, panel)
     position, look_at = first.camera
+    server.initial_camera.position, server.initial_camera.look_at = position, look_at
+    server.initial_camera.fov = np.deg2rad(CAMERA_FOV)
 
     @server.on_client_connect
     def _(client) -> None:

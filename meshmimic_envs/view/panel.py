@@ -19,6 +19,8 @@ TERMINATED_STROKE = "#d62728"
 """The reward plots' termination point (red)."""
 CAMERA_DISTANCE, CAMERA_AZIMUTH, CAMERA_ELEVATION = 4.0, 120.0, 18.0
 """mjviser's camera for one robot (m, degrees): tracking the robot from behind its left."""
+CAMERA_FOV = 60.0
+"""The vertical field of view (degrees) mjviser gives a new client."""
 PANEL_HZ = 8.0
 """The most times a second the slider and status line follow a playing timeline."""
 PALETTE = (
@@ -104,6 +106,11 @@ class Panel:
             )
         self.camera = camera if camera is not None else mjviser_camera(app.scene)
         """``(position, look_at)`` of a new client's camera."""
+        # also as the page's initial camera: a camera message that reaches a client before its
+        # camera controls exist is dropped there, the initial pose is applied when they mount
+        initial = app.server.initial_camera
+        initial.position, initial.look_at = self.camera
+        initial.fov = np.deg2rad(CAMERA_FOV)
         if camera is not None and len(callbacks) == before + 1:
             # mjviser's handler sets the camera of each new client; viser runs connect
             # handlers on a thread pool in no fixed order, so ours runs in the same call, after
