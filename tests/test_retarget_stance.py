@@ -109,7 +109,8 @@ def test_cli_on_a_climbing_npy_finds_the_standing_feet(tmp_path, capsys):
     assert m["robot_stance"]["stance_steps"] > 30 and m["warnings"] == []
     assert m["robot_stance"]["stance_speed_mean_cm_s"] < 4.0
     assert "WARNING" not in err
-    # without the offset: no contact, and two loud warnings instead of perfect metrics
+    # without the offset: no contact label, and a loud warning instead of perfect metrics; the
+    # standing feet (still, near the floor) are pulled onto it all the same
     m, err = _retarget_cli(
         capsys,
         "--motion",
@@ -124,9 +125,10 @@ def test_cli_on_a_climbing_npy_finds_the_standing_feet(tmp_path, capsys):
         "0",
     )
     assert m["human_contacts"] == 0 and m["contact_preservation"] is None
-    assert len(m["warnings"]) == 2 and m["robot_stance"]["stance_steps"] == 0
+    assert len(m["warnings"]) == 1 and m["robot_stance"]["stance_steps"] > 30
+    assert m["standing"]["hover_fraction"] < 0.1
     assert "meshmimic retarget: WARNING: the human's feet are still" in err
-    assert "the clip floats" in err
+    assert "the clip floats" not in err and "hover" not in err
 
 
 def test_cli_on_sequence_2_walking_between_its_two_boxes(tmp_path, capsys):

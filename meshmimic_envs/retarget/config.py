@@ -88,6 +88,11 @@ class RetargetCfg:
     """A foot anchor is taken from the previous frame's foot pose moved along the terrain normal
     until its lowest collision point touches the surface (else the foot would stand up to
     ``anchor_touch_distance`` above it for the whole stance)."""
+    anchor_first_frame: bool = True
+    """A foot landing on the first frame (in stance, or pulled as standing) is held on the
+    surface there too (the first frame solved again with its pose moved onto the surface as the
+    anchor): the env starts from the first frame, and a foot the pull alone left 1-2 cm above
+    the floor drops when an episode starts. False: the pull alone (the scenes built before)."""
     robot_stance: bool = True
     """Also hold a foot the human does not label, once the robot foot is on the surface while the
     human foot is near it, slower than ``stance_speed`` and near a plant point (``stance_*``):
@@ -98,6 +103,12 @@ class RetargetCfg:
     stance_speed: float = 1.0
     """Robot-side stance: the human foot (the slower of toe and ankle, 3-D speed) is slower than
     this, m/s."""
+    stance_pull_speed: float = 0.15
+    """Robot-side stance: a human foot inside the stance window that is this still (the slower
+    of toe and ankle, 3-D speed), m/s, pulls a robot foot that has not touched yet onto the
+    surface (``w_landing``), and holds it once within ``anchor_touch_distance``, as a labelled
+    foot; 0: such a foot follows the mesh until it touches by itself (CB2's stood 7-9 cm above
+    the floor for 1.4 s, its labels missed by the sole offset)."""
     swing_clearance: float = 0.008
     """A foot not in stance (a swing foot) keeps its collision spheres this far above the terrain,
     m (0: only non-penetration): a foot that skims the surface while it moves is a slipping

@@ -256,13 +256,15 @@ def robot_stance(qpos: np.ndarray, fps: float, model) -> dict[str, np.ndarray]:
     }
 
 
-def stance_metrics(qpos: np.ndarray, fps: float, model) -> dict:
-    """The robot-side stance measure of :func:`robot_stance` as a JSON-ready dict:
-    ``stance_steps``, ``stance_speed_mean_cm_s`` (mean stance foot speed), ``stance_fast_fraction``
-    (share of stance steps faster than ``STANCE_FAST_SPEED``), ``stance_speed_max_cm_s``,
-    ``stance_frames_fraction`` (per foot) and ``penetration_max_cm`` in ``model``; ``None`` with a
+def stance_metrics(qpos: np.ndarray, fps: float, model, *, rep: dict | None = None) -> dict:
+    """The robot-side stance measure of :func:`robot_stance` (``rep``, computed when not given)
+    as a JSON-ready dict: ``stance_steps``, ``stance_speed_mean_cm_s`` (mean stance foot speed),
+    ``stance_fast_fraction`` (share of stance steps faster than ``STANCE_FAST_SPEED``),
+    ``stance_speed_max_cm_s``, ``stance_frames_fraction`` (per foot), ``no_foot_near_fraction``
+    (share of frames with both feet more than ``HOVER_DISTANCE`` from the terrain: flight, a
+    hang, or a clip that floats) and ``penetration_max_cm`` in ``model``; ``None`` with a
     ``not_measured`` reason when no step is a stance step."""
-    rep = robot_stance(qpos, fps, model)
+    rep = rep if rep is not None else robot_stance(qpos, fps, model)
     speeds = rep["step_speed"][np.isfinite(rep["step_speed"])]
     out = {
         "stance_distance_m": STANCE_DISTANCE,
@@ -271,6 +273,9 @@ def stance_metrics(qpos: np.ndarray, fps: float, model) -> dict:
         "stance_speed_mean_cm_s": float(speeds.mean() * 100) if len(speeds) else None,
         "stance_fast_fraction": float(np.mean(speeds > STANCE_FAST_SPEED)) if len(speeds) else None,
         "stance_speed_max_cm_s": float(speeds.max() * 100) if len(speeds) else None,
+        "no_foot_near_fraction": float(np.mean((rep["clearance"] > HOVER_DISTANCE).all(axis=1)))
+        if len(qpos)
+        else 0.0,
         "penetration_max_cm": float(rep["penetration"].max() * 100) if len(qpos) else 0.0,
         "not_measured": {},
     }
@@ -286,6 +291,58 @@ STILL_SPEED = 0.1
 """A human foot is still when its toe's 3-D speed is below this, m/s."""
 STILL_SECONDS = 0.5
 """Still feet for at least this long make a motion one where the human obviously stands, s."""
+STANDING_TOE_HEIGHT = 0.15
+"""A still human toe this close to the terrain (before any sole offset: the largest offset the
+estimate allows, ``contacts.MAX_SOLE_OFFSET``) is a standing foot, m."""
+HOVER_DISTANCE = 0.02
+"""A robot foot whose collision geometry is farther than this from the terrain while the human
+foot stands hovers, m (a G1 foot standing flat is at 0; the env drops it on reset)."""
+HOVER_FRACTION = 0.10
+"""A clip whose robot feet hover on more than this share of the human's standing foot-frames is
+reported loudly (:func:`contact_warnings`)."""
+
+
+def human_standing(keypoints: np.ndarray, fps: float, terrain) -> np.ndarray:
+    """``(T, 2)`` bool: the human foot stands: its toe still (3-D speed < ``STILL_SPEED``) and
+    within ``STANDING_TOE_HEIGHT`` of ``terrain`` (the terrain the human moved on). Fixed
+    thresholds, independent of the retargeter's settings, so that it judges them."""
+    toe_idx = [KEYPOINT_PARTS.index("left_toe"), KEYPOINT_PARTS.index("right_toe")]
+    toes = np.asarray(keypoints)[:, toe_idx]  # (T, 2, 3)
+    if len(toes) < 2:
+        return np.zeros((len(toes), 2), dtype=bool)
+    speed = np.linalg.norm(np.gradient(toes, 1.0 / fps, axis=0), axis=-1)
+    height = np.asarray(terrain.sdf(toes.reshape(-1, 3))[0]).reshape(-1, 2)
+    return (speed < STILL_SPEED) & (height < STANDING_TOE_HEIGHT)
+
+
+def standing_metrics(clearance: np.ndarray, standing: np.ndarray, fps: float) -> dict:
+    """Does the robot foot rest on the terrain where the human stands? ``clearance`` (T, 2) the
+    robot feet's distance to the terrain in their env model (:func:`robot_stance`, capped at its
+    5 cm probe), ``standing`` (T, 2) :func:`human_standing` at the same frames.
+
+    Reported: ``standing_foot_frames``, ``hover_fraction`` (share of them with the robot foot
+    more than ``HOVER_DISTANCE`` up), ``sole_height_median_cm`` / ``sole_height_p90_cm`` (robot
+    foot clearance over them), ``hover_longest_s`` (longest run of frames with a hovering
+    standing foot) and ``hover_frames`` (first and last such frame); ``hover_fraction`` is
+    ``None`` when the human never stands."""
+    clearance = np.asarray(clearance, dtype=float)
+    standing = np.asarray(standing, dtype=bool)
+    on = clearance[standing]
+    hover = standing & (clearance > HOVER_DISTANCE)
+    frames = np.flatnonzero(hover.any(axis=1))
+    longest, run = 0, 0
+    for h in hover.any(axis=1):
+        run = run + 1 if h else 0
+        longest = max(longest, run)
+    return {
+        "hover_distance_m": HOVER_DISTANCE,
+        "standing_foot_frames": int(standing.sum()),
+        "hover_fraction": float(np.mean(on > HOVER_DISTANCE)) if len(on) else None,
+        "sole_height_median_cm": float(np.median(on) * 100) if len(on) else None,
+        "sole_height_p90_cm": float(np.percentile(on, 90) * 100) if len(on) else None,
+        "hover_longest_s": round(longest / fps, 3),
+        "hover_frames": [int(frames[0]), int(frames[-1])] if len(frames) else None,
+    }
 
 
 def contact_warnings(
@@ -316,6 +373,17 @@ def contact_warnings(
             "RetargetCfg.sole_offset, or check the terrain)"
         )
     stance = metrics.get("robot_stance") or {}
+    standing = metrics.get("standing") or {}
+    if (standing.get("hover_fraction") or 0.0) > HOVER_FRACTION:
+        first, last = standing["hover_frames"]
+        out.append(
+            f"the robot's feet hover more than {HOVER_DISTANCE * 100:.0f} cm above the terrain "
+            f"on {standing['hover_fraction']:.0%} of the {standing['standing_foot_frames']} "
+            f"foot-frames where the human foot stands (median sole height "
+            f"{standing['sole_height_median_cm']:.1f} cm, frames {first}-{last}, longest "
+            f"{standing['hover_longest_s']:.2f} s): the clip floats there, a robot started in it "
+            "drops (check the sole offset and the contact labels)"
+        )
     if stance.get("stance_steps", 1) == 0:
         out.append(
             f"the robot's feet never come within {STANCE_DISTANCE * 1000:.0f} mm of the terrain "

@@ -12,8 +12,10 @@ from meshmimic_envs.clips.kinematics import qpos_from_clip
 from meshmimic_envs.retarget.metrics import (
     contact_warnings,
     retarget_metrics,
+    robot_stance,
     scene_model,
     stance_metrics,
+    standing_metrics,
 )
 
 
@@ -39,6 +41,8 @@ class RetargetResult:
     """Marker-to-sole offset used for the feet's contact labels (:func:`estimate_sole_offset`)."""
     report: dict | None = None
     """What the run estimated (sole offsets per surface) and its warnings."""
+    human_standing: np.ndarray | None = None  # (T, 2) bool
+    """Where the human foot stands on the terrain it moved on (:func:`metrics.human_standing`)."""
 
     def metrics(self, terrain, *, model=None) -> dict:
         """:func:`metrics.retarget_metrics` of this run on ``terrain``, at the solve rate, with the
@@ -53,10 +57,15 @@ class RetargetResult:
         )
         return self._with_stance(out, self.qpos, self.fps, terrain, model)
 
-    def _with_stance(self, out: dict, qpos, fps, terrain, model) -> dict:
-        stance = stance_metrics(qpos, fps, model if model is not None else scene_model(terrain))
+    def _with_stance(self, out: dict, qpos, fps, terrain, model, nearest=None) -> dict:
+        model = model if model is not None else scene_model(terrain)
+        rep = robot_stance(qpos, fps, model)
+        stance = stance_metrics(qpos, fps, model, rep=rep)
         out["not_measured"].update(stance.pop("not_measured"))
         out["robot_stance"] = stance
+        if self.human_standing is not None:
+            standing = self.human_standing if nearest is None else self.human_standing[nearest]
+            out["standing"] = standing_metrics(rep["clearance"], standing, fps)
         out["sole_offset"] = (self.report or {}).get("sole_offset")
         out["warnings"] = contact_warnings(self.human_keypoints, self.fps, self.human_contacts, out)
         return out
@@ -77,4 +86,4 @@ class RetargetResult:
             self.human_contacts[nearest],
             seconds_per_frame=self.seconds_per_frame,
         )
-        return self._with_stance(out, qpos, self.clip.fps, terrain, model)
+        return self._with_stance(out, qpos, self.clip.fps, terrain, model, nearest)

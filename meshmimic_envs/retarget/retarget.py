@@ -43,6 +43,7 @@ from meshmimic_envs.retarget.mapping import (
     human_keypoints,
     scale_keypoints,
 )
+from meshmimic_envs.retarget.metrics import human_standing
 from meshmimic_envs.retarget.penetration import correct_penetration
 from meshmimic_envs.retarget.result import RetargetResult
 from meshmimic_envs.retarget.stance import robot_stance_window
@@ -163,6 +164,7 @@ def retarget_detailed(
         stance=stance,
         sole_offset=sole_offset,
         report={"sole_offset": sole_report},
+        human_standing=human_standing(keypoints, fps, labelled_on),
     )
 
 

@@ -25,6 +25,24 @@ def foot_anchor(kin: G1Kinematics, q: np.ndarray, e: int, terrain, cfg: Retarget
     return pos, rot
 
 
+def still_feet(keypoints: np.ndarray, fps: float) -> np.ndarray:
+    """``(T, 2)`` speed of each human foot, m/s: the slower of its toe's and ankle's 3-D speeds
+    (central differences; 0 for a single frame)."""
+    if len(keypoints) < 2:
+        return np.zeros((len(keypoints), 2))
+    out = []
+    for ankle, toe in FOOT_PARTS:
+        pa = keypoints[:, KEYPOINT_PARTS.index(ankle)]
+        pt = keypoints[:, KEYPOINT_PARTS.index(toe)]
+        out.append(
+            np.minimum(
+                np.linalg.norm(np.gradient(pt, 1.0 / fps, axis=0), axis=1),
+                np.linalg.norm(np.gradient(pa, 1.0 / fps, axis=0), axis=1),
+            )
+        )
+    return np.stack(out, axis=1)
+
+
 def robot_stance_window(
     keypoints: np.ndarray,
     fps: float,
@@ -69,4 +87,19 @@ def robot_stance_window(
                 plant = a + int(np.argmin(speed[a:b]))
             d = np.linalg.norm(pt[a:b, :2] - pt[plant, :2], axis=-1)
             out[a:b, e] = d < cfg.stance_slide
+        if cfg.stance_pull_speed > 0:
+            # a standing foot, labelled or not, before or after a label (the labels' fixed toe
+            # height misses a capture whose standing toe varies by centimetres: CB1's left foot
+            # stood alone 6.6-8 cm up, 1 mm over the label's test): from a frame where it is
+            # still, for as long as it stays planted-ish within stance_slide of that frame's toe
+            still = ok & (speed < cfg.stance_pull_speed)
+            t = 0
+            while t < num:
+                if not still[t]:
+                    t += 1
+                    continue
+                s = t
+                while t < num and ok[t] and np.linalg.norm(pt[t, :2] - pt[s, :2]) < cfg.stance_slide:
+                    out[t, e] = True
+                    t += 1
     return out

@@ -17,7 +17,7 @@ from meshmimic_envs.retarget.kinematics import G1Kinematics
 from meshmimic_envs.retarget.mapping import KEYPOINT_PARTS
 from meshmimic_envs.retarget.penetration import correct_penetration
 from meshmimic_envs.retarget.sqp import FrameGoals, solve_frame
-from meshmimic_envs.retarget.stance import foot_anchor
+from meshmimic_envs.retarget.stance import foot_anchor, still_feet
 from meshmimic_envs.robots import g1
 
 
@@ -102,6 +102,8 @@ def solve_trajectory(
     hand_anchors: list[np.ndarray | None] = [None, None]
     clear_prev = np.full(4, np.inf)  # feet, hands: lowest collision clearance on the last frame
     stance_prev = [False, False]
+    pulled_prev = [False, False]
+    still = still_feet(keypoints, fps) < cfg.stance_pull_speed  # (T, 2)
     frames = range(num)
     if cfg.progress:
         frames = tqdm(frames, desc="retarget", unit="frame")
@@ -116,12 +118,18 @@ def solve_trajectory(
         mesh = build_interaction_mesh(keypoints[t], pool_h[sel], pool_r[sel])
         goals = FrameGoals()
         for e in range(2):
-            stance = bool(human_contacts[t, e]) or bool(
-                cfg.robot_stance
-                and stance_window is not None
-                and stance_window[t, e]
-                and (stance_prev[e] or clear_prev[e] < cfg.stance_touch_distance)
+            in_window = bool(cfg.robot_stance and stance_window is not None and stance_window[t, e])
+            # a pulled foot lands as a labelled one does: held once within the anchors' touch
+            # distance (and moved onto the surface)
+            touch = cfg.anchor_touch_distance if pulled_prev[e] else cfg.stance_touch_distance
+            stance = bool(human_contacts[t, e]) or (
+                in_window and (stance_prev[e] or clear_prev[e] < touch)
             )
+            # a standing human foot (in the window and still) that the robot foot has not reached
+            # is pulled onto the surface, as a labelled one is: else a foot the labels miss stays
+            # wherever the mesh puts it (CB2's stood 7-9 cm above the floor for 1.4 s)
+            approach = in_window and not stance and bool(still[t, e])
+            pulled_prev[e] = approach
             stance_prev[e] = stance
             if stance_out is not None:
                 stance_out[t, e] = stance
@@ -136,7 +144,9 @@ def solve_trajectory(
                 anchors[e] = None
                 if stance:
                     goals.landing.append(e)
-            if not stance and cfg.swing_clearance > 0:
+            if approach:
+                goals.landing.append(e)
+            elif not stance and cfg.swing_clearance > 0:
                 goals.swing.append(e)
         for h in range(2):
             # A planted hand: its wrist position only, so the wrist can turn about it in a vault or
@@ -166,6 +176,25 @@ def solve_trajectory(
                 dt=dt,
                 frame=0,
             )
+            if cfg.anchor_first_frame and cfg.anchor_stance:
+                # the landing pull alone leaves a first-frame foot centimetres above the surface
+                # (CB2's 1.4 and 2.3 cm: the env's initial state, which then drops): a landing
+                # foot is held on the surface from the first frame on
+                held = [e for e in goals.landing if e < 2]
+                for e in held:
+                    anchors[e] = foot_anchor(kin, q, e, terrain, cfg)
+                    goals.anchors[kin.foot_bodies[e]] = anchors[e]
+                    stance_prev[e] = True
+                    if stance_out is not None:
+                        stance_out[0, e] = True
+                if held:
+                    q = solve_frame(
+                        kin, q, None, mesh, terrain, cfg, goals=goals,
+                        iters=cfg.first_frame_iters, trust_region=cfg.trust_region, dt=dt,
+                        frame=0,
+                    )
+                    for e in held:  # the solve's linearised equality leaves ~0.5 mm: hold it
+                        anchors[e] = foot_anchor(kin, q, e, terrain, cfg)
         else:
             q = solve_frame(
                 kin,

@@ -23,6 +23,9 @@ from meshmimic_envs.envs.registration import register_scene
 from meshmimic_envs.progress import progress_default
 from meshmimic_envs.retarget import RetargetCfg, retarget_detailed
 from meshmimic_envs.retarget.augment import deform_points, retarget_augmented
+from meshmimic_envs.retarget.inputs import to_solve_rate
+from meshmimic_envs.retarget.mapping import height_ratio, human_keypoints, scale_keypoints
+from meshmimic_envs.retarget.metrics import human_standing
 from meshmimic_envs.scenes.card import jsonable, portable_paths, without_timings
 from meshmimic_envs.scenes.recipes import (
     FlatGround,
@@ -57,6 +60,19 @@ def retarget_recipe(recipe: SceneRecipe, motion, terrain):
         result = retarget_detailed(motion, target, cfg, human_terrain=terrain, deform_points=deform)
         return result, target, cfg
     return retarget_detailed(motion, terrain, cfg), terrain, cfg
+
+
+def recipe_human_standing(recipe: SceneRecipe) -> np.ndarray:
+    """``(T, 2)`` bool at the scene's solve rate (its clip's frames): where the recipe's human
+    foot stands on the terrain it moved on (:func:`meshmimic_envs.retarget.metrics.
+    human_standing`), the human scaled as :func:`retarget_recipe` scales it. For judging a
+    committed clip without rebuilding it."""
+    motion, terrain, _ = source_motion_and_terrain(recipe)
+    cfg = RetargetCfg(**{"solve_fps": 50.0, **recipe.retarget})
+    motion = to_solve_rate(motion, cfg.solve_fps)
+    scale = cfg.human_scale if cfg.human_scale is not None else height_ratio(motion, cfg.robot_height)
+    keypoints = scale_keypoints(human_keypoints(motion), scale, cfg.scale_about, terrain)
+    return human_standing(keypoints, motion.fps, terrain)
 
 
 def deform_each_box(points, *, terrain_old, terrain_new, falloff: float = 0.3) -> np.ndarray:
@@ -139,6 +155,8 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     )
     # save_scene wrote the collision pieces (collision/) inside the folder it published
     register_scene(recipe.name, scene_dir=folder)  # gymnasium.make("MeshMimic-X-v0") works at once
+    for line in metrics.get("warnings", []):  # also in the card: metrics.warnings
+        print(f"meshmimic build-scene {recipe.name}: WARNING: {line}", file=sys.stderr, flush=True)
     spf = "" if seconds_per_frame is None else f", {seconds_per_frame:.3f} s per retarget frame"
     print(f"built {recipe.name} in {build_s:.1f} s{spf}: {folder}", file=sys.stderr, flush=True)
     return folder

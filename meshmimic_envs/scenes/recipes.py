@@ -108,11 +108,17 @@ _VAULT_SOURCE = (
     "landing) solved by inverse kinematics on a 1.7 m human skeleton"
 )
 
+_BEFORE_STANDING = {"stance_pull_speed": 0.0, "anchor_first_frame": False}
+"""The standing-foot pull and the first frame's foot anchors off: the scenes whose clips did not
+float where the human stands keep their clips (and the policies trained on them) as built
+(docs/scenes.md "Standing feet"); CB2 and CB1 are rebuilt with them."""
+
 _BEFORE_ISSUE_20 = {
     "sole_offset": 0.0,
     "robot_stance": False,
     "anchor_onto_surface": False,
     "swing_clearance": 0.0,
+    **_BEFORE_STANDING,
 }
 """Retarget settings that reproduce the clips built before issue 20 (no sole offset, human-only
 stance labels, foot anchors where the foot touched, no swing clearance)."""
@@ -149,7 +155,7 @@ SCENES: dict[str, SceneRecipe] = {
         "box top.",
         motion=AuthoredJump(box_height=0.40),
         terrain=PlanBoxes(),
-        retarget=dict(_SPHERES_ONLY),
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
         captured=False,
         licence=_AUTHORED_LICENCE,
         source="authored, not captured: a contact plan (takeoff, ballistic flight to the apex the "
@@ -163,7 +169,7 @@ SCENES: dict[str, SceneRecipe] = {
         terrain=GivenBoxes(
             boxes=(BoxSpec(center_xy=(0.28, -0.05), size_xy=(2.1, 1.0), height=0.30),)
         ),
-        retarget=dict(_SPHERES_ONLY),
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="127_34 run over (step onto obstacle)"),
@@ -177,7 +183,7 @@ SCENES: dict[str, SceneRecipe] = {
         "monocular capture.",
         motion=SyntheticCapture(sequence=3, seconds=(0.5, 8.0), noise="medium", seed=0, fps=30.0),
         terrain=ReconstructedTerrain(sequence=3),
-        retarget=dict(_SPHERES_ONLY),
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
         captured=True,
         licence="Apache-2.0 (holosoma-retargeting demo data); capture synthesised by this project",
         source=_CLIMB.format(i=3)
@@ -190,9 +196,10 @@ SCENES: dict[str, SceneRecipe] = {
         "augmentation raises it to 60 cm and the interaction mesh carries the motion with it.",
         motion=ClimbCapture(sequence=2, seconds=(1.0, 5.5)),
         terrain=ClimbBoxes(sequence=2, resize=((1, 0.60),)),
-        # built before issue 20 but for its anchors: held where the foot touched, the left foot
-        # stood 18.7 mm above the box top in stance; on the surface the clip moves by <= 1.9 cm
-        retarget={**_BEFORE_ISSUE_20, "anchor_onto_surface": True, **_SPHERES_ONLY},
+        # the retargeter's defaults: with the settings of before issue 20 (no sole offset, human
+        # labels only) the feet stood 7-21 cm above the floor for the first 1.4 s, unlabelled
+        # (docs/scenes.md "Standing feet")
+        retarget={},
         captured=True,
         licence="Apache-2.0",
         source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
@@ -203,7 +210,7 @@ SCENES: dict[str, SceneRecipe] = {
         "over the side and land beyond it.",
         motion=AuthoredVault(box_height=0.55, hand="left", approach_speed=2.5),
         terrain=PlanBoxes(),
-        retarget=dict(_SPHERES_ONLY),
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
         captured=False,
         licence=_AUTHORED_LICENCE,
         source=_VAULT_SOURCE,
@@ -214,7 +221,7 @@ SCENES: dict[str, SceneRecipe] = {
         "faster approach.",
         motion=AuthoredVault(box_height=0.60, hand="right", approach_speed=2.8, box_depth=0.3),
         terrain=PlanBoxes(),
-        retarget=dict(_SPHERES_ONLY),
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
         captured=False,
         licence=_AUTHORED_LICENCE,
         source=_VAULT_SOURCE,
@@ -251,7 +258,7 @@ SCENES: dict[str, SceneRecipe] = {
         # Standing on the high box (capture 8-10.6 s) this subject's right toe joint is 4.8-4.9 cm
         # above its top (scaled): at the default 5 cm its contact label flickers and the robot
         # foot, released for two frames, hovers 3 cm up for 2 s.
-        retarget={"foot_contact_height": 0.055, **_SPHERES_ONLY},
+        retarget={"foot_contact_height": 0.055, **_SPHERES_ONLY, **_BEFORE_STANDING},
         licence="Apache-2.0 (the climbing capture, holosoma-retargeting demo data); the "
         "authored jump CC0-1.0 (authored by this project)",
         source="authored, not captured: the jump (a contact plan solved by inverse kinematics "
