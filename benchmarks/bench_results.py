@@ -9,7 +9,13 @@ leaderboard. Issue 16.
         --random-starts 10 --hardware "2 shared CPU cores, load 9-16" \\
         --out benchmarks/results/bench16.json --plot docs/img/bench16_curves.png
 
-``--append`` adds the rows to an existing results file instead of replacing it.
+``--append`` adds the rows to an existing results file instead of replacing it. Without
+``--bench``, nothing is trained or evaluated: ``--out``'s rows are read and ``--plot-results``
+draws them (the figures of every row, whatever made it; the curves of ``--plot`` need the run
+folders, which a results file does not hold):
+
+    python benchmarks/bench_results.py --out benchmarks/results/bench16.json \\
+        --plot-results docs/img/bench16_results.png
 """
 
 from __future__ import annotations
@@ -148,6 +154,67 @@ def plot(rows: list[dict], out: str) -> None:
     plt.close(fig)
 
 
+PANELS = (
+    ("episode_length_frame0", "steps from frame 0"),
+    ("episode_length_random_starts", "mean steps from the random starts"),
+    ("tracking_reward", "tracking reward / step (0-5)"),
+)
+
+
+def plot_results(rows: list[dict], out: str) -> None:
+    """The rows of a results file: per scene (columns) and figure (rows of panels), one bar per
+    (algorithm, env variant) at the mean over its seeds, each seed a dot (the file alone: no run
+    folders needed)."""
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from meshmimic_envs.atomic import atomic_path
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    labels = list(
+        dict.fromkeys(
+            f"{r['algo']} -{'NoStateEst' if 'NoStateEst' in r['env_id'] else 'v0'}" for r in rows
+        )
+    )
+    fig, axes = plt.subplots(
+        len(PANELS), len(scenes), figsize=(3.6 * len(scenes), 2.6 * len(PANELS)), squeeze=False
+    )
+    for col, scene in enumerate(scenes):
+        for row_i, (field, name) in enumerate(PANELS):
+            ax = axes[row_i, col]
+            for i, label in enumerate(labels):
+                algo, variant = label.split(" -")
+                ys = [
+                    r[field]
+                    for r in rows
+                    if r["scene"] == scene
+                    and r["algo"] == algo
+                    and ("NoStateEst" in r["env_id"]) == (variant == "NoStateEst")
+                    and r.get(field) is not None
+                ]
+                if not ys:
+                    continue
+                ax.bar(i, float(np.mean(ys)), color=f"C{i}", alpha=0.5, label=label)
+                ax.plot(np.full(len(ys), i), ys, "o", color=f"C{i}", ms=4)
+            ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=7)
+            ax.set_ylabel(name, fontsize=8)
+            ax.grid(axis="y", alpha=0.3)
+        axes[0, col].set_title(scene)
+    samples = sorted({r["samples"] for r in rows})
+    fig.suptitle(
+        f"meshmimic bench results ({len(rows)} rows, {'/'.join(map(str, samples))} samples "
+        "a trial): bar = mean over seeds, dot = one seed; play mode, deterministic",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=80, format="png")
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     from meshmimic_envs.train.config import load_train_cfg
     from meshmimic_envs.train.evaluate import evaluate
@@ -160,13 +227,28 @@ def main(argv=None) -> int:
     )
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--bench", required=True, help="comma-separated `meshmimic bench` --out folders")
+    p.add_argument(
+        "--bench",
+        default="",
+        help="comma-separated `meshmimic bench` --out folders (none: "
+        "read --out's rows and only draw them)",
+    )
     p.add_argument("--random-starts", type=int, default=10)
     p.add_argument("--hardware", default="")
     p.add_argument("--out", required=True, help="results JSON (schema meshmimic-bench-results)")
     p.add_argument("--append", action="store_true", help="add to --out instead of replacing it")
     p.add_argument("--plot", default=None, help="PNG of the training curves")
+    p.add_argument("--plot-results", default=None, help="PNG of the rows' figures (the file alone)")
     args = p.parse_args(argv)
+    if not args.bench:
+        rows = load_results(args.out)
+        print(leaderboard(rows))
+        if args.plot:
+            plot(rows, args.plot)
+        if args.plot_results:
+            plot_results(rows, args.plot_results)
+            print(args.plot_results)
+        return 0
     rows = []
     for folder in [Path(b) for b in args.bench.split(",") if b]:
         result = json.loads((folder / "results.json").read_text())
@@ -196,6 +278,9 @@ def main(argv=None) -> int:
     if args.plot:
         plot(rows, args.plot)
         print(args.plot)
+    if args.plot_results:
+        plot_results(rows, args.plot_results)
+        print(args.plot_results)
     return 0
 
 
