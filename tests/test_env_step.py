@@ -240,3 +240,40 @@ def test_fused_default_terms_equal_the_term_functions(env_scene_dir):
             ends += 1
             fast.reset(), loop.reset()
     assert ends > 0
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{}, {"play": True}, {"state_estimation": False}, {"action_offset": "reference"}],
+    ids=["train", "play", "nostateest", "residual"],
+)
+def test_one_call_step_equals_the_parts_bit_for_bit(env_scene_dir, kwargs):
+    """The default MDP's one-call step (``terms/fused.step_mdp``: the step kernel, rewards,
+    terminations and both observation groups with their noise) gives the observations, rewards,
+    flags, ``info`` (values and types) and random stream of the parts run one after another
+    (``_fused_step`` None: the step kernel, then the fused terms, then the observation
+    manager)."""
+    from meshmimic_envs.envs.tracking import MeshMimicEnv
+
+    one = MeshMimicEnv(scene_dir=env_scene_dir, **kwargs)
+    parts = MeshMimicEnv(scene_dir=env_scene_dir, **kwargs)
+    assert one._fused_step is not None
+    parts._fused_step = None
+    rng = np.random.default_rng(3)
+    one.reset(seed=4), parts.reset(seed=4)
+    ends = 0
+    for _ in range(80):
+        a = rng.uniform(-1.5, 1.5, 29)
+        got, want = one.step(a), parts.step(a)
+        assert list(got[0]) == list(want[0])
+        for k in got[0]:
+            assert got[0][k].tobytes() == want[0][k].tobytes(), k
+        assert got[1:4] == want[1:4]
+        assert list(got[4].items()) == list(want[4].items())
+        assert [type(v) for v in got[4].values()] == [type(v) for v in want[4].values()]
+        assert one.step_quantities == parts.step_quantities and one.errors == parts.errors
+        if got[2] or got[3]:
+            ends += 1
+            one.reset(), parts.reset()
+    assert ends > 0
+    assert one.np_random.random() == parts.np_random.random()

@@ -10,6 +10,7 @@ import numpy as np
 from meshmimic_envs.envs import kernel
 from meshmimic_envs.envs.heightscan import SCAN_YAW_BINS
 from meshmimic_envs.envs.readout import Readout
+from meshmimic_envs.envs.terms import fused
 from meshmimic_envs.robots import g1
 
 _ORI_6D = np.array([0, 3, 1, 4, 2, 5])
@@ -17,6 +18,9 @@ _ORI_6D = np.array([0, 3, 1, 4, 2, 5])
 (first two columns, row-major: ``x0, y0, x1, y1, x2, y2``)."""
 
 _as_quantities = tuple.__new__  # a NamedTuple of a plain tuple, without its checks
+
+ERROR_NAMES = kernel.OUTPUTS[:8]
+"""The eight tracking errors of ``env.errors`` (``info["error_<k>"]``), in order."""
 
 
 class MotionCommand:
@@ -114,6 +118,7 @@ class MotionCommand:
         self.root_lin_vel_b = self._torso_frame[9:12]
         self.body_ori_b = np.zeros(6 * nb)  # 6d(R_a^T R_b), filled each step
         self.height_scan_values = np.zeros(len(hr.scan_offsets))  # z_a - h, each step
+        self._q = np.zeros(len(kernel.OUTPUTS))  # the step's quantities (a batch row in a batch)
         # the observation group the kernel writes (_plan_observation_groups; none until then)
         self._obs_plan = np.zeros((0, 3), np.int64)
         self._obs_buffer = np.zeros(0, np.float32)
@@ -134,47 +139,129 @@ class MotionCommand:
         call of the compiled :func:`~meshmimic_envs.envs.kernel.read_step` (re-anchoring, the
         torso-frame terms, the tracking errors, the termination heights and the height scan; see
         its module for the formulas)."""
-        f = self.frame
-        rows = self._frame_rows[f]
-        self.ref_joint_pos_window, self.ref_joint_vel_window, row, self.ref_rel_body_pos_w = rows
-        q = self.step_quantities = _as_quantities(
-            kernel.StepQuantities,
-            kernel.read_step_raw(
-                self._block,
-                self._root_vel,
-                row,
-                self._kernel_layout,
-                self.soft_joint_half,
-                self.action,
-                self.prev_action,
-                self._ori_index,
-                self._raster_flat,
-                self._scan_cells,
-                self._kernel_grid,
-                self._torso_frame,
-                self.body_ori_b,
-                self.height_scan_values,
-                self.ref_joint_pos_window,
-                self.ref_joint_vel_window,
-                self.default_joint_pos,
-                self._obs_plan,
-                self._obs_buffer,
-            ),
+        window_pos, window_vel, row, _ = self._frame_rows[self.frame]
+        self._q[:] = kernel.read_step_raw(
+            self._block,
+            self._root_vel,
+            row,
+            self._kernel_layout,
+            self.soft_joint_half,
+            self.action,
+            self.prev_action,
+            self._ori_index,
+            self._raster_flat,
+            self._scan_cells,
+            self._kernel_grid,
+            self._torso_frame,
+            self.body_ori_b,
+            self.height_scan_values,
+            window_pos,
+            window_vel,
+            self.default_joint_pos,
+            self._obs_plan,
+            self._obs_buffer,
         )
-        self.action_rate_sq, self.joint_limit_excess = q.action_rate, q.joint_limit_excess
-        self.undesired_contact_count = int(q.undesired_contacts)
-        self._ee_z_error, self._anchor_z_error = q.ee_z_error, q.anchor_z_error
-        self._gravity_z_error = q.gravity_z_error
-        self.errors = {
-            "anchor_pos": q.anchor_pos,
-            "anchor_ori": q.anchor_ori,
-            "body_pos": q.body_pos,
-            "body_ori": q.body_ori,
-            "body_lin_vel": q.body_lin_vel,
-            "body_ang_vel": q.body_ang_vel,
-            "joint_pos": q.joint_pos,
-            "joint_vel": q.joint_vel,
-        }
+
+    def _mdp_step(self, critic_out, policy_out, values_out, hits_out) -> float:
+        """The step's MDP in one compiled call (``terms/fused.step_mdp``: the step kernel, the
+        default rewards and terminations, both observation groups) for the default config
+        (``_fused_step``, ``envs/managers.py``): the policy group's noise drawn first (the same
+        draws as the observation manager's), then the quantities into ``self._q``, the weighted
+        rewards into ``values_out (9,)``, the termination hits into ``hits_out (4,)`` and the
+        groups into ``critic_out`` and ``policy_out``; returns the reward. What the batch's
+        workers run for each robot right after its physics."""
+        pad, at, twice, half, index, draw, rc, tc = self._fused_step
+        if draw is not None:
+            self.np_random.random(len(draw), dtype=np.float32, out=draw)
+        f = self.frame
+        window_pos, window_vel, row, _ = self._frame_rows[f]
+        return fused.step_mdp(
+            self._block,
+            self._root_vel,
+            row,
+            self._kernel_layout,
+            self.soft_joint_half,
+            self.action,
+            self.prev_action,
+            self._ori_index,
+            self._raster_flat,
+            self._scan_cells,
+            self._kernel_grid,
+            self._torso_frame,
+            self.body_ori_b,
+            self.height_scan_values,
+            window_pos,
+            window_vel,
+            self.default_joint_pos,
+            self._obs_plan,
+            self._obs_buffer,
+            f >= self._last_frame,
+            rc,
+            tc,
+            pad,
+            at,
+            twice,
+            half,
+            index,
+            self._q,
+            values_out,
+            hits_out,
+            critic_out,
+            policy_out,
+        )
+
+    # the step's quantities, read from ``_q`` (the kernel's StepQuantities, kernel.OUTPUTS order)
+    @property
+    def step_quantities(self) -> kernel.StepQuantities:
+        """The step kernel's named scalars (``kernel.StepQuantities``) of the last step."""
+        return _as_quantities(kernel.StepQuantities, self._q.tolist())
+
+    @property
+    def errors(self) -> dict[str, float]:
+        """The eight tracking errors of the last step (squared units), by name."""
+        return dict(zip(ERROR_NAMES, self._q.tolist()[:8], strict=True))
+
+    @property
+    def action_rate_sq(self) -> float:
+        """``||a_t - a_{t-1}||^2`` of the last step."""
+        return self._q.item(8)
+
+    @property
+    def joint_limit_excess(self) -> float:
+        """Soft joint-limit excess of the last step (rad)."""
+        return self._q.item(9)
+
+    @property
+    def undesired_contact_count(self) -> int:
+        """Undesired bodies in contact in the last step's last substep."""
+        return int(self._q.item(10))
+
+    @property
+    def _ee_z_error(self) -> float:
+        return self._q.item(11)
+
+    @property
+    def _anchor_z_error(self) -> float:
+        return self._q.item(12)
+
+    @property
+    def _gravity_z_error(self) -> float:
+        return self._q.item(13)
+
+    @property
+    def ref_joint_pos_window(self) -> np.ndarray:
+        """Reference joint positions at ``frame - 5 .. frame + 5`` (a view)."""
+        return self._frame_rows[self.frame][0]
+
+    @property
+    def ref_joint_vel_window(self) -> np.ndarray:
+        """Reference joint velocities at ``frame - 5 .. frame + 5`` (a view)."""
+        return self._frame_rows[self.frame][1]
+
+    @property
+    def ref_rel_body_pos_w(self) -> np.ndarray:
+        """Re-anchored reference body positions ``(B, 3)`` of the last step (a view)."""
+        return self._frame_rows[self.frame][3]
 
     @property
     def ref_body_pos_w(self) -> np.ndarray:

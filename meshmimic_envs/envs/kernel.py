@@ -177,6 +177,13 @@ def read_step(*args) -> StepQuantities:
 
 
 @numba.njit(cache=True, nogil=True)
+def _copy_segment(out, at, src, off, size):
+    """``out[at:at + size] = src[off:off + size]`` (cast to ``out``'s dtype)."""
+    for i in range(size):
+        out[at + i] = src[off + i]
+
+
+@numba.njit(cache=True, nogil=True)
 def read_step_raw(
     s,
     root_vel,
@@ -325,29 +332,29 @@ def read_step_raw(
         scan_out[i] = pz - raster[scan_cells[k, i] + cell]
 
     # the observation group: each segment (source, offset, size) cast to float32 as it is copied
+    # (one plain loop per segment: the source picked once, not per element)
     at = 0
     for g in range(obs_plan.shape[0]):
         src, off, size = obs_plan[g, 0], obs_plan[g, 1], obs_plan[g, 2]
-        for i in range(size):
-            if src == 0:
-                v = ref_joint_pos[off + i]
-            elif src == 1:
-                v = ref_joint_vel[off + i]
-            elif src == 2:
-                v = torso_out[off + i]
-            elif src == 3:
-                v = root_vel[off + i]
-            elif src == 4:
-                v = s[off + i]
-            elif src == 5:
-                v = s[off + i] - default_joint_pos[i]
-            elif src == 6:
-                v = action[off + i]
-            elif src == 7:
-                v = body_ori_out[off + i]
-            else:
-                v = scan_out[off + i]
-            obs_out[at + i] = v
+        if src == 0:
+            _copy_segment(obs_out, at, ref_joint_pos, off, size)
+        elif src == 1:
+            _copy_segment(obs_out, at, ref_joint_vel, off, size)
+        elif src == 2:
+            _copy_segment(obs_out, at, torso_out, off, size)
+        elif src == 3:
+            _copy_segment(obs_out, at, root_vel, off, size)
+        elif src == 4:
+            _copy_segment(obs_out, at, s, off, size)
+        elif src == 5:
+            for i in range(size):
+                obs_out[at + i] = s[off + i] - default_joint_pos[i]
+        elif src == 6:
+            _copy_segment(obs_out, at, action, off, size)
+        elif src == 7:
+            _copy_segment(obs_out, at, body_ori_out, off, size)
+        else:
+            _copy_segment(obs_out, at, scan_out, off, size)
         at += size
 
     return (  # the fields of StepQuantities, in order (read_step wraps them)

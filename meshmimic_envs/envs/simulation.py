@@ -165,6 +165,12 @@ class Simulation:
         """The simulation half of :meth:`_step`: the control, a push, the physics, the next frame
         and the step kernel (MuJoCo and the kernel release the GIL: the batch runs this half of
         its robots on its threads, then their managers, :meth:`_evaluate`, together)."""
+        self._physics_half(action)
+        self._read_step()
+
+    def _physics_half(self, action: np.ndarray) -> None:
+        """:meth:`_step_physics` without the step kernel: the control, a push, the physics and the
+        next frame (the fused path, :meth:`_mdp_step`, runs the kernel with the managers)."""
         if self._slot.owner is not self:  # another robot ran on the shared model last
             self._slot.bind(self)
         self.prev_action, self.action = self.action, action
@@ -183,7 +189,6 @@ class Simulation:
             mujoco.mj_step1(self.model, self.data)
         self._advance()
         self.frame = min(self.frame + 1, self._last_frame)
-        self._read_step()
 
     def _advance(self) -> None:
         """One control step of physics (``decimation`` substeps), then the readout.

@@ -236,6 +236,7 @@ class MeshMimicEnv(
         self._reset_physics(0, noise=False)
         self._build_observation_layout()
         self._build_term_plans()
+        self._build_fused_step()
         lim = np.float32(cfg.action_limit)
         self._action_limit = float(lim)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
@@ -307,6 +308,9 @@ class MeshMimicEnv(
 
     def _step(self, action: np.ndarray):
         """:meth:`step` of a checked action (a float64 ``(29,)`` array the env may keep)."""
+        if self._fused_step is not None:  # the default MDP: one compiled call after the physics
+            self._physics_half(action)
+            return self._evaluate_fused()
         self._step_physics(action)
         return self._evaluate()
 

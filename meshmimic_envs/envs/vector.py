@@ -151,6 +151,17 @@ class MeshMimicVectorEnv(VectorEnv):
         # the step kernel writes the observation: each robot writes its rows of the batch's arrays
         self._rows = self._fused and env0._obs_kernel_group is not None
         self._dims = {g: self.single_observation_space[g].shape[0] for g in self._groups}
+        # the default MDP: each worker runs its robots' whole MDP (MeshMimicEnv._mdp_step) right
+        # after their physics, into the batch's rows; the robots' quantities are rows of _q
+        self._mdp = self._rows and env0._fused_step is not None
+        if self._mdp:
+            self._q = np.stack([env._q for env in self.envs])  # (N, 14), the current values
+            for i, env in enumerate(self.envs):
+                env._q = self._q[i]
+            self._values = np.zeros((n, 9))
+            self._hits = np.zeros((n, 4), np.bool_)
+            self._rewards = np.zeros(n)
+            self._policy_group, self._critic_group = env0._fused_groups
         self._step_obs: list = [None] * n
         # the calling thread steps the first chunk itself: one thread hand-off less per phase
         k = len(self._chunks)
@@ -210,6 +221,15 @@ class MeshMimicVectorEnv(VectorEnv):
         overlapping the other workers' physics: into robot ``i``'s rows of ``batch`` (group ->
         ``(N, n)``) when given."""
         envs, ended, obs = self.envs, self._ended, self._step_obs
+        if self._mdp:
+            policy, critic = batch[self._policy_group], batch[self._critic_group]
+            values, hits, rewards = self._values, self._hits, self._rewards
+            for i in chunk:
+                if not ended[i]:
+                    env = envs[i]
+                    env._physics_half(actions[i])
+                    rewards[i] = env._mdp_step(critic[i], policy[i], values[i], hits[i])
+            return
         for i in chunk:
             if not ended[i]:
                 env = envs[i]
@@ -258,7 +278,20 @@ class MeshMimicVectorEnv(VectorEnv):
         obs_list: list = [None] * n
         infos: list = [None] * n
         finals: list = [None] * n
-        if stepped and self._fused:
+        if stepped and self._mdp:
+            # the workers ran each robot's rewards and terminations (MeshMimicEnv._mdp_step)
+            errors = self._q[stepped, :8].tolist()
+            values, hits = self._values[stepped].tolist(), self._hits[stepped].tolist()
+            for i, vals, errs, hit in zip(stepped, values, errors, hits, strict=True):
+                env = envs[i]
+                te = hit[0] or hit[1] or hit[2]
+                tr = hit[3] and not te
+                if te or tr:
+                    env.sampler.record(env.frame, failed=te)
+                infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
+                terminated[i], truncated[i] = te, tr
+            rewards[stepped] = self._rewards[stepped]
+        elif stepped and self._fused:
             q = np.array([envs[i].step_quantities for i in stepped])  # (M, 14)
             at_end = np.array([envs[i].frame >= envs[i]._last_frame for i in stepped])
             values, reward, hits = fused.batch_default_terms(q, at_end, self._rc, self._tc)
@@ -367,29 +400,50 @@ class MeshMimicVectorEnv(VectorEnv):
         return obs, rewards, terminated, truncated, info
 
     def _vector_info(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
-        """Gymnasium's vector info: each scalar key as an ``(N,)`` array plus its ``_key`` mask."""
-        first = infos[0]
-        table = None
-        if first and all(inf is not None and inf.keys() == first.keys() for inf in infos):
-            # the common step: every robot has the same scalar keys (in the same order)
-            try:
-                table = np.array([list(inf.values()) for inf in infos], dtype=np.float64)
-            except (TypeError, ValueError):  # a non-scalar entry: the general path
-                table = None
-        if table is not None and table.ndim == 2:
-            keys = list(first)
-            mask = np.ones(self.num_envs, bool)
-            mask.flags.writeable = False  # one mask shared by every key
-            out = {}
-            for j, key in enumerate(keys):
-                v = first[key]
-                col = table[:, j]
-                if isinstance(v, (bool, np.bool_)):
-                    col = col.astype(bool)
-                elif isinstance(v, (int, np.integer)):
-                    col = col.astype(np.int64)
-                out[key], out["_" + key] = col, mask
-            return out
+        """Gymnasium's vector info: each scalar key as an ``(N,)`` array plus its ``_key`` mask.
+
+        The robots are grouped by their key tuple (at a step, the robots that stepped share one,
+        the robots that reset another): one ``(robots, keys)`` table per group instead of a
+        Python loop per key and robot."""
+        n = self.num_envs
+        groups: dict[tuple, list[int]] = {}
+        for i, inf in enumerate(infos):
+            if inf:
+                groups.setdefault(tuple(inf), []).append(i)
+        out: dict[str, np.ndarray] = {}
+        if len(groups) == 1 and len(next(iter(groups.values()))) == n:
+            shared = np.ones(n, bool)
+            shared.flags.writeable = False  # one mask shared by every key
+        else:
+            shared = None
+        try:
+            for keys, robots in groups.items():
+                first = infos[robots[0]]
+                table = np.array([list(infos[i].values()) for i in robots], dtype=np.float64)
+                if table.ndim != 2:
+                    raise ValueError("a non-scalar info entry")
+                for j, key in enumerate(keys):
+                    v = first[key]
+                    if isinstance(v, (bool, np.bool_)):
+                        dtype = np.dtype(bool)
+                    elif isinstance(v, (int, np.integer)):
+                        dtype = np.dtype(np.int64)
+                    else:
+                        dtype = np.dtype(np.float64)
+                    if key in out and out[key].dtype != dtype:
+                        raise TypeError(f"info {key!r} has values of several types")
+                    if key not in out:
+                        out[key] = np.zeros(n, dtype)
+                        out["_" + key] = shared if shared is not None else np.zeros(n, bool)
+                    out[key][robots] = table[:, j]
+                    if shared is None:
+                        out["_" + key][robots] = True
+        except (TypeError, ValueError):  # a non-scalar entry: the general path
+            return self._vector_info_general(infos)
+        return out
+
+    def _vector_info_general(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
+        """:meth:`_vector_info` for infos with non-scalar entries: key by key."""
         out = {}
         keys = dict.fromkeys(k for inf in infos if inf for k in inf)
         for key in keys:

@@ -18,6 +18,7 @@ import math
 import numba
 import numpy as np
 
+from meshmimic_envs.envs.kernel import read_step_raw
 from meshmimic_envs.envs.terms import rewards as rew
 from meshmimic_envs.envs.terms import terminations as term
 
@@ -103,6 +104,25 @@ def default_terminations(env, c: tuple[float, float, float]) -> list[bool]:
 
 
 @numba.njit(cache=True, nogil=True)
+def default_terms_into(q, at_end, rc, tc, values, hits):
+    """One robot's row of :func:`batch_default_terms`: the weighted terms into ``values (9,)``,
+    the termination hits into ``hits (4,)``; returns their sum. ``q (14,)`` its step quantities."""
+    for k in range(6):  # anchor_pos .. body_ang_vel: w * exp(-error / std^2)
+        values[k] = rc[2 * k] * math.exp(-q[k] / rc[2 * k + 1])
+    values[6] = rc[12] * q[8]  # action rate
+    values[7] = rc[13] * q[9]  # soft joint-limit excess
+    values[8] = rc[14] * q[10]  # undesired contacts
+    total = 0.0
+    for k in range(9):
+        total += values[k]
+    hits[0] = q[12] > tc[0]  # bad_anchor_pos_z
+    hits[1] = q[13] > tc[1]  # bad_anchor_ori
+    hits[2] = q[11] > tc[2]  # bad_ee_pos_z
+    hits[3] = at_end  # time_out
+    return total
+
+
+@numba.njit(cache=True, nogil=True)
 def batch_default_terms(q, at_end, rc, tc):
     """:func:`default_rewards`, their sum and :func:`default_terminations` of M robots in one
     call: ``q (M, 14)`` their :class:`~meshmimic_envs.envs.kernel.StepQuantities` rows, ``at_end
@@ -116,17 +136,87 @@ def batch_default_terms(q, at_end, rc, tc):
     reward = np.empty(m)
     hits = np.empty((m, 4), np.bool_)
     for i in range(m):
-        for k in range(6):  # anchor_pos .. body_ang_vel: w * exp(-error / std^2)
-            values[i, k] = rc[2 * k] * math.exp(-q[i, k] / rc[2 * k + 1])
-        values[i, 6] = rc[12] * q[i, 8]  # action rate
-        values[i, 7] = rc[13] * q[i, 9]  # soft joint-limit excess
-        values[i, 8] = rc[14] * q[i, 10]  # undesired contacts
-        total = 0.0
-        for k in range(9):
-            total += values[i, k]
-        reward[i] = total
-        hits[i, 0] = q[i, 12] > tc[0]  # bad_anchor_pos_z
-        hits[i, 1] = q[i, 13] > tc[1]  # bad_anchor_ori
-        hits[i, 2] = q[i, 11] > tc[2]  # bad_ee_pos_z
-        hits[i, 3] = at_end[i]  # time_out
+        reward[i] = default_terms_into(q[i], at_end[i], rc, tc, values[i], hits[i])
     return values, reward, hits
+
+
+@numba.njit(cache=True, nogil=True)
+def step_mdp(
+    s,
+    root_vel,
+    row,
+    layout,
+    soft_half,
+    action,
+    prev_action,
+    ori_index,
+    raster,
+    scan_cells,
+    grid,
+    torso_out,
+    body_ori_out,
+    scan_out,
+    ref_joint_pos,
+    ref_joint_vel,
+    default_joint_pos,
+    obs_plan,
+    obs_buffer,
+    at_end,
+    rc,
+    tc,
+    pad,
+    noise_at,
+    twice,
+    half,
+    policy_index,
+    q_out,
+    values_out,
+    hits_out,
+    critic_out,
+    policy_out,
+):
+    """The whole MDP side of a step of the default config in one call, what the env's step
+    kernel, :func:`default_rewards`, :func:`default_terminations` and the observation manager's
+    kernel path do one after another: :func:`~meshmimic_envs.envs.kernel.read_step_raw` (its
+    arguments first; the critic group into ``obs_buffer``), its quantities into ``q_out (14,)``,
+    the weighted rewards into ``values_out (9,)`` and the hits into ``hits_out (4,)``
+    (:func:`default_terms_into`), the critic group copied into ``critic_out`` and the policy
+    group ``critic[policy_index] + pad`` into ``policy_out``, where ``pad`` (float32, ``-0.0``
+    outside the noisy span) holds the step's uniform draws at ``noise_at .. noise_at +
+    len(twice)``, turned into ``twice * u - half`` first (the observation manager's float32
+    operations in its order). Returns the reward (the terms' sum in config order). The same
+    floats as the separate calls, bit for bit (``tests/test_vector.py``, ``tests/test_env_step``);
+    the batch calls it for each robot in its worker thread, so the MDP runs beside the other
+    workers' physics, without the GIL."""
+    q = read_step_raw(
+        s,
+        root_vel,
+        row,
+        layout,
+        soft_half,
+        action,
+        prev_action,
+        ori_index,
+        raster,
+        scan_cells,
+        grid,
+        torso_out,
+        body_ori_out,
+        scan_out,
+        ref_joint_pos,
+        ref_joint_vel,
+        default_joint_pos,
+        obs_plan,
+        obs_buffer,
+    )
+    for k in range(14):
+        q_out[k] = q[k]
+    reward = default_terms_into(q_out, at_end, rc, tc, values_out, hits_out)
+    for i in range(obs_buffer.shape[0]):
+        critic_out[i] = obs_buffer[i]
+    for k in range(twice.shape[0]):  # U(-n, n) = 2 n U(0, 1) - n, in float32
+        u = twice[k] * pad[noise_at + k]
+        pad[noise_at + k] = u - half[k]
+    for j in range(policy_index.shape[0]):
+        policy_out[j] = critic_out[policy_index[j]] + pad[j]
+    return reward
