@@ -14,6 +14,8 @@ and times ``model.learn(timesteps)`` on the wall clock (collection and updates, 
   fused Adam, ``torch_threads`` as configured);
 - ``batched-old-ppo`` (``--paths``): the same batched env with the PPO of before (the critic on
   ``policy`` + ``critic``, SB3's per-tensor Adam), so that the two changes are seen apart;
+- suffixes: ``-tK`` the batched path with ``K`` torch threads, ``-nK`` with ``K`` robots and
+  ``n_steps`` ``2048 / K`` (``batched-t2-n64``);
 - ``subproc``: the defaults before issue 15 (2 ``SubprocVecEnv`` workers, ``n_steps`` 1024,
   ``batch_size`` 512, 1 torch thread, the PPO of before). All collect 2048 transitions per update.
 
@@ -67,6 +69,7 @@ def run(
     from meshmimic_envs.train import train as T
     from meshmimic_envs.train.config import PPOCfg, TrainCfg
 
+    path, _, robots = path.partition("-n")  # "batched-n64": 64 robots, n_steps 2048 / 64
     path, _, threads = path.partition("-t")  # "batched-t2": the batched path, 2 torch threads
     if threads:
         torch_threads = int(threads)
@@ -78,6 +81,8 @@ def run(
         cfg = TrainCfg(scenes=(scene,), timesteps=timesteps, tensorboard=False, eval_episodes=0)
         if torch_threads is not None:
             cfg.torch_threads = torch_threads
+        if robots:  # the same 2048 transitions an update
+            cfg.num_envs, cfg.ppo.n_steps = int(robots), 2048 // int(robots)
         if old_ppo:
             cfg.critic_obs = "policy+critic"
     else:
@@ -154,7 +159,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--paths",
         default="subproc,batched",
-        help="of subproc, batched-old-ppo, batched; a -tK suffix: K torch threads (batched-t2)",
+        help="of subproc, batched-old-ppo, batched; suffixes -tK: K torch threads (batched-t2), "
+        "-nK: K robots with n_steps 2048 / K (batched-t2-n64)",
     )
     args = p.parse_args(argv)
     paths = args.paths.split(",")

@@ -334,6 +334,27 @@ def test_adaptive_sampling_weights_failing_bins():
     assert s.failure_rate[5] < 0.875 + 1e-12  # the EMA decays on success
 
 
+def test_start_frames_are_numpys_choice_draws():
+    """``sample`` draws its bin as ``rng.choice(num_bins, p=probabilities)`` would (the same
+    uniform draw and bin; its cdf is cached until the failure rates change), then the frame."""
+    s = StartFrameSampler(501, 50.0, SamplingCfg())
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    for k in range(300):
+        if k % 7 == 0:
+            s.record(int(a.integers(0, 500)), failed=bool(k % 3))  # the rates change
+            b.integers(0, 500)
+        frame = s.sample(a)
+        bin_ = int(b.choice(s.num_bins, p=s.probabilities))
+        lo = bin_ * s.frames_per_bin
+        assert frame == int(b.integers(lo, min(lo + s.frames_per_bin, 500)))
+    s.failure_rate[:] = 0.0  # written in place (a restored sampler): the cdf follows
+    s.failure_rate[2] = 1.0
+    for _ in range(50):
+        bin_ = int(b.choice(s.num_bins, p=s.probabilities))
+        lo = bin_ * s.frames_per_bin
+        assert s.sample(a) == int(b.integers(lo, min(lo + s.frames_per_bin, 500)))
+
+
 # ------------------------------------------------------------------ registration and scenes
 KNOWN_IDS = (
     "MeshMimic-Walk1-v0",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from meshmimic_envs.envs.config import SamplingCfg
-from meshmimic_envs.envs.frames import quat_from_euler_xyz, quat_mul
+from meshmimic_envs.envs.frames import quat_from_euler_xyz
 
 
 class StartFrameSampler:
@@ -25,6 +25,8 @@ class StartFrameSampler:
         self.num_bins = max(1, int(np.ceil(last / self.frames_per_bin)))
         self._last = last
         self.failure_rate = np.zeros(self.num_bins)  # (N,) EMA of failures per bin
+        self._cdf_of: bytes | None = None  # the failure rates the cached cdf was made from
+        self._cdf = np.zeros(0)
 
     def bin_of(self, frame: int) -> int:
         return min(int(frame) // self.frames_per_bin, self.num_bins - 1)
@@ -43,7 +45,15 @@ class StartFrameSampler:
 
     def sample(self, rng: np.random.Generator) -> int:
         """A start frame in ``[0, T-2]`` (a frame with a step after it)."""
-        b = int(rng.choice(self.num_bins, p=self.probabilities))
+        # rng.choice(num_bins, p=p) as NumPy's Generator computes it (the cdf of p normalised by
+        # its last entry, one uniform draw, searchsorted to the right): the same draw and bin,
+        # without choice's checks, and the cdf kept until the failure rates change
+        key = self.failure_rate.tobytes()
+        if key != self._cdf_of:
+            cdf = self.probabilities.cumsum()
+            cdf /= cdf[-1]
+            self._cdf, self._cdf_of = cdf, key
+        b = int(self._cdf.searchsorted(rng.random(), side="right"))
         lo = b * self.frames_per_bin
         hi = min(lo + self.frames_per_bin, self._last)
         return int(rng.integers(lo, max(hi, lo + 1)))
@@ -70,7 +80,7 @@ def perturb_start_state(
     qpos, qvel = qpos.copy(), qvel.copy()
     qpos[:3] += rng.uniform(-1, 1, 3) * cfg.root_pos_noise
     rpy = rng.uniform(-1, 1, 3) * cfg.root_rot_noise
-    qpos[3:7] = quat_mul(quat_from_euler_xyz(*rpy), qpos[3:7])
+    qpos[3:7] = _quat_mul4(quat_from_euler_xyz(*rpy).tolist(), qpos[3:7].tolist())
     qpos[3:7] /= np.linalg.norm(qpos[3:7])
     qvel[:3] += rng.uniform(-1, 1, 3) * cfg.root_lin_vel_noise
     qvel[3:6] += rng.uniform(-1, 1, 3) * cfg.root_ang_vel_noise
@@ -80,3 +90,17 @@ def perturb_start_state(
         joint_limits[:, 1],
     )
     return qpos, qvel
+
+
+def _quat_mul4(a: list[float], b: list[float]) -> list[float]:
+    """``frames.quat_mul`` of two single quaternions (wxyz) on Python floats: the same products
+    and sums in the same order (NumPy's elementwise float64 operations and Python's give the
+    same floats), without the array stacking."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return [
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ]
