@@ -27,11 +27,11 @@ POLICIES = ROOT / "assets" / "policies"
 # frame 0"); the Walk1 frame-0 bundle reaches the clip's end (601 frames: 600 steps, then the
 # time-out). The first action reads every observation term but the (zero) last action; the
 # displacement moves by centimetres when one observation term is perturbed (base_ang_vel_b's
-# components reversed: CB2's -0.277 -> -0.254 m, the same fall step), so it is pinned to 1 cm.
+# components reversed: CB2's -0.277 -> -0.254 m on its clip of then, the same fall step), so it is pinned to 1 cm.
 FRAME0 = {
     "walk1-nostateest-frame0": (600, "time_out", [0.4749, 0.3850, -0.1918], [13.042, 0.600]),
     "walk1-nostateest": (56, "bad_ee_pos_z", [0.5411, -0.0580, 0.0020], [0.494, 0.542]),
-    "cb2-nostateest": (51, "bad_ee_pos_z", [0.3626, -0.4137, 0.0952], [-0.277, -0.055]),
+    "cb2-nostateest": (45, "bad_ee_pos_z", [0.6614, 0.5402, 0.7253], [-0.311, -0.345]),
     "cb1-nostateest": (50, "bad_ee_pos_z", [-0.3679, -0.7715, -0.1318], [-0.348, -0.318]),
     "jb1-nostateest": (62, "bad_ee_pos_z", [0.1658, 0.4781, 0.0439], [-0.235, 0.111]),
     "jb2-nostateest": (14, "bad_ee_pos_z", [-0.2710, 0.6893, -0.0747], [0.456, 0.035]),
