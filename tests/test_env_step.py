@@ -224,7 +224,7 @@ def test_fused_default_terms_equal_the_term_functions(env_scene_dir):
         return c
 
     fast, loop = MeshMimicEnv(cfg=cfg(False)), MeshMimicEnv(cfg=cfg(True))
-    assert fast._reward_constants is not None and loop._reward_constants is None
+    assert fast.term_manager.fused and not loop.term_manager.fused
     rng = np.random.default_rng(0)
     fast.reset(seed=1), loop.reset(seed=1)
     ends = 0

@@ -144,10 +144,9 @@ class MeshMimicVectorEnv(VectorEnv):
         self._elapsed = np.zeros(n, np.int64)
         self._ended = np.zeros(n, bool)  # NEXT_STEP: the robot resets at its next step
         self._chunks = [list(range(k, n, self.threads)) for k in range(min(self.threads, n))]
-        rc, tc = env0._reward_constants, env0._termination_constants
-        self._rc = None if rc is None else np.array(rc, dtype=np.float64)
-        self._tc = None if tc is None else np.array(tc, dtype=np.float64)
-        self._fused = rc is not None and tc is not None  # the default terms: batched managers
+        tm = env0.term_manager
+        self._rc, self._tc = tm.rc, tm.tc
+        self._fused = tm.fused  # the default terms: batched managers
         # the step kernel writes the observation: each robot writes its rows of the batch's arrays
         self._rows = self._fused and env0._obs_kernel_group is not None
         self._dims = {g: self.single_observation_space[g].shape[0] for g in self._groups}
@@ -284,12 +283,9 @@ class MeshMimicVectorEnv(VectorEnv):
             values, hits = self._values[stepped].tolist(), self._hits[stepped].tolist()
             for i, vals, errs, hit in zip(stepped, values, errors, hits, strict=True):
                 env = envs[i]
-                te = hit[0] or hit[1] or hit[2]
-                tr = hit[3] and not te
-                if te or tr:
-                    env.sampler.record(env.frame, failed=te)
-                infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
-                terminated[i], truncated[i] = te, tr
+                tm = env.term_manager
+                terminated[i], truncated[i] = tm.record(env, hit)
+                infos[i] = dict(zip(tm.info_keys, [env.frame, *vals, *errs, *hit], strict=True))
             rewards[stepped] = self._rewards[stepped]
         elif stepped and self._fused:
             q = np.array([envs[i].step_quantities for i in stepped])  # (M, 14)
@@ -300,14 +296,12 @@ class MeshMimicVectorEnv(VectorEnv):
                 stepped, values.tolist(), errors, hits.tolist(), reward.tolist(), strict=True
             ):
                 env = envs[i]
-                te = hit[0] or hit[1] or hit[2]
-                tr = hit[3] and not te
-                if te or tr:
-                    env.sampler.record(env.frame, failed=te)
-                infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
+                tm = env.term_manager
+                terminated[i], truncated[i] = tm.record(env, hit)
+                infos[i] = dict(zip(tm.info_keys, [env.frame, *vals, *errs, *hit], strict=True))
                 if batch is None:
                     obs_list[i] = self._step_obs[i]
-                rewards[i], terminated[i], truncated[i] = r, te, tr
+                rewards[i] = r
         else:  # another config: each robot's term loop
             for i in stepped:
                 ob, rewards[i], terminated[i], truncated[i], infos[i] = envs[i]._evaluate()

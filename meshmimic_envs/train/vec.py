@@ -100,8 +100,9 @@ def batched_vec_env(core):
             obs, rewards, terminated, truncated, infos, finals = self.core.step_robots(
                 self._actions, same_step=True
             )
+            time_limit = (truncated & ~terminated).tolist()  # Python bools
             for i, final in enumerate(finals):
-                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                infos[i]["TimeLimit.truncated"] = time_limit[i]
                 if final is not None:
                     infos[i]["terminal_observation"] = final[0]
             return obs, rewards.astype(np.float32), terminated | truncated, infos
