@@ -233,3 +233,21 @@ def test_sb3_adapter_equals_dummy_vec_env_of_single_envs():
     assert ended
     batched.close()
     dummy.close()
+
+
+def test_vector_info_equals_the_key_by_key_form():
+    """The vector ``info`` (robots grouped by their key tuples: stepped robots and next-step
+    resets differ) equals Gymnasium's key-by-key form: keys in first-appearance order, dtypes,
+    values and masks."""
+    venv = MeshMimicVectorEnv(N, scene="CB2", threads=1)
+    venv.reset(seed=0)
+    mixed = 0
+    for a in _actions(seed=5, steps=60):
+        *_, infos, _ = venv.step_robots(a)
+        got, want = venv._vector_info(infos), venv._vector_info_general(infos)
+        assert list(got) == list(want)
+        for k in got:
+            assert got[k].dtype == want[k].dtype and np.array_equal(got[k], want[k]), k
+        mixed += len({tuple(i) for i in infos}) > 1
+    assert mixed > 0
+    venv.close()

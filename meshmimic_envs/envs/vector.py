@@ -279,14 +279,15 @@ class MeshMimicVectorEnv(VectorEnv):
         finals: list = [None] * n
         if stepped and self._mdp:
             # the workers ran each robot's rewards and terminations (MeshMimicEnv._mdp_step)
-            errors = self._q[stepped, :8].tolist()
-            values, hits = self._values[stepped].tolist(), self._hits[stepped].tolist()
+            rows = slice(None) if len(stepped) == n else stepped  # all robots: no fancy index
+            errors = self._q[rows, :8].tolist()
+            values, hits = self._values[rows].tolist(), self._hits[rows].tolist()
             for i, vals, errs, hit in zip(stepped, values, errors, hits, strict=True):
                 env = envs[i]
                 tm = env.term_manager
                 terminated[i], truncated[i] = tm.record(env, hit)
                 infos[i] = dict(zip(tm.info_keys, [env.frame, *vals, *errs, *hit], strict=True))
-            rewards[stepped] = self._rewards[stepped]
+            rewards[rows] = self._rewards[rows]
         elif stepped and self._fused:
             q = np.array([envs[i].step_quantities for i in stepped])  # (M, 14)
             at_end = np.array([envs[i].frame >= envs[i]._last_frame for i in stepped])
@@ -406,10 +407,7 @@ class MeshMimicVectorEnv(VectorEnv):
                 groups.setdefault(tuple(inf), []).append(i)
         out: dict[str, np.ndarray] = {}
         if len(groups) == 1 and len(next(iter(groups.values()))) == n:
-            shared = np.ones(n, bool)
-            shared.flags.writeable = False  # one mask shared by every key
-        else:
-            shared = None
+            return self._vector_info_same_keys(infos)
         try:
             for keys, robots in groups.items():
                 first = infos[robots[0]]
@@ -427,13 +425,33 @@ class MeshMimicVectorEnv(VectorEnv):
                     if key in out and out[key].dtype != dtype:
                         raise TypeError(f"info {key!r} has values of several types")
                     if key not in out:
-                        out[key] = np.zeros(n, dtype)
-                        out["_" + key] = shared if shared is not None else np.zeros(n, bool)
+                        out[key], out["_" + key] = np.zeros(n, dtype), np.zeros(n, bool)
                     out[key][robots] = table[:, j]
-                    if shared is None:
-                        out["_" + key][robots] = True
+                    out["_" + key][robots] = True
         except (TypeError, ValueError):  # a non-scalar entry: the general path
             return self._vector_info_general(infos)
+        return out
+
+    def _vector_info_same_keys(self, infos: list[dict]) -> dict[str, np.ndarray]:
+        """:meth:`_vector_info` of the common step: every robot has the same scalar keys (in the
+        same order): one table, a column per key, one mask shared by every key."""
+        first = infos[0]
+        try:
+            table = np.array([list(inf.values()) for inf in infos], dtype=np.float64)
+        except (TypeError, ValueError):  # a non-scalar entry: the general path
+            return self._vector_info_general(infos)
+        if table.ndim != 2:
+            return self._vector_info_general(infos)
+        mask = np.ones(self.num_envs, bool)
+        mask.flags.writeable = False
+        out = {}
+        for j, (key, v) in enumerate(first.items()):
+            col = table[:, j]
+            if isinstance(v, (bool, np.bool_)):
+                col = col.astype(bool)
+            elif isinstance(v, (int, np.integer)):
+                col = col.astype(np.int64)
+            out[key], out["_" + key] = col, mask
         return out
 
     def _vector_info_general(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
