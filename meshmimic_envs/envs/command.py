@@ -165,14 +165,20 @@ class MotionCommand:
     def _mdp_step(self, critic_out, policy_out, values_out, hits_out) -> float:
         """The step's MDP in one compiled call (``terms/fused.step_mdp``: the step kernel, the
         default rewards and terminations, both observation groups) for the default config
-        (``_fused_step``, ``envs/managers.py``): the policy group's noise drawn first (the same
-        draws as the observation manager's), then the quantities into ``self._q``, the weighted
-        rewards into ``values_out (9,)``, the termination hits into ``hits_out (4,)`` and the
-        groups into ``critic_out`` and ``policy_out``; returns the reward. What the batch's
-        workers run for each robot right after its physics."""
+        (``_fused_step``, ``envs/managers.py``): the policy group's noise drawn inside the call
+        from the robot's generator (the same draws as the observation manager's), the
+        quantities into ``self._q``, the weighted rewards into ``values_out (9,)``, the
+        termination hits into ``hits_out (4,)`` and the groups into ``critic_out`` and
+        ``policy_out``; returns the reward. What the batch's workers run for each robot right
+        after its physics."""
         pad, at, twice, half, index, draw, rc, tc = self._fused_step
-        if draw is not None:
-            self.np_random.random(len(draw), dtype=np.float32, out=draw)
+        rng_next = rng_state = 0
+        if draw is not None:  # the kernel draws from the generator's bit generator itself
+            rng = self.np_random
+            if rng is not self._rng_bound:  # a new generator (a seeded reset, a restore)
+                self._rng_pointers = fused.rng_pointers(rng)
+                self._rng_bound = rng
+            rng_next, rng_state, _ = self._rng_pointers
         f = self.frame
         window_pos, window_vel, row, _ = self._frame_rows[f]
         return fused.step_mdp(
@@ -202,6 +208,8 @@ class MotionCommand:
             at,
             twice,
             half,
+            rng_next,
+            rng_state,
             index,
             self._q,
             values_out,

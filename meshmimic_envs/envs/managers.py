@@ -119,6 +119,7 @@ class TermManagers:
         and a policy group taken from it (the observation manager's kernel path); else None (the
         step runs the parts one by one)."""
         self._fused_step = None
+        self._rng_bound = self._rng_pointers = None  # the generator whose C pointers the call uses
         tm = self.term_manager
         group = self._obs_kernel_group
         if not tm.fused or group is None or len(self._obs_gather) != 2:

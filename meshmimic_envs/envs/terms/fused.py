@@ -13,10 +13,15 @@ paths step by step)."""
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from meshmimic_envs.envs.kernel import read_step_raw
 from meshmimic_envs.envs.terms import rewards as rew
@@ -140,6 +145,27 @@ def batch_default_terms(q, at_end, rc, tc):
     return values, reward, hits
 
 
+@intrinsic
+def _next_uint32(typingctx, fn, state):
+    """``fn(state)``: a NumPy bit generator's ``next_uint32`` called through its C function
+    pointer (``bit_generator.ctypes.next_uint32``, ``.state_address``, as integers)."""
+    sig = types.uint32(types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(32), [cgutils.voidptr_t])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(f, [builder.inttoptr(args[1], cgutils.voidptr_t)])
+
+    return sig, codegen
+
+
+def rng_pointers(rng: np.random.Generator) -> tuple[int, int, object]:
+    """``(next_uint32 address, state address, keep-alive)`` of ``rng``'s bit generator, for the
+    draws :func:`step_mdp` makes (hold the third item as long as the addresses are used)."""
+    ct = rng.bit_generator.ctypes
+    return ctypes.cast(ct.next_uint32, ctypes.c_void_p).value, ct.state_address, ct
+
+
 @numba.njit(cache=True, nogil=True)
 def step_mdp(
     s,
@@ -168,6 +194,8 @@ def step_mdp(
     noise_at,
     twice,
     half,
+    rng_next,
+    rng_state,
     policy_index,
     q_out,
     values_out,
@@ -182,9 +210,12 @@ def step_mdp(
     the weighted rewards into ``values_out (9,)`` and the hits into ``hits_out (4,)``
     (:func:`default_terms_into`), the critic group copied into ``critic_out`` and the policy
     group ``critic[policy_index] + pad`` into ``policy_out``, where ``pad`` (float32, ``-0.0``
-    outside the noisy span) holds the step's uniform draws at ``noise_at .. noise_at +
-    len(twice)``, turned into ``twice * u - half`` first (the observation manager's float32
-    operations in its order). Returns the reward (the terms' sum in config order). The same
+    outside the noisy span) gets ``twice * u - half`` at ``noise_at .. noise_at + len(twice)``
+    (the observation manager's float32 operations in its order), ``u`` the robot generator's
+    next ``len(twice)`` float32 uniforms, drawn here through its bit generator's C pointers
+    (``rng_next``, ``rng_state``: :func:`rng_pointers`) as NumPy's ``Generator.random(n,
+    dtype=float32)`` draws them, ``(next_uint32 >> 8) * 2^-24``: the same stream, without the
+    GIL and NumPy's call. Returns the reward (the terms' sum in config order). The same
     floats as the separate calls, bit for bit (``tests/test_vector.py``, ``tests/test_env_step``);
     the batch calls it for each robot in its worker thread, so the MDP runs beside the other
     workers' physics, without the GIL."""
@@ -214,8 +245,10 @@ def step_mdp(
     reward = default_terms_into(q_out, at_end, rc, tc, values_out, hits_out)
     for i in range(obs_buffer.shape[0]):
         critic_out[i] = obs_buffer[i]
+    scale = np.float32(1.0 / 16777216.0)
     for k in range(twice.shape[0]):  # U(-n, n) = 2 n U(0, 1) - n, in float32
-        u = twice[k] * pad[noise_at + k]
+        u = np.float32(_next_uint32(rng_next, rng_state) >> np.uint32(8)) * scale
+        u = twice[k] * u
         pad[noise_at + k] = u - half[k]
     for j in range(policy_index.shape[0]):
         policy_out[j] = critic_out[policy_index[j]] + pad[j]
