@@ -95,6 +95,12 @@ viser's worker and its first message, the first shader link, the first big frame
 shader links' count and blocking time and the main thread's long tasks."""
 
 
+_CANVAS_SIZE = """(() => { const c = [...document.querySelectorAll('canvas')]
+  .sort((a, b) => b.width * b.height - a.width * a.height)[0];
+  return c ? `${c.width}x${c.height}` : '?'; })()"""
+"""The 3D view's drawing-buffer size in pixels (the page's largest canvas)."""
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -193,6 +199,11 @@ def first_frame(
 
     port = _free_port()
     root = baseline if mode.startswith("old") else REPO
+    if "first start" in mode:  # as at a first start: no cached first frame (it is recorded)
+        from meshmimic_envs.assets import cache_dir
+
+        for path in (cache_dir() / "view").glob("first-*.npz"):
+            path.unlink()
     env = {**os.environ, "PYTHONPATH": str(root), "MESHMIMIC_VIEW_TRACE": "1"}
     gl = baseline_gl if mode.startswith("old") else None
     cmd = [sys.executable, "-m", "meshmimic_envs.cli", "view", scene, "--paused", *extra]
@@ -293,6 +304,12 @@ def main() -> int:
         action="store_true",
         help="only the playback rate (run with PYTHONPATH=DIR to measure an older checkout)",
     )
+    ap.add_argument(
+        "--fixed-dpr",
+        type=float,
+        default=None,
+        help="open the page with viser's ?fixedDpr= (its pixel ratio; default: viser's adaptive)",
+    )
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument(
@@ -303,9 +320,15 @@ def main() -> int:
     args = ap.parse_args()
 
     print(f"load: {os.getloadavg()} on {os.cpu_count()} cores", flush=True)
-    modes = ["new, open browser", "new, cold browser"]
+    modes = ["new, open browser", "new, cold browser", "new first start, open browser"]
     if args.baseline:
-        modes = ["new, open browser", "old, open browser", "new, cold browser", "old, cold browser"]
+        modes = [
+            "new, open browser",
+            "old, open browser",
+            "new, cold browser",
+            "old, cold browser",
+            "new first start, open browser",
+        ]
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     for _ in range(0 if args.skip_first_frame else args.rounds):
         for mode in modes:
@@ -319,7 +342,11 @@ def main() -> int:
         print("| mode | page served | first frame on screen | CPU viewer | CPU Chromium |")
         print("|---|---|---|---|---|")
         for mode in modes:
-            med = {k: statistics.median(r[k] for r in rows[mode]) for k in rows[mode][0]}
+            med = {
+                k: statistics.median(r[k] for r in rows[mode])
+                for k, v in rows[mode][0].items()
+                if isinstance(v, float)
+            }
             print(
                 f"| {mode} | {med['served_s']:.1f} s | {med['first_frame_s']:.1f} s | "
                 f"{med['viewer_cpu_s']:.1f} s | {med['browser_cpu_s']:.1f} s |"
@@ -352,15 +379,19 @@ def main() -> int:
     picks = np.linspace(0, scene.clip.num_frames - 1, args.frames).astype(int)
     times: dict[str, list[float]] = {"mujoco": [], "browser": [], "env.render": []}
     try:
-        with open_browser(width=args.width + 40, height=args.height + 200) as b:
-            b.navigate(app.url)
+        # the test's window: the robot stands clear of the control panel (the pixel check)
+        size = dict(width=900, height=600) if args.playback_only else {}
+        size = size or dict(width=max(args.width + 40, 900), height=args.height + 200)
+        with open_browser(**size) as b:
+            b.navigate(app.url + (f"?fixedDpr={args.fixed_dpr:g}" if args.fixed_dpr else ""))
             app.wait_for_client(120)
             wait_drawn(b, time.perf_counter(), 240)
             rate, drawn_rate = playback_rate(app, b)
+            canvas = b.evaluate(_CANVAS_SIZE)
             if args.playback_only:
                 print(
                     f"playback at 1x: {rate:.1f} timeline frames/s (server), {drawn_rate:.1f} "
-                    f"frames/s drawn (browser); load {os.getloadavg()}",
+                    f"frames/s drawn (browser) at {canvas} pixels; load {os.getloadavg()}",
                     flush=True,
                 )
                 return 0
