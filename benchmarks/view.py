@@ -12,12 +12,14 @@ renderers against the old offscreen path, measured side by side.
    counts its own WebGL draw calls per animation frame (a script added before the page loads), and
    a screenshot is taken only after a frame with at least 20 draw calls, so that screenshots (each
    of which draws the page again) do not slow the draw they wait for. Modes, alternated each round:
-   ``new, open browser`` (Chromium started with the command, on ``about:blank``, sent to the URL
-   when it is printed: a user's browser that is already open), ``new, cold browser`` (Chromium
-   started when the URL is printed) and, with ``--baseline``, ``old`` (the older checkout, its
-   browser started cold on SwiftShader, as the old benchmark did). CPU seconds of the viewer and of
-   Chromium's processes until then come from ``/proc``: on a loaded machine they say what a quiet
-   one needs, where wall time does not.
+   ``open browser`` (Chromium started on ``about:blank`` and settled before the command, sent to
+   the URL when it is printed: a user's browser that is already open), ``cold browser`` (Chromium
+   started when the URL is printed), ``new first start`` (the cached first frames deleted first:
+   the world is built before anything is drawn) and, with ``--baseline``, ``old`` (the older
+   checkout, on the same WebGL unless ``--baseline-gl``). ``--timeline`` prints each run's time
+   line: the viewer's ``MESHMIMIC_VIEW_TRACE`` moments and the page's own. CPU seconds of the
+   viewer and of Chromium's processes until then come from ``/proc``: on a loaded machine they
+   say what a quiet one needs, where wall time does not.
 2. **Playback rate.** An in-process viewer at 1x with a Chromium client: timeline frames advanced
    per wall-clock second (the server's update rate), and animation frames with draw calls the
    browser rendered per second, over 3 s, against the clip's rate.

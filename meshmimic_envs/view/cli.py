@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 from meshmimic_envs.errors import InvalidConfig, MeshMimicError
 from meshmimic_envs.scenes import load_scene
@@ -59,6 +60,12 @@ def _view(args) -> int:
             print(
                 f"meshmimic view: serving {url} ({_since_start()}); building the scene", flush=True
             )
+            if not any(Path("/dev/dri").glob("renderD*")):
+                print(
+                    "meshmimic view: no GPU on this machine: a browser here draws in software; "
+                    f"{url}?fixedDpr=0.5 draws about 1.8x the frames at half the resolution",
+                    flush=True,
+                )
     shown = key = None
     try:
         if server is not None and not args.policy and not args.record:
