@@ -144,10 +144,9 @@ class MeshMimicVectorEnv(VectorEnv):
         self._elapsed = np.zeros(n, np.int64)
         self._ended = np.zeros(n, bool)  # NEXT_STEP: the robot resets at its next step
         self._chunks = [list(range(k, n, self.threads)) for k in range(min(self.threads, n))]
-        rc, tc = env0._reward_constants, env0._termination_constants
-        self._rc = None if rc is None else np.array(rc, dtype=np.float64)
-        self._tc = None if tc is None else np.array(tc, dtype=np.float64)
-        self._fused = rc is not None and tc is not None  # the default terms: batched managers
+        tm = env0.term_manager
+        self._rc, self._tc = tm.rc, tm.tc
+        self._fused = tm.fused  # the default terms: batched managers
         # the step kernel writes the observation: each robot writes its rows of the batch's arrays
         self._rows = self._fused and env0._obs_kernel_group is not None
         self._dims = {g: self.single_observation_space[g].shape[0] for g in self._groups}
@@ -280,17 +279,15 @@ class MeshMimicVectorEnv(VectorEnv):
         finals: list = [None] * n
         if stepped and self._mdp:
             # the workers ran each robot's rewards and terminations (MeshMimicEnv._mdp_step)
-            errors = self._q[stepped, :8].tolist()
-            values, hits = self._values[stepped].tolist(), self._hits[stepped].tolist()
+            rows = slice(None) if len(stepped) == n else stepped  # all robots: no fancy index
+            errors = self._q[rows, :8].tolist()
+            values, hits = self._values[rows].tolist(), self._hits[rows].tolist()
             for i, vals, errs, hit in zip(stepped, values, errors, hits, strict=True):
                 env = envs[i]
-                te = hit[0] or hit[1] or hit[2]
-                tr = hit[3] and not te
-                if te or tr:
-                    env.sampler.record(env.frame, failed=te)
-                infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
-                terminated[i], truncated[i] = te, tr
-            rewards[stepped] = self._rewards[stepped]
+                tm = env.term_manager
+                terminated[i], truncated[i] = tm.record(env, hit)
+                infos[i] = dict(zip(tm.info_keys, [env.frame, *vals, *errs, *hit], strict=True))
+            rewards[rows] = self._rewards[rows]
         elif stepped and self._fused:
             q = np.array([envs[i].step_quantities for i in stepped])  # (M, 14)
             at_end = np.array([envs[i].frame >= envs[i]._last_frame for i in stepped])
@@ -300,14 +297,12 @@ class MeshMimicVectorEnv(VectorEnv):
                 stepped, values.tolist(), errors, hits.tolist(), reward.tolist(), strict=True
             ):
                 env = envs[i]
-                te = hit[0] or hit[1] or hit[2]
-                tr = hit[3] and not te
-                if te or tr:
-                    env.sampler.record(env.frame, failed=te)
-                infos[i] = dict(zip(env._info_keys, [env.frame, *vals, *errs, *hit], strict=True))
+                tm = env.term_manager
+                terminated[i], truncated[i] = tm.record(env, hit)
+                infos[i] = dict(zip(tm.info_keys, [env.frame, *vals, *errs, *hit], strict=True))
                 if batch is None:
                     obs_list[i] = self._step_obs[i]
-                rewards[i], terminated[i], truncated[i] = r, te, tr
+                rewards[i] = r
         else:  # another config: each robot's term loop
             for i in stepped:
                 ob, rewards[i], terminated[i], truncated[i], infos[i] = envs[i]._evaluate()
@@ -412,10 +407,7 @@ class MeshMimicVectorEnv(VectorEnv):
                 groups.setdefault(tuple(inf), []).append(i)
         out: dict[str, np.ndarray] = {}
         if len(groups) == 1 and len(next(iter(groups.values()))) == n:
-            shared = np.ones(n, bool)
-            shared.flags.writeable = False  # one mask shared by every key
-        else:
-            shared = None
+            return self._vector_info_same_keys(infos)
         try:
             for keys, robots in groups.items():
                 first = infos[robots[0]]
@@ -433,13 +425,33 @@ class MeshMimicVectorEnv(VectorEnv):
                     if key in out and out[key].dtype != dtype:
                         raise TypeError(f"info {key!r} has values of several types")
                     if key not in out:
-                        out[key] = np.zeros(n, dtype)
-                        out["_" + key] = shared if shared is not None else np.zeros(n, bool)
+                        out[key], out["_" + key] = np.zeros(n, dtype), np.zeros(n, bool)
                     out[key][robots] = table[:, j]
-                    if shared is None:
-                        out["_" + key][robots] = True
+                    out["_" + key][robots] = True
         except (TypeError, ValueError):  # a non-scalar entry: the general path
             return self._vector_info_general(infos)
+        return out
+
+    def _vector_info_same_keys(self, infos: list[dict]) -> dict[str, np.ndarray]:
+        """:meth:`_vector_info` of the common step: every robot has the same scalar keys (in the
+        same order): one table, a column per key, one mask shared by every key."""
+        first = infos[0]
+        try:
+            table = np.array([list(inf.values()) for inf in infos], dtype=np.float64)
+        except (TypeError, ValueError):  # a non-scalar entry: the general path
+            return self._vector_info_general(infos)
+        if table.ndim != 2:
+            return self._vector_info_general(infos)
+        mask = np.ones(self.num_envs, bool)
+        mask.flags.writeable = False
+        out = {}
+        for j, (key, v) in enumerate(first.items()):
+            col = table[:, j]
+            if isinstance(v, (bool, np.bool_)):
+                col = col.astype(bool)
+            elif isinstance(v, (int, np.integer)):
+                col = col.astype(np.int64)
+            out[key], out["_" + key] = col, mask
         return out
 
     def _vector_info_general(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
