@@ -21,7 +21,12 @@ import numpy as np
 
 from meshmimic_envs.atomic import write_json_atomic
 from meshmimic_envs.clips.kinematics import qpos_from_clip
-from meshmimic_envs.retarget.metrics import robot_stance, scene_model, stance_metrics, standing_metrics
+from meshmimic_envs.retarget.metrics import (
+    robot_stance,
+    scene_model,
+    stance_metrics,
+    standing_metrics,
+)
 from meshmimic_envs.scenes.build import recipe_human_standing
 from meshmimic_envs.scenes.recipes import SCENES
 from meshmimic_envs.scenes.scene import load_scene

@@ -87,3 +87,28 @@ def test_cb2_with_the_old_settings_builds_loudly(tmp_path, capsys):
     assert card["standing"]["hover_fraction"] > 0.2
     assert any("hover" in w for w in card["warnings"])
     assert "meshmimic build-scene CB2: WARNING: the robot's feet hover" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_every_scene_card_has_its_feet_on_the_terrain_where_the_human_stands(name):
+    """The build's figures in each committed card (``meshmimic build-scene`` writes them): no
+    warning, and at most ``HOVER_FRACTION`` of the standing foot-frames more than 2 cm up."""
+    card = load_scene(name).card["metrics"]
+    assert card["warnings"] == []
+    standing = card["standing"]
+    assert standing["standing_foot_frames"] > 0
+    assert standing["hover_fraction"] <= HOVER_FRACTION, standing
+
+
+@pytest.mark.slow
+def test_cb1_stands_from_its_first_frame():
+    """CB1's reconstructed right foot skates down at 0.2-0.3 m/s 9-11 cm above the floor over the
+    first 6 frames (the clip before: both feet 8-12 cm up until frame 7, the right, and 21):
+    the rebuilt clip's right foot stands on the floor from frame 0."""
+    scene = load_scene("CB1")
+    qpos = qpos_from_clip(scene.clip)
+    model = scene_model(scene.terrain, collision_dir=scene.collision_dir)
+    rep = robot_stance(qpos, scene.clip.fps, model)
+    assert rep["clearance"][0, 1] < 0.005 and np.all(rep["clearance"][:20, 1] < 0.005)
+    m = standing_metrics(rep["clearance"], recipe_human_standing(SCENES["CB1"]), scene.clip.fps)
+    assert m["hover_fraction"] <= HOVER_FRACTION

@@ -93,13 +93,25 @@ def robot_stance_window(
             # stood alone 6.6-8 cm up, 1 mm over the label's test): from a frame where it is
             # still, for as long as it stays planted-ish within stance_slide of that frame's toe
             still = ok & (speed < cfg.stance_pull_speed)
+            first = np.flatnonzero(still)
+            if len(first) and first[0] > 0:
+                # a clip that starts in the lead-in of a stance: its first frame is the env's
+                # initial state, so the foot stands from there (CB1's reconstructed right foot
+                # skates down at 0.2-0.3 m/s for its first 6 frames, 9-11 cm above the floor):
+                # within stance_slide of where it stands still, in 3-D, slower than stance_speed
+                s0 = int(first[0])
+                d = np.linalg.norm(pt[:s0] - pt[s0], axis=-1)
+                if np.all(d < cfg.stance_slide) and np.all(speed[:s0] < cfg.stance_speed):
+                    out[:s0, e] = True
             t = 0
             while t < num:
                 if not still[t]:
                     t += 1
                     continue
                 s = t
-                while t < num and ok[t] and np.linalg.norm(pt[t, :2] - pt[s, :2]) < cfg.stance_slide:
+                while (
+                    t < num and ok[t] and np.linalg.norm(pt[t, :2] - pt[s, :2]) < cfg.stance_slide
+                ):
                     out[t, e] = True
                     t += 1
     return out

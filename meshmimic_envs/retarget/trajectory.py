@@ -104,6 +104,7 @@ def solve_trajectory(
     stance_prev = [False, False]
     pulled_prev = [False, False]
     still = still_feet(keypoints, fps) < cfg.stance_pull_speed  # (T, 2)
+    pull = cfg.stance_pull_speed > 0  # the first frame pulls any window foot (the env starts there)
     frames = range(num)
     if cfg.progress:
         frames = tqdm(frames, desc="retarget", unit="frame")
@@ -128,7 +129,7 @@ def solve_trajectory(
             # a standing human foot (in the window and still) that the robot foot has not reached
             # is pulled onto the surface, as a labelled one is: else a foot the labels miss stays
             # wherever the mesh puts it (CB2's stood 7-9 cm above the floor for 1.4 s)
-            approach = in_window and not stance and bool(still[t, e])
+            approach = in_window and not stance and (bool(still[t, e]) or (t == 0 and pull))
             pulled_prev[e] = approach
             stance_prev[e] = stance
             if stance_out is not None:
@@ -189,8 +190,16 @@ def solve_trajectory(
                         stance_out[0, e] = True
                 if held:
                     q = solve_frame(
-                        kin, q, None, mesh, terrain, cfg, goals=goals,
-                        iters=cfg.first_frame_iters, trust_region=cfg.trust_region, dt=dt,
+                        kin,
+                        q,
+                        None,
+                        mesh,
+                        terrain,
+                        cfg,
+                        goals=goals,
+                        iters=cfg.first_frame_iters,
+                        trust_region=cfg.trust_region,
+                        dt=dt,
                         frame=0,
                     )
                     for e in held:  # the solve's linearised equality leaves ~0.5 mm: hold it

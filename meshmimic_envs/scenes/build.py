@@ -70,7 +70,9 @@ def recipe_human_standing(recipe: SceneRecipe) -> np.ndarray:
     motion, terrain, _ = source_motion_and_terrain(recipe)
     cfg = RetargetCfg(**{"solve_fps": 50.0, **recipe.retarget})
     motion = to_solve_rate(motion, cfg.solve_fps)
-    scale = cfg.human_scale if cfg.human_scale is not None else height_ratio(motion, cfg.robot_height)
+    scale = (
+        cfg.human_scale if cfg.human_scale is not None else height_ratio(motion, cfg.robot_height)
+    )
     keypoints = scale_keypoints(human_keypoints(motion), scale, cfg.scale_about, terrain)
     return human_standing(keypoints, motion.fps, terrain)
 

@@ -183,7 +183,10 @@ SCENES: dict[str, SceneRecipe] = {
         "monocular capture.",
         motion=SyntheticCapture(sequence=3, seconds=(0.5, 8.0), noise="medium", seed=0, fps=30.0),
         terrain=ReconstructedTerrain(sequence=3),
-        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
+        # the retargeter's defaults: the reconstructed feet rest 4-8 cm above the ground, which the
+        # labels' fixed height misses; without the standing pull the clip's feet stood 6-12 cm up
+        # (docs/scenes.md "Standing feet")
+        retarget={},
         captured=True,
         licence="Apache-2.0 (holosoma-retargeting demo data); capture synthesised by this project",
         source=_CLIMB.format(i=3)
