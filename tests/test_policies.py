@@ -25,13 +25,15 @@ POLICIES = ROOT / "assets" / "policies"
 # the first action (from frame 0's reference state), the pelvis's xy displacement at the end (m)).
 # The steps are the bundles' READMEs' figures (`meshmimic eval --bundle B`: "falls at frame N from
 # frame 0"); the Walk1 frame-0 bundle reaches the clip's end (601 frames: 600 steps, then the
-# time-out). The first action reads every observation term but the (zero) last action; the
-# displacement moves by centimetres when one observation term is perturbed (base_ang_vel_b's
-# components reversed: CB2's -0.277 -> -0.254 m, the same fall step), so it is pinned to 1 cm.
+# time-out); CB2's (seventh session) sinks at the box with the torso's and an end effector's height
+# out of bounds at once (the first term in the env's order is named). The first action reads every
+# observation term but the (zero) last action; the displacement moves by centimetres when one
+# observation term is perturbed (base_ang_vel_b's components reversed: the sixth session's CB2
+# bundle -0.277 -> -0.254 m at the same fall step), so it is pinned to 1 cm.
 FRAME0 = {
     "walk1-nostateest-frame0": (600, "time_out", [0.4749, 0.3850, -0.1918], [13.042, 0.600]),
     "walk1-nostateest": (56, "bad_ee_pos_z", [0.5411, -0.0580, 0.0020], [0.494, 0.542]),
-    "cb2-nostateest": (51, "bad_ee_pos_z", [0.3626, -0.4137, 0.0952], [-0.277, -0.055]),
+    "cb2-nostateest": (86, "bad_anchor_pos_z", [0.1126, -1.0184, 0.4862], [-0.596, -0.199]),
     "cb1-nostateest": (50, "bad_ee_pos_z", [-0.3679, -0.7715, -0.1318], [-0.348, -0.318]),
     "jb1-nostateest": (62, "bad_ee_pos_z", [0.1658, 0.4781, 0.0439], [-0.235, 0.111]),
     "jb2-nostateest": (14, "bad_ee_pos_z", [-0.2710, 0.6893, -0.0747], [0.456, 0.035]),
@@ -105,8 +107,8 @@ def test_bundle_observation_layout_is_the_envs(name):
 
 @pytest.mark.parametrize("name", sorted(FRAME0))
 def test_bundle_from_frame0_ends_where_recorded(name):
-    """Exact: the step its episode ends from frame 0 and the failure term (all terrain bundles
-    lose an end effector's height, ``bad_ee_pos_z``, |z_ref - z| > 0.25 m)."""
+    """Exact: the step its episode ends from frame 0 and the failure term (the terrain bundles
+    lose an end effector's height, ``bad_ee_pos_z``: |z_ref - z| > 0.25 m; CB2 the torso's too)."""
     steps, ended_by, first_action, moved_xy = FRAME0[name]
     out = rollout_from_frame0(name)
     assert (out["steps"], out["ended_by"]) == (steps, ended_by)
