@@ -1,7 +1,9 @@
-"""End-to-end speed of ``reconstruct()`` on one core: wall and CPU time per frame, the defaults
-and the settings before issue 20 alternated on the same captures.
+"""End-to-end speed of ``reconstruct()`` on one core: wall and CPU time per frame, the defaults,
+those before the contact-consistent pass and the settings before issue 20, alternated on the same
+captures.
 
-    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/reconstruct_speed.py DIR [DIR ...] --repeats 3
+    OMP_NUM_THREADS=1 nice -n 10 taskset -c 1 python benchmarks/reconstruct_speed.py DIR [DIR ...] \
+        --repeats 3 [--settings default before legacy]
 
 Each ``DIR`` is a capture bundle (``meshmimic capture synth ... --out DIR``, or a sweep case's
 ``OUT/captures/tNN``). ``time.process_time`` (this process's CPU time) is less affected by other
@@ -25,6 +27,9 @@ def main() -> None:
     ap.add_argument("bundles", nargs="+", type=Path)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path, default=None, help="JSON of the timings")
+    ap.add_argument(
+        "--settings", nargs="*", default=None, help="default, before, legacy (default: all)"
+    )
     args = ap.parse_args()
     import torch
 
@@ -32,7 +37,14 @@ def main() -> None:
     from meshmimic_envs.reconstruct import LEGACY_SETTINGS, ReconstructCfg, reconstruct
 
     torch.set_num_threads(1)
-    settings = {"default": {}, "legacy": LEGACY_SETTINGS}
+    settings = {
+        "default": {},
+        # the defaults of issue 20's second session (before the contact-consistent pass)
+        "before": {"pen_slack": 0.01, "contact_pass_iters": 0},
+        "legacy": LEGACY_SETTINGS,
+    }
+    if args.settings:
+        settings = {k: settings[k] for k in args.settings}
     rows = []
     for folder in args.bundles:
         bundle = CaptureBundle.load(folder)
@@ -51,7 +63,15 @@ def main() -> None:
             cpu = float(np.median([t[1] for t in ts]))
             stages = {
                 k: float(np.median([t[2][k] for t in ts]))
-                for k in ("backproject_s", "align_s", "background_s", "terrain_s", "refine_s")
+                for k in (
+                    "backproject_s",
+                    "align_s",
+                    "background_s",
+                    "terrain_s",
+                    "refine_s",
+                    "contact_s",
+                )
+                if all(k in t[2] for t in ts)
             }
             row = {
                 "bundle": str(folder),

@@ -80,6 +80,7 @@ COLUMNS = (
     ("root_error_m", "root mm", 1e3),
     ("abs_scale_error", "scale err %", 1e2),
     ("scene_chamfer_m", "scene Chamfer cm", 1e2),
+    ("scene_chamfer_points_m", "scene Chamfer (to points) cm", 1e2),
     ("penetration_frames_1cm", "pen > 1 cm %", 1e2),
     ("truth_penetration_frames_1cm", "truth pen > 1 cm %", 1e2),
     ("penetration_excess_frames_1cm", "excess pen > 1 cm %", 1e2),
@@ -192,6 +193,10 @@ GOALS = (
     ("median WA-MPJPE <= 25 mm", lambda s: s["wa_mpjpe_m"]["median"] <= 0.025),
     ("median scene Chamfer <= 3 cm", lambda s: s["scene_chamfer_m"]["median"] <= 0.03),
     (
+        "median scene Chamfer (to points, the earlier estimator) <= 3 cm",
+        lambda s: s.get("scene_chamfer_points_m", {"median": np.inf})["median"] <= 0.03,
+    ),
+    (
         "pen > 1 cm <= 5 % at every noise level",
         lambda s: max(s["penetration_frames_1cm_by_noise"].values()) <= 0.05,
     ),
@@ -225,10 +230,10 @@ def table(rows: list[dict]) -> str:
 def summary_table(parts: dict[str, dict]) -> str:
     lines = [
         "| part | cases | W-MPJPE mm median / worst | WA-MPJPE mm median | scene Chamfer cm median"
-        " / worst | scale err % median / worst | pen > 1 cm % low / medium / high | excess pen > 1"
+        " / worst | (to points) | scale err % median / worst | pen > 1 cm % low / medium / high | excess pen > 1"
         " cm % low / medium / high | foot skate cm/s median | frames/s median | CPU ms/frame"
         " median |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in parts.items():
         pen = s["penetration_frames_1cm_by_noise"]
@@ -237,6 +242,7 @@ def summary_table(parts: dict[str, dict]) -> str:
             f"| {name} | {s['cases']} | {1e3 * s['w_mpjpe_m']['median']:.1f} / "
             f"{1e3 * s['w_mpjpe_m']['max']:.1f} | {1e3 * s['wa_mpjpe_m']['median']:.1f} | "
             f"{1e2 * s['scene_chamfer_m']['median']:.2f} / {1e2 * s['scene_chamfer_m']['max']:.2f}"
+            f" | {1e2 * s.get('scene_chamfer_points_m', {}).get('median', np.nan):.2f}"
             f" | {1e2 * s['abs_scale_error']['median']:.2f} / "
             f"{1e2 * s['abs_scale_error']['max']:.2f} | "
             + " / ".join(f"{1e2 * pen.get(n, float('nan')):.1f}" for n in NOISES)

@@ -66,6 +66,17 @@ class ReconstructCfg:
     refine_outer_iters: int = 2
     """Alternations in the kinematic-consistency stage (Chamfer correspondences and activations
     refreshed)."""
+    contact_pass_iters: int = 25
+    """L-BFGS iterations of the contact-consistent pass after the refinement (0: none; issue 20):
+    the same energy, the scale held, L_pen and L_foot on the SDF of the whole output terrain
+    (the solids the wall and support steps inferred included), so that the body does not pass
+    through the terrain it is returned with."""
+    contact_conflict: float | None = 0.03
+    """In the contact-consistent pass, body points other than the feet that are deeper than this
+    in the terrain when the pass starts stay out of L_pen: the pose is fixed, so such a point is a
+    conflict between the pose and a guessed solid (the mocap's own thigh inside its box, t08)
+    that moving the whole body does not resolve; the feet are always pushed onto the terrain they
+    stand on. None: every point, m."""
 
     contact_band_px: int = 2
     """Half width of the morphological band around the person mask, pixels."""
@@ -86,8 +97,9 @@ class ReconstructCfg:
     contact_per_frame: int = 20
     """Most contact pairs kept per frame."""
 
-    pen_slack: float = 0.01
-    """Penetration allowed before L_pen acts, m."""
+    pen_slack: float = 0.0
+    """Penetration allowed before L_pen acts, m (0.01 before issue 20: with the per-frame world
+    error of 1-2 cm at medium and high noise, a centimetre allowed was a centimetre crossed)."""
     pen_sigma: float = 0.01
     """Scale of the penetration residual, m."""
     pen_huber: float = 0.05
@@ -217,6 +229,8 @@ LEGACY_SETTINGS = {
     "align_outer_iters": 4,
     "complete_walls": False,
     "complete_support": False,
+    "pen_slack": 0.01,
+    "contact_pass_iters": 0,
 }
 """The fields whose defaults issue 20 changed, at their values before it: the canonical scene CB1
 is built with them (``scenes.sources``), so that its committed files rebuild exactly, until it is

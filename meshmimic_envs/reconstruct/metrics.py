@@ -4,9 +4,13 @@
   align each predicted segment to the truth with the rotation and translation (Kabsch) that best
   fits its first two frames; mean joint error over the segment. **WA-MPJPE**: the same, aligned over
   the whole segment. Both are rigid (no scale), so a wrong metric scale shows. Metres.
-* **scene Chamfer**: symmetric mean nearest distance between points sampled on the predicted and the
-  true exposed surfaces (solids and ground) within 1 m of the person's horizontal bounds
-  (:func:`meshmimic_envs.terrain.chamfer_distance`), metres.
+* **scene Chamfer**: symmetric mean distance between the predicted and the true exposed surfaces
+  (solids and ground) within 1 m of the person's horizontal bounds: points sampled on each surface,
+  their distance to the *other surface* (``|phi|``, the other terrain's exact SDF), metres. The
+  earlier estimator (``scene_chamfer_points_m``, kept beside it) took the distance to the nearest
+  of the other's 30,000 *sampled points*: two independent samplings of one and the same surface at
+  that density are 2.2-2.4 cm apart on average (the mean nearest-neighbour spacing), so it read
+  2.3 cm for a perfect scene and its figures were mostly that floor (issue 20).
 * **penetration**: per frame, the deepest body proxy point inside the true scene (``max(0, -min
   phi)``); mean over frames, max, and fraction of frames deeper than 1 cm. With the truth: the
   same fraction for the true motion (the mocap enters the boxes in some windows) and the fraction
@@ -18,6 +22,8 @@
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 
@@ -113,13 +119,23 @@ def penetration_excess(motion, terrain, truth_motion) -> dict:
 
 
 def scene_chamfer(
-    pred_terrain, truth_terrain, region: np.ndarray | None = None, n: int = 30000, seed: int = 0
+    pred_terrain,
+    truth_terrain,
+    region: np.ndarray | None = None,
+    n: int = 30000,
+    seed: int = 0,
+    *,
+    to: Literal["surface", "points"] = "surface",
 ) -> float:
     """Symmetric Chamfer between the exposed surfaces (solids and ground) of two terrains, m.
 
-    Both are sampled with ``Terrain.surface_points`` (the ground over a 3 m margin around the
-    solids) and cropped to ``region`` ``(2, 3)`` (where the person moves), so that the compared
-    ground areas agree and a fitted ground slab counts as ground.
+    Both are sampled with ``Terrain.surface_points`` (``n`` points, the ground over a 3 m margin
+    around the solids) and cropped to ``region`` ``(2, 3)`` (where the person moves), so that the
+    compared ground areas agree and a fitted ground slab counts as ground. ``to="surface"``: each
+    sample's distance to the other terrain's surface, ``|phi_other(p)|`` (exact SDF; the limit of
+    the point estimator as ``n`` grows); ``"points"``: to the nearest of the other's samples
+    (:func:`meshmimic_envs.terrain.chamfer_distance`; biased upwards by the samples' spacing,
+    about 2.3 cm at 30,000 points over these scenes, see the module docstring).
     """
 
     def sample(ter):
@@ -128,7 +144,14 @@ def scene_chamfer(
             pts = pts[np.all((pts >= region[0]) & (pts <= region[1]), axis=1)]
         return pts
 
-    return float(chamfer_distance(sample(pred_terrain), sample(truth_terrain)))
+    a, b = sample(pred_terrain), sample(truth_terrain)
+    if to == "points":
+        return float(chamfer_distance(a, b))
+    if not len(a) or not len(b):
+        raise ValueError("scene_chamfer: no surface sample inside the region")
+    return 0.5 * float(
+        np.abs(truth_terrain.sdf(a)[0]).mean() + np.abs(pred_terrain.sdf(b)[0]).mean()
+    )
 
 
 def person_region(motion, margin: float = 1.0) -> np.ndarray:
@@ -159,9 +182,11 @@ def reconstruction_metrics(
         else None,
     }
     try:
-        out["scene_chamfer_m"] = scene_chamfer(terrain, truth_terrain, person_region(truth_motion))
+        region = person_region(truth_motion)
+        out["scene_chamfer_m"] = scene_chamfer(terrain, truth_terrain, region)
+        out["scene_chamfer_points_m"] = scene_chamfer(terrain, truth_terrain, region, to="points")
     except Exception as exc:  # a degenerate fitted scene must not hide the motion metrics
-        out["scene_chamfer_m"] = None
+        out["scene_chamfer_m"] = out["scene_chamfer_points_m"] = None
         out["scene_chamfer_error"] = str(exc)
     out.update(plausibility(motion, truth_terrain, truth_motion))
     return out

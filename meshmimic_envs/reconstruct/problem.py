@@ -122,18 +122,35 @@ def set_contacts(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
     return len(pb.ct_frame)
 
 
-def set_pen(pb: Problem, bundle, valid_idx, tau, s, cfg) -> int:
+def set_pen(
+    pb: Problem,
+    bundle,
+    valid_idx,
+    tau,
+    s,
+    cfg,
+    *,
+    deepest: float | None = None,
+    always: np.ndarray | None = None,
+) -> int:
     """Body surface points (``pen_points`` per frame) within ``pen_active`` of the surface enter
-    L_pen."""
+    L_pen; with ``deepest`` (m) not those already deeper than it (a conflict between the pose and
+    the scene that moving the whole body would not resolve), except the surface points
+    ``always`` (indices into the bundle's surface points: the feet, which stand on the
+    terrain)."""
     if pb.sdf is None:
         return 0
     n_surf = bundle.surface_cam.shape[1]
     sel = np.unique(np.linspace(0, n_surf - 1, min(cfg.pen_points, n_surf)).round().astype(int))
+    if always is not None:
+        sel = np.union1d(sel, always)
     q = bundle.surface_cam[valid_idx][:, sel]
     p = world_of(q, tau, s, bundle.cam_to_world[valid_idx])
     phi = pb.sdf(p.reshape(-1, 3) * (pb.sdf_scale / s))[0].reshape(p.shape[:2]) * (s / pb.sdf_scale)
     # a TSDF reads +truncation everywhere farther than it: such points are not near
     near = phi < min(cfg.pen_active, cfg.tsdf_truncation - cfg.tsdf_voxel)
+    if deepest is not None:
+        near &= (phi > -deepest) | (np.isin(sel, always)[None] if always is not None else False)
     pb.pen_frame = _t(np.nonzero(near)[0], torch.long)
     pb.pen_body = _t(q[near])
     return int(near.sum())

@@ -96,7 +96,7 @@ def reconstruct(
     cfg = cfg or ReconstructCfg()
     from tqdm import tqdm
 
-    rounds = cfg.refine_outer_iters if mode == "full" else 0
+    rounds = cfg.refine_outer_iters + (cfg.contact_pass_iters > 0) if mode == "full" else 0
     bar = tqdm(
         total=3 + rounds, desc="reconstruct", unit="stage", disable=not progress, leave=False
     )
@@ -220,6 +220,11 @@ def reconstruct(
                     chamfer_pairs(tau, s, body_cam, person_cam, cfg.chamfer_max_dist, body_vis),
                 )
                 set_pen(pb, bundle, valid_idx, tau, s, cfg)
+        if cfg.contact_pass_iters > 0:
+            t4 = time.perf_counter()
+            tau = contact_pass(pb, bundle, valid_idx, tau, s, cfg, terrain, tsdf, sdf_bounds)
+            timings["contact_s"] = time.perf_counter() - t4
+            stage_done("contact-consistent pass")
         report["loss_after"] = evaluate(tau, s, pb, cfg)
         report.update(contact_pairs=n_ct, foot_snaps=n_ft)
         if abs(s / s_align - 1) > 1e-9:  # the scene follows the refined scale
@@ -262,6 +267,30 @@ def reconstruct(
         )
         report["metrics"]["scale_error"] = s / bundle.truth.scale - 1.0
     return motion, terrain, report
+
+
+def contact_pass(pb, bundle, valid_idx, tau, s, cfg, terrain, tsdf, sdf_bounds) -> np.ndarray:
+    """The contact-consistent pass: the refinement's energy once more, with the scale held and
+    L_pen and L_foot on the SDF of the whole output ``terrain`` (built at the scale
+    ``pb.sdf_scale``), so that the body does not pass through the terrain it comes with; returns
+    the translations (V, 3).
+
+    The refinement keeps the solids the wall and support steps inferred out of its SDF (their
+    depth is a guess, and with the scale free a foot pushed out of a guessed box drifted the
+    scale, t08); here the scale is fixed, so a guessed top or wall only moves the frames that
+    touch it."""
+    if tsdf is not None and cfg.pen_sdf == "tsdf":
+        grid = sdf_bounds if sdf_bounds is not None else np.stack(
+            [tsdf.origin, tsdf.origin + tsdf.voxel_size * (np.array(tsdf.shape) - 1.0)]
+        )
+        full = terrain_tsdf(terrain, grid, cfg.tsdf_voxel, cfg.tsdf_truncation)
+        pb.sdf, pb.sdf_grid = full.query, GridSdf(full)
+    else:
+        pb.sdf, pb.sdf_grid = terrain.sdf, None
+    set_feet(pb, bundle, valid_idx, tau, s, cfg, foot_points(bundle))
+    set_pen(pb, bundle, valid_idx, tau, s, cfg, deepest=cfg.contact_conflict)
+    tau, _ = minimize(tau, s, pb, cfg, iters=cfg.contact_pass_iters, optimise_scale=False)
+    return tau
 
 
 def _every_kth(points: np.ndarray, most: int | None) -> np.ndarray:

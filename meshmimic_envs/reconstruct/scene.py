@@ -30,7 +30,10 @@ so a box comes out shallower than it is. The capture's world frame has its groun
    explains (a top too high to be seen from the camera, or hidden) becomes a box behind it (away
    from the camera): up to a perpendicular wall of the same height that meets it, else to the
    support points at that height behind it, else ``wall_depth``, and never past a seen point
-   below its top (a seen floor point behind the wall is free space);
+   below its top (a seen floor point behind the wall is free space). Its top is the wall's top
+   edge (all but ``wall_top_outliers`` of its points below it) raised by the pixel row the
+   depth-edge filter drops there, and never more than ``support_inside`` above the feet at rest
+   on it. The longest walls are taken first;
 6. **support**: the reconstructed person's feet at rest (``support`` points) above every solid by
    more than ``support_gap`` stand on a part of a top that was not seen: a box whose top is at
    their height and near them extends over them. They make no box of their own: a foot at rest
@@ -79,6 +82,8 @@ class SceneCfg:
     """Fewer points than this leave a wall out of the completion."""
     wall_min_span: float = 0.15
     """A wall whose upper edge is shorter than this is left out of the completion, m."""
+    wall_top_outliers: float = 0.005
+    """Share of a wall's points (at least 2) allowed above its top edge (stray pixels)."""
     wall_depth: float = 0.4
     """Depth behind a wall of a box made from that wall alone (no perpendicular wall, no support,
     no seen point behind it), m."""
@@ -90,6 +95,9 @@ class SceneCfg:
     support_reach: float = 0.3
     """Support points within this of each other across (and ``top_tol`` in height) are one
     foothold, m."""
+    support_inside: float = 0.02
+    """A box made from a wall whose top lies more than this above the median of the feet at rest
+    on it comes down to that median (the feet bound an unseen top from above), m."""
     support_margin: float = 0.1
     """A top made or extended from support points reaches this beyond them (half a foot), m."""
 
@@ -254,7 +262,11 @@ def _walls(
         if on.sum() < cfg.wall_min_points:
             continue
         wp = points[on]
-        top = float(np.quantile(wp[:, 2], 0.98))
+        # its top edge: the height that all but a few of its points (stray pixels) stay below. (The
+        # 98 % quantile, before: a wall's points spread over its whole height, so that quantile
+        # lies 2 % of the height below its top, 2.3 cm for a 1.14 m box; issue 20, t23.)
+        zs = np.sort(wp[:, 2])
+        top = float(zs[-1 - min(len(zs) - 1, max(2, int(cfg.wall_top_outliers * len(zs))))])
         if top < cfg.min_top:
             continue
         upper = wp[wp[:, 2] > top - cfg.wall_upper_band]
@@ -290,8 +302,11 @@ def _wall_box(
     normals: np.ndarray,
     support: np.ndarray,
     cfg: SceneCfg,
+    lost_row: float = 0.0,
 ) -> Box:
-    """A box behind a wall that no box explains (step 5)."""
+    """A box behind a wall that no box explains (step 5); its top is the wall's top edge raised
+    by ``lost_row`` (m: the pixel row at the edge, which the depth-edge filter drops where the top
+    behind the edge is not seen)."""
     lo, hi = wall.lo, wall.hi
     inward = -wall.normal  # away from the camera
     depth = None
@@ -335,8 +350,25 @@ def _wall_box(
     seen = (rel > cfg.wall_box_tol) & (at > lo) & (at < hi) & floor
     if seen.sum() >= 3:
         depth = max(cfg.wall_box_tol, min(depth, float(np.sort(rel[seen])[2])))
+    top = wall.top + lost_row
+    if len(support):
+        # feet at rest on the box bound its unseen top from above: a wall's edge read too high
+        # (stray pixels above it at high noise, t16: 5 cm) would hold them inside the solid
+        s_rel = support[:, :2] @ inward + wall.offset
+        s_at = support[:, :2] @ wall.along
+        on = (
+            (s_rel > 0)
+            & (s_rel < depth)
+            & (s_at > lo)
+            & (s_at < hi)
+            & (np.abs(support[:, 2] - top) < cfg.merge_dz)
+        )
+        if on.sum() >= cfg.support_min_frames:
+            rest = float(np.median(support[on, 2]))
+            if rest < top - cfg.support_inside:
+                top = rest
     return _box_from_bounds(
-        wall.along, np.array([lo, 0.0]), np.array([hi, depth]), wall.normal * wall.offset, wall.top
+        wall.along, np.array([lo, 0.0]), np.array([hi, depth]), wall.normal * wall.offset, top
     )
 
 
@@ -347,10 +379,15 @@ def _complete_walls(
     normals: np.ndarray,
     support: np.ndarray,
     cfg: SceneCfg,
+    viewpoint: np.ndarray | None = None,
+    row_px: float = 0.0,
 ) -> tuple[list[Box], int, int]:
-    """Step 5: boxes extended along their walls, and boxes made from unexplained walls."""
+    """Step 5: boxes extended along their walls, and boxes made from unexplained walls (their top
+    raised by ``row_px`` pixel angles at the wall's distance from ``viewpoint``: the lost row)."""
     extended = made = 0
-    for wall in sorted(walls, key=lambda w: -w.top):
+    # the longest upper edges first (the best seen faces): ordered by height, a short stray plane
+    # a centimetre taller than the true face made its box first and explained the face (t09)
+    for wall in sorted(walls, key=lambda w: -(w.hi - w.lo)):
         explained = False
         for i, box in enumerate(boxes):
             k = _wall_side(box, wall, cfg)
@@ -369,7 +406,14 @@ def _complete_walls(
                 boxes[i] = _from_local(axes, origin, new_lo, new_hi, _top(box))
                 extended += 1
         if not explained:
-            boxes.append(_wall_box(wall, walls, points, normals, support, cfg))
+            row = 0.0
+            if viewpoint is not None and row_px > 0:
+                dist = math.hypot(
+                    float(np.asarray(viewpoint[:2]) @ wall.normal - wall.offset),
+                    float(viewpoint[2] - wall.top),
+                )
+                row = row_px * dist
+            boxes.append(_wall_box(wall, walls, points, normals, support, cfg, row))
             made += 1
     return boxes, extended, made
 
@@ -461,7 +505,9 @@ def complete_terrain(
     support = np.zeros((0, 3)) if support is None else np.asarray(support, float).reshape(-1, 3)
     if walls:
         found = _walls(terrain, points, normals, cfg, viewpoint)
-        out, n_ext, n_made = _complete_walls(out, found, points, normals, support, cfg)
+        out, n_ext, n_made = _complete_walls(
+            out, found, points, normals, support, cfg, viewpoint, lost_px * pixel_angle
+        )
         completed.update(walls=len(found), wall_extended=n_ext, wall_boxes=n_made)
     if len(support):
         out, n_ext = _complete_support(out, support, cfg)
