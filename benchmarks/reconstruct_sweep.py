@@ -230,9 +230,9 @@ def table(rows: list[dict]) -> str:
 def summary_table(parts: dict[str, dict]) -> str:
     lines = [
         "| part | cases | W-MPJPE mm median / worst | WA-MPJPE mm median | scene Chamfer cm median"
-        " / worst | (to points) | scale err % median / worst | pen > 1 cm % low / medium / high | excess pen > 1"
-        " cm % low / medium / high | foot skate cm/s median | frames/s median | CPU ms/frame"
-        " median |",
+        " / worst | (to points) | scale err % median / worst | pen > 1 cm % low / medium / high"
+        " | excess pen > 1 cm % low / medium / high | foot skate cm/s median | frames/s median"
+        " | CPU ms/frame median |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in parts.items():

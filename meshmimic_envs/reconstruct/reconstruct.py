@@ -280,8 +280,12 @@ def contact_pass(pb, bundle, valid_idx, tau, s, cfg, terrain, tsdf, sdf_bounds) 
     scale, t08); here the scale is fixed, so a guessed top or wall only moves the frames that
     touch it."""
     if tsdf is not None and cfg.pen_sdf == "tsdf":
-        grid = sdf_bounds if sdf_bounds is not None else np.stack(
-            [tsdf.origin, tsdf.origin + tsdf.voxel_size * (np.array(tsdf.shape) - 1.0)]
+        grid = (
+            sdf_bounds
+            if sdf_bounds is not None
+            else np.stack(
+                [tsdf.origin, tsdf.origin + tsdf.voxel_size * (np.array(tsdf.shape) - 1.0)]
+            )
         )
         full = terrain_tsdf(terrain, grid, cfg.tsdf_voxel, cfg.tsdf_truncation)
         pb.sdf, pb.sdf_grid = full.query, GridSdf(full)
