@@ -267,7 +267,7 @@ def plot(rows: list[dict], path: Path, before: list[dict] | None = None) -> None
         ("w_mpjpe_m", "W-MPJPE (mm)", 1e3, (40, 80)),
         ("wa_mpjpe_m", "WA-MPJPE (mm)", 1e3, (25,)),
         ("scene_chamfer_m", "scene Chamfer (cm)", 1e2, (3,)),
-        ("penetration_frames_1cm", "frames penetrating > 1 cm (%)", 1e2, (5,)),
+        ("penetration_excess_frames_1cm", "frames > 1 cm deeper than the truth (%)", 1e2, (5,)),
     )
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8))
     colours = {"low": "tab:green", "medium": "tab:orange", "high": "tab:red"}

@@ -278,11 +278,8 @@ def contact_pass(pb, bundle, valid_idx, tau, s, cfg, terrain, tsdf, sdf_bounds) 
     The refinement keeps the solids the wall and support steps inferred out of its SDF (their
     depth is a guess, and with the scale free a foot pushed out of a guessed box drifted the
     scale, t08); here the scale is fixed, so a guessed top or wall only moves the frames that
-    touch it. Without such solids (the output terrain is the refinement's own) it returns ``tau``
-    as it is."""
-    done = terrain.metadata.get("completed", {})
-    if not any(done.get(k, 0) for k in ("wall_extended", "wall_boxes", "support_extended")):
-        return tau
+    touch it. (Skipping it where the completion guessed nothing saved 6 of 30 tuning cases' pass
+    and cost W-MPJPE and penetration: it also re-snaps the feet at the refined pose.)"""
     if tsdf is not None and cfg.pen_sdf == "tsdf":
         grid = (
             sdf_bounds
