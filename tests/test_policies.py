@@ -25,15 +25,15 @@ POLICIES = ROOT / "assets" / "policies"
 # the first action (from frame 0's reference state), the pelvis's xy displacement at the end (m)).
 # The steps are the bundles' READMEs' figures (`meshmimic eval --bundle B`: "falls at frame N from
 # frame 0"); the Walk1 frame-0 bundle reaches the clip's end (601 frames: 600 steps, then the
-# time-out); CB2's on the clip rebuilt at the end of the seventh session (sha256 9e25c7c5; on the
-# clip it was trained on it got to 86). The first action reads every
-# observation term but the (zero) last action; the displacement moves by centimetres when one
-# observation term is perturbed (base_ang_vel_b's components reversed: the sixth session's CB2
-# bundle -0.277 -> -0.254 m at the same fall step), so it is pinned to 1 cm.
+# time-out); CB2's is the eighth session's bundle, trained on the clip rebuilt at the end of the
+# seventh session (sha256 9e25c7c5; the bundle before it ended at 57 by bad_ee_pos_z). The first
+# action reads every observation term but the (zero) last action; the displacement moves by
+# centimetres when one observation term is perturbed (base_ang_vel_b's components reversed: the
+# sixth session's CB2 bundle -0.277 -> -0.254 m at the same fall step), so it is pinned to 1 cm.
 FRAME0 = {
     "walk1-nostateest-frame0": (600, "time_out", [0.4749, 0.3850, -0.1918], [13.042, 0.600]),
     "walk1-nostateest": (56, "bad_ee_pos_z", [0.5411, -0.0580, 0.0020], [0.494, 0.542]),
-    "cb2-nostateest": (57, "bad_ee_pos_z", [0.7466, 0.4425, 0.6272], [-0.377, -0.407]),
+    "cb2-nostateest": (89, "bad_anchor_pos_z", [0.6571, 0.1700, 0.3819], [-0.690, -0.148]),
     "cb1-nostateest": (35, "bad_ee_pos_z", [-0.7678, -1.0334, -0.1213], [-0.434, -0.483]),
     "jb1-nostateest": (64, "bad_ee_pos_z", [0.1976, 0.2237, -0.0173], [-0.145, 0.022]),
     "jb2-nostateest": (14, "bad_ee_pos_z", [-0.2710, 0.6893, -0.0747], [0.456, 0.035]),
@@ -107,8 +107,9 @@ def test_bundle_observation_layout_is_the_envs(name):
 
 @pytest.mark.parametrize("name", sorted(FRAME0))
 def test_bundle_from_frame0_ends_where_recorded(name):
-    """Exact: the step its episode ends from frame 0 and the failure term (all terrain bundles
-    lose an end effector's height, ``bad_ee_pos_z``: |z_ref - z| > 0.25 m)."""
+    """Exact: the step its episode ends from frame 0 and the failure term (the terrain bundles lose
+    an end effector's height, ``bad_ee_pos_z``: |z_ref - z| > 0.25 m; CB2's its anchor's height,
+    ``bad_anchor_pos_z``: it sinks after the step onto the box)."""
     steps, ended_by, first_action, moved_xy = FRAME0[name]
     out = rollout_from_frame0(name)
     assert (out["steps"], out["ended_by"]) == (steps, ended_by)
