@@ -34,7 +34,7 @@ FRAME0 = {
     "walk1-nostateest-frame0": (600, "time_out", [0.4749, 0.3850, -0.1918], [13.042, 0.600]),
     "walk1-nostateest": (56, "bad_ee_pos_z", [0.5411, -0.0580, 0.0020], [0.494, 0.542]),
     "cb2-nostateest": (89, "bad_anchor_pos_z", [0.6571, 0.1700, 0.3819], [-0.690, -0.148]),
-    "cb1-nostateest": (35, "bad_ee_pos_z", [-0.7678, -1.0334, -0.1213], [-0.434, -0.483]),
+    "cb1-nostateest": (110, "bad_anchor_pos_z", [-0.6101, -0.4068, 0.0232], [-1.026, 0.209]),
     "jb1-nostateest": (64, "bad_ee_pos_z", [0.1976, 0.2237, -0.0173], [-0.145, 0.022]),
     "jb2-nostateest": (14, "bad_ee_pos_z", [-0.2710, 0.6893, -0.0747], [0.456, 0.035]),
     "sv1-nostateest": (22, "bad_ee_pos_z", [-1.1538, -0.1094, 0.5902], [0.763, 0.158]),
@@ -108,8 +108,8 @@ def test_bundle_observation_layout_is_the_envs(name):
 @pytest.mark.parametrize("name", sorted(FRAME0))
 def test_bundle_from_frame0_ends_where_recorded(name):
     """Exact: the step its episode ends from frame 0 and the failure term (the terrain bundles lose
-    an end effector's height, ``bad_ee_pos_z``: |z_ref - z| > 0.25 m; CB2's its anchor's height,
-    ``bad_anchor_pos_z``: it sinks after the step onto the box)."""
+    an end effector's height, ``bad_ee_pos_z``: |z_ref - z| > 0.25 m; CB2's and CB1's their
+    anchor's height, ``bad_anchor_pos_z``)."""
     steps, ended_by, first_action, moved_xy = FRAME0[name]
     out = rollout_from_frame0(name)
     assert (out["steps"], out["ended_by"]) == (steps, ended_by)
