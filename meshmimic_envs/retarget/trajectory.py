@@ -164,19 +164,23 @@ def solve_trajectory(
             else:
                 hand_anchors[h] = None
         if t == 0:
-            q = solve_frame(
-                kin,
-                initial_qpos(keypoints[0], kin, terrain),
-                None,
-                mesh,
-                terrain,
-                cfg,
-                goals=goals,
-                iters=cfg.first_frame_iters,
-                trust_region=cfg.first_trust_region,
-                dt=dt,
-                frame=0,
-            )
+
+            def solve_first(q0, trust_region, mesh=mesh, goals=goals):
+                return solve_frame(
+                    kin,
+                    q0,
+                    None,
+                    mesh,
+                    terrain,
+                    cfg,
+                    goals=goals,
+                    iters=cfg.first_frame_iters,
+                    trust_region=trust_region,
+                    dt=dt,
+                    frame=0,
+                )
+
+            q = solve_first(initial_qpos(keypoints[0], kin, terrain), cfg.first_trust_region)
             if cfg.anchor_first_frame and cfg.anchor_stance:
                 # the landing pull alone leaves a first-frame foot centimetres above the surface
                 # (CB2's 1.4 and 2.3 cm: the env's initial state, which then drops): a landing
@@ -189,19 +193,7 @@ def solve_trajectory(
                     if stance_out is not None:
                         stance_out[0, e] = True
                 if held:
-                    q = solve_frame(
-                        kin,
-                        q,
-                        None,
-                        mesh,
-                        terrain,
-                        cfg,
-                        goals=goals,
-                        iters=cfg.first_frame_iters,
-                        trust_region=cfg.trust_region,
-                        dt=dt,
-                        frame=0,
-                    )
+                    q = solve_first(q, cfg.trust_region)
                     for e in held:  # the solve's linearised equality leaves ~0.5 mm: hold it
                         anchors[e] = foot_anchor(kin, q, e, terrain, cfg)
         else:
