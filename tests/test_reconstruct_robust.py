@@ -114,6 +114,13 @@ def test_robust_settings_are_validated():
         ReconstructCfg(init_pose="pnp")
     with pytest.raises(InvalidConfig, match="pen_saturation must be > 0"):
         ReconstructCfg(pen_saturation=0.0)
+    for bad in (float("nan"), -0.01, float("inf")):
+        with pytest.raises(InvalidConfig, match="pen_slack must be a finite depth >= 0"):
+            ReconstructCfg(pen_slack=bad)
+    with pytest.raises(InvalidConfig, match="contact_pass_iters must be >= 0"):
+        ReconstructCfg(contact_pass_iters=-1)
+    with pytest.raises(InvalidConfig, match="contact_conflict must be > 0 or None"):
+        ReconstructCfg(contact_conflict=float("nan"))
 
 
 def test_visible_points_drop_self_occluded_and_scene_occluded_points():

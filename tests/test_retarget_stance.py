@@ -198,3 +198,12 @@ def test_sole_offset_config_is_checked():
 
     with pytest.raises(InvalidConfig, match="sole_offset must be in"):
         RetargetCfg(sole_offset=-0.01)
+
+
+@pytest.mark.parametrize("value", [float("nan"), -0.1, float("inf")])
+def test_stance_pull_speed_config_is_checked(value):
+    from meshmimic_envs.errors import InvalidConfig
+
+    with pytest.raises(InvalidConfig, match="stance_pull_speed must be a finite speed >= 0"):
+        RetargetCfg(stance_pull_speed=value)
+    assert RetargetCfg(stance_pull_speed=0.0).stance_pull_speed == 0.0  # 0: off

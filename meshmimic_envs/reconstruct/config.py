@@ -193,6 +193,19 @@ class ReconstructCfg:
         ):
             if not getattr(self, name) > 0:
                 raise InvalidConfig(f"ReconstructCfg.{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.pen_slack < float("inf"):
+            raise InvalidConfig(
+                f"ReconstructCfg.pen_slack must be a finite depth >= 0 m, got {self.pen_slack}"
+            )
+        if self.contact_pass_iters < 0:
+            raise InvalidConfig(
+                "ReconstructCfg.contact_pass_iters must be >= 0 (0: no pass), got "
+                f"{self.contact_pass_iters}"
+            )
+        if self.contact_conflict is not None and not self.contact_conflict > 0:
+            raise InvalidConfig(
+                f"ReconstructCfg.contact_conflict must be > 0 or None, got {self.contact_conflict}"
+            )
         if self.init_pose not in ("depth_ratio", "keypoints"):
             raise InvalidConfig(
                 f"ReconstructCfg.init_pose is {self.init_pose!r}; valid choices: depth_ratio, "

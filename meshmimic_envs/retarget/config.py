@@ -181,6 +181,11 @@ class RetargetCfg:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InvalidConfig(f"RetargetCfg.{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.stance_pull_speed < float("inf"):  # 0: off
+            raise InvalidConfig(
+                f"RetargetCfg.stance_pull_speed must be a finite speed >= 0 m/s (0: off), got "
+                f"{self.stance_pull_speed}"
+            )
         if self.human_scale is not None and not self.human_scale > 0:
             raise InvalidConfig(
                 f"RetargetCfg.human_scale must be > 0 or None, got {self.human_scale}"
