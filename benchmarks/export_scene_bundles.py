@@ -1,6 +1,7 @@
 """Export a trained run per scene as a committed policy bundle with its figures (issue 16).
 
 For each ``SCENE=RUN`` pair: ``export_policy(RUN)`` into ``assets/policies/<scene>-nostateest/``
+(``<scene>-stateest/`` for a run on the state-estimation env ``MeshMimic-<Scene>-v0``)
 (ONNX + metadata, the residual offset and the observation normalisation baked in), a
 ``deploy.json`` (start in the reference state of frame 0, no stand-up), the bundle evaluated as
 ``meshmimic eval --bundle DIR --random-starts K`` (play mode, deterministic, frame 0 and K seeded
@@ -66,8 +67,16 @@ def readme(
     ev: dict,
     sim: dict,
     presets: str = 'gentle=True, action_offset="reference"',
+    state_estimation: bool = False,
 ) -> str:
     f0, rs = ev["frame0"], ev["random_starts"]
+    env_id = f"MeshMimic-{scene}-v0" if state_estimation else f"MeshMimic-{scene}-NoStateEst-v0"
+    inputs = (
+        "(740 inputs, with the torso position against the reference's and the base velocity: "
+        "motion capture or a state estimator on the robot"
+        if state_estimation
+        else "(734 inputs,\nno motion capture needed"
+    )
     if f0["success_rate"] == 1.0:
         fell = "reaches the clip's end"
     else:
@@ -90,13 +99,12 @@ def readme(
         f"# {name}: a {scene} tracking policy bundle for the G1 (issue 16)",
         "",
         "The project's own output: a policy trained here (2 shared CPU cores) on",
-        f"`MeshMimic-{scene}-NoStateEst-v0` with `{presets}` (the last stage; residual actions on",
+        f"`{env_id}` with `{presets}` (the last stage; residual actions on",
         "the reference) and exported with `export_policy` (`benchmarks/export_scene_bundles.py`).",
         "`policy.onnx` holds the actor with its observation normalisation and the residual offset "
         "baked in;",
         "`metadata.json` the joint order, gains, default pose, action scale, observation layout "
-        "(734 inputs,",
-        "no motion capture needed), clip id and env config (schema 2).",
+        f"{inputs}), clip id and env config (schema 2).",
         "",
         f"**It does not track {scene} yet.** A first result at a tiny CPU budget, committed so "
         "that the",
@@ -156,9 +164,8 @@ def main(argv=None) -> int:
             scene, run = pair.split("=", 1)
             from meshmimic_envs.train.config import load_train_cfg
 
-            if load_train_cfg(run).state_estimation:
-                raise SystemExit(f"{run}: a state-estimation run; this script exports -NoStateEst")
-            name = args.name or f"{scene.lower()}-nostateest"
+            state_est = load_train_cfg(run).state_estimation
+            name = args.name or f"{scene.lower()}-{'stateest' if state_est else 'nostateest'}"
             folder = root / name
             export_policy(run, None, None, folder)
             deploy = {
@@ -176,7 +183,9 @@ def main(argv=None) -> int:
             sim = sim2sim_seconds(folder, scene)
             write_text_atomic(
                 folder / "README.md",
-                readme(scene, name, run, commands.get(scene, []), ev, sim, presets_of(run)),
+                readme(
+                    scene, name, run, commands.get(scene, []), ev, sim, presets_of(run), state_est
+                ),
             )
             out_all[scene] = {
                 "bundle": str(

@@ -54,6 +54,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "meshmimic_envs.train.cli",
         "an --init folder for a -NoStateEst fine-tune of a state-estimation PPO run",
     ),
+    "add-state-est": (
+        "meshmimic_envs.train.cli",
+        "an --init folder for a state-estimation fine-tune of a -NoStateEst PPO run",
+    ),
     "bench": (
         "meshmimic_envs.train.cli",
         "RL benchmark: algorithms x scenes x seeds, one job per trial",

@@ -183,6 +183,15 @@ def _drop_state_est(args) -> int:
     return 0
 
 
+def _add_state_est(args) -> int:
+    from meshmimic_envs.train.warmstart import add_state_estimation
+
+    _check_run(args.run, "add-state-est")
+    out = add_state_estimation(args.run, args.out)
+    print(f"{out}: fine-tune with `meshmimic train --init {out}` (without --no-state-est)")
+    return 0
+
+
 def _bench(args) -> int:
     from meshmimic_envs.train.bench import bench, results_table
     from meshmimic_envs.train.config import BenchCfg
@@ -325,6 +334,14 @@ def register(sub) -> None:
     p.add_argument("run", help="run directory of `meshmimic train` (with state estimation)")
     p.add_argument("--out", required=True, help="folder to write (model.zip, config.json, ...)")
     p.set_defaults(func=_drop_state_est)
+
+    p = sub.add_parser(
+        "add-state-est",
+        help="an --init folder for a state-estimation fine-tune of a -NoStateEst PPO run",
+    )
+    p.add_argument("run", help="run directory of `meshmimic train --no-state-est`")
+    p.add_argument("--out", required=True, help="folder to write (model.zip, config.json, ...)")
+    p.set_defaults(func=_add_state_est)
 
     p = sub.add_parser("bench", help="RL benchmark: algorithms x scenes x seeds, one job per trial")
     p.add_argument("--scenes", type=_csv(), required=True, help="comma-separated scene names")

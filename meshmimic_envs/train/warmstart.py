@@ -210,6 +210,140 @@ def drop_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Pat
     return out
 
 
+# ------------------------------------------------------------------- the other way: add the terms
+def _widen_model_zip(src: Path, dst: Path, keep: np.ndarray, obs_dim: int, space) -> None:
+    """The actor's first layer (and its Adam moments) from ``len(keep)`` to ``obs_dim`` inputs,
+    the old columns at ``keep``, zeros elsewhere, and the saved observation space ``space`` (so
+    that ``PPO.load`` builds the wider network); everything else as it is."""
+    import torch
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    try:
+        data, params, variables = load_from_zip_file(src, device="cpu")
+    except Exception as exc:  # SB3 raises several types for a file that is not its zip
+        raise InvalidConfig(f"{src}: not an SB3 checkpoint ({exc})") from exc
+    policy, optim = params.get("policy"), params.get("policy.optimizer")
+    if policy is None or optim is None or ACTOR_FIRST_LAYER not in policy:
+        raise InvalidConfig(f"{src}: not an SB3 PPO checkpoint with an MLP actor")
+    actor_w = policy[ACTOR_FIRST_LAYER]
+    if actor_w.shape[1] != len(keep):
+        raise InvalidConfig(
+            f"{src}: the actor reads {actor_w.shape[1]} inputs; a -NoStateEst policy of the "
+            f"env's default layout reads {len(keep)}"
+        )
+
+    def widen(w):
+        out = torch.zeros((w.shape[0], obs_dim), dtype=w.dtype)
+        out[:, torch.as_tensor(keep)] = w
+        return out
+
+    policy[ACTOR_FIRST_LAYER] = widen(actor_w)
+    for state in optim.get("state", {}).values():  # Adam moments of that weight
+        for k, v in list(state.items()):
+            if torch.is_tensor(v) and tuple(v.shape) == tuple(actor_w.shape):
+                state[k] = widen(v)
+    if space is not None:
+        data["observation_space"] = space
+    save_to_zip_file(dst, data=data, params=params, pytorch_variables=variables)
+
+
+def _widen_vecnormalize(src: Path, dst: Path, keep: np.ndarray, obs_dim: int):
+    """``policy`` statistics widened to ``obs_dim``: the added terms take the ``critic`` group's
+    statistics at the same indices (the critic group starts with every policy term, noise-free).
+    Returns the widened observation space."""
+    with open(src, "rb") as f:
+        vn = pickle.load(f)
+    rms = getattr(vn, "obs_rms", None)
+    if not isinstance(rms, dict) or "policy" not in rms or "critic" not in rms:
+        raise InvalidConfig(f"{src}: no 'policy' and 'critic' statistics (a Dict VecNormalize)")
+    policy, critic = rms["policy"], rms["critic"]
+    if policy.mean.shape != (len(keep),) or critic.mean.shape[0] < obs_dim:
+        raise InvalidConfig(
+            f"{src}: 'policy' statistics have shape {policy.mean.shape}, expected "
+            f"({len(keep)},) and a critic group of at least {obs_dim}"
+        )
+    mean, var = critic.mean[:obs_dim].copy(), critic.var[:obs_dim].copy()
+    mean[keep], var[keep] = policy.mean, policy.var
+    policy.mean, policy.var = mean, var
+    space = getattr(vn, "observation_space", None)
+    if isinstance(space, gym.spaces.Dict) and "policy" in space.spaces:
+        box, cbox = space["policy"], space["critic"]
+        low, high = cbox.low[:obs_dim].copy(), cbox.high[:obs_dim].copy()
+        low[keep], high[keep] = box.low, box.high
+        spaces = dict(space.spaces)
+        spaces["policy"] = gym.spaces.Box(low, high, dtype=box.dtype)
+        vn.observation_space = gym.spaces.Dict(spaces)
+    for name, default in (("venv", None), ("class_attributes", {}), ("returns", None)):
+        vn.__dict__.setdefault(name, default)
+    with open(dst, "wb") as f:
+        pickle.dump(vn, f)
+    return vn.observation_space
+
+
+def add_state_estimation(run: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write into ``out`` (atomically) an ``--init`` folder for a state-estimation fine-tune
+    (``MeshMimic-<Scene>-v0``) of the ``-NoStateEst`` PPO run folder ``run``; returns ``out``.
+
+    The inverse of :func:`drop_state_estimation`: the actor's first layer gets zero columns for
+    ``ref_anchor_pos_b`` and ``base_lin_vel_b``, so the new actor computes exactly what the old one
+    computed whatever the two terms hold, and the fine-tune learns to use them (the paper's
+    ablation: the torso position for path-dependent scenes). Their ``policy`` statistics are the
+    run's ``critic`` statistics of the same terms; the critic (which reads the ``critic`` group
+    alone) and everything else are kept. Then ``meshmimic train --scene S --init OUT ...`` without
+    ``--no-state-est``.
+
+    Raises:
+        InvalidConfig: ``run`` is not a ``-NoStateEst`` PPO run whose critic reads the critic group
+            alone, or its layout is not the env's default.
+    """
+    run, out = Path(run), Path(out)
+    config_path = run / "config.json"
+    if not (run / "model.zip").is_file() or not config_path.is_file():
+        raise InvalidConfig(f"{run}: no model.zip or config.json (a `meshmimic train` run folder)")
+    config = json.loads(config_path.read_text())
+    train = config.get("train")
+    if not isinstance(train, dict):
+        raise InvalidConfig(f"{config_path}: no 'train' section")
+    if train.get("algo", "ppo") != "ppo":
+        raise InvalidConfig(f"{config_path}: algo {train.get('algo')!r}; only 'ppo' runs")
+    if train.get("state_estimation", True) is not False:
+        raise InvalidConfig(f"{config_path}: not a -NoStateEst run (state_estimation is not false)")
+    if train.get("critic_obs", "policy+critic") != "critic":
+        raise InvalidConfig(
+            f"{config_path}: critic_obs {train.get('critic_obs', 'policy+critic')!r}; only a "
+            "critic that reads the 'critic' group alone is kept as it is"
+        )
+    envs = run_env_cfgs(config, where=str(config_path))
+    if train.get("env_id"):
+        parsed = parse_env_id(str(train["env_id"]))
+        train["env_kwargs"] = {**parsed.kwargs, **(train.get("env_kwargs") or {})}
+        train["env_id"] = make_id(parsed.scene, state_estimation=True)
+    train["state_estimation"] = True
+    if envs is not None:
+        from meshmimic_envs.envs.config import tracking_cfg
+
+        for env in envs:
+            env.state_estimation = True
+            fresh = tracking_cfg(state_estimation=True).observations["policy"]
+            old = env.observations["policy"]
+            env.observations["policy"] = {k: old.get(k, t) for k, t in fresh.items()}
+        config["env"] = [env.to_dict() for env in envs]
+    config["warm_start"] = {
+        "from": str(run),
+        "added_policy_terms": list(contract.STATE_ESTIMATION_TERMS),
+    }
+    keep, obs_dim = state_estimation_columns()
+    with atomic_dir(out) as tmp:
+        space = None
+        if (run / "vecnormalize.pkl").is_file():
+            space = _widen_vecnormalize(
+                run / "vecnormalize.pkl", tmp / "vecnormalize.pkl", keep, obs_dim
+            )
+        _widen_model_zip(run / "model.zip", tmp / "model.zip", keep, obs_dim, space)
+        (tmp / "config.json").write_text(json.dumps(config, indent=2))
+    return out
+
+
 # ----------------------------------------------------------------------------- from a bundle
 BUNDLE_ACTOR_PREFIX = "actor.actor.policy."
 """Prefix of the SB3 actor's tensors in an ONNX bundle written by ``meshmimic export-policy``."""
@@ -326,6 +460,7 @@ def init_from_bundle(bundle: str | os.PathLike, cfg, out: str | os.PathLike) -> 
 
 
 __all__ = [
+    "add_state_estimation",
     "bundle_actor_weights",
     "drop_state_estimation",
     "init_from_bundle",
