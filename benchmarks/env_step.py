@@ -85,8 +85,46 @@ class _Clock:
         delattr(self.env, self.name)  # the class's method again
 
 
+def time_phases_compiled(env, acts) -> dict[str, float]:
+    """:func:`time_phases` of an env whose step runs compiled (``envs/robot_step.py``): the one
+    call (MuJoCo and the MDP) and the rest of ``env.step``."""
+    from meshmimic_envs.envs import robot_step
+
+    call, spent = robot_step.step_robots, [0.0]
+
+    def clocked(*args):
+        t0 = time.thread_time()
+        out = call(*args)
+        spent[0] += time.thread_time() - t0
+        return out
+
+    robot_step.step_robots = clocked
+    try:
+        env.reset(seed=0)
+        total = 0.0
+        pc = time.thread_time
+        for a in acts:
+            t0 = pc()
+            _, _, term, trunc, _ = env.step(a)
+            total += pc() - t0
+            if term or trunc:
+                kept = spent[0]
+                env.reset()
+                spent[0] = kept
+    finally:
+        robot_step.step_robots = call
+    n = len(acts)
+    return {
+        "one compiled call (MuJoCo with the readout sensors, the MDP)": spent[0] / n,
+        "the rest (action check, info, observation dict)": (total - spent[0]) / n,
+        "step total": total / n,
+    }
+
+
 def time_phases(env, acts) -> dict[str, float]:
     """Seconds per step in each phase of ``env.step`` (one pass over ``acts``, resets apart)."""
+    if getattr(env, "_compiled", None) is not None:
+        return time_phases_compiled(env, acts)
     names = ("_advance", "_read_step", "_observe")
     clocks = {n: _Clock(env, n) for n in names}
     env.reset(seed=0)

@@ -80,6 +80,7 @@ class MotionCommand:
         # the re-anchored reference positions p^rel_b there
         p0 += row_at["diff_ref"]
         rel_pos_rows = table[:, p0 : p0 + 3 * nb].reshape(-1, nb, 3)  # (T, B, 3) views
+        self._ref_table = table  # (T, row) the compiled step reads by address (robot_step.py)
         self._ref_ee_z = blocks["ref_ee_z"]
         hr = self.height_raster
         x0, y0 = hr.corner.tolist()

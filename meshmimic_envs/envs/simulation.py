@@ -173,7 +173,9 @@ class Simulation:
         next frame (the fused path, :meth:`_mdp_step`, runs the kernel with the managers)."""
         if self._slot.owner is not self:  # another robot ran on the shared model last
             self._slot.bind(self)
-        self.prev_action, self.action = self.action, action
+        # in place: the compiled step (envs/robot_step.py) reaches these arrays by address
+        np.copyto(self.prev_action, self.action)
+        np.copyto(self.action, action)
         if self._action_offset is not None:  # residual: the equivalent q0-relative action
             self.action += self._action_offset[self.frame]
         if self._ctrl is not None:  # ctrl = q0 + scale * a, written in place

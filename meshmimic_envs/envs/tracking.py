@@ -17,6 +17,7 @@ from meshmimic_envs.envs.managers import TermManagers
 from meshmimic_envs.envs.observation_manager import ObservationManager
 from meshmimic_envs.envs.randomization import Randomizer
 from meshmimic_envs.envs.render import render_rgb
+from meshmimic_envs.envs.robot_step import CompiledStep
 from meshmimic_envs.envs.sampling import StartFrameSampler
 from meshmimic_envs.envs.simulation import ROBOT_PREFIX, ModelSlot, Simulation
 from meshmimic_envs.errors import InvalidAction, InvalidConfig
@@ -26,7 +27,7 @@ __all__ = ["ROBOT_PREFIX", "SCAN_YAW_BINS", "MeshMimicEnv"]
 
 
 class MeshMimicEnv(
-    Simulation, MotionCommand, HeightScan, ObservationManager, TermManagers, gym.Env
+    Simulation, MotionCommand, HeightScan, ObservationManager, TermManagers, CompiledStep, gym.Env
 ):
     """Motion tracking on terrain: the G1 follows a scene's reference clip (BeyondMimic's tracking
     MDP).
@@ -237,6 +238,7 @@ class MeshMimicEnv(
         self._build_observation_layout()
         self._build_term_plans()
         self._build_fused_step()
+        self._build_compiled_step()
         lim = np.float32(cfg.action_limit)
         self._action_limit = float(lim)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
@@ -258,7 +260,7 @@ class MeshMimicEnv(
         options = options or {}
         offsets = self.randomizer.reset(self.np_random, 0.0)  # written into the model
         self._slot.owner = self
-        self.default_joint_pos = self.nominal_joint_pos + offsets
+        np.add(self.nominal_joint_pos, offsets, out=self.default_joint_pos)  # in place
         if "frame" in options:
             frame = int(options["frame"])
             if not 0 <= frame < self.ref.num_frames - 1:
@@ -308,6 +310,13 @@ class MeshMimicEnv(
 
     def _step(self, action: np.ndarray):
         """:meth:`step` of a checked action (a float64 ``(29,)`` array the env may keep)."""
+        compiled = self._compiled
+        if (
+            compiled is not None
+            and self._fused_step is not None
+            and self._compiled_ready(compiled[0][0])
+        ):
+            return self._step_compiled(action)  # physics and MDP in one compiled call
         if self._fused_step is not None:  # the default MDP: one compiled call after the physics
             self._physics_half(action)
             return self._evaluate_fused()
@@ -389,8 +398,8 @@ class MeshMimicEnv(
         self.frame = state["frame"]
         if state["start_frame"] is not None:
             self.start_frame = state["start_frame"]
-        self.action, self.prev_action = state["action"], state["prev_action"]
-        self.default_joint_pos = state["default_joint_pos"]
+        self.action[:], self.prev_action[:] = state["action"], state["prev_action"]
+        self.default_joint_pos[:] = state["default_joint_pos"]
         self.__dict__.update(state["extra"])
         self._read_step()
 

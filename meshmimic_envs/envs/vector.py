@@ -37,9 +37,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from meshmimic_envs.envs import robot_step
 from meshmimic_envs.envs.simulation import ModelSlot
 from meshmimic_envs.envs.terms import fused
 from meshmimic_envs.envs.tracking import MeshMimicEnv
+from meshmimic_envs.envs.vector_info import VectorInfo
 from meshmimic_envs.errors import InvalidAction, InvalidConfig
 
 
@@ -86,7 +88,7 @@ def default_threads(num_envs: int) -> int:
     return max(1, min(cores, num_envs))
 
 
-class MeshMimicVectorEnv(VectorEnv):
+class MeshMimicVectorEnv(VectorInfo, VectorEnv):
     """N MeshMimic tracking robots stepped together (module docstring).
 
     ``MeshMimicVectorEnv(num_envs=1, *, threads=None, autoreset_mode=AutoresetMode.NEXT_STEP,
@@ -162,6 +164,19 @@ class MeshMimicVectorEnv(VectorEnv):
             self._rewards = np.zeros(n)
             self._policy_group, self._critic_group = env0._fused_groups
         self._step_obs: list = [None] * n
+        # the compiled robot step (envs/robot_step.py): each worker steps its chunk in one call
+        self._ptr = None
+        if self._mdp and all(e._compiled is not None for e in self.envs):
+            shared = self.envs[0]._compiled[1]
+            if all(robot_step.same_shared(shared, e._compiled[1]) for e in self.envs[1:]):
+                self._ptr = np.concatenate([e._compiled[0] for e in self.envs])  # (N, P)
+                self._shared = shared
+                self._frames = np.zeros(n, np.int64)
+                self._compiled_rngs: list = [None] * n
+                self._rng_keep: list = [None] * n
+                self._noise = env0._fused_step[5] is not None
+                for i, env in enumerate(self.envs):
+                    env._batch_index = i
         # the calling thread steps the first chunk itself: one thread hand-off less per phase
         k = len(self._chunks)
         self._pool = ThreadPoolExecutor(k - 1) if k > 1 else None
@@ -220,6 +235,9 @@ class MeshMimicVectorEnv(VectorEnv):
         overlapping the other workers' physics: into robot ``i``'s rows of ``batch`` (group ->
         ``(N, n)``) when given."""
         envs, ended, obs = self.envs, self._ended, self._step_obs
+        if self._ptr is not None:
+            self._physics_compiled(chunk, actions, batch)
+            return
         if self._mdp:
             policy, critic = batch[self._policy_group], batch[self._critic_group]
             values, hits, rewards = self._values, self._hits, self._rewards
@@ -237,6 +255,55 @@ class MeshMimicVectorEnv(VectorEnv):
                     env._observe_rows({g: b[i] for g, b in batch.items()})
                 elif self._fused:
                     obs[i] = env._observe()
+
+    def _physics_compiled(self, chunk: list[int], actions: np.ndarray, batch: dict) -> None:
+        """:meth:`_physics` by the compiled robot step (``envs/robot_step.py``): the chunk's
+        robots in one call (physics and MDP, no GIL), those with a push due first through the
+        Python path (the push draws from the robot's NumPy generator)."""
+        envs, ended, ptr, frames = self.envs, self._ended, self._ptr, self._frames
+        policy, critic = batch[self._policy_group], batch[self._critic_group]
+        values, hits, rewards = self._values, self._hits, self._rewards
+        rngs = self._compiled_rngs
+        run = []
+        for i in chunk:
+            if ended[i]:
+                continue
+            env = envs[i]
+            if env.data.time >= env.randomizer.next_push_time:  # the Python path
+                env._physics_half(actions[i])
+                rewards[i] = env._mdp_step(critic[i], policy[i], values[i], hits[i])
+                continue
+            if self._noise:
+                rng = env.np_random
+                if rng is not rngs[i]:  # a seeded reset made a new generator
+                    nxt, state, keep = fused.rng_pointers(rng)
+                    ptr[i, robot_step.RNG_COLUMNS] = nxt, state
+                    rngs[i], self._rng_keep[i] = rng, keep
+            frames[i] = env.frame
+            run.append(i)
+        if not run:
+            return
+        slot = envs[run[0]]._slot
+        owner = getattr(slot.owner, "_batch_index", -1)  # the robot the model holds, or -1
+        if not 0 <= owner < self.num_envs or envs[owner] is not slot.owner:
+            owner = -1
+        owner = robot_step.step_robots(
+            np.array(run, np.int64),
+            ptr,
+            frames,
+            owner,
+            actions,
+            *self._shared,
+            self._q,
+            values,
+            hits,
+            rewards,
+            critic,
+            policy,
+        )
+        slot.owner = envs[owner]
+        for i in run:
+            envs[i].frame = int(frames[i])
 
     def _reset_chunk(self, chunk: list[int]) -> list:
         return [(i, self.envs[i].reset()) for i in chunk]
@@ -256,13 +323,20 @@ class MeshMimicVectorEnv(VectorEnv):
         infos, finals)`` with ``obs`` the batched Dict, ``infos`` each robot's info dict and
         ``finals[i]`` the ``(obs, info)`` of an episode that ended (``same_step=True``: reset in
         the same step) or None. The list form is what SB3's ``VecEnv`` wants
-        (``train/train.py``); :meth:`step` turns it into Gymnasium's vector form.
+        (``train/train.py``); :meth:`step` turns the same step into Gymnasium's vector form
+        without the per-robot dicts (:meth:`_step_batch`)."""
+        obs, rewards, terminated, truncated, parts, finals = self._step_batch(actions, same_step)
+        return obs, rewards, terminated, truncated, self._info_dicts(parts), finals
 
-        Three phases: the robots' simulation halves on the thread pool (physics and the step
-        kernel, GIL released); the managers of all robots at once on the calling thread (the
-        default rewards and terminations in one compiled call over the stacked step
-        quantities, ``terms/fused.batch_default_terms``; then each robot's info and
-        observation); the resets of the robots that reset at this step, on the pool."""
+    def _step_batch(self, actions, same_step: bool):
+        """:meth:`step_robots` with the infos of the default MDP's stepped robots left as arrays:
+        ``parts = (infos, mdp)``, ``infos`` the dicts of the other robots (None for those),
+        ``mdp`` None or ``(stepped, frames, values (M, 9), errors (M, 8), hits (M, 4))``.
+
+        Three phases: the robots' steps on the thread pool (the default MDP: each worker's
+        chunk in one compiled call, ``envs/robot_step.py``, GIL released); the flags of all
+        robots at once on the calling thread; the resets of the robots that reset at this step,
+        on the pool."""
         acts = self.check_actions(actions)
         n, envs = self.num_envs, self.envs
         pending = np.flatnonzero(self._ended).tolist()  # NEXT_STEP: these reset instead
@@ -270,24 +344,29 @@ class MeshMimicVectorEnv(VectorEnv):
             {g: np.empty((n, k), np.float32) for g, k in self._dims.items()} if self._rows else None
         )
         self._run_parts(lambda chunk: self._physics(chunk, acts, batch), self._chunks)
-        stepped = [i for i in range(n) if not self._ended[i]]
+        stepped = [i for i in range(n) if not self._ended[i]] if pending else list(range(n))
         rewards = np.zeros(n)
         terminated = np.zeros(n, bool)
         truncated = np.zeros(n, bool)
         obs_list: list = [None] * n
         infos: list = [None] * n
         finals: list = [None] * n
+        mdp = None
         if stepped and self._mdp:
-            # the workers ran each robot's rewards and terminations (MeshMimicEnv._mdp_step)
+            # the workers ran each robot's rewards and terminations (robot_step / _mdp_step)
             rows = slice(None) if len(stepped) == n else stepped  # all robots: no fancy index
-            errors = self._q[rows, :8].tolist()
-            values, hits = self._values[rows].tolist(), self._hits[rows].tolist()
-            for i, vals, errs, hit in zip(stepped, values, errors, hits, strict=True):
-                env = envs[i]
-                tm = env.term_manager
-                terminated[i], truncated[i] = tm.record(env, hit)
-                infos[i] = dict(zip(tm.info_keys, [env.frame, *vals, *errs, *hit], strict=True))
+            hits = self._hits[rows]
+            term = hits[:, 0] | hits[:, 1] | hits[:, 2]  # TermManager.record, for all robots
+            terminated[rows] = term
+            truncated[rows] = hits[:, 3] & ~term
+            frames = [envs[i].frame for i in stepped]
+            for k in np.flatnonzero(term | hits[:, 3]).tolist():  # ended: the start sampler
+                envs[stepped[k]].sampler.record(frames[k], failed=bool(term[k]))
             rewards[rows] = self._rewards[rows]
+            values, errors = self._values[rows], self._q[rows, :8]
+            if type(rows) is slice:  # views of the batch's buffers: the step's own copies
+                values, errors, hits = values.copy(), errors.copy(), hits.copy()
+            mdp = (stepped, frames, values, errors, hits)
         elif stepped and self._fused:
             q = np.array([envs[i].step_quantities for i in stepped])  # (M, 14)
             at_end = np.array([envs[i].frame >= envs[i]._last_frame for i in stepped])
@@ -313,18 +392,18 @@ class MeshMimicVectorEnv(VectorEnv):
             over = (self._elapsed >= limit) & ~terminated
             over[pending] = False
             truncated |= over
-        done = (terminated | truncated).tolist()
+        done = terminated | truncated
         resets = list(pending)
-        for i in stepped:
-            if done[i]:
-                if same_step:
-                    last = (
-                        obs_list[i] if batch is None else {g: b[i].copy() for g, b in batch.items()}
-                    )
-                    finals[i] = (last, infos[i])
-                    resets.append(i)
-                elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                    self._ended[i] = True
+        ended = np.flatnonzero(done).tolist() if done.any() else []
+        if ended and same_step:
+            dicts = self._info_dicts((infos, mdp), ended)
+        for i in ended:
+            if same_step:
+                last = obs_list[i] if batch is None else {g: b[i].copy() for g, b in batch.items()}
+                finals[i] = (last, dicts[i])
+                resets.append(i)
+            elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._ended[i] = True
         for i, (ob, info) in self._reset_robots(resets).items():
             if i in pending:  # the NEXT_STEP reset of an ended episode: reward 0, no flags
                 infos[i] = info
@@ -334,7 +413,7 @@ class MeshMimicVectorEnv(VectorEnv):
                     b[i] = ob[g]
             self._elapsed[i], self._ended[i] = 0, False
         obs = batch or {g: np.stack([o[g] for o in obs_list]) for g in self._groups}
-        return obs, rewards, terminated, truncated, infos, finals
+        return obs, rewards, terminated, truncated, (infos, mdp), finals
 
     # ---------------------------------------------------------------- Gymnasium API
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
@@ -379,10 +458,8 @@ class MeshMimicVectorEnv(VectorEnv):
     def step(self, actions):
         """One step of every robot with Gymnasium's vector autoreset (module docstring)."""
         same = self.autoreset_mode == AutoresetMode.SAME_STEP
-        obs, rewards, terminated, truncated, infos, finals = self.step_robots(
-            actions, same_step=same
-        )
-        info = self._vector_info(infos)
+        obs, rewards, terminated, truncated, parts, finals = self._step_batch(actions, same)
+        info = self._vector_info_parts(parts)
         if same and any(f is not None for f in finals):
             ended = np.array([f is not None for f in finals])
             final_obs = np.empty(self.num_envs, dtype=object)
@@ -393,80 +470,6 @@ class MeshMimicVectorEnv(VectorEnv):
             info.update(final_obs=final_obs, _final_obs=ended, final_info=final_info)
             info["_final_info"] = ended
         return obs, rewards, terminated, truncated, info
-
-    def _vector_info(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
-        """Gymnasium's vector info: each scalar key as an ``(N,)`` array plus its ``_key`` mask.
-
-        The robots are grouped by their key tuple (at a step, the robots that stepped share one,
-        the robots that reset another): one ``(robots, keys)`` table per group instead of a
-        Python loop per key and robot."""
-        n = self.num_envs
-        groups: dict[tuple, list[int]] = {}
-        for i, inf in enumerate(infos):
-            if inf:
-                groups.setdefault(tuple(inf), []).append(i)
-        out: dict[str, np.ndarray] = {}
-        if len(groups) == 1 and len(next(iter(groups.values()))) == n:
-            return self._vector_info_same_keys(infos)
-        try:
-            for keys, robots in groups.items():
-                first = infos[robots[0]]
-                table = np.array([list(infos[i].values()) for i in robots], dtype=np.float64)
-                if table.ndim != 2:
-                    raise ValueError("a non-scalar info entry")
-                for j, key in enumerate(keys):
-                    v = first[key]
-                    if isinstance(v, (bool, np.bool_)):
-                        dtype = np.dtype(bool)
-                    elif isinstance(v, (int, np.integer)):
-                        dtype = np.dtype(np.int64)
-                    else:
-                        dtype = np.dtype(np.float64)
-                    if key in out and out[key].dtype != dtype:
-                        raise TypeError(f"info {key!r} has values of several types")
-                    if key not in out:
-                        out[key], out["_" + key] = np.zeros(n, dtype), np.zeros(n, bool)
-                    out[key][robots] = table[:, j]
-                    out["_" + key][robots] = True
-        except (TypeError, ValueError):  # a non-scalar entry: the general path
-            return self._vector_info_general(infos)
-        return out
-
-    def _vector_info_same_keys(self, infos: list[dict]) -> dict[str, np.ndarray]:
-        """:meth:`_vector_info` of the common step: every robot has the same scalar keys (in the
-        same order): one table, a column per key, one mask shared by every key."""
-        first = infos[0]
-        try:
-            table = np.array([list(inf.values()) for inf in infos], dtype=np.float64)
-        except (TypeError, ValueError):  # a non-scalar entry: the general path
-            return self._vector_info_general(infos)
-        if table.ndim != 2:
-            return self._vector_info_general(infos)
-        mask = np.ones(self.num_envs, bool)
-        mask.flags.writeable = False
-        out = {}
-        for j, (key, v) in enumerate(first.items()):
-            col = table[:, j]
-            if isinstance(v, (bool, np.bool_)):
-                col = col.astype(bool)
-            elif isinstance(v, (int, np.integer)):
-                col = col.astype(np.int64)
-            out[key], out["_" + key] = col, mask
-        return out
-
-    def _vector_info_general(self, infos: list[dict | None]) -> dict[str, np.ndarray]:
-        """:meth:`_vector_info` for infos with non-scalar entries: key by key."""
-        out = {}
-        keys = dict.fromkeys(k for inf in infos if inf for k in inf)
-        for key in keys:
-            vals = [inf.get(key) if inf else None for inf in infos]
-            mask = np.array([v is not None for v in vals])
-            kind = next(type(v) for v in vals if v is not None)
-            dtype = bool if kind in (bool, np.bool_) else None
-            fill = False if dtype is bool else 0
-            out[key] = np.array([fill if v is None else v for v in vals], dtype=dtype)
-            out["_" + key] = mask
-        return out
 
     def call(self, name: str, *args, **kwargs) -> tuple:
         """``getattr(env, name)(*args, **kwargs)`` (or the attribute) of every robot."""
