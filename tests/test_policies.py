@@ -26,7 +26,8 @@ POLICIES = ROOT / "assets" / "policies"
 # The steps are the bundles' READMEs' figures (`meshmimic eval --bundle B`: "falls at frame N from
 # frame 0"); the Walk1 frame-0 bundle reaches the clip's end (601 frames: 600 steps, then the
 # time-out); CB2's is the eighth session's bundle, trained on the clip rebuilt at the end of the
-# seventh session (sha256 9e25c7c5; the bundle before it ended at 57 by bad_ee_pos_z). The first
+# seventh session (sha256 9e25c7c5; the bundle before it ended at 57 by bad_ee_pos_z); JCD1's the
+# ninth session's play-mode stage (the bundle before it fell at 62). The first
 # action reads every observation term but the (zero) last action; the displacement moves by
 # centimetres when one observation term is perturbed (base_ang_vel_b's components reversed: the
 # sixth session's CB2 bundle -0.277 -> -0.254 m at the same fall step), so it is pinned to 1 cm.
@@ -39,7 +40,7 @@ FRAME0 = {
     "jb2-nostateest": (14, "bad_ee_pos_z", [-0.2710, 0.6893, -0.0747], [0.456, 0.035]),
     "sv1-nostateest": (22, "bad_ee_pos_z", [-1.1538, -0.1094, 0.5902], [0.763, 0.158]),
     "sv2-nostateest": (19, "bad_ee_pos_z", [-0.4613, 0.7641, 0.2560], [0.877, -0.020]),
-    "jcd1-nostateest": (62, "bad_ee_pos_z", [-0.0065, 0.1840, 0.5013], [-0.005, 0.080]),
+    "jcd1-nostateest": (64, "bad_ee_pos_z", [0.3084, 0.1055, 0.2616], [-0.011, -0.134]),
 }
 
 
