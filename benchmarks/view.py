@@ -276,6 +276,54 @@ def playback_rate(app, browser, seconds: float = 3.0) -> tuple[float, float]:
     return (f1 - f0) / (t1 - t0), (d1 - d0) / (t1 - t0)
 
 
+def playback_modes(app, browser, args) -> int:
+    """Playback at 1x in each of ``args.renderers`` (the page's ``?renderer=``), alternated
+    ``args.rounds`` times in one browser; a table of medians."""
+    modes = args.renderers.split(",")
+    rows: dict[str, list[tuple]] = {m: [] for m in modes}
+    for r in range(args.rounds):
+        for mode in modes:
+            query = [f"renderer={mode}"]
+            if args.fixed_dpr:
+                query.append(f"fixedDpr={args.fixed_dpr:g}")
+            app.pause()
+            browser.navigate(app.url + "?" + "&".join(query))
+            wait_drawn(browser, time.perf_counter(), 240)
+            time.sleep(2.0)  # the deferred elements, the shaders compiled
+            info = json.loads(browser.evaluate("JSON.stringify(window.__meshmimicView || {})"))
+            c0, p0, t0 = _cpu_seconds(browser.proc.pid), time.process_time(), time.perf_counter()
+            rate, drawn = playback_rate(app, browser)
+            c1, p1, t1 = _cpu_seconds(browser.proc.pid), time.process_time(), time.perf_counter()
+            # CPU ms of Chromium (all its processes) and of the viewer's process a drawn frame
+            per = 1000 * (c1 - c0) / max(drawn * (t1 - t0 - 1.0), 1)
+            viewer = 1000 * (p1 - p0) / max(drawn * (t1 - t0 - 1.0), 1)
+            load = os.getloadavg()[0]
+            rows[mode].append((rate, drawn, browser.evaluate(_CANVAS_SIZE), load, per, viewer))
+            print(
+                f"round {r} {mode}: {rate:.1f} timeline frames/s, {drawn:.1f} drawn/s at "
+                f"{rows[mode][-1][2]} (mode {info.get('mode')}, antialias "
+                f"{info.get('antialias')}); CPU a drawn frame: Chromium {per:.0f} ms, viewer "
+                f"{viewer:.0f} ms; load {load:.1f}",
+                flush=True,
+            )
+    print(f"\nplayback at 1x, {args.scene}, medians of {args.rounds}; load {os.getloadavg()}")
+    print(
+        "| page mode | drawing buffer | timeline frames/s (server) | frames drawn/s "
+        "| CPU ms a drawn frame, Chromium / viewer | load |"
+    )
+    print("|---|---|---|---|---|---|")
+    for mode in modes:
+        rs = rows[mode]
+        drawn = ", ".join(f"{x[1]:.1f}" for x in rs)
+        print(
+            f"| {mode} | {rs[-1][2]} | {statistics.median(x[0] for x in rs):.1f} | "
+            f"**{statistics.median(x[1] for x in rs):.1f}** ({drawn}) | "
+            f"{statistics.median(x[4] for x in rs):.0f} / {statistics.median(x[5] for x in rs):.0f}"
+            f" | {min(x[3] for x in rs):.1f}-{max(x[3] for x in rs):.1f} |"
+        )
+    return 0
+
+
 def print_timeline(row: dict) -> None:
     """The time line of one first-frame run, in seconds after the command."""
     for name, t in sorted(row["events"].items(), key=lambda kv: kv[1]):
@@ -311,6 +359,12 @@ def main() -> int:
         type=float,
         default=None,
         help="open the page with viser's ?fixedDpr= (its pixel ratio; default: viser's adaptive)",
+    )
+    ap.add_argument(
+        "--renderers",
+        default=None,
+        help="playback only: comma-separated page modes (?renderer=, e.g. software,full), "
+        "measured alternately --rounds times in one browser, medians",
     )
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
@@ -385,6 +439,8 @@ def main() -> int:
         size = dict(width=900, height=600) if args.playback_only else {}
         size = size or dict(width=max(args.width + 40, 900), height=args.height + 200)
         with open_browser(**size) as b:
+            if args.playback_only and args.renderers:
+                return playback_modes(app, b, args)
             b.navigate(app.url + (f"?fixedDpr={args.fixed_dpr:g}" if args.fixed_dpr else ""))
             app.wait_for_client(120)
             wait_drawn(b, time.perf_counter(), 240)

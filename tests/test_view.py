@@ -5,6 +5,7 @@ pixels of its screenshots."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -565,3 +566,71 @@ def test_browser_shows_the_cached_first_frame_before_the_world(cb2, chromium, tm
             assert robot.sum() > 300 and terrain.sum() > 300, (robot.sum(), terrain.sum())
     finally:
         server.stop()
+
+
+def test_served_page_carries_the_renderer_script(cb2, tmp_path, monkeypatch):
+    """The page is viser's with the software-renderer script first in its head, the server's
+    mode written into it; a bad mode names the valid ones."""
+    pytest.importorskip("viser")
+    import urllib.request
+
+    from meshmimic_envs.view.app import start_server
+    from meshmimic_envs.view.client import PAGE_SCRIPT, client_root, page_html
+
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    html = page_html("full")
+    head = html[: html.index("</head>")]
+    assert PAGE_SCRIPT in head and head.index(PAGE_SCRIPT) < head.index("<script", 20) + 200
+    assert 'window.__MESHMIMIC_VIEW__={"renderer": "full"}' in head
+    assert client_root("full") == client_root("full") != client_root("auto")  # one per page
+    with pytest.raises(InvalidConfig, match="valid choices: auto, software, full"):
+        page_html("gpu")
+    server = start_server(port=0, renderer="software")
+    try:
+        url = f"http://127.0.0.1:{server.get_port()}/"
+        with urllib.request.urlopen(url, timeout=30) as r:
+            served = r.read().decode()
+    finally:
+        server.stop()
+    assert '__MESHMIMIC_VIEW__={"renderer": "software"}' in served
+    assert "__meshmimicView" in served
+
+
+_VIEW_INFO = "JSON.stringify(window.__meshmimicView || null)"
+
+
+def test_software_renderer_mode_on_a_software_webgl(cb2, chromium):
+    """Headless Chromium has no GPU: the page picks the software-renderer mode by itself (its
+    WebGL renderer string names llvmpipe or SwiftShader), draws without multisampling, with the
+    diffuse materials and the finite grid, and still shows the robot and the terrain;
+    ``?renderer=full`` gives viser's own picture, which shows them too."""
+    import json
+
+    from meshmimic_envs.view.app import ViewApp
+    from meshmimic_envs.view.browser import HeadlessBrowser
+
+    app = ViewApp(scene_playback(cb2), port=0, playing=False, frame=100)
+    try:
+        with HeadlessBrowser(app.url, width=900, height=600) as browser:
+            assert app.wait_for_client(WAIT_S)
+            image = _settled(browser, app, _drawn, "view_software")
+            info = json.loads(browser.evaluate(_VIEW_INFO))
+            assert info["mode"] == "software" and info["chosenBy"] == "auto", info
+            assert re.search("llvmpipe|swiftshader", info["webglRenderer"], re.I), info
+            assert info["antialias"] is False, info
+            assert info["materials"] >= 2 and info["grids"] >= 1, info  # robot, terrain, floor
+            robot, terrain = _masks(image)
+            assert robot.sum() > 300 and terrain.sum() > 300, (robot.sum(), terrain.sum())
+
+            browser.navigate(app.url + "?renderer=full")
+            end = time.monotonic() + WAIT_S
+            while (json.loads(browser.evaluate(_VIEW_INFO) or "null") or {}).get("mode") != "full":
+                assert time.monotonic() < end, "the page did not reload in full mode"
+                time.sleep(0.2)
+            full = _wait_for(browser, _drawn, WAIT_S, "view_full")
+            info = json.loads(browser.evaluate(_VIEW_INFO))
+            assert info["chosenBy"] == "url" and info["antialias"] is True, info
+            assert info["materials"] == 0 and info["grids"] == 0, info
+            assert _drawn(full)
+    finally:
+        app.close()

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from meshmimic_envs.view import trace
+from meshmimic_envs.view.client import Renderer
 from meshmimic_envs.view.overlays import CONTACT_RGB, GHOST_OPACITY, GHOST_RGB, HUMAN_RGB, Overlays
 from meshmimic_envs.view.panel import SPEEDS, TERMINATED_STROKE, Panel, status_line
 from meshmimic_envs.view.playback import Playback
@@ -62,13 +63,26 @@ def recolour(model: mujoco.MjModel) -> None:
             model.geom_matid[g], model.geom_rgba[g] = -1, ROBOT_RGBA
 
 
-def start_server(host: str = "127.0.0.1", port: int = 8080):
+def start_server(host: str = "127.0.0.1", port: int = 8080, renderer: Renderer = "auto"):
     """A viser server serving the (still empty) page: started first, so that a browser loads
-    viser's client while the world is built (:class:`ViewApp` ``server=``)."""
+    viser's client while the world is built (:class:`ViewApp` ``server=``). The page is viser's
+    with the software-renderer script in front (:mod:`.client`; ``renderer``: its mode)."""
+    from unittest import mock
+
     import viser
+    import viser.infra
+
+    from meshmimic_envs.view.client import client_root
 
     trace("viser imported")
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    root, base = client_root(renderer), viser.infra.WebsockServer
+
+    class _Served(base):  # viser's server, serving our page (viser hard-codes its folder)
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **{**kwargs, "http_server_root": root})
+
+    with mock.patch.object(viser.infra, "WebsockServer", _Served):
+        server = viser.ViserServer(host=host, port=port, verbose=False)
     server.gui.configure_theme(control_width="medium", show_share_button=False)
     return server
 
@@ -104,6 +118,8 @@ class ViewApp:
     frames a second of wall time (so 1x plays at the clip's rate); :meth:`set_frame` scrubs.
     The same calls the GUI makes are public, so tests and scripts drive the view without a mouse.
     ``cache=False`` converts the scene's geometry again instead of reading it from the cache.
+    ``renderer``: the page's software-renderer mode (:mod:`.client`; with ``server=``, that
+    server's).
     ``shown``: a first frame already on the page (:func:`.first.show`), whose handles and panel
     are taken over; ``first_key``: record this view's first frame under that key.
     """
@@ -121,6 +137,7 @@ class ViewApp:
         human_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
         shadows: bool = False,
         environment_map: bool = False,
+        renderer: Renderer = "auto",
         server=None,
         cache: bool = True,
         shown=None,
@@ -134,7 +151,7 @@ class ViewApp:
         recolour(pb.model)
         # a server started before the world was built (start_server) has the page loading
         # in the browser meanwhile; the scene's messages reach it as they are queued
-        self.server = server if server is not None else start_server(host, port)
+        self.server = server if server is not None else start_server(host, port, renderer)
         payload = scene_payload(pb.model, cache=cache)
         adopt = {}
         if shown is not None:  # a cached first frame on the page (.first): take it over

@@ -53,7 +53,7 @@ def _view(args) -> int:
         # serve the page first: the browser loads viser's client while the world is built
         from meshmimic_envs.view.app import start_server
 
-        server = start_server(args.host, args.port)
+        server = start_server(args.host, args.port, args.renderer)
         trace("server listening")
         url = f"http://{server.get_host()}:{server.get_port()}/"
         if not args.record:
@@ -62,8 +62,9 @@ def _view(args) -> int:
             )
             if not any(Path("/dev/dri").glob("renderD*")):
                 print(
-                    "meshmimic view: no GPU on this machine: a browser here draws in software; "
-                    f"{url}?fixedDpr=0.5 draws about 1.8x the frames at half the resolution",
+                    "meshmimic view: no GPU on this machine: a browser here draws in software "
+                    "(the page's software-renderer mode, docs/view.md); "
+                    f"{url}?fixedDpr=0.5 draws more frames at half the resolution",
                     flush=True,
                 )
     shown = key = None
@@ -258,6 +259,15 @@ def register(sub) -> None:
         default="mujoco",
         help="--record's renderer: MuJoCo's offscreen renderer (default, fast) or the viewer's "
         "page in a headless Chromium (its exact picture with labels, seconds a frame)",
+    )
+    p.add_argument(
+        "--renderer",
+        choices=("auto", "software", "full"),
+        default="auto",
+        help="the page's drawing: 'software' (no multisampling, diffuse materials, a finite "
+        "floor grid: several times the frames on a software WebGL), 'full' (viser's own), or "
+        "'auto' (default: software when the browser's WebGL has no GPU); ?renderer= in the URL "
+        "overrides",
     )
     p.add_argument("--width", type=int, default=640, help="--record width (pixels)")
     p.add_argument("--height", type=int, default=480, help="--record height (pixels)")
