@@ -141,3 +141,26 @@ def test_disableflags_address_is_the_models_field():
     assert env.model.opt.disableflags == old | int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
     env.model.opt.disableflags = old
     assert ctypes.c_int.from_address(addr).value == old
+
+
+def test_out_of_range_and_nan_actions_take_the_checked_path(monkeypatch):
+    """The single env's fast path (an unchecked float array, range checked in the compiled call):
+    an action beyond the limit is clipped as ``check_action`` clips it, a NaN raises and leaves
+    the env as it was."""
+    from meshmimic_envs.errors import InvalidAction
+
+    fast = MeshMimicEnv(scene="CB2")
+    slow = _python_path(monkeypatch, scene="CB2")
+    fast.reset(seed=1), slow.reset(seed=1)
+    a = np.full(29, 7.5, np.float32)  # beyond the limit of 5
+    _same_step(fast.step(a), slow.step(a))
+    assert fast.action.max() == 5.0
+    before = fast.data.qpos.copy(), fast.action.copy(), fast.frame
+    bad = a.copy()
+    bad[3] = np.nan
+    with pytest.raises(InvalidAction, match="non-finite"):
+        fast.step(bad)
+    assert fast.data.qpos.tobytes() == before[0].tobytes()
+    assert fast.action.tobytes() == before[1].tobytes() and fast.frame == before[2]
+    a = np.linspace(-1, 1, 29)
+    _same_step(fast.step(a), slow.step(a))

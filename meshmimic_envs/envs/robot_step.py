@@ -94,6 +94,7 @@ def step_robots(
     ptr,
     frames,
     owner,
+    limit,
     actions,
     offsets,
     scale,
@@ -132,11 +133,19 @@ def step_robots(
     here), ``actions[i]`` its checked action, ``offsets`` the residual offsets per frame (0 rows:
     none); ``owner`` the robot whose fields the model holds now (-1: unknown; the robots of one
     call share one model). Outputs into row ``i`` of ``q_out`` (14), ``values_out`` (9),
-    ``hits_out`` (4), ``rewards_out``, ``critic_out``, ``policy_out``. Returns the new owner."""
+    ``hits_out`` (4), ``rewards_out``, ``critic_out``, ``policy_out``. Returns the new owner;
+    with ``limit > 0``, -2 when an action has a value outside ``[-limit, limit]`` or NaN
+    (checked for all robots first: then nothing is stepped, nothing written)."""
     nj = scale.shape[0]
     step, step1, step2 = fns[0], fns[1], fns[2]
     nrow, nblock = sizes[_S_ROW], sizes[_S_BLOCK]
     ncol = 3 * (robot_geoms.max() + 1) if robot_geoms.shape[0] > 0 else 0
+    if limit > 0.0:  # unchecked actions (the single env's fast path): in range, not NaN
+        for r in range(robots.shape[0]):
+            for j in range(nj):
+                x = actions[robots[r], j]
+                if not (x >= -limit and x <= limit):
+                    return -2
     for r in range(robots.shape[0]):
         i = robots[r]
         p = ptr[i]
@@ -356,10 +365,12 @@ class CompiledStep:
                 self._compiled_rng, self._compiled_rng_keep = rng, keep
         return True
 
-    def _step_compiled(self, action: np.ndarray):
+    def _step_compiled(self, action: np.ndarray, limit: float = 0.0):
         """The single env's step of a checked action by :func:`step_robots` (``_compiled`` set,
         :meth:`_compiled_ready` true): the same observation, reward, flags and ``info`` as
-        ``_physics_half`` then ``_evaluate_fused``."""
+        ``_physics_half`` then ``_evaluate_fused``. With ``limit`` (an unchecked float ``(29,)``
+        array): None, nothing done, when a value is outside the action space or NaN (the caller
+        checks and clips it then, ``check_action``)."""
         rows, shared, _ = self._compiled
         np_, nc = self._fused_sizes
         policy, critic = np.empty(np_, np.float32), np.empty(nc, np.float32)
@@ -367,12 +378,12 @@ class CompiledStep:
         frame = self._compiled_frame
         frame[0] = self.frame
         owner = 0 if self._slot.owner is self else -1  # -1: write this robot's fields first
-        self._slot.owner = self
-        step_robots(
+        done = step_robots(
             _ONE,
             rows,
             frame,
             owner,
+            limit,
             action.reshape(1, -1),
             *shared,
             self._q.reshape(1, -1),
@@ -382,6 +393,9 @@ class CompiledStep:
             critic.reshape(1, -1),
             policy.reshape(1, -1),
         )
+        if done == -2:
+            return None
+        self._slot.owner = self
         self.frame = f = int(frame[0])
         h = hits.tolist()
         terminated, truncated = self.term_manager.record(self, h)

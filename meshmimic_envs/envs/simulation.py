@@ -146,9 +146,17 @@ class Simulation:
         if self._slot.owner is not self:
             self._slot.bind(self)
 
+    _RESET_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
     def _reset_physics(self, frame: int, *, noise: bool) -> None:
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
+        reset = getattr(self, "_reset_state", None)
+        if reset is None:  # the first reset: MuJoCo's, and its integration state kept
+            mujoco.mj_resetData(m, d)
+            reset = self._reset_state = np.empty(mujoco.mj_stateSize(m, self._RESET_STATE))
+            mujoco.mj_getState(m, d, reset, self._RESET_STATE)
+        else:  # the same state without clearing the whole 0.9 MB buffer (~130 us cold)
+            mujoco.mj_setState(m, d, reset, self._RESET_STATE)
         qpos, qvel = self.ref.qpos[frame], self.ref.qvel[frame]
         if noise:
             qpos, qvel = perturb_start_state(

@@ -25,6 +25,8 @@ from meshmimic_envs.robots import g1
 
 __all__ = ["ROBOT_PREFIX", "SCAN_YAW_BINS", "MeshMimicEnv"]
 
+_FAST_ACTION_DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
+
 
 class MeshMimicEnv(
     Simulation, MotionCommand, HeightScan, ObservationManager, TermManagers, CompiledStep, gym.Env
@@ -241,6 +243,7 @@ class MeshMimicEnv(
         self._build_compiled_step()
         lim = np.float32(cfg.action_limit)
         self._action_limit = float(lim)
+        self._action_shape = (len(g1.JOINT_NAMES),)
         self.action_space = spaces.Box(-lim, lim, (len(g1.JOINT_NAMES),), np.float32)
         self._renderer = None
 
@@ -306,6 +309,19 @@ class MeshMimicEnv(
     def step(self, action):
         """One control step; ``action`` is checked and clipped by :meth:`check_action` (raises
         :class:`~meshmimic_envs.errors.InvalidAction`, leaving the env as it was)."""
+        compiled = self._compiled
+        if (  # the common case: the compiled step checks the range itself, without a copy
+            compiled is not None
+            and type(action) is np.ndarray
+            and action.dtype in _FAST_ACTION_DTYPES
+            and action.shape == self._action_shape
+            and action.flags.c_contiguous
+            and self._fused_step is not None
+            and self._compiled_ready(compiled[0][0])
+        ):
+            out = self._step_compiled(action, self._action_limit)
+            if out is not None:
+                return out
         return self._step(self.check_action(action))
 
     def _step(self, action: np.ndarray):

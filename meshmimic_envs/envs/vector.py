@@ -292,6 +292,7 @@ class MeshMimicVectorEnv(VectorInfo, VectorEnv):
             ptr,
             frames,
             owner,
+            0.0,  # checked actions (check_actions)
             actions,
             *self._shared,
             self._q,
