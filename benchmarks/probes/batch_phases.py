@@ -2,8 +2,10 @@
 
     OMP_NUM_THREADS=1 PYTHONPATH=$PWD python benchmarks/probes/batch_phases.py 16 1 [STEPS]
 
-Wraps each robot's ``_advance`` (MuJoCo), ``_mdp_step`` (the one-call MDP with its noise draw),
-``_physics_half`` and ``reset`` with thread-CPU clocks (one thread, T = 1, gives clean per-phase
+Wraps the compiled robot step's calls (``envs/robot_step.py``: MuJoCo and the MDP, per chunk),
+each robot's ``_advance`` (MuJoCo), ``_mdp_step`` (the one-call MDP with its noise draw), both only on
+the Python path (a push due, or ``MESHMIMIC_COMPILED_STEP=0``), ``_physics_half`` and ``reset`` with
+thread-CPU clocks (one thread, T = 1, gives clean per-phase
 figures; with T > 1 the clocks' lock adds hand-offs), runs STEPS batch steps of small random
 actions and prints microseconds a robot-step, then raw ``mj_step x 4`` of the same robots' states
 in a hot loop."""
@@ -38,6 +40,20 @@ def clock(env, name, key):
     setattr(env, name, wrapped)
 
 
+if venv._ptr is not None:  # the compiled step (envs/robot_step.py): its calls, per chunk
+    from meshmimic_envs.envs import robot_step
+
+    call = robot_step.step_robots
+
+    def compiled(*a):
+        t0 = time.thread_time()
+        out = call(*a)
+        dt = time.thread_time() - t0
+        with lock:
+            acc["compiled step (MuJoCo + MDP)"] = acc.get("compiled step (MuJoCo + MDP)", 0) + dt
+        return out
+
+    robot_step.step_robots = compiled
 for e in venv.envs:
     clock(e, "_advance", "MuJoCo (_advance)")
     clock(e, "_mdp_step", "MDP (_mdp_step: draw + compiled call)")
@@ -59,10 +75,16 @@ rs = STEPS * N
 print(f"N={N} T={T}: {wall / STEPS * 1e3:.2f} ms a step, CPU {pcpu / rs * 1e6:.1f} us a robot-step")
 for k, v in sorted(acc.items()):
     print(f"  {k:40s}{v / rs * 1e6:8.1f} us a robot-step")
-glue = acc["_physics_half (with _advance)"] - acc["MuJoCo (_advance)"]
-rest = pcpu - acc["_physics_half (with _advance)"] - acc["MDP (_mdp_step: draw + compiled call)"]
-print(f"  {'Python around the physics':40s}{glue / rs * 1e6:8.1f}")
-print(f"  {'the rest (resets, info, bookkeeping)':40s}{rest / rs * 1e6:8.1f}")
+glue = acc.get("_physics_half (with _advance)", 0) - acc.get("MuJoCo (_advance)", 0)
+rest = (
+    pcpu
+    - acc.get("_physics_half (with _advance)", 0)
+    - acc.get("MDP (_mdp_step: draw + compiled call)", 0)
+    - acc.get("compiled step (MuJoCo + MDP)", 0)
+    - acc.get("resets", 0)
+)
+print(f"  {'Python around the physics (pushes)':40s}{glue / rs * 1e6:8.1f}")
+print(f"  {'the rest (info, bookkeeping, Python loop)':40s}{rest / rs * 1e6:8.1f}")
 ds = [mujoco.MjData(e.model) for e in venv.envs]
 for d, e in zip(ds, venv.envs, strict=True):
     mujoco.mj_copyData(d, e.model, e.data)
