@@ -164,3 +164,30 @@ def test_out_of_range_and_nan_actions_take_the_checked_path(monkeypatch):
     assert fast.action.tobytes() == before[1].tobytes() and fast.frame == before[2]
     a = np.linspace(-1, 1, 29)
     _same_step(fast.step(a), slow.step(a))
+
+
+def test_compiled_multi_scene_batch_equals_the_python_path(monkeypatch):
+    """Robots of two scenes on one worker (two models in its chunk: two compiled calls a step)
+    step as on the Python path."""
+    from meshmimic_envs.train.multiclip import multi_scene_vector_env
+
+    kwargs = [{"scene": "CB2"}, {"scene": "Walk1"}]
+
+    def rollout(flag):
+        monkeypatch.setenv("MESHMIMIC_COMPILED_STEP", flag)
+        venv = multi_scene_vector_env(kwargs, 4, threads=1)
+        compiled = venv._ptr is not None
+        if compiled:
+            assert [g[2] for g in venv._chunk_groups[0]] == [[0, 2], [1, 3]]
+        venv.reset(seed=3)
+        rng, out = np.random.default_rng(0), []
+        for _ in range(50):
+            o, r, te, tr, _ = venv.step(rng.uniform(-1.5, 1.5, (4, 29)))
+            out.append((o["policy"].tobytes(), o["critic"].tobytes(), r.tobytes(), te, tr))
+        venv.close()
+        return compiled, out
+
+    (fast, got), (slow, want) = rollout("1"), rollout("0")
+    assert fast and not slow
+    for g, w in zip(got, want, strict=True):
+        assert g[:3] == w[:3] and np.array_equal(g[3], w[3]) and np.array_equal(g[4], w[4])

@@ -317,6 +317,8 @@ def shared_arguments(env) -> tuple:
 def same_shared(a: tuple, b: tuple) -> bool:
     """Whether two robots' :func:`shared_arguments` are equal (so one call can step both)."""
     for x, y in zip(a, b, strict=True):
+        if x is y:
+            continue
         if isinstance(x, np.ndarray):
             if not (
                 isinstance(y, np.ndarray)

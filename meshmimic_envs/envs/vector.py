@@ -164,13 +164,14 @@ class MeshMimicVectorEnv(VectorInfo, VectorEnv):
             self._rewards = np.zeros(n)
             self._policy_group, self._critic_group = env0._fused_groups
         self._step_obs: list = [None] * n
-        # the compiled robot step (envs/robot_step.py): each worker steps its chunk in one call
-        self._ptr = None
+        # the compiled robot step (envs/robot_step.py): each worker steps its robots in one call
+        # per model it holds (one; one per scene for several scenes, train/multiclip.py)
+        self._ptr = self._chunk_groups = None
         if self._mdp and all(e._compiled is not None for e in self.envs):
-            shared = self.envs[0]._compiled[1]
-            if all(robot_step.same_shared(shared, e._compiled[1]) for e in self.envs[1:]):
+            groups = self._compiled_groups()
+            if groups is not None:
+                self._chunk_groups = groups
                 self._ptr = np.concatenate([e._compiled[0] for e in self.envs])  # (N, P)
-                self._shared = shared
                 self._frames = np.zeros(n, np.int64)
                 self._compiled_rngs: list = [None] * n
                 self._rng_keep: list = [None] * n
@@ -256,6 +257,25 @@ class MeshMimicVectorEnv(VectorInfo, VectorEnv):
                 elif self._fused:
                     obs[i] = env._observe()
 
+    def _compiled_groups(self) -> dict[int, list] | None:
+        """Per chunk (keyed by its first robot), its robots grouped by the model they step on:
+        ``[(shared arguments, slot, robots)]``; None when two robots of one model differ in the
+        compiled step's shared arguments (``robot_step.same_shared``)."""
+        out = {}
+        for chunk in self._chunks:
+            groups: dict[int, tuple] = {}
+            for i in chunk:
+                env = self.envs[i]
+                group = groups.get(id(env._slot))
+                if group is None:
+                    groups[id(env._slot)] = (env._compiled[1], env._slot, [i])
+                elif robot_step.same_shared(group[0], env._compiled[1]):
+                    group[2].append(i)
+                else:
+                    return None
+            out[chunk[0]] = list(groups.values())
+        return out
+
     def _physics_compiled(self, chunk: list[int], actions: np.ndarray, batch: dict) -> None:
         """:meth:`_physics` by the compiled robot step (``envs/robot_step.py``): the chunk's
         robots in one call (physics and MDP, no GIL), those with a push due first through the
@@ -264,47 +284,47 @@ class MeshMimicVectorEnv(VectorInfo, VectorEnv):
         policy, critic = batch[self._policy_group], batch[self._critic_group]
         values, hits, rewards = self._values, self._hits, self._rewards
         rngs = self._compiled_rngs
-        run = []
-        for i in chunk:
-            if ended[i]:
+        for shared, slot, robots in self._chunk_groups[chunk[0]]:
+            run = []
+            for i in robots:
+                if ended[i]:
+                    continue
+                env = envs[i]
+                if env.data.time >= env.randomizer.next_push_time:  # the Python path
+                    env._physics_half(actions[i])
+                    rewards[i] = env._mdp_step(critic[i], policy[i], values[i], hits[i])
+                    continue
+                if self._noise:
+                    rng = env.np_random
+                    if rng is not rngs[i]:  # a seeded reset made a new generator
+                        nxt, state, keep = fused.rng_pointers(rng)
+                        ptr[i, robot_step.RNG_COLUMNS] = nxt, state
+                        rngs[i], self._rng_keep[i] = rng, keep
+                frames[i] = env.frame
+                run.append(i)
+            if not run:
                 continue
-            env = envs[i]
-            if env.data.time >= env.randomizer.next_push_time:  # the Python path
-                env._physics_half(actions[i])
-                rewards[i] = env._mdp_step(critic[i], policy[i], values[i], hits[i])
-                continue
-            if self._noise:
-                rng = env.np_random
-                if rng is not rngs[i]:  # a seeded reset made a new generator
-                    nxt, state, keep = fused.rng_pointers(rng)
-                    ptr[i, robot_step.RNG_COLUMNS] = nxt, state
-                    rngs[i], self._rng_keep[i] = rng, keep
-            frames[i] = env.frame
-            run.append(i)
-        if not run:
-            return
-        slot = envs[run[0]]._slot
-        owner = getattr(slot.owner, "_batch_index", -1)  # the robot the model holds, or -1
-        if not 0 <= owner < self.num_envs or envs[owner] is not slot.owner:
-            owner = -1
-        owner = robot_step.step_robots(
-            np.array(run, np.int64),
-            ptr,
-            frames,
-            owner,
-            0.0,  # checked actions (check_actions)
-            actions,
-            *self._shared,
-            self._q,
-            values,
-            hits,
-            rewards,
-            critic,
-            policy,
-        )
-        slot.owner = envs[owner]
-        for i in run:
-            envs[i].frame = int(frames[i])
+            owner = getattr(slot.owner, "_batch_index", -1)  # the robot the model holds, or -1
+            if not 0 <= owner < self.num_envs or envs[owner] is not slot.owner:
+                owner = -1
+            owner = robot_step.step_robots(
+                np.array(run, np.int64),
+                ptr,
+                frames,
+                owner,
+                0.0,  # checked actions (check_actions)
+                actions,
+                *shared,
+                self._q,
+                values,
+                hits,
+                rewards,
+                critic,
+                policy,
+            )
+            slot.owner = envs[owner]
+            for i in run:
+                envs[i].frame = int(frames[i])
 
     def _reset_chunk(self, chunk: list[int]) -> list:
         return [(i, self.envs[i].reset()) for i in chunk]
