@@ -9,7 +9,11 @@ The sweep has two parts, fixed here before any result was looked at (issue 20, p
 * ``tune`` (30 cases): mocap windows starting at ``TUNE_STARTS``, person scales ``TUNE_SCALES``,
   seeds 0-29. Failure modes were looked for, and fixes checked, on this part only.
 * ``held`` (15 cases): other windows (``HELD_STARTS``, no overlap with the tuning windows), other
-  person scales (``HELD_SCALES``) and seeds 100-114; run only to report, never to tune.
+  person scales (``HELD_SCALES``) and seeds 100-114; run only to report, never to tune (looked at
+  in detail in the third session: h02 and h11 were diagnosed, so it no longer counts as unseen).
+* ``fresh`` (15 cases, ``n00``-``n14``): a second held-out part drawn by a stated rule
+  (:func:`fresh_cases`) in the fourth session before any of it was rendered; run once, with the
+  final code.
 
 The unknown depth scale ``k`` is drawn from each seed (U(0.6, 1.6), as ``meshmimic capture synth``
 does); the person scale multiplies the person and the boxes about the origin (the camera keeps its
@@ -44,6 +48,10 @@ TUNE_STARTS = (0, 800, 1600)
 TUNE_SCALES = (0.7, 0.85, 1.0, 1.2, 1.5)
 HELD_STARTS = (400, 1200, 1920)
 HELD_SCALES = (0.75, 0.9, 1.1, 1.3, 1.45)
+FRESH_SEED = 20261220
+"""Seed of the draw of the ``fresh`` part (issue 20, fourth session; see :func:`fresh_cases`)."""
+SEQUENCE_FRAMES = (2801, 2423, 3011, 2401, 2303)
+"""Mocap frames of climb/0-4 (120 Hz), the range the fresh windows are drawn from."""
 
 
 @dataclass(frozen=True)
@@ -61,8 +69,33 @@ class Case:
         return self.start, self.start + WINDOW
 
 
+def fresh_cases() -> list[Case]:
+    """The 15 cases of the second held-out part (``fresh``, ids ``n00``-``n14``), drawn by a rule
+    written down before any of them was rendered (issue 20, fourth session: the first held-out
+    part had been looked at by then): one per sequence and noise level; with
+    ``numpy.random.default_rng(FRESH_SEED)``, per case in id order, the window's start uniform on
+    the sequence's mocap frames (a multiple of 20), redrawn until it overlaps every window of the
+    other two parts by at most half its length (180 frames), the person scale uniform on
+    [0.7, 1.5] (two decimals); seeds 200-214 (the depth scale and every corruption)."""
+    rng = np.random.default_rng(FRESH_SEED)
+    out = []
+    for c in range(15):
+        seq, noise = c // 3, NOISES[c % 3]
+        while True:
+            start = 20 * int(rng.integers(0, (SEQUENCE_FRAMES[seq] - WINDOW) // 20 + 1))
+            overlap = max(
+                max(0, min(start, t) + WINDOW - max(start, t)) for t in TUNE_STARTS + HELD_STARTS
+            )
+            if overlap <= WINDOW // 2:
+                break
+        scale = round(float(rng.uniform(0.7, 1.5)), 2)
+        out.append(Case(f"n{c:02d}", "fresh", seq, start, scale, noise, 200 + c))
+    return out
+
+
 def cases() -> list[Case]:
-    """The 45 cases: 30 tuning (2 per sequence and noise level), 15 held out (1 each)."""
+    """The 60 cases: 30 tuning (2 per sequence and noise level), 15 held out (1 each) and 15 of
+    the second held-out part (:func:`fresh_cases`)."""
     out = []
     for c in range(30):
         seq, noise = c // 6, NOISES[(c // 2) % 3]
@@ -71,7 +104,7 @@ def cases() -> list[Case]:
         seq, noise = c // 3, NOISES[c % 3]
         start = HELD_STARTS[(c + c // 3) % 3]
         out.append(Case(f"h{c:02d}", "held", seq, start, HELD_SCALES[c % 5], noise, 100 + c))
-    return out
+    return out + fresh_cases()
 
 
 COLUMNS = (
@@ -278,10 +311,10 @@ def plot(rows: list[dict], path: Path, before: list[dict] | None = None) -> None
                 if r.get(key) is None:
                     continue
                 ax.scatter(
-                    r["person_scale"] + (0.012 if r["part"] == "held" else -0.012),
+                    r["person_scale"] + {"tune": -0.012, "held": 0.012}.get(r["part"], 0.0),
                     mult * r[key],
                     c=colours[r["noise"]],
-                    marker="o" if r["part"] == "tune" else "^",
+                    marker={"tune": "o", "held": "^"}.get(r["part"], "s"),
                     alpha=alpha,
                     s=22,
                     edgecolors="none",
@@ -296,6 +329,7 @@ def plot(rows: list[dict], path: Path, before: list[dict] | None = None) -> None
     ] + [
         plt.Line2D([], [], ls="", marker="o", color="grey", label="tuning"),
         plt.Line2D([], [], ls="", marker="^", color="grey", label="held out"),
+        plt.Line2D([], [], ls="", marker="s", color="grey", label="fresh held out"),
     ]
     if before:
         handles.append(
@@ -311,7 +345,7 @@ def plot(rows: list[dict], path: Path, before: list[dict] | None = None) -> None
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("/tmp/reconstruct_sweep"))
-    ap.add_argument("--part", choices=("tune", "held", "all"), default="all")
+    ap.add_argument("--part", choices=("tune", "held", "fresh", "all"), default="all")
     ap.add_argument("--cases", nargs="*", default=None, help="case ids (t00..t29, h00..h14)")
     ap.add_argument("--stages", action="store_true", help="also score raw and alignment only")
     ap.add_argument("--plot", type=Path, default=None, help="PNG of the sweep (docs/img/...)")
@@ -368,11 +402,11 @@ def main() -> None:
         pool.close()
         pool.join()
     parts = {}
-    for name in ("tune", "held"):
+    for name in ("tune", "held", "fresh"):
         rs = [r for r in rows if r["part"] == name]
         if rs:
             parts[name] = summary(rs)
-    if len(parts) == 2:
+    if len(parts) > 1:
         parts["all"] = summary(rows)
     goals = {name: {g: bool(f(s)) for g, f in GOALS} for name, s in parts.items()}
     result = {
