@@ -9,7 +9,7 @@ c]``).
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import binary_dilation, maximum_filter, minimum_filter
+from scipy.ndimage import maximum_filter, minimum_filter
 
 
 def pixel_rays(intrinsics: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -17,6 +17,16 @@ def pixel_rays(intrinsics: np.ndarray, height: int, width: int) -> np.ndarray:
     u, v = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
     pix = np.stack([u, v, np.ones_like(u)], axis=-1)
     return pix @ np.linalg.inv(intrinsics).T
+
+
+def dilate_square(mask: np.ndarray, radius: int) -> np.ndarray:
+    """``(H, W)`` bool: ``mask`` dilated by the ``(2 radius + 1)``-pixel square, zero outside the
+    image; equal to ``scipy.ndimage.binary_dilation`` with that structure, as a separable maximum
+    filter (about 1/8 of its time on a 320 x 240 frame, the per-frame cost that dominated the
+    background and contact stages)."""
+    if radius <= 0:
+        return mask.astype(bool, copy=True)
+    return maximum_filter(mask.astype(bool), size=2 * radius + 1, mode="constant", cval=0)
 
 
 def depth_edges(depth: np.ndarray, rel: float, *, holes: bool = True) -> np.ndarray:
@@ -110,14 +120,13 @@ def background_cloud(
     """
     h, w = bundle.image_size
     rays = pixel_rays(bundle.intrinsics, h, w)[::stride, ::stride]
-    struct = np.ones((2 * mask_dilation_px + 1,) * 2, bool)
     pts_all, nrm_all = [], []
     for t in frames:
         depth = bundle.depth[t]
         good = ~depth_edges(depth, edge_rel) & (depth > 0)
         m = bundle.mask[t]
         if m.any():
-            good &= ~binary_dilation(m, struct)
+            good &= ~dilate_square(m, mask_dilation_px)
         good = good[::stride, ::stride]
         pts = rays * depth[::stride, ::stride, None].astype(np.float64)
         nrm = depth_normals(pts)

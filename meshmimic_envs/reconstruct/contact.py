@@ -21,9 +21,9 @@ after alignment if that is within ``contact_max_dist``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import binary_dilation, maximum_filter, minimum_filter
+from scipy.ndimage import maximum_filter, minimum_filter
 
-from meshmimic_envs.reconstruct.backproject import depth_edges
+from meshmimic_envs.reconstruct.backproject import depth_edges, dilate_square
 
 
 def contact_pixels(
@@ -31,7 +31,7 @@ def contact_pixels(
 ) -> np.ndarray:
     """``(H, W)`` bool contact pixels of one frame (see the module docstring)."""
     size = 2 * band_px + 1
-    band = binary_dilation(mask, np.ones((size, size), bool)) & ~mask & (depth > 0)
+    band = dilate_square(mask, band_px) & ~mask & (depth > 0)
     person = np.where(mask & (depth > 0), depth, np.nan)
     p_max = maximum_filter(np.nan_to_num(person, nan=0.0), size=size)
     p_min = minimum_filter(np.nan_to_num(person, nan=np.inf), size=size)
@@ -39,5 +39,5 @@ def contact_pixels(
     continuous = (depth >= p_min - tol) & (depth <= p_max + tol)
     scene_edges = depth_edges(np.where(mask, 0.0, depth), edge_rel, holes=False)
     if exclusion_px > 0:
-        scene_edges = binary_dilation(scene_edges, np.ones((2 * exclusion_px + 1,) * 2, bool))
+        scene_edges = dilate_square(scene_edges, exclusion_px)
     return band & continuous & ~scene_edges

@@ -81,8 +81,9 @@ def reconstruct(
             only) or ``"full"`` (alignment then kinematic-consistency optimisation).
         progress: show a tqdm bar over the stages (back-projection, alignment, terrain, each
             refinement round).
-        trace: a dict that receives, per stage (``"init"``, ``"align"``, ``"full"``), the
-            unknowns ``(tau (V, 3) m, s)`` it ended with, and ``"valid_idx"`` (for diagnostics:
+        trace: a dict that receives, per stage (``"init"``, ``"align"``, ``"refine"`` (before
+            the contact-consistent pass), ``"full"``), the unknowns ``(tau (V, 3) m, s)`` it
+            ended with, and ``"valid_idx"`` (for diagnostics:
             the report stays small).
 
     Returns:
@@ -220,6 +221,8 @@ def reconstruct(
                     chamfer_pairs(tau, s, body_cam, person_cam, cfg.chamfer_max_dist, body_vis),
                 )
                 set_pen(pb, bundle, valid_idx, tau, s, cfg)
+        if trace is not None:
+            trace["refine"] = (tau.copy(), s)
         if cfg.contact_pass_iters > 0:
             t4 = time.perf_counter()
             tau = contact_pass(pb, bundle, valid_idx, tau, s, cfg, terrain, tsdf, sdf_bounds)

@@ -95,6 +95,43 @@ def _three_point_normals(
     A longer baseline than a PCA neighbourhood gives a far more accurate normal on noisy sloped
     faces; seeds without two such points keep their own normal.
     """
+    out = normals[seeds].copy()
+    # every seed's candidates at once (dense: a few hundred seeds x a few thousand pool points,
+    # the same per-pair arithmetic as the per-seed loop, and the candidates in pool order as
+    # ``query_ball_point`` returns them), then one draw per seed in seed order: the random stream
+    # and the result are those of the loop (``_three_point_normals_loop``, kept for the test) at a
+    # fraction of its cost (listing ~80k neighbours from the KD-tree a plane dominated the fit)
+    diff = points[pool][None, :, :] - points[seeds][:, None, :]  # (H, P, 3)
+    gap = np.linalg.norm(diff, axis=2)
+    ok = (gap <= radius) & (gap > radius / 3)
+    ok &= np.abs(normals[seeds] @ normals[pool].T) >= cos_tol
+    for i, row in enumerate(ok):
+        cand = pool[row]
+        if len(cand) < 2:
+            continue
+        a, b = points[rng.choice(cand, 2, replace=False)] - points[seeds[i]]
+        # np.cross and np.linalg.norm of one vector, written out (the same float operations:
+        # products then differences; sqrt of the vector's dot with itself): their call overhead
+        # was most of this loop
+        n = np.array(
+            [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        )
+        norm = math.sqrt(n.dot(n))
+        if norm > 0.2 * math.sqrt(a.dot(a)) * math.sqrt(b.dot(b)):  # not nearly collinear
+            out[i] = n / norm
+    return out
+
+
+def _three_point_normals_loop(
+    points: np.ndarray,
+    normals: np.ndarray,
+    seeds: np.ndarray,
+    pool: np.ndarray,
+    rng: np.random.Generator,
+    cos_tol: float,
+    radius: float = 0.6,
+) -> np.ndarray:
+    """The per-seed loop that :func:`_three_point_normals` vectorises (reference for its test)."""
     tree = cKDTree(points[pool])
     out = normals[seeds].copy()
     for i, (s, near) in enumerate(
