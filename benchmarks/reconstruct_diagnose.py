@@ -2,7 +2,7 @@
 penetrate, and whether the motion or the terrain estimate is off (issue 20).
 
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/reconstruct_diagnose.py --out /tmp/rec_sweep \
-        t05 t16 [--cfg '{"contact_pass_iters": 0}']
+        t05 t16 [--cfg '{"contact_pass_iters": 0}'] [--stages]
 
 Per case (captures from ``OUT/captures``, rendered once like ``reconstruct_sweep.py``): the two
 halves of the scene Chamfer (each sample's distance to the other surface) split by the true and the
@@ -10,7 +10,9 @@ fitted boxes and the ground; then, over the frames whose penetration of the true
 true motion's by more than 1 cm, the body parts and true solids involved, the depth, the same body
 point's error against the truth (``dz``: too low when negative) and the depth in the
 reconstruction's *own* output terrain (a body inside its own terrain: the optimisation let it;
-outside its own but inside the truth: the terrain estimate is off).
+outside its own but inside the truth: the terrain estimate is off). ``--stages`` logs instead,
+per stage (initial pose, refinement, contact-consistent pass), the scale error, W-MPJPE and the
+penetration shares (``stage_log``).
 """
 
 from __future__ import annotations
@@ -109,18 +111,74 @@ def diagnose(case, out: Path, cfg: dict) -> None:
     )
 
 
+def stage_log(case, out: Path, cfg: dict) -> None:
+    """Per stage (``init``: the keypoint pose, ``refine``: after the refinement, ``full``: after
+    the contact-consistent pass): the scale error, W-MPJPE, the shares of frames deeper than 1 cm
+    than the truth (``excess``), deeper than 1 cm where the truth is clear, deeper than 1 cm in
+    the reconstruction's *own* terrain, the pelvis height error, and the body parts of the excess
+    frames."""
+    from reconstruct_sweep import capture
+
+    from meshmimic_envs.human.motion import HumanMotion
+    from meshmimic_envs.human.surface import SURFACE_BONES, body_surface_points
+    from meshmimic_envs.reconstruct import ReconstructCfg, reconstruct
+    from meshmimic_envs.reconstruct.metrics import w_mpjpe
+    from meshmimic_envs.reconstruct.reconstruct import _fill_dropped, world_of
+
+    bundle = capture(case, out / "captures" / case.id)
+    trace: dict = {}
+    _, terrain, _ = reconstruct(bundle, ReconstructCfg(**cfg), trace=trace)
+    tm, tt = bundle.truth.motion(), bundle.truth.terrain()
+
+    def depth(motion, ter):
+        pts, _, part = body_surface_points(motion, points_per_bone=16)
+        phi = ter.sdf(pts.reshape(-1, 3))[0].reshape(pts.shape[:2])
+        return np.maximum(0.0, -phi.min(axis=1)), part[phi.argmin(axis=1)]
+
+    truth_pen, _ = depth(tm, tt)
+    clear = truth_pen <= 0.01
+    print(
+        f"=== {case.id} climb/{case.sequence} {case.frames} x{case.person_scale} {case.noise}: "
+        f"the truth deeper than 1 cm in {1e2 * np.mean(~clear):.0f} % of its frames; terrain "
+        f"{len(terrain.boxes)} boxes {terrain.metadata.get('completed')}"
+    )
+    vi = trace["valid_idx"]
+    for stage in ("init", "refine", "full"):
+        if stage not in trace:
+            continue
+        tau, s = trace[stage]
+        joints = world_of(bundle.joints_cam[vi], tau, s, bundle.cam_to_world[vi])
+        joints = _fill_dropped(joints, vi, bundle.num_frames)
+        motion = HumanMotion(bundle.joint_names, joints, bundle.fps, dict(bundle.parts))
+        pen, part = depth(motion, tt)
+        own, _ = depth(motion, terrain)
+        excess = pen - truth_pen > 0.01
+        dz = (motion.part("pelvis") - tm.part("pelvis"))[:, 2]
+        parts = Counter(SURFACE_BONES[k] for k in part[excess]).most_common(3)
+        print(
+            f"  {stage:6s} scale error {1e2 * (s / bundle.truth.scale - 1):+.2f} %, W-MPJPE "
+            f"{1e3 * w_mpjpe(joints, tm.positions):.0f} mm; excess {1e2 * excess.mean():.0f} %, "
+            f"where the truth is clear {1e2 * np.mean(pen[clear] > 0.01) if clear.any() else 0:.0f}"
+            f" %, in its own terrain {1e2 * np.mean(own > 0.01):.0f} %; pelvis dz "
+            f"{1e2 * dz.mean():+.1f} +- {1e2 * dz.std():.1f} cm; excess parts {parts}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cases", nargs="+", help="case ids of reconstruct_sweep.py (t00..t29)")
     ap.add_argument("--out", type=Path, default=Path("/tmp/reconstruct_sweep"))
     ap.add_argument("--cfg", default="{}", help="a JSON dict of ReconstructCfg fields")
+    ap.add_argument(
+        "--stages", action="store_true", help="per-stage penetration and errors (stage_log)"
+    )
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     from reconstruct_sweep import cases
 
     known = {c.id: c for c in cases()}
     for cid in args.cases:
-        diagnose(known[cid], args.out, json.loads(args.cfg))
+        (stage_log if args.stages else diagnose)(known[cid], args.out, json.loads(args.cfg))
 
 
 if __name__ == "__main__":

@@ -117,6 +117,7 @@ COLUMNS = (
     ("penetration_frames_1cm", "pen > 1 cm %", 1e2),
     ("truth_penetration_frames_1cm", "truth pen > 1 cm %", 1e2),
     ("penetration_excess_frames_1cm", "excess pen > 1 cm %", 1e2),
+    ("penetration_clear_frames_1cm", "pen > 1 cm where the truth is clear %", 1e2),
     ("penetration_mean_m", "pen mean mm", 1e3),
     ("floating_m", "floating mm", 1e3),
     ("foot_skating_mps", "foot skate cm/s", 1e2),
@@ -204,16 +205,21 @@ def summary(rows: list[dict]) -> dict:
     """Medians and worst values of the goals' metrics, and the penetration share per noise."""
 
     def col(key):
-        return np.array([r[key] for r in rows if r.get(key) is not None], float)
+        x = np.array([r[key] for r in rows if r.get(key) is not None], float)
+        return x[np.isfinite(x)]  # NaN: undefined for that case (no frame where the truth is clear)
 
     out = {"cases": len(rows)}
     for key, _, _ in COLUMNS:
         x = col(key)
         if len(x):
             out[key] = {"median": float(np.median(x)), "max": float(x.max()), "min": float(x.min())}
-    for key in ("penetration_frames_1cm", "penetration_excess_frames_1cm"):
+    for key in (
+        "penetration_frames_1cm",
+        "penetration_excess_frames_1cm",
+        "penetration_clear_frames_1cm",
+    ):
         out[f"{key}_by_noise"] = {
-            n: float(np.mean([r.get(key, np.nan) for r in rows if r["noise"] == n]))
+            n: float(np.nanmean([r.get(key, np.nan) for r in rows if r["noise"] == n]))
             for n in NOISES
             if any(r["noise"] == n for r in rows)
         }
@@ -236,6 +242,10 @@ GOALS = (
     (
         "excess pen > 1 cm <= 5 % at every noise level",
         lambda s: max(s["penetration_excess_frames_1cm_by_noise"].values()) <= 0.05,
+    ),
+    (
+        "pen > 1 cm where the truth is clear <= 5 % at every noise level",
+        lambda s: max(s["penetration_clear_frames_1cm_by_noise"].values()) <= 0.05,
     ),
     ("end to end >= 30 frames/s", lambda s: s["frames_per_s"]["median"] >= 30.0),
     (
@@ -264,13 +274,14 @@ def summary_table(parts: dict[str, dict]) -> str:
     lines = [
         "| part | cases | W-MPJPE mm median / worst | WA-MPJPE mm median | scene Chamfer cm median"
         " / worst | (to points) | scale err % median / worst | pen > 1 cm % low / medium / high"
-        " | excess pen > 1 cm % low / medium / high | foot skate cm/s median | frames/s median"
-        " | CPU ms/frame median |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " | excess pen > 1 cm % low / medium / high | pen > 1 cm where the truth is clear %"
+        " low / medium / high | foot skate cm/s median | frames/s median | CPU ms/frame median |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in parts.items():
         pen = s["penetration_frames_1cm_by_noise"]
         exc = s["penetration_excess_frames_1cm_by_noise"]
+        clr = s.get("penetration_clear_frames_1cm_by_noise", {})
         lines.append(
             f"| {name} | {s['cases']} | {1e3 * s['w_mpjpe_m']['median']:.1f} / "
             f"{1e3 * s['w_mpjpe_m']['max']:.1f} | {1e3 * s['wa_mpjpe_m']['median']:.1f} | "
@@ -281,6 +292,8 @@ def summary_table(parts: dict[str, dict]) -> str:
             + " / ".join(f"{1e2 * pen.get(n, float('nan')):.1f}" for n in NOISES)
             + " | "
             + " / ".join(f"{1e2 * exc.get(n, float('nan')):.1f}" for n in NOISES)
+            + " | "
+            + " / ".join(f"{1e2 * clr.get(n, float('nan')):.1f}" for n in NOISES)
             + f" | {1e2 * s['foot_skating_mps']['median']:.1f} | "
             f"{s['frames_per_s']['median']:.1f} | "
             + (f"{s['cpu_ms_per_frame']['median']:.1f}" if "cpu_ms_per_frame" in s else "n/a")

@@ -22,8 +22,10 @@ class ReconstructCfg:
     dimensionless."""
     l_c: float = 0.5
     """Weight of L_contact (body points pulled to the scene's contact pixels), dimensionless."""
-    l_p: float = 1.0
-    """Weight of L_pen (TSDF penetration beyond the slack, Huber), dimensionless."""
+    l_p: float = 3.0
+    """Weight of L_pen (TSDF penetration beyond the slack, Huber), dimensionless (1 before issue
+    20's fourth session: a foot 1 cm into a top cost a 25th of moving that one frame 1 cm
+    against L_smooth, so the per-frame jitter left at high noise took contact frames in)."""
     l_s: float = 1.0
     """Weight of L_smooth (second differences of world joints times fps^2), dimensionless."""
     l_f: float = 0.5
@@ -244,6 +246,7 @@ LEGACY_SETTINGS = {
     "complete_support": False,
     "pen_slack": 0.01,
     "contact_pass_iters": 0,
+    "l_p": 1.0,
 }
 """The fields whose defaults issue 20 changed, at their values before it: the canonical scene CB1
 is built with them (``scenes.sources``), so that its committed files rebuild exactly, until it is

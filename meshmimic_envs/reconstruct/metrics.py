@@ -100,11 +100,17 @@ def plausibility(motion, terrain, truth_motion=None) -> dict:
 
 
 def penetration_excess(motion, terrain, truth_motion) -> dict:
-    """The true motion's own share of frames deeper than 1 cm in ``terrain`` and the share of
-    frames where ``motion`` goes more than 1 cm deeper than the truth does.
+    """The true motion's own share of frames deeper than 1 cm in ``terrain``, the share of
+    frames where ``motion`` goes more than 1 cm deeper than the truth does (``excess``), and,
+    over the frames where the truth is at most 1 cm deep, the share where ``motion`` is deeper
+    than 1 cm (``clear``; NaN when the truth is deeper than 1 cm in every frame).
 
     The climbing mocap itself enters its boxes in some windows (up to 11 cm in climb/1, mocap
-    frames 1600:1960): what the reconstruction adds to that is its own penetration."""
+    frames 1600:1960; h02 of the sweep 77 % of its frames): what the reconstruction adds to that
+    is its own penetration. ``excess`` counts it in every frame, also where the mocap's own body
+    is inside (there the reconstruction's terrain term pushes towards a surface the truth is
+    already through); ``clear`` is the literal goal (frames deeper than 1 cm) on the frames where
+    a faithful reconstruction can meet it."""
     n = min(motion.num_frames, truth_motion.num_frames)
 
     def depth(m):
@@ -112,9 +118,13 @@ def penetration_excess(motion, terrain, truth_motion) -> dict:
         return np.maximum(0.0, -_phi(terrain, pts[:n]).min(axis=1))
 
     pen, truth_pen = depth(motion), depth(truth_motion)
+    clear = truth_pen <= 0.01
     return {
         "truth_penetration_frames_1cm": float((truth_pen > 0.01).mean()),
         "penetration_excess_frames_1cm": float((pen - truth_pen > 0.01).mean()),
+        "penetration_clear_frames_1cm": float((pen[clear] > 0.01).mean())
+        if clear.any()
+        else float("nan"),
     }
 
 
