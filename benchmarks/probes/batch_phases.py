@@ -3,9 +3,9 @@
     OMP_NUM_THREADS=1 PYTHONPATH=$PWD python benchmarks/probes/batch_phases.py 16 1 [STEPS]
 
 Wraps the compiled robot step's calls (``envs/robot_step.py``: MuJoCo and the MDP, per chunk),
-each robot's ``_advance`` (MuJoCo), ``_mdp_step`` (the one-call MDP with its noise draw), both only on
-the Python path (a push due, or ``MESHMIMIC_COMPILED_STEP=0``), ``_physics_half`` and ``reset`` with
-thread-CPU clocks (one thread, T = 1, gives clean per-phase
+each robot's ``_advance`` (MuJoCo), ``_mdp_step`` (the one-call MDP with its noise draw), both
+only on the Python path (a push due, or ``MESHMIMIC_COMPILED_STEP=0``), ``_physics_half`` and
+``reset`` with thread-CPU clocks (one thread, T = 1, gives clean per-phase
 figures; with T > 1 the clocks' lock adds hand-offs), runs STEPS batch steps of small random
 actions and prints microseconds a robot-step, then raw ``mj_step x 4`` of the same robots' states
 in a hot loop."""
@@ -40,7 +40,7 @@ def clock(env, name, key):
     setattr(env, name, wrapped)
 
 
-if venv._ptr is not None:  # the compiled step (envs/robot_step.py): its calls, per chunk
+if getattr(venv, "_ptr", None) is not None:  # the compiled robot step: its calls, per chunk
     from meshmimic_envs.envs import robot_step
 
     call = robot_step.step_robots
