@@ -25,7 +25,7 @@ from meshmimic_envs.robots import g1
 
 __all__ = ["ROBOT_PREFIX", "SCAN_YAW_BINS", "MeshMimicEnv"]
 
-_FAST_ACTION_DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
+_FLOAT32, _FLOAT64 = np.dtype(np.float32), np.dtype(np.float64)
 
 
 class MeshMimicEnv(
@@ -310,10 +310,12 @@ class MeshMimicEnv(
         """One control step; ``action`` is checked and clipped by :meth:`check_action` (raises
         :class:`~meshmimic_envs.errors.InvalidAction`, leaving the env as it was)."""
         compiled = self._compiled
+        if type(action) is np.ndarray and action.dtype == _FLOAT32:
+            action = action.astype(np.float64)  # the compiled step's one signature (compile once)
         if (  # the common case: the compiled step checks the range itself, without a copy
             compiled is not None
             and type(action) is np.ndarray
-            and action.dtype in _FAST_ACTION_DTYPES
+            and action.dtype == _FLOAT64
             and action.shape == self._action_shape
             and action.flags.c_contiguous
             and self._fused_step is not None
