@@ -118,7 +118,7 @@ def _run(args) -> int:
     print(json.dumps(metrics, indent=2))
     for name, why in metrics.get("not_measured", {}).items():
         print(f"meshmimic retarget: warning: {name} not measured: {why}", file=sys.stderr)
-    for line in metrics.get("warnings", []):
+    for line in metrics.get("warnings", []) + metrics.get("jump_warnings", []):
         print(f"meshmimic retarget: WARNING: {line}", file=sys.stderr)
     return 0
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from meshmimic_envs.clips.clip import Clip
 from meshmimic_envs.clips.kinematics import qpos_from_clip
+from meshmimic_envs.retarget.jumps import clip_jumps, jump_warnings
 from meshmimic_envs.retarget.metrics import (
     contact_warnings,
     retarget_metrics,
@@ -68,6 +69,11 @@ class RetargetResult:
             out["standing"] = standing_metrics(rep["clearance"], standing, fps)
         out["sole_offset"] = (self.report or {}).get("sole_offset")
         out["warnings"] = contact_warnings(self.human_keypoints, self.fps, self.human_contacts, out)
+        # one-frame jumps of the shipped clip (retarget.jumps), kept apart from ``warnings`` so
+        # that the committed scene cards stay as built (scenes.build leaves both out of the card)
+        jumps = clip_jumps(self.clip.body_pos_w, self.clip.body_names, self.clip.fps)
+        out["clip_jumps"] = jumps
+        out["jump_warnings"] = jump_warnings(jumps)
         return out
 
     def clip_metrics(self, terrain, *, model=None) -> dict:

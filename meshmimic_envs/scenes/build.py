@@ -113,6 +113,10 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     clip = replace(result.clip, terrain_id=recipe.name, source=recipe.source)
     metrics = result.clip_metrics(terrain)
     seconds_per_frame = metrics.pop("seconds_per_frame", None)
+    # the one-frame jump check (retarget.jumps) is printed, not carded, until the committed
+    # scenes are rebuilt with it (their cards must rebuild byte-identical meanwhile)
+    metrics.pop("clip_jumps", None)
+    jump_lines = metrics.pop("jump_warnings", [])
     terrain = replace(terrain, metadata=portable_paths(terrain.metadata))
     build_s = time.perf_counter() - t0
     command = f"meshmimic build-scene {recipe.name}"
@@ -157,7 +161,7 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
     )
     # save_scene wrote the collision pieces (collision/) inside the folder it published
     register_scene(recipe.name, scene_dir=folder)  # gymnasium.make("MeshMimic-X-v0") works at once
-    for line in metrics.get("warnings", []):  # also in the card: metrics.warnings
+    for line in metrics.get("warnings", []) + jump_lines:  # card: metrics.warnings
         print(f"meshmimic build-scene {recipe.name}: WARNING: {line}", file=sys.stderr, flush=True)
     spf = "" if seconds_per_frame is None else f", {seconds_per_frame:.3f} s per retarget frame"
     print(f"built {recipe.name} in {build_s:.1f} s{spf}: {folder}", file=sys.stderr, flush=True)
