@@ -87,7 +87,8 @@ def jump_warnings(jumps: dict) -> list[str]:
         shown = ", ".join(str(f) for f in frames[:8]) + (", ..." if len(frames) > 8 else "")
         out.append(
             f"the clip jumps: the {body}'s velocity changes by up to "
-            f"{m['speed_change_max_mps']:.1f} m/s in one frame (bound {m['bound_mps']:.1f} m/s at {jumps['fps']:g} Hz) at "
+            f"{m['speed_change_max_mps']:.1f} m/s in one frame (bound {m['bound_mps']:.1f} m/s "
+            f"at {jumps['fps']:g} Hz) at "
             f"{len(frames)} frame(s) ({shown}); its largest step is "
             f"{m['step_max_m'] * 100:.1f} cm ({m['speed_max_mps']:.1f} m/s) at frame "
             f"{m['step_max_frame']}, a median frame moves {m['step_median_m'] * 100:.1f} cm: a "
