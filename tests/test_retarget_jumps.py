@@ -95,3 +95,19 @@ def test_smooth_motions_pass_and_an_injected_step_is_found(fps):
     assert jumps["bodies"]["right_ankle_roll_link"]["jump_frames"][0] == 41
     assert jumps["bodies"]["left_ankle_roll_link"]["jump_frames"] == []
     assert len(jump_warnings(jumps)) == 2
+
+
+def test_base_accel_limit_is_on_for_new_retargets_and_pinned_off_in_the_committed_recipes():
+    from meshmimic_envs.errors import InvalidConfig
+    from meshmimic_envs.retarget import RetargetCfg
+    from meshmimic_envs.scenes.recipes import SCENES, card_retarget
+
+    assert RetargetCfg().base_accel_limit == 50.0
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(InvalidConfig, match="base_accel_limit"):
+            RetargetCfg(base_accel_limit=bad)
+    for name, recipe in SCENES.items():
+        assert recipe.retarget["base_accel_limit"] is None, name
+        assert "base_accel_limit" not in recipe.card()["retarget"], name  # the card as committed
+    assert card_retarget({"base_accel_limit": 50.0, "x": 1}) == {"base_accel_limit": 50.0, "x": 1}
+    assert card_retarget({"base_accel_limit": None, "x": 1}) == {"x": 1}

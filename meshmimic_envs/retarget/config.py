@@ -75,6 +75,12 @@ class RetargetCfg:
     it), m."""
     velocity_limit_scale: float = 1.0
     """Fraction of the G1 joint velocity limits enforced between consecutive frames."""
+    base_accel_limit: float | None = 50.0
+    """Bound on the root's (pelvis') acceleration between consecutive frames, m/s^2, per axis: its
+    step may differ from the previous frame's by at most ``base_accel_limit dt^2`` (1 m/s of
+    velocity change in a 50 Hz frame at 50), so releasing a stance hold cannot snap the pelvis
+    (CB1's 16 cm in one frame, docs/retarget.md "One-frame jumps"). None: no bound (the scenes
+    built before this setting)."""
     anchor_stance: bool = True
     """Hard-fix the pose of a foot the human keeps in contact (once the robot foot is on the
     surface)."""
@@ -185,6 +191,11 @@ class RetargetCfg:
             raise InvalidConfig(
                 f"RetargetCfg.stance_pull_speed must be a finite speed >= 0 m/s (0: off), got "
                 f"{self.stance_pull_speed}"
+            )
+        if self.base_accel_limit is not None and not 0 < self.base_accel_limit < float("inf"):
+            raise InvalidConfig(
+                "RetargetCfg.base_accel_limit must be a finite acceleration > 0 m/s^2 or None "
+                f"(off), got {self.base_accel_limit}"
             )
         if self.human_scale is not None and not self.human_scale > 0:
             raise InvalidConfig(

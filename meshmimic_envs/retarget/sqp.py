@@ -10,6 +10,8 @@ Each iteration linearises at the current ``q`` with MuJoCo Jacobians and solves,
         + w_damp ||dq||^2
     s.t.  q_lo <= q_j + dq_j <= q_hi                joint position limits
           |q_j + dq_j - q_prev_j| <= s v_max dt     joint velocity limits w.r.t. the previous frame
+          |x + dx - x_prev - s_prev| <= a dt^2      root acceleration bound (cfg.base_accel_limit;
+                                                    s_prev the root's previous step, per axis)
           sdf(p) - r + grad^T J_p dq >= margin      non-penetration, collision spheres near terrain
                                                     and each capsule's axis point nearest it
                                                     (a swing foot's: margin + swing clearance)
@@ -55,6 +57,9 @@ class FrameGoals:
     swing: list[int] = field(default_factory=list)
     """Feet (0, 1) in swing: their collision spheres keep ``cfg.swing_clearance`` above the
     terrain (hard, like non-penetration)."""
+    base_step: np.ndarray | None = None
+    """The root's position step over the previous frame (3,), m, when ``cfg.base_accel_limit``
+    bounds this frame's step to within ``base_accel_limit dt^2`` of it (per axis, a bound)."""
 
 
 @dataclass
@@ -240,6 +245,18 @@ def build_frame_qp(
             if d[k] + vmax[k] < ub[6 + k]:
                 ub[6 + k] = d[k] + vmax[k]
                 bound_names[6 + k].append(f"velocity limit {_DOF_NAMES[6 + k]}")
+    if qpos_prev is not None and goals.base_step is not None and not relax_penetration:
+        # the root's velocity changes by at most base_accel_limit dt per frame (no one-frame snap
+        # when a hold is released); dropped with the last fallback
+        reach = cfg.base_accel_limit * dt * dt
+        aim = qpos_prev[:3] + goals.base_step - qpos[:3]
+        for k in range(3):
+            if aim[k] - reach > lb[k]:
+                lb[k] = min(aim[k] - reach, ub[k])
+                bound_names[k].append(f"base acceleration limit {'xyz'[k]}")
+            if aim[k] + reach < ub[k]:
+                ub[k] = max(aim[k] + reach, lb[k])
+                bound_names[k].append(f"base acceleration limit {'xyz'[k]}")
 
     G = np.array(g_rows).reshape(-1, nv)
     A = np.concatenate(a_rows).reshape(-1, nv) if a_rows else np.zeros((0, nv))

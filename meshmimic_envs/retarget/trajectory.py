@@ -118,6 +118,8 @@ def solve_trajectory(
         )
         mesh = build_interaction_mesh(keypoints[t], pool_h[sel], pool_r[sel])
         goals = FrameGoals()
+        if cfg.base_accel_limit is not None and t >= 2:
+            goals.base_step = qpos[t - 1, :3] - qpos[t - 2, :3]
         for e in range(2):
             in_window = bool(cfg.robot_stance and stance_window is not None and stance_window[t, e])
             # a pulled foot lands as a labelled one does: held once within the anchors' touch

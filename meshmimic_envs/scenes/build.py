@@ -32,6 +32,7 @@ from meshmimic_envs.scenes.recipes import (
     MeshFile,
     MotionFile,
     SceneRecipe,
+    card_retarget,
     scene_recipe,
 )
 from meshmimic_envs.scenes.scene import Scene, datasets_root, save_scene
@@ -138,7 +139,9 @@ def build_scene(name_or_recipe: str | SceneRecipe, *, out_root: str | Path | Non
             "command": command,
             "package_version": meshmimic_envs.__version__,
             "recipe": jsonable(recipe.card()),
-            "retarget_cfg": {k: v for k, v in cfg.to_dict().items() if k != "progress"},
+            "retarget_cfg": card_retarget(
+                {k: v for k, v in cfg.to_dict().items() if k != "progress"}
+            ),
         },
         "clip": {
             "frames": clip.num_frames,

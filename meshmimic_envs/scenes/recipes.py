@@ -92,6 +92,7 @@ class SceneRecipe:
     def card(self) -> dict:
         """The recipe as the scene card records it (``scene.json`` ``build.recipe``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["retarget"] = card_retarget(out["retarget"])
         return {**out, "motion": self.motion.card(), "terrain": self.terrain.card()}
 
 
@@ -123,6 +124,23 @@ _BEFORE_ISSUE_20 = {
 """Retarget settings that reproduce the clips built before issue 20 (no sole offset, human-only
 stance labels, foot anchors where the foot touched, no swing clearance)."""
 
+_BEFORE_JUMPS = {"base_accel_limit": None}
+"""No bound on the pelvis' acceleration between frames: the committed clips keep their one-frame
+jumps where stance holds end (docs/retarget.md "One-frame jumps") until they are rebuilt, so they
+and the policies trained on them stay as built."""
+
+CARD_SINCE = dict(_BEFORE_JUMPS)
+"""RetargetCfg settings newer than the committed scene cards, with the value every committed
+recipe pins: a card leaves such a setting out while it has that value (``build.recipe.retarget``
+and ``build.retarget_cfg``), so the committed cards rebuild byte-identical; a scene built with
+the setting on lists it."""
+
+
+def card_retarget(settings: dict) -> dict:
+    """``settings`` (RetargetCfg fields) without those at their :data:`CARD_SINCE` value."""
+    return {k: v for k, v in settings.items() if not (k in CARD_SINCE and v == CARD_SINCE[k])}
+
+
 _SPHERES_ONLY = {"capsule_closest_points": False}
 """The scenes were solved with spheres along each capsule only; kept so their clips (and the
 policies trained on them) stay as built (issue 20's capsule rows: docs/retarget.md)."""
@@ -137,7 +155,7 @@ SCENES: dict[str, SceneRecipe] = {
         # Built before issue 20's stance changes and kept: its clip meets the robot-side stance
         # goals as it is (docs/scenes.md) and the trained Walk1 policy and the env regression
         # record follow it.
-        retarget={"scale_about": "origin", **_BEFORE_ISSUE_20, **_SPHERES_ONLY},
+        retarget={"scale_about": "origin", **_BEFORE_ISSUE_20, **_SPHERES_ONLY, **_BEFORE_JUMPS},
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="07_01 walk"),
@@ -155,7 +173,7 @@ SCENES: dict[str, SceneRecipe] = {
         "box top.",
         motion=AuthoredJump(box_height=0.40),
         terrain=PlanBoxes(),
-        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING, **_BEFORE_JUMPS},
         captured=False,
         licence=_AUTHORED_LICENCE,
         source="authored, not captured: a contact plan (takeoff, ballistic flight to the apex the "
@@ -169,7 +187,7 @@ SCENES: dict[str, SceneRecipe] = {
         terrain=GivenBoxes(
             boxes=(BoxSpec(center_xy=(0.28, -0.05), size_xy=(2.1, 1.0), height=0.30),)
         ),
-        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING, **_BEFORE_JUMPS},
         captured=True,
         licence=_CMU_LICENCE,
         source=_CMU.format(clip="127_34 run over (step onto obstacle)"),
@@ -186,7 +204,7 @@ SCENES: dict[str, SceneRecipe] = {
         # the retargeter's defaults: the reconstructed feet rest 4-8 cm above the ground, which the
         # labels' fixed height misses; without the standing pull the clip's feet stood 6-12 cm up
         # (docs/scenes.md "Standing feet")
-        retarget={},
+        retarget={**_BEFORE_JUMPS},
         captured=True,
         licence="Apache-2.0 (holosoma-retargeting demo data); capture synthesised by this project",
         source=_CLIMB.format(i=3)
@@ -202,7 +220,7 @@ SCENES: dict[str, SceneRecipe] = {
         # the retargeter's defaults: with the settings of before issue 20 (no sole offset, human
         # labels only) the feet stood 7-21 cm above the floor for the first 1.4 s, unlabelled
         # (docs/scenes.md "Standing feet")
-        retarget={},
+        retarget={**_BEFORE_JUMPS},
         captured=True,
         licence="Apache-2.0",
         source=_CLIMB.format(i=2) + ", box 2 resized 0.47 -> 0.60 m",
@@ -213,7 +231,7 @@ SCENES: dict[str, SceneRecipe] = {
         "over the side and land beyond it.",
         motion=AuthoredVault(box_height=0.55, hand="left", approach_speed=2.5),
         terrain=PlanBoxes(),
-        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING, **_BEFORE_JUMPS},
         captured=False,
         licence=_AUTHORED_LICENCE,
         source=_VAULT_SOURCE,
@@ -224,7 +242,7 @@ SCENES: dict[str, SceneRecipe] = {
         "faster approach.",
         motion=AuthoredVault(box_height=0.60, hand="right", approach_speed=2.8, box_depth=0.3),
         terrain=PlanBoxes(),
-        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING},
+        retarget={**_SPHERES_ONLY, **_BEFORE_STANDING, **_BEFORE_JUMPS},
         captured=False,
         licence=_AUTHORED_LICENCE,
         source=_VAULT_SOURCE,
@@ -261,7 +279,12 @@ SCENES: dict[str, SceneRecipe] = {
         # Standing on the high box (capture 8-10.6 s) this subject's right toe joint is 4.8-4.9 cm
         # above its top (scaled): at the default 5 cm its contact label flickers and the robot
         # foot, released for two frames, hovers 3 cm up for 2 s.
-        retarget={"foot_contact_height": 0.055, **_SPHERES_ONLY, **_BEFORE_STANDING},
+        retarget={
+            "foot_contact_height": 0.055,
+            **_SPHERES_ONLY,
+            **_BEFORE_STANDING,
+            **_BEFORE_JUMPS,
+        },
         licence="Apache-2.0 (the climbing capture, holosoma-retargeting demo data); the "
         "authored jump CC0-1.0 (authored by this project)",
         source="authored, not captured: the jump (a contact plan solved by inverse kinematics "
