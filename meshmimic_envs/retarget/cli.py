@@ -84,6 +84,7 @@ def _run(args) -> int:
         solver=args.solver,
         progress=resolve_progress(args.progress),
         sole_offset=args.sole_offset,
+        base_accel_limit=args.base_accel_limit or None,
     )
     motion = load_motion(args.motion)
     terrain = load_terrain(args.terrain)
@@ -173,6 +174,13 @@ def register(sub) -> None:
         default=None,
         help="height of the human's foot joints above their soles beyond 3 cm, m, in [0, 0.3] "
         "(default: estimated from the motion on each terrain surface)",
+    )
+    p.add_argument(
+        "--base-accel-limit",
+        type=number(float, low=0.0, high=1000.0),
+        default=50.0,
+        help="bound on the pelvis' acceleration between frames, m/s^2, in [0, 1000] (0: off; "
+        "default 50: no one-frame jump where a stance hold ends, docs/retarget.md)",
     )
     add_progress_flag(p)
     p.set_defaults(func=_run)
