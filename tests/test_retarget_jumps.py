@@ -111,3 +111,21 @@ def test_base_accel_limit_is_on_for_new_retargets_and_pinned_off_in_the_committe
         assert "base_accel_limit" not in recipe.card()["retarget"], name  # the card as committed
     assert card_retarget({"base_accel_limit": 50.0, "x": 1}) == {"base_accel_limit": 50.0, "x": 1}
     assert card_retarget({"base_accel_limit": None, "x": 1}) == {"x": 1}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", ["CB1", "CB2"])
+def test_base_accel_limit_removes_the_pelvis_jumps(scene, tmp_path):
+    """CB1 / CB2 rebuilt with the bound on (~40 / 15 s): no pelvis jump frame is left (the
+    committed clips: 10 / 8); the feet's release is the next step (docs/retarget.md)."""
+    from dataclasses import replace
+
+    from meshmimic_envs.scenes.build import build_scene
+    from meshmimic_envs.scenes.recipes import scene_recipe
+
+    recipe = scene_recipe(scene)
+    recipe = replace(recipe, retarget={**recipe.retarget, "base_accel_limit": 50.0})
+    clip = Clip.load(build_scene(recipe, out_root=tmp_path) / "clip.npz")
+    jumps = clip_jumps(clip.body_pos_w, clip.body_names, clip.fps)
+    assert jumps["bodies"]["pelvis"]["jump_frames"] == []
+    assert jumps["bodies"]["pelvis"]["speed_change_max_mps"] < 2.0
