@@ -130,6 +130,96 @@ def test_lost_dds_messages_put_controller_in_damping(dds_run):
     assert np.isfinite(ctl.summary()["time_up_s"])
 
 
+def test_reset_lets_no_pre_reset_state_into_the_next_episode():
+    """A simulator slow to carry out a reset (``reset_delay_s``) keeps re-publishing the pre-reset
+    state, as a loaded one's idle loop did when the over-DDS fault tests failed under load: that
+    state has the time the reset is expected at, so a wait for the time alone took it for the reset
+    state and the next episode's stand-up started from the old pose (26 rad/s at the knee one tick
+    later). The episode number on the wire keeps it out; a resent reset is carried out once."""
+    sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
+        sim=STIFF,
+        sync="lockstep",
+        lockstep_command_hz=COMMAND_HZ,
+        reset_on_motors_off=True,
+        reset_delay_s=0.5,
+    )
+    q_start = g1.default_qpos()
+    proc = start_simulator(sim_cfg, q_start)
+    backend = sdk2.LockstepSdk2Backend("lo", sim_cfg.domain_id, command_hz=COMMAND_HZ)
+    z = np.zeros(len(g1.JOINT_NAMES))
+    try:
+        start = backend.wait_for_state(30.0)
+        q0 = start.joint_pos.copy()
+        np.testing.assert_allclose(q0, q_start[7:], atol=1e-6)
+        target = q0 + 0.3  # every joint 0.3 rad off its start pose
+        for _ in range(10):
+            backend.send(MotorCommand(q=target, dq=z, kp=g1.KP, kd=g1.KD, tau=z))
+            backend.sleep_until(backend.now())
+        moved = backend.latest_state()
+        assert np.max(np.abs(moved.joint_pos - q0)) > 0.05
+        t = backend.now()
+        backend.wait_s = 0.15  # shorter than the simulator's delay: the reset is resent
+        backend.reset_simulator()
+        st = backend.latest_state()
+        assert st.tick == round(t / TICK_S)  # the simulator's clock goes on
+        np.testing.assert_allclose(st.joint_pos, q0, atol=1e-6)  # the start pose, not `moved`
+        np.testing.assert_allclose(st.torso_pos_w, start.torso_pos_w, atol=1e-6)
+        assert backend.stale_messages >= 2  # the re-published pre-reset states, dropped
+        assert backend.reset_resends >= 1 and backend.sync_losses == 0
+        # the next episode's first command steps the reset robot
+        backend.send(MotorCommand(q=q0, dq=z, kp=g1.KP, kd=g1.KD, tau=z))
+        backend.sleep_until(backend.now())
+        assert backend.latest_state().tick == round(t / TICK_S) + round(1000 / COMMAND_HZ)
+    finally:
+        backend.close()
+        record = proc.stop()
+    assert "error" not in record, record
+    assert [e["commands"] for e in record["episodes"]] == [10, 1]
+    assert record["reset_repeats"] == backend.reset_resends  # each resend answered, not obeyed
+    assert record["stale_commands"] == 0
+
+
+def test_lockstep_stamps_a_re_published_state_with_the_time_it_was_sent():
+    """While a (slow: ``command_delay_s``) simulator has not yet stepped the newest command it keeps
+    re-publishing the state before it. Such a state is one period old; stamped with the clock on
+    arrival it read as fresh and shared its stamp with the next state, which the tick checks then
+    skipped (over DDS under load the ``tick_backwards`` fault was reported as ``tick_future``)."""
+    sim_cfg = DdsSimCfg(
+        domain_id=DDS_DOMAIN,
+        sim=STIFF,
+        sync="lockstep",
+        lockstep_command_hz=COMMAND_HZ,
+        command_delay_s=0.6,
+    )
+    proc = start_simulator(sim_cfg, g1.default_qpos())
+    backend = sdk2.LockstepSdk2Backend("lo", sim_cfg.domain_id, command_hz=COMMAND_HZ)
+    z = np.zeros(len(g1.JOINT_NAMES))
+    cmd = MotorCommand(q=g1.DEFAULT_JOINT_POS, dq=z, kp=g1.KP, kd=g1.KD, tau=z)
+    try:
+        backend.wait_for_state(30.0)
+        backend.send(cmd)
+        backend.sleep_until(backend.now())
+        t1, n = backend.now(), backend.states_received
+        assert backend.latest_state().stamp == pytest.approx(t1, abs=1e-9)
+        backend.send(cmd)  # the simulator holds it 0.6 s, re-publishing the state of t1
+        t2 = backend.now()
+        give_up = time.monotonic() + 10.0
+        while backend.states_received < n + 2 and time.monotonic() < give_up:
+            time.sleep(0.01)
+        again = backend.latest_state()
+        assert again.tick == round(t1 / TICK_S)  # a re-published state of t1 ...
+        assert again.stamp == pytest.approx(t1, abs=1e-9)  # ... one period old, not t2
+        backend.sleep_until(t2)
+        new = backend.latest_state()
+        assert new.tick == round(t2 / TICK_S) and new.stamp == pytest.approx(t2, abs=1e-9)
+        assert backend.sync_losses == 0
+    finally:
+        backend.close()
+        record = proc.stop()
+    assert "error" not in record, record
+
+
 def test_lost_dds_messages_damp_with_simulator_in_process(tmp_path):
     """The same fault, quickly: the simulator serves from a thread of this process."""
     import threading

@@ -303,7 +303,7 @@ def dds_results(bundle, clip):
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
-def test_fault_damps_within_one_period_over_dds(dds_results, case):
+def test_fault_damps_within_one_period_over_dds(dds_results, clip, case):
     results, record = dds_results
     assert "error" not in record, record
     ctl, flaky, injector, log, t_start = results[case.id]
@@ -319,3 +319,7 @@ def test_fault_damps_within_one_period_over_dds(dds_results, case):
     # the simulator's own record: the first damping command it received, in simulated time
     _check(case, ctl, seen, episode["first_damping_s"], log)
     assert record["bad_crc"] == 0 and record["bad_mode_machine"] == 0
+    # the stand-up started from the reset pose, not from a state of the episode before (a state
+    # re-published by the simulator before it took the reset, under load, once did)
+    if ctl._stand is not None:
+        np.testing.assert_allclose(ctl._stand[1], qpos_from_clip(clip)[0][7:], atol=1e-6)

@@ -14,6 +14,12 @@ tick that jumps, a bad quaternion, NaN, stuck encoders). With ``reset_on_motors_
 every motor off puts the robot back in its start pose (the simulator's clock goes on) and starts
 the next episode of ``faults``; the record says, per episode, when the first corrupted state went
 out and when the first damping command (``kp = 0`` everywhere) came in, in simulated time.
+
+Episodes are numbered on the wire (0 first): every LowState carries its episode in
+``reserve[0]``, every odometry in ``twist.covariance[1]``; a LowCmd carries the episode it was
+computed in (``reserve[0]``), and a motors-off reset the episode it asks for. A reset is carried
+out once (a resent one is answered with the state again), and a command of an earlier episode
+is dropped (``stale_commands``), so a message crossing a reset cannot leak into the next episode.
 """
 
 from __future__ import annotations
@@ -95,6 +101,13 @@ class DdsSimCfg:
     reset_on_motors_off: bool = False
     """A LowCmd with every motor off (``mode = 0``) resets the robot to its start pose, held still
     until the next command, and starts the next episode (lockstep only)."""
+    command_delay_s: float = 0.0
+    """Wall time each command waits before it is stepped, the state before it re-published every
+    50 ms meanwhile (a test bench, lockstep only), s."""
+    reset_delay_s: float = 0.0
+    """Wall time a reset waits before it is carried out, the pre-reset state re-published every
+    50 ms meanwhile, as an idle simulator does (a test bench: a simulator slowed by the
+    machine's load), s."""
 
 
 class DdsSimulator:
@@ -121,6 +134,8 @@ class DdsSimulator:
             "bad_mode_machine": 0,
             "states_published": 0,
             "states_dropped": 0,
+            "stale_commands": 0,
+            "reset_repeats": 0,
         }
         s = self.s
         self._state_msg, self._odom_msg = s.new_lowstate(), s.new_odometry()
@@ -142,11 +157,16 @@ class DdsSimulator:
             return
         cmd = sdk2.command_from_lowcmd(msg)
         with self._lock:
-            self._inbox.append(cmd)
+            self._inbox.append((cmd, int(msg.reserve[0])))
             self._arrived.notify()
         self.stats["commands"] += 1
         if self._first_command_at is None:
             self._first_command_at = (time.monotonic(), self.sim.time)
+
+    @property
+    def episode(self) -> int:
+        """The current episode's number (0 first)."""
+        return len(self.episodes) - 1
 
     def _new_episode(self) -> None:
         i = len(self.episodes)
@@ -208,7 +228,7 @@ class DdsSimulator:
             send_state = send_mocap = both
         if not (send_state or send_mocap):
             return
-        tick = int(round(t / TICK_S))  # milliseconds of simulated time, as on the G1
+        tick = sent = int(round(t / TICK_S))  # milliseconds of simulated time, as on the G1
         state = sim.state(tick=tick)
         state, tick = self._corrupt(state, tick)
         if dropped:
@@ -216,12 +236,16 @@ class DdsSimulator:
         else:
             if send_state:
                 self._state_pub.Write(
-                    sdk2.fill_lowstate(self._state_msg, state, SIM_MODE_MACHINE, tick)
+                    sdk2.fill_lowstate(
+                        self._state_msg, state, SIM_MODE_MACHINE, tick, self.episode, sent
+                    )
                 )
                 self.stats["states_published"] += 1
             if send_mocap:
                 self._odom_pub.Write(
-                    sdk2.fill_odometry(self._odom_msg, state.torso_pos_w, state.base_lin_vel_b, t)
+                    sdk2.fill_odometry(
+                        self._odom_msg, state.torso_pos_w, state.base_lin_vel_b, t, self.episode
+                    )
                 )
 
     def serve(self, stop: threading.Event | None = None, duration_s: float | None = None) -> dict:
@@ -243,12 +267,14 @@ class DdsSimulator:
                     self._publish(tick, both=True)
                     continue
                 # a backlog (a loaded machine) is stepped through, then published once
-                for cmd in inbox:
+                for cmd, episode in inbox:
                     if self.cfg.reset_on_motors_off and not cmd.enable:
-                        self.episodes[-1]["fell_at_s"] = sim.fell_at
-                        sim.reset(self.qpos0, self.qvel0, keep_time=True)
-                        self._new_episode()
+                        self._reset(episode, tick)
                         continue
+                    if episode < self.episode:  # sent before a reset: not this episode's
+                        self.stats["stale_commands"] += 1
+                        continue
+                    self._idle(self.cfg.command_delay_s, tick)
                     self._received(cmd)
                     sim.command(cmd)
                     sim.step(steps)
@@ -260,7 +286,7 @@ class DdsSimulator:
         while not (stop is not None and stop.is_set()) and time.monotonic() - t0 < limit:
             with self._lock:
                 inbox, self._inbox = self._inbox, []
-            for cmd in inbox:
+            for cmd, _ in inbox:
                 self._received(cmd)
                 sim.command(cmd)
             if self.stats["commands"] or not self.cfg.hold_until_first_command:
@@ -279,6 +305,25 @@ class DdsSimulator:
         wall = time.monotonic() - t0
         self.close()
         return self._record(wall, late)
+
+    def _idle(self, wall_s: float, tick: int) -> None:
+        """The test bench's slow simulator: wait ``wall_s``, re-publishing the state every 50 ms
+        as the lockstep loop does while no command comes."""
+        t_due = time.monotonic() + wall_s
+        while time.monotonic() < t_due:
+            self._publish(tick, both=True)
+            time.sleep(min(0.05, max(t_due - time.monotonic(), 0.0)))
+
+    def _reset(self, episode: int, tick: int) -> None:
+        """A motors-off reset asking for ``episode`` (0: the next one, from a sender that does
+        not number them): carried out once; a repeat is answered by the publish that follows."""
+        if 0 < episode <= self.episode:
+            self.stats["reset_repeats"] += 1
+            return
+        self._idle(self.cfg.reset_delay_s, tick)
+        self.episodes[-1]["fell_at_s"] = self.sim.fell_at
+        self.sim.reset(self.qpos0, self.qvel0, keep_time=True)
+        self._new_episode()
 
     def _real_time_factor(self) -> float:
         """Simulated over wall time since the first command (before it the robot is held)."""

@@ -122,10 +122,13 @@ def crc_ok(msg) -> bool:
     return int(sdk().crc.Crc(msg)) == int(msg.crc)
 
 
-def fill_lowcmd(msg, cmd: MotorCommand, mode_machine: int):
-    """Write ``cmd`` into a ``LowCmd_`` (motors 0..28; the rest off), ``mode_machine``, the CRC."""
+def fill_lowcmd(msg, cmd: MotorCommand, mode_machine: int, episode: int = 0):
+    """Write ``cmd`` into a ``LowCmd_`` (motors 0..28; the rest off), ``mode_machine``, the CRC.
+    ``episode`` goes into ``reserve[0]`` (the lockstep simulator's episode the command belongs to;
+    0 on the robot)."""
     msg.mode_pr = 0
     msg.mode_machine = int(mode_machine)
+    msg.reserve[0] = int(episode) & 0xFFFFFFFF
     q, dq, kp, kd, tau = (
         np.asarray(a, dtype=np.float64).tolist() for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
     )
@@ -156,11 +159,22 @@ def command_from_lowcmd(msg) -> MotorCommand:
     )
 
 
-def fill_lowstate(msg, state: RobotState, mode_machine: int, tick: int):
-    """Write a simulated state into a ``LowState_`` (with its CRC)."""
+def fill_lowstate(
+    msg,
+    state: RobotState,
+    mode_machine: int,
+    tick: int,
+    episode: int = 0,
+    sent_tick: int | None = None,
+):
+    """Write a simulated state into a ``LowState_`` (with its CRC); the simulator's ``episode``
+    number into ``reserve[0]`` and its clock when sending (``sent_tick``, ms; default ``tick``,
+    which a fault may corrupt) into ``reserve[1]``."""
     msg.mode_pr = 0
     msg.mode_machine = int(mode_machine)
     msg.tick = int(tick) & 0xFFFFFFFF
+    msg.reserve[0] = int(episode) & 0xFFFFFFFF
+    msg.reserve[1] = int(tick if sent_tick is None else sent_tick) & 0xFFFFFFFF
     imu = msg.imu_state
     imu.quaternion = [float(v) for v in state.imu_quat]
     imu.gyroscope = [float(v) for v in state.imu_gyro]
@@ -188,9 +202,19 @@ def state_from_lowstate(msg, stamp: float) -> RobotState:
     )
 
 
-def fill_odometry(msg, torso_pos_w: np.ndarray, base_lin_vel_b: np.ndarray | None, stamp: float):
+EPISODE_SLOT = 1
+"""``Odometry_.twist.covariance[EPISODE_SLOT]`` carries the simulator's episode number."""
+
+
+def fill_odometry(
+    msg,
+    torso_pos_w: np.ndarray,
+    base_lin_vel_b: np.ndarray | None,
+    stamp: float,
+    episode: int = 0,
+):
     """Write the motion-capture torso position (and the pelvis velocity, if known) into an
-    ``Odometry_``."""
+    ``Odometry_``; the simulator's ``episode`` into ``twist.covariance[EPISODE_SLOT]``."""
     msg.header.stamp.sec = int(stamp)
     msg.header.stamp.nanosec = int((stamp - int(stamp)) * 1e9)
     msg.child_frame_id = "torso_link"
@@ -202,6 +226,7 @@ def fill_odometry(msg, torso_pos_w: np.ndarray, base_lin_vel_b: np.ndarray | Non
         v = msg.twist.twist.linear
         v.x, v.y, v.z = (float(c) for c in base_lin_vel_b)
         msg.twist.covariance[0] = 0.0
+    msg.twist.covariance[EPISODE_SLOT] = float(episode)
     return msg
 
 
@@ -221,6 +246,9 @@ class UnitreeSdk2Backend:
     """The controller's clock is ``time.monotonic()`` (states are stamped on arrival with it)."""
     tick_s = TICK_S
     """Time per ``LowState.tick``, s (the G1: 1 ms)."""
+    episode = 0
+    """The episode number sent in ``LowCmd.reserve[0]`` (0: the robot; see
+    :class:`LockstepSdk2Backend`)."""
 
     def __init__(
         self,
@@ -257,12 +285,14 @@ class UnitreeSdk2Backend:
     def _on_lowstate(self, msg) -> None:
         if self._closed:
             return
-        stamp = self._arrival(int(msg.tick) * self.tick_s)
+        stamp = self._arrival(self._sent_at(msg))
         if self.check_state_crc and not crc_ok(msg):
             self.bad_state_crc += 1
             return
         state = state_from_lowstate(msg, stamp)
         with self._lock:
+            if not self._current(int(msg.reserve[0])):
+                return
             self._state, self._mode_machine = state, int(msg.mode_machine)
             self.states_received += 1
             self._arrived.notify_all()
@@ -276,9 +306,20 @@ class UnitreeSdk2Backend:
         sent_at = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         stamp = self._arrival(sent_at)
         with self._lock:
+            if not self._current(int(round(msg.twist.covariance[EPISODE_SLOT]))):
+                return
             self._torso = (np.array([p.x, p.y, p.z]), vel, stamp)
             self._torso_sent_at = sent_at
             self._arrived.notify_all()
+
+    def _current(self, episode: int) -> bool:
+        """Whether a message of simulator episode ``episode`` is taken (called under the lock;
+        the robot's: every message)."""
+        return True
+
+    def _sent_at(self, msg) -> float:
+        """The time a LowState says it was sent at, s."""
+        return int(msg.tick) * self.tick_s
 
     def _arrival(self, sent_at: float) -> float:
         """The stamp of a message arriving now (the controller's clock); ``sent_at``: the time the
@@ -335,7 +376,7 @@ class UnitreeSdk2Backend:
         if mode_machine is None:
             self.commands_skipped += 1  # the robot has not spoken yet: no mode_machine to copy
             return
-        self._pub.Write(fill_lowcmd(self._cmd, cmd, mode_machine))
+        self._pub.Write(fill_lowcmd(self._cmd, cmd, mode_machine, self.episode))
         self.commands_sent += 1
 
     def sleep_until(self, t: float) -> None:
@@ -357,12 +398,20 @@ class LockstepSdk2Backend(UnitreeSdk2Backend):
     the controller's clock is the simulator's time, so a run does not depend on the machine's load.
 
     The clock is ``t0 + commands_sent / command_hz`` (``t0``: the newest state's ``tick`` time when
-    the first command goes out), messages are stamped with it on arrival, and ``sleep_until(t)``
+    the first command goes out), messages are stamped with the simulated time they were sent at
+    (``LowState.reserve[1]``, the odometry's header; at most the clock), and ``sleep_until(t)``
     waits (wall clock, up to ``wait_s``) for the state, and the torso odometry when subscribed,
     of simulated time ``t``: each tick then sees the state its previous command led to, as the
     in-process :class:`~.mujoco_sim.LockstepBackend` does. When a wait times out (the simulator
     stopped publishing, or publishes a frozen tick) the backend stops waiting until a state of the
     expected time arrives again; the clock goes on, so the controller sees the state age.
+
+    Episodes (a test bench, ``DdsSimCfg(reset_on_motors_off=True)``): the simulator numbers its
+    episodes and writes the number into every LowState (``reserve[0]``) and odometry
+    (``twist.covariance[1]``); this backend writes the episode it is in into every LowCmd
+    (``reserve[0]``) and drops messages of earlier episodes (``stale_messages``), so that no state
+    from before a :meth:`reset_simulator` (one still in flight, or re-published by an idle
+    simulator) reaches the next episode, whatever the timing.
 
     Args:
         command_hz: the simulator's ``lockstep_command_hz`` (the controller's command rate), Hz.
@@ -391,12 +440,26 @@ class LockstepSdk2Backend(UnitreeSdk2Backend):
         self._sent = 0
         self.in_sync = True
         self.sync_losses = 0
-        """Times a wait for the simulator's state timed out."""
+        """Times a wait for the simulator's state timed out (or a reset found the simulator at
+        another time than this clock)."""
+        self.episode = 0
+        """The simulator episode this backend is in (:meth:`reset_simulator` counts it up)."""
+        self.stale_messages = 0
+        """LowStates and odometry of an earlier episode, dropped."""
+        self.reset_resends = 0
+        """Motors-off resets sent again because no state of the new episode came within
+        ``wait_s``."""
         super().__init__(interface, domain_id, mocap=mocap, check_state_crc=check_state_crc)
 
     def _state_time(self) -> float | None:
         state = self._state
         return None if state is None else state.tick * self.tick_s
+
+    def _current(self, episode: int) -> bool:
+        if episode < self.episode:
+            self.stale_messages += 1
+            return False
+        return True
 
     def now(self) -> float:
         if self._t0 is None:
@@ -404,9 +467,15 @@ class LockstepSdk2Backend(UnitreeSdk2Backend):
             return 0.0 if t is None else t
         return self._t0 + self._sent * self.command_dt
 
+    def _sent_at(self, msg) -> float:
+        return int(msg.reserve[1]) * self.tick_s  # the simulator's clock, whatever the tick says
+
     def _arrival(self, sent_at: float) -> float:
-        # before the first command the simulator holds still: a message is as new as its own time
-        return sent_at if self._t0 is None else self.now()
+        # A message is as old as the simulated time it was sent at: a state the simulator
+        # re-published while idle that arrives after the next command went out is one period
+        # old (stamped with the clock instead, it read as fresh and shared its stamp with the
+        # next state, which hid that state's tick from the checks); never ahead of the clock.
+        return sent_at if self._t0 is None else min(sent_at, self.now())
 
     def resync(self) -> None:
         """Restart the clock from the newest state at the next command."""
@@ -414,29 +483,47 @@ class LockstepSdk2Backend(UnitreeSdk2Backend):
             self._t0, self._sent, self.in_sync = None, 0, True
 
     def reset_simulator(self, timeout_s: float = 10.0) -> None:
-        """Send a motors-off LowCmd, which a simulator with ``reset_on_motors_off`` answers by
-        putting the robot back in its start pose (its clock goes on; a test bench), wait for the
-        state it then publishes and restart this clock from it.
+        """Start the simulator's next episode: send a motors-off LowCmd carrying the new episode
+        number, which a simulator with ``reset_on_motors_off`` answers by putting the robot back
+        in its start pose (its clock goes on; a test bench), wait for a LowState and, when
+        subscribed, an odometry of that episode, and restart this clock from it. Messages of
+        the episode before are dropped from here on. The reset is resent every ``wait_s`` while
+        none comes (the simulator carries out each episode's reset once).
 
         Raises:
-            MeshMimicError: no such state within ``timeout_s`` (wall).
+            MeshMimicError: no state of the new episode within ``timeout_s`` (wall).
         """
         t = self.now()  # the simulator's time: every command so far advanced it one period
         z = np.zeros(NUM_JOINTS)
         off = MotorCommand(q=g1.DEFAULT_JOINT_POS, dq=z, kp=z, kd=z, tau=z, enable=False)
-        n = self.states_received
         with self._lock:
+            self.episode += 1
             self._t0 = None  # the motors-off command does not advance the simulator
-        UnitreeSdk2Backend.send(self, off)
-        with self._lock:
-            ok = self._arrived.wait_for(
-                lambda: self.states_received > n and self._caught_up(t), timeout=timeout_s
-            )
-        if not ok:
-            raise MeshMimicError(
-                f"the lockstep simulator sent no state of time {t:.3f} s within {timeout_s} s "
-                "after a reset"
-            )
+            self._state, self._torso, self._torso_sent_at = None, None, float("-inf")
+        t_end = time.monotonic() + timeout_s
+        while True:
+            UnitreeSdk2Backend.send(self, off)
+            wait = min(self.wait_s, t_end - time.monotonic())
+            with self._lock:
+                ok = self._arrived.wait_for(
+                    lambda: (
+                        self._state is not None
+                        and (self._mocap_sub is None or self._torso is not None)
+                    ),
+                    timeout=max(wait, 0.0),
+                )
+            if ok:
+                break
+            if time.monotonic() >= t_end:
+                raise MeshMimicError(
+                    f"the lockstep simulator sent no state of episode {self.episode} within "
+                    f"{timeout_s} s after a reset (motors-off sent {self.reset_resends + 1} times)"
+                )
+            self.reset_resends += 1
+        st = self._state_time()
+        if abs(st - t) > 1e-6:  # a command lost on the way: the clock restarts from the state
+            self.sync_losses += 1
+            log.warning("lockstep: the simulator reset at %.3f s, this clock was at %.3f s", st, t)
         self.resync()
 
     def send(self, cmd: MotorCommand) -> None:
