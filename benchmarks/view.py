@@ -279,10 +279,13 @@ def playback_rate(app, browser, seconds: float = 3.0) -> tuple[float, float]:
 def playback_modes(app, browser, args) -> int:
     """Playback at 1x in each of ``args.renderers`` (the page's ``?renderer=``), alternated
     ``args.rounds`` times in one browser; a table of medians."""
-    modes = args.renderers.split(",")
+    paths = args.pose_sends.split(",")
+    modes = [f"{m} {p}" if len(paths) > 1 else m for m in args.renderers.split(",") for p in paths]
     rows: dict[str, list[tuple]] = {m: [] for m in modes}
     for r in range(args.rounds):
         for mode in modes:
+            mode, _, path = mode.partition(" ")
+            app.fast_poses = (path or paths[0]) == "new"
             query = [f"renderer={mode}"]
             if args.fixed_dpr:
                 query.append(f"fixedDpr={args.fixed_dpr:g}")
@@ -298,6 +301,7 @@ def playback_modes(app, browser, args) -> int:
             per = 1000 * (c1 - c0) / max(drawn * (t1 - t0 - 1.0), 1)
             viewer = 1000 * (p1 - p0) / max(drawn * (t1 - t0 - 1.0), 1)
             load = os.getloadavg()[0]
+            mode = f"{mode} {path}".strip()
             rows[mode].append((rate, drawn, browser.evaluate(_CANVAS_SIZE), load, per, viewer))
             print(
                 f"round {r} {mode}: {rate:.1f} timeline frames/s, {drawn:.1f} drawn/s at "
@@ -365,6 +369,12 @@ def main() -> int:
         default=None,
         help="playback only: comma-separated page modes (?renderer=, e.g. software,full), "
         "measured alternately --rounds times in one browser, medians",
+    )
+    ap.add_argument(
+        "--pose-sends",
+        default="new",
+        help="how poses are sent while playing, alternated: new (ClipPoses, one message a mesh "
+        "group), old (mjviser's update_from_arrays), e.g. old,new",
     )
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)

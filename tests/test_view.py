@@ -251,6 +251,60 @@ def test_collision_groups_are_drawn_when_their_checkbox_is_ticked(cb2, tmp_path,
         app.close()
 
 
+def test_frame_poses_are_one_message_a_mesh_group_and_equal_mjvisers(cb2, tmp_path, monkeypatch):
+    """A played frame sends each visible robot mesh group's poses in one scene message (mjviser's
+    path sends two), nothing when the frame shown does not change, and the same poses as
+    mjviser's ``update_from_arrays`` (float32), with one tracked robot and with two robots."""
+    pytest.importorskip("mjviser")
+    from viser import _messages
+
+    from meshmimic_envs.view.app import ViewApp
+
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    for starts in ((0,), (0, 100)):
+        app = ViewApp(scene_playback(cb2, starts=starts), port=0, playing=False)
+        try:
+            api, sent = app.server.scene, []
+            queue = api._queue_scene_message
+
+            def record(message, queue=queue, sent=sent):
+                sent.append(message)
+                return queue(message)
+
+            api._queue_scene_message = record
+            groups = {mg.handle.name: mg for mg in app.scene._mesh_groups}
+            assert len(groups) > 10
+            last = app.playback.num_frames - 1
+            for frame in (0, 37, 38, last // 2, last):
+                poses = {}
+                for fast in (False, True):
+                    app.fast_poses = fast
+                    app.set_frame(0 if frame else 1)  # from another frame: everything moves
+                    sent.clear()
+                    app.set_frame(frame)
+                    moved = [
+                        m
+                        for m in sent
+                        if isinstance(m, _messages.SceneNodeUpdateMessage) and m.name in groups
+                    ]
+                    if fast:  # at most one message a group, what changed of both arrays in it
+                        assert len(moved) == len({m.name for m in moved}) <= len(groups)
+                        assert len(moved) >= len(groups) // 2
+                        assert sum(len(m.updates) == 2 for m in moved) >= len(moved) // 2
+                    poses[fast] = {
+                        n: (mg.handle.batched_positions.copy(), mg.handle.batched_wxyzs.copy())
+                        for n, mg in groups.items()
+                    }
+                for n in groups:
+                    np.testing.assert_allclose(poses[True][n][0], poses[False][n][0], atol=1e-5)
+                    np.testing.assert_allclose(poses[True][n][1], poses[False][n][1], atol=1e-6)
+                sent.clear()
+                app.set_frame(frame)  # the same frame again: no pose message
+                assert not [m for m in sent if getattr(m, "name", None) in groups]
+        finally:
+            app.close()
+
+
 def test_joint_limits_without_compiling_equal_the_compiled_model():
     from meshmimic_envs.robots import g1
 

@@ -143,7 +143,7 @@ class ViewApp:
         shown=None,
         first_key: str | None = None,
     ):
-        from meshmimic_envs.view.scene import ViewScene, scene_payload
+        from meshmimic_envs.view.scene import ClipPoses, ViewScene, scene_payload
 
         self.playback = pb = playback
         self._lock = threading.RLock()
@@ -178,6 +178,11 @@ class ViewApp:
         scene_api.configure_default_lights(cast_shadow=shadows)
         xpos, self._xmat = pb.body_poses("robot")
         self._xpos = xpos + pb.offsets[:, None, None, :]
+        self.poses = ClipPoses(self.scene, self._xpos, self._xmat)
+        """Every frame's robot poses, converted once (:class:`~.scene.ClipPoses`)."""
+        self.fast_poses = True
+        """Send poses from :attr:`poses`, one message a mesh group (``False``: mjviser's
+        ``update_from_arrays``, two a group, converted each frame; for the benchmark)."""
         self.overlays = Overlays(
             self.server,
             pb,
@@ -292,7 +297,10 @@ class ViewApp:
         as one batch of messages."""
         with self._lock, self.server.atomic():
             i = self._frame
-            self.scene.update_from_arrays(self._xpos[:, i], self._xmat[:, i])
+            if self.fast_poses:
+                self.poses.show(i)
+            else:
+                self.scene.update_from_arrays(self._xpos[:, i], self._xmat[:, i])
             self.overlays.draw(i)
             self.panel.show(i, exact=exact)
         self.server.flush()

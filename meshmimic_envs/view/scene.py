@@ -285,3 +285,109 @@ def speed_up_mjviser() -> None:
 
     can_merge_vertices._meshmimic_fast = True
     mjv_conversions._can_merge_vertices = can_merge_vertices
+
+
+def send_pose(handle, positions: np.ndarray, wxyzs: np.ndarray) -> bool:
+    """Set a batched mesh's instance positions and orientations in **one** scene message
+    (viser's property setters send one message each), skipping what did not change; returns
+    whether a message was queued. The handle's server-side state is updated as viser's setter
+    would (in place, the wire gets private copies)."""
+    from viser import _messages
+
+    impl = handle._impl
+    if impl.removed:
+        return False
+    props, updates = impl.props, {}
+    for name, value in (("batched_positions", positions), ("batched_wxyzs", wxyzs)):
+        current = getattr(props, name)
+        if value.dtype != current.dtype:
+            value = value.astype(current.dtype)
+        if value.shape == current.shape:
+            if np.array_equal(current, value):
+                continue
+            current[...] = value
+        else:
+            setattr(props, name, value.copy())
+        updates[name] = value.copy()
+    if not updates:
+        return False
+    impl.api._queue_scene_message(_messages.SceneNodeUpdateMessage(impl.name, updates))
+    return True
+
+
+class ClipPoses:
+    """A clip's robot poses ready to send: per mesh group of a :class:`ViewScene`, its instances'
+    positions ``(T, n, 3)`` and orientations ``(T, n, 4)`` as float32 (what the wire carries),
+    converted once for the whole clip instead of at every frame (mjviser's
+    ``update_from_arrays`` turns every body's rotation matrix into a quaternion and gathers each
+    group's bodies at each frame). ``xpos (N, T, nbody, 3)``, ``xmat (N, T, nbody, 3, 3)``:
+    the robots as drawn. Groups are converted when first shown (the collision capsules only
+    once ticked)."""
+
+    def __init__(self, scene: ViewScene, xpos: np.ndarray, xmat: np.ndarray):
+        from viser import transforms as vtf
+
+        self.scene, self.xpos, self.xmat = scene, xpos, xmat
+        self.quat = vtf.SO3.from_matrix(xmat).wxyz  # (N, T, nbody, 4)
+        self._groups: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        n = xpos.shape[0]
+        self._mocap = (
+            np.zeros((n, scene.mj_model.nmocap, 3)),
+            np.zeros((n, scene.mj_model.nmocap, 4)),
+        )
+
+    def group(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Group ``k``'s ``(positions (T, n, 3), wxyzs (T, n, 4))``, instances robot-major as
+        mjviser orders them."""
+        got = self._groups.get(k)
+        if got is None:
+            ids = self.scene._mesh_groups[k].body_ids
+            t = self.xpos.shape[1]
+
+            def gather(a: np.ndarray, width: int) -> np.ndarray:
+                return np.ascontiguousarray(
+                    a[:, :, ids].transpose(1, 0, 2, 3).reshape(t, -1, width), dtype=np.float32
+                )
+
+            got = self._groups[k] = (gather(self.xpos, 3), gather(self.quat, 4))
+        return got
+
+    def simple(self) -> bool:
+        """Whether frame poses can go the fast way: nothing shown that mjviser computes per
+        frame (contact/force decor, visible sites, convex hulls, one selected robot only, mocap
+        bodies)."""
+        s = self.scene
+        return not (
+            s._show_convex_hull
+            or s._any_decor_visible()
+            or (s.show_only_selected and s.num_envs > 1)
+            or any(h.visible for h in s.site_handles_by_group.values())
+            or any(mg.mocap_ids is not None for mg in s._mesh_groups)
+        )
+
+    def show(self, i: int) -> int:
+        """Send frame ``i``'s poses; the number of scene messages queued (for the tests)."""
+        s = self.scene
+        if not self.simple():  # mjviser's own path
+            s.update_from_arrays(self.xpos[:, i], self.xmat[:, i])
+            return -1
+        offset = np.zeros(3)
+        if s.camera_tracking_enabled and s._tracked_body_id is not None:
+            offset = -self.xpos[s.env_idx, i, s._tracked_body_id].astype(float)
+        sent = 0
+        with s._update_lock:
+            # mjviser re-draws from these when a GUI setting changes
+            s._last_body_xpos, s._last_body_xmat = self.xpos[:, i], self.xmat[:, i]
+            s._last_mocap_pos, s._last_mocap_quat = self._mocap
+            s._last_env_idx, s._scene_offset = s.env_idx, offset
+            s.fixed_bodies_frame.position = offset
+            off32 = offset.astype(np.float32) if offset.any() else None
+            with s.server.atomic():
+                for k, mg in enumerate(s._mesh_groups):
+                    if not mg.handle.visible:
+                        continue
+                    pos, quat = self.group(k)
+                    sent += send_pose(
+                        mg.handle, pos[i] if off32 is None else pos[i] + off32, quat[i]
+                    )
+        return sent
