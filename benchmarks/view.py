@@ -270,10 +270,21 @@ def playback_rate(app, browser, seconds: float = 3.0) -> tuple[float, float]:
     time.sleep(1.0)
     app.play(1.0)
     f0, t0, d0 = app.frame, time.perf_counter(), len(_frames(browser))
+    s0, (u0, r0) = app.sends, _updated(browser)
     time.sleep(seconds)
     f1, t1, d1 = app.frame, time.perf_counter(), len(_frames(browser))
+    s1, (u1, r1) = app.sends, _updated(browser)
     app.pause()
+    dt = t1 - t0
+    playback_rate.last = ((s1 - s0) / dt, (u1 - u0) / dt, (r1 - r0) / dt if r1 else None)
     return (f1 - f0) / (t1 - t0), (d1 - d0) / (t1 - t0)
+
+
+def _updated(browser) -> tuple[int, int]:
+    """Frames the page drew after applying scene updates (its drawn-frame reports), and the
+    frames its renderer drew (software mode: the ones not skipped), :mod:`.client`'s counts."""
+    got = browser.evaluate("(v => [v.drawn || 0, v.renders || 0])(window.__meshmimicView || {})")
+    return int(got[0]), int(got[1])
 
 
 def playback_modes(app, browser, args) -> int:
@@ -285,8 +296,9 @@ def playback_modes(app, browser, args) -> int:
     for r in range(args.rounds):
         for mode in modes:
             mode, _, path = mode.partition(" ")
-            app.fast_poses = (path or paths[0]) == "new"
-            query = [f"renderer={mode}"]
+            path = path or paths[0]
+            app.fast_poses, app.paced = path in ("new", "fast"), path == "new"
+            query = [f"renderer={mode}"] + (["redraw=always"] if path == "old" else [])
             if args.fixed_dpr:
                 query.append(f"fixedDpr={args.fixed_dpr:g}")
             app.pause()
@@ -301,28 +313,38 @@ def playback_modes(app, browser, args) -> int:
             per = 1000 * (c1 - c0) / max(drawn * (t1 - t0 - 1.0), 1)
             viewer = 1000 * (p1 - p0) / max(drawn * (t1 - t0 - 1.0), 1)
             load = os.getloadavg()[0]
-            mode = f"{mode} {path}".strip()
-            rows[mode].append((rate, drawn, browser.evaluate(_CANVAS_SIZE), load, per, viewer))
+            mode = f"{mode} {path}" if len(paths) > 1 else mode
+            sends, updated, _ = playback_rate.last
+            cores = (c1 - c0) / (t1 - t0)  # Chromium's CPU, in cores
+            rows[mode].append(
+                (rate, drawn, browser.evaluate(_CANVAS_SIZE), load, per, viewer, sends, updated)
+                + (cores,)
+            )
             print(
-                f"round {r} {mode}: {rate:.1f} timeline frames/s, {drawn:.1f} drawn/s at "
+                f"round {r} {mode}: {rate:.1f} timeline frames/s, {sends:.1f} pose batches "
+                f"sent/s, {updated:.1f} frames/s drawn with new poses, {drawn:.1f} drawn/s at "
                 f"{rows[mode][-1][2]} (mode {info.get('mode')}, antialias "
                 f"{info.get('antialias')}); CPU a drawn frame: Chromium {per:.0f} ms, viewer "
-                f"{viewer:.0f} ms; load {load:.1f}",
+                f"{viewer:.0f} ms; Chromium {cores:.2f} cores; load {load:.1f}",
                 flush=True,
             )
     print(f"\nplayback at 1x, {args.scene}, medians of {args.rounds}; load {os.getloadavg()}")
     print(
-        "| page mode | drawing buffer | timeline frames/s (server) | frames drawn/s "
-        "| CPU ms a drawn frame, Chromium / viewer | load |"
+        "| page mode | drawing buffer | timeline frames/s (server) | pose batches sent/s "
+        "| frames drawn/s with new poses | frames drawn/s "
+        "| CPU ms a drawn frame, Chromium / viewer | Chromium cores | load |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for mode in modes:
         rs = rows[mode]
         drawn = ", ".join(f"{x[1]:.1f}" for x in rs)
         print(
             f"| {mode} | {rs[-1][2]} | {statistics.median(x[0] for x in rs):.1f} | "
+            f"{statistics.median(x[6] for x in rs):.1f} | "
+            f"{statistics.median(x[7] for x in rs):.1f} | "
             f"**{statistics.median(x[1] for x in rs):.1f}** ({drawn}) | "
             f"{statistics.median(x[4] for x in rs):.0f} / {statistics.median(x[5] for x in rs):.0f}"
+            f" | {statistics.median(x[8] for x in rs):.2f}"
             f" | {min(x[3] for x in rs):.1f}-{max(x[3] for x in rs):.1f} |"
         )
     return 0
@@ -374,7 +396,9 @@ def main() -> int:
         "--pose-sends",
         default="new",
         help="how poses are sent while playing, alternated: new (ClipPoses, one message a mesh "
-        "group), old (mjviser's update_from_arrays), e.g. old,new",
+        "group, paced by the page's drawn frames, the page skipping frames with nothing new), "
+        "fast (one message a group only), old (mjviser's update_from_arrays at every "
+        "timeline step, the page drawing as viser does: ?redraw=always), e.g. old,new",
     )
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)

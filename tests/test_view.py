@@ -305,6 +305,53 @@ def test_frame_poses_are_one_message_a_mesh_group_and_equal_mjvisers(cb2, tmp_pa
             app.close()
 
 
+def test_playing_sends_no_faster_than_the_page_draws_and_keeps_the_clock(
+    cb2, tmp_path, monkeypatch
+):
+    """A playing timeline sends a frame's poses only once the page has reported drawing the
+    batch sent ``PACE_AHEAD`` sends before (else every ``PACE_WAIT_S``), while its clock still
+    advances at the clip's rate (frames are skipped); pausing shows the frame reached."""
+    pytest.importorskip("mjviser")
+    from viser import _messages
+
+    from meshmimic_envs.view.app import PACE_AHEAD, PACE_WAIT_S, ViewApp
+
+    monkeypatch.setenv("MESHMIMIC_CACHE", str(tmp_path))
+    app = ViewApp(scene_playback(cb2), port=0, playing=False)
+    try:
+        fps = app.playback.fps
+        for reports in (0, 8):  # a page that never reports, one that draws 8 frames a second
+            app.loop = False
+            app.set_frame(0)
+            s0, t0 = app.sends, time.perf_counter()
+            app.play(1.0)
+            for _ in range(reports):
+                time.sleep(1.0 / max(reports, 1))
+                app._drawn.value = app.drawn() + 1  # what the page's report sets
+            time.sleep(1.0 if not reports else 0.0)
+            sends, elapsed, frame = app.sends - s0, time.perf_counter() - t0, app.frame
+            app.pause()
+            # the clock: the clip's rate, whatever was sent (a timeline thread starved of CPU
+            # catches up at its next step)
+            assert frame >= 0.5 * fps * elapsed - 5, (frame, elapsed)
+            assert frame <= fps * elapsed + 2
+            # the sends: one a report, PACE_AHEAD ahead, or one a PACE_WAIT_S without reports
+            bound = reports + PACE_AHEAD + 1 + (0 if reports else elapsed / PACE_WAIT_S)
+            assert 1 <= sends <= bound, (sends, bound, reports)
+            assert sends < 0.5 * fps * elapsed  # an unpaced timeline sends at every step
+        # paused: the frame reached is on the page (showing it again sends no pose)
+        api, sent = app.server.scene, []
+        queue = api._queue_scene_message
+        api._queue_scene_message = lambda m: (sent.append(m), queue(m))[1]
+        app.set_frame(app.frame)
+        groups = {mg.handle.name for mg in app.scene._mesh_groups}
+        assert not [
+            m for m in sent if isinstance(m, _messages.SceneNodeUpdateMessage) and m.name in groups
+        ]
+    finally:
+        app.close()
+
+
 def test_joint_limits_without_compiling_equal_the_compiled_model():
     from meshmimic_envs.robots import g1
 

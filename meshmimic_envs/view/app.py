@@ -31,6 +31,12 @@ TERRAIN_RGBA = (0.80, 0.62, 0.40, 1.0)
 """The terrain solids' colour (sand)."""
 DEFER_S = 2.0
 """Seconds after a browser connects when the deferred elements are sent at the latest."""
+PACE_AHEAD = 2
+"""Pose batches a playing timeline sends ahead of the page's drawn-frame reports: one a frame
+drawn, with two on the way (the round trip is two or three frames on a slow page)."""
+PACE_WAIT_S = 0.25
+"""While playing, poses are sent once a page has reported drawing the previous ones (see
+:class:`ViewApp`), or this long after the last send when none has."""
 __all__ = [
     "CONTACT_RGB",
     "GHOST_OPACITY",
@@ -116,6 +122,12 @@ class ViewApp:
 
     The timeline runs in a thread of its own at about 60 Hz: playing advances ``speed * fps``
     frames a second of wall time (so 1x plays at the clip's rate); :meth:`set_frame` scrubs.
+    While playing, a frame's poses are sent only while fewer than :data:`PACE_AHEAD` sends
+    wait for the page's report of drawing them (the page reports each frame it drew after
+    applying a batch of scene updates, :mod:`.client`), or
+    :data:`PACE_WAIT_S` after the last send: a page that draws 20 frames a second gets about 20
+    updates a second, each of the clip's frame due then, instead of 50 of which it would apply
+    all and draw 20 (``paced=False``: every timeline step, for the benchmark).
     The same calls the GUI makes are public, so tests and scripts drive the view without a mouse.
     ``cache=False`` converts the scene's geometry again instead of reading it from the cache.
     ``renderer``: the page's software-renderer mode (:mod:`.client`; with ``server=``, that
@@ -181,6 +193,8 @@ class ViewApp:
         self.poses = ClipPoses(self.scene, self._xpos, self._xmat)
         """Every frame's robot poses, converted once (:class:`~.scene.ClipPoses`)."""
         self.fast_poses = True
+        self.paced = True
+        """Pace the playing timeline's sends by the page's drawn-frame reports."""
         """Send poses from :attr:`poses`, one message a mesh group (``False``: mjviser's
         ``update_from_arrays``, two a group, converted each frame; for the benchmark)."""
         self.overlays = Overlays(
@@ -208,6 +222,12 @@ class ViewApp:
         self.panel.attach(self, camera if pb.num_robots > 1 else None)
         if shown is not None:
             shown.attached = True
+        from meshmimic_envs.view.client import DRAWN_LABEL
+
+        # the page's drawn-frame count comes back as this hidden widget's value (.client)
+        self._drawn = self.server.gui.add_number(DRAWN_LABEL, initial_value=0, visible=False)
+        self.sends = 0
+        """Pose batches the playing timeline sent (for the tests and the benchmark)."""
         self._deferred = threading.Event()
         self._watch_first_client()
         self.render()
@@ -252,8 +272,7 @@ class ViewApp:
     def pause(self) -> None:
         self.playing = False
         self.panel.sync_play_button()
-        with self._lock:
-            self.panel.show(self._frame, exact=True)
+        self.render()  # the frame reached (a paced timeline may not have sent it)
 
     def clients(self) -> int:
         return len(self.server.get_clients())
@@ -334,9 +353,14 @@ class ViewApp:
 
     # -- timeline thread ----------------------------------------------------------------------
 
+    def drawn(self) -> int:
+        """The frames the page reported drawing after applying a batch (the latest report)."""
+        return int(self._drawn.value)
+
     def _run(self) -> None:
         last = time.perf_counter()
         carry = 0.0
+        sent_at, seen, credit = -np.inf, self.drawn(), PACE_AHEAD
         while not self._stop.wait(1.0 / 60.0):
             now = time.perf_counter()
             dt, last = now - last, now
@@ -358,4 +382,13 @@ class ViewApp:
                         self.playing = False
                         self.panel.sync_play_button()
                 self._frame = nxt
-                self.render(exact=not self.playing)
+                # each frame the page reports drawing gives back one send, at most PACE_AHEAD
+                # ahead; without reports, one send a PACE_WAIT_S
+                drawn = self.drawn()
+                credit, seen = min(PACE_AHEAD, credit + max(drawn - seen, 0)), drawn
+                if now - sent_at >= PACE_WAIT_S:
+                    credit = max(credit, 1)
+                if not self.playing or not self.paced or credit > 0:
+                    self.render(exact=not self.playing)
+                    self.sends += 1
+                    sent_at, credit = now, credit - 1

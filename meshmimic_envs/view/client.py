@@ -35,6 +35,9 @@ from typing import Literal
 
 Renderer = Literal["auto", "software", "full"]
 RENDERERS: tuple[str, ...] = ("auto", "software", "full")
+DRAWN_LABEL = "meshmimic-drawn"
+"""The label of the hidden number widget through which the page reports the frames it drew
+after applying the server's messages (:class:`~.app.ViewApp` paces its pose updates by it)."""
 """``auto``: software mode when the browser's WebGL has no GPU; ``software``/``full``: always."""
 
 PAGE_SCRIPT = r"""
@@ -45,7 +48,7 @@ PAGE_SCRIPT = r"""
   let mode = ['software', 'full', 'auto'].includes(asked) ? asked : server;
   const info = window.__meshmimicView = {
     mode, chosenBy: asked === mode ? 'url' : (server === 'auto' ? 'auto' : 'server'),
-    webglRenderer: '', antialias: null, materials: 0, grids: 0};
+    webglRenderer: '', antialias: null, materials: 0, grids: 0, renders: 0, skipped: 0};
   try {
     const gl = document.createElement('canvas').getContext('webgl');
     const ext = gl && gl.getExtension('WEBGL_debug_renderer_info');
@@ -66,6 +69,49 @@ PAGE_SCRIPT = r"""
     }
     return getContext.call(this, type, attrs);
   };
+  // drawn frames: after each frame that applied a batch of the server's scene updates, the count
+  // of such frames goes back as the value of the hidden number widget DRAWN_LABEL, through
+  // viser's own websocket worker; the server sends the next poses only once it has (app.py)
+  const Worker0 = window.Worker;
+  let socket = null, drawnUuid = null, pending = false;
+  // the software mode draws a frame only when something may have changed (below)
+  // (``?redraw=always``: every frame viser asks for, as viser draws; for the benchmark)
+  const SETTLE_MS = 2000, HEARTBEAT_MS = 1000;
+  const skipping = new URLSearchParams(location.search).get('redraw') !== 'always';
+  let changed = true, settleUntil = 0;
+  const UPDATE = /^(SceneNodeUpdate|SetPosition|SetOrientation|SetSceneNodeVisibility)Message$/;
+  info.drawn = 0;
+  if (Worker0) window.Worker = class extends Worker0 {
+    constructor(...args) {
+      super(...args);
+      this.addEventListener('message', (e) => {
+        const d = e.data;
+        if (!d || d.type !== 'message_batch') return;
+        socket = this;
+        for (const m of d.messages) {
+          if (UPDATE.test(m.type)) {  // poses, positions, visibility
+            pending = changed = true;  // drawn at the next frame
+          } else if (/^Gui|Notification/.test(m.type)) {
+            if (drawnUuid === null && m.type === 'GuiNumberMessage' && m.props
+                && m.props.label === DRAWN_LABEL) drawnUuid = m.uuid;
+          } else {
+            changed = true;  // a new node: async tails (a mesh parsed, a texture uploaded)
+            settleUntil = performance.now() + SETTLE_MS;
+          }
+        }
+      });
+    }
+  };
+  const report = () => {
+    if (pending && socket && drawnUuid) {
+      info.drawn++;
+      socket.postMessage({type: 'send', message: {
+        type: 'GuiUpdateMessage', uuid: drawnUuid, updates: {value: info.drawn}}});
+    }
+    pending = false;
+    requestAnimationFrame(report);
+  };
+  requestAnimationFrame(report);
   if (!software) return;
 
   const DIFFUSE = `
@@ -126,8 +172,37 @@ PAGE_SCRIPT = r"""
     if (!r || !r.isWebGLRenderer || r.__meshmimic) return;
     r.__meshmimic = true;
     const render = r.render;
+    // viser draws on demand but keeps drawing for 250 ms after each request: with poses
+    // arriving every 50-80 ms that is every frame, and on a software rasteriser each frame
+    // costs ~50 ms of CPU. A frame of the default framebuffer is skipped when nothing it
+    // shows can have changed since the last one drawn: no scene update arrived, the same
+    // camera, size and object count, 2 s after a new node (its async tails), at least one
+    // a second; the canvas keeps showing the last frame.
+    let last = null, lastAt = 0, count = -1, lastSize = -1;
+    const cam = new Float32Array(32);
     r.render = function (scene, camera) {
-      if (scene && scene.isScene) simplify(scene);
+      if (!(scene && scene.isScene) || !camera || this.getRenderTarget() !== null) {
+        return render.call(this, scene, camera);
+      }
+      const now = performance.now();
+      const size = this.domElement.width * 100003 + this.domElement.height;
+      let moved = size !== lastSize;
+      const w = camera.matrixWorld.elements, p = camera.projectionMatrix.elements;
+      for (let k = 0; k < 16; k++) {
+        if (cam[k] !== Math.fround(w[k]) || cam[16 + k] !== Math.fround(p[k])) moved = true;
+      }
+      let n = 0;
+      scene.traverse(() => { n++; });
+      if (skipping && last === scene && !changed && !moved && n === count && now >= settleUntil
+          && now - lastAt < HEARTBEAT_MS) {
+        info.skipped++;
+        return;
+      }
+      simplify(scene);
+      for (let k = 0; k < 16; k++) { cam[k] = w[k]; cam[16 + k] = p[k]; }
+      lastSize = size;
+      last = scene; lastAt = now; count = n; changed = false;
+      info.renders++;
       return render.call(this, scene, camera);
     };
   });
@@ -153,7 +228,8 @@ def page_html(renderer: Renderer = "auto") -> str:
         )
     html = _viser_page().read_text(encoding="utf-8")
     config = json.dumps({"renderer": renderer})
-    script = f"<script>window.__MESHMIMIC_VIEW__={config};{PAGE_SCRIPT}</script>"
+    script = PAGE_SCRIPT.replace("DRAWN_LABEL", json.dumps(DRAWN_LABEL))
+    script = f"<script>window.__MESHMIMIC_VIEW__={config};{script}</script>"
     at = html.index("<head>") + len("<head>")
     return html[:at] + script + html[at:]
 
