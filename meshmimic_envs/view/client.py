@@ -208,6 +208,7 @@ PAGE_SCRIPT = r"""
   });
 })();
 """
+PAGE_SCRIPT = PAGE_SCRIPT.replace("DRAWN_LABEL", json.dumps(DRAWN_LABEL))
 """The page's script (see the module docstring); ``window.__MESHMIMIC_VIEW__`` before it holds
 the server's choice."""
 
@@ -228,8 +229,7 @@ def page_html(renderer: Renderer = "auto") -> str:
         )
     html = _viser_page().read_text(encoding="utf-8")
     config = json.dumps({"renderer": renderer})
-    script = PAGE_SCRIPT.replace("DRAWN_LABEL", json.dumps(DRAWN_LABEL))
-    script = f"<script>window.__MESHMIMIC_VIEW__={config};{script}</script>"
+    script = f"<script>window.__MESHMIMIC_VIEW__={config};{PAGE_SCRIPT}</script>"
     at = html.index("<head>") + len("<head>")
     return html[:at] + script + html[at:]
 
