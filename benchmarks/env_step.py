@@ -10,10 +10,10 @@
    compiled model and only ``mj_step(model, data, 4)`` is timed (4 substeps = one control step).
    Times are the thread's CPU time (``time.thread_time``), so that waiting for a core that other
    jobs hold is not counted. This runs ``--rounds`` times; medians are printed with the ratio
-   raw_time / env_time (1.0: the env adds nothing; the goal is >= 0.8). The raw steps run with the
-   env model's substep options (MuJoCo's sensor stage off, as in the env's substeps: the env
-   evaluates its sensors once per control step, inside its own time). A last pass times the
-   phases of ``env.step`` apart (thread CPU time around ``MeshMimicEnv._advance``,
+   raw_time / env_time (1.0: the env adds nothing; issue 6 asked >= 0.8, issue 15 >= 0.85). The
+   raw steps run with the env model's substep options (MuJoCo's sensor stage off, as in the env's
+   substeps: the env evaluates its sensors once per control step, inside its own time). A last
+   pass times the phases of ``env.step`` apart (thread CPU time around ``MeshMimicEnv._advance``,
    ``_read_step`` and ``_observe``; the clocks add about 2 us a step to that pass).
 3. Wall-clock throughput of gymnasium ``AsyncVectorEnv`` with 1 and 2 worker processes next to the
    single in-process env.
@@ -378,7 +378,7 @@ def main(argv=None) -> int:
     print(f"{'raw mj_step x4 (same states)':34s}{n / raw_t:10.0f}{raw_t / n * 1e6:10.1f}")
     print(f"{'MeshMimicEnv.step':34s}{n / env_t:10.0f}{env_t / n * 1e6:10.1f}")
     print(
-        f"ratio raw/env time: {raw_t / env_t:.3f}  (goal >= 0.8); env overhead "
+        f"ratio raw/env time: {raw_t / env_t:.3f}  (goal >= 0.85, issue 15); env overhead "
         f"{(env_t - raw_t) / n * 1e6:.1f} us/step; {resets} resets per run, "
         f"{statistics.median(reset_s) / max(resets, 1) * 1e3:.2f} ms each"
     )
