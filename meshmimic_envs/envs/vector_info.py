@@ -8,6 +8,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def _info_dtype(value) -> np.dtype:
+    """The vector array's dtype for one robot's scalar info value: bool, int64 or float64."""
+    if isinstance(value, (bool, np.bool_)):
+        return np.dtype(bool)
+    if isinstance(value, (int, np.integer)):
+        return np.dtype(np.int64)
+    return np.dtype(np.float64)
+
+
 class VectorInfo:
     """The batch's ``info`` builders (module docstring), over ``num_envs`` and ``envs``."""
 
@@ -87,13 +96,7 @@ class VectorInfo:
                 return self._vector_info_general(self._info_dicts(parts))
             row = infos[robots[0]]
             for j, key in enumerate(group):
-                v = row[key]
-                if isinstance(v, (bool, np.bool_)):
-                    dtype = np.dtype(bool)
-                elif isinstance(v, (int, np.integer)):
-                    dtype = np.dtype(np.int64)
-                else:
-                    dtype = np.dtype(np.float64)
+                dtype = _info_dtype(row[key])
                 if key in out and out[key].dtype != dtype:
                     return self._vector_info_general(self._info_dicts(parts))
                 if key not in out:
@@ -125,13 +128,7 @@ class VectorInfo:
                 if table.ndim != 2:
                     raise ValueError("a non-scalar info entry")
                 for j, key in enumerate(keys):
-                    v = first[key]
-                    if isinstance(v, (bool, np.bool_)):
-                        dtype = np.dtype(bool)
-                    elif isinstance(v, (int, np.integer)):
-                        dtype = np.dtype(np.int64)
-                    else:
-                        dtype = np.dtype(np.float64)
+                    dtype = _info_dtype(first[key])
                     if key in out and out[key].dtype != dtype:
                         raise TypeError(f"info {key!r} has values of several types")
                     if key not in out:
